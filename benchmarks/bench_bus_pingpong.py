@@ -43,6 +43,8 @@ SWEEP = (
     ("no batching", ["--no-batching"]),
     ("lowlatency transport", ["--lowlatency"]),
     ("express+real_time+lowlatency", ["--express", "--priority", "real_time", "--lowlatency"]),
+    ("direct callbacks", ["--direct"]),
+    ("direct+express+lowlatency", ["--direct", "--express", "--lowlatency"]),
 )
 
 
@@ -52,12 +54,14 @@ def add_knobs(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--congestion", choices=["drop", "block"], default="drop")
     parser.add_argument("--no-batching", action="store_true", help="transport/link/tx/queue/batching/enabled=false")
     parser.add_argument("--lowlatency", action="store_true", help="transport/unicast/lowlatency=true (qos off)")
+    parser.add_argument("--direct", action="store_true",
+                        help="run subscriber callbacks on zenoh's receiving thread (Callback(indirect=False))")
 
 
 def knob_argv(args: argparse.Namespace) -> list[str]:
     """The command-line flags of the non-default knobs in ``args`` (passed on to pong)."""
     argv = [flag for flag, on in (("--express", args.express), ("--no-batching", args.no_batching),
-                                  ("--lowlatency", args.lowlatency)) if on]
+                                  ("--lowlatency", args.lowlatency), ("--direct", args.direct)) if on]
     if args.priority != "data":
         argv += ["--priority", args.priority]
     if args.congestion != "drop":
@@ -94,12 +98,18 @@ def pong(endpoint: str, args: argparse.Namespace) -> None:
     publisher, extra = knobs(args)
     with open_session(listen=[endpoint], extra=extra) as session:
         pub = session.declare_publisher(PONG, **publisher)
-        with session.declare_subscriber(PING, lambda sample: pub.put(sample.payload)):
+        with session.declare_subscriber(PING, handler(lambda sample: pub.put(sample.payload), args)):
             print("ready", flush=True)
             select.select([sys.stdin], [], [], PONG_LIFETIME)  # until the ping side closes our stdin
 
 
-def round_trip(session: zenoh.Session, pub: zenoh.Publisher, recv: str) -> tuple[Callable[[bytes], int], object]:
+def handler(callback: Callable, args: argparse.Namespace):
+    """The subscriber handler for ``callback``: zenoh-python's default runs it on a Python thread
+    of its own (one more thread wake-up per sample); ``--direct`` runs it on the receiving thread."""
+    return zenoh.handlers.Callback(callback, indirect=False) if args.direct else callback
+
+
+def round_trip(session: zenoh.Session, pub: zenoh.Publisher, recv: str, args: argparse.Namespace) -> tuple[Callable[[bytes], int], object]:
     """A function timing one round trip in ns (TimeoutError after 1 s), and its subscriber."""
     if recv == "poll":
         sub = session.declare_subscriber(PONG)
@@ -115,7 +125,7 @@ def round_trip(session: zenoh.Session, pub: zenoh.Publisher, recv: str) -> tuple
         return once, sub
 
     got = threading.Event()
-    sub = session.declare_subscriber(PONG, lambda _: got.set())
+    sub = session.declare_subscriber(PONG, handler(lambda _: got.set(), args))
 
     def once(data: bytes) -> int:
         got.clear()
@@ -141,7 +151,7 @@ def ping(knob_argv: list[str], args: argparse.Namespace) -> dict[int, np.ndarray
             raise RuntimeError("pong process did not start")
         with open_session(connect=[endpoint], extra=extra) as session:
             pub = session.declare_publisher(PING, **publisher)
-            once, sub = round_trip(session, pub, args.recv)
+            once, sub = round_trip(session, pub, args.recv, knob_args)
             deadline = time.monotonic() + 5
             while not pub.matching_status and time.monotonic() < deadline:
                 time.sleep(0.005)

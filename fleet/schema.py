@@ -165,6 +165,7 @@ EXPERIMENT = {
                             "rig_timeout": POSITIVE,
                             "security": {"type": "string"},
                             "safety": {"type": "object"},
+                            "host_tuning": {"type": "boolean"},
                             "connect": {"type": "array", "items": {"type": "string"}}}},
         ]},
         "provenance": {"type": "object"},

@@ -74,8 +74,14 @@ def test_realtime_run_at_500_hz_reports_latency(tmp_path):
     assert report["status"] == "completed", report["message"]
     timing = report["timing"]
     assert timing["mode"] == "realtime" and timing["samples"] > 0.5 * 3 * 1001
-    for key in ("p50", "p99", "max"):
-        assert 0 < timing["latency_us"][key] < 2e6
+    assert 0 < timing["latency_us"]["p50"] < 2e6
+    # a command that never came (within two periods) is counted as lost and as infinitely late:
+    # statistics that fall on lost commands are unknown (None), the others finite
+    lost_share = timing["lost"] / (3 * 1001)
+    assert timing["lost"] <= timing["deadline_misses"] and timing["late"] <= timing["deadline_misses"]
+    assert (timing["latency_us"]["max"] is None) == (timing["lost"] > 0)
+    p99 = timing["latency_us"]["p99"]
+    assert (p99 is None and lost_share > 0.009) or (0 < p99 < 2e6 and lost_share < 0.011)
     assert timing["jitter_us"]["p50"] >= 0 and 0 <= timing["miss_percent"] < 50
     # the loop flies like the simulation despite the wall clock (misses hold the previous input)
     sim_log, _ = run_strategy(exp, prep, "serial", progress=False)

@@ -1,12 +1,13 @@
 """An agent process: the controller of one vehicle, on the bus.
 
 It runs the simulator's own controller kernel (:func:`fleet.sim.kernels.control_step`) on
-the measurements it receives. It subscribes to exactly what its gain needs: the full
-``state`` of vehicles whose states its K rows (or the errors it integrates) use, and only
-``z`` of vehicles whose performance outputs are enough (the predecessor in a serial chain
-with block-diagonal gains); with a centralized gain that is every vehicle's state. Each
-agent integrates the errors of every vehicle its gain depends on, so no integral state has
-to travel.
+the measurements it receives. It subscribes to the ``state`` of exactly the vehicles its
+gain needs: its own and those whose states its K rows (or the errors it integrates) use,
+i.e. the predecessor in a serial chain with block-diagonal gains and every vehicle with a
+centralized gain. (A rig publishes one ``state`` per tick; its ``z`` goes out only while a
+monitor subscribes, so the predecessor's outputs come with its state.) Each agent
+integrates the errors of every vehicle its gain depends on, so no integral state has to
+travel.
 """
 
 from __future__ import annotations
@@ -27,38 +28,31 @@ from ..sim.build import Layout, build_controller, build_plant
 from ..sim.kernels import control_step, control_workspace
 from .keys import vehicle_key
 from .node import BusNode
+from .hosttuning import CpuWakeLatency
 from .protocol import STALL_TIMEOUT, Control, Outbox, ProtocolError, Role, Status, fetch_config
 from .wire import Kind
 
 
-def needed_vehicles(layout: Layout, K: np.ndarray, Ce: np.ndarray, index: int, p: int,
-                    output_columns: set[int]) -> tuple[set[int], set[int]]:
-    """(vehicles whose full state is needed, vehicles whose outputs suffice) for agent ``index``.
+def needed_vehicles(layout: Layout, K: np.ndarray, Ce: np.ndarray, index: int, p: int) -> set[int]:
+    """The vehicles whose measured state agent ``index`` needs (its own always).
 
     Starts from the nonzero columns of K's rows for this vehicle's inputs and of Ce's rows for
-    its errors; an integral state of another vehicle pulls in that vehicle's error columns too.
+    its errors; an integral state of another vehicle pulls in that vehicle's error columns too
+    (the agent integrates that error itself).
     """
     owner = np.searchsorted(layout.aoff, np.arange(layout.aoff[-1]), side="right") - 1
+    n_of = np.diff(layout.xoff)
+    is_integral = np.arange(layout.aoff[-1]) - layout.aoff[owner] >= n_of[owner]
     rows_u = range(layout.uoff[index], layout.uoff[index + 1])
     columns = set(np.nonzero(K[list(rows_u)].any(axis=0))[0])
     errors_of = {index}
     while True:
-        cols_e = set(np.nonzero(Ce[[j * p + q for j in errors_of for q in range(p)]].any(axis=0))[0])
-        columns |= cols_e
-        integrals = {int(owner[c]) for c in columns if c - layout.aoff[owner[c]] >= layout.xoff[owner[c] + 1] - layout.xoff[owner[c]]}
+        columns |= set(np.nonzero(Ce[[j * p + q for j in errors_of for q in range(p)]].any(axis=0))[0])
+        integrals = {int(owner[c]) for c in columns if is_integral[c]}
         if integrals <= errors_of:
             break
         errors_of |= integrals
-    full, outputs_only = set(), set()
-    for c in columns:
-        j = int(owner[c])
-        local = c - layout.aoff[j]
-        is_integral = local >= layout.xoff[j + 1] - layout.xoff[j]
-        if is_integral:
-            continue
-        (outputs_only if (j, local) in output_columns else full).add(j)
-    full.add(index)
-    return full, outputs_only - full
+    return {int(owner[c]) for c in columns if not is_integral[c]} | {index}
 
 
 class AgentProcess(BusNode):
@@ -71,10 +65,10 @@ class AgentProcess(BusNode):
         except (ProtocolError, ExperimentError, ValueError, KeyError) as exc:
             self.status(Status.REFUSED, 0, str(exc))
             return 3
+        # samples are handled on zenoh's receiving thread: no hand-over to another thread per tick
         subs = [self.session.declare_subscriber(vehicle_key(self.fleet, self.exp.vehicles[j].id, "state"),
-                                                self._on_sample) for j in sorted(self.full)]
-        subs += [self.session.declare_subscriber(vehicle_key(self.fleet, self.exp.vehicles[j].id, "z"),
-                                                 self._on_sample) for j in sorted(self.outputs_only)]
+                                                zenoh.handlers.Callback(self._on_sample, indirect=True))
+                for j in sorted(self.needed)]
         try:
             self.status(Status.ARMED)
             ctl = self.next_control({Control.START}, run, timeout=60.0)
@@ -84,10 +78,10 @@ class AgentProcess(BusNode):
             self.status(Status.RUNNING)
             gc.collect()
             gc.disable()  # no collector pauses while ticking
-            with self.cond:
-                progress_at, before = time.monotonic(), self.k
+            progress_at, before = time.monotonic(), self.k
+            with CpuWakeLatency(self.mode == "realtime" and self.host_tuning):
                 while self.k < self.ticks and not self.run_over.is_set() and not self.stopping.is_set():
-                    self.cond.wait(0.5)
+                    self.finished.wait(0.5)
                     if self.k != before:
                         progress_at, before = time.monotonic(), self.k
                     elif time.monotonic() - progress_at > STALL_TIMEOUT:  # the bus or the rigs are gone
@@ -115,8 +109,8 @@ class AgentProcess(BusNode):
         self.ctrl = build_controller(exp, K, prep.aug.Ce, prep.aug.De, plant, prep.models, laws)
         layout = Layout.of(exp)
         self.layout, self.p = layout, layout.p
-        output_columns = {(j, k) for j, v in enumerate(exp.vehicles) for k in v.vtype.output_states}
-        self.full, self.outputs_only = needed_vehicles(layout, K, prep.aug.Ce, self.index, self.p, output_columns)
+        self.needed = needed_vehicles(layout, K, prep.aug.Ce, self.index, self.p)
+        self.host_tuning = bool(config.get("host_tuning", True))
         self.Ts = exp.control_period
         self.ticks = int(round(exp.run["duration"] / self.Ts)) + 1
         t = np.arange(self.ticks) * self.Ts
@@ -129,9 +123,9 @@ class AgentProcess(BusNode):
         self.sat = np.zeros(exp.N, dtype=np.bool_)
         self.work = control_workspace(self.ctrl)
         self.k = 0
-        self.pending: dict[int, dict[tuple[int, int], np.ndarray]] = {}
-        self.expected = {(j, Kind.STATE) for j in self.full} | {(j, Kind.Z) for j in self.outputs_only}
-        self.cond = threading.Condition()
+        self.pending: dict[int, dict[int, np.ndarray]] = {}  # tick -> vehicle -> measured state
+        self.lock = threading.Lock()
+        self.finished = threading.Event()  # every tick controlled
         self._warm_up()
         self.cmd_out = Outbox(self.session, vehicle_key(self.fleet, self.vehicle, "cmd"), Kind.CMD, self.index,
                               self.vehicle, block=self.mode == "lockstep")  # realtime: drop, never stall
@@ -147,34 +141,31 @@ class AgentProcess(BusNode):
         msg = self.drops.decode(sample.payload.to_bytes())
         if msg is None:
             return
-        key = (msg.vehicle, msg.kind)
-        if key not in self.expected:
+        if msg.kind != Kind.STATE or msg.vehicle not in self.needed:
             self.drops.drop("kind", f"unexpected {msg.kind.name} of vehicle {msg.vehicle}")
             return
-        with self.cond:
+        with self.lock:
             if msg.tick < self.k or msg.tick >= self.ticks:
                 self.drops.drop("stale", f"tick {msg.tick} while at {self.k}")
                 return
-            self.pending.setdefault(msg.tick, {})[key] = msg.payload
-            complete = [t for t, got in self.pending.items() if len(got) == len(self.expected)]
-            if self.mode == "realtime" and complete:
-                # the newest complete tick wins; ticks whose samples were late are skipped
-                self.k = max(complete)
-            while len(self.pending.get(self.k, ())) == len(self.expected):
+            got = self.pending.setdefault(msg.tick, {})
+            got[msg.vehicle] = msg.payload
+            if len(got) < len(self.needed):
+                return
+            if self.mode == "realtime":  # the newest complete tick wins; ticks whose samples were late are skipped
+                self.k = msg.tick
+            while len(self.pending.get(self.k, ())) == len(self.needed):
                 self._control(self.pending.pop(self.k))
                 self.k += 1
             for stale in [t for t in self.pending if t < self.k]:
                 del self.pending[stale]
-            self.cond.notify_all()
+            if self.k >= self.ticks:
+                self.finished.set()
 
-    def _control(self, samples: dict) -> None:
+    def _control(self, states: dict[int, np.ndarray]) -> None:
         L = self.layout
-        for (j, kind), values in samples.items():
-            a = L.xoff[j]
-            if kind == Kind.STATE:
-                self.Y[a : L.xoff[j + 1]] = values
-            else:
-                self.Y[a + np.asarray(self.exp.vehicles[j].vtype.output_states)] = values
+        for j, values in states.items():
+            self.Y[L.xoff[j] : L.xoff[j + 1]] = values
         own = slice(self.index * self.p, (self.index + 1) * self.p)
         xi_before = self.xi[own].copy()
         control_step(self.ctrl, self.Y, self.R[self.k], self.xi, self.Ts, self.u, self.z, self.c, self.sat, self.work)

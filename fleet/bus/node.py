@@ -10,6 +10,7 @@ import time
 import numpy as np
 import zenoh
 
+from .hosttuning import reduce_timer_slack
 from .keys import fleet_key, vehicle_key
 from .protocol import Control, Outbox, Role, Status
 from .security import Security
@@ -29,6 +30,7 @@ class BusNode:
     def __init__(self, fleet: str, vehicle: str, connect: list[str], connect_timeout: float = 60.0,
                  security: Security | None = None):
         self.fleet, self.vehicle = fleet, vehicle
+        reduce_timer_slack()  # before zenoh starts its threads, which inherit it
         self.session: zenoh.Session = open_client(connect, connect_timeout, security=security)
         self.drops = DropCounter(f"{self.role.name.lower()} {vehicle}")
         self.controls: queue.Queue = queue.Queue()

@@ -21,13 +21,14 @@ from __future__ import annotations
 
 import json
 import threading
+import time
 from enum import IntEnum
 from typing import Any
 
 import numpy as np
 import zenoh
 
-from .wire import FLEET_WIDE, Kind, Message, encode, vehicle_hash
+from .wire import FLEET_WIDE, Kind, encode_fields, vehicle_hash
 
 SCHEMA = 1
 STALL_TIMEOUT = 10.0  # s without progress in lockstep before a process gives up
@@ -84,10 +85,14 @@ def fetch_config(session: zenoh.Session, key: str, timeout: float = 5.0) -> dict
 
 
 class Outbox:
-    """A publisher of wire messages for one vehicle and kind, numbering them (thread-safe)."""
+    """A publisher of wire messages for one vehicle and kind, numbering them (thread-safe).
+
+    ``only_if_matched``: skip encoding and sending while no subscriber matches the key (zenoh
+    tells the publisher when that changes), e.g. a rig's ``z`` that only monitors read.
+    """
 
     def __init__(self, session: zenoh.Session, key: str, kind: Kind, vehicle: int = FLEET_WIDE,
-                 vehicle_id: str = "", block: bool = True):
+                 vehicle_id: str = "", block: bool = True, only_if_matched: bool = False):
         self.kind = kind
         self.vehicle = vehicle
         self.hash = vehicle_hash(vehicle_id) if vehicle_id else 0
@@ -95,15 +100,27 @@ class Outbox:
         self._pub = session.declare_publisher(key, congestion_control=cc, express=True)
         self._seq = 0
         self._lock = threading.Lock()
+        self._matched, self._listener = True, None
+        if only_if_matched:
+            self._listener = self._pub.declare_matching_listener(
+                zenoh.handlers.Callback(self._on_matching, indirect=False))
+            self._matched = self._pub.matching_status
+
+    def _on_matching(self, status: zenoh.MatchingStatus) -> None:
+        self._matched = status.matching
 
     def send(self, payload, tick: int = 0, t_sim: float = 0.0, t_wall_ns: int | None = None) -> int:
-        """Publish; returns the wall-clock send time stamped into the message (ns)."""
+        """Publish; returns the wall-clock send time stamped into the message (ns), 0 if skipped."""
+        if not self._matched:
+            return 0
         with self._lock:
             self._seq += 1
-            msg = Message(self.kind, np.asarray(payload, dtype=float), self.vehicle, self.hash, self._seq, tick,
-                          t_sim, **({} if t_wall_ns is None else {"t_wall_ns": t_wall_ns}))
-            self._pub.put(encode(msg))
-            return msg.t_wall_ns
+            t_wall = time.time_ns() if t_wall_ns is None else t_wall_ns
+            self._pub.put(encode_fields(self.kind, np.asarray(payload, dtype=float), self.vehicle, self.hash,
+                                        self._seq, tick, t_sim, t_wall))
+            return t_wall
 
     def close(self) -> None:
+        if self._listener is not None:
+            self._listener.undeclare()
         self._pub.undeclare()

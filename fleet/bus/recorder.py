@@ -125,7 +125,7 @@ class TruthTable:
             self.c[ticks, i] = values[:, n + m : n + m + p]
             self.xi[ticks, i] = values[:, n + m + p : n + m + 2 * p]
             latency, jitter, miss = values[:, -3], values[:, -2], values[:, -1]
-            self.latency[ticks, i] = np.where(miss == 0, latency, np.nan)
+            self.latency[ticks, i] = np.where(latency >= 0, latency, np.inf)  # inf: no command within 2 periods
             self.jitter[ticks, i] = jitter
             self.miss[ticks, i] = miss != 0
             self.have_truth[ticks, i] = True
@@ -162,22 +162,37 @@ class TruthTable:
 
     def timing(self, kept: int, mode: str) -> dict:
         """Latency state published -> command received at the rig, tick jitter, deadline misses."""
-        lat = self.latency[:kept][np.isfinite(self.latency[:kept])] * 1e6
+        recorded = self.have_truth[:kept]
+        lat = self.latency[:kept][recorded] * 1e6
         jit = np.abs(self.jitter[:kept][np.isfinite(self.jitter[:kept])]) * 1e6
-        stats = lambda a: ({"p50": float(np.percentile(a, 50)), "p99": float(np.percentile(a, 99)),  # noqa: E731
-                            "max": float(a.max()), "mean": float(a.mean())} if a.size else None)
         misses = int(self.miss[:kept].sum())
         return {
             "mode": mode,
             "definition": "latency: wall time from a rig publishing state(k) to it receiving cmd(k), per rig and "
-                          "tick, microseconds; jitter: |tick start - schedule| (realtime), microseconds; a deadline "
-                          "miss is a cmd(k) that had not arrived when tick k+1 was due (the previous input was held)",
-            "latency_us": stats(lat),
-            "jitter_us": stats(jit) if mode == "realtime" else None,
+                          "tick, microseconds, over every tick: a command that came after its deadline counts "
+                          "with its arrival time, one that did not come within two periods counts as infinite "
+                          "(percentiles that fall on those are null, see 'lost'); jitter: |tick start - schedule| "
+                          "(realtime), microseconds; a deadline miss is a cmd(k) that had not arrived when tick "
+                          "k+1 was due (the previous input was held)",
+            "latency_us": _stats(lat),
+            "jitter_us": _stats(jit) if mode == "realtime" else None,
             "deadline_misses": misses,
-            "miss_percent": 100.0 * misses / max(1, kept * self.exp.N),
-            "samples": int(lat.size),
+            "miss_percent": 100.0 * misses / max(1, int(recorded.sum())),
+            "late": int(np.sum(self.miss[:kept][recorded] & np.isfinite(lat))),
+            "lost": int(np.sum(~np.isfinite(lat))),
+            "samples": int(np.isfinite(lat).sum()),
         }
+
+
+def _stats(values: np.ndarray) -> dict | None:
+    """p50/p99/max/mean of ``values`` (inf allowed: such statistics are None)."""
+    if not values.size:
+        return None
+    finite = values[np.isfinite(values)]
+    q = lambda p: np.percentile(values, p, method="inverted_cdf")  # noqa: E731  (a sample value: inf-safe)
+    out = {"p50": q(50), "p99": q(99), "max": values.max(),
+           "mean": finite.mean() if finite.size == values.size else np.inf}
+    return {k: (float(v) if np.isfinite(v) else None) for k, v in out.items()}
 
 
 class Recorder(TruthTable):

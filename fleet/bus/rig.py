@@ -21,6 +21,7 @@ import zenoh
 from ..experiment import ExperimentError, resolve_experiment
 from ..pipeline import prepare
 from .drivers import Driver, DriverError, QuanserConfig, QuanserDriver, SimDriver
+from .hosttuning import CpuWakeLatency
 from .keys import vehicle_key
 from .node import BusNode
 from .presence import announce_rig
@@ -43,8 +44,8 @@ class RigProcess(BusNode):
         self.rig_config = rig_config
         self.presence = announce_rig(self.session, fleet, vehicle, vehicle_type=vehicle_type, parameters=params,
                                      rate_hz=rate_hz, driver=driver)
-        self._cmd_lock = threading.Condition()
-        self._cmd: dict[int, tuple[np.ndarray, int]] = {}
+        self._lock = threading.Condition()  # guards the driver and the tick state shared with _on_cmd
+        self._run: RigRun | None = None
 
     # ----------------------------------------------------------------- serving
     def run_once(self, run: int) -> int:
@@ -69,7 +70,11 @@ class RigProcess(BusNode):
                 self.status(Status.ABORTED, 0, "no START within 60 s of arming" if start is None else "aborted")
                 return 4
             t_start = float(start[2][0]) if start[2].size else time.time()
-            return self.tick(exp, index, driver, config["mode"], t_start)
+            with CpuWakeLatency(config["mode"] == "realtime" and config.get("host_tuning", True)) as wake:
+                if wake.state not in ("held", "off"):
+                    self.session.put(vehicle_key(self.fleet, self.vehicle, "log"),
+                                     f"rig {self.vehicle}: CPU wake-up latency request {wake.state}")
+                return self.tick(exp, index, driver, config["mode"], t_start)
         except Exception as exc:  # noqa: BLE001 - any internal error: safe state, report, stay up
             driver.safe_state()
             self.status(Status.ERROR, 0, f"{type(exc).__name__}: {exc}")
@@ -100,54 +105,57 @@ class RigProcess(BusNode):
 
     # ----------------------------------------------------------------- ticking
     def _on_cmd(self, sample: zenoh.Sample) -> None:
+        """Runs on zenoh's receiving thread: a command for the tick in progress is applied at once."""
         t_recv = time.time_ns()
         msg = self.drops.decode(sample.payload.to_bytes())
         if msg is None:
             return
-        if msg.kind != Kind.CMD or msg.vehicle != self._index or msg.payload.size != self._m + 2 * self._p:
-            self.drops.drop("kind", "not a command for this rig")
-            return
-        with self._cmd_lock:
-            if msg.tick >= self._k:  # stale commands are dropped (counted below)
-                self._cmd[msg.tick] = (msg.payload.copy(), t_recv)
-                self._cmd_lock.notify_all()
+        with self._lock:
+            run = self._run
+            if run is None:
+                self.drops.drop("idle", "command while not ticking")
+            elif msg.kind != Kind.CMD or msg.vehicle != run.index or msg.payload.size != run.m + 2 * run.p:
+                self.drops.drop("kind", "not a command for this rig")
             else:
-                self.drops.drop("stale", f"command for tick {msg.tick} at tick {self._k}")
+                why = run.command(msg.tick, msg.payload, t_recv)
+                if why:
+                    self.drops.drop(why, f"command for tick {msg.tick} at tick {run.k}")
+                elif not run.realtime:
+                    self._lock.notify_all()
 
     def tick(self, exp, index: int, driver: Driver, mode: str, t_start: float) -> int:
-        v = exp.vehicles[index]
-        vt = v.vtype
-        self._index, self._m, self._p, self._k = index, vt.m, vt.p, 0
-        self._cmd.clear()
+        """Fly one run; see :mod:`fleet.bus.protocol` for the timing model. Returns an exit code."""
+        vt = exp.vehicles[index].vtype
         Ts = exp.control_period
         ticks = int(round(exp.run["duration"] / Ts)) + 1
-        x0 = driver.x0_design if isinstance(driver, SimDriver) else np.zeros(vt.n)
-        limit = exp.run["divergence_limit"]
-        key = lambda topic: vehicle_key(self.fleet, self.vehicle, topic)  # noqa: E731
         realtime = mode == "realtime"
+        key = lambda topic: vehicle_key(self.fleet, self.vehicle, topic)  # noqa: E731
         # lockstep must lose nothing (publishers block); in realtime a late sample is worthless and
         # blocking would stall the rig behind a slow subscriber, so congested samples are dropped
         state_out = Outbox(self.session, key("state"), Kind.STATE, index, self.vehicle, block=not realtime)
-        z_out = Outbox(self.session, key("z"), Kind.Z, index, self.vehicle, block=not realtime)
+        z_out = Outbox(self.session, key("z"), Kind.Z, index, self.vehicle, block=not realtime, only_if_matched=True)
         truth_out = TruthBatcher(Outbox(self.session, key("truth"), Kind.STATE, index, self.vehicle),
-                                 truth_batch(exp.run["control_rate"]))
-        cmd_sub = self.session.declare_subscriber(key("cmd"), self._on_cmd)
+                                 truth_batch(exp.run["control_rate"]), Ts)
+        x0 = driver.x0_design if isinstance(driver, SimDriver) else np.zeros(vt.n)
+        u0 = driver.plant.u0.copy() if isinstance(driver, SimDriver) else np.zeros(vt.m)
+        run = RigRun(index, vt, driver, self.safety, realtime, u0, x0, exp.run["divergence_limit"], Ts)
+        cmd_sub = self.session.declare_subscriber(key("cmd"), zenoh.handlers.Callback(self._on_cmd, indirect=True))
         outputs = list(vt.output_states)
-        u = driver.plant.u0.copy() if isinstance(driver, SimDriver) else np.zeros(vt.m)
-        tracked = np.zeros(2 * vt.p)  # command c and integral state xi of the last command
         driver.warm_up()
         gc.collect()
         gc.disable()  # no collector pauses inside the tick loop
         self.status(Status.RUNNING)
         driver.enable()
-        safety = self.safety
 
         def safe(reason: str, k: int, code: int) -> int:
             """Log the reason, tell the bus, fly the descent, motors off."""
             t_trigger = time.time()
-            truth_out.flush(Ts)
+            with self._lock:
+                self._run = None  # the receiving thread leaves the driver alone from here on
+            truth_out.emit(run.final_rows())
+            truth_out.flush()
             self.status(Status.ABORTED, k, reason)
-            outcome = safety.descend(driver, wall_clock=realtime or not isinstance(driver, SimDriver))
+            outcome = self.safety.descend(driver, wall_clock=realtime or not isinstance(driver, SimDriver))
             event = {"event": "safe_state", "vehicle": self.vehicle, "reason": reason, "tick": k,
                      "t_trigger": t_trigger, "t_safe": time.time(), **outcome}
             print(json.dumps(event), flush=True)
@@ -155,73 +163,58 @@ class RigProcess(BusNode):
             return code
 
         try:
-            for k in range(ticks):
-                if self.abort.is_set():
-                    return safe("emergency stop (abort from the bus or a signal)", k, 6)
-                target = t_start + k * Ts
+            with self._lock:
+                self._run = run
+            for k in range(ticks + 1):  # the last pass only closes the last tick
                 if realtime:
-                    _sleep_until(target)
-                t_tick = time.time()
-                y = driver.read_sensors()
-                reason = safety.check_state(y)
-                if reason:
-                    return safe(reason, k, 9)
-                truth = driver.truth()
-                t_pub = state_out.send(y, tick=k, t_sim=k * Ts)
+                    _sleep_until(t_start + k * Ts)
+                with self._lock:
+                    if k > 0 and not run.fault:
+                        run.close_tick()  # realtime: without a command the held input flies on (a miss)
+                    if self.abort.is_set():
+                        run.fail("emergency stop (abort from the bus or a signal)", 6)
+                    if not run.fault and k < ticks:
+                        y = run.open_tick(k, time.time() - (t_start + k * Ts) if realtime else 0.0)
+                        reason = self.safety.check_state(y)
+                        if reason:
+                            run.fail(reason, 9)
+                        else:  # under the lock: the command may come back before send() returns
+                            run.pub_ns[k] = state_out.send(y, tick=k, t_sim=k * Ts)
+                    final = run.final_rows(before=k - 1)
+                truth_out.emit(final)
+                if run.fault:
+                    return safe(run.fault, k, run.fault_code)
+                if k == ticks:
+                    break
                 z_out.send(y[outputs], tick=k, t_sim=k * Ts)
-                if realtime:  # sleep to the deadline (the callback only files commands), then look
-                    _sleep_until(target + Ts)
-                    with self._cmd_lock:
-                        got = self._cmd.get(k)
-                    reason = safety.command(got is not None)
-                    if reason:
-                        return safe(reason, k, 7)
-                else:
-                    got = self._wait_cmd(k, safety.cfg.lockstep_timeout)
-                    if got is None:
-                        if self.abort.is_set():
-                            return safe("emergency stop (abort from the bus or a signal)", k, 6)
-                        return safe(f"watchdog: no command for tick {k} within {safety.cfg.lockstep_timeout:g} s "
-                                    "(lockstep)", k, 7)
-                latency, miss = (-1.0, 1.0) if got is None else ((got[1] - t_pub) * 1e-9, 0.0)
-                if got is not None:
-                    u, tracked = got[0][: vt.m], got[0][vt.m :]
-                    reason = safety.check_input(u)
-                    if reason:
-                        return safe(reason, k, 9)
-                driver.write_actuators(u)
-                truth_out.add(np.concatenate([truth, u, tracked, [latency, t_tick - target if realtime else 0.0, miss]]),
-                              k, Ts)
-                driver.step()
-                with self._cmd_lock:
-                    self._k = k + 1
-                    self._cmd.pop(k, None)
-                state = driver.truth()
-                if not np.all(np.isfinite(state)) or np.any(np.abs(state - x0) > limit):
-                    return safe(f"{'non-finite' if not np.all(np.isfinite(state)) else 'runaway'} state at tick {k}",
-                                k, 8)
-            truth_out.flush(Ts)
+                if not realtime:
+                    self._wait_applied(run, k)
+            truth_out.emit(run.final_rows())
+            truth_out.flush()
             if self.drops.total:
                 self.session.put(key("log"), f"rig {self.vehicle}: dropped samples: {dict(self.drops.counts)}")
             self.status(Status.DONE, ticks - 1)
             return 0
         finally:
+            with self._lock:
+                self._run = None
             gc.enable()
             driver.disable()
             cmd_sub.undeclare()
             for out in (state_out, z_out, truth_out):
                 out.close()
 
-    def _wait_cmd(self, k: int, timeout: float):
-        """Lockstep: the command of tick k, waiting at most ``timeout`` seconds (None then)."""
+    def _wait_applied(self, run: "RigRun", k: int) -> None:
+        """Lockstep: wait until the command of tick k is applied (or a fault, an abort, the timeout)."""
+        timeout = self.safety.cfg.lockstep_timeout
         timeout_at = time.monotonic() + timeout
-        with self._cmd_lock:
-            while k not in self._cmd:
+        with self._lock:
+            while not run.applied and not run.fault and not self.abort.is_set():
                 left = timeout_at - time.monotonic()
-                if left <= 0 or self.abort.is_set():
-                    return None
-                self._cmd_lock.wait(left)
-            return self._cmd[k]
+                if left <= 0:
+                    run.fail(f"watchdog: no command for tick {k} within {timeout:g} s (lockstep)", 7)
+                    return
+                self._lock.wait(min(left, 0.2))
 
     def close(self) -> None:
         self.presence.close()
@@ -233,26 +226,122 @@ def truth_batch(rate_hz: float) -> int:
     return max(1, int(rate_hz // 100))
 
 
+class RigRun:
+    """The tick state of one run, shared by the rig's main thread and its command callback
+    (every method is called with the rig's lock held).
+
+    Tick k is *opened* when its measurement is taken and published, and *closed* when the next
+    tick is due (realtime) or its command has been applied (lockstep). A command for the open
+    tick is applied on arrival: input written, simulated plant advanced one period. A command
+    that arrives after its tick closed is a deadline miss; its latency is still recorded while
+    its ``truth`` row waits one more period to be published (:meth:`final_rows`).
+
+    ``truth`` row of tick k: ``[true state (n), input applied (m), command c (p), integral
+    state xi (p), latency s (-1 = no command within two periods), jitter s, miss 0/1]``.
+    """
+
+    def __init__(self, index: int, vtype, driver: Driver, safety: SafetySupervisor, realtime: bool,
+                 u0: np.ndarray, x0: np.ndarray, divergence_limit: float, Ts: float):
+        self.index, self.n, self.m, self.p = index, vtype.n, vtype.m, vtype.p
+        self.driver, self.safety, self.realtime = driver, safety, realtime
+        self.u, self.tracked = u0.copy(), np.zeros(2 * self.p)  # held input, and what it tracked
+        self.x0, self.limit, self.Ts = x0, divergence_limit, Ts
+        self.k, self.applied = -1, True
+        self.rows: dict[int, np.ndarray] = {}  # rows of ticks not yet published
+        self.pub_ns: dict[int, int] = {}  # when their state went out, ns since the epoch
+        self.fault: str | None = None
+        self.fault_code = 0
+
+    def fail(self, reason: str, code: int) -> None:
+        if self.fault is None:
+            self.fault, self.fault_code = reason, code
+
+    def open_tick(self, k: int, jitter: float) -> np.ndarray:
+        """Measure for tick k (returned) and start its row."""
+        y = self.driver.read_sensors()
+        row = np.empty(self.n + self.m + 2 * self.p + 3)
+        row[: self.n] = self.driver.truth()
+        row[-3:] = (-1.0, jitter, 1.0)
+        self.rows[k] = row
+        self.k, self.applied = k, False
+        return y
+
+    def command(self, k: int, payload: np.ndarray, t_recv_ns: int) -> str | None:
+        """File the command of tick k; a reason to drop it, or None."""
+        if self.fault:
+            return "after-fault"
+        row = self.rows.get(k)
+        if row is None or k not in self.pub_ns:
+            return "future" if k > self.k else "stale"
+        if k < self.k:  # its tick has closed: a deadline miss, whose latency is still worth knowing
+            if row[-3] < 0:
+                row[-3] = (t_recv_ns - self.pub_ns[k]) * 1e-9
+            return "late"
+        if self.applied:
+            return "duplicate"
+        row[-3] = (t_recv_ns - self.pub_ns[k]) * 1e-9
+        u = payload[: self.m]
+        reason = self.safety.check_input(u)
+        if reason:
+            self.fail(reason, 9)
+            return None
+        self.u, self.tracked = u.copy(), payload[self.m :].copy()
+        row[-1] = 0.0
+        self._apply()
+        return None
+
+    def close_tick(self) -> None:
+        """The next tick is due: without a command the held input flies one more period."""
+        if not self.applied:
+            self._apply()
+        reason = self.safety.command(self.rows[self.k][-1] == 0.0) if self.realtime else None
+        if reason:
+            self.fail(reason, 7)
+
+    def _apply(self) -> None:
+        row = self.rows[self.k]
+        row[self.n : self.n + self.m] = self.u
+        row[self.n + self.m : -3] = self.tracked
+        self.driver.write_actuators(self.u)
+        self.driver.step()
+        self.applied = True
+        state = self.driver.truth()
+        finite = np.isfinite(state).all()
+        if not finite or np.any(np.abs(state - self.x0) > self.limit):
+            self.fail(f"{'runaway' if finite else 'non-finite'} state at tick {self.k}", 8)
+
+    def final_rows(self, before: int | None = None) -> list[tuple[int, np.ndarray]]:
+        """Remove and return the rows of closed ticks older than ``before`` (all closed ones if None)."""
+        last = self.k if before is None else before
+        done = sorted(t for t in self.rows if t < last or (before is None and t == last and self.applied))
+        for t in done:
+            self.pub_ns.pop(t, None)
+        return [(t, self.rows.pop(t)) for t in done]
+
+
 class TruthBatcher:
     """Collects the per-tick ``truth`` rows and publishes them ``batch`` ticks at a time (one
     message: the rows concatenated, tick = first tick of the batch). Flushed at the end of a
     run and before every abort, so at most ``batch - 1`` ticks are in flight when a rig dies."""
 
-    def __init__(self, out: Outbox, batch: int):
-        self.out, self.batch = out, batch
+    def __init__(self, out: Outbox, batch: int, Ts: float):
+        self.out, self.batch, self.Ts = out, batch, Ts
         self.rows: list[np.ndarray] = []
         self.first = 0
 
-    def add(self, row: np.ndarray, tick: int, Ts: float) -> None:
-        if not self.rows:
-            self.first = tick
-        self.rows.append(row)
-        if len(self.rows) >= self.batch:
-            self.flush(Ts)
+    def emit(self, rows: list[tuple[int, np.ndarray]]) -> None:
+        for tick, row in rows:
+            if self.rows and tick != self.first + len(self.rows):
+                self.flush()  # a batch holds consecutive ticks only
+            if not self.rows:
+                self.first = tick
+            self.rows.append(row)
+            if len(self.rows) >= self.batch:
+                self.flush()
 
-    def flush(self, Ts: float = 0.0) -> None:
+    def flush(self) -> None:
         if self.rows:
-            self.out.send(np.concatenate(self.rows), tick=self.first, t_sim=self.first * Ts)
+            self.out.send(np.concatenate(self.rows), tick=self.first, t_sim=self.first * self.Ts)
             self.rows = []
 
     def close(self) -> None:

@@ -25,6 +25,7 @@ from tqdm import tqdm
 from ..experiment import Experiment
 from ..output import resolved_document
 from ..sim.runner import RunLog
+from .hosttuning import CpuWakeLatency
 from .keys import fleet_key, parse_rig_key, parse_vehicle_key, rig_key, vehicle_key
 from .presence import wait_for_rigs
 from .protocol import STALL_TIMEOUT, Control, Outbox, Role, Status, config_bytes
@@ -49,6 +50,7 @@ class BusPlan:
     rig_timeout: float = 30.0
     security_file: Path | None = None  # lab security file; needs an external router (connect)
     safety: dict | None = None  # safety section for the simulated rigs started here (see fleet.bus.safety)
+    host_tuning: bool = True  # realtime: every process asks for 0 us CPU wake-up latency (fleet.bus.hosttuning)
 
 
 class BusRunError(RuntimeError):
@@ -80,7 +82,7 @@ class Supervisor:
             query.reply_err(f"no vehicle {query.key_expr} in experiment {self.fleet}")
             return
         config = {"run": self.run_number, "mode": self.plan.mode, "strategy": self.strategy,
-                  "experiment": self.document, "vehicle": index}
+                  "experiment": self.document, "vehicle": index, "host_tuning": self.plan.host_tuning}
         if role == "agent":
             config["K"] = self.K.tolist()
         query.reply(vehicle_key(self.fleet, vehicle, "config"), config_bytes(config))
@@ -142,14 +144,16 @@ class Supervisor:
             watch = session.liveliness().declare_subscriber(rig_key(self.fleet, "*"), self._on_rig_token)
             subs.append(watch)
             t_start = time.time() + (0.5 if self.plan.mode == "realtime" else 0.0)
-            control.send([Control.START, self.run_number, t_start])
-            status, message = self.follow(recorder, ids, progress)
+            with CpuWakeLatency(self.plan.mode == "realtime" and self.plan.host_tuning) as wake:
+                control.send([Control.START, self.run_number, t_start])
+                status, message = self.follow(recorder, ids, progress)
             if status != "completed":
                 control.send([Control.ABORT, self.run_number])
             else:
                 control.send([Control.STOP, self.run_number])
             time.sleep(0.2)  # let the last samples in flight arrive
             log = recorder.log(status, message, self.plan.mode)
+            log.meta["timing"]["host_tuning"] = {"cpu_wake_latency_0us": wake.state, "supervisor_host": True}
             with self.lock:
                 log.meta["bus_messages"] = list(self.reasons)
             return log

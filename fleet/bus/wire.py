@@ -81,11 +81,14 @@ class WireError(ValueError):
         self.reason = reason
 
 
+_KINDS = {int(k): k for k in Kind}
+
+
 def _kind(value: object) -> Kind:
-    try:
-        return Kind(value)
-    except ValueError:
-        raise WireError("kind", f"unknown kind {value!r}") from None
+    kind = _KINDS.get(value) if isinstance(value, int) else None
+    if kind is None:
+        raise WireError("kind", f"unknown kind {value!r}")
+    return kind
 
 
 def vehicle_hash(vehicle_id: str) -> int:
@@ -117,30 +120,31 @@ class Message:
 
 def encode(msg: Message) -> bytes:
     """Serialise ``msg``; raises :class:`WireError` if it cannot be represented validly."""
-    kind = _kind(msg.kind)
-    payload = msg.payload
+    return encode_fields(msg.kind, msg.payload, msg.vehicle, msg.vehicle_hash, msg.seq, msg.tick, msg.t_sim,
+                         msg.t_wall_ns)
+
+
+def encode_fields(kind: int, payload: np.ndarray, vehicle: int, vhash: int, seq: int, tick: int, t_sim: float,
+                  t_wall_ns: int) -> bytes:
+    """:func:`encode` without building a :class:`Message` (the publishers' per-tick path)."""
+    kind = _kind(kind)
     if payload.ndim != 1:
         raise WireError("range", f"payload must be 1-D, got shape {payload.shape}")
     if payload.size > MAX_PAYLOAD:
         raise WireError("oversized", f"payload has {payload.size} values, at most {MAX_PAYLOAD}")
-    if not math.isfinite(msg.t_sim):
-        raise WireError("nonfinite", f"t_sim is {msg.t_sim}")
+    if not math.isfinite(t_sim):
+        raise WireError("nonfinite", f"t_sim is {t_sim}")
     if kind not in NONFINITE_OK and not np.isfinite(payload).all():
         raise WireError("nonfinite", f"{kind.name} payload has non-finite values")
-    for name, value, lo, hi in (
-        ("vehicle", msg.vehicle, 0, _U32),
-        ("vehicle_hash", msg.vehicle_hash, 0, _U32),
-        ("seq", msg.seq, 0, _U64),
-        ("tick", msg.tick, 0, _U64),
-        ("t_wall_ns", msg.t_wall_ns, -_I64, _I64 - 1),
-    ):
-        if not lo <= value <= hi:
-            raise WireError("range", f"{name}={value} outside [{lo}, {hi}]")
+    if not (0 <= vehicle <= _U32 and 0 <= vhash <= _U32 and 0 <= seq <= _U64 and 0 <= tick <= _U64
+            and -_I64 <= t_wall_ns < _I64):
+        for name, value, lo, hi in (("vehicle", vehicle, 0, _U32), ("vehicle_hash", vhash, 0, _U32),
+                                    ("seq", seq, 0, _U64), ("tick", tick, 0, _U64),
+                                    ("t_wall_ns", t_wall_ns, -_I64, _I64 - 1)):
+            if not lo <= value <= hi:
+                raise WireError("range", f"{name}={value} outside [{lo}, {hi}]")
     try:
-        header = HEADER.pack(
-            MAGIC, VERSION, kind, payload.size, msg.vehicle, msg.vehicle_hash,
-            msg.seq, msg.tick, msg.t_sim, msg.t_wall_ns,
-        )
+        header = HEADER.pack(MAGIC, VERSION, kind, payload.size, vehicle, vhash, seq, tick, t_sim, t_wall_ns)
     except struct.error as exc:
         raise WireError("range", str(exc)) from None
     return header + payload.astype(_F64, copy=False).tobytes()
@@ -148,9 +152,10 @@ def encode(msg: Message) -> bytes:
 
 def decode(buf: bytes | bytearray | memoryview) -> Message:
     """Parse one message; raises :class:`WireError` (only) for any invalid buffer."""
-    if not isinstance(buf, (bytes, bytearray, memoryview)):
-        raise WireError("type", f"expected a bytes-like buffer, got {type(buf).__name__}")
-    buf = bytes(buf)
+    if type(buf) is not bytes:
+        if not isinstance(buf, (bytes, bytearray, memoryview)):
+            raise WireError("type", f"expected a bytes-like buffer, got {type(buf).__name__}")
+        buf = bytes(buf)
     size = len(buf)
     if size < HEADER_SIZE:
         raise WireError("truncated", f"{size} bytes, header needs {HEADER_SIZE}")
@@ -171,7 +176,7 @@ def decode(buf: bytes | bytearray | memoryview) -> Message:
         raise WireError("length", f"{size} bytes, {n} values need exactly {expected}")
     if not math.isfinite(t_sim):
         raise WireError("nonfinite", f"t_sim is {t_sim}")
-    payload = np.frombuffer(buf, dtype=_F64, count=n, offset=HEADER_SIZE)
+    payload = np.frombuffer(buf, dtype=_F64, count=n, offset=HEADER_SIZE)  # read-only: no copy in Message
     if kind not in NONFINITE_OK and not np.isfinite(payload).all():
         raise WireError("nonfinite", f"{kind.name} payload has non-finite values")
     return Message(kind, payload, vehicle, vhash, seq, tick, t_sim, t_wall)

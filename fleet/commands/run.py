@@ -38,13 +38,15 @@ def bus_plan(exp, args: argparse.Namespace) -> BusPlan:
     return BusPlan(mode=args.mode or b.get("mode", "lockstep"), connect=args.connect or b.get("connect", []),
                    remote_rigs=b.get("remote_rigs", []), remote_agents=b.get("remote_agents", []),
                    rig_timeout=b.get("rig_timeout", 30.0), safety=b.get("safety"),
+                   host_tuning=b.get("host_tuning", True),
                    security_file=args.security or (exp.path.parent / b["security"] if b.get("security") else None))
 
 
 def timing_text(t: dict) -> str:
     lat = t["latency_us"]
     text = f"bus {t['mode']}: latency state->cmd at the rigs"
-    text += f" p50 {lat['p50']:.0f} us, p99 {lat['p99']:.0f} us, max {lat['max']:.0f} us" if lat else " n/a"
+    us = lambda v: "lost" if v is None else f"{v:.0f} us"  # noqa: E731  (None: a command that never came)
+    text += f" p50 {us(lat['p50'])}, p99 {us(lat['p99'])}, max {us(lat['max'])}" if lat else " n/a"
     if t.get("jitter_us"):
         text += f"; tick jitter p99 {t['jitter_us']['p99']:.0f} us"
     return text + f"; deadline misses {t['deadline_misses']} ({t['miss_percent']:.3f} %)"
