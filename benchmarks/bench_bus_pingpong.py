@@ -153,7 +153,7 @@ def ping(knob_argv: list[str], args: argparse.Namespace) -> dict[int, np.ndarray
             pub = session.declare_publisher(PING, **publisher)
             once, sub = round_trip(session, pub, args.recv, knob_args)
             deadline = time.monotonic() + 5
-            while not pub.matching_status and time.monotonic() < deadline:
+            while not pub.matching_status.matching and time.monotonic() < deadline:
                 time.sleep(0.005)
             results = {}
             for size in args.sizes:

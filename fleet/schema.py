@@ -166,6 +166,7 @@ EXPERIMENT = {
                             "security": {"type": "string"},
                             "safety": {"type": "object"},
                             "host_tuning": {"type": "boolean"},
+                            "lowlatency": {"type": "boolean"},
                             "connect": {"type": "array", "items": {"type": "string"}}}},
         ]},
         "provenance": {"type": "object"},

@@ -83,9 +83,10 @@ def test_realtime_run_at_500_hz_reports_latency(tmp_path):
     p99 = timing["latency_us"]["p99"]
     assert (p99 is None and lost_share > 0.009) or (0 < p99 < 2e6 and lost_share < 0.011)
     assert timing["jitter_us"]["p50"] >= 0 and 0 <= timing["miss_percent"] < 50
-    # the loop flies like the simulation despite the wall clock (misses hold the previous input)
+    # the loop flies like the simulation despite the wall clock (misses hold the previous input;
+    # a host that stalls the rigs for tens of ms makes them fly open loop that long: 2 deg of 10)
     sim_log, _ = run_strategy(exp, prep, "serial", progress=False)
-    assert np.max(np.abs(np.degrees(log.z - sim_log.z))) < 0.5
+    assert np.max(np.abs(np.degrees(log.z - sim_log.z))) < 2.0
 
 
 def test_rig_started_by_hand_joins_a_run_through_a_router(tmp_path):

@@ -29,7 +29,7 @@ import zenoh
 from certs import make_pki
 
 from fleet.bus.presence import announce_rig, list_rigs
-from fleet.bus.protocol import ProtocolError, config_bytes, fetch_config
+from fleet.bus.protocol import ProtocolError, config_parts, fetch_config
 from fleet.bus.security import (
     OPEN_KEYS,
     PROTECTED_PUT,
@@ -429,8 +429,10 @@ def test_acl_only_the_controller_user_may_command_rigs(lab):
             # run configurations: only the controller's queryable answers reach the rig, and a
             # "complete" queryable of the intruder cannot capture the queries either
             def serve(session: zenoh.Session, key: str, body: dict, complete: bool = False):
-                return session.declare_queryable(
-                    key, lambda q: q.reply("helilab/lab/heli1/config", config_bytes(body)), complete=complete)
+                def answer(query: zenoh.Query) -> None:
+                    for part in config_parts(body):
+                        query.reply("helilab/lab/heli1/config", part)
+                return session.declare_queryable(key, answer, complete=complete)
             forged = [serve(intruder, "helilab/lab/heli1/config", {"K": "forged"}),
                       serve(intruder, "helilab/**", {"K": "forged"}, complete=True)]
             time.sleep(0.2)

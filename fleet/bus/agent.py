@@ -70,13 +70,13 @@ class AgentProcess(BusNode):
                                                 zenoh.handlers.Callback(self._on_sample, indirect=True))
                 for j in sorted(self.needed)]
         try:
+            gc.collect()  # before ARMED: the first states may come soon after START
             self.status(Status.ARMED)
             ctl = self.next_control({Control.START}, run, timeout=60.0)
             if ctl is None or ctl[0] != Control.START:
                 self.status(Status.ABORTED, 0, "no START within 60 s of arming" if ctl is None else "aborted")
                 return 4
             self.status(Status.RUNNING)
-            gc.collect()
             gc.disable()  # no collector pauses while ticking
             progress_at, before = time.monotonic(), self.k
             with CpuWakeLatency(self.mode == "realtime" and self.host_tuning):

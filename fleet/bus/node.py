@@ -12,7 +12,7 @@ import zenoh
 
 from .hosttuning import reduce_timer_slack
 from .keys import fleet_key, vehicle_key
-from .protocol import Control, Outbox, Role, Status
+from .protocol import INFO, Control, Outbox, Role, Status
 from .security import Security
 from .session import open_client
 from .wire import FLEET_WIDE, DropCounter, Kind
@@ -28,10 +28,11 @@ class BusNode:
     role: Role
 
     def __init__(self, fleet: str, vehicle: str, connect: list[str], connect_timeout: float = 60.0,
-                 security: Security | None = None):
+                 security: Security | None = None, lowlatency: bool = False):
         self.fleet, self.vehicle = fleet, vehicle
         reduce_timer_slack()  # before zenoh starts its threads, which inherit it
-        self.session: zenoh.Session = open_client(connect, connect_timeout, security=security)
+        self.session: zenoh.Session = open_client(connect, connect_timeout, security=security,
+                                                    lowlatency=lowlatency)
         self.drops = DropCounter(f"{self.role.name.lower()} {vehicle}")
         self.controls: queue.Queue = queue.Queue()
         self.stopping = threading.Event()
@@ -98,6 +99,11 @@ class BusNode:
             if code == Control.ABORT and (run is None or number == run):
                 return code, number, extra
         return None
+
+    def info(self, text: str) -> None:
+        """A message for the run's log that is not a fault (the supervisor never aborts on it)."""
+        self.session.put(vehicle_key(self.fleet, self.vehicle, "log"),
+                         f"{INFO}{self.role.name.lower()} {self.vehicle}: {text}")
 
     def status(self, code: Status, tick: int = 0, reason: str = "") -> None:
         """Publish a status; a reason (refusal, abort, error) also goes to the vehicle's log key."""

@@ -2,14 +2,19 @@
 
 Timing model (one control tick k of period Ts, at every rig):
 
-1. the rig reads its sensors and publishes ``state`` (measured state, tick k) and ``z``;
+1. the rig reads its sensors and publishes ``state`` (measured state, tick k); ``z`` only
+   goes out while a monitor subscribes;
 2. every agent that has the states it needs for tick k runs the controller and publishes
    ``cmd`` (tick k: input, command tracked, integral state);
-3. ``lockstep``: the rig waits for ``cmd`` of tick k (no deadline, a stall timeout), then
-   advances one period; ``realtime``: the rig waits until its next tick time at most; a
-   command that has not arrived by then is a deadline miss and the previous input is held;
-4. the rig publishes ``truth`` for tick k: true state (simulated rigs; the measurement for
-   real ones), the input actually applied, and timing (latency state->cmd, jitter, miss).
+3. the rig applies ``cmd`` of tick k on arrival (a simulated rig integrates the period).
+   ``lockstep``: tick k+1 waits for it (a stall timeout); ``realtime``: tick k+1 comes when it
+   is due (START time + (k+1) Ts, the same schedule on every rig); a command that has not
+   arrived by then is a deadline miss and the previous input flies that period. A rig that
+   starts a tick more than a period late (overrun) flies the ticks it overran on the held
+   input without publishing them;
+4. a period later the rig publishes ``truth`` for tick k: true state (simulated rigs; the
+   measurement for real ones), the input actually applied, and timing (latency state->cmd,
+   also for a command that came late, jitter, miss).
 
 Control (``helilab/<fleet>/control``, kind CONTROL, payload ``[code, run number]``): ARM asks
 every rig and agent to fetch its configuration from the supervisor's ``config`` queryable;
@@ -20,8 +25,10 @@ Status (``<vehicle>/status``, kind STATUS, payload ``[code, tick, role]``) answe
 from __future__ import annotations
 
 import json
+import struct
 import threading
 import time
+import zlib
 from enum import IntEnum
 from typing import Any
 
@@ -32,6 +39,7 @@ from .wire import FLEET_WIDE, Kind, encode_fields, vehicle_hash
 
 SCHEMA = 1
 STALL_TIMEOUT = 10.0  # s without progress in lockstep before a process gives up
+INFO = "info: "  # prefix of log messages that report, rather than explain a fault
 
 
 class Control(IntEnum):
@@ -60,8 +68,19 @@ class ProtocolError(RuntimeError):
     """A run configuration or protocol step that cannot be honoured; the text says why."""
 
 
+CONFIG_PART = 32 * 1024  # bytes per reply: zenoh's lowlatency transport does not fragment (64 KiB batches)
+_PART = struct.Struct("<4sIII")  # b"HCFG", crc32 of the whole configuration, part index, part count
+
+
 def config_bytes(config: dict[str, Any]) -> bytes:
     return json.dumps({"schema": SCHEMA, **config}, allow_nan=False).encode()
+
+
+def config_parts(config: dict[str, Any]) -> list[bytes]:
+    """The replies that carry one run configuration (JSON), each at most CONFIG_PART bytes of it."""
+    raw = config_bytes(config)
+    crc, count = zlib.crc32(raw), max(1, -(-len(raw) // CONFIG_PART))
+    return [_PART.pack(b"HCFG", crc, i, count) + raw[i * CONFIG_PART : (i + 1) * CONFIG_PART] for i in range(count)]
 
 
 def parse_config(raw: bytes, where: str) -> dict[str, Any]:
@@ -76,11 +95,26 @@ def parse_config(raw: bytes, where: str) -> dict[str, Any]:
 
 
 def fetch_config(session: zenoh.Session, key: str, timeout: float = 5.0) -> dict[str, Any]:
-    """Ask the supervisor's queryable for a configuration (reliable request/response)."""
-    for reply in session.get(key, timeout=timeout):
-        if reply.ok is not None:
-            return parse_config(reply.ok.payload.to_bytes(), key)
-        raise ProtocolError(f"{key}: supervisor answered with an error: {reply.err.payload.to_string()}")
+    """Ask the supervisor's queryable for a configuration (reliable request/response).
+
+    The configuration comes in :func:`config_parts`; parts are grouped by the checksum of the
+    whole, so replies from two answering queryables cannot be mixed into one.
+    """
+    groups: dict[int, dict[int, bytes]] = {}
+    for reply in session.get(key, timeout=timeout, consolidation=zenoh.ConsolidationMode.NONE):
+        if reply.ok is None:
+            raise ProtocolError(f"{key}: supervisor answered with an error: {reply.err.payload.to_string()}")
+        data = reply.ok.payload.to_bytes()
+        if len(data) < _PART.size or data[:4] != b"HCFG":
+            raise ProtocolError(f"{key}: a configuration reply without its part header")
+        _, crc, index, count = _PART.unpack_from(data)
+        parts = groups.setdefault(crc, {})
+        if index < count:
+            parts[index] = data[_PART.size :]
+        if len(parts) == count:
+            raw = b"".join(parts[i] for i in range(count))
+            if zlib.crc32(raw) == crc:
+                return parse_config(raw, key)
     raise ProtocolError(f"{key}: no configuration from the supervisor within {timeout:g} s")
 
 
@@ -104,7 +138,7 @@ class Outbox:
         if only_if_matched:
             self._listener = self._pub.declare_matching_listener(
                 zenoh.handlers.Callback(self._on_matching, indirect=False))
-            self._matched = self._pub.matching_status
+            self._matched = self._pub.matching_status.matching
 
     def _on_matching(self, status: zenoh.MatchingStatus) -> None:
         self._matched = status.matching

@@ -173,12 +173,15 @@ class TruthTable:
                           "with its arrival time, one that did not come within two periods counts as infinite "
                           "(percentiles that fall on those are null, see 'lost'); jitter: |tick start - schedule| "
                           "(realtime), microseconds; a deadline miss is a cmd(k) that had not arrived when tick "
-                          "k+1 was due (the previous input was held)",
+                          "k+1 was due (the previous input was held); an overrun is a tick that started more than "
+                          "a period late (the host stalled the rig); the ticks it overran fly on the held input "
+                          "without publishing (misses, lost commands) so that every rig stays on one schedule",
             "latency_us": _stats(lat),
             "jitter_us": _stats(jit) if mode == "realtime" else None,
             "deadline_misses": misses,
             "miss_percent": 100.0 * misses / max(1, int(recorded.sum())),
             "late": int(np.sum(self.miss[:kept][recorded] & np.isfinite(lat))),
+            "overruns": int(np.sum(jit > self.exp.control_period * 1e6)) if mode == "realtime" else 0,
             "lost": int(np.sum(~np.isfinite(lat))),
             "samples": int(np.isfinite(lat).sum()),
         }

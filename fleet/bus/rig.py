@@ -38,8 +38,8 @@ class RigProcess(BusNode):
 
     def __init__(self, fleet: str, vehicle: str, vehicle_type: str, params: dict[str, float], driver: str,
                  connect: list[str], rig_config: str | None = None, rate_hz: float = 0.0,
-                 security: Security | None = None):
-        super().__init__(fleet, vehicle, connect, security=security)
+                 security: Security | None = None, lowlatency: bool = False):
+        super().__init__(fleet, vehicle, connect, security=security, lowlatency=lowlatency)
         self.vehicle_type, self.params, self.driver_name = vehicle_type, params, driver
         self.rig_config = rig_config
         self.presence = announce_rig(self.session, fleet, vehicle, vehicle_type=vehicle_type, parameters=params,
@@ -63,6 +63,8 @@ class RigProcess(BusNode):
             self.status(Status.REFUSED, 0, str(exc))
             return 3
         try:
+            driver.warm_up()
+            gc.collect()  # the one-off work before ARMED: tick 0 may be due soon after START
             self.status(Status.ARMED)
             start = self.next_control({Control.START}, run, timeout=60.0)
             if start is None or start[0] != Control.START:
@@ -72,8 +74,7 @@ class RigProcess(BusNode):
             t_start = float(start[2][0]) if start[2].size else time.time()
             with CpuWakeLatency(config["mode"] == "realtime" and config.get("host_tuning", True)) as wake:
                 if wake.state not in ("held", "off"):
-                    self.session.put(vehicle_key(self.fleet, self.vehicle, "log"),
-                                     f"rig {self.vehicle}: CPU wake-up latency request {wake.state}")
+                    self.info(f"CPU wake-up latency request {wake.state}")
                 return self.tick(exp, index, driver, config["mode"], t_start)
         except Exception as exc:  # noqa: BLE001 - any internal error: safe state, report, stay up
             driver.safe_state()
@@ -141,8 +142,6 @@ class RigProcess(BusNode):
         run = RigRun(index, vt, driver, self.safety, realtime, u0, x0, exp.run["divergence_limit"], Ts)
         cmd_sub = self.session.declare_subscriber(key("cmd"), zenoh.handlers.Callback(self._on_cmd, indirect=True))
         outputs = list(vt.output_states)
-        driver.warm_up()
-        gc.collect()
         gc.disable()  # no collector pauses inside the tick loop
         self.status(Status.RUNNING)
         driver.enable()
@@ -165,16 +164,32 @@ class RigProcess(BusNode):
         try:
             with self._lock:
                 self._run = run
-            for k in range(ticks + 1):  # the last pass only closes the last tick
-                if realtime:
-                    _sleep_until(t_start + k * Ts)
+            k = 0
+            while k <= ticks:  # the pass at k == ticks only closes the last tick
+                jitter, skip = 0.0, 0
+                if realtime:  # tick k is due at t_start + k Ts on every rig of the fleet
+                    due = t_start + k * Ts
+                    _sleep_until(due)
+                    jitter = time.time() - due
+                    # overrun (the host stalled this rig): the ticks that passed meanwhile fly on the held
+                    # input without publishing (misses), so the fleet stays on one schedule, with no burst
+                    skip = min(int(jitter // Ts), ticks - k) if jitter > Ts else 0
                 with self._lock:
                     if k > 0 and not run.fault:
                         run.close_tick()  # realtime: without a command the held input flies on (a miss)
+                    for _ in range(skip):
+                        if run.fault:
+                            break
+                        reason = self.safety.check_state(run.open_tick(k, jitter))
+                        if reason:
+                            run.fail(reason, 9)
+                            break
+                        run.close_tick()
+                        k, jitter = k + 1, jitter - Ts
                     if self.abort.is_set():
                         run.fail("emergency stop (abort from the bus or a signal)", 6)
                     if not run.fault and k < ticks:
-                        y = run.open_tick(k, time.time() - (t_start + k * Ts) if realtime else 0.0)
+                        y = run.open_tick(k, jitter)
                         reason = self.safety.check_state(y)
                         if reason:
                             run.fail(reason, 9)
@@ -189,10 +204,11 @@ class RigProcess(BusNode):
                 z_out.send(y[outputs], tick=k, t_sim=k * Ts)
                 if not realtime:
                     self._wait_applied(run, k)
+                k += 1
             truth_out.emit(run.final_rows())
             truth_out.flush()
             if self.drops.total:
-                self.session.put(key("log"), f"rig {self.vehicle}: dropped samples: {dict(self.drops.counts)}")
+                self.info(f"dropped samples: {dict(self.drops.counts)}")
             self.status(Status.DONE, ticks - 1)
             return 0
         finally:

@@ -27,6 +27,12 @@ import zenoh
 from .security import Secret, Security, init_zenoh_log, secure_endpoints
 
 MODES = ("peer", "client", "router")
+#: zenoh's lowlatency unicast transport: a sample is written to the link by the thread that
+#: publishes it (no batching queue, no transmit-thread wake-up) and QoS is off. Both ends of a
+#: link must agree, so every process of a bus uses it or none does; messages are not
+#: fragmented, so none may exceed a 64 KiB batch (wire messages stay below 33 KiB, run
+#: configurations travel in parts: :func:`fleet.bus.protocol.config_parts`).
+LOWLATENCY = {"transport/unicast/lowlatency": True, "transport/unicast/qos/enabled": False}
 
 
 class BusConfigError(ValueError):
@@ -80,9 +86,11 @@ def open_session(
     scouting: bool = False,
     extra: Mapping[str, Any] | None = None,
     security: Security | None = None,
+    lowlatency: bool = False,
 ) -> zenoh.Session:
     """Open a zenoh session configured by :func:`make_config`, secured by ``security``
-    (credentials, TLS endpoints, and for routers the ACL; see :mod:`fleet.bus.security`).
+    (credentials, TLS endpoints, and for routers the ACL; see :mod:`fleet.bus.security`),
+    on the :data:`LOWLATENCY` transport if asked.
 
     Raises :class:`BusConfigError` for a bad configuration and :class:`ConnectionError`
     if zenoh cannot open the session (e.g. a client finds no router at ``connect``).
@@ -91,6 +99,8 @@ def open_session(
     if security is not None:
         connect, listen = secure_endpoints(connect, security), secure_endpoints(listen, security)
         extra = {**security.zenoh_settings(mode), **(extra or {})}
+    if lowlatency:
+        extra = {**LOWLATENCY, **(extra or {})}
     config = make_config(connect, listen, mode, scouting, extra)
     try:
         return zenoh.open(config)
@@ -100,14 +110,14 @@ def open_session(
 
 
 def open_client(connect: Sequence[str], timeout: float = 30.0, extra: Mapping[str, Any] | None = None,
-                security: Security | None = None) -> zenoh.Session:
+                security: Security | None = None, lowlatency: bool = False) -> zenoh.Session:
     """A client session of the router at ``connect``, retrying while the router is not up yet."""
     import time
 
     deadline = time.monotonic() + timeout
     while True:
         try:
-            return open_session(connect=connect, mode="client", extra=extra, security=security)
+            return open_session(connect=connect, mode="client", extra=extra, security=security, lowlatency=lowlatency)
         except ConnectionError:
             if time.monotonic() >= deadline:
                 why = " or it refused our credentials/certificate" if security is not None else ""
@@ -137,6 +147,7 @@ def run_router(
     scouting: bool = False,
     on_ready: Callable[[zenoh.Session], None] | None = None,
     security: Security | None = None,
+    lowlatency: bool = False,
 ) -> None:
     """Run a zenoh router in this process until SIGINT or SIGTERM; call from the main thread.
 
@@ -145,10 +156,10 @@ def run_router(
     """
     if not listen:
         raise BusConfigError("a router needs at least one listen endpoint")
-    extra = None
+    extra = dict(LOWLATENCY) if lowlatency else {}
     if security is not None:
         listen, connect = secure_endpoints(listen, security), secure_endpoints(connect, security)
-        extra = security.zenoh_settings("router")
+        extra.update(security.zenoh_settings("router"))
     config = make_config(connect, listen, "router", scouting, extra=extra, config_file=config_file)
     stop = threading.Event()
     previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}

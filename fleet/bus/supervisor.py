@@ -28,7 +28,7 @@ from ..sim.runner import RunLog
 from .hosttuning import CpuWakeLatency
 from .keys import fleet_key, parse_rig_key, parse_vehicle_key, rig_key, vehicle_key
 from .presence import wait_for_rigs
-from .protocol import STALL_TIMEOUT, Control, Outbox, Role, Status, config_bytes
+from .protocol import INFO, STALL_TIMEOUT, Control, Outbox, Role, Status, config_parts
 from .recorder import Recorder
 from .security import load_security
 from .session import free_tcp_port, open_client, open_session, tcp_endpoint
@@ -36,6 +36,7 @@ from .wire import DropCounter, Kind
 
 PROCESS_EXIT_TIMEOUT = 10.0
 STARTUP_TIMEOUT = 60.0  # s for the processes started here to join the bus
+START_LEAD = 1.0  # s from START to tick 0 of a realtime run (the message must reach every process)
 LEAVE_GRACE = 1.0  # s after a rig's token vanished before that counts as the rig being lost
 
 
@@ -51,6 +52,10 @@ class BusPlan:
     security_file: Path | None = None  # lab security file; needs an external router (connect)
     safety: dict | None = None  # safety section for the simulated rigs started here (see fleet.bus.safety)
     host_tuning: bool = True  # realtime: every process asks for 0 us CPU wake-up latency (fleet.bus.hosttuning)
+    lowlatency: bool | None = None  # zenoh lowlatency transport; None: on for a bus hosted here, off when joining one
+
+    def uses_lowlatency(self) -> bool:
+        return (not self.connect) if self.lowlatency is None else self.lowlatency
 
 
 class BusRunError(RuntimeError):
@@ -85,7 +90,8 @@ class Supervisor:
                   "experiment": self.document, "vehicle": index, "host_tuning": self.plan.host_tuning}
         if role == "agent":
             config["K"] = self.K.tolist()
-        query.reply(vehicle_key(self.fleet, vehicle, "config"), config_bytes(config))
+        for part in config_parts(config):
+            query.reply(vehicle_key(self.fleet, vehicle, "config"), part)
 
     def _on_status(self, sample: zenoh.Sample) -> None:
         msg = self.drops.decode(sample.payload.to_bytes())
@@ -119,8 +125,9 @@ class Supervisor:
             raise BusRunError("a secured bus run joins the lab's router: start 'fleet router --security FILE' and "
                               "give its endpoint (--connect or backend.connect)")
         listen = [] if self.plan.connect else [tcp_endpoint(free_tcp_port())]
-        session = open_client(self.plan.connect, self.plan.rig_timeout, security=security) if self.plan.connect \
-            else open_session(listen=listen, mode="router")
+        lowlatency = self.plan.uses_lowlatency()
+        session = open_client(self.plan.connect, self.plan.rig_timeout, security=security, lowlatency=lowlatency) \
+            if self.plan.connect else open_session(listen=listen, mode="router", lowlatency=lowlatency)
         endpoint = self.plan.connect[0] if self.plan.connect else listen[0]
         subs = [session.declare_queryable(vehicle_key(self.fleet, "*", "config"), self._on_config),
                 session.declare_subscriber(vehicle_key(self.fleet, "*", "status"), self._on_status),
@@ -143,7 +150,7 @@ class Supervisor:
             self.arm(control, ids)
             watch = session.liveliness().declare_subscriber(rig_key(self.fleet, "*"), self._on_rig_token)
             subs.append(watch)
-            t_start = time.time() + (0.5 if self.plan.mode == "realtime" else 0.0)
+            t_start = time.time() + (START_LEAD if self.plan.mode == "realtime" else 0.0)
             with CpuWakeLatency(self.plan.mode == "realtime" and self.plan.host_tuning) as wake:
                 control.send([Control.START, self.run_number, t_start])
                 status, message = self.follow(recorder, ids, progress)
@@ -169,13 +176,14 @@ class Supervisor:
         """Start the local simulated rigs and the agents as separate processes."""
         self.workdir.mkdir(parents=True, exist_ok=True)
         base = [sys.executable, "-m", "fleet.cli"]
-        secured = ["--security", str(self.plan.security_file)] if self.plan.security_file else []
+        bus_options = ["--security", str(self.plan.security_file)] if self.plan.security_file else []
+        bus_options += ["--lowlatency"] if self.plan.uses_lowlatency() else []
         rig_config = []
         if self.plan.safety:
             (self.workdir / "rig-config.yaml").write_text(yaml.safe_dump({"safety": self.plan.safety}))
             rig_config = ["--rig-config", str(self.workdir / "rig-config.yaml")]
         for v in self.exp.vehicles:
-            common = ["--fleet", self.fleet, "--id", v.id, "--connect", endpoint, "--once", *secured]
+            common = ["--fleet", self.fleet, "--id", v.id, "--connect", endpoint, "--once", *bus_options]
             if v.id not in self.plan.remote_rigs:
                 params = self.workdir / f"{v.id}-params.yaml"
                 params.write_text(yaml.safe_dump({"vehicle": v.vtype.name, "params": dict(v.params)}))
@@ -240,8 +248,9 @@ class Supervisor:
                         self.reasons.extend(dead)
                     reasons += dead
                     bad.append(("process", (Status.ABORTED, done)))
+                faults = [r for r in reasons if not r.startswith(INFO)]
                 if bad:
-                    return "aborted: " + "; ".join(reasons or [f"{i} {s[0].name}" for i, s in bad]), \
+                    return "aborted: " + "; ".join(faults or [f"{i} {s[0].name}" for i, s in bad]), \
                         f"bus run aborted at tick {min(s[1] for _, s in bad)}; the log up to there is kept"
                 if all(s[0] == Status.DONE for s in rigs.values()) and done >= ticks:
                     return "completed", ""

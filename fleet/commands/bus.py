@@ -20,6 +20,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help=f"endpoint to listen on (repeatable; default {DEFAULT_ENDPOINT})")
     p.add_argument("--config", metavar="FILE", help="zenoh JSON5 configuration file")
     add_security(p)
+    add_lowlatency(p)
     p.set_defaults(handler=router)
 
     p = sub.add_parser("rig", help="run a rig: one vehicle's plant on the bus, waiting to be armed",
@@ -35,6 +36,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_connect(p)
     p.add_argument("--once", action="store_true", help="exit after one run")
     add_security(p)
+    add_lowlatency(p)
     p.set_defaults(handler=rig)
 
     p = sub.add_parser("agent", help="run the controller of one vehicle on the bus",
@@ -45,6 +47,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_connect(p)
     p.add_argument("--once", action="store_true", help="exit after one run")
     add_security(p)
+    add_lowlatency(p)
     p.set_defaults(handler=agent)
 
     p = sub.add_parser("rigs", help="list the live rigs on the bus and their metadata")
@@ -53,6 +56,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--timeout", type=float, default=2.0, help="seconds to wait for answers")
     p.add_argument("--json", action="store_true", help="print JSON")
     add_security(p)
+    add_lowlatency(p)
     p.set_defaults(handler=rigs)
 
 
@@ -66,6 +70,12 @@ def add_security(p: argparse.ArgumentParser) -> None:
                    help="lab security file: credentials, TLS certificates, access control (README, 'Security')")
 
 
+def add_lowlatency(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--lowlatency", action="store_true",
+                   help="zenoh's lowlatency transport (no batching queue, no QoS): lower latency on realtime runs; "
+                        "every process on the bus must be started with it, or none")
+
+
 def security_of(args: argparse.Namespace):
     from ..bus.security import load_security
 
@@ -76,7 +86,7 @@ def router(args: argparse.Namespace) -> int:
     from ..bus.session import run_router
 
     listen = args.listen or [DEFAULT_ENDPOINT]
-    run_router(listen, args.config, security=security_of(args),
+    run_router(listen, args.config, security=security_of(args), lowlatency=args.lowlatency,
                on_ready=lambda s: print(f"fleet router: listening on {', '.join(listen)}", flush=True))
     return 0
 
@@ -88,7 +98,7 @@ def rig(args: argparse.Namespace) -> int:
     params = vehicles.instance_params(vtype, [vehicles.load_param_set(args.params or vtype.default_param_set, vtype)],
                                       None, ["--params"]).row(0)
     node = RigProcess(args.fleet, args.id, vtype.name, params, args.driver, args.connect or [DEFAULT_ENDPOINT],
-                      args.rig_config, security=security_of(args))
+                      args.rig_config, security=security_of(args), lowlatency=args.lowlatency)
     node.install_signal_handlers()
     print(f"fleet rig: {args.id} ({vtype.name}, driver {args.driver}) on fleet {args.fleet}, waiting to be armed",
           flush=True)
@@ -101,7 +111,8 @@ def rig(args: argparse.Namespace) -> int:
 def agent(args: argparse.Namespace) -> int:
     from ..bus.agent import AgentProcess
 
-    node = AgentProcess(args.fleet, args.id, args.connect or [DEFAULT_ENDPOINT], security=security_of(args))
+    node = AgentProcess(args.fleet, args.id, args.connect or [DEFAULT_ENDPOINT], security=security_of(args),
+                        lowlatency=args.lowlatency)
     node.install_signal_handlers()
     print(f"fleet agent: {args.id} on fleet {args.fleet}, waiting to be armed", flush=True)
     try:
@@ -114,7 +125,8 @@ def rigs(args: argparse.Namespace) -> int:
     from ..bus.presence import list_rigs
     from ..bus.session import open_session
 
-    with open_session(connect=args.connect or [DEFAULT_ENDPOINT], mode="client", security=security_of(args)) as session:
+    with open_session(connect=args.connect or [DEFAULT_ENDPOINT], mode="client", security=security_of(args),
+                      lowlatency=args.lowlatency) as session:
         found = list_rigs(session, args.fleet, timeout=args.timeout)
     if args.json:
         print(json.dumps([{"fleet": r.fleet, "id": r.vehicle, "meta": r.meta} for r in found], indent=2))

@@ -1,0 +1,246 @@
+"""The rig's per-tick bookkeeping, run configurations in parts, publishers that wait for a
+subscriber, and the host tuning of realtime runs."""
+
+from __future__ import annotations
+
+import ctypes
+import struct
+import threading
+import time
+
+import numpy as np
+import pytest
+import zenoh
+
+from fleet.bus import hosttuning
+from fleet.bus.protocol import CONFIG_PART, Outbox, ProtocolError, config_parts, fetch_config
+from fleet.bus.rig import RigRun, TruthBatcher
+from fleet.bus.session import free_tcp_port, open_session, tcp_endpoint
+from fleet.bus.wire import Kind, decode
+from vehicles import get_type
+
+
+class CountingDriver:
+    """A driver whose state is the number of periods stepped, and which remembers its inputs."""
+
+    def __init__(self, n: int):
+        self.x = np.zeros(n)
+        self.inputs: list[np.ndarray] = []
+
+    def read_sensors(self) -> np.ndarray:
+        return self.x.copy()
+
+    def truth(self) -> np.ndarray:
+        return self.x.copy()
+
+    def write_actuators(self, u: np.ndarray) -> None:
+        self.inputs.append(np.array(u))
+
+    def step(self) -> None:
+        self.x += 1.0
+
+
+class Safety:
+    """The checks RigRun calls: input limit |u| <= 10, a watchdog of ``limit`` misses."""
+
+    def __init__(self, limit: int = 1000):
+        self.misses, self.limit = 0, limit
+
+    def check_input(self, u):
+        return "envelope: commanded V_f outside [-10, 10]" if np.any(np.abs(u) > 10) else None
+
+    def command(self, fresh: bool):
+        self.misses = 0 if fresh else self.misses + 1
+        return "watchdog" if self.misses >= self.limit else None
+
+
+def make_run(realtime: bool = True, safety: Safety | None = None) -> tuple[RigRun, CountingDriver]:
+    vt = get_type("tandem3dof")
+    driver = CountingDriver(vt.n)
+    run = RigRun(0, vt, driver, safety or Safety(), realtime, u0=np.array([1.0, 1.0]), x0=np.zeros(vt.n),
+                 divergence_limit=1e6, Ts=1e-3)
+    return run, driver
+
+
+def command(u: list[float], c: float = 0.5, xi: float = 0.25) -> np.ndarray:
+    return np.array([*u, c, c, xi, xi])  # tandem3dof: m = 2, p = 2
+
+
+def opened(run: RigRun, k: int, t_pub_ns: int = 1_000_000_000) -> None:
+    run.open_tick(k, jitter=2e-5)
+    run.pub_ns[k] = t_pub_ns
+
+
+def test_a_command_on_time_is_applied_at_once_and_recorded():
+    run, driver = make_run()
+    opened(run, 0)
+    assert run.command(0, command([2.0, 3.0]), t_recv_ns=1_000_400_000) is None
+    assert run.applied and driver.x[0] == 1.0  # the plant advanced when the command came
+    np.testing.assert_array_equal(driver.inputs[-1], [2.0, 3.0])
+    run.close_tick()  # already applied: nothing more happens
+    assert driver.x[0] == 1.0
+    [(tick, row)] = run.final_rows()
+    n = run.n
+    assert tick == 0 and row[0] == 0.0  # the state the command was computed from
+    np.testing.assert_array_equal(row[n : n + 2], [2.0, 3.0])
+    np.testing.assert_array_equal(row[n + 2 : n + 6], [0.5, 0.5, 0.25, 0.25])
+    np.testing.assert_allclose(row[-3:], [400e-6, 2e-5, 0.0])
+
+
+def test_a_missing_command_holds_the_input_and_a_late_one_still_counts_its_latency():
+    run, driver = make_run()
+    opened(run, 0)
+    run.command(0, command([2.0, 3.0]), 1_000_100_000)
+    run.close_tick()
+    opened(run, 1, t_pub_ns=1_001_000_000)
+    run.close_tick()  # no command for tick 1: the held input flies one more period
+    np.testing.assert_array_equal(driver.inputs[-1], [2.0, 3.0])
+    assert driver.x[0] == 2.0
+    opened(run, 2, t_pub_ns=1_002_000_000)
+    assert run.command(1, command([5.0, 5.0]), 1_002_300_000) == "late"  # after its deadline
+    assert run.command(2, command([4.0, 4.0]), 1_002_200_000) is None
+    assert run.command(2, command([9.0, 9.0]), 1_002_250_000) == "duplicate"
+    assert run.command(7, command([9.0, 9.0]), 1_002_260_000) == "future"
+    rows = dict(run.final_rows(before=2))
+    assert sorted(rows) == [0, 1]
+    np.testing.assert_allclose(rows[1][-3:], [1.3e-3, 2e-5, 1.0])  # late: arrival time kept, still a miss
+    np.testing.assert_array_equal(rows[1][run.n : run.n + 2], [2.0, 3.0])  # it flew the held input
+    assert run.command(0, command([1.0, 1.0]), 1_002_400_000) == "stale"  # its row is gone
+    np.testing.assert_array_equal(driver.inputs[-1], [4.0, 4.0])
+
+
+def test_a_command_outside_the_envelope_is_not_applied_and_faults_the_run():
+    run, driver = make_run()
+    opened(run, 0)
+    assert run.command(0, command([50.0, 0.0]), 1_000_100_000) is None
+    assert run.fault.startswith("envelope") and run.fault_code == 9 and not driver.inputs
+    assert run.command(0, command([1.0, 1.0]), 1_000_200_000) == "after-fault"
+    assert run.final_rows() == []  # an open tick without a command is not a flown tick
+
+
+def test_the_realtime_watchdog_counts_consecutive_misses():
+    run, _ = make_run(safety=Safety(limit=3))
+    for k in range(3):
+        opened(run, k)
+        run.close_tick()
+    assert run.fault == "watchdog" and run.fault_code == 7
+
+
+def test_truth_batches_hold_consecutive_ticks_only():
+    sent: list[tuple[int, int]] = []
+
+    class Out:
+        def send(self, payload, tick, t_sim):
+            sent.append((tick, payload.size))
+
+    batcher = TruthBatcher(Out(), batch=3, Ts=1e-3)
+    row = np.zeros(4)
+    batcher.emit([(0, row), (1, row), (2, row), (3, row)])
+    batcher.emit([(5, row)])  # tick 4 never came: a new batch starts
+    batcher.flush()
+    assert sent == [(0, 12), (3, 4), (5, 4)]
+
+
+@pytest.fixture
+def lowlatency_bus():
+    endpoint = tcp_endpoint(free_tcp_port())
+    with open_session(listen=[endpoint], mode="router", lowlatency=True) as router, \
+            open_session(connect=[endpoint], mode="client", lowlatency=True) as a, \
+            open_session(connect=[endpoint], mode="client", lowlatency=True) as b:
+        yield router, a, b
+
+
+def test_a_large_configuration_travels_in_parts_over_the_lowlatency_transport(lowlatency_bus):
+    """The lowlatency transport does not fragment: one reply of 600 kB would never arrive."""
+    _, supervisor, rig = lowlatency_bus
+    big = {"K": np.arange(75_000, dtype=float).tolist(), "experiment": {"name": "lab"}}
+    parts = config_parts(big)
+    assert len(parts) > 10 and all(len(p) <= CONFIG_PART + 16 for p in parts)
+
+    def answer(query: zenoh.Query) -> None:
+        for part in reversed(parts):  # in any order
+            query.reply("helilab/lab/heli1/config", part)
+
+    queryable = supervisor.declare_queryable("helilab/lab/*/config", answer)
+    time.sleep(0.3)
+    try:
+        assert fetch_config(rig, "helilab/lab/heli1/config", timeout=5.0)["K"] == big["K"]
+    finally:
+        queryable.undeclare()
+
+
+def test_parts_of_two_configurations_are_not_mixed(lowlatency_bus):
+    _, supervisor, rig = lowlatency_bus
+    first, second = config_parts({"K": [1.0] * 9000}), config_parts({"K": [2.0] * 9000})
+    assert len(first) == len(second) == 2
+
+    def answer(query: zenoh.Query) -> None:
+        for part in (first[0], second[1], second[0]):  # the first configuration never completes
+            query.reply("helilab/lab/heli1/config", part)
+
+    queryable = supervisor.declare_queryable("helilab/lab/*/config", answer)
+    time.sleep(0.3)
+    try:
+        assert fetch_config(rig, "helilab/lab/heli1/config", timeout=3.0)["K"] == [2.0] * 9000
+    finally:
+        queryable.undeclare()
+
+    def headerless(query: zenoh.Query) -> None:
+        query.reply("helilab/lab/heli1/config", b'{"schema": 1}')
+
+    queryable = supervisor.declare_queryable("helilab/lab/*/config", headerless)
+    time.sleep(0.3)
+    try:
+        with pytest.raises(ProtocolError, match="part header"):
+            fetch_config(rig, "helilab/lab/heli1/config", timeout=3.0)
+    finally:
+        queryable.undeclare()
+
+
+def test_an_only_if_matched_publisher_sends_while_someone_subscribes(lowlatency_bus):
+    _, rig, monitor = lowlatency_bus
+    out = Outbox(rig, "helilab/lab/heli1/z", Kind.Z, 0, "heli1", only_if_matched=True)
+    try:
+        assert out.send([0.1, 0.2], tick=1) == 0  # nobody listens: not even encoded
+        got: list[bytes] = []
+        arrived = threading.Event()
+        sub = monitor.declare_subscriber("helilab/lab/heli1/z",
+                                         lambda s: (got.append(s.payload.to_bytes()), arrived.set()))
+        deadline = time.monotonic() + 5
+        while out.send([0.1, 0.2], tick=2) == 0 and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert arrived.wait(5)
+        msg = decode(got[0])
+        assert msg.kind == Kind.Z and msg.tick == 2 and list(msg.payload) == [0.1, 0.2]
+        sub.undeclare()
+    finally:
+        out.close()
+
+
+def test_the_cpu_wake_latency_request_is_held_while_open(tmp_path):
+    device = tmp_path / "cpu_dma_latency"
+    device.write_bytes(b"")
+    with hosttuning.CpuWakeLatency(device=str(device)) as wake:
+        assert wake.state == "held"
+        assert struct.unpack("i", device.read_bytes()) == (0,)  # 0 us requested
+    assert wake._fd is None
+    with hosttuning.CpuWakeLatency(enabled=False, device=str(device)) as wake:
+        assert wake.state == "off"
+    with hosttuning.CpuWakeLatency(device=str(tmp_path / "missing")) as wake:
+        assert wake.state.startswith("unavailable") and "missing" in wake.state
+
+
+def test_timer_slack_is_reduced_for_realtime_processes():
+    prctl = ctypes.CDLL(None).prctl
+    PR_GET_TIMERSLACK = 30
+    before = prctl(PR_GET_TIMERSLACK, 0, 0, 0, 0)
+    done = []
+
+    def in_thread():  # a thread of its own: the test process keeps its slack
+        done.append((hosttuning.reduce_timer_slack(1), prctl(PR_GET_TIMERSLACK, 0, 0, 0, 0)))
+
+    worker = threading.Thread(target=in_thread)
+    worker.start()
+    worker.join(5)
+    assert done == [(True, 1)]
+    assert prctl(PR_GET_TIMERSLACK, 0, 0, 0, 0) == before
