@@ -244,3 +244,24 @@ def test_timer_slack_is_reduced_for_realtime_processes():
     worker.join(5)
     assert done == [(True, 1)]
     assert prctl(PR_GET_TIMERSLACK, 0, 0, 0, 0) == before
+
+
+def test_a_link_uses_the_lowlatency_transport_only_when_both_ends_ask():
+    """A lowlatency client of a default router still gets a 100 kB sample (the link fell back);
+    between lowlatency ends the same sample cannot travel (no fragmentation)."""
+    for router_ll, expected in ((False, [100, 100_000]), (True, [100])):
+        endpoint = tcp_endpoint(free_tcp_port())
+        with open_session(listen=[endpoint], mode="router", lowlatency=router_ll), \
+                open_session(connect=[endpoint], mode="client", lowlatency=True) as a, \
+                open_session(connect=[endpoint], mode="client", lowlatency=True) as b:
+            got: list[int] = []
+            sub = b.declare_subscriber("helilab/x", lambda s: got.append(len(s.payload.to_bytes())))
+            time.sleep(0.3)
+            a.put("helilab/x", b"1" * 100)
+            a.put("helilab/x", b"2" * 100_000)
+            deadline = time.monotonic() + 2
+            while len(got) < len(expected) and time.monotonic() < deadline:
+                time.sleep(0.02)
+            time.sleep(0.2)
+            assert got == expected
+            sub.undeclare()

@@ -28,7 +28,7 @@ class BusNode:
     role: Role
 
     def __init__(self, fleet: str, vehicle: str, connect: list[str], connect_timeout: float = 60.0,
-                 security: Security | None = None, lowlatency: bool = False):
+                 security: Security | None = None, lowlatency: bool = True):
         self.fleet, self.vehicle = fleet, vehicle
         reduce_timer_slack()  # before zenoh starts its threads, which inherit it
         self.session: zenoh.Session = open_client(connect, connect_timeout, security=security,

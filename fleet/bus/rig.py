@@ -38,7 +38,7 @@ class RigProcess(BusNode):
 
     def __init__(self, fleet: str, vehicle: str, vehicle_type: str, params: dict[str, float], driver: str,
                  connect: list[str], rig_config: str | None = None, rate_hz: float = 0.0,
-                 security: Security | None = None, lowlatency: bool = False):
+                 security: Security | None = None, lowlatency: bool = True):
         super().__init__(fleet, vehicle, connect, security=security, lowlatency=lowlatency)
         self.vehicle_type, self.params, self.driver_name = vehicle_type, params, driver
         self.rig_config = rig_config

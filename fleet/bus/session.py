@@ -28,10 +28,10 @@ from .security import Secret, Security, init_zenoh_log, secure_endpoints
 
 MODES = ("peer", "client", "router")
 #: zenoh's lowlatency unicast transport: a sample is written to the link by the thread that
-#: publishes it (no batching queue, no transmit-thread wake-up) and QoS is off. Both ends of a
-#: link must agree, so every process of a bus uses it or none does; messages are not
-#: fragmented, so none may exceed a 64 KiB batch (wire messages stay below 33 KiB, run
-#: configurations travel in parts: :func:`fleet.bus.protocol.config_parts`).
+#: publishes it (no batching queue, no transmit-thread wake-up) and QoS is off. A link uses it
+#: only when both of its ends ask for it (otherwise the default transport), so buses may mix.
+#: It does not fragment: no message may exceed a 64 KiB batch (wire messages stay below
+#: 33 KiB, run configurations travel in parts: :func:`fleet.bus.protocol.config_parts`).
 LOWLATENCY = {"transport/unicast/lowlatency": True, "transport/unicast/qos/enabled": False}
 
 

@@ -52,10 +52,7 @@ class BusPlan:
     security_file: Path | None = None  # lab security file; needs an external router (connect)
     safety: dict | None = None  # safety section for the simulated rigs started here (see fleet.bus.safety)
     host_tuning: bool = True  # realtime: every process asks for 0 us CPU wake-up latency (fleet.bus.hosttuning)
-    lowlatency: bool | None = None  # zenoh lowlatency transport; None: on for a bus hosted here, off when joining one
-
-    def uses_lowlatency(self) -> bool:
-        return (not self.connect) if self.lowlatency is None else self.lowlatency
+    lowlatency: bool = True  # zenoh's lowlatency transport on the links whose both ends ask for it
 
 
 class BusRunError(RuntimeError):
@@ -125,7 +122,7 @@ class Supervisor:
             raise BusRunError("a secured bus run joins the lab's router: start 'fleet router --security FILE' and "
                               "give its endpoint (--connect or backend.connect)")
         listen = [] if self.plan.connect else [tcp_endpoint(free_tcp_port())]
-        lowlatency = self.plan.uses_lowlatency()
+        lowlatency = self.plan.lowlatency
         session = open_client(self.plan.connect, self.plan.rig_timeout, security=security, lowlatency=lowlatency) \
             if self.plan.connect else open_session(listen=listen, mode="router", lowlatency=lowlatency)
         endpoint = self.plan.connect[0] if self.plan.connect else listen[0]
@@ -177,7 +174,7 @@ class Supervisor:
         self.workdir.mkdir(parents=True, exist_ok=True)
         base = [sys.executable, "-m", "fleet.cli"]
         bus_options = ["--security", str(self.plan.security_file)] if self.plan.security_file else []
-        bus_options += ["--lowlatency"] if self.plan.uses_lowlatency() else []
+        bus_options += [] if self.plan.lowlatency else ["--no-lowlatency"]
         rig_config = []
         if self.plan.safety:
             (self.workdir / "rig-config.yaml").write_text(yaml.safe_dump({"safety": self.plan.safety}))

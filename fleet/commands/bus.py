@@ -71,9 +71,9 @@ def add_security(p: argparse.ArgumentParser) -> None:
 
 
 def add_lowlatency(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--lowlatency", action="store_true",
-                   help="zenoh's lowlatency transport (no batching queue, no QoS): lower latency on realtime runs; "
-                        "every process on the bus must be started with it, or none")
+    p.add_argument("--no-lowlatency", dest="lowlatency", action="store_false",
+                   help="zenoh's default transport instead of its lowlatency one (a link uses lowlatency only "
+                        "when both of its ends ask for it, so mixed buses work either way)")
 
 
 def security_of(args: argparse.Namespace):

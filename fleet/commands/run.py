@@ -30,9 +30,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="bus: join this router instead of hosting one on loopback (repeatable)")
     p.add_argument("--security", metavar="FILE", type=Path,
                    help="bus: lab security file (this run's controller identity), see README 'Security'")
-    p.add_argument("--lowlatency", action="store_true",
-                   help="bus: zenoh's lowlatency transport when joining a router (--connect) started with "
-                        "--lowlatency; a bus hosted by the run uses it anyway (backend.lowlatency: false turns it off)")
+    p.add_argument("--no-lowlatency", dest="lowlatency", action="store_false", default=None,
+                   help="bus: zenoh's default transport instead of its lowlatency one (backend.lowlatency: false)")
     p.set_defaults(handler=run)
 
 
@@ -42,7 +41,7 @@ def bus_plan(exp, args: argparse.Namespace) -> BusPlan:
                    remote_rigs=b.get("remote_rigs", []), remote_agents=b.get("remote_agents", []),
                    rig_timeout=b.get("rig_timeout", 30.0), safety=b.get("safety"),
                    host_tuning=b.get("host_tuning", True),
-                   lowlatency=True if args.lowlatency else b.get("lowlatency"),
+                   lowlatency=b.get("lowlatency", True) if args.lowlatency is None else args.lowlatency,
                    security_file=args.security or (exp.path.parent / b["security"] if b.get("security") else None))
 
 
