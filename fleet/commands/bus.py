@@ -32,22 +32,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--params", metavar="FILE_OR_SET", help="parameter set of this rig (shipped name or YAML file)")
     p.add_argument("--driver", choices=["sim", "quanser"], default="sim", help="plant driver (default sim)")
     p.add_argument("--rig-config", metavar="FILE", help="hardware configuration (channels, gains) for real drivers")
-    p.add_argument("--fleet", required=True, help="fleet name on the bus (the experiment's name)")
-    add_connect(p)
-    p.add_argument("--once", action="store_true", help="exit after one run")
-    add_security(p)
-    add_lowlatency(p)
+    add_node_options(p)
     p.set_defaults(handler=rig)
 
     p = sub.add_parser("agent", help="run the controller of one vehicle on the bus",
                        description="Join the bus as the agent (controller) of one vehicle; the gain and the "
                        "experiment come from the supervisor when the run is armed.")
     p.add_argument("--id", required=True, help="vehicle id in the experiment's fleet")
-    p.add_argument("--fleet", required=True, help="fleet name on the bus (the experiment's name)")
-    add_connect(p)
-    p.add_argument("--once", action="store_true", help="exit after one run")
-    add_security(p)
-    add_lowlatency(p)
+    add_node_options(p)
     p.set_defaults(handler=agent)
 
     p = sub.add_parser("rigs", help="list the live rigs on the bus and their metadata")
@@ -58,6 +50,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_security(p)
     add_lowlatency(p)
     p.set_defaults(handler=rigs)
+
+
+def add_node_options(p: argparse.ArgumentParser) -> None:
+    """The options a rig and an agent share: fleet, router, one run or many, security, transport."""
+    p.add_argument("--fleet", required=True, help="fleet name on the bus (the experiment's name)")
+    add_connect(p)
+    p.add_argument("--once", action="store_true", help="exit after one run")
+    add_security(p)
+    add_lowlatency(p)
 
 
 def add_connect(p: argparse.ArgumentParser) -> None:

@@ -207,7 +207,7 @@ def control_step(ctrl, Y, r, xi, Ts, u, z, c, saturated, work):
             u[j] += ctrl.f_val[q] * c[ctrl.f_idx[q]]
     for i in range(ctrl.law.shape[0]):
         if ctrl.law[i] == LAW_DZUL:
-            _dzul_law(ctrl, i, Y, xa, c, Ts, u)
+            _dzul_law(ctrl, i, Y, c, Ts, u)
     for v in range(saturated.shape[0]):
         saturated[v] = False
     for j in range(u.shape[0]):
@@ -227,7 +227,7 @@ def control_step(ctrl, Y, r, xi, Ts, u, z, c, saturated, work):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _dzul_law(ctrl, i, Y, xa, c, Ts, u):
+def _dzul_law(ctrl, i, Y, c, Ts, u):
     """Dzul, Lozano & Castillo section III, for a ``vstand_yaw`` vehicle i (absolute inputs).
 
     Altitude: ``u1 = theta - a1 z_dot - a2 (z - z_d)`` (pole placement around the hover
