@@ -52,7 +52,11 @@ def timing_text(t: dict) -> str:
     text += f" p50 {us(lat['p50'])}, p99 {us(lat['p99'])}, max {us(lat['max'])}" if lat else " n/a"
     if t.get("jitter_us"):
         text += f"; tick jitter p99 {t['jitter_us']['p99']:.0f} us"
-    return text + f"; deadline misses {t['deadline_misses']} ({t['miss_percent']:.3f} %)"
+    text += f"; deadline misses {t['deadline_misses']} ({t['miss_percent']:.3f} %"
+    if t.get("deadline_misses"):
+        text += f": {t.get('late', 0)} late, {t.get('lost', 0)} lost"
+        text += f"; {t['overruns']} ticks the host started a period late" if t.get("overruns") else ""
+    return text + ")"
 
 
 def run(args: argparse.Namespace) -> int:
