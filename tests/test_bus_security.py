@@ -213,6 +213,15 @@ def test_endpoints_become_tls_when_tls_is_on(lab):
      "intersects the controller-only key"),
     ({"users_file": "secrets/users.txt", "acl": {"controllers": ["rig"], "open": ["a//b"]}}, "acl.open[0]",
      "not a zenoh key expression"),
+    ({"users_file": "secrets/users.txt", "acl": {"controllers": ["controller"], "rigs": {"heli1": ["rig1"]}}},
+     "acl.rigs.heli1", "not in users_file"),
+    ({"users_file": "secrets/users.txt", "acl": {"controllers": ["controller"], "rigs": {"heli1": []}}},
+     "acl.rigs.heli1", "at least one rig identity"),
+    ({"users_file": "secrets/users.txt", "acl": {"controllers": ["controller"], "rigs": ["rig"]}},
+     "acl.rigs", "expected a mapping"),
+    ({"users_file": "secrets/users.txt", "acl": {"controllers": ["controller"], "rigs": {"heli1": ["rig"]},
+                                                 "open": ["helilab/lab/*/state"]}},
+     "acl.open[0]", "intersects the rig-only key"),
     ([], "", "expected a mapping"),
     ({}, "", "empty"),
 ])
@@ -455,6 +464,51 @@ def test_acl_only_the_controller_user_may_command_rigs(lab):
                     while not (found and found[0].meta) and time.monotonic() < deadline:
                         found = list_rigs(who, "lab", timeout=0.5)
                     assert [(r.vehicle, r.meta["type"]) for r in found] == [("heli1", "tandem3dof")]
+        finally:
+            for s in sessions.values():
+                s.close()
+
+
+def test_acl_rigs_only_a_vehicles_rig_identity_speaks_for_it(lab):
+    """With acl.rigs, a forged measurement (or status, or metadata) of heli1 never reaches the
+    controller, not even through a wildcard put; heli1's rig cannot speak for heli2 either."""
+    router_sec = security_file(lab, "router-rigs", {"users_file": "secrets/users.txt", "acl": {
+        "controllers": ["controller"], "fleets": ["lab"], "rigs": {"heli1": ["rig"]}}})
+    topics = ("state", "z", "truth", "status", "log")
+    with router(router_sec) as port:
+        sessions = {user: client(security_file(lab, user, {"identity": identity(user)}), port) for user in PASSWORDS}
+        ctl, intruder, rig = sessions["controller"], sessions["intruder"], sessions["rig"]
+        try:
+            inbox = {t: Inbox(ctl, f"helilab/lab/heli1/{t}") for t in topics}
+            heli2 = Inbox(ctl, "helilab/lab/heli2/state")
+            settle()
+            for t in topics:
+                intruder.put(f"helilab/lab/heli1/{t}", b"forged")
+            intruder.put("helilab/**", b"forged")
+            rig.put("helilab/lab/heli2/state", b"not-its-vehicle")
+            for t in topics:
+                rig.put(f"helilab/lab/heli1/{t}", f"real-{t}".encode())
+            ctl.put("helilab/lab/heli1/status", b"agent-status")  # agents report on their vehicle's status
+            for t in topics:
+                assert inbox[t].wait_for(f"real-{t}".encode()), t
+            assert inbox["status"].wait_for(b"agent-status")
+            time.sleep(0.3)
+            assert all(b"forged" not in inbox[t].payloads() for t in topics)
+            assert heli2.payloads() == []
+
+            # metadata: the intruder's queryable on heli1/meta is refused, the rig's answers
+            fake = intruder.declare_queryable("helilab/lab/heli1/meta",
+                                              lambda q: q.reply("helilab/lab/heli1/meta", b'{"type": "forged"}'))
+            time.sleep(0.2)
+            assert [r.ok for r in ctl.get("helilab/lab/heli1/meta", timeout=1.0) if r.ok is not None] == []
+            fake.undeclare()
+            with announce_rig(rig, "lab", "heli1", vehicle_type="tandem3dof", parameters={"m": 1.0},
+                              rate_hz=100.0, driver="sim"):
+                deadline = time.monotonic() + 3.0
+                found = list_rigs(ctl, "lab", timeout=0.5)
+                while not (found and found[0].meta) and time.monotonic() < deadline:
+                    found = list_rigs(ctl, "lab", timeout=0.5)
+                assert [(r.vehicle, r.meta["type"]) for r in found] == [("heli1", "tandem3dof")]
         finally:
             for s in sessions.values():
                 s.close()

@@ -10,6 +10,7 @@ to the file::
       controllers: [controller]          # usrpwd user names and/or TLS certificate common names
       fleets: ["*"]                      # fleets the controllers may command ("*": every fleet)
       open: []                           # extra key expressions everybody may publish on
+      rigs: {heli1: [rig1]}              # optional: who alone may speak for each vehicle's rig
 
 :func:`load_security` validates it; :meth:`Security.zenoh_settings` gives the zenoh config
 entries (``path -> JSON value``) for ``fleet.bus.session.make_config(extra=...)``.
@@ -33,7 +34,10 @@ What zenoh 1.10 does with them (checked on loopback by ``tests/test_bus_security
   carries the gains), for the fleets of ``acl.fleets``. Everybody authenticated may declare
   subscribers and liveliness tokens, query, subscribe to everything (commands included),
   and put/delete/reply/declare queryables on the other helilab topics (:data:`OPEN_KEYS`,
-  plus ``acl.open``); publishing outside ``helilab/`` needs ``acl.open``. It is an *allow
+  plus ``acl.open``); publishing outside ``helilab/`` needs ``acl.open``. With ``acl.rigs``,
+  a vehicle's ``state``, ``z``, ``truth`` and ``meta`` belong to its rig identities alone,
+  its ``status`` and ``log`` to them and the controllers (agents report there), and a vehicle
+  that is not listed has no rig that may publish. It is an *allow
   list* because zenoh delivers a put on a wildcard key such as ``helilab/**`` to every
   subscriber whose key it intersects, while an ACL rule matches a message only if the rule's
   key expression *includes* the message's key: a deny rule on ``helilab/*/*/cmd`` does not
@@ -65,7 +69,7 @@ from typing import Any
 import yaml
 import zenoh
 
-from fleet.bus.keys import KeyNameError, check_name
+from fleet.bus.keys import KeyNameError, check_name, check_vehicle
 
 log = logging.getLogger(__name__)
 
@@ -87,6 +91,12 @@ PROTECTED_REPLY = ("helilab/{fleet}/*/config",)
 #: They do not intersect the protected keys; the last one covers keys deeper than the scheme.
 OPEN_KEYS = ("helilab/*/*/state", "helilab/*/*/z", "helilab/*/*/truth", "helilab/*/*/status",
              "helilab/*/*/log", "helilab/*/*/meta", "helilab/*/*/*/*/**")
+#: with ``acl.rigs``: what only the rig identities of ``{vehicle}`` may put/delete ...
+RIG_PUT = ("helilab/{fleet}/{vehicle}/state", "helilab/{fleet}/{vehicle}/z", "helilab/{fleet}/{vehicle}/truth")
+#: ... and reply on / declare queryables on (its metadata);
+RIG_REPLY = ("helilab/{fleet}/{vehicle}/meta",)
+#: ... and, with the controllers (agents report there too), put/delete on.
+REPORT_PUT = ("helilab/{fleet}/{vehicle}/status", "helilab/{fleet}/{vehicle}/log")
 
 _TLS = "transport/link/tls/"
 _USRPWD = "transport/auth/usrpwd/"
@@ -127,11 +137,14 @@ class Tls:
 
 @dataclass(frozen=True)
 class Acl:
-    """Who may command the rigs: ``controllers`` on ``fleets``; ``open``: extra open keys."""
+    """Who may command the rigs: ``controllers`` on ``fleets``; ``open``: extra open keys;
+    ``rigs``: vehicle id -> the identities that alone may speak for that vehicle's rig (when
+    given, a vehicle that is not listed has no rig that may publish)."""
 
     controllers: tuple[str, ...]
     fleets: tuple[str, ...] = ("*",)
     open: tuple[str, ...] = ()
+    rigs: tuple[tuple[str, tuple[str, ...]], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -197,33 +210,49 @@ class Security:
         others = [m for m in ACL_MESSAGES if m not in ALLOW_LISTED]
         protected_put = [k.format(fleet=f) for f in acl.fleets for k in PROTECTED_PUT]
         protected_reply = [k.format(fleet=f) for f in acl.fleets for k in PROTECTED_REPLY]
+        keyed = lambda keys, vehicle="*": [k.format(fleet=f, vehicle=vehicle) for f in acl.fleets  # noqa: E731
+                                           for k in keys]
+        open_keys = ["helilab/*/*/*/*/**"] if acl.rigs else list(OPEN_KEYS)  # rigs listed: their keys are theirs
+        put, reply = ["put", "delete"], ["reply", "declare_queryable"]
         rules = [
             {"id": "declare_and_query", "messages": others, "flows": ["ingress", "egress"],
              "permission": "allow", "key_exprs": ["**"]},
             {"id": "deliver", "messages": list(ALLOW_LISTED), "flows": ["egress"],
              "permission": "allow", "key_exprs": ["**"]},
             {"id": "publish_open", "messages": list(ALLOW_LISTED), "flows": ["ingress"],
-             "permission": "allow", "key_exprs": list(OPEN_KEYS) + list(acl.open)},
-            {"id": "command", "messages": ["put", "delete"], "flows": ["ingress"],
-             "permission": "allow", "key_exprs": protected_put},
-            {"id": "configure", "messages": ["reply", "declare_queryable"], "flows": ["ingress"],
+             "permission": "allow", "key_exprs": open_keys + list(acl.open)},
+            {"id": "command", "messages": put, "flows": ["ingress"], "permission": "allow",
+             "key_exprs": protected_put + (keyed(REPORT_PUT) if acl.rigs else [])},
+            {"id": "configure", "messages": reply, "flows": ["ingress"],
              "permission": "allow", "key_exprs": protected_reply},
         ]
-        subjects: list[dict[str, Any]] = [{"id": "authenticated"}]
         by_user, by_cert = self.users_file is not None, self.tls is not None and self.tls.mutual
-        for i, name in enumerate(acl.controllers):
-            subject: dict[str, Any] = {"id": f"controller{i}"}
+        subject_of: dict[str, str] = {}  # identity name -> subject id
+
+        def subject(name: str) -> str:
+            if name not in subject_of:
+                subject_of[name] = f"identity{len(subject_of)}"
+            return subject_of[name]
+
+        policies = [{"id": "everybody", "rules": ["declare_and_query", "deliver", "publish_open"],
+                     "subjects": ["authenticated"]},
+                    {"id": "controllers", "rules": ["command", "configure"],
+                     "subjects": [subject(name) for name in acl.controllers]}]
+        for i, (vehicle, names) in enumerate(acl.rigs):
+            rules += [{"id": f"rig{i}_publish", "messages": put, "flows": ["ingress"], "permission": "allow",
+                       "key_exprs": keyed(RIG_PUT + REPORT_PUT, vehicle)},
+                      {"id": f"rig{i}_meta", "messages": reply, "flows": ["ingress"], "permission": "allow",
+                       "key_exprs": keyed(RIG_REPLY, vehicle)}]
+            policies.append({"id": f"rig{i}", "rules": [f"rig{i}_publish", f"rig{i}_meta"],
+                             "subjects": [subject(name) for name in names]})
+        subjects: list[dict[str, Any]] = [{"id": "authenticated"}]
+        for name, sid in subject_of.items():
+            entry: dict[str, Any] = {"id": sid}
             if by_user:
-                subject["usernames"] = [name]
+                entry["usernames"] = [name]
             if by_cert:
-                subject["cert_common_names"] = [name]
-            subjects.append(subject)
-        policies = [
-            {"id": "everybody", "rules": ["declare_and_query", "deliver", "publish_open"],
-             "subjects": ["authenticated"]},
-            {"id": "controllers", "rules": ["command", "configure"],
-             "subjects": [s["id"] for s in subjects[1:]]},
-        ]
+                entry["cert_common_names"] = [name]
+            subjects.append(entry)
         return {"enabled": True, "default_permission": "deny", "rules": rules,
                 "subjects": subjects, "policies": policies}
 
@@ -292,7 +321,7 @@ def security_from_mapping(doc: Any, source: str | Path) -> Security:
     acl = None
     if doc.get("acl") is not None:
         a = check.mapping(doc["acl"], "acl")
-        check.keys(a, "acl", {"controllers", "fleets", "open"})
+        check.keys(a, "acl", {"controllers", "fleets", "open", "rigs"})
         controllers = check.names(a.get("controllers"), "acl.controllers")
         if not controllers:
             raise check.error("acl.controllers", "name at least one controller identity")
@@ -301,12 +330,20 @@ def security_from_mapping(doc: Any, source: str | Path) -> Security:
         if users_file is None and not (tls is not None and tls.mutual):
             raise check.error("acl", "access control needs authenticated identities: give users_file "
                               "(user names) and/or tls with mutual: true (certificate common names)")
+        rigs = check.rigs(a.get("rigs", {}), "acl.rigs")
+        if rigs:  # an open key must not hand a rig's own keys to everybody again
+            owned = [zenoh.KeyExpr(k.format(fleet="*", vehicle="*")) for k in RIG_PUT + RIG_REPLY + REPORT_PUT]
+            for i, key in enumerate(open_keys):
+                clash = [str(k) for k in owned if zenoh.KeyExpr(key).intersects(k)]
+                if clash:
+                    raise check.error(f"acl.open[{i}]", f"{key!r} intersects the rig-only key {clash[0]} (acl.rigs)")
         if users_file is not None:
-            unknown = [c for c in controllers if c not in users]
-            if unknown:
-                raise check.error("acl.controllers", f"{', '.join(map(repr, unknown))} not in users_file "
-                                  f"{users_file}")
-        acl = Acl(controllers, fleets, open_keys)
+            for where, names in (("acl.controllers", controllers),
+                                 *((f"acl.rigs.{v}", names) for v, names in rigs)):
+                unknown = [c for c in names if c not in users]
+                if unknown:
+                    raise check.error(where, f"{', '.join(map(repr, unknown))} not in users_file {users_file}")
+        acl = Acl(controllers, fleets, open_keys, rigs)
 
     return Security(source, identity, users_file, users, tls, acl)
 
@@ -395,6 +432,21 @@ class _Checker:
         if len(set(names)) != len(names):
             raise self.error(where, "a name is listed twice")
         return names
+
+    def rigs(self, value: Any, where: str) -> tuple[tuple[str, tuple[str, ...]], ...]:
+        if not isinstance(value, dict):
+            raise self.error(where, "expected a mapping: vehicle id -> list of rig identities")
+        out = []
+        for vehicle, names in value.items():
+            try:
+                check_vehicle(vehicle)
+            except KeyNameError as exc:
+                raise self.error(f"{where}.{vehicle}", str(exc)) from None
+            names = self.names(names, f"{where}.{vehicle}")
+            if not names:
+                raise self.error(f"{where}.{vehicle}", "name at least one rig identity")
+            out.append((vehicle, names))
+        return tuple(out)
 
     def fleets(self, value: Any, where: str) -> tuple[str, ...]:
         if not isinstance(value, list) or not value:
