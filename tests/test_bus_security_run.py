@@ -32,7 +32,10 @@ def lab(tmp_path: Path) -> dict[str, Path]:
         os.chmod(secrets / f"{user}.pass", 0o600)
     (secrets / "users.txt").write_text("".join(f"{u}:{p}\n" for u, p in USERS.items()))
     os.chmod(secrets / "users.txt", 0o600)
-    files = {"router": {"users_file": "secrets/users.txt", "acl": {"controllers": ["controller"], "fleets": ["*"]}}}
+    # heli1's rig has its own identity; the simulated heli2 and heli3 run under the controller's
+    rigs = {"heli1": ["rig"], "heli2": ["controller"], "heli3": ["controller"]}
+    files = {"router": {"users_file": "secrets/users.txt",
+                        "acl": {"controllers": ["controller"], "fleets": ["*"], "rigs": rigs}}}
     for user in USERS:
         files[user] = {"identity": {"user": user, "password_file": f"secrets/{user}.pass"}}
     paths = {}
