@@ -25,9 +25,11 @@ class FakeHIL:
         self.opened = (board_type, board_id)
         self.counts = np.zeros(3, dtype=np.int32)
         self.writes = []
+        self.reads = 0
         self.closed = False
 
     def read_encoder(self, channels, n, buffer):
+        self.reads += 1
         buffer[:n] = self.counts[:n]
 
     def write_analog(self, channels, n, buffer):
@@ -69,6 +71,13 @@ def test_quanser_driver_maps_counts_and_volts(rig_file, monkeypatch):
     y = driver.read_sensors()
     np.testing.assert_allclose(y[:3], [math.pi / 2 - 0.4712, -math.pi / 4, math.pi / 2])
     np.testing.assert_allclose(y[3:], [(math.pi / 2) / 0.001, (-math.pi / 4) / 0.001, (math.pi / 2) / 0.001])
+    reads = hil.reads
+    np.testing.assert_array_equal(driver.truth(), y)  # the last measurement: no second read per tick
+    assert hil.reads == reads
+    driver.resync()  # after a stall: no rate from a difference over the gap, the rates hold
+    hil.counts[:] = [4096, 4096, 4096]
+    np.testing.assert_allclose(driver.read_sensors()[3:], y[3:])
+    assert hil.reads == reads + 1
     driver.write_actuators(np.array([6.0, 30.0]))  # motor volts -> DAC volts, clipped at 5 V
     np.testing.assert_allclose(hil.writes[-1][1], [2.0, 5.0])
     driver.close()

@@ -109,6 +109,19 @@ def test_a_missing_command_holds_the_input_and_a_late_one_still_counts_its_laten
     np.testing.assert_array_equal(driver.inputs[-1], [4.0, 4.0])
 
 
+def test_a_command_after_its_deadline_is_late_even_before_the_tick_closes():
+    """The rig's main thread may take the lock late; the deadline, not the lock order, decides."""
+    run, driver = make_run()
+    run.open_tick(0, jitter=0.0, deadline=1.001)  # tick 1 due at t = 1.001 s
+    run.pub_ns[0] = 1_000_000_000
+    assert run.command(0, command([2.0, 3.0]), t_recv_ns=1_001_200_000) == "late"
+    assert not run.applied and not driver.inputs
+    run.close_tick()  # the held input flies
+    np.testing.assert_array_equal(driver.inputs[-1], [1.0, 1.0])
+    [(_, row)] = run.final_rows()
+    np.testing.assert_allclose(row[-3:], [1.2e-3, 0.0, 1.0])
+
+
 def test_a_command_outside_the_envelope_is_not_applied_and_faults_the_run():
     run, driver = make_run()
     opened(run, 0)
@@ -228,6 +241,8 @@ def test_the_cpu_wake_latency_request_is_held_while_open(tmp_path):
         assert wake.state == "off"
     with hosttuning.CpuWakeLatency(device=str(tmp_path / "missing")) as wake:
         assert wake.state.startswith("unavailable") and "missing" in wake.state
+    with hosttuning.CpuWakeLatency(device=str(tmp_path)) as wake:  # any other OSError: said, not raised
+        assert wake.state.startswith("unavailable") and str(tmp_path) in wake.state
 
 
 def test_timer_slack_is_reduced_for_realtime_processes():

@@ -65,7 +65,8 @@ class AgentProcess(BusNode):
         except (ProtocolError, ExperimentError, ValueError, KeyError) as exc:
             self.status(Status.REFUSED, 0, str(exc))
             return 3
-        # samples are handled on zenoh's receiving thread: no hand-over to another thread per tick
+        # zenoh-python runs the callbacks on a Python thread of its own, fed by a queue (measured:
+        # running them on zenoh's receiving thread, Callback(indirect=False), was slower)
         subs = [self.session.declare_subscriber(vehicle_key(self.fleet, self.exp.vehicles[j].id, "state"),
                                                 zenoh.handlers.Callback(self._on_sample, indirect=True))
                 for j in sorted(self.needed)]
@@ -122,7 +123,7 @@ class AgentProcess(BusNode):
         self.u, self.z, self.c = np.empty(m_total), np.empty(exp.N * self.p), np.empty(exp.N * self.p)
         self.sat = np.zeros(exp.N, dtype=np.bool_)
         self.work = control_workspace(self.ctrl)
-        self.k = 0
+        self.k, self.last = 0, -1  # next tick to control, last tick controlled
         self.pending: dict[int, dict[int, np.ndarray]] = {}  # tick -> vehicle -> measured state
         self.lock = threading.Lock()
         self.finished = threading.Event()  # every tick controlled
@@ -168,6 +169,10 @@ class AgentProcess(BusNode):
             self.Y[L.xoff[j] : L.xoff[j + 1]] = values
         own = slice(self.index * self.p, (self.index + 1) * self.p)
         xi_before = self.xi[own].copy()
-        control_step(self.ctrl, self.Y, self.R[self.k], self.xi, self.Ts, self.u, self.z, self.c, self.sat, self.work)
+        # the integrators and adaptive laws advance by the time since the last tick controlled:
+        # one period, or more after realtime ticks skipped because their samples came late
+        dt = self.Ts * (self.k - self.last if self.last >= 0 else 1)
+        self.last = self.k
+        control_step(self.ctrl, self.Y, self.R[self.k], self.xi, dt, self.u, self.z, self.c, self.sat, self.work)
         u = self.u[L.uoff[self.index] : L.uoff[self.index + 1]]
         self.cmd_out.send(np.concatenate([u, self.c[own], xi_before]), tick=self.k, t_sim=self.k * self.Ts)

@@ -32,6 +32,7 @@ class Driver(ABC):
     """Sensors and actuators of one vehicle, in the vehicle model's SI units."""
 
     name: str = "driver"
+    simulated: bool = False  # a simulated plant must be read every tick (its delay line and noise advance)
 
     @abstractmethod
     def open(self) -> None:
@@ -52,8 +53,11 @@ class Driver(ABC):
         """Do any one-off work (loading compiled kernels) before the first tick is due."""
 
     def truth(self) -> np.ndarray:
-        """True state when known (simulation); the measurement otherwise."""
+        """True state when known (simulation); otherwise the last measurement (no new read)."""
         return self.read_sensors()
+
+    def resync(self) -> None:
+        """The next read follows a gap of several periods (the host stalled the rig)."""
 
     def enable(self) -> None:
         """Energise the actuators."""
@@ -78,6 +82,7 @@ class SimDriver(Driver):
     """
 
     name = "sim"
+    simulated = True
 
     def __init__(self, exp: Experiment, index: int, linear_model):
         self.exp, self.index = exp, index
@@ -224,6 +229,13 @@ class QuanserDriver(Driver):
             self._rates = self._rates + a * (raw - self._rates)
         self._prev = q
         return np.concatenate([q, self._rates])
+
+    def truth(self) -> np.ndarray:
+        """The last measurement: reading again would feed the rate differences at uneven times."""
+        return self.read_sensors() if self._prev is None else np.concatenate([self._prev, self._rates])
+
+    def resync(self) -> None:
+        self._prev = None  # no rate from a difference over a gap: the rates hold one sample
 
     def dac_volts(self, u: np.ndarray) -> np.ndarray:
         lo, hi = self.cfg.dac_limits

@@ -61,6 +61,9 @@ class CpuWakeLatency:
         except PermissionError:
             self.state = f"not permitted: {self.device} is not writable by this user (root, or grant write access)"
             return self
+        except OSError as exc:
+            self.state = f"unavailable: {self.device}: {exc.strerror}"
+            return self
         try:
             os.write(fd, struct.pack("i", 0))  # the request lasts as long as the descriptor stays open
         except OSError as exc:

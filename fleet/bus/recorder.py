@@ -125,7 +125,7 @@ class TruthTable:
             self.c[ticks, i] = values[:, n + m : n + m + p]
             self.xi[ticks, i] = values[:, n + m + p : n + m + 2 * p]
             latency, jitter, miss = values[:, -3], values[:, -2], values[:, -1]
-            self.latency[ticks, i] = np.where(latency >= 0, latency, np.inf)  # inf: no command within 2 periods
+            self.latency[ticks, i] = np.where(latency != -1.0, latency, np.inf)  # inf: no command within 2 periods
             self.jitter[ticks, i] = jitter
             self.miss[ticks, i] = miss != 0
             self.have_truth[ticks, i] = True

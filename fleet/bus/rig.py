@@ -106,7 +106,7 @@ class RigProcess(BusNode):
 
     # ----------------------------------------------------------------- ticking
     def _on_cmd(self, sample: zenoh.Sample) -> None:
-        """Runs on zenoh's receiving thread: a command for the tick in progress is applied at once."""
+        """A command for the tick in progress is applied at once (on zenoh-python's callback thread)."""
         t_recv = time.time_ns()
         msg = self.drops.decode(sample.payload.to_bytes())
         if msg is None:
@@ -118,11 +118,15 @@ class RigProcess(BusNode):
             elif msg.kind != Kind.CMD or msg.vehicle != run.index or msg.payload.size != run.m + 2 * run.p:
                 self.drops.drop("kind", "not a command for this rig")
             else:
-                why = run.command(msg.tick, msg.payload, t_recv)
+                try:
+                    why = run.command(msg.tick, msg.payload, t_recv)
+                except Exception as exc:  # noqa: BLE001 - a driver error: the main thread lands the rig
+                    run.fail(f"internal error applying the command: {type(exc).__name__}: {exc}", 5)
+                    why = None
                 if why:
                     self.drops.drop(why, f"command for tick {msg.tick} at tick {run.k}")
-                elif not run.realtime:
-                    self._lock.notify_all()
+                else:
+                    self._lock.notify_all()  # lockstep waits for it (nobody waits in realtime)
 
     def tick(self, exp, index: int, driver: Driver, mode: str, t_start: float) -> int:
         """Fly one run; see :mod:`fleet.bus.protocol` for the timing model. Returns an exit code."""
@@ -142,9 +146,6 @@ class RigProcess(BusNode):
         run = RigRun(index, vt, driver, self.safety, realtime, u0, x0, exp.run["divergence_limit"], Ts)
         cmd_sub = self.session.declare_subscriber(key("cmd"), zenoh.handlers.Callback(self._on_cmd, indirect=True))
         outputs = list(vt.output_states)
-        gc.disable()  # no collector pauses inside the tick loop
-        self.status(Status.RUNNING)
-        driver.enable()
 
         def safe(reason: str, k: int, code: int) -> int:
             """Log the reason, tell the bus, fly the descent, motors off."""
@@ -162,6 +163,9 @@ class RigProcess(BusNode):
             return code
 
         try:
+            gc.disable()  # no collector pauses inside the tick loop
+            self.status(Status.RUNNING)
+            driver.enable()
             with self._lock:
                 self._run = run
             k = 0
@@ -175,21 +179,23 @@ class RigProcess(BusNode):
                     # input without publishing (misses), so the fleet stays on one schedule, with no burst
                     skip = min(int(jitter // Ts), ticks - k) if jitter > Ts else 0
                 with self._lock:
+                    if self.abort.is_set():
+                        run.fail("emergency stop (abort from the bus or a signal)", 6)
                     if k > 0 and not run.fault:
                         run.close_tick()  # realtime: without a command the held input flies on (a miss)
-                    for _ in range(skip):
+                    for _ in range(skip):  # a real plant is not read in between (no back-to-back reads)
                         if run.fault:
                             break
-                        reason = self.safety.check_state(run.open_tick(k, jitter))
+                        reason = self.safety.check_state(run.open_tick(k, jitter, read=driver.simulated))
                         if reason:
                             run.fail(reason, 9)
                             break
                         run.close_tick()
                         k, jitter = k + 1, jitter - Ts
-                    if self.abort.is_set():
-                        run.fail("emergency stop (abort from the bus or a signal)", 6)
+                    if skip:
+                        driver.resync()
                     if not run.fault and k < ticks:
-                        y = run.open_tick(k, jitter)
+                        y = run.open_tick(k, jitter, deadline=t_start + (k + 1) * Ts if realtime else None)
                         reason = self.safety.check_state(y)
                         if reason:
                             run.fail(reason, 9)
@@ -205,6 +211,8 @@ class RigProcess(BusNode):
                 if not realtime:
                     self._wait_applied(run, k)
                 k += 1
+            with self._lock:
+                self._run = None  # no late command may touch the rows from here on
             truth_out.emit(run.final_rows())
             truth_out.flush()
             if self.drops.total:
@@ -263,6 +271,7 @@ class RigRun:
         self.u, self.tracked = u0.copy(), np.zeros(2 * self.p)  # held input, and what it tracked
         self.x0, self.limit, self.Ts = x0, divergence_limit, Ts
         self.k, self.applied = -1, True
+        self.deadline_ns: int | None = None  # realtime: when the open tick's command stops being on time
         self.rows: dict[int, np.ndarray] = {}  # rows of ticks not yet published
         self.pub_ns: dict[int, int] = {}  # when their state went out, ns since the epoch
         self.fault: str | None = None
@@ -272,14 +281,16 @@ class RigRun:
         if self.fault is None:
             self.fault, self.fault_code = reason, code
 
-    def open_tick(self, k: int, jitter: float) -> np.ndarray:
-        """Measure for tick k (returned) and start its row."""
-        y = self.driver.read_sensors()
+    def open_tick(self, k: int, jitter: float, read: bool = True, deadline: float | None = None) -> np.ndarray:
+        """Measure for tick k (returned; ``read=False``: the last measurement) and start its row;
+        ``deadline``: wall time (s) after which its command is late (realtime)."""
+        y = self.driver.read_sensors() if read else self.driver.truth()
         row = np.empty(self.n + self.m + 2 * self.p + 3)
         row[: self.n] = self.driver.truth()
         row[-3:] = (-1.0, jitter, 1.0)
         self.rows[k] = row
         self.k, self.applied = k, False
+        self.deadline_ns = None if deadline is None else int(deadline * 1e9)
         return y
 
     def command(self, k: int, payload: np.ndarray, t_recv_ns: int) -> str | None:
@@ -289,8 +300,9 @@ class RigRun:
         row = self.rows.get(k)
         if row is None or k not in self.pub_ns:
             return "future" if k > self.k else "stale"
-        if k < self.k:  # its tick has closed: a deadline miss, whose latency is still worth knowing
-            if row[-3] < 0:
+        if k < self.k or (k == self.k and self.deadline_ns is not None and t_recv_ns > self.deadline_ns):
+            # its tick has closed (or is due to): a deadline miss, whose latency is still worth knowing
+            if row[-3] == -1.0:
                 row[-3] = (t_recv_ns - self.pub_ns[k]) * 1e-9
             return "late"
         if self.applied:
