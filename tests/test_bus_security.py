@@ -141,6 +141,18 @@ class Inbox:
         return payload in self.payloads()
 
 
+def assert_rig_listed(rig: zenoh.Session, observers: list[zenoh.Session]) -> None:
+    """``rig`` announces heli1 of fleet lab; every observer finds it with its metadata (3 s each)."""
+    with announce_rig(rig, "lab", "heli1", vehicle_type="tandem3dof", parameters={"m": 1.0},
+                      rate_hz=100.0, driver="sim"):
+        for who in observers:
+            deadline = time.monotonic() + 3.0
+            found = list_rigs(who, "lab", timeout=0.5)
+            while not (found and found[0].meta) and time.monotonic() < deadline:
+                found = list_rigs(who, "lab", timeout=0.5)
+            assert [(r.vehicle, r.meta["type"]) for r in found] == [("heli1", "tandem3dof")]
+
+
 def settle() -> None:
     """Let subscriber declarations reach the router and the publishers (bounded)."""
     time.sleep(0.3)
@@ -456,14 +468,7 @@ def test_acl_only_the_controller_user_may_command_rigs(lab):
                 queryable.undeclare()
 
             # presence (liveliness token + metadata queryable) works for everybody
-            with announce_rig(rig, "lab", "heli1", vehicle_type="tandem3dof", parameters={"m": 1.0},
-                              rate_hz=100.0, driver="sim"):
-                for who in (ctl, intruder):
-                    deadline = time.monotonic() + 3.0
-                    found = list_rigs(who, "lab", timeout=0.5)
-                    while not (found and found[0].meta) and time.monotonic() < deadline:
-                        found = list_rigs(who, "lab", timeout=0.5)
-                    assert [(r.vehicle, r.meta["type"]) for r in found] == [("heli1", "tandem3dof")]
+            assert_rig_listed(rig, [ctl, intruder])
         finally:
             for s in sessions.values():
                 s.close()
@@ -502,13 +507,7 @@ def test_acl_rigs_only_a_vehicles_rig_identity_speaks_for_it(lab):
             time.sleep(0.2)
             assert [r.ok for r in ctl.get("helilab/lab/heli1/meta", timeout=1.0) if r.ok is not None] == []
             fake.undeclare()
-            with announce_rig(rig, "lab", "heli1", vehicle_type="tandem3dof", parameters={"m": 1.0},
-                              rate_hz=100.0, driver="sim"):
-                deadline = time.monotonic() + 3.0
-                found = list_rigs(ctl, "lab", timeout=0.5)
-                while not (found and found[0].meta) and time.monotonic() < deadline:
-                    found = list_rigs(ctl, "lab", timeout=0.5)
-                assert [(r.vehicle, r.meta["type"]) for r in found] == [("heli1", "tandem3dof")]
+            assert_rig_listed(rig, [ctl])
         finally:
             for s in sessions.values():
                 s.close()
