@@ -65,14 +65,23 @@ def wait_running(out: Path, ticks: int, timeout: float = 90.0) -> dict:
     raise AssertionError(f"the run did not get going within {timeout} s")
 
 
-def safe_events(out: Path) -> dict[str, dict]:
+def safe_events(out: Path, logs: list[Path] | None = None) -> dict[str, dict]:
+    """The rigs' ``safe_state`` events by vehicle, from ``logs`` (default: the rig logs of run ``out``)."""
     events = {}
-    for log in (out / "bus").glob("*-rig.log"):
+    for log in (out / "bus").glob("*-rig.log") if logs is None else logs:
         for line in log.read_text().splitlines():
             if line.startswith("{") and '"safe_state"' in line:
                 event = json.loads(line)
                 events[event["vehicle"]] = event
     return events
+
+
+def wait_safe(out: Path, vehicles: set[str], timeout: float, logs: list[Path] | None = None) -> dict[str, dict]:
+    """Poll :func:`safe_events` until every one of ``vehicles`` is safe or ``timeout`` s passed."""
+    deadline = time.monotonic() + timeout
+    while not vehicles <= set(safe_events(out, logs)) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    return safe_events(out, logs)
 
 
 WATCHDOG = 1.0  # s, the rigs' command watchdog in these tests
@@ -165,10 +174,7 @@ def test_killed_local_agent_or_rig_aborts_the_run(tmp_path):
         finally:
             finish(proc, pids, timeout=1)
         survivors = {"heli1", "heli2", "heli3"} - ({"heli3"} if victim == "heli3-rig" else set())
-        deadline = time.monotonic() + bound(500.0) + 10
-        while not survivors <= set(safe_events(out)) and time.monotonic() < deadline:
-            time.sleep(0.2)
-        events = safe_events(out)
+        events = wait_safe(out, survivors, bound(500.0) + 10)
         assert survivors <= set(events), events
         for vid in survivors:
             print(f"MEASURED {victim} killed: {vid} safe after {events[vid]['t_safe'] - t_fault:.2f} s "
@@ -189,12 +195,9 @@ def test_killed_recorder_leaves_a_readable_log_and_rigs_land(tmp_path):
         t_fault = time.time()
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(timeout=10)
-        deadline = time.monotonic() + bound(500.0) + 10
-        while len(safe_events(out)) < 3 and time.monotonic() < deadline:
-            time.sleep(0.2)
+        events = wait_safe(out, {"heli1", "heli2", "heli3"}, bound(500.0) + 10)
     finally:
         finish(proc, pids, timeout=1)
-    events = safe_events(out)
     assert set(events) == {"heli1", "heli2", "heli3"}
     for event in events.values():
         print(f"MEASURED recorder killed: {event['vehicle']} safe after {event['t_safe'] - t_fault:.2f} s")
@@ -339,10 +342,7 @@ def test_delay_and_loss_on_a_link_in_realtime_land_the_rig(tmp_path):
     """At 500 Hz a 40 ms round trip misses every deadline: heli2's watchdog lands it, the run aborts."""
     out, run, t0, _ = relayed_run(tmp_path, "realtime", 6.0)
     assert run.returncode != 0
-    events = {}
-    for line in (tmp_path / "rig.log").read_text().splitlines():
-        if line.startswith("{") and '"safe_state"' in line:
-            events = json.loads(line)
+    events = safe_events(out, [tmp_path / "rig.log"])["heli2"]
     print(f"MEASURED 20 ms + 5 % loss link: heli2 safe after {events['t_safe'] - events['t_trigger']:.2f} s "
           f"from its watchdog trip at tick {events['tick']}")
     assert events["reason"].startswith("watchdog") and events["landed"]
@@ -379,15 +379,7 @@ def test_router_restart_lands_the_rigs_and_they_rejoin(tmp_path):
         t_fault = time.time()
         os.kill(router.pid, signal.SIGKILL)
         router.wait(timeout=10)
-        deadline = time.monotonic() + bound(500.0) + 10
-        events = {}
-        while len(events) < 3 and time.monotonic() < deadline:
-            time.sleep(0.2)
-            events = {}
-            for vid in ids:
-                for line in (tmp_path / f"{vid}-rig.log").read_text().splitlines():
-                    if line.startswith("{") and '"safe_state"' in line:
-                        events[vid] = json.loads(line)
+        events = wait_safe(out, set(ids), bound(500.0) + 10, [tmp_path / f"{vid}-rig.log" for vid in ids])
         assert set(events) == set(ids)
         for event in events.values():
             print(f"MEASURED router killed: {event['vehicle']} safe after {event['t_safe'] - t_fault:.2f} s")
