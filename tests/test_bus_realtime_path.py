@@ -41,10 +41,13 @@ class CountingDriver:
 
 
 class Safety:
-    """The checks RigRun calls: input limit |u| <= 10, a watchdog of ``limit`` misses."""
+    """The checks RigRun calls: no state limits, input limit |u| <= 10, a watchdog of ``limit`` misses."""
 
     def __init__(self, limit: int = 1000):
         self.misses, self.limit = 0, limit
+
+    def check_state(self, y):
+        return None
 
     def check_input(self, u):
         return "envelope: commanded V_f outside [-10, 10]" if np.any(np.abs(u) > 10) else None
@@ -58,7 +61,7 @@ def make_run(realtime: bool = True, safety: Safety | None = None) -> tuple[RigRu
     vt = get_type("tandem3dof")
     driver = CountingDriver(vt.n)
     run = RigRun(0, vt, driver, safety or Safety(), realtime, u0=np.array([1.0, 1.0]), x0=np.zeros(vt.n),
-                 divergence_limit=1e6, Ts=1e-3)
+                 divergence_limit=1e6)
     return run, driver
 
 

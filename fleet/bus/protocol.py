@@ -72,13 +72,9 @@ CONFIG_PART = 32 * 1024  # bytes per reply: zenoh's lowlatency transport does no
 _PART = struct.Struct("<4sIII")  # b"HCFG", crc32 of the whole configuration, part index, part count
 
 
-def config_bytes(config: dict[str, Any]) -> bytes:
-    return json.dumps({"schema": SCHEMA, **config}, allow_nan=False).encode()
-
-
 def config_parts(config: dict[str, Any]) -> list[bytes]:
     """The replies that carry one run configuration (JSON), each at most CONFIG_PART bytes of it."""
-    raw = config_bytes(config)
+    raw = json.dumps({"schema": SCHEMA, **config}, allow_nan=False).encode()
     crc, count = zlib.crc32(raw), max(1, -(-len(raw) // CONFIG_PART))
     return [_PART.pack(b"HCFG", crc, i, count) + raw[i * CONFIG_PART : (i + 1) * CONFIG_PART] for i in range(count)]
 

@@ -143,17 +143,21 @@ class RigProcess(BusNode):
                                  truth_batch(exp.run["control_rate"]), Ts)
         x0 = driver.x0_design if isinstance(driver, SimDriver) else np.zeros(vt.n)
         u0 = driver.plant.u0.copy() if isinstance(driver, SimDriver) else np.zeros(vt.m)
-        run = RigRun(index, vt, driver, self.safety, realtime, u0, x0, exp.run["divergence_limit"], Ts)
+        run = RigRun(index, vt, driver, self.safety, realtime, u0, x0, exp.run["divergence_limit"])
         cmd_sub = self.session.declare_subscriber(key("cmd"), zenoh.handlers.Callback(self._on_cmd, indirect=True))
         outputs = list(vt.output_states)
+
+        def detach_and_publish() -> None:
+            """Commands no longer touch the driver or the rows; the closed ticks' rows go out."""
+            with self._lock:
+                self._run = None
+            truth_out.emit(run.final_rows())
+            truth_out.flush()
 
         def safe(reason: str, k: int, code: int) -> int:
             """Log the reason, tell the bus, fly the descent, motors off."""
             t_trigger = time.time()
-            with self._lock:
-                self._run = None  # the receiving thread leaves the driver alone from here on
-            truth_out.emit(run.final_rows())
-            truth_out.flush()
+            detach_and_publish()
             self.status(Status.ABORTED, k, reason)
             outcome = self.safety.descend(driver, wall_clock=realtime or not isinstance(driver, SimDriver))
             event = {"event": "safe_state", "vehicle": self.vehicle, "reason": reason, "tick": k,
@@ -186,9 +190,8 @@ class RigProcess(BusNode):
                     for _ in range(skip):  # a real plant is not read in between (no back-to-back reads)
                         if run.fault:
                             break
-                        reason = self.safety.check_state(run.open_tick(k, jitter, read=driver.simulated))
-                        if reason:
-                            run.fail(reason, 9)
+                        run.open_tick(k, jitter, read=driver.simulated)
+                        if run.fault:
                             break
                         run.close_tick()
                         k, jitter = k + 1, jitter - Ts
@@ -196,10 +199,7 @@ class RigProcess(BusNode):
                         driver.resync()
                     if not run.fault and k < ticks:
                         y = run.open_tick(k, jitter, deadline=t_start + (k + 1) * Ts if realtime else None)
-                        reason = self.safety.check_state(y)
-                        if reason:
-                            run.fail(reason, 9)
-                        else:  # under the lock: the command may come back before send() returns
+                        if not run.fault:  # under the lock: the command may come back before send() returns
                             run.pub_ns[k] = state_out.send(y, tick=k, t_sim=k * Ts)
                     final = run.final_rows(before=k - 1)
                 truth_out.emit(final)
@@ -211,10 +211,7 @@ class RigProcess(BusNode):
                 if not realtime:
                     self._wait_applied(run, k)
                 k += 1
-            with self._lock:
-                self._run = None  # no late command may touch the rows from here on
-            truth_out.emit(run.final_rows())
-            truth_out.flush()
+            detach_and_publish()
             if self.drops.total:
                 self.info(f"dropped samples: {dict(self.drops.counts)}")
             self.status(Status.DONE, ticks - 1)
@@ -265,11 +262,11 @@ class RigRun:
     """
 
     def __init__(self, index: int, vtype, driver: Driver, safety: SafetySupervisor, realtime: bool,
-                 u0: np.ndarray, x0: np.ndarray, divergence_limit: float, Ts: float):
+                 u0: np.ndarray, x0: np.ndarray, divergence_limit: float):
         self.index, self.n, self.m, self.p = index, vtype.n, vtype.m, vtype.p
         self.driver, self.safety, self.realtime = driver, safety, realtime
         self.u, self.tracked = u0.copy(), np.zeros(2 * self.p)  # held input, and what it tracked
-        self.x0, self.limit, self.Ts = x0, divergence_limit, Ts
+        self.x0, self.limit = x0, divergence_limit
         self.k, self.applied = -1, True
         self.deadline_ns: int | None = None  # realtime: when the open tick's command stops being on time
         self.rows: dict[int, np.ndarray] = {}  # rows of ticks not yet published
@@ -282,8 +279,9 @@ class RigRun:
             self.fault, self.fault_code = reason, code
 
     def open_tick(self, k: int, jitter: float, read: bool = True, deadline: float | None = None) -> np.ndarray:
-        """Measure for tick k (returned; ``read=False``: the last measurement) and start its row;
-        ``deadline``: wall time (s) after which its command is late (realtime)."""
+        """Measure for tick k (returned; ``read=False``: the last measurement), check the envelope
+        (a violation faults the run) and start its row; ``deadline``: wall time (s) after which
+        its command is late (realtime)."""
         y = self.driver.read_sensors() if read else self.driver.truth()
         row = np.empty(self.n + self.m + 2 * self.p + 3)
         row[: self.n] = self.driver.truth()
@@ -291,6 +289,9 @@ class RigRun:
         self.rows[k] = row
         self.k, self.applied = k, False
         self.deadline_ns = None if deadline is None else int(deadline * 1e9)
+        reason = self.safety.check_state(y)
+        if reason:
+            self.fail(reason, 9)
         return y
 
     def command(self, k: int, payload: np.ndarray, t_recv_ns: int) -> str | None:
