@@ -126,8 +126,8 @@ def test_runs_are_deterministic_and_seeded(tmp_path):
 def test_saturation_freezes_the_integrators(tmp_path):
     exp = experiment(tmp_path, run={"duration": 6.0, "control_rate": 1000},
                      reference={"elevation": [{"step": {"time": 1.0, "magnitude": 30.0}}]})
-    for v in exp.vehicles:
-        v.params = {**v.params, "V_max": 0.8}
+    for v in exp.vehicles:  # the controller clamps with the limits of its design model
+        v.params = v.design_params = {**v.params, "V_max": 0.8}
     log, report = run_strategy(exp, prepare(exp), "serial", progress=False)
     assert np.nanmax(log.u) <= 0.8 + 1e-12
     saturated = np.any(log.u[:, 0] >= 0.8 - 1e-12, axis=1)

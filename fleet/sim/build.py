@@ -102,8 +102,10 @@ def build_controller(exp: Experiment, K: np.ndarray, Ce: np.ndarray, De: np.ndar
                      linear_models: list, laws: "ControlLaws | None" = None) -> Controller:
     """Controller arrays for gain K (u = -K x_aug) and error map e = Ce x_aug + De r.
 
-    The controller's trim (x0, u0) is the design model's: with ``design_params`` differing from
-    the truth parameters the feedforward is the nominal one and the integrators absorb the rest.
+    The controller's trim (x0, u0) and input limits are the design model's: with ``design_params``
+    differing from the truth parameters the feedforward is the nominal one and the integrators absorb
+    the rest; it clamps its commands to the limits it knows and freezes the integrators of a vehicle
+    whose command it clamped (anti-windup), whatever ``plant.saturation`` says about the truth plant.
     """
     layout = Layout.of(exp)
     p = layout.p
@@ -126,8 +128,19 @@ def build_controller(exp: Experiment, K: np.ndarray, Ce: np.ndarray, De: np.ndar
     u0 = np.concatenate([lm.u0 for lm in linear_models])
     laws = laws or ControlLaws.matrix_only(exp, int(layout.uoff[-1]))
     u_step = np.concatenate([np.full(v.vtype.m, float(v.plant["input_resolution"])) for v in exp.vehicles])
+    lo, hi = design_input_limits(exp)
     return Controller(*_csr(K), *_csr(Ce), *_csr(De), zidx, aug_of_x, aug_of_xi, owner_u, owner_z,
-                      x0, u0, plant.lo, plant.hi, *_csr(laws.F), laws.law, laws.params, laws.state.copy(), u_step)
+                      x0, u0, lo, hi, *_csr(laws.F), laws.law, laws.params, laws.state.copy(), u_step)
+
+
+def design_input_limits(exp: Experiment) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, hi), each (m_total,): every vehicle's input limits under its design parameters."""
+    lo, hi = [], []
+    for i, v in enumerate(exp.vehicles):
+        l, h = v.vtype.input_limits(v.vtype.make_params([v.design_params], [f"fleet[{i}].design_params"]))
+        lo.append(l[0])
+        hi.append(h[0])
+    return np.concatenate(lo).astype(float), np.concatenate(hi).astype(float)
 
 
 @dataclass

@@ -37,7 +37,7 @@ Plant = namedtuple("Plant", [
     "x0", "u0",    # (n_total,), (m_total,) trim
     "tau",         # (m_total,) actuator lag time constants, s (0 = none)
     "fric",        # (N, 5): pos index, vel index (global, -1 = none), static, coulomb (rad/s^2), viscous (1/s)
-    "lo", "hi",    # (m_total,) saturation limits (+-inf when off)
+    "lo", "hi",    # (m_total,) the actuators' own limits (+-inf with plant.saturation off)
 ])
 
 Controller = namedtuple("Controller", [
@@ -85,7 +85,8 @@ def vehicle_deriv(i, code, x, u, P, Alin, Blin, x0, u0, dx):
 
 @numba.njit(cache=True, error_model="numpy")
 def fleet_deriv(plant, S, ucmd, dS, dt, uapp):
-    """dS/dt for the whole fleet with the input ``ucmd`` held (after saturation); uapp is scratch."""
+    """dS/dt for the whole fleet with the actuator command ``ucmd`` held (already within the
+    actuators' limits, see :func:`plant_advance`); uapp is scratch."""
     N = plant.code.shape[0]
     n_total = plant.xoff[N]
     ua = S[n_total:]
@@ -130,22 +131,27 @@ def _karnopp(S, dS, vel, static, coulomb, viscous, dt):
 def plant_advance(plant, S, ucmd, dt, substeps, work):
     """Integrate the plant over one control period (``substeps`` RK4 steps of ``dt``), in place.
 
+    The truth plant saturates its own inputs: whatever a controller sends, the actuators apply
+    ``clip(ucmd, plant.lo, plant.hi)`` (their own limits; +-inf with ``plant.saturation: false``).
     ``work`` is scratch of shape (5, len(S) + len(ucmd)) (see :func:`plant_workspace`).
     """
     n = S.shape[0]
     k1, k2, k3, k4, tmp = work[0, :n], work[1, :n], work[2, :n], work[3, :n], work[4, :n]
     uapp = work[0, n:]
+    uact = work[1, n:]
+    for j in range(ucmd.shape[0]):
+        uact[j] = min(max(ucmd[j], plant.lo[j]), plant.hi[j])
     for _ in range(substeps):
-        fleet_deriv(plant, S, ucmd, k1, dt, uapp)
+        fleet_deriv(plant, S, uact, k1, dt, uapp)
         for j in range(n):
             tmp[j] = S[j] + 0.5 * dt * k1[j]
-        fleet_deriv(plant, tmp, ucmd, k2, dt, uapp)
+        fleet_deriv(plant, tmp, uact, k2, dt, uapp)
         for j in range(n):
             tmp[j] = S[j] + 0.5 * dt * k2[j]
-        fleet_deriv(plant, tmp, ucmd, k3, dt, uapp)
+        fleet_deriv(plant, tmp, uact, k3, dt, uapp)
         for j in range(n):
             tmp[j] = S[j] + dt * k3[j]
-        fleet_deriv(plant, tmp, ucmd, k4, dt, uapp)
+        fleet_deriv(plant, tmp, uact, k4, dt, uapp)
         for j in range(n):
             S[j] += dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
 
@@ -180,7 +186,8 @@ def control_step(ctrl, Y, r, xi, Ts, u, z, c, saturated, work):
 
     Augmented deviation state xa = [y - x0; xi] (layout of the design), tracking errors
     e = Ce xa + De r (paper eqs 11 and 36), commands c = e + z, inputs
-    u = sat(u0 - K xa) (paper eq 14 with the sign convention u = -K x_aug on deviations),
+    u = sat(u0 - K xa) (paper eq 14 with the sign convention u = -K x_aug on deviations; sat clamps
+    to the input limits of the *design* model, ``ctrl.lo``/``ctrl.hi``),
     then the integrators advance xi += Ts e, except for vehicles with a saturated input
     (clamping anti-windup). Writes z, c, u and xi in place; ``work`` is scratch of length
     n_aug + 2 N p (see :func:`control_workspace`).
