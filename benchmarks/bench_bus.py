@@ -34,6 +34,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import bench_bus_pingpong  # noqa: E402
 
 from fleet.bus.hosttuning import CpuWakeLatency, reduce_timer_slack  # noqa: E402
+from fleet.bus.backend import BusBackend
 from fleet.bus.supervisor import BusPlan  # noqa: E402
 from fleet.experiment import resolve_experiment  # noqa: E402
 from fleet.pipeline import prepare, run_strategy  # noqa: E402
@@ -98,7 +99,7 @@ def main() -> None:
             # measuring latency, not safety: neither the watchdog nor the envelope may end the run
             plan = BusPlan(mode="realtime", safety={"watchdog_time": 30.0, "startup_grace": 30.0,
                                                     "envelope": {}, "inputs": {}})
-            _, report = run_strategy(exp, prepare(exp), "serial", progress=False, bus=plan, workdir=Path(tmp))
+            _, report = run_strategy(exp, prepare(exp), "serial", progress=False, backend=BusBackend(plan, Path(tmp)))
             wall = time.perf_counter() - t0
         t = report["timing"]
         lat = t["latency_us"] or {"p50": None, "p99": None, "max": None}

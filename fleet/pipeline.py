@@ -1,27 +1,23 @@
 """The main job: experiment -> linear models -> augmented system -> gains -> runs -> reports.
 
-Shared by ``fleet design``, ``fleet run`` and ``fleet compare`` (and later the bus backend),
-so every command designs and simulates the same way.
+Shared by ``fleet design``, ``fleet run`` and ``fleet compare`` and by every backend (the
+in-process simulation, the Zenoh bus), so every command designs and flies the same way.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from pathlib import Path
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 import designs
 from vehicles import LinearModel
 
+from .backend import Backend, SimBackend
 from .controllers import own_controllers
 from .experiment import OWN, Experiment, ExperimentError
 from .report import tracking_report
-from .sim.runner import RunLog, SimulationDiverged, simulate
-
-if TYPE_CHECKING:
-    from .bus.supervisor import BusPlan
+from .runlog import RunLog
 
 
 MASKS = {"block_diagonal": designs.block_diagonal, "own_plus_predecessor_outputs": designs.own_plus_predecessor_outputs}
@@ -103,20 +99,11 @@ def _same_x0(a, b) -> bool:
 
 
 def run_strategy(exp: Experiment, prep: Prepared, name: str, progress: bool = True,
-                 bus: "BusPlan | None" = None, workdir: Path | None = None) -> tuple[RunLog, dict]:
-    """Run one strategy in process (or over the Zenoh bus when ``bus`` is given); returns the log
-    and its report, also for aborted runs. Both backends report with the same code."""
+                 backend: Backend | None = None) -> tuple[RunLog, dict]:
+    """Fly one strategy on ``backend`` (default: the in-process simulation); returns the log and its
+    report, also for aborted runs. Every backend reports with the same code."""
     K, laws = gains(exp, prep, name)
-    if bus is not None:
-        from .bus.supervisor import Supervisor
-
-        log = Supervisor(exp, name, K, prep.models, bus, workdir or Path("bus")).run(progress)
-        log.meta.setdefault("strategy", name)
-        return log, tracking_report(exp, name, log)
-    try:
-        log = simulate(exp, K, prep.aug.Ce, prep.aug.De, prep.models, progress=progress, laws=laws)
-    except SimulationDiverged as exc:
-        log = exc.log
+    log = (backend or SimBackend()).fly(exp, name, K, laws, prep, progress)
     log.meta.setdefault("strategy", name)
     return log, tracking_report(exp, name, log)
 

@@ -19,6 +19,7 @@ import yaml
 
 from procs import fleet_process, stop
 
+from fleet.bus.backend import BusBackend
 from fleet.bus.session import free_tcp_port, tcp_endpoint
 from fleet.bus.supervisor import BusPlan, BusRunError
 from fleet.experiment import resolve_experiment
@@ -55,8 +56,7 @@ def test_lockstep_bus_run_equals_the_simulation(tmp_path, strategy):
     exp = short_experiment(tmp_path)
     prep = prepare(exp)
     sim_log, sim_report = run_strategy(exp, prep, strategy, progress=False)
-    bus_log, bus_report = run_strategy(exp, prep, strategy, progress=False, bus=BusPlan(mode="lockstep"),
-                                       workdir=tmp_path / "bus")
+    bus_log, bus_report = run_strategy(exp, prep, strategy, progress=False, backend=BusBackend(BusPlan(mode="lockstep"), tmp_path / "bus"))
     assert bus_report["status"] == "completed", bus_report["message"]
     assert relative_difference(sim_report, bus_report) <= 1e-9
     np.testing.assert_array_equal(sim_log.x, bus_log.x)
@@ -70,7 +70,7 @@ def test_realtime_run_at_500_hz_reports_latency(tmp_path):
     prep = prepare(exp)
     # this test is about timing statistics, not the watchdog: a loaded CI machine may stall 0.25 s
     plan = BusPlan(mode="realtime", safety={"watchdog_time": 2.0})
-    log, report = run_strategy(exp, prep, "serial", progress=False, bus=plan, workdir=tmp_path / "bus")
+    log, report = run_strategy(exp, prep, "serial", progress=False, backend=BusBackend(plan, tmp_path / "bus"))
     assert report["status"] == "completed", report["message"]
     timing = report["timing"]
     assert timing["mode"] == "realtime" and timing["samples"] > 0.5 * 3 * 1001
@@ -112,7 +112,7 @@ def test_rig_started_by_hand_joins_a_run_through_a_router(tmp_path):
         assert any(r["id"] == "heli2" and r["meta"]["type"] == "tandem3dof" for r in rigs)
         prep = prepare(exp)
         plan = BusPlan(mode="lockstep", connect=[endpoint], remote_rigs=["heli2"])
-        _, bus_report = run_strategy(exp, prep, "centralized", progress=False, bus=plan, workdir=tmp_path / "bus")
+        _, bus_report = run_strategy(exp, prep, "centralized", progress=False, backend=BusBackend(plan, tmp_path / "bus"))
         _, sim_report = run_strategy(exp, prep, "centralized", progress=False)
         assert bus_report["status"] == "completed", bus_report["message"]
         assert relative_difference(sim_report, bus_report) <= 1e-9
@@ -127,7 +127,7 @@ def test_missing_remote_rig_is_named(tmp_path):
     exp = short_experiment(tmp_path, duration=0.2)
     plan = BusPlan(mode="lockstep", remote_rigs=["heli3"], rig_timeout=3.0)
     with pytest.raises(BusRunError, match=r"missing heli3"):
-        run_strategy(exp, prepare(exp), "serial", progress=False, bus=plan, workdir=tmp_path / "bus")
+        run_strategy(exp, prepare(exp), "serial", progress=False, backend=BusBackend(plan, tmp_path / "bus"))
 
 
 def test_rig_refuses_an_experiment_with_other_parameters(tmp_path):
@@ -142,7 +142,7 @@ def test_rig_refuses_an_experiment_with_other_parameters(tmp_path):
     try:
         plan = BusPlan(mode="lockstep", connect=[endpoint], remote_rigs=["heli1"], rig_timeout=20.0)
         with pytest.raises(BusRunError, match=r"parameter m_h of heli1 is 1.44, this rig has 1.6"):
-            run_strategy(exp, prepare(exp), "serial", progress=False, bus=plan, workdir=tmp_path / "bus")
+            run_strategy(exp, prepare(exp), "serial", progress=False, backend=BusBackend(plan, tmp_path / "bus"))
     finally:
         stop(rig)
         stop(router)

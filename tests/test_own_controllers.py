@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 import yaml
 
+from fleet.bus.backend import BusBackend
 from fleet.bus.supervisor import BusPlan
 from fleet.experiment import ExperimentError, load_experiment, resolve_experiment
 from fleet.pipeline import prepare, run_strategy
@@ -93,7 +94,7 @@ def test_own_controllers_on_the_bus_equal_the_simulation(tmp_path):
     exp = resolve_experiment(doc, tmp_path / "dzul.yaml")
     prep = prepare(exp)
     sim_log, _ = run_strategy(exp, prep, "own", progress=False)
-    bus_log, bus_report = run_strategy(exp, prep, "own", progress=False, bus=BusPlan(), workdir=tmp_path / "bus")
+    bus_log, bus_report = run_strategy(exp, prep, "own", progress=False, backend=BusBackend(BusPlan(), tmp_path / "bus"))
     assert bus_report["status"] == "completed", bus_report["message"]
     np.testing.assert_array_equal(sim_log.x, bus_log.x)
     np.testing.assert_array_equal(sim_log.u, bus_log.u)

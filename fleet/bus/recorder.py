@@ -23,7 +23,7 @@ import zenoh
 
 from ..experiment import Experiment
 from ..reference import reference_signal
-from ..sim.runner import RunLog
+from ..runlog import RunLog
 from .keys import vehicle_key
 from .wire import DropCounter, Kind, Message
 

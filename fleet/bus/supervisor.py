@@ -24,7 +24,7 @@ from tqdm import tqdm
 
 from ..experiment import Experiment
 from ..output import resolved_document
-from ..sim.runner import RunLog
+from ..runlog import RunLog
 from .hosttuning import CpuWakeLatency
 from .keys import fleet_key, parse_rig_key, parse_vehicle_key, rig_key, vehicle_key
 from .presence import wait_for_rigs

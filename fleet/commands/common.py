@@ -5,8 +5,10 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from ..experiment import Experiment
+if TYPE_CHECKING:
+    from ..experiment import Experiment
 
 
 def add_experiment_args(p: argparse.ArgumentParser, out_required: bool = True) -> None:
@@ -20,7 +22,7 @@ def out_dir(path: Path) -> Path:
     return path
 
 
-def error_table(exp: Experiment, reports: dict[str, dict]) -> str:
+def error_table(exp: "Experiment", reports: dict[str, dict]) -> str:
     """Liu & Nowotny Table 10 style: rows = strategies, columns = per-vehicle errors and totals
     per output, plus the change of each total against serial in percent."""
     if exp.topology_name == "serial" and exp.N <= 9:  # the paper's names

@@ -4,10 +4,6 @@ from __future__ import annotations
 
 import argparse
 
-from ..experiment import load_experiment
-from ..output import write_json, write_log, write_resolved_experiment
-from ..pipeline import comparable_strategies, design_strategies, prepare, run_strategy
-from ..plots import compare_figure, run_figure
 from .common import add_experiment_args, error_table, fail, out_dir, say
 
 
@@ -25,6 +21,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def cost_summary(exp, designed: dict) -> str:
     """One line per strategy: LQ cost trace(P X0) and which costs were checked for ordering."""
+    from ..pipeline import comparable_strategies
+
     ordered = comparable_strategies(exp, list(designed))
     lines = ["design cost trace(P X0):"]
     for name, d in designed.items():
@@ -36,6 +34,11 @@ def cost_summary(exp, designed: dict) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..experiment import load_experiment
+    from ..output import write_json, write_log, write_resolved_experiment
+    from ..pipeline import design_strategies, prepare, run_strategy
+    from ..plots import compare_figure, run_figure
+
     exp = load_experiment(args.experiment)
     out = out_dir(args.out)
     write_resolved_experiment(out / "experiment.yaml", exp)

@@ -4,9 +4,6 @@ from __future__ import annotations
 
 import argparse
 
-from ..experiment import load_experiment
-from ..output import write_json
-from ..pipeline import design_strategies, prepare
 from .common import add_experiment_args, out_dir, say
 
 
@@ -24,6 +21,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..experiment import load_experiment
+    from ..output import write_json
+    from ..pipeline import design_strategies, prepare
+
     exp = load_experiment(args.experiment)
     out = out_dir(args.out)
     prep = prepare(exp)

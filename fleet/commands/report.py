@@ -11,15 +11,12 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-import numpy as np
-
-from ..experiment import load_experiment
-from ..output import write_json, write_log
-from ..pipeline import prepare
-from ..report import tracking_report
-from ..sim.runner import RunLog
 from .common import error_table, fail, say
+
+if TYPE_CHECKING:
+    from ..runlog import RunLog
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -30,8 +27,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(handler=run)
 
 
-def load_run(directory: Path) -> tuple[object, str, RunLog, str]:
+def load_run(directory: Path) -> tuple[object, str, "RunLog", str]:
     """(experiment, strategy, log, source description) of a run directory."""
+    import numpy as np
+
+    from ..experiment import load_experiment
+    from ..pipeline import prepare
+    from ..runlog import RunLog
+
     exp = load_experiment(directory / "experiment.yaml")
     chunks = directory / "bus" / "truth.chunks"
     if chunks.is_file():
@@ -67,6 +70,9 @@ def _previous_report(directory: Path) -> dict | None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..output import write_json, write_log
+    from ..report import tracking_report
+
     if not (args.directory / "experiment.yaml").is_file():
         return fail(f"{args.directory}: no experiment.yaml (is this an output directory of fleet run?)")
     exp, strategy, log, source = load_run(args.directory)

@@ -5,11 +5,6 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ..bus.supervisor import BusPlan, BusRunError
-from ..experiment import load_experiment
-from ..output import write_json, write_log, write_resolved_experiment
-from ..pipeline import prepare, run_strategy
-from ..plots import run_figure
 from .common import add_experiment_args, error_table, fail, out_dir, say
 
 
@@ -35,7 +30,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(handler=run)
 
 
-def bus_plan(exp, args: argparse.Namespace) -> BusPlan:
+def bus_plan(exp, args: argparse.Namespace):
+    from ..bus.supervisor import BusPlan
+
     b = exp.backend
     return BusPlan(mode=args.mode or b.get("mode", "lockstep"), connect=args.connect or b.get("connect", []),
                    remote_rigs=b.get("remote_rigs", []), remote_agents=b.get("remote_agents", []),
@@ -60,17 +57,28 @@ def timing_text(t: dict) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    from ..experiment import load_experiment
+    from ..output import write_json, write_log, write_resolved_experiment
+    from ..pipeline import prepare, run_strategy
+    from ..plots import run_figure
+
     exp = load_experiment(args.experiment)
     backend = args.backend or exp.backend["type"]
     strategy = args.strategy or exp.strategies[0].name
     out = out_dir(args.out)
     write_resolved_experiment(out / "experiment.yaml", exp)
     prep = prepare(exp)
-    plan = bus_plan(exp, args) if backend == "bus" else None
-    try:
-        log, report = run_strategy(exp, prep, strategy, progress=not args.quiet, bus=plan, workdir=out / "bus")
-    except (BusRunError, ConnectionError) as exc:
-        return fail(f"{exp.path}: bus run: {exc}")
+    if backend == "bus":  # the bus is imported only when a run flies on it
+        from ..bus.backend import BusBackend
+        from ..bus.supervisor import BusRunError
+
+        try:
+            log, report = run_strategy(exp, prep, strategy, progress=not args.quiet,
+                                       backend=BusBackend(bus_plan(exp, args), out / "bus"))
+        except (BusRunError, ConnectionError) as exc:
+            return fail(f"{exp.path}: bus run: {exc}")
+    else:
+        log, report = run_strategy(exp, prep, strategy, progress=not args.quiet)
     write_log(out / "log.npz", exp, strategy, log)
     write_json(out / "report.json", report)
     if exp.outputs["figures"]:

@@ -11,38 +11,17 @@ checks for divergence.
 from __future__ import annotations
 
 import sys
-from dataclasses import dataclass, field
-
 import numpy as np
 from tqdm import tqdm
 
 from ..experiment import Experiment
 from ..reference import reference_signal
+from ..runlog import RunLog
 from .build import Layout, build_controller, build_plant
 from .kernels import measure, simulate_chunk
 
 CHUNK_TICKS = 1000
 STATUS = {0: "completed", 1: "aborted: non-finite state", 2: "aborted: runaway state"}
-
-
-@dataclass
-class RunLog:
-    """What a run recorded, one row per logged control tick (SI units, see log.npz schema)."""
-
-    t: np.ndarray         # (T,) s
-    r: np.ndarray         # (T, p) reference, deviation from trim
-    z: np.ndarray         # (T, N, p) true performance outputs, deviation from trim
-    c: np.ndarray         # (T, N, p) commands each vehicle tracked (from measured outputs)
-    x: np.ndarray         # (T, N, nmax) true states (absolute; NaN-padded for mixed fleets)
-    u: np.ndarray         # (T, N, mmax) applied (saturated) inputs (absolute)
-    xi: np.ndarray        # (T, N, p) integral states
-    status: str = "completed"
-    message: str = ""
-    meta: dict = field(default_factory=dict)
-
-    @property
-    def completed(self) -> bool:
-        return self.status == "completed"
 
 
 class SimulationDiverged(RuntimeError):
