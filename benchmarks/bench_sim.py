@@ -39,7 +39,7 @@ def helilab_speed(exp, prep, K) -> tuple[float, np.ndarray]:
     simulate(exp, K, prep.aug.Ce, prep.aug.De, prep.models, progress=False)  # compile / warm up
     t0 = time.perf_counter()
     log = simulate(exp, K, prep.aug.Ce, prep.aug.De, prep.models, progress=False)
-    return exp.run["duration"] / (time.perf_counter() - t0), log.z
+    return exp.run.duration / (time.perf_counter() - t0), log.z
 
 
 def python_control_speed(exp, prep, K) -> tuple[float, np.ndarray]:
@@ -66,13 +66,13 @@ def python_control_speed(exp, prep, K) -> tuple[float, np.ndarray]:
         return np.concatenate([dx, e])
 
     sys = control.nlsys(update, None, inputs=p, outputs=N * n + N * p, states=N * n + N * p)
-    t = np.arange(int(round(exp.run["duration"] * 1000)) + 1) / 1000.0
+    t = np.arange(int(round(exp.run.duration * 1000)) + 1) / 1000.0
     r = reference_signal(exp.reference, exp.channels, [s.unit for s in vtype.outputs], t, 1e-3).T
     t0 = time.perf_counter()
     resp = control.input_output_response(sys, t, r, np.zeros(N * n + N * p), t_eval=t)
     wall = time.perf_counter() - t0
     z = resp.states[: N * n].reshape(N, n, -1)[:, list(vtype.output_states)].transpose(2, 0, 1)
-    return exp.run["duration"] / wall, z
+    return exp.run.duration / wall, z
 
 
 def main() -> None:

@@ -50,15 +50,25 @@ def git_commit() -> str | None:
 
 
 def write_json(path: Path, data: dict) -> Path:
-    path.write_text(json.dumps(data, indent=2, default=_jsonable) + "\n")
+    """Strict JSON (RFC 8259): a non-finite number is written as null."""
+    path.write_text(json.dumps(strict_json(data), indent=2, allow_nan=False) + "\n")
     return path
 
 
-def _jsonable(obj):
+def strict_json(obj):
+    """``obj`` with numpy values as Python values and NaN/inf as None, ready for ``json.dumps(allow_nan=False)``."""
+    if isinstance(obj, dict):
+        return {str(k): strict_json(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [strict_json(v) for v in obj]
     if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, (np.floating, np.integer)):
-        return obj.item()
+        return strict_json(obj.tolist())
+    if isinstance(obj, (np.floating, np.integer, np.bool_)):
+        obj = obj.item()
+    if isinstance(obj, float) and not np.isfinite(obj):
+        return None
+    if obj is None or isinstance(obj, (str, int, float, bool)):
+        return obj
     raise TypeError(f"not JSON serialisable: {type(obj)}")
 
 
@@ -79,7 +89,7 @@ def write_log(path: Path, exp: Experiment, strategy: str, log) -> Path:
         **log.meta,
     }
     np.savez_compressed(path, t=log.t, r=log.r, z=log.z, c=log.c, x=log.x, u=log.u, xi=log.xi,
-                        meta=np.array(json.dumps(meta, default=_jsonable)))
+                        meta=np.array(json.dumps(strict_json(meta), allow_nan=False)))
     return path
 
 
@@ -98,10 +108,10 @@ def resolved_document(exp: Experiment) -> dict:
     doc["fleet"] = [{**item, "params": dict(v.params), **({"design_params": dict(v.design_params)}
                      if v.design_params != v.params else {})} for item, v in zip(doc["fleet"], exp.vehicles)]
     doc["reference"] = exp.reference  # CSV waypoints inlined
-    doc["run"] = {k: exp.run[k] for k in ("duration", "control_rate", "integration_step", "divergence_limit")}
+    doc["run"] = exp.run.model_dump()
     backend = doc.get("backend")
     if isinstance(backend, dict) and backend.get("security"):  # keep it valid from any directory
-        doc["backend"] = {**backend, "security": str((exp.path.parent / backend["security"]).resolve())}
+        doc["backend"] = {**backend, "security": str((exp.path.parent / exp.backend.security).resolve())}
     doc["provenance"] = {"helilab_version": package_version(), "git_commit": git_commit(),
                          "source_file": str(exp.path)}
     return doc

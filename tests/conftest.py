@@ -18,7 +18,7 @@ def compiled_kernels():
 
     for name in ("liu2006_elevation_step", "dzul2003_adaptive_altitude", "pallett_height_step"):
         exp = load_experiment(ROOT / "experiments" / f"{name}.yaml")
-        exp.run["duration"] = 0.05
+        exp.run.duration = 0.05
         prep = prepare(exp)
         run_strategy(exp, prep, exp.strategies[0].name, progress=False)
         from fleet.bus.drivers import SimDriver

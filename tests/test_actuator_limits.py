@@ -17,7 +17,7 @@ ROOT = Path(__file__).resolve().parents[1]
 def _experiment(**plant):
     exp = load_experiment(ROOT / "experiments" / "liu2006_elevation_step.yaml")
     for v in exp.vehicles:
-        v.plant.update(plant)
+        v.plant = v.plant.model_copy(update=plant)
     return exp
 
 

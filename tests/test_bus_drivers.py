@@ -85,9 +85,11 @@ def test_quanser_driver_maps_counts_and_volts(rig_file, monkeypatch):
 
 
 @pytest.mark.parametrize("change, message", [
-    ({"encoder_channels": [0, 1]}, "need 3 encoder and 2 analog channels"),
-    ({"amplifier_gain": 0}, "amplifier_gain must be > 0"),
-    ({"counts_per_rev": None}, "missing or bad entry"),
+    ({"encoder_channels": [0, 1]}, r"rig\.yaml \(driver quanser\): encoder_channels: needs at least 3 items, got 2$"),
+    ({"amplifier_gain": 0}, r"amplifier_gain: must be > 0, got 0$"),
+    ({"counts_per_rev": None}, r"\(top level\): required key 'counts_per_rev' is missing$"),
+    ({"dac_limits": [5, -5]}, r"dac_limits: the lower limit must be below the upper one, got \[5, -5\]$"),
+    ({"board_typo": "q8"}, r"rig\.yaml: \(top level\): unknown key 'board_typo'$"),
 ])
 def test_quanser_config_is_validated(tmp_path, change, message):
     path = tmp_path / "rig.yaml"

@@ -65,8 +65,8 @@ def test_rig_configuration_overrides_and_is_validated(tmp_path):
     cfg = SafetyConfig.for_vehicle("tandem3dof", rig)
     assert cfg.periods(0.001) == 10 and cfg.landing == -20.0 and cfg.descent_rate == 15.0
     rig.write_text(yaml.safe_dump({"safety": {"watchdog": 3}}))
-    with pytest.raises(SafetyConfigError, match=r"safety\.watchdog: unknown key"):
+    with pytest.raises(SafetyConfigError, match=r"rig\.yaml: safety: unknown key 'watchdog'$"):
         SafetyConfig.for_vehicle("tandem3dof", rig)
     rig.write_text(yaml.safe_dump({"safety": {"descent_rate": 0}}))
-    with pytest.raises(SafetyConfigError, match="descent_rate > 0"):
+    with pytest.raises(SafetyConfigError, match=r"rig\.yaml: safety\.descent_rate: must be > 0, got 0$"):
         SafetyConfig.for_vehicle("tandem3dof", rig)

@@ -45,9 +45,9 @@ def test_negative_mass_names_the_yaml_path():
 
 
 @pytest.mark.parametrize("changes, pattern", [
-    ({"run__speed": 3}, r"run: unknown key .*'speed'"),
-    ({"run__duration": "long"}, r"run\.duration: 'long' is not of type 'number'"),
-    ({"run__duration": -1}, r"run\.duration: -1 is less than or equal to the minimum of 0"),
+    ({"run__speed": 3}, r"test\.yaml: run: unknown key 'speed'$"),
+    ({"run__duration": "long"}, r"run\.duration: expected a number, got 'long'$"),
+    ({"run__duration": -1}, r"run\.duration: must be > 0, got -1$"),
     ({"fleet__1__type": "quadcopter"}, r"fleet\[1\]\.type: unknown vehicle type 'quadcopter'"),
     ({"fleet__0__params": {"set": "tandem3dof-liu2006", "mass": 2}}, r"fleet\[0\]\.params\.mass: unknown parameter"),
     ({"fleet__0__params": "no-such-set"}, r"fleet\[0\]\.params: parameter set 'no-such-set'"),
@@ -60,7 +60,7 @@ def test_negative_mass_names_the_yaml_path():
     ({"run__integration_step": 0.0007}, r"run\.integration_step: must divide the control period"),
     ({"design__sample_period": 0.01}, r"design\.sample_period: a discrete design must use the control period"),
     ({"topology": {"edges": [{"follower": "heli9", "source": "reference"}]}}, r"topology\.edges\[0\]\.follower: no vehicle 'heli9'"),
-    ({"plant__friction": {"static": -1}}, r"plant\.friction\.static: -1 is less than the minimum of 0"),
+    ({"plant__friction": {"static": -1}}, r"plant\.friction\.static: must be >= 0, got -1$"),
     ({"plant__noise": {"heading": 0.1}}, r"plant\.noise\.heading: unknown state"),
 ])
 def test_bad_files_are_refused_with_their_yaml_path(changes, pattern):

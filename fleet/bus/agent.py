@@ -113,7 +113,7 @@ class AgentProcess(BusNode):
         self.needed = needed_vehicles(layout, K, prep.aug.Ce, self.index, self.p)
         self.host_tuning = bool(config.get("host_tuning", True))
         self.Ts = exp.control_period
-        self.ticks = int(round(exp.run["duration"] / self.Ts)) + 1
+        self.ticks = exp.run.ticks
         t = np.arange(self.ticks) * self.Ts
         self.R = reference_signal(exp.reference, exp.channels, [s.unit for s in exp.vehicles[0].vtype.outputs],
                                   t, self.Ts)

@@ -16,7 +16,6 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import yaml
 
 from ..experiment import Experiment
 from ..sim.build import build_plant
@@ -90,7 +89,7 @@ class SimDriver(Driver):
         self.single = _single_vehicle(exp, index)
         self.plant, self.qstep, self.sigma, self.delay = build_plant(self.single, [linear_model])
         self.n = exp.vehicles[index].vtype.n
-        self.ticks = int(round(exp.run["duration"] / exp.control_period)) + 1
+        self.ticks = exp.run.ticks
 
     def open(self) -> None:
         v = self.exp.vehicles[self.index]
@@ -122,7 +121,7 @@ class SimDriver(Driver):
         self.u[:] = u
 
     def step(self) -> None:
-        plant_advance(self.plant, self.S, self.u, self.exp.run["integration_step"], self.exp.run["substeps"], self.work)
+        plant_advance(self.plant, self.S, self.u, self.exp.run.integration_step, self.exp.run.substeps, self.work)
         self.head = (self.head + 1) % self.ybuf.shape[0]
         self.k += 1
 
@@ -131,7 +130,7 @@ class SimDriver(Driver):
 
     def warm_up(self) -> None:
         S = self.S.copy()
-        plant_advance(self.plant, S, self.u.copy(), self.exp.run["integration_step"], 1, self.work)
+        plant_advance(self.plant, S, self.u.copy(), self.exp.run.integration_step, 1, self.work)
 
 
 def _single_vehicle(exp: Experiment, index: int) -> Experiment:
@@ -143,15 +142,8 @@ def _single_vehicle(exp: Experiment, index: int) -> Experiment:
 # ---------------------------------------------------------------------------------- Quanser
 @dataclass
 class QuanserConfig:
-    """Rig configuration file of a Quanser 3-DOF helicopter (YAML).
-
-    ``encoder_channels`` in state order of the angles (elevation, pitch, travel),
-    ``counts_per_rev`` and ``encoder_sign`` per channel, ``encoder_offset`` (rad, the angle at
-    the resting position, e.g. the elevation offset when the body rests on the stand),
-    ``analog_channels`` (front, back motor), ``amplifier_gain`` (motor volts per DAC volt),
-    ``dac_limits`` (V at the DAC), ``rate_filter`` (time constant of the first-order filter on
-    the finite-difference rates, s; 0 = raw differences).
-    """
+    """A validated Quanser rig configuration (:class:`fleet.config.rig.QuanserSpec`, whose docstring
+    gives every key and unit) at the control period ``sample_period`` (s)."""
 
     board_type: str
     board_id: str
@@ -167,23 +159,18 @@ class QuanserConfig:
 
     @classmethod
     def load(cls, path: str | Path, sample_period: float) -> "QuanserConfig":
+        """Read the hardware keys of a rig configuration file; :class:`DriverError` names file and key."""
+        from ..config import ConfigError, load, validate
+        from ..config.rig import QuanserSpec, RigConfigFile
+
         try:
-            doc = yaml.safe_load(Path(path).read_text())
-        except (OSError, yaml.YAMLError) as exc:
-            raise DriverError(f"quanser rig configuration {path}: {exc}") from None
-        try:
-            cfg = cls(str(doc["board_type"]), str(doc.get("board_id", "0")), list(doc["encoder_channels"]),
-                      [float(c) for c in doc["counts_per_rev"]], [float(s) for s in doc.get("encoder_sign", [1, 1, 1])],
-                      [float(o) for o in doc.get("encoder_offset", [0, 0, 0])], list(doc["analog_channels"]),
-                      float(doc["amplifier_gain"]), tuple(doc.get("dac_limits", [-5.0, 5.0])),
-                      float(doc.get("rate_filter", 0.0)), sample_period)
-        except (KeyError, TypeError, ValueError) as exc:
-            raise DriverError(f"quanser rig configuration {path}: missing or bad entry {exc}") from None
-        if len(cfg.encoder_channels) != 3 or len(cfg.analog_channels) != 2:
-            raise DriverError(f"quanser rig configuration {path}: need 3 encoder and 2 analog channels")
-        if cfg.amplifier_gain <= 0:
-            raise DriverError(f"quanser rig configuration {path}: amplifier_gain must be > 0")
-        return cfg
+            rig, _ = load(RigConfigFile, path, "rig configuration")
+            spec = validate(QuanserSpec, rig.hardware(), f"{path} (driver quanser)")
+        except ConfigError as exc:
+            raise DriverError(f"quanser rig configuration {exc}") from None
+        return cls(spec.board_type, spec.board_id, list(spec.encoder_channels), list(spec.counts_per_rev),
+                   [float(x) for x in spec.encoder_sign], list(spec.encoder_offset), list(spec.analog_channels),
+                   spec.amplifier_gain, tuple(spec.dac_limits), spec.rate_filter, sample_period)
 
 
 class QuanserDriver(Driver):
@@ -200,12 +187,18 @@ class QuanserDriver(Driver):
         self.cfg = config
         self.hil = None
 
-    def open(self) -> None:
+    @staticmethod
+    def check_sdk():
+        """Quanser's HIL class, or :class:`DriverError` saying the SDK is missing."""
         try:
             from quanser.hardware import HIL  # Quanser's HIL SDK, installed with QUARC / Quanser SDK
         except ImportError:
             raise DriverError("driver 'quanser' needs Quanser's Python HIL API (module quanser.hardware, from the "
                               "Quanser SDK or QUARC); it is not installed here. Use --driver sim to simulate.") from None
+        return HIL
+
+    def open(self) -> None:
+        HIL = self.check_sdk()
         self.hil = HIL(self.cfg.board_type, self.cfg.board_id)
         self._enc = np.array(self.cfg.encoder_channels, dtype=np.uint32)
         self._counts = np.zeros(3, dtype=np.int32)

@@ -87,7 +87,7 @@ class TruthTable:
         self.exp = exp
         self.x0 = x0_design
         N, p = exp.N, exp.vehicles[0].vtype.p
-        self.ticks = int(round(exp.run["duration"] / exp.control_period)) + 1
+        self.ticks = exp.run.ticks
         T = self.ticks
         self.n = [v.vtype.n for v in exp.vehicles]
         self.m = [v.vtype.m for v in exp.vehicles]

@@ -132,7 +132,7 @@ class RigProcess(BusNode):
         """Fly one run; see :mod:`fleet.bus.protocol` for the timing model. Returns an exit code."""
         vt = exp.vehicles[index].vtype
         Ts = exp.control_period
-        ticks = int(round(exp.run["duration"] / Ts)) + 1
+        ticks = exp.run.ticks
         realtime = mode == "realtime"
         key = lambda topic: vehicle_key(self.fleet, self.vehicle, topic)  # noqa: E731
         # lockstep must lose nothing (publishers block); in realtime a late sample is worthless and
@@ -140,10 +140,10 @@ class RigProcess(BusNode):
         state_out = Outbox(self.session, key("state"), Kind.STATE, index, self.vehicle, block=not realtime)
         z_out = Outbox(self.session, key("z"), Kind.Z, index, self.vehicle, block=not realtime, only_if_matched=True)
         truth_out = TruthBatcher(Outbox(self.session, key("truth"), Kind.STATE, index, self.vehicle),
-                                 truth_batch(exp.run["control_rate"]), Ts)
+                                 truth_batch(exp.run.control_rate), Ts)
         x0 = driver.x0_design if isinstance(driver, SimDriver) else np.zeros(vt.n)
         u0 = driver.plant.u0.copy() if isinstance(driver, SimDriver) else np.zeros(vt.m)
-        run = RigRun(index, vt, driver, self.safety, realtime, u0, x0, exp.run["divergence_limit"])
+        run = RigRun(index, vt, driver, self.safety, realtime, u0, x0, exp.run.divergence_limit)
         cmd_sub = self.session.declare_subscriber(key("cmd"), zenoh.handlers.Callback(self._on_cmd, indirect=True))
         outputs = list(vt.output_states)
 

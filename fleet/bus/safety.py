@@ -19,15 +19,20 @@ Limits are in display units (deg, deg/s, m, inputs' own units), absolute values.
 
 from __future__ import annotations
 
+import copy
 import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
-import yaml
 
+from ..config import ConfigError
 from ..units import display_factor
+
+if TYPE_CHECKING:
+    from ..config.rig import SafetyOverrides
 
 #: defaults per vehicle type; a rig configuration's ``safety`` section overrides them
 DEFAULTS = {
@@ -51,7 +56,7 @@ DEFAULTS = {
 }
 
 
-class SafetyConfigError(ValueError):
+class SafetyConfigError(ConfigError):
     """A rig configuration's safety section that cannot be used; names file and key."""
 
 
@@ -71,22 +76,53 @@ class SafetyConfig:
 
     @classmethod
     def for_vehicle(cls, vehicle_type: str, rig_config: str | Path | None = None) -> "SafetyConfig":
-        values = dict(DEFAULTS.get(vehicle_type, {}))
-        if rig_config is not None:
-            try:
-                doc = yaml.safe_load(Path(rig_config).read_text()) or {}
-            except (OSError, yaml.YAMLError) as exc:
-                raise SafetyConfigError(f"rig configuration {rig_config}: {exc}") from None
-            extra = doc.get("safety", {})
-            unknown = sorted(set(extra) - set(cls.__dataclass_fields__))
-            if unknown:
-                raise SafetyConfigError(f"rig configuration {rig_config}: safety.{unknown[0]}: unknown key")
-            values.update(extra)
+        """The vehicle type's defaults with a rig configuration's ``safety`` section merged onto them."""
+        import vehicles
+
+        from ..config import load
+        from ..config.rig import RigConfigFile
+
+        vtype = vehicles.get_type(vehicle_type)
+        if rig_config is None:
+            return cls.resolve(vtype, None, f"safety limits of {vehicle_type}")
+        try:
+            doc, _ = load(RigConfigFile, rig_config, "rig configuration")
+        except ConfigError as exc:
+            raise SafetyConfigError(str(exc)) from None
+        return cls.resolve(vtype, doc.safety, f"{rig_config}: safety")
+
+    @classmethod
+    def resolve(cls, vtype, overrides: "SafetyOverrides | None", where: str) -> "SafetyConfig":
+        """Merge ``overrides`` key by key onto the type's defaults (an envelope naming one state keeps the
+        others' default limits) and check the result against the vehicle: known state and input names,
+        one off input per input, a landing inside the first output's envelope, finite positive rates."""
+        values = copy.deepcopy(DEFAULTS.get(vtype.name, {}))
+        given = overrides.model_dump(exclude_none=True) if overrides is not None else {}
+        states, inputs = [s.name for s in vtype.states], [s.name for s in vtype.inputs]
+        for key, known in (("envelope", states), ("inputs", inputs)):
+            for name in given.get(key, {}):
+                if name not in known:
+                    raise SafetyConfigError(f"{where}.{key}.{name}: unknown {'state' if key == 'envelope' else 'input'} "
+                                            f"of {vtype.name}; known: {', '.join(known)}")
+            values[key] = {**values.get(key, {}), **given.pop(key, {})}
+        values.update(given)
         cfg = cls(**values)
-        if (cfg.watchdog_periods is not None and cfg.watchdog_periods < 1) or cfg.watchdog_time <= 0 \
-                or cfg.lockstep_timeout <= 0 or cfg.descent_rate <= 0:
-            raise SafetyConfigError(f"safety limits of {vehicle_type}: watchdog_periods >= 1, watchdog_time > 0, "
-                                    "lockstep_timeout > 0 and descent_rate > 0 are required")
+        if len(cfg.off_inputs) != vtype.m:
+            raise SafetyConfigError(f"{where}.off_inputs: expected {vtype.m} values ({', '.join(inputs)}), "
+                                    f"got {len(cfg.off_inputs)}")
+        first = vtype.outputs[0].name
+        if first in cfg.envelope:
+            lo, hi = cfg.envelope[first]
+            if not lo <= cfg.landing <= hi:
+                raise SafetyConfigError(f"{where}.landing: {cfg.landing:g} is outside the {first} envelope "
+                                        f"[{lo:g}, {hi:g}]")
+        for name, (lo, hi) in cfg.inputs.items():
+            k = inputs.index(name)
+            if not lo <= cfg.off_inputs[k] <= hi:
+                raise SafetyConfigError(f"{where}.off_inputs: {name} = {cfg.off_inputs[k]:g} is outside its limits "
+                                        f"[{lo:g}, {hi:g}]")
+        if not (math.isfinite(cfg.descent_rate) and cfg.descent_rate > 0 and math.isfinite(cfg.landing)):
+            raise SafetyConfigError(f"{where}: descent_rate must be a finite number > 0 and landing finite")
         return cfg
 
     def periods(self, Ts: float) -> int:

@@ -98,6 +98,7 @@ def rig(args: argparse.Namespace) -> int:
     vtype = vehicles.get_type(args.vehicle)
     params = vehicles.instance_params(vtype, [vehicles.load_param_set(args.params or vtype.default_param_set, vtype)],
                                       None, ["--params"]).row(0)
+    check_rig_config(args, vtype)
     node = RigProcess(args.fleet, args.id, vtype.name, params, args.driver, args.connect or [DEFAULT_ENDPOINT],
                       args.rig_config, security=security_of(args), lowlatency=args.lowlatency)
     node.install_signal_handlers()
@@ -107,6 +108,24 @@ def rig(args: argparse.Namespace) -> int:
         return node.serve(once=args.once)
     finally:
         node.close()
+
+
+def check_rig_config(args: argparse.Namespace, vtype) -> None:
+    """Everything a rig will need is checked before it announces itself: its safety settings (merged
+    onto the type's defaults) and, for a real driver, its hardware configuration and SDK."""
+    from ..bus.drivers import DriverError, QuanserConfig, QuanserDriver
+    from ..bus.safety import SafetyConfig
+
+    SafetyConfig.for_vehicle(vtype.name, args.rig_config)
+    if args.driver == "quanser":
+        if args.rig_config is None:
+            raise ValueError("--driver quanser needs --rig-config FILE (encoder and DAC channels, gains; README "
+                             "'The bus')")
+        try:
+            QuanserConfig.load(args.rig_config, 1.0)
+            QuanserDriver.check_sdk()
+        except DriverError as exc:
+            raise ValueError(str(exc)) from None
 
 
 def agent(args: argparse.Namespace) -> int:

@@ -53,13 +53,13 @@ def run(args: argparse.Namespace) -> int:
         sub = out_dir(out / name)
         write_log(sub / "log.npz", exp, name, log)
         write_json(sub / "report.json", report)
-        if exp.outputs["figures"]:
+        if exp.outputs.figures:
             run_figure(exp, name, log, sub / f"{exp.name}-{name}.png")
         reports[name], logs[name] = report, log
         if not log.completed:
             failed.append(f"{name}: {log.message}")
     write_json(out / "compare.json", reports)
-    if exp.outputs["figures"]:
+    if exp.outputs.figures:
         for k, channel in enumerate(exp.channels):
             compare_figure(exp, logs, k, out / f"compare-{channel}.png")
     say(args, f"{exp.name}: {exp.description.strip()}\n" if exp.description else "")

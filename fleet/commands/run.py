@@ -31,15 +31,16 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def bus_plan(exp, args: argparse.Namespace):
+    """The bus plan of the experiment's ``backend`` section (its defaults live there), with the
+    command line's overrides."""
     from ..bus.supervisor import BusPlan
 
     b = exp.backend
-    return BusPlan(mode=args.mode or b.get("mode", "lockstep"), connect=args.connect or b.get("connect", []),
-                   remote_rigs=b.get("remote_rigs", []), remote_agents=b.get("remote_agents", []),
-                   rig_timeout=b.get("rig_timeout", 30.0), safety=b.get("safety"),
-                   host_tuning=b.get("host_tuning", True),
-                   lowlatency=b.get("lowlatency", True) if args.lowlatency is None else args.lowlatency,
-                   security_file=args.security or (exp.path.parent / b["security"] if b.get("security") else None))
+    return BusPlan(mode=args.mode or b.mode, connect=args.connect or b.connect, remote_rigs=b.remote_rigs,
+                   remote_agents=b.remote_agents, rig_timeout=b.rig_timeout,
+                   safety=b.safety.model_dump(exclude_none=True) if b.safety else None, host_tuning=b.host_tuning,
+                   lowlatency=b.lowlatency if args.lowlatency is None else args.lowlatency,
+                   security_file=args.security or (exp.path.parent / b.security if b.security else None))
 
 
 def timing_text(t: dict) -> str:
@@ -63,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
     from ..plots import run_figure
 
     exp = load_experiment(args.experiment)
-    backend = args.backend or exp.backend["type"]
+    backend = args.backend or exp.backend.type
     strategy = args.strategy or exp.strategies[0].name
     out = out_dir(args.out)
     write_resolved_experiment(out / "experiment.yaml", exp)
@@ -81,12 +82,12 @@ def run(args: argparse.Namespace) -> int:
         log, report = run_strategy(exp, prep, strategy, progress=not args.quiet)
     write_log(out / "log.npz", exp, strategy, log)
     write_json(out / "report.json", report)
-    if exp.outputs["figures"]:
+    if exp.outputs.figures:
         run_figure(exp, strategy, log, out / f"{exp.name}-{strategy}.png")
     say(args, error_table(exp, {strategy: report}))
     if "timing" in report:
         say(args, timing_text(report["timing"]))
-    say(args, f"wrote {out}/report.json, log.npz, experiment.yaml" + (" and figures" if exp.outputs["figures"] else ""))
+    say(args, f"wrote {out}/report.json, log.npz, experiment.yaml" + (" and figures" if exp.outputs.figures else ""))
     if not log.completed:
         return fail(f"{exp.path}: {strategy}: {log.message}")
     return 0

@@ -69,28 +69,27 @@ def build_plant(exp: Experiment, linear_models: list) -> tuple[Plant, np.ndarray
         lm = linear_models[i]
         Alin[i, : vt.n, : vt.n] = lm.A
         Blin[i, : vt.n, : vt.m] = lm.B
-        if opts["model"] == "linear":  # the design model, around the design trim
+        if opts.model == "linear":  # the design model, around the design trim
             code[i] = KERNEL_CODES["linear"]
             x0[a : a + vt.n], u0[c : c + vt.m] = lm.x0, lm.u0
         else:
             code[i] = KERNEL_CODES[vt.name]
-        tau[c : c + vt.m] = opts["motor_lag"]
-        if opts["saturation"]:
+        tau[c : c + vt.m] = opts.motor_lag
+        if opts.saturation:
             l, h = vt.input_limits(params)
             lo[c : c + vt.m], hi[c : c + vt.m] = l[0], h[0]
-        if opts["friction"]:
+        if opts.friction:
             pos, vel = vt.friction_axis
             J = float(vt.friction_inertia(params)[0])
-            f = opts["friction"]
-            fric[i] = [a + pos, a + vel, f.get("static", 0.0) / J, f.get("coulomb", 0.0) / J,
-                       f.get("viscous", 0.0) / J]
-        if opts["encoder_counts"]:
+            f = opts.friction
+            fric[i] = [a + pos, a + vel, f.static / J, f.coulomb / J, f.viscous / J]
+        if opts.encoder_counts:
             for k in vt.angle_states:
-                qstep[a + k] = 2 * math.pi / opts["encoder_counts"]
-        for name, value in opts["noise"].items():
+                qstep[a + k] = 2 * math.pi / opts.encoder_counts
+        for name, value in opts.noise.items():
             k = [s.name for s in vt.states].index(name)
             sigma[a + k] = value / display_factor(vt.states[k].unit)[0]
-        delays.add(int(round(opts["delay"] * exp.run["control_rate"])))
+        delays.add(int(round(opts.delay * exp.run.control_rate)))
     if len(delays) > 1:
         raise ValueError("plant.delay: all vehicles must share one transport delay (per-vehicle delays "
                          "are not supported by the simulator yet)")
@@ -127,7 +126,7 @@ def build_controller(exp: Experiment, K: np.ndarray, Ce: np.ndarray, De: np.ndar
     x0 = np.concatenate([lm.x0 for lm in linear_models])
     u0 = np.concatenate([lm.u0 for lm in linear_models])
     laws = laws or ControlLaws.matrix_only(exp, int(layout.uoff[-1]))
-    u_step = np.concatenate([np.full(v.vtype.m, float(v.plant["input_resolution"])) for v in exp.vehicles])
+    u_step = np.concatenate([np.full(v.vtype.m, float(v.plant.input_resolution)) for v in exp.vehicles])
     lo, hi = design_input_limits(exp)
     return Controller(*_csr(K), *_csr(Ce), *_csr(De), zidx, aug_of_x, aug_of_xi, owner_u, owner_z,
                       x0, u0, lo, hi, *_csr(laws.F), laws.law, laws.params, laws.state.copy(), u_step)

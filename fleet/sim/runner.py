@@ -41,8 +41,8 @@ def simulate(exp: Experiment, K: np.ndarray, Ce: np.ndarray, De: np.ndarray, lin
     layout = Layout.of(exp)
     N, p = exp.N, layout.p
     Ts = exp.control_period
-    ticks = int(round(exp.run["duration"] / Ts)) + 1
-    every = int(exp.outputs["log_every"])
+    ticks = exp.run.ticks
+    every = int(exp.outputs.log_every)
     rows = (ticks - 1) // every + 1
     t_ticks = np.arange(ticks) * Ts
     R = reference_signal(exp.reference, exp.channels, [s.unit for s in exp.vehicles[0].vtype.outputs], t_ticks, Ts)
@@ -67,7 +67,7 @@ def simulate(exp: Experiment, K: np.ndarray, Ce: np.ndarray, De: np.ndarray, lin
 
     status, bad_tick = 0, ticks
     show = progress and sys.stderr.isatty()
-    with tqdm(total=round(exp.run["duration"], 6), unit="sim s", desc=exp.name, disable=not show, delay=2.0,
+    with tqdm(total=round(exp.run.duration, 6), unit="sim s", desc=exp.name, disable=not show, delay=2.0,
               leave=False, bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} sim s [{elapsed}<{remaining}]") as bar:
         for k0 in range(0, ticks, CHUNK_TICKS):
             k1 = min(ticks, k0 + CHUNK_TICKS)
@@ -78,7 +78,7 @@ def simulate(exp: Experiment, K: np.ndarray, Ce: np.ndarray, De: np.ndarray, lin
                     noise[:, a:b] = rngs[i].standard_normal((k1 - k0, b - a)) * sigma[a:b]
             status, head, bad_tick = simulate_chunk(
                 plant, ctrl, S, xi, ybuf, head, k0, k1, R[k0:k1], noise, qstep, Ts,
-                exp.run["integration_step"], exp.run["substeps"], exp.run["divergence_limit"], every,
+                exp.run.integration_step, exp.run.substeps, exp.run.divergence_limit, every,
                 log_t, log_r, log_x, log_u, log_z, log_c, log_xi)
             bar.update(min((k1 - k0) * Ts, bar.total - bar.n))
             if status:
@@ -93,7 +93,7 @@ def simulate(exp: Experiment, K: np.ndarray, Ce: np.ndarray, De: np.ndarray, lin
     if status:
         log.message = (f"{STATUS[status]} at t = {bad_tick * Ts:.3f} s (tick {bad_tick}); the run was stopped and "
                        f"the log up to that tick is kept. Check the gains, the input limits and "
-                       f"run.divergence_limit ({exp.run['divergence_limit']:g}).")
+                       f"run.divergence_limit ({exp.run.divergence_limit:g}).")
         raise SimulationDiverged(log.message, log)
     return log
 

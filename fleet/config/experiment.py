@@ -1,0 +1,350 @@
+"""The experiment file, typed: every section, its defaults and its limits (one place for all of them).
+
+Units: seconds, hertz and the *display unit* of every signal (degrees for angles and deg/s for
+angular rates, metres for lengths, the inputs' own units). Reference and initial values are
+deviations from each vehicle's trim. Semantic checks that need the vehicle models (state names,
+parameter values, topology) happen in :mod:`fleet.experiment`; everything here is structure, types
+and ranges. ``fleet schema experiment`` prints the JSON schema generated from these models.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated, Any, Literal, Union
+
+import math
+
+from pydantic import (AfterValidator, BeforeValidator, Discriminator, Field, Tag, ValidationInfo, create_model,
+                      field_validator, model_validator)
+
+from ..laws import check_entry, laws, tag_of
+from .base import Matrix, Name, NonNegative, Positive, Spec, Vector
+from .rig import SafetyOverrides
+
+STRATEGY_NAMES = ("serial", "decentralized", "centralized")
+StrategyName = Literal["serial", "decentralized", "centralized"]
+MaskName = Literal["block_diagonal", "own_plus_predecessor_outputs"]
+
+#: documented limits (README "Limits"): a run is refused before anything is allocated beyond them
+MAX_VEHICLES = 200
+MAX_SUBSTEPS = 10_000  # RK4 steps per control period
+MAX_RATE = 100_000.0  # Hz
+
+
+def _finite_weight(value: Any) -> Any:
+    """A weight is a vector (diagonal), a square matrix, or a mapping vehicle-id / type -> one of those."""
+    def numbers(row, where=""):
+        if not isinstance(row, list) or not row:
+            raise ValueError(f"expected a non-empty list of numbers{where}, got {type(row).__name__}")
+        for x in row:
+            if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
+                raise ValueError(f"weights must be finite numbers{where}, got {x!r}")
+
+    def one(w, where=""):
+        if isinstance(w, (int, float)) and not isinstance(w, bool):
+            raise ValueError(f"expected a list of diagonal weights or a matrix{where}, got the number {w!r}")
+        if isinstance(w, list) and w and all(isinstance(r, list) for r in w):
+            for r in w:
+                numbers(r, where)
+        else:
+            numbers(w, where)
+
+    if isinstance(value, dict):
+        if not value:
+            raise ValueError("must not be empty")
+        for key, w in value.items():
+            one(w, f" (at {key})")
+    else:
+        one(value)
+    return value
+
+
+Weight = Annotated[Any, AfterValidator(_finite_weight)]
+X0Spec = Union[Literal["identity", "step"], Matrix]
+
+
+class FrictionSpec(Spec):
+    """Karnopp stick-slip friction on the travel axis: N m, N m, N m s/rad."""
+
+    static: NonNegative = 0.0
+    coulomb: NonNegative = 0.0
+    viscous: NonNegative = 0.0
+
+
+class PlantSpec(Spec):
+    """The truth plant flown in simulation (the design model stays the clean linearisation)."""
+
+    model: Literal["nonlinear", "linear"] = "nonlinear"
+    saturation: bool = Field(True, description="the actuators' own limits (the controller always clamps)")
+    motor_lag: Annotated[float, Field(ge=0, le=10.0)] = Field(0.0, description="s, first-order lag on every input")
+    friction: FrictionSpec | None = None
+    encoder_counts: Annotated[int, Field(ge=1, le=2**31)] | None = Field(None, description="counts per revolution")
+    noise: dict[str, NonNegative] = Field(default_factory=dict, description="Gaussian sigma per state, display units")
+    delay: NonNegative = Field(0.0, description="s, measurement transport delay, rounded to control ticks")
+    input_resolution: NonNegative = Field(0.0, description="command resolution in input units; 0 = continuous")
+
+
+class PlantOverrides(Spec):
+    """Per-vehicle truth-plant options; what is not given comes from the experiment's ``plant``."""
+
+    model: Literal["nonlinear", "linear"] | None = None
+    saturation: bool | None = None
+    motor_lag: Annotated[float, Field(ge=0, le=10.0)] | None = None
+    friction: FrictionSpec | None = None
+    encoder_counts: Annotated[int, Field(ge=1, le=2**31)] | None = None
+    noise: dict[str, NonNegative] | None = None
+    delay: NonNegative | None = None
+    input_resolution: NonNegative | None = None
+
+
+class FleetPlantSpec(PlantSpec):
+    seed: Annotated[int, Field(ge=0, lt=2**63)] = Field(0, description="vehicle i draws noise from default_rng([seed, i])")
+
+
+class ParamsInline(Spec):
+    """A parameter set updated with per-instance values: ``{set: NAME_OR_FILE, m_h: 1.6, ...}``."""
+
+    model_config = {**Spec.model_config, "extra": "allow"}
+    set: str | None = None
+
+    @model_validator(mode="after")
+    def _numbers(self):
+        for key, value in (self.model_extra or {}).items():
+            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ValueError(f"{key}: expected a finite number, got {value!r}")
+        return self
+
+    def overrides(self) -> dict[str, float]:
+        """The per-instance values, by parameter name."""
+        return {key: float(value) for key, value in (self.model_extra or {}).items()}
+
+
+def _params_tag(value: Any) -> str | None:
+    return "params:name" if isinstance(value, str) else "params:inline" if isinstance(value, dict) else None
+
+
+ParamsSpec = Annotated[Union[Annotated[str, Tag("params:name")], Annotated[ParamsInline, Tag("params:inline")]],
+                       Discriminator(_params_tag, custom_error_type="params",
+                                     custom_error_message="expected a parameter-set name or file, or a mapping "
+                                                          "{set: ..., parameter: value}")]
+
+
+def _controller_union():
+    """The registered laws' models as one union, chosen by ``type`` (and the law's variant key)."""
+    tags = {model: f"law:{tag}" for law in laws().values() for tag, model in law.specs.items()}
+
+    def tag(value: Any) -> str | None:
+        return f"law:{tag_of(value)}" if isinstance(value, dict) else tags.get(type(value))
+
+    union = Annotated[Union[tuple(Annotated[model, Tag(t)] for model, t in tags.items())], Discriminator(tag)]
+    return Annotated[union, BeforeValidator(check_entry)]
+
+
+ControllerSpec = _controller_union()
+
+
+class VehicleEntry(Spec):
+    """One vehicle of ``fleet``."""
+
+    id: Name
+    type: str
+    params: ParamsSpec | None = Field(None, description="shipped set, YAML file relative to the experiment, or inline")
+    design_params: ParamsSpec | None = Field(None, description="the model the gains are designed on (default: params)")
+    initial: dict[str, float] = Field(default_factory=dict, description="initial deviation from trim, display units")
+    plant: PlantOverrides = Field(default_factory=PlantOverrides)
+    controller: ControllerSpec = Field(default_factory=lambda: laws()["tracker"].specs["tracker"]())
+
+
+class Edge(Spec):
+    """``follower`` tracks ``weight * scale * z_source`` (source: a vehicle id or ``reference``)."""
+
+    follower: Name
+    source: Name
+    weight: float = 1.0
+    scale: float | Vector = 1.0
+
+
+class TopologyGraph(Spec):
+    edges: Annotated[list[Edge], Field(min_length=1)]
+
+
+def _topology_tag(value: Any) -> str | None:
+    return "topology:name" if isinstance(value, str) else "topology:graph" if isinstance(value, dict) else None
+
+
+TopologySpec = Annotated[Union[Annotated[Literal["serial", "leader_follower"], Tag("topology:name")],
+                               Annotated[TopologyGraph, Tag("topology:graph")]],
+                         Discriminator(_topology_tag, custom_error_type="topology",
+                                       custom_error_message="expected serial, leader_follower or {edges: [...]}")]
+
+
+class StrategyOptions(Spec):
+    """Per-strategy weights and options (override the design's)."""
+
+    Q: Weight | None = None
+    R: Weight | None = None
+    X0: X0Spec | None = None
+    mask: MaskName | None = None
+
+
+class DesignSpec(Spec):
+    """LQ weights and strategies of the coordinated tracker (SI units; Q per vehicle: states then integrals)."""
+
+    strategies: Union[Annotated[list[StrategyName], Field(min_length=1)], dict[StrategyName, StrategyOptions | None]] \
+        = Field(default_factory=lambda: list(STRATEGY_NAMES))
+    Q: Weight
+    R: Weight
+    X0: X0Spec = "identity"
+    sample_period: Positive | None = Field(None, description="null: continuous design; 1/control_rate: discrete")
+    mask: MaskName = "block_diagonal"
+    time_limit: Positive = Field(600.0, description="s, bound on a decentralized optimisation")
+
+    @field_validator("strategies")
+    @classmethod
+    def _unique(cls, v):
+        if isinstance(v, list) and len(set(v)) != len(v):
+            raise ValueError("each strategy at most once")
+        if isinstance(v, dict) and not v:
+            raise ValueError("must not be empty")
+        return v
+
+
+class StepSpec(Spec):
+    time: NonNegative = Field(description="s")
+    magnitude: float = Field(description="display units")
+
+
+class SineSpec(Spec):
+    amplitude: float
+    frequency: Positive = Field(description="Hz")
+    phase: float = Field(0.0, description="deg")
+    offset: float = 0.0
+    start: NonNegative = 0.0
+    stop: NonNegative | None = None
+
+
+class WaypointsSpec(Spec):
+    points: Annotated[list[Annotated[list[float], Field(min_length=2, max_length=2)]], Field(min_length=1)] | None = None
+    csv: str | None = None
+    smoothing: NonNegative = Field(0.0, description="s, standard deviation of the Gaussian smoothing")
+
+    @field_validator("smoothing")
+    @classmethod
+    def _one_source(cls, v, info: ValidationInfo):
+        if (info.data.get("points") is None) == (info.data.get("csv") is None):
+            raise ValueError("waypoints need exactly one of points and csv")
+        return v
+
+
+#: reference segment kinds: key -> model (a segment is a mapping with exactly one of these keys)
+SEGMENTS: dict[str, type[Spec]] = {"step": StepSpec, "sine": SineSpec, "waypoints": WaypointsSpec}
+
+
+def _segment_union():
+    """One model per segment kind ({step: {...}}), chosen by the segment's key."""
+    members = [Annotated[create_model(f"{kind.title()}Segment", __base__=Spec, **{kind: (model, ...)}),
+                         Tag(f"segment:{kind}")] for kind, model in SEGMENTS.items()]
+
+    def tag(value: Any) -> str | None:
+        if isinstance(value, dict) and len(value) == 1 and next(iter(value)) in SEGMENTS:
+            return f"segment:{next(iter(value))}"
+        return None
+
+    return Annotated[Union[tuple(members)], Discriminator(
+        tag, custom_error_type="segment",
+        custom_error_message=f"a reference segment is a mapping with one key: {', '.join(SEGMENTS)}")]
+
+
+Segment = _segment_union()
+
+
+class RunSpec(Spec):
+    """Timing of a run: the controller at ``control_rate`` (ZOH), RK4 at ``integration_step``."""
+
+    control_rate: Annotated[float, Field(gt=0, le=MAX_RATE)] = Field(1000.0, description="Hz")
+    duration: Positive = Field(description="s")
+    integration_step: Positive | None = Field(None, description="s; must divide the control period; null = the period")
+    divergence_limit: Positive = Field(1000.0, description="abort when |x - x0| exceeds this (SI units)")
+
+    @field_validator("duration")
+    @classmethod
+    def _at_least_one_period(cls, v, info: ValidationInfo):
+        rate = info.data.get("control_rate")
+        if rate and v < 1.0 / rate:
+            raise ValueError(f"must be at least one control period ({1.0 / rate:g} s), got {v:g}")
+        return v
+
+    @field_validator("integration_step")
+    @classmethod
+    def _divides_period(cls, v, info: ValidationInfo):
+        rate = info.data.get("control_rate")
+        if v is None or not rate:
+            return None if not rate else 1.0 / rate
+        Ts = 1.0 / rate
+        sub = Ts / v
+        if sub > MAX_SUBSTEPS:
+            raise ValueError(f"at most {MAX_SUBSTEPS} RK4 steps per control period ({Ts / MAX_SUBSTEPS:g} s), got {v:g}")
+        if abs(sub - round(sub)) > 1e-9 or round(sub) < 1:
+            raise ValueError(f"must divide the control period {Ts:g} s, got {v:g}")
+        return Ts / round(sub)
+
+    @property
+    def period(self) -> float:
+        """Control period, s."""
+        return 1.0 / self.control_rate
+
+    @property
+    def substeps(self) -> int:
+        """RK4 steps per control period."""
+        return int(round(self.period / self.integration_step))
+
+    @property
+    def ticks(self) -> int:
+        """Control ticks of the run, tick 0 at t = 0 and the last at t = duration."""
+        return int(round(self.duration * self.control_rate)) + 1
+
+
+class BackendSpec(Spec):
+    """Where the run flies: ``sim`` (in process) or ``bus`` (Zenoh; see README 'The bus')."""
+
+    type: Literal["sim", "bus"] = "sim"
+    mode: Literal["lockstep", "realtime"] = "lockstep"
+    connect: list[str] = Field(default_factory=list, description="routers to join; empty: host one on loopback")
+    remote_rigs: list[Name] = Field(default_factory=list, description="rigs that join from elsewhere")
+    remote_agents: list[Name] = Field(default_factory=list, description="controllers that join from elsewhere")
+    rig_timeout: Annotated[float, Field(gt=0, le=3600)] = Field(30.0, description="s to wait for the remote rigs")
+    security: str | None = Field(None, description="lab security file, relative to the experiment")
+    safety: SafetyOverrides | None = Field(None, description="safety section of the simulated rigs started here")
+    host_tuning: bool = Field(True, description="realtime: ask for 0 us CPU wake-up latency")
+    lowlatency: bool = Field(True, description="zenoh's lowlatency transport where both ends ask")
+
+    @field_validator("remote_rigs", "remote_agents")
+    @classmethod
+    def _unique(cls, v):
+        if len(set(v)) != len(v):
+            raise ValueError("each vehicle at most once")
+        return v
+
+
+def _backend(value: Any) -> Any:
+    return {"type": value} if isinstance(value, str) else value
+
+
+class OutputsSpec(Spec):
+    figures: bool = True
+    log_every: Annotated[int, Field(ge=1, le=10**9)] = Field(1, description="log every k-th control tick")
+
+
+class ExperimentFile(Spec):
+    """An experiment file (see README 'Experiment files' for a complete example)."""
+
+    name: Name
+    description: str = ""
+    fleet: Annotated[list[VehicleEntry], Field(min_length=1, max_length=MAX_VEHICLES)]
+    topology: TopologySpec = "serial"
+    design: DesignSpec | None = None
+    reference: Annotated[dict[str, list[Segment]], Field(min_length=1)]
+    plant: FleetPlantSpec = Field(default_factory=FleetPlantSpec)
+    run: RunSpec
+    backend: Annotated[BackendSpec, BeforeValidator(_backend)] = Field(default_factory=BackendSpec)
+    provenance: dict[str, Any] | None = None
+    outputs: OutputsSpec = Field(default_factory=OutputsSpec)

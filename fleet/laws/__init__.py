@@ -1,0 +1,104 @@
+"""Control laws a vehicle can fly, one module each, registered here by name.
+
+A law module defines its configuration model (a :class:`fleet.config.base.Spec` with a literal
+``type`` field: its parameters, defaults and so its part of the experiment schema) and a ``build``
+function that writes the law's gains into the fleet's controller arrays (:class:`LawTarget`).
+The coordinated tracker (``tracker``) is the default and is designed by :mod:`designs`; the
+others are a vehicle's own controllers (``fleet[i].controller``).
+
+Adding a law: a new module here with ``SPEC`` (its model), ``build`` and a :func:`register` call
+at its end, plus its name in :data:`BUILTIN`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from importlib import import_module
+from typing import Any, Callable
+
+import numpy as np
+
+#: the laws shipped with helilab: name -> module
+BUILTIN = {"tracker": "fleet.laws.tracker", "state_feedback": "fleet.laws.state_feedback", "dzul": "fleet.laws.dzul"}
+
+
+@dataclass(frozen=True)
+class Law:
+    """A registered control law: its name, configuration model(s) by tag and its builder."""
+
+    name: str
+    specs: dict[str, type]  # tag -> configuration model (several when the law has variants)
+    build: Callable[["LawTarget"], None] | None  # None: designed by a coordinated strategy
+    variant_key: str | None = None  # key that selects a variant (state_feedback: "design")
+    vehicle_types: tuple[str, ...] | None = None  # the vehicle types it is written for (None: any)
+    title: str = ""  # how messages name it (default: its name)
+
+
+_LAWS: dict[str, Law] = {}
+
+
+def register(law: Law) -> Law:
+    _LAWS[law.name] = law
+    return law
+
+
+def laws() -> dict[str, Law]:
+    """Every law, the built-in ones imported on first use."""
+    for name, module in BUILTIN.items():
+        if name not in _LAWS:
+            import_module(module)
+    return dict(_LAWS)
+
+
+def get_law(name: str) -> Law:
+    known = laws()
+    if name not in known:
+        raise ValueError(f"unknown controller type {name!r}; known: {', '.join(sorted(known))}")
+    return known[name]
+
+
+def tag_of(value: Any) -> str | None:
+    """The union tag of a controller entry: its type, and its variant where the law has several."""
+    if not isinstance(value, dict):
+        return None
+    law = _LAWS.get(value.get("type"))
+    if law is not None and law.variant_key:
+        return f"{law.name}/{value.get(law.variant_key)}"
+    return value.get("type")
+
+
+def check_entry(value: Any) -> Any:
+    """Refuse an unknown law or variant with helilab's wording before the union is validated."""
+    if not isinstance(value, dict):
+        return value
+    if "type" not in value:
+        raise ValueError(f"needs a type: {', '.join(sorted(laws()))}")
+    law = get_law(str(value["type"]))
+    if law.variant_key:
+        variants = sorted(tag.split("/", 1)[1] for tag in law.specs)
+        if value.get(law.variant_key) not in variants:
+            raise ValueError(f"{law.name} needs {law.variant_key}: {' or '.join(variants)}"
+                             + (f", got {value.get(law.variant_key)!r}" if law.variant_key in value else ""))
+    return value
+
+
+@dataclass
+class LawTarget:
+    """What a law's ``build`` writes for vehicle ``index`` (see :func:`fleet.controllers.own_controllers`).
+
+    ``K`` rows ``rows`` and columns ``cols`` (its own states on the augmented layout; u = u0 - K x_aug),
+    ``F`` (command feedforward, u += F c), ``law_code``/``law_params``/``law_state`` of the kernel's
+    nonlinear laws (:data:`fleet.sim.kernels.LAW_DZUL`).
+    """
+
+    index: int
+    spec: Any           # the law's configuration model instance
+    vehicle: Any        # fleet.experiment.VehicleSpec
+    model: Any          # vehicles.LinearModel of the design parameters
+    control_period: float
+    K: np.ndarray
+    F: np.ndarray
+    laws: Any           # fleet.sim.build.ControlLaws
+    rows: slice
+    cols: slice
+    fcols: slice
