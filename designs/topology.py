@@ -46,11 +46,13 @@ EdgeLike = Edge | Sequence
 class Topology:
     """A validated tracking graph over ``n_vehicles`` vehicles; see the module docstring."""
 
-    def __init__(self, n_vehicles: int, edges: Iterable[EdgeLike], unit_sum: bool = True):
+    def __init__(self, n_vehicles: int, edges: Iterable[EdgeLike], unit_sum: bool = True,
+                 names: Sequence[str] | None = None):
         if not isinstance(n_vehicles, (int, np.integer)) or n_vehicles < 1:
             raise DesignError(f"topology: number of vehicles must be a positive integer, got {n_vehicles!r}")
         self.n_vehicles = int(n_vehicles)
         self.unit_sum = unit_sum
+        self.names = tuple(names) if names is not None else tuple(f"vehicle {i}" for i in range(self.n_vehicles))
         self.edges = tuple(_as_edge(e, self.n_vehicles) for e in edges)
         self._validate()
 
@@ -66,9 +68,11 @@ class Topology:
         return cls(n_vehicles, [Edge(0, None)] + [Edge(i, 0) for i in range(1, n_vehicles)])
 
     @classmethod
-    def from_edges(cls, n_vehicles: int, edges: Iterable[EdgeLike], unit_sum: bool = True) -> "Topology":
-        """General directed graph; an edge is ``(follower, leader_or_None[, weight[, scale]])`` or an :class:`Edge`."""
-        return cls(n_vehicles, edges, unit_sum)
+    def from_edges(cls, n_vehicles: int, edges: Iterable[EdgeLike], unit_sum: bool = True,
+                   names: Sequence[str] | None = None) -> "Topology":
+        """General directed graph; an edge is ``(follower, leader_or_None[, weight[, scale]])`` or an :class:`Edge`.
+        ``names`` (one per vehicle) are used in error messages."""
+        return cls(n_vehicles, edges, unit_sum, names)
 
     # ---------------------------------------------------------------- queries
     def sources(self, i: int) -> tuple[Edge, ...]:
@@ -108,25 +112,27 @@ class Topology:
     # ------------------------------------------------------------- validation
     def _validate(self) -> None:
         seen: set[tuple[int, int | None]] = set()
+        name = self.names
         for e in self.edges:
+            edge = f"{name[e.follower]} <- {'r' if e.leader is None else name[e.leader]}"
             if e.leader == e.follower:
-                raise DesignError(f"topology edge {e.follower} <- {e.source()}: a vehicle cannot track itself")
+                raise DesignError(f"topology: edge {edge}: a vehicle cannot track itself")
             if (e.follower, e.leader) in seen:
-                raise DesignError(f"topology edge {e.follower} <- {e.source()} is given twice")
+                raise DesignError(f"topology: edge {edge} is given twice")
             seen.add((e.follower, e.leader))
         for i in range(self.n_vehicles):
             incoming = self.sources(i)
             if not incoming:
-                raise DesignError(f"topology: vehicle {i} has no source (tracks neither r nor another vehicle)")
+                raise DesignError(f"topology: {name[i]} has no source (tracks neither r nor another vehicle)")
             total = sum(e.weight for e in incoming)
             if self.unit_sum and abs(total - 1.0) > WEIGHT_SUM_TOL:
-                raise DesignError(f"topology: weights of vehicle {i} sum to {total:g}, must sum to 1 "
+                raise DesignError(f"topology: weights of {name[i]} sum to {total:g}, must sum to 1 "
                                   "(pass unit_sum=False to allow other sums)")
         reached = self._reached_from_reference()
-        missing = [i for i in range(self.n_vehicles) if i not in reached]
+        missing = [name[i] for i in range(self.n_vehicles) if i not in reached]
         if missing:
-            raise DesignError(f"topology: vehicle(s) {', '.join(map(str, missing))} are not connected to the "
-                              "reference r through any chain of leaders")
+            raise DesignError(f"topology: {', '.join(missing)} {'is' if len(missing) == 1 else 'are'} not connected "
+                              "to the reference r through any chain of leaders")
 
     def _reached_from_reference(self) -> set[int]:
         reached = {e.follower for e in self.edges if e.leader is None}

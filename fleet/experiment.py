@@ -28,8 +28,12 @@ from .units import display_factor
 
 #: strategy name of fleets whose vehicles fly their own controllers (no coordinated design)
 OWN = "own"
-#: documented limit (README "Limits"): memory a run may allocate for its log, reference and noise
-MAX_RUN_BYTES = 4 * 1024**3
+#: documented limits (README "Limits"): memory a run may allocate for its log, reference and delay line,
+#: and vehicle-ticks it may integrate (about a minute of compute for the shipped vehicle types)
+MAX_RUN_BYTES = 1024**3
+MAX_VEHICLE_TICKS = 50_000_000
+#: RK4 integrates a first-order lag tau stably only for step / tau below about 2.78; helilab asks for 2.5
+RK4_LAG_LIMIT = 2.5
 
 
 class ExperimentError(ConfigError):
@@ -195,6 +199,11 @@ class _Resolver:
             initial[k] = value / display_factor(vtype.states[k].unit)[0]
         fleet_plant = self.spec.plant.model_dump(exclude={"seed"})
         plant = PlantSpec(**{**fleet_plant, **item.plant.model_dump(exclude_unset=True)})
+        step = self.spec.run.integration_step
+        if 0 < plant.motor_lag < step / RK4_LAG_LIMIT:
+            self.fail(f"{where}.plant.motor_lag" if item.plant.motor_lag is not None else "plant.motor_lag",
+                      f"{plant.motor_lag:g} s is too short for RK4 at run.integration_step = {step:g} s "
+                      f"(at least {step / RK4_LAG_LIMIT:.3g} s, or 0 for no lag)")
         if plant.friction is not None and vtype.friction_axis is None:
             self.fail(f"{where}.plant.friction", f"{vtype.name} has no friction axis")
         for key in plant.noise:
@@ -261,6 +270,9 @@ class _Resolver:
         if delay_ticks >= ticks:
             self.fail("plant.delay", f"{delay_ticks / run.control_rate:g} s is not shorter than the run "
                       f"({run.duration:g} s)")
+        if ticks * len(fleet) > MAX_VEHICLE_TICKS:
+            self.fail("run", f"{ticks:,} ticks of {len(fleet)} vehicles are more than the limit of "
+                      f"{MAX_VEHICLE_TICKS:,} vehicle-ticks per run: shorten run.duration or lower run.control_rate")
         estimate = 8 * (rows * (1 + p + n + m + 3 * len(fleet) * p) + ticks * p + (delay_ticks + 1) * n)
         if estimate > MAX_RUN_BYTES:
             self.fail("run", f"this run would need about {estimate / 1024**3:.1f} GiB for its log and reference "

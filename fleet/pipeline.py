@@ -41,10 +41,11 @@ def prepare(exp: Experiment) -> Prepared:
         models += v.vtype.linearise(params, [v.id])
     edges = [(e.follower, e.source, e.weight, e.scale) for e in exp.edges]
     try:
-        topology = designs.Topology.from_edges(exp.N, edges)
+        topology = designs.Topology.from_edges(exp.N, edges, names=[v.id for v in exp.vehicles])
         aug = designs.build_augmented(models, topology)
     except designs.DesignError as exc:
-        raise ExperimentError(f"{exp.path}: topology: {exc}") from None
+        text = str(exc)
+        raise ExperimentError(f"{exp.path}: {text if text.startswith('topology') else 'topology: ' + text}") from None
     return Prepared(models, topology, aug)
 
 

@@ -1,6 +1,7 @@
-"""Test-session set-up: compile and cache the numba kernels once, before any test starts the
-rig and agent processes. On a fresh clone the cache is empty, and seven processes compiling
-the same kernels at once on two cores take long enough to trip timeouts and watchdogs."""
+"""Test-session set-up. ``compiled_kernels`` compiles and caches the numba kernels once, before a
+test starts rig and agent processes: on a fresh clone the cache is empty, and seven processes
+compiling the same kernels at once on two cores take long enough to trip timeouts and watchdogs.
+Tests marked ``bus`` get it automatically; in-process tests compile what they use themselves."""
 
 from __future__ import annotations
 
@@ -11,7 +12,13 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
-@pytest.fixture(scope="session", autouse=True)
+def pytest_collection_modifyitems(items):
+    for item in items:
+        if item.get_closest_marker("bus") is not None:
+            item.fixturenames.insert(0, "compiled_kernels")
+
+
+@pytest.fixture(scope="session")
 def compiled_kernels():
     from fleet.experiment import load_experiment
     from fleet.pipeline import prepare, run_strategy

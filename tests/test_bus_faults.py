@@ -20,11 +20,15 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 import yaml
 
 from procs import fleet_process, kill_pid
 
 from fleet.bus.safety import DEFAULTS, SafetyConfig
+
+
+pytestmark = pytest.mark.bus
 
 ROOT = Path(__file__).resolve().parents[1]
 BASE = yaml.safe_load((ROOT / "experiments" / "liu2006_elevation_step.yaml").read_text())

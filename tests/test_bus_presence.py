@@ -19,6 +19,8 @@ from fleet.bus.keys import KeyNameError, rig_key
 from fleet.bus.presence import RigsMissingError, announce_rig, list_rigs, wait_for_rigs
 from fleet.bus.session import free_tcp_port, open_session, tcp_endpoint
 
+pytestmark = pytest.mark.bus
+
 PARAMS = {"m_h": 1.4, "l_a": 0.66}
 
 
@@ -95,6 +97,7 @@ RIG = """
 import sys, time
 from fleet.bus.session import open_session
 from fleet.bus.presence import announce_rig
+
 session = open_session(connect=[sys.argv[1]])
 rig = announce_rig(session, "lab", "heli7", vehicle_type="tandem3dof", parameters={"m_h": 1.4},
                    rate_hz=250.0, driver="child")

@@ -20,6 +20,8 @@ from fleet.bus.wire import Kind, decode
 from vehicles import get_type
 
 
+pytestmark = pytest.mark.bus
+
 class CountingDriver:
     """A driver whose state is the number of periods stepped, and which remembers its inputs."""
 

@@ -26,6 +26,9 @@ from fleet.experiment import resolve_experiment
 from fleet.output import resolved_document
 from fleet.pipeline import prepare, run_strategy
 
+
+pytestmark = pytest.mark.bus
+
 ROOT = Path(__file__).resolve().parents[1]
 BASE = yaml.safe_load((ROOT / "experiments" / "liu2006_elevation_step.yaml").read_text())
 

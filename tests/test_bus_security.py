@@ -46,6 +46,9 @@ from fleet.bus.security import (
 )
 from fleet.bus.session import free_tcp_port, open_session
 
+
+pytestmark = pytest.mark.bus
+
 PASSWORDS = {"controller": "c0ntroller-Pw-91", "intruder": "intrud3r-Pw-27", "rig": "r1g-Pw-55"}
 SECRETS = tuple(PASSWORDS.values())
 CMD, CONTROL, STATE = "helilab/lab/heli1/cmd", "helilab/lab/control", "helilab/lab/heli1/state"

@@ -20,6 +20,9 @@ from fleet.bus import wire
 from fleet.bus.security import load_security
 from fleet.bus.session import free_tcp_port, open_client, tcp_endpoint
 
+
+pytestmark = pytest.mark.bus
+
 ROOT = Path(__file__).resolve().parents[1]
 USERS = {"controller": "ctl-Secret-4711", "rig": "rig-Secret-0815", "intruder": "bad-Secret-666"}
 

@@ -26,6 +26,8 @@ from fleet.bus.session import (BusConfigError, free_tcp_port, make_config, open_
                                zenoh_message)
 
 
+pytestmark = [pytest.mark.bus, pytest.mark.zenoh]
+
 def wait_until(predicate: Callable[[], bool], timeout: float = 5.0) -> bool:
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:
@@ -178,6 +180,7 @@ def test_ipv6_loopback():
 ROUTER = """
 import sys
 from fleet.bus.session import run_router
+
 run_router([sys.argv[1]], on_ready=lambda session: print("ready", session.zid(), flush=True))
 """
 

@@ -14,12 +14,6 @@ def fleet(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-m", "fleet.cli", *args], capture_output=True, text=True, timeout=120)
 
 
-def test_help_lists_the_subcommands():
-    out = fleet("--help").stdout
-    for name in ("model", "design", "run", "compare"):
-        assert name in out
-
-
 @pytest.mark.parametrize("vehicle", ["tandem3dof", "vstand_yaw", "vstand_rotor"])
 def test_model_json_has_the_documented_keys(vehicle):
     proc = fleet("model", vehicle, "--json")

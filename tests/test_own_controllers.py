@@ -87,6 +87,7 @@ def test_controller_choices_are_validated(tmp_path, change, message):
         resolve_experiment(doc, tmp_path / "x.yaml")
 
 
+@pytest.mark.bus
 def test_own_controllers_on_the_bus_equal_the_simulation(tmp_path):
     doc = copy.deepcopy(yaml.safe_load((EXPERIMENTS / "dzul2003_adaptive_altitude.yaml").read_text()))
     doc["name"] = "dzul-bus-test"

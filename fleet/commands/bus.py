@@ -42,7 +42,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_node_options(p)
     p.set_defaults(handler=agent)
 
-    p = sub.add_parser("rigs", help="list the live rigs on the bus and their metadata")
+    p = sub.add_parser("rigs", help="list the live rigs on the bus and their metadata",
+                       description="Ask the bus which rigs are alive (their liveliness tokens) and print each one's "
+                       "metadata: fleet, vehicle id, vehicle type, driver, control rate and helilab version.")
     add_connect(p)
     p.add_argument("--fleet", default="*", help="only this fleet")
     p.add_argument("--timeout", type=float, default=2.0, help="seconds to wait for answers")

@@ -75,6 +75,8 @@ def _phrase(err: dict) -> str:
         return f"must be <= {_num(ctx['le'])}, got {_found(value)}"
     if kind == "finite_number":
         return f"must be a finite number, got {_found(value)}"
+    if kind == "int_parsing_size":
+        return f"a whole number this large is not allowed, got {_found(value)}"
     if kind in ("float_type", "float_parsing", "int_type", "int_parsing", "int_from_float"):
         want = "a whole number" if kind.startswith("int") else "a number"
         return f"expected {want}, got {_found(value)}"

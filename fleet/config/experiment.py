@@ -186,11 +186,30 @@ class StrategyOptions(Spec):
     mask: MaskName | None = None
 
 
+def _strategies_tag(value: Any) -> str | None:
+    return "strategies:list" if isinstance(value, list) else "strategies:map" if isinstance(value, dict) else None
+
+
+def _known_strategies(value: Any) -> Any:
+    names = value if isinstance(value, list) else list(value) if isinstance(value, dict) else []
+    for name in names:
+        if name not in STRATEGY_NAMES:
+            raise ValueError(f"unknown strategy {name!r}; known: {', '.join(STRATEGY_NAMES)}")
+    return value
+
+
+StrategiesSpec = Annotated[
+    Annotated[Union[Annotated[Annotated[list[StrategyName], Field(min_length=1)], Tag("strategies:list")],
+                    Annotated[dict[StrategyName, StrategyOptions | None], Tag("strategies:map")]],
+              Discriminator(_strategies_tag, custom_error_type="strategies",
+                            custom_error_message="expected a list of strategies or a mapping strategy -> options")],
+    BeforeValidator(_known_strategies)]
+
+
 class DesignSpec(Spec):
     """LQ weights and strategies of the coordinated tracker (SI units; Q per vehicle: states then integrals)."""
 
-    strategies: Union[Annotated[list[StrategyName], Field(min_length=1)], dict[StrategyName, StrategyOptions | None]] \
-        = Field(default_factory=lambda: list(STRATEGY_NAMES))
+    strategies: StrategiesSpec = Field(default_factory=lambda: list(STRATEGY_NAMES))
     Q: Weight
     R: Weight
     X0: X0Spec = "identity"
