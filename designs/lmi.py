@@ -37,7 +37,10 @@ class LmiGain:
 
 def lmi_gain(system: AugmentedSystem, Q: np.ndarray, R: np.ndarray, X0: np.ndarray) -> LmiGain:
     """Solve the LMI of the module docstring for ``system`` (continuous or discrete)."""
-    import cvxpy as cp
+    try:
+        import cvxpy as cp
+    except ImportError:
+        raise DesignError("the LMI start needs cvxpy: pip install 'helilab[lmi]'") from None
 
     A, B = system.A, system.B
     n, m = B.shape

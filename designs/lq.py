@@ -48,6 +48,8 @@ def design(
     max_iter: int = 100,
     riccati: str = "slycot",
     structure: str = "auto",
+    time_limit: float | None = None,
+    progress=None,
 ) -> Design:
     """Design one gain for ``aug`` (discretised first when ``sample_period`` is given).
 
@@ -64,6 +66,8 @@ def design(
     tol : stop ``decentralized`` when ``||P_mask grad J||_F <= tol * J``.
     riccati : ``"slycot"`` (default; scipy if slycot is missing) or ``"scipy"``.
     structure : ``"auto"`` (block-triangular Lyapunov solves where possible) or ``"dense"``.
+    time_limit : s, bound on the ``decentralized`` optimisation (None: no bound).
+    progress : ``decentralized`` only: called as ``progress(iteration, J, relative gradient norm, seconds)``.
     """
     t0 = time.perf_counter()
     if strategy not in STRATEGIES:
@@ -78,7 +82,8 @@ def design(
         elif strategy == "serial":
             fields = _serial(system, Qm, Rm, X0m, riccati, structure)
         else:
-            fields = _decentralized(system, Qm, Rm, X0m, mask, start, tol, max_iter, riccati, structure)
+            fields = _decentralized(system, Qm, Rm, X0m, mask, start, tol, max_iter, riccati, structure,
+                                    time_limit, progress)
     except _NoStabilisingGain as exc:
         _explain_failure(system, Qm)
         raise DesignError(str(exc)) from None
@@ -149,7 +154,7 @@ def _serial(system: AugmentedSystem, Qm, Rm, X0m, riccati: str, structure: str) 
 
 
 def _decentralized(system: AugmentedSystem, Qm, Rm, X0m, mask, start, tol: float, max_iter: int, riccati: str,
-                   structure: str) -> dict:
+                   structure: str, time_limit: float | None = None, progress=None) -> dict:
     """Structured LQ over the mask (paper eq 38 for the block-diagonal default), from the serial gain."""
     discrete = system.sample_period is not None
     mask = block_diagonal(system) if mask is None else check_mask(system, mask)
@@ -170,7 +175,7 @@ def _decentralized(system: AugmentedSystem, Qm, Rm, X0m, mask, start, tol: float
                           "contains the block-diagonal pattern); pass start= explicitly")
     prob = StructuredLQ(system.A, system.B, Qm, Rm, X0m, mask, discrete, _groups(system), structure)
     try:
-        res = minimise(prob, K0, tol=tol, max_iter=max_iter)
+        res = minimise(prob, K0, tol=tol, max_iter=max_iter, time_limit=time_limit, progress=progress)
     except DesignError as exc:
         raise _NoStabilisingGain(f"decentralized design: {exc}") from None
     check_finite(res.K, "decentralized")

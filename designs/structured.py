@@ -20,8 +20,9 @@ step); backtracking (Armijo) rejects every step whose closed loop is not stable.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 import scipy.linalg
@@ -124,12 +125,19 @@ class StructuredLQ:
         return apply
 
 
-def minimise(prob: StructuredLQ, K0: np.ndarray, tol: float = 1e-6, max_iter: int = 100) -> StructuredResult:
+#: progress callback: (iteration, cost J, relative gradient norm ||P_mask grad J|| / J, seconds so far)
+Progress = Callable[[int, float, float, float], None]
+
+
+def minimise(prob: StructuredLQ, K0: np.ndarray, tol: float = 1e-6, max_iter: int = 100,
+             time_limit: float | None = None, progress: Progress | None = None) -> StructuredResult:
     """Newton-CG from the stabilising ``K0`` until ``||P_mask grad J||_F <= tol * J``.
 
-    Raises :class:`DesignError` if K0 is not stabilising or the tolerance is not reached
-    within ``max_iter`` Newton steps.
+    ``progress`` is called once per Newton iteration; ``time_limit`` (s) bounds the work.
+    Raises :class:`DesignError` if K0 is not stabilising, the tolerance is not reached within
+    ``max_iter`` Newton steps, or the time limit passes first.
     """
+    t0 = time.perf_counter()
     K = K0 * prob.mask
     if np.any(K != K0):
         raise DesignError("start gain has non-zero entries outside the mask")
@@ -146,6 +154,13 @@ def minimise(prob: StructuredLQ, K0: np.ndarray, tol: float = 1e-6, max_iter: in
         if iteration == max_iter:
             break
         relative = gnorm / pt.cost
+        elapsed = time.perf_counter() - t0
+        if progress is not None:
+            progress(iteration, pt.cost, relative, elapsed)
+        if time_limit is not None and elapsed > time_limit:
+            raise DesignError(f"structured design stopped at its time limit of {time_limit:g} s after {iteration} "
+                              f"iterations, relative gradient norm {relative:.3g} (tolerance {tol:g}); raise "
+                              "design.time_limit, or start from a better gain")
         # forcing term: superlinear sqrt rule, but no more accuracy than the stopping test needs
         eta = max(min(0.5, np.sqrt(relative)), 0.1 * tol / relative)
         d = _newton_direction(prob, pt, g, eta=eta, max_cg=min(n_free, 200))

@@ -49,12 +49,17 @@ def prepare(exp: Experiment) -> Prepared:
     return Prepared(models, topology, aug)
 
 
-def design_strategies(exp: Experiment, prep: Prepared, names: list[str] | None = None) -> dict:
-    """Design the requested strategies (serial first: decentralized starts from it).
+def design_strategies(exp: Experiment, prep: Prepared, names: list[str] | None = None,
+                      progress: bool = False) -> dict:
+    """Design the requested strategies (serial first: decentralized starts from it, or from the LMI
+    gain with ``design.start: lmi``); ``progress`` prints a line per Newton iteration of a
+    decentralized design that takes more than a second.
 
     When every strategy shares Q, R and X0 the costs must obey
     J_centralized <= J_decentralized <= J_serial; a violation raises.
     """
+    from .progress import DesignProgress
+
     wanted = [n for n in (names or [s.name for s in exp.strategies]) if n != OWN]
     for name in wanted:
         exp.strategy(name)  # refuse names the experiment does not define
@@ -65,16 +70,21 @@ def design_strategies(exp: Experiment, prep: Prepared, names: list[str] | None =
         if name not in needed or name in prep.designs:
             continue
         spec = exp.strategy(name) if name in [s.name for s in exp.strategies] else exp.strategies[0]
-        start = prep.designs.get("serial")
+        decentralized = name == "decentralized"
+        start = "lmi" if exp.design.start == "lmi" else prep.designs.get("serial")
+        shown = DesignProgress(name, enabled=progress)
         try:
-            decentralized = name == "decentralized"
             prep.designs[name] = designs.design(
                 prep.aug, name, spec.Q, spec.R, X0=spec.X0, sample_period=exp.sample_period,
                 mask=MASKS[spec.mask](prep.aug) if decentralized else None,
                 start=start if (start is not None and decentralized) else None,
+                time_limit=exp.design.time_limit if decentralized else None,
+                progress=shown if decentralized else None,
             )
         except designs.DesignError as exc:
             raise ExperimentError(f"{exp.path}: design.strategies.{name}: {exc}") from None
+        finally:
+            shown.close()
     comparable = comparable_strategies(exp, list(prep.designs))
     if len(comparable) > 1:
         designs.check_cost_ordering({n: prep.designs[n] for n in comparable})
@@ -103,15 +113,15 @@ def run_strategy(exp: Experiment, prep: Prepared, name: str, progress: bool = Tr
                  backend: Backend | None = None) -> tuple[RunLog, dict]:
     """Fly one strategy on ``backend`` (default: the in-process simulation); returns the log and its
     report, also for aborted runs. Every backend reports with the same code."""
-    K, laws = gains(exp, prep, name)
+    K, laws = gains(exp, prep, name, progress)
     log = (backend or SimBackend()).fly(exp, name, K, laws, prep, progress)
     log.meta.setdefault("strategy", name)
     return log, tracking_report(exp, name, log)
 
 
-def gains(exp: Experiment, prep: Prepared, name: str):
+def gains(exp: Experiment, prep: Prepared, name: str, progress: bool = False):
     """(K, control laws) of strategy ``name``: a coordinated design, or the vehicles' own controllers."""
     if name == OWN:
         return own_controllers(exp, prep.models)
     exp.strategy(name)
-    return design_strategies(exp, prep, [name])[name].K, None
+    return design_strategies(exp, prep, [name], progress)[name].K, None

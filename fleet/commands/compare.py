@@ -44,7 +44,7 @@ def run(args: argparse.Namespace) -> int:
     write_resolved_experiment(out / "experiment.yaml", exp)
     prep = prepare(exp)
     names = [s.name for s in exp.strategies]
-    designed = design_strategies(exp, prep, names)
+    designed = design_strategies(exp, prep, names, progress=not args.quiet)
     for name, design in designed.items():
         write_json(out / f"design-{name}.json", design.to_json())
     reports, logs, failed = {}, {}, []

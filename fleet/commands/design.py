@@ -28,7 +28,7 @@ def run(args: argparse.Namespace) -> int:
     exp = load_experiment(args.experiment)
     out = out_dir(args.out)
     prep = prepare(exp)
-    result = design_strategies(exp, prep, args.strategy)
+    result = design_strategies(exp, prep, args.strategy, progress=not args.quiet)
     if not result:
         say(args, f"{exp.path}: every vehicle flies its own controller; there is no coordinated design")
         return 0

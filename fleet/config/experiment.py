@@ -216,6 +216,8 @@ class DesignSpec(Spec):
     sample_period: Positive | None = Field(None, description="null: continuous design; 1/control_rate: discrete")
     mask: MaskName = "block_diagonal"
     time_limit: Positive = Field(600.0, description="s, bound on a decentralized optimisation")
+    start: Literal["serial", "lmi"] = Field("serial", description="start gain of the decentralized optimisation: "
+                                            "the serial gain, or a certified LMI gain (needs helilab[lmi])")
 
     @field_validator("strategies")
     @classmethod
