@@ -18,6 +18,7 @@ from __future__ import annotations
 from typing import Sequence
 
 import numpy as np
+import scipy.linalg
 from scipy.sparse.csgraph import connected_components
 
 from .augment import AugmentedSystem
@@ -123,14 +124,14 @@ def _expand(W, sizes: list[int], aug: AugmentedSystem, name: str, why) -> np.nda
     if isinstance(W, (list, tuple)) and len(W) == N and all(np.ndim(w) >= 1 for w in W):
         blocks = [_block(w, k, f"{name} block of vehicle {aug.names[i]}", why(i)) for i, (w, k) in
                   enumerate(zip(W, sizes))]
-        return _block_diag(blocks)
+        return scipy.linalg.block_diag(*blocks)
     W = _numeric(W, name)
     if W.ndim == 1:
         W = np.diag(W)
     if W.shape == (n, n):
         return W
     if W.ndim == 2 and len(set(sizes)) == 1 and W.shape == (sizes[0], sizes[0]):
-        return _block_diag([W] * N)
+        return scipy.linalg.block_diag(*([W] * N))
     per = f"a {sizes[0]} x {sizes[0]} block for every vehicle, " if len(set(sizes)) == 1 else ""
     raise DesignError(f"{name} must be {n} x {n} (full), {per}a diagonal vector of either size, or a list of "
                       f"{N} per-vehicle blocks; got shape {W.shape}")
@@ -143,16 +144,6 @@ def _block(w, k: int, what: str, why: str) -> np.ndarray:
     if w.shape != (k, k):
         raise DesignError(f"{what} must be {k} x {k} ({why}), got shape {w.shape}")
     return w
-
-
-def _block_diag(blocks: list[np.ndarray]) -> np.ndarray:
-    n = sum(b.shape[0] for b in blocks)
-    out = np.zeros((n, n))
-    s = 0
-    for b in blocks:
-        out[s:s + b.shape[0], s:s + b.shape[0]] = b
-        s += b.shape[0]
-    return out
 
 
 def _numeric(W, name: str) -> np.ndarray:

@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 import vehicles
+from designs.topology import Edge
 from vehicles import ModelError, ParamArray, VehicleType
 
 from .config import ConfigError, read_yaml, validate
@@ -51,16 +52,6 @@ class VehicleSpec:
     initial: np.ndarray  # deviation from trim, SI units, shape (n,)
     plant: PlantSpec  # truth-plant options (experiment-wide merged with per-vehicle)
     controller: Any  # the configuration model of its control law (fleet.laws)
-
-
-@dataclass
-class Edge:
-    """Vehicle ``follower`` tracks ``weight * scale * z_source`` (source None = the reference)."""
-
-    follower: int
-    source: int | None
-    weight: float
-    scale: np.ndarray
 
 
 @dataclass
@@ -235,9 +226,10 @@ class _Resolver:
         return vehicles.instance_params(vtype, [base], [overrides], [where]).row(0)
 
     def topology(self, fleet: list[VehicleSpec]) -> tuple[list[Edge], str]:
+        """The tracking graph as :class:`designs.topology.Edge` (follower, leader or None for r, weight, scale)."""
         spec = self.spec.topology
         N, p = len(fleet), fleet[0].vtype.p
-        ones = np.ones(p)
+        ones = (1.0,) * p
         if spec == "serial":
             return [Edge(0, None, 1.0, ones)] + [Edge(i, i - 1, 1.0, ones) for i in range(1, N)], "serial"
         if spec == "leader_follower":
@@ -251,7 +243,7 @@ class _Resolver:
             if e.source != "reference" and e.source not in ids:
                 self.fail(f"{where}.source", f"no vehicle {e.source!r} in the fleet (or 'reference')")
             if np.ndim(e.scale) == 0 or len(e.scale) == p:
-                scale = np.broadcast_to(np.asarray(e.scale, dtype=float), (p,)).copy()
+                scale = tuple(float(x) for x in np.broadcast_to(np.asarray(e.scale, dtype=float), (p,)))
             else:
                 self.fail(f"{where}.scale", f"expected one number or {p} numbers (one per output)")
             source = None if e.source == "reference" else ids.index(e.source)

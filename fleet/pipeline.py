@@ -39,9 +39,8 @@ def prepare(exp: Experiment) -> Prepared:
     for i, v in enumerate(exp.vehicles):
         params = v.vtype.make_params([v.design_params], [f"fleet[{i}].design_params"])
         models += v.vtype.linearise(params, [v.id])
-    edges = [(e.follower, e.source, e.weight, e.scale) for e in exp.edges]
     try:
-        topology = designs.Topology.from_edges(exp.N, edges, names=[v.id for v in exp.vehicles])
+        topology = designs.Topology.from_edges(exp.N, exp.edges, names=[v.id for v in exp.vehicles])
         aug = designs.build_augmented(models, topology)
     except designs.DesignError as exc:
         text = str(exc)

@@ -25,12 +25,13 @@ NORM = ("continuous L2 norm sqrt(integral_0^T e(t)^2 dt) of each vehicle's track
 
 
 def commands(exp: Experiment, r: np.ndarray, z: np.ndarray) -> np.ndarray:
-    """Commands c (T, N, p) each vehicle tracks, from reference r (T, p) and outputs z (T, N, p)."""
-    c = np.zeros_like(z)
-    for e in exp.edges:
-        source = r if e.source is None else z[:, e.source]
-        c[:, e.follower] += e.weight * e.scale * source
-    return c
+    """Commands c (T, N, p) each vehicle tracks, from reference r (T, p) and outputs z (T, N, p):
+    ``c = Gr r + Gz z`` with the topology's own command map (:meth:`designs.Topology.command_matrices`)."""
+    from designs import Topology
+
+    T, N, p = z.shape
+    Gr, Gz = Topology.from_edges(N, exp.edges, unit_sum=False).command_matrices(p)
+    return (r @ Gr.T + z.reshape(T, N * p) @ Gz.T).reshape(T, N, p)
 
 
 def l2(e: np.ndarray, t: np.ndarray) -> float:
@@ -105,5 +106,5 @@ def tracking_report(exp: Experiment, strategy: str, log) -> dict:
 
 def _pair_name(exp: Experiment, i: int) -> str:
     sources = [e for e in exp.edges if e.follower == i]
-    names = ["r" if e.source is None else exp.vehicles[e.source].id for e in sources]
+    names = ["r" if e.leader is None else exp.vehicles[e.leader].id for e in sources]
     return f"{'+'.join(names)} -> {exp.vehicles[i].id}"
