@@ -1,35 +1,38 @@
 """Vehicle models: 3-DOF tandem-rotor helicopters and helicopters on vertical stands.
 
-``get_type(name)`` returns the model object of a vehicle type; see :mod:`vehicles.base`
-for the interface and conventions.
+``get_type(name)`` returns the model object of a vehicle type (see :mod:`vehicles.base` for the
+interface and conventions, :mod:`vehicles.registry` for how types register). Importing this
+package is cheap: the model classes, numpy and numba load on first use (PEP 562 attributes), so
+that listing the type names (:func:`type_names`) imports neither.
 """
 
 from __future__ import annotations
 
-from .base import LinearModel, ModelError, ParamArray, ParamSpec, Signal, VehicleType
-from .params import instance_params, load_param_set, shipped_param_sets, spread_params
-from .tandem3dof import Tandem3DOF
-from .vstand_rotor import VStandRotor
-from .vstand_yaw import VStandYaw
+from importlib import import_module
 
-TYPES: dict[str, VehicleType] = {t.name: t for t in (Tandem3DOF(), VStandYaw(), VStandRotor())}
+from .errors import ModelError
+from .registry import get_type, register, registered_types, type_names
 
-
-def get_type(name: str) -> VehicleType:
-    """The vehicle type called ``name``; unknown names are refused with the list of known ones."""
-    try:
-        return TYPES[name]
-    except KeyError:
-        raise ModelError(f"unknown vehicle type {name!r}; known: {', '.join(sorted(TYPES))}") from None
+#: public names loaded on first access, name -> submodule
+_LAZY = {
+    "LinearModel": "base", "ParamArray": "base", "ParamSpec": "base", "Signal": "base", "VehicleType": "base",
+    "default_params": "params", "instance_params": "params", "load_param_set": "params",
+    "shipped_param_sets": "params", "spread_params": "params",
+}
 
 
-def default_params(vtype: VehicleType, n: int = 1) -> ParamArray:
-    """N instances with the type's default shipped parameter set."""
-    base = load_param_set(vtype.default_param_set, vtype)
-    return instance_params(vtype, [base] * n)
+def __getattr__(name: str):
+    if name == "TYPES":  # every known type by name (imports all vehicle modules)
+        return {t.name: t for t in registered_types()}
+    if name in _LAZY:
+        value = getattr(import_module(f".{_LAZY[name]}", __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 __all__ = [
     "LinearModel", "ModelError", "ParamArray", "ParamSpec", "Signal", "VehicleType", "TYPES", "get_type",
-    "default_params", "instance_params", "load_param_set", "shipped_param_sets", "spread_params",
+    "register", "registered_types", "type_names", "default_params", "instance_params", "load_param_set",
+    "shipped_param_sets", "spread_params",
 ]

@@ -1,4 +1,5 @@
-"""Parameter sets: shipped YAML files, user files, per-instance overrides and random spreads."""
+"""Parameter sets: shipped YAML files, a type's inline sets, user files, per-instance overrides and
+random spreads."""
 
 from __future__ import annotations
 
@@ -15,17 +16,25 @@ DATA = resources.files("vehicles") / "data"
 
 
 def shipped_param_sets(vehicle: str | None = None) -> list[str]:
-    """Names of the parameter sets shipped with helilab (optionally for one vehicle type)."""
+    """Names of the parameter sets shipped with helilab (optionally for one vehicle type, then
+    including the type's inline ``param_sets``)."""
     names = sorted(p.name[:-5] for p in DATA.iterdir() if p.name.endswith(".yaml"))
-    return [n for n in names if vehicle is None or n.startswith(vehicle + "-")]
+    if vehicle is None:
+        return names
+    from .registry import get_type
+
+    return sorted({n for n in names if n.startswith(vehicle + "-")} | set(get_type(vehicle).param_sets))
 
 
 def load_param_set(name_or_path: str | Path, vtype: VehicleType) -> dict[str, float]:
-    """Read a parameter set: a shipped name (``tandem3dof-liu2006``) or a YAML file path.
+    """Read a parameter set: a name of the type's inline ``param_sets``, a shipped name
+    (``tandem3dof-liu2006``) or a YAML file path.
 
     The file holds ``vehicle: TYPE`` and ``params: {name: value}``; the vehicle must match.
     """
     text_name = str(name_or_path)
+    if text_name in vtype.param_sets:
+        return dict(vtype.param_sets[text_name])
     candidate = DATA / f"{text_name}.yaml"
     if candidate.is_file():
         source, text = f"shipped parameter set {text_name!r}", candidate.read_text()
@@ -91,3 +100,9 @@ def spread_params(
             values[:, k] *= 1.0 + sigma * rng.standard_normal(n)
     return vtype.make_params([dict(zip(names, row)) for row in values],
                              [f"{vtype.name}[{i}].params" for i in range(n)])
+
+
+def default_params(vtype: VehicleType, n: int = 1) -> ParamArray:
+    """N instances with the type's default parameter set."""
+    base = load_param_set(vtype.default_param_set, vtype)
+    return instance_params(vtype, [base] * n)

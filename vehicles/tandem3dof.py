@@ -24,6 +24,7 @@ import numba
 import numpy as np
 
 from .base import ParamArray, ParamSpec, Signal, VehicleType
+from .registry import register
 
 # parameter row layout (order of Tandem3DOF.parameters)
 G, M_H, M_W, L_A, L_H, L_W, K_F, V_MIN, V_MAX = range(9)
@@ -102,6 +103,14 @@ class Tandem3DOF(VehicleType):
         ParamSpec("V_max", "V", "highest motor voltage command", minimum=None),
     )
     default_param_set = "tandem3dof-liu2006"
+    #: rig safety defaults (display units of fleet.bus.safety); descent: elevation down to the resting angle
+    safety_defaults = {
+        "envelope": {"elevation": [-40.0, 45.0], "pitch": [-60.0, 60.0], "elevation_rate": [-150.0, 150.0],
+                     "pitch_rate": [-400.0, 400.0], "travel_rate": [-150.0, 150.0]},
+        "inputs": {"V_f": [-5.0, 5.0], "V_b": [-5.0, 5.0]},
+        "landing": -25.0, "descent_rate": 15.0, "off_inputs": [0.0, 0.0], "descent_weights": [[100, 50, 10, 10, 1, 10], 1.0],
+    }
+    drivers = ("sim", "quanser")
     rhs = staticmethod(rhs)
     jac = staticmethod(jac)
 
@@ -141,3 +150,6 @@ class Tandem3DOF(VehicleType):
         lo = np.column_stack([params["V_min"], params["V_min"]])
         hi = np.column_stack([params["V_max"], params["V_max"]])
         return lo, hi
+
+
+TANDEM3DOF = register(Tandem3DOF())

@@ -45,6 +45,7 @@ import numba
 import numpy as np
 
 from .base import ParamArray, ParamSpec, Signal, VehicleType
+from .registry import register
 
 # parameter row layout (order of VStandRotor.parameters)
 (G, K1, K2, K3, K4, CT_A, CT_B, CT_C, K7, K8, THR_A0, THR_A1, THR_A2, K10, K11, A1, A2) = range(17)
@@ -150,6 +151,16 @@ class VStandRotor(VehicleType):
         ParamSpec("u_tc_max", "us", "highest collective pulse width", minimum=0.0),
     )
     default_param_set = "vstand_rotor-pallett"
+    #: rig safety defaults (display units of fleet.bus.safety); descent: height down to the bottom stop
+    safety_defaults = {
+        "envelope": {"altitude": [0.5, 1.4], "altitude_rate": [-1.5, 1.5], "rotor_speed": [60.0, 220.0]},
+        "inputs": {"u_th": [1100.0, 2200.0], "u_tc": [1150.0, 2200.0]},
+        "landing": 0.55, "descent_rate": 0.1, "off_inputs": [1100.0, 1319.0], "descent_weights": [500.0, 0.25],
+        "settle": 5.0,
+    }
+    drivers = ("sim",)
+    #: the input a structured pole placement restricts (designs.regulators.pole_placement_gain)
+    throttle_input = "u_th"
     rhs = staticmethod(rhs)
     jac = staticmethod(jac)
 
@@ -223,3 +234,6 @@ class VStandRotor(VehicleType):
     def height_limits(self, params: ParamArray) -> tuple[np.ndarray, np.ndarray]:
         """The stand's height range (z_min (N,), z_max (N,)) in m; not enforced by ``rhs``."""
         return params["z_min"].copy(), params["z_max"].copy()
+
+
+VSTAND_ROTOR = register(VStandRotor())

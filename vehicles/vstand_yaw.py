@@ -27,6 +27,7 @@ import numba
 import numpy as np
 
 from .base import ParamArray, ParamSpec, Signal, VehicleType
+from .registry import register
 
 # parameter row layout (order of VStandYaw.parameters)
 K1, K2, K3, K4, K5, K6 = range(6)
@@ -86,6 +87,13 @@ class VStandYaw(VehicleType):
         ParamSpec("u2_max", "1", "highest tail-rotor collective command", minimum=None),
     )
     default_param_set = "vstand_yaw-dzul2003"
+    #: rig safety defaults (display units of fleet.bus.safety); descent: altitude down to the bottom stop
+    safety_defaults = {
+        "envelope": {"altitude": [1.75, 2.55], "altitude_rate": [-1.0, 1.0], "yaw_rate": [-200.0, 200.0]},
+        "inputs": {"u1": [0.0, 10.0], "u2": [0.0, 10.0]},
+        "landing": 1.8, "descent_rate": 0.1, "off_inputs": [0.0, 0.0], "descent_weights": [[100, 10, 10, 1], 1.0],
+    }
+    drivers = ("sim",)
     rhs = staticmethod(rhs)
     jac = staticmethod(jac)
 
@@ -134,3 +142,6 @@ class VStandYaw(VehicleType):
     def height_limits(self, params: ParamArray) -> tuple[np.ndarray, np.ndarray]:
         """The stand's altitude range (z_min (N,), z_max (N,)) in m; not enforced by ``rhs``."""
         return params["z_min"].copy(), params["z_max"].copy()
+
+
+VSTAND_YAW = register(VStandYaw())

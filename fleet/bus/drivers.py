@@ -20,7 +20,8 @@ import yaml
 
 from ..experiment import Experiment
 from ..sim.build import build_plant
-from ..sim.kernels import measure, plant_advance, plant_workspace
+from ..sim.dispatch import plant_kernels
+from ..sim.kernels import measure, plant_workspace
 from ..sim.runner import CHUNK_TICKS
 
 
@@ -91,6 +92,7 @@ class SimDriver(Driver):
         self.plant, self.qstep, self.sigma, self.delay = build_plant(self.single, [linear_model])
         self.n = exp.vehicles[index].vtype.n
         self.ticks = int(round(exp.run["duration"] / exp.control_period)) + 1
+        self.advance = plant_kernels().plant_advance
 
     def open(self) -> None:
         v = self.exp.vehicles[self.index]
@@ -122,7 +124,7 @@ class SimDriver(Driver):
         self.u[:] = u
 
     def step(self) -> None:
-        plant_advance(self.plant, self.S, self.u, self.exp.run["integration_step"], self.exp.run["substeps"], self.work)
+        self.advance(self.plant, self.S, self.u, self.exp.run["integration_step"], self.exp.run["substeps"], self.work)
         self.head = (self.head + 1) % self.ybuf.shape[0]
         self.k += 1
 
@@ -131,7 +133,7 @@ class SimDriver(Driver):
 
     def warm_up(self) -> None:
         S = self.S.copy()
-        plant_advance(self.plant, S, self.u.copy(), self.exp.run["integration_step"], 1, self.work)
+        self.advance(self.plant, S, self.u.copy(), self.exp.run["integration_step"], 1, self.work)
 
 
 def _single_vehicle(exp: Experiment, index: int) -> Experiment:

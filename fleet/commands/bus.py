@@ -27,7 +27,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description="Join the bus as the rig of one vehicle, announce it (liveliness token and "
                        "metadata) and serve runs: arm for an experiment whose vehicle matches this rig's type and "
                        "parameters, tick the plant, publish measurements, apply commands.")
-    p.add_argument("--vehicle", required=True, help=f"vehicle type: {', '.join(sorted(vehicles.TYPES))}")
+    p.add_argument("--vehicle", required=True, help=f"vehicle type: {', '.join(vehicles.type_names())}")
     p.add_argument("--id", required=True, help="vehicle id in the experiment's fleet (e.g. heli2)")
     p.add_argument("--params", metavar="FILE_OR_SET", help="parameter set of this rig (shipped name or YAML file)")
     p.add_argument("--driver", choices=["sim", "quanser"], default="sim", help="plant driver (default sim)")
@@ -96,6 +96,8 @@ def rig(args: argparse.Namespace) -> int:
     from ..bus.rig import RigProcess
 
     vtype = vehicles.get_type(args.vehicle)
+    if args.driver not in vtype.drivers:
+        raise ValueError(f"--driver {args.driver}: cannot fly a {vtype.name} (its drivers: {', '.join(vtype.drivers)})")
     params = vehicles.instance_params(vtype, [vehicles.load_param_set(args.params or vtype.default_param_set, vtype)],
                                       None, ["--params"]).row(0)
     node = RigProcess(args.fleet, args.id, vtype.name, params, args.driver, args.connect or [DEFAULT_ENDPOINT],

@@ -18,7 +18,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="Print the trim (x0, u0) and the analytic linearisation dx' = A dx + B du, dz = H dx "
         "of one vehicle instance. SI units, radians.",
     )
-    p.add_argument("vehicle", help=f"vehicle type: {', '.join(sorted(vehicles.TYPES))}")
+    p.add_argument("vehicle", help=f"vehicle type: {', '.join(vehicles.type_names())}")
     p.add_argument("--params", metavar="FILE_OR_SET", help="parameter set (shipped name or YAML file)")
     p.add_argument("--set", dest="overrides", metavar="KEY=VALUE", action="append", default=[],
                    help="override one parameter (repeatable), e.g. --set m_h=1.6")

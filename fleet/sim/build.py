@@ -10,7 +10,8 @@ import scipy.sparse as sp
 
 from ..experiment import Experiment
 from ..units import display_factor
-from .kernels import KERNEL_CODES, LAW_PARAMS, Controller, Plant
+from .dispatch import kernel_codes
+from .kernels import LAW_PARAMS, Controller, Plant
 
 
 @dataclass
@@ -59,6 +60,7 @@ def build_plant(exp: Experiment, linear_models: list) -> tuple[Plant, np.ndarray
     qstep = np.zeros(n_total)
     sigma = np.zeros(n_total)
     delays = set()
+    codes = kernel_codes()
     for i, v in enumerate(exp.vehicles):
         vt, opts = v.vtype, v.plant
         a, c = int(layout.xoff[i]), int(layout.uoff[i])
@@ -70,10 +72,10 @@ def build_plant(exp: Experiment, linear_models: list) -> tuple[Plant, np.ndarray
         Alin[i, : vt.n, : vt.n] = lm.A
         Blin[i, : vt.n, : vt.m] = lm.B
         if opts["model"] == "linear":  # the design model, around the design trim
-            code[i] = KERNEL_CODES["linear"]
+            code[i] = codes["linear"]
             x0[a : a + vt.n], u0[c : c + vt.m] = lm.x0, lm.u0
         else:
-            code[i] = KERNEL_CODES[vt.name]
+            code[i] = codes[vt.name]
         tau[c : c + vt.m] = opts["motor_lag"]
         if opts["saturation"]:
             l, h = vt.input_limits(params)

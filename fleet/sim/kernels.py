@@ -10,9 +10,11 @@ Data layout (flat arrays over the whole fleet):
   actuator-lag states (the input actually applied, one per input; unused when tau = 0);
 * ``Plant`` and ``Controller`` are namedtuples of arrays (see :mod:`fleet.sim.build`).
 
-Vehicle dynamics are dispatched on an integer code (:data:`KERNEL_CODES`): code 0 is the
-linear design model ``dx' = A (x - x0) + B (u - u0)``; the others call the vehicle types'
-own ``rhs`` kernels.
+Vehicle dynamics are dispatched on an integer code: code 0 is the linear design model
+(:func:`linear_deriv`), the others call the registered vehicle types' own ``rhs`` kernels.
+The functions that run the dispatch (``fleet_deriv``, ``plant_advance``, ``simulate_chunk``) are
+compiled in a module generated from the vehicle registry (:mod:`fleet.sim.dispatch`, source
+:mod:`fleet.sim.plant_template`); the rest is here.
 """
 
 from __future__ import annotations
@@ -22,11 +24,6 @@ from collections import namedtuple
 
 import numba
 import numpy as np
-
-from vehicles import tandem3dof, vstand_rotor, vstand_yaw
-
-#: vehicle-dynamics codes understood by :func:`vehicle_deriv`
-KERNEL_CODES = {"linear": 0, "tandem3dof": 1, "vstand_yaw": 2, "vstand_rotor": 3}
 
 Plant = namedtuple("Plant", [
     "code",        # (N,) int64 dynamics code
@@ -65,47 +62,15 @@ LAW_PARAMS = 14
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
-def vehicle_deriv(i, code, x, u, P, Alin, Blin, x0, u0, dx):
-    """x' of vehicle i (slices x, u, x0, u0, dx belong to that vehicle)."""
-    if code == 0:
-        for a in range(x.shape[0]):
-            s = 0.0
-            for b in range(x.shape[0]):
-                s += Alin[i, a, b] * (x[b] - x0[b])
-            for b in range(u.shape[0]):
-                s += Blin[i, a, b] * (u[b] - u0[b])
-            dx[a] = s
-    elif code == 1:
-        tandem3dof.rhs(x, u, P[i], dx)
-    elif code == 2:
-        vstand_yaw.rhs(x, u, P[i], dx)
-    elif code == 3:
-        vstand_rotor.rhs(x, u, P[i], dx)
-
-
-@numba.njit(cache=True, error_model="numpy")
-def fleet_deriv(plant, S, ucmd, dS, dt, uapp):
-    """dS/dt for the whole fleet with the input ``ucmd`` held (after saturation); uapp is scratch."""
-    N = plant.code.shape[0]
-    n_total = plant.xoff[N]
-    ua = S[n_total:]
-    dua = dS[n_total:]
-    for j in range(ucmd.shape[0]):
-        if plant.tau[j] > 0.0:
-            dua[j] = (ucmd[j] - ua[j]) / plant.tau[j]
-        else:
-            dua[j] = 0.0
-    for j in range(ucmd.shape[0]):
-        uapp[j] = ua[j] if plant.tau[j] > 0.0 else ucmd[j]
-    for i in range(N):
-        a, b = plant.xoff[i], plant.xoff[i + 1]
-        c, d = plant.uoff[i], plant.uoff[i + 1]
-        vehicle_deriv(i, plant.code[i], S[a:b], uapp[c:d], plant.P, plant.Alin, plant.Blin,
-                      plant.x0[a:b], plant.u0[c:d], dS[a:b])
-        pos = int(plant.fric[i, 0])
-        if pos >= 0:
-            vel = int(plant.fric[i, 1])
-            _karnopp(S, dS, vel, plant.fric[i, 2], plant.fric[i, 3], plant.fric[i, 4], dt)
+def linear_deriv(i, x, u, Alin, Blin, x0, u0, dx):
+    """x' = A (x - x0) + B (u - u0) of vehicle i's linear design model (dynamics code 0)."""
+    for a in range(x.shape[0]):
+        s = 0.0
+        for b in range(x.shape[0]):
+            s += Alin[i, a, b] * (x[b] - x0[b])
+        for b in range(u.shape[0]):
+            s += Blin[i, a, b] * (u[b] - u0[b])
+        dx[a] = s
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
@@ -126,32 +91,8 @@ def _karnopp(S, dS, vel, static, coulomb, viscous, dt):
         dS[vel] = a - math.copysign(coulomb, v) - viscous * v
 
 
-@numba.njit(cache=True, error_model="numpy")
-def plant_advance(plant, S, ucmd, dt, substeps, work):
-    """Integrate the plant over one control period (``substeps`` RK4 steps of ``dt``), in place.
-
-    ``work`` is scratch of shape (5, len(S) + len(ucmd)) (see :func:`plant_workspace`).
-    """
-    n = S.shape[0]
-    k1, k2, k3, k4, tmp = work[0, :n], work[1, :n], work[2, :n], work[3, :n], work[4, :n]
-    uapp = work[0, n:]
-    for _ in range(substeps):
-        fleet_deriv(plant, S, ucmd, k1, dt, uapp)
-        for j in range(n):
-            tmp[j] = S[j] + 0.5 * dt * k1[j]
-        fleet_deriv(plant, tmp, ucmd, k2, dt, uapp)
-        for j in range(n):
-            tmp[j] = S[j] + 0.5 * dt * k2[j]
-        fleet_deriv(plant, tmp, ucmd, k3, dt, uapp)
-        for j in range(n):
-            tmp[j] = S[j] + dt * k3[j]
-        fleet_deriv(plant, tmp, ucmd, k4, dt, uapp)
-        for j in range(n):
-            S[j] += dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
-
-
 def plant_workspace(S: np.ndarray, ucmd: np.ndarray) -> np.ndarray:
-    """Scratch memory for :func:`plant_advance`."""
+    """Scratch memory for ``plant_advance`` (:mod:`fleet.sim.plant_template`)."""
     return np.empty((5, S.shape[0] + ucmd.shape[0]))
 
 
@@ -266,51 +207,3 @@ def _dzul_law(ctrl, i, Y, c, Ts, u):
 def control_workspace(ctrl: Controller) -> np.ndarray:
     """Scratch memory for :func:`control_step`."""
     return np.empty(ctrl.aug_of_x.shape[0] + 3 * ctrl.zidx.shape[0])
-
-
-@numba.njit(cache=True, error_model="numpy")
-def simulate_chunk(plant, ctrl, S, xi, ybuf, head, k0, k1, R, noise, qstep, Ts, dt, substeps, limit,
-                   log_every, log_t, log_r, log_x, log_u, log_z, log_c, log_xi):
-    """Run control ticks k0 <= k < k1 (R and noise rows are indexed k - k0).
-
-    ``ybuf`` is a ring buffer of past measurements implementing the transport delay
-    (its length - 1 ticks). Logs every ``log_every``-th tick into row k // log_every.
-    Returns (status, head, tick): status 0 = ok, 1 = non-finite state, 2 = runaway state
-    (|x - x0| > limit); tick is the first bad tick.
-    """
-    n_total = ctrl.aug_of_x.shape[0]
-    m_total = ctrl.u0.shape[0]
-    nz = ctrl.zidx.shape[0]
-    N = plant.code.shape[0]
-    depth = ybuf.shape[0]
-    u = np.empty(m_total)
-    z = np.empty(nz)
-    c = np.empty(nz)
-    sat = np.zeros(N, dtype=np.bool_)
-    pwork = np.empty((5, S.shape[0] + m_total))
-    cwork = np.empty(n_total + 3 * nz)
-    xi_before = np.empty(nz)
-    for k in range(k0, k1):
-        row = k - k0
-        measure(S, noise[row], qstep, ybuf[head])
-        delayed = ybuf[(head + 1) % depth] if depth > 1 else ybuf[head]
-        xi_before[:] = xi
-        control_step(ctrl, delayed, R[row], xi, Ts, u, z, c, sat, cwork)
-        if k % log_every == 0:
-            L = k // log_every
-            log_t[L] = k * Ts
-            log_r[L] = R[row]
-            log_x[L] = S[:n_total]
-            log_u[L] = u
-            for q in range(nz):
-                log_z[L, q] = S[ctrl.zidx[q]] - ctrl.x0[ctrl.zidx[q]]
-            log_c[L] = c
-            log_xi[L] = xi_before
-        plant_advance(plant, S, u, dt, substeps, pwork)
-        head = (head + 1) % depth
-        for j in range(n_total):
-            if not np.isfinite(S[j]):
-                return 1, head, k
-            if abs(S[j] - ctrl.x0[j]) > limit:
-                return 2, head, k
-    return 0, head, k1

@@ -19,7 +19,8 @@ from tqdm import tqdm
 from ..experiment import Experiment
 from ..reference import reference_signal
 from .build import Layout, build_controller, build_plant
-from .kernels import measure, simulate_chunk
+from .dispatch import plant_kernels
+from .kernels import measure
 
 CHUNK_TICKS = 1000
 STATUS = {0: "completed", 1: "aborted: non-finite state", 2: "aborted: runaway state"}
@@ -87,6 +88,7 @@ def simulate(exp: Experiment, K: np.ndarray, Ce: np.ndarray, De: np.ndarray, lin
     log_xi = np.full((rows, N * p), np.nan)
 
     status, bad_tick = 0, ticks
+    simulate_chunk = plant_kernels().simulate_chunk
     show = progress and sys.stderr.isatty()
     with tqdm(total=round(exp.run["duration"], 6), unit="sim s", desc=exp.name, disable=not show, delay=2.0,
               leave=False, bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} sim s [{elapsed}<{remaining}]") as bar:

@@ -1,0 +1,113 @@
+"""Source of the compiled functions that call the vehicle dispatcher ``vehicle_deriv``.
+
+Not imported as it stands: :mod:`fleet.sim.dispatch` copies this text below a ``vehicle_deriv``
+generated from the vehicle registry (one branch per registered type) into a module in the
+kernel cache (:mod:`vehicles.codecache`) and imports that. Every function that calls
+``vehicle_deriv``, directly or not, must live here: numba compiles a callee into its caller, so
+a caller cached elsewhere would keep an old dispatcher. Conventions as in
+:mod:`fleet.sim.kernels`.
+"""
+
+import numba
+import numpy as np
+
+from fleet.sim.kernels import _karnopp, control_step, measure
+
+# {vehicle_deriv}: fleet.sim.dispatch puts the generated dispatcher here
+
+
+@numba.njit(cache=True, error_model="numpy")
+def fleet_deriv(plant, S, ucmd, dS, dt, uapp):
+    """dS/dt for the whole fleet with the input ``ucmd`` held (after saturation); uapp is scratch."""
+    N = plant.code.shape[0]
+    n_total = plant.xoff[N]
+    ua = S[n_total:]
+    dua = dS[n_total:]
+    for j in range(ucmd.shape[0]):
+        if plant.tau[j] > 0.0:
+            dua[j] = (ucmd[j] - ua[j]) / plant.tau[j]
+        else:
+            dua[j] = 0.0
+    for j in range(ucmd.shape[0]):
+        uapp[j] = ua[j] if plant.tau[j] > 0.0 else ucmd[j]
+    for i in range(N):
+        a, b = plant.xoff[i], plant.xoff[i + 1]
+        c, d = plant.uoff[i], plant.uoff[i + 1]
+        vehicle_deriv(i, plant.code[i], S[a:b], uapp[c:d], plant.P, plant.Alin, plant.Blin,
+                      plant.x0[a:b], plant.u0[c:d], dS[a:b])
+        pos = int(plant.fric[i, 0])
+        if pos >= 0:
+            vel = int(plant.fric[i, 1])
+            _karnopp(S, dS, vel, plant.fric[i, 2], plant.fric[i, 3], plant.fric[i, 4], dt)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def plant_advance(plant, S, ucmd, dt, substeps, work):
+    """Integrate the plant over one control period (``substeps`` RK4 steps of ``dt``), in place.
+
+    ``work`` is scratch of shape (5, len(S) + len(ucmd)) (see :func:`plant_workspace`).
+    """
+    n = S.shape[0]
+    k1, k2, k3, k4, tmp = work[0, :n], work[1, :n], work[2, :n], work[3, :n], work[4, :n]
+    uapp = work[0, n:]
+    for _ in range(substeps):
+        fleet_deriv(plant, S, ucmd, k1, dt, uapp)
+        for j in range(n):
+            tmp[j] = S[j] + 0.5 * dt * k1[j]
+        fleet_deriv(plant, tmp, ucmd, k2, dt, uapp)
+        for j in range(n):
+            tmp[j] = S[j] + 0.5 * dt * k2[j]
+        fleet_deriv(plant, tmp, ucmd, k3, dt, uapp)
+        for j in range(n):
+            tmp[j] = S[j] + dt * k3[j]
+        fleet_deriv(plant, tmp, ucmd, k4, dt, uapp)
+        for j in range(n):
+            S[j] += dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+
+
+@numba.njit(cache=True, error_model="numpy")
+def simulate_chunk(plant, ctrl, S, xi, ybuf, head, k0, k1, R, noise, qstep, Ts, dt, substeps, limit,
+                   log_every, log_t, log_r, log_x, log_u, log_z, log_c, log_xi):
+    """Run control ticks k0 <= k < k1 (R and noise rows are indexed k - k0).
+
+    ``ybuf`` is a ring buffer of past measurements implementing the transport delay
+    (its length - 1 ticks). Logs every ``log_every``-th tick into row k // log_every.
+    Returns (status, head, tick): status 0 = ok, 1 = non-finite state, 2 = runaway state
+    (|x - x0| > limit); tick is the first bad tick.
+    """
+    n_total = ctrl.aug_of_x.shape[0]
+    m_total = ctrl.u0.shape[0]
+    nz = ctrl.zidx.shape[0]
+    N = plant.code.shape[0]
+    depth = ybuf.shape[0]
+    u = np.empty(m_total)
+    z = np.empty(nz)
+    c = np.empty(nz)
+    sat = np.zeros(N, dtype=np.bool_)
+    pwork = np.empty((5, S.shape[0] + m_total))
+    cwork = np.empty(n_total + 3 * nz)
+    xi_before = np.empty(nz)
+    for k in range(k0, k1):
+        row = k - k0
+        measure(S, noise[row], qstep, ybuf[head])
+        delayed = ybuf[(head + 1) % depth] if depth > 1 else ybuf[head]
+        xi_before[:] = xi
+        control_step(ctrl, delayed, R[row], xi, Ts, u, z, c, sat, cwork)
+        if k % log_every == 0:
+            L = k // log_every
+            log_t[L] = k * Ts
+            log_r[L] = R[row]
+            log_x[L] = S[:n_total]
+            log_u[L] = u
+            for q in range(nz):
+                log_z[L, q] = S[ctrl.zidx[q]] - ctrl.x0[ctrl.zidx[q]]
+            log_c[L] = c
+            log_xi[L] = xi_before
+        plant_advance(plant, S, u, dt, substeps, pwork)
+        head = (head + 1) % depth
+        for j in range(n_total):
+            if not np.isfinite(S[j]):
+                return 1, head, k
+            if abs(S[j] - ctrl.x0[j]) > limit:
+                return 2, head, k
+    return 0, head, k1
