@@ -1,39 +1,27 @@
-"""Pallett & Ahmad's two linear hover regulators for the helicopter on the vertical stand.
+"""State-feedback regulators on one vehicle's linearisation: pole placement, LQR, set points.
 
-Pallett & Ahmad, "Real-Time Helicopter Flight Control: Modelling and Control by Linearization
-and Neural Networks", Purdue TR-EE 91-35, 1991, section 4.1, on the linearisation of
-``vstand_rotor`` (eq 4.1.26; states [z, z', Omega, theta_c, theta_c'], inputs [u_th, u_tc] in us):
+* :func:`pole_placement_gain`: eig(A - B K) at requested poles, unconstrained (scipy's
+  ``place_poles``, or Ackermann for poles repeated beyond rank B) or with one input (the
+  vehicle type's ``throttle_input``) feeding back only chosen states, the other rows exact;
+* :func:`lq_regulator_gain`: LQR of the plant alone (no integrator), continuous or the dlqr of
+  the ZOH plant;
+* :func:`setpoint_feedforward`: the gain that moves a regulator's set point along outputs that
+  do not enter the dynamics; :func:`discretise` and :func:`closed_loop_poles` for digital loops.
 
-* :func:`pole_placement_gain`, section 4.1.2.1: closed-loop poles -2, -2, -20, -20, -20 with the
-  throttle acting on rotor speed only. Five gains fixed (the throttle row), the five collective
-  gains from the five characteristic-polynomial equations. The paper does not print its throttle
-  gain in the extracted text, but two independent recoveries give 20 us/(rad/s) (our sign):
-  with it the collective gain on pitch is 1606.7 us/rad against the paper's "1607.1213"
-  (section 4.1.2.1, last paragraph), and the decoupled flight-test controller of section 4.1.2.3
-  (:data:`PALLETT_DECOUPLED_K`) then has exactly the paper's eigenvalues.
-* :func:`lq_regulator_gain`, section 4.1.3.1: LQR of the plant alone with Q = 500 I5 and
-  R = 0.25 I2 (:data:`PALLETT_Q`, :data:`PALLETT_R`); the paper's closed-loop poles are
-  -1.1022, -2.3708, -5.4129, -15.6686, -49.9868 (:data:`PALLETT_LQ_POLES`; its gain matrix,
-  eq 4.1.56, is lost in the text extraction).
+Designed after Pallett & Ahmad, Purdue TR-EE 91-35, 1991, section 4.1 (the ``vstand_rotor``
+vehicle); that paper's design data, recovered gains and sign conversion are in
+:mod:`vehicles.vstand_rotor_regulators`.
 
-Sign convention: helilab writes ``u = u0 - K (x - x0)`` (closed loop A - B K); the paper writes
-``du = K_paper dx`` (closed loop A + B K_paper, and the rig code of Appendix B adds
-``K_paper (x - x_eq)`` to the trim pulse widths), so ``K = -K_paper``. K is in us per state unit.
+Sign convention: ``u = u0 - K (x - x0)`` (closed loop A - B K); K in input units per state unit.
 
-Set point (section 4.1.2.2, and ``ctlisr.c`` of Appendix B, where ``xeq[1]`` is the desired
-height): the height z does not enter the dynamics (its column of A is zero), so the trim at
-another height z0 + dz has the same Omega0, theta_c0 and u0, and the regulator tracks a height
-command with
+Set point: an output state z that does not enter the dynamics (its column of A is zero) has the
+same trim inputs u0 at any value z0 + dz, and the regulator tracks a command dz with
 
     u = u0 - K (x - x0 - e_z dz) = u0 - K (x - x0) + F dz,   F = K[:, z column]
 
 (:func:`setpoint_feedforward`). Because A e_z = 0, the error x - x0 - e_z dz obeys the
-regulator's closed loop, so any stabilising K settles to the new height with zero steady-state
-error on the model. On the rig both laws run in a digital loop: state sampled every 20 ms,
-u held (ZOH) and sent as integer microseconds (the rig code truncates with ``(int)`` after
-clipping to 1100-2200 us throttle and 1150-2200 us collective); the paper notes (4.1.2.2) that
-this rounding may leave a small steady-state error. :func:`discretise` gives the ZOH plant and
-:func:`closed_loop_poles` the poles of either loop.
+regulator's closed loop, so any stabilising K settles to the new set point with zero
+steady-state error on the model.
 """
 
 from __future__ import annotations
@@ -45,26 +33,8 @@ import scipy.linalg
 import scipy.optimize
 import scipy.signal
 
+import vehicles
 from vehicles.base import LinearModel
-
-#: requested closed-loop poles of the pole-placement design, 1/s (section 4.1.2.1)
-PALLETT_POLES = (-2.0, -2.0, -20.0, -20.0, -20.0)
-#: the pole-placement design's throttle feedback on rotor speed, us/(rad/s), helilab sign
-#: (recovered, see module docstring; the paper's K13 = -20 in its own sign)
-PALLETT_THROTTLE_GAINS = (20.0,)
-#: the LQ weights of section 4.1.3.1 (state, input)
-PALLETT_Q = 500.0
-PALLETT_R = 0.25
-#: the LQ closed-loop poles stated in section 4.1.3.1, 1/s
-PALLETT_LQ_POLES = (-1.1022, -2.3708, -5.4129, -15.6686, -49.9868)
-#: the decoupled controller flown in section 4.1.2.3 (throttle on rotor speed, collective on
-#: height and climb rate), helilab sign: gains recovered from the stated eigenvalues
-#: -2.65 +/- 11.17j, -3.74, -6.84, -53.05, which these round values reproduce to the printed digits
-PALLETT_DECOUPLED_K = np.array([[0.0, 0.0, 20.0, 0.0, 0.0],
-                                [-1000.0, -200.0, 0.0, 0.0, 0.0]])
-#: name of the throttle input of vstand_rotor
-THROTTLE_INPUT = "u_th"
-
 
 # ------------------------------------------------------------------ helpers
 def discretise(model: LinearModel, sample_period: float) -> tuple[np.ndarray, np.ndarray]:
@@ -147,20 +117,23 @@ def pole_placement_gain(
     throttle_states: Sequence[str] | None = None,
     *,
     throttle_gains: Sequence[float] | None = None,
+    throttle_input: str | None = None,
     rtol: float = 1e-3,
 ) -> np.ndarray:
-    """State-feedback gain K (m x n, us per state unit) with eig(A - B K) = ``poles`` (1/s).
+    """State-feedback gain K (m x n, input units per state unit) with eig(A - B K) = ``poles`` (1/s).
 
     Convention ``u = u0 - K (x - x0)``. The Pallett design (section 4.1.2.1) is
-    ``pole_placement_gain(model, PALLETT_POLES, ["rotor_speed"], throttle_gains=PALLETT_THROTTLE_GAINS)``.
+    ``pole_placement_gain(model, PALLETT_POLES, ["rotor_speed"], throttle_gains=PALLETT_THROTTLE_GAINS)``
+    (:mod:`vehicles.vstand_rotor_regulators`).
 
     ``throttle_states`` None: unconstrained placement, ``scipy.signal.place_poles`` (robust YT
     method) when no pole is repeated more than rank(B) times, otherwise Ackermann through the
     single input that achieves the poles with the smallest gain (the other rows are zero).
 
-    ``throttle_states`` a list of state names: the throttle row (input ``u_th``) is zero except on
-    these states ("throttle acting on rotor speed only", section 4.1.2.1); the other rows are free.
-    The throttle gains on those states are ``throttle_gains`` (same order, us per state unit)
+    ``throttle_states`` a list of state names: the throttle row (input ``throttle_input``, by
+    default the vehicle type's ``throttle_input``, e.g. ``u_th`` of ``vstand_rotor``) is zero except
+    on these states ("throttle acting on rotor speed only", section 4.1.2.1); the other rows are free.
+    The throttle gains on those states are ``throttle_gains`` (same order, input units per state unit)
     or, when None, those of the smallest-norm K (Frobenius, in the model's units) in the family
     of solutions. Given the throttle row, the characteristic polynomial is affine in the
     collective row, so the latter is exact (Ackermann on (A - b_th k_th, b_tc)): the paper's
@@ -179,9 +152,12 @@ def pole_placement_gain(
         return _unconstrained(A, B, p, rtol)
 
     names = [s.name for s in model.inputs]
-    if THROTTLE_INPUT not in names:
-        raise ValueError(f"model {model.vehicle!r} has no throttle input {THROTTLE_INPUT!r}; inputs: {', '.join(names)}")
-    thr = names.index(THROTTLE_INPUT)
+    if throttle_input is None:
+        throttle_input = vehicles.get_type(model.vehicle).throttle_input
+    if throttle_input not in names:
+        raise ValueError(f"model {model.vehicle!r} has no throttle input {throttle_input!r} for throttle_states; "
+                         f"inputs: {', '.join(names)}")
+    thr = names.index(throttle_input)
     state_names = [s.name for s in model.states]
     unknown = [s for s in throttle_states if s not in state_names]
     if unknown:
@@ -331,11 +307,11 @@ def _fmt(p: np.ndarray) -> str:
 
 # ---------------------------------------------------------------- LQ regulator
 def lq_regulator_gain(model: LinearModel, Q, R, sample_period: float | None = None) -> np.ndarray:
-    """LQR gain K (m x n, us per state unit) of the plant alone (no integrator), ``u = u0 - K (x - x0)``.
+    """LQR gain K (m x n, input units per state unit) of the plant alone (no integrator), ``u = u0 - K (x - x0)``.
 
     Minimises int (dx' Q dx + du' R du) dt (section 4.1.3, paper's design Q = 500 I5, R = 0.25 I2,
     section 4.1.3.1). ``Q`` (n x n) and ``R`` (m x m) are matrices or scalars (times identity), in
-    the model's units (us for inputs). With ``sample_period`` (s) the design is the discrete LQR
+    the model's units. With ``sample_period`` (s) the design is the discrete LQR
     (dlqr) of the ZOH plant with the same Q, R per sample, sum_k (dx_k' Q dx_k + du_k' R du_k);
     it tends to the continuous gain as the period shrinks. Closed-loop poles:
     :func:`closed_loop_poles`. Riccati through SLICOT (:func:`designs.riccati.lqr`).
@@ -374,7 +350,7 @@ def _weight(W, k: int, name: str) -> np.ndarray:
 # ---------------------------------------------------------------- set point
 def setpoint_feedforward(model: LinearModel, K: np.ndarray,
                          output_index: int | Sequence[int] | None = 0) -> np.ndarray:
-    """Set-point gain F (m x p_sel, us per output unit) with ``u = u0 - K (x - x0) + F dz``.
+    """Set-point gain F (m x p_sel, input units per output unit) with ``u = u0 - K (x - x0) + F dz``.
 
     ``dz`` are the commanded deviations (m for height) of the outputs ``output_index`` (an
     index, a list, or None for all) from their trim values; F = K[:, output state columns],

@@ -15,9 +15,9 @@ import pytest
 import scipy.signal
 
 import vehicles
-from designs.regulators import (
+from designs.regulators import closed_loop_poles, discretise, lq_regulator_gain, pole_placement_gain, setpoint_feedforward
+from vehicles.vstand_rotor_regulators import (
     PALLETT_DECOUPLED_K, PALLETT_LQ_POLES, PALLETT_POLES, PALLETT_Q, PALLETT_R, PALLETT_THROTTLE_GAINS,
-    closed_loop_poles, discretise, lq_regulator_gain, pole_placement_gain, setpoint_feedforward,
 )
 
 ROTOR = vehicles.get_type("vstand_rotor")
