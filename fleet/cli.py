@@ -26,7 +26,11 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: list[str] | None = None) -> int:
     from vehicles import ModelError
 
-    parser = build_parser()
+    try:
+        parser = build_parser()  # lists the vehicle types: imports HELILAB_PLUGINS modules
+    except ModelError as exc:
+        print(f"fleet: error: {exc}", file=sys.stderr)
+        return 2
     args = parser.parse_args(argv)
     try:
         return int(args.handler(args) or 0)

@@ -105,11 +105,11 @@ def registered_types() -> tuple["VehicleType", ...]:
 
 
 def _load_plugins() -> None:
-    """Built-ins, entry points and ``HELILAB_PLUGINS`` modules, once per process."""
+    """Built-ins, entry points and ``HELILAB_PLUGINS`` modules, once per process (retried after a failure)."""
     global _plugins_loaded
     if _plugins_loaded:
         return
-    _plugins_loaded = True
+    _plugins_loaded = True  # also while the plugin modules import: their register() calls land here
     for name, module in BUILTIN.items():
         _modules.setdefault(name, module)
     from importlib.metadata import entry_points
@@ -120,4 +120,5 @@ def _load_plugins() -> None:
         try:
             importlib.import_module(module)
         except ImportError as exc:
+            _plugins_loaded = False
             raise ModelError(f"{PLUGIN_ENV}: cannot import vehicle plugin module {module!r}: {exc}") from None
