@@ -2,8 +2,9 @@
 
 Runs the same short experiments in fresh interpreter processes, twice (the first fills numba's
 and helilab's kernel caches), and prints for the second process: the number of numba compiles,
-the seconds spent in them, and the seconds of importing the vehicle models and their batch Jacobians
-(``linearise`` of every type, the first call in the process; numba itself is already imported) and of ``prepare`` + ``run_strategy``. With
+the seconds spent in them, the seconds of importing the vehicle models and evaluating their batch
+Jacobians (``linearise`` of every type, the first call in the process; numba is already imported)
+and the seconds of ``prepare`` + ``run_strategy``. With
 ``--baseline DIR`` (another checkout, e.g. ``git archive <commit> | tar -x -C DIR``) the same
 figures of that code are measured in the same run and the ratios printed.
 

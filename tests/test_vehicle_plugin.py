@@ -159,6 +159,27 @@ def test_listing_vehicle_types_imports_no_numerics():
     assert heavy == ""
 
 
+def test_entry_point_type_is_listed_without_importing_it(tmp_path):
+    """A package's ``helilab.vehicles`` entry point names the type; its module loads on first get_type."""
+    (tmp_path / f"{MODULE}.py").write_text(PENDULUM)
+    info = tmp_path / "helilab_test_pendulum-0.1.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: helilab-test-pendulum\nVersion: 0.1\n")
+    (info / "entry_points.txt").write_text(f"[helilab.vehicles]\npendulum = {MODULE}\n")
+    code = ("import sys, vehicles; names = vehicles.type_names(); "
+            f"print(','.join(names)); print('numba' in sys.modules, {MODULE!r} in sys.modules); "
+            "t = vehicles.get_type('pendulum'); print(t.description, vehicles.type_names().index('pendulum'))")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(tmp_path), str(ROOT), os.environ.get("PYTHONPATH", "")]),
+           "HELILAB_KERNEL_CACHE": str(tmp_path / "kernels")}
+    env.pop("HELILAB_PLUGINS", None)
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stderr
+    names, loaded, described = out.stdout.splitlines()
+    assert names.split(",")[:3] == ["tandem3dof", "vstand_yaw", "vstand_rotor"] and "pendulum" in names.split(",")
+    assert loaded == "False False"
+    assert described.startswith("one-axis pendulum") and int(described.split()[-1]) >= 3
+
+
 def test_unknown_type_and_unimportable_plugin_are_named():
     import vehicles
 
