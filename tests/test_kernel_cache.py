@@ -45,3 +45,26 @@ def test_second_process_compiles_nothing():
                          timeout=240)
     assert out.returncode == 0, out.stderr
     assert json.loads(out.stdout.strip().splitlines()[-1]) == []
+
+
+def test_generated_modules_are_written_once_and_old_versions_pruned(tmp_path, monkeypatch):
+    import time
+
+    from vehicles import codecache
+
+    monkeypatch.setenv(codecache.CACHE_ENV, str(tmp_path))
+    first = codecache.load_generated("probe", "VALUE = 1\n")
+    path = Path(first.__file__)
+    assert first.VALUE == 1 and path.parent == tmp_path and path.read_text() == "VALUE = 1\n"
+    stale = time.time() - (codecache.KEEP_DAYS + 1) * 86400
+    os.utime(path, (stale, stale))
+    (tmp_path / "__pycache__").mkdir()
+    (tmp_path / "__pycache__" / f"{path.stem}.f-1.py311.nbi").write_text("")
+    del sys.modules[first.__name__]
+    again = codecache.load_generated("probe", "VALUE = 1\n")  # same text: the file is not rewritten
+    assert again.VALUE == 1 and path.stat().st_mtime == stale
+    second = codecache.load_generated("probe", "VALUE = 2\n")  # a new version prunes the stale one
+    assert second.VALUE == 2 and not path.exists() and not list((tmp_path / "__pycache__").iterdir())
+    assert [p.name for p in tmp_path.glob("probe_*.py")] == [Path(second.__file__).name]
+    for name in (again.__name__, second.__name__):
+        sys.modules.pop(name, None)

@@ -182,6 +182,15 @@ def test_entry_point_type_is_listed_without_importing_it(tmp_path):
 
 def test_unknown_type_and_unimportable_plugin_are_named():
     import vehicles
+    from vehicles.base import VehicleType
+
+    class Local(VehicleType):  # kernels of a class inside a function cannot be cached or imported by rigs
+        name = "local_type"
+        check_physical = trim = input_limits = None
+
+    with pytest.raises(vehicles.ModelError, match="define .*Local at the top level of an importable module"):
+        vehicles.register(Local())
+    assert "local_type" not in vehicles.type_names()
 
     with pytest.raises(vehicles.ModelError, match=r"unknown vehicle type 'glider'; known: .*tandem3dof"):
         vehicles.get_type("glider")

@@ -28,7 +28,7 @@ import numpy as np
 
 from .codecache import file_digest, load_generated
 from .errors import ModelError
-from .units import DEFAULT_DISPLAY, display_factor
+from .units import DEFAULT_DISPLAY
 
 
 @dataclass(frozen=True)
@@ -252,10 +252,6 @@ class VehicleType(ABC):
     @property
     def param_names(self) -> tuple[str, ...]:
         return tuple(s.name for s in self.parameters)
-
-    def display_factor(self, unit: str) -> tuple[float, str]:
-        """(factor, display unit) of the SI unit string ``unit`` in this type's display units."""
-        return display_factor(unit, self.display_units)
 
     def output_matrix(self) -> np.ndarray:
         """H (p x n) with z = H x."""

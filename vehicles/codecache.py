@@ -11,7 +11,9 @@ and imported from there. The text names the files it depends on with their hashe
 editing any of them gives a new file (and a fresh compile) instead of a stale numba cache; a
 second process with the same text compiles nothing. Files are created atomically (written to
 a temporary name, then hard-linked into place, never replaced), so that processes starting at
-the same time do not disturb each other's cache.
+the same time do not disturb each other's cache. Writing a new version of a module removes the
+versions of the same stem older than :data:`KEEP_DAYS` days, with their numba cache files (a
+checkout that still needs one writes it again).
 """
 
 from __future__ import annotations
@@ -21,11 +23,14 @@ import importlib.util
 import os
 import sys
 import tempfile
+import time
 from pathlib import Path
 from types import ModuleType
 
 #: environment variable overriding the directory of generated kernel modules
 CACHE_ENV = "HELILAB_KERNEL_CACHE"
+#: generated modules of the same stem older than this are removed when a new one is written
+KEEP_DAYS = 14
 
 
 def cache_dir() -> Path:
@@ -48,6 +53,19 @@ def file_digest(path: str | os.PathLike) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
 
 
+def _prune(directory: Path, stem: str, keep: Path) -> None:
+    """Remove ``<stem>_<hash>.py`` files older than KEEP_DAYS and their numba caches."""
+    cutoff = time.time() - KEEP_DAYS * 86400
+    for old in directory.glob(f"{stem}_*.py"):
+        try:
+            if old != keep and old.stat().st_mtime < cutoff:
+                old.unlink()
+                for cached in (directory / "__pycache__").glob(f"{old.stem}.*"):
+                    cached.unlink()
+        except OSError:  # another process pruned it first
+            pass
+
+
 def load_generated(stem: str, source: str) -> ModuleType:
     """Import ``source`` as the module ``<stem>_<hash>`` from the cache directory (writing it once)."""
     name = f"{stem}_{hashlib.sha256(source.encode()).hexdigest()[:16]}"
@@ -64,6 +82,8 @@ def load_generated(stem: str, source: str) -> ModuleType:
                 os.link(tmp, path)  # atomic, and never replaces a file another process may be compiling
             except FileExistsError:
                 pass
+            else:
+                _prune(directory, stem, keep=path)
         finally:
             os.unlink(tmp)
     spec = importlib.util.spec_from_file_location(name, path)

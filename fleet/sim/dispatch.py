@@ -17,6 +17,7 @@ import ast
 import sys
 from pathlib import Path
 from types import ModuleType
+from typing import Sequence
 
 import vehicles
 from vehicles.codecache import file_digest, load_generated
@@ -46,7 +47,7 @@ def plant_kernels() -> ModuleType:
     return module
 
 
-def dispatch_source(types) -> str:
+def dispatch_source(types: Sequence[vehicles.VehicleType]) -> str:
     """Python source of the plant module for ``types`` (in code order, codes from 1)."""
     template = TEMPLATE.read_text()
     if MARKER not in template:
