@@ -6,7 +6,7 @@
 * ``state_feedback``: a regulator on the vehicle's linearisation, ``u = u0 - K dx + F c`` with c
   the vehicle's command (Pallett & Ahmad: pole placement with throttle on rotor speed only at the
   paper's throttle gain, or LQ with Q = 500 I, R = 0.25 I, continuous unless ``discrete``), see
-  :mod:`designs.regulators`;
+  :mod:`designs.regulators` and the paper's data in :mod:`vehicles.vstand_rotor_regulators`;
 * ``dzul``: Dzul, Lozano & Castillo's altitude law (adaptive or not) with yaw pole placement
   after cancelling the coupling (:func:`fleet.sim.kernels._dzul_law`).
 

@@ -19,9 +19,9 @@ Conventions (all vehicle types):
 
 from __future__ import annotations
 
+import sys
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
-import sys
 from typing import Any, Callable, ClassVar, Mapping, Sequence
 
 import numpy as np
