@@ -22,11 +22,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-
 from procs import fleet_process, kill_pid
 
-from fleet.bus.safety import DEFAULTS, SafetyConfig
-
+from fleet.bus.safety import SafetyConfig
+from vehicles import get_type
 
 pytestmark = pytest.mark.bus
 
@@ -93,7 +92,7 @@ WATCHDOG = 1.0  # s, the rigs' command watchdog in these tests
 
 def bound(rate: float) -> float:
     """Stated bound on fault -> safe state for a tandem3dof rig: watchdog + ramp + settle + 1 s."""
-    d = DEFAULTS["tandem3dof"]
+    d = get_type("tandem3dof").safety_defaults
     ramp = (45.0 - d["landing"]) / d["descent_rate"]  # from the top of the envelope
     return WATCHDOG + ramp + SafetyConfig().settle + 1.0
 
@@ -127,7 +126,7 @@ def check_aborted_run(out: Path, t_fault: float, faulty: str, faulty_reason: str
     for vid, event in events.items():
         print(f"MEASURED {faulty} fault: {vid} safe after {event['t_safe'] - t_fault:.2f} s ({event['reason']})")
         assert event["t_safe"] - t_fault < bound(500.0) + (0 if vid == faulty else 1.0), (vid, event)
-        assert event["landed"] and abs(event["output"] - DEFAULTS["tandem3dof"]["landing"]) < 1.0
+        assert event["landed"] and abs(event["output"] - get_type("tandem3dof").safety_defaults["landing"]) < 1.0
     report = json.loads((out / "report.json").read_text())
     assert report["status"].startswith("aborted")
     with np.load(out / "log.npz") as log:

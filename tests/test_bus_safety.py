@@ -10,7 +10,8 @@ import pytest
 import yaml
 
 from fleet.bus.drivers import SimDriver
-from fleet.bus.safety import DEFAULTS, SafetyConfig, SafetyConfigError, SafetySupervisor
+from fleet.bus.safety import SafetyConfig, SafetyConfigError, SafetySupervisor
+from vehicles import get_type
 from fleet.experiment import resolve_experiment
 from fleet.pipeline import prepare
 
@@ -38,8 +39,8 @@ def test_descent_lands_every_vehicle_type_and_switches_the_motors_off(tmp_path, 
     safety = SafetySupervisor(cfg, exp.vehicles[0].vtype, prep.models[0], exp.control_period)
     outcome = safety.descend(driver, wall_clock=False)
     assert outcome["landed"], outcome
-    assert outcome["output"] == pytest.approx(DEFAULTS[vehicle]["landing"], abs=0.02 * abs(DEFAULTS[vehicle]["landing"]) + 0.3)
-    np.testing.assert_array_equal(driver.u, DEFAULTS[vehicle]["off_inputs"])  # motors off
+    assert outcome["output"] == pytest.approx(get_type(vehicle).safety_defaults["landing"], abs=0.02 * abs(get_type(vehicle).safety_defaults["landing"]) + 0.3)
+    np.testing.assert_array_equal(driver.u, get_type(vehicle).safety_defaults["off_inputs"])  # motors off
 
 
 def test_envelope_and_watchdog(tmp_path):

@@ -9,8 +9,9 @@ from pathlib import Path
 import pytest
 import yaml
 
-from fleet.bus.safety import DEFAULTS, SafetyConfig, SafetyConfigError
+from fleet.bus.safety import SafetyConfig, SafetyConfigError
 from fleet.experiment import ExperimentError, resolve_experiment
+from vehicles import get_type
 
 ROOT = Path(__file__).resolve().parents[1]
 BASE = yaml.safe_load((ROOT / "experiments" / "liu2006_elevation_step.yaml").read_text())
@@ -25,7 +26,7 @@ def rig_file(tmp_path: Path, text: str) -> Path:
 def test_an_envelope_naming_one_state_keeps_the_other_limits(tmp_path):
     cfg = SafetyConfig.for_vehicle("tandem3dof", rig_file(tmp_path, "safety: {envelope: {elevation: [-30, 40]}}"))
     assert cfg.envelope["elevation"] == [-30.0, 40.0]
-    for name, limits in DEFAULTS["tandem3dof"]["envelope"].items():
+    for name, limits in get_type("tandem3dof").safety_defaults["envelope"].items():
         if name != "elevation":
             assert cfg.envelope[name] == limits
     cfg = SafetyConfig.for_vehicle("tandem3dof", rig_file(tmp_path, "safety: {inputs: {V_f: [-3, 3]}}"))

@@ -34,28 +34,6 @@ from ..units import display_factor
 if TYPE_CHECKING:
     from ..config.rig import SafetyOverrides
 
-#: defaults per vehicle type; a rig configuration's ``safety`` section overrides them
-DEFAULTS = {
-    "tandem3dof": {
-        "envelope": {"elevation": [-40.0, 45.0], "pitch": [-60.0, 60.0], "elevation_rate": [-150.0, 150.0],
-                     "pitch_rate": [-400.0, 400.0], "travel_rate": [-150.0, 150.0]},
-        "inputs": {"V_f": [-5.0, 5.0], "V_b": [-5.0, 5.0]},
-        "landing": -25.0, "descent_rate": 15.0, "off_inputs": [0.0, 0.0], "descent_weights": [[100, 50, 10, 10, 1, 10], 1.0],
-    },
-    "vstand_yaw": {
-        "envelope": {"altitude": [1.75, 2.55], "altitude_rate": [-1.0, 1.0], "yaw_rate": [-200.0, 200.0]},
-        "inputs": {"u1": [0.0, 10.0], "u2": [0.0, 10.0]},
-        "landing": 1.8, "descent_rate": 0.1, "off_inputs": [0.0, 0.0], "descent_weights": [[100, 10, 10, 1], 1.0],
-    },
-    "vstand_rotor": {
-        "envelope": {"altitude": [0.5, 1.4], "altitude_rate": [-1.5, 1.5], "rotor_speed": [60.0, 220.0]},
-        "inputs": {"u_th": [1100.0, 2200.0], "u_tc": [1150.0, 2200.0]},
-        "landing": 0.55, "descent_rate": 0.1, "off_inputs": [1100.0, 1319.0], "descent_weights": [500.0, 0.25],
-        "settle": 5.0,
-    },
-}
-
-
 class SafetyConfigError(ConfigError):
     """A rig configuration's safety section that cannot be used; names file and key."""
 
@@ -96,7 +74,7 @@ class SafetyConfig:
         """Merge ``overrides`` key by key onto the type's defaults (an envelope naming one state keeps the
         others' default limits) and check the result against the vehicle: known state and input names,
         one off input per input, a landing inside the first output's envelope, finite positive rates."""
-        values = copy.deepcopy(DEFAULTS.get(vtype.name, {}))
+        values = copy.deepcopy(dict(vtype.safety_defaults))  # the vehicle type's own (vehicles/<type>.py)
         given = overrides.model_dump(exclude_none=True) if overrides is not None else {}
         states, inputs = [s.name for s in vtype.states], [s.name for s in vtype.inputs]
         for key, known in (("envelope", states), ("inputs", inputs)):

@@ -5,9 +5,6 @@ from __future__ import annotations
 import argparse
 import json
 
-import numpy as np
-import yaml
-
 import vehicles
 
 
@@ -18,7 +15,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="Print the trim (x0, u0) and the analytic linearisation dx' = A dx + B du, dz = H dx "
         "of one vehicle instance. SI units, radians.",
     )
-    p.add_argument("vehicle", help=f"vehicle type: {', '.join(sorted(vehicles.TYPES))}")
+    p.add_argument("vehicle", help=f"vehicle type: {', '.join(vehicles.type_names())}")
     p.add_argument("--params", metavar="FILE_OR_SET", help="parameter set (shipped name or YAML file)")
     p.add_argument("--set", dest="overrides", metavar="KEY=VALUE", action="append", default=[],
                    help="override one parameter (repeatable), e.g. --set m_h=1.6")
@@ -27,6 +24,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def parse_overrides(items: list[str]) -> dict[str, float]:
+    import yaml
+
     out = {}
     for item in items:
         key, sep, value = item.partition("=")
@@ -40,6 +39,8 @@ def parse_overrides(items: list[str]) -> dict[str, float]:
 
 
 def run(args: argparse.Namespace) -> int:
+    import numpy as np
+
     vtype = vehicles.get_type(args.vehicle)
     base = vehicles.load_param_set(args.params or vtype.default_param_set, vtype)
     params = vehicles.instance_params(vtype, [base], [parse_overrides(args.overrides)], ["params"])
@@ -64,7 +65,7 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _matrix(title: str, M: np.ndarray, rows: list[str], cols: list[str]) -> None:
+def _matrix(title: str, M, rows: list[str], cols: list[str]) -> None:
     width = max(10, max(len(c) for c in cols) + 1)
     print(f"\n{title}" + " " * (17 - len(title)) + "".join(f"{c:>{width}}" for c in cols))
     for name, row in zip(rows, M):
