@@ -19,6 +19,7 @@ import yaml
 import vehicles
 from vehicles import ModelError, ParamArray, VehicleType
 
+from .excitation import check_excitation, envelope_problem, is_excitation
 from .schema import EXPERIMENT, STRATEGY_NAMES
 from .units import display_factor
 
@@ -353,9 +354,24 @@ class _Resolver:
                 sine = seg.get("sine")
                 if sine is not None and sine.get("stop") is not None and sine["stop"] <= sine.get("start", 0.0):
                     self.fail(f"reference.{channel}[{k}].sine.stop", "must be after start")
+                if is_excitation(seg):
+                    problem = check_excitation(seg, f"reference.{channel}[{k}]", run["control_rate"])
+                    if problem:
+                        self.fail(*problem)
                 resolved.append(seg)
+            problem = envelope_problem(channel, resolved, self.trim_display(leader, channel), leader.vtype.name)
+            if problem:
+                self.fail(f"reference.{channel}", problem)
             out[channel] = resolved
         return out
+
+    @staticmethod
+    def trim_display(v: VehicleSpec, channel: str) -> float:
+        """Trim value of one performance output of vehicle v, display units."""
+        k = [s.name for s in v.vtype.outputs].index(channel)
+        state = v.vtype.output_states[k]
+        x0 = v.vtype.trim(v.vtype.make_params([v.params]))[0][0, state]
+        return float(x0 * display_factor(v.vtype.states[state].unit)[0])
 
     def csv_points(self, name: str, where: str) -> list[list[float]]:
         path = self.base / name

@@ -8,6 +8,7 @@ in display units (degrees for angles, metres for lengths) and are deviations fro
 * ``waypoints``: piecewise-linear through (time, value) points (held before the first and after
   the last), then smoothed with a Gaussian of standard deviation ``smoothing`` seconds so the
   commanded path has continuous derivatives (flyable).
+* ``prbs``, ``multisine``: excitation signals for identification flights (:mod:`fleet.excitation`).
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ import math
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
+from .excitation import excitation_values, is_excitation
 from .units import display_factor
 
 
@@ -32,6 +34,8 @@ def segment_values(segment: dict, t: np.ndarray, Ts: float) -> np.ndarray:
         phase = math.radians(s.get("phase", 0.0))
         wave = s.get("offset", 0.0) + s["amplitude"] * np.sin(2 * math.pi * s["frequency"] * (t - start) + phase)
         return np.where(on, wave, 0.0)
+    if is_excitation(segment):
+        return excitation_values(segment, t)
     w = segment["waypoints"]
     pts = np.asarray(w["points"], dtype=float)
     values = np.interp(t, pts[:, 0], pts[:, 1])

@@ -7,6 +7,8 @@ degrees for angles (and deg/s for angular rates), metres for lengths, the input'
 
 from __future__ import annotations
 
+from .excitation import SEGMENTS as EXCITATION_SEGMENTS
+
 NUMBER = {"type": "number"}
 POSITIVE = {"type": "number", "exclusiveMinimum": 0}
 NONNEG = {"type": "number", "minimum": 0}
@@ -124,6 +126,7 @@ SEGMENT = {
                 "smoothing": NONNEG,
             },
             "oneOf": [{"required": ["points"]}, {"required": ["csv"]}]}}},
+        *EXCITATION_SEGMENTS,  # prbs, multisine (fleet.excitation)
     ]
 }
 
