@@ -9,7 +9,8 @@ controller applied them) through an optional first-order actuator lag ``motor_la
 the exact lag filter of the whole input record, started at ``u[0]``; the first ``skip`` seconds
 are not fitted, so that this unknown start has died out). The residuals are the
 predicted minus the measured states on every tick of every window, each state channel divided by
-its standard deviation over the record so that angles and rates weigh alike. This is the
+its standard deviation over the fitted part (at least 1 % of the largest of its unit) so that angles
+and rates weigh alike. This is the
 multiple-shooting prediction-error method without continuity constraints (Ljung, System
 Identification, 2nd ed., sec. 7.2; Bock & Plitt's multiple shooting re-initialised from data),
 the least-squares fits of Pallett & Ahmad (TR-EE 91-35, sec. 2.2) done on the full nonlinear model.
@@ -44,7 +45,7 @@ import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numba
 import numpy as np
@@ -270,7 +271,8 @@ class FitResult:
 
 class _Problem:
     def __init__(self, rec: Record, names: Sequence[str], start: dict[str, float], lag0: float, win: Windows,
-                 scale: np.ndarray):
+                 scale: np.ndarray, on_eval: Callable[[], None] | None):
+        self.on_eval = on_eval
         self.rec, self.names, self.start, self.lag0, self.win, self.chan_scale = rec, list(names), start, lag0, win, scale
         self.p0 = np.array([lag0 if n == LAG else start[n] for n in self.names], dtype=float)
         self.s = np.where(self.p0 != 0.0, np.abs(self.p0), 1.0)
@@ -288,6 +290,8 @@ class _Problem:
 
     def residuals(self, q: np.ndarray) -> np.ndarray:
         params, lag = self.values(q)
+        if self.on_eval is not None:
+            self.on_eval()
         try:
             yhat = predict(self.rec, params, max(lag, 0.0), self.win)[:, 1:]
         except ModelError:  # an infeasible parameter combination (e.g. no hover) during the search
@@ -339,6 +343,16 @@ def check_identifiable(J: np.ndarray, names: Sequence[str], when: str) -> float:
     return condition
 
 
+def channel_scales(rec: Record, last: int) -> np.ndarray:
+    """Residual scale of every state: its standard deviation over ticks 0..last, at least 1 % of the largest
+    one of the same unit (a channel the flight hardly moves must not get an enormous weight)."""
+    std = np.std(rec.x[: last + 1], axis=0)
+    units = [s.unit for s in rec.vtype.states]
+    floor = np.array([0.01 * max(std[j] for j in range(len(units)) if units[j] == u) for u in units])
+    scale = np.maximum(std, floor)
+    return np.where(scale > 0, scale, 1.0)
+
+
 def fit_percent(y: np.ndarray, yhat: np.ndarray, names: Sequence[str]) -> dict[str, float]:
     """100 (1 - ||y - yhat|| / ||y - mean y||) per channel (last axis)."""
     y2, yh2 = y.reshape(-1, y.shape[-1]), yhat.reshape(-1, y.shape[-1])
@@ -351,8 +365,12 @@ def fit_percent(y: np.ndarray, yhat: np.ndarray, names: Sequence[str]) -> dict[s
 
 def identify(rec: Record, names: Sequence[str], holdout: float = 0.3, horizon: float = 0.5,
              start: dict[str, float] | None = None, start_lag: float | None = None, skip: float = 1.0,
-             max_nfev: int = 200) -> FitResult:
-    """Fit the parameters ``names`` (vehicle parameters and/or ``motor_lag``) to ``rec``; see the module docstring."""
+             max_nfev: int = 200, on_eval: Callable[[], None] | None = None) -> FitResult:
+    """Fit the parameters ``names`` (vehicle parameters and/or ``motor_lag``) to ``rec``; see the module docstring.
+
+    ``start``/``start_lag``: start values (default: the record's); ``skip``: seconds at the start not fitted;
+    ``on_eval``: called after every model evaluation (progress).
+    """
     vt = rec.vtype
     if not names:
         raise IdentificationError("no parameters to identify (--params NAME ...)")
@@ -376,9 +394,8 @@ def identify(rec: Record, names: Sequence[str], holdout: float = 0.3, horizon: f
     lag0 = start_lag if start_lag is not None else rec.motor_lag
     if LAG in names and lag0 <= 0:
         lag0 = 0.01  # the fit needs a start inside the open bound
-    scale = np.std(rec.x[: split + 1], axis=0)
-    scale = np.where(scale > 0, scale, 1.0)
-    prob = _Problem(rec, names, start, lag0, train, scale)
+    scale = channel_scales(rec, split)
+    prob = _Problem(rec, names, start, lag0, train, scale, on_eval)
     check_identifiable(prob.jacobian(np.zeros(len(names))), prob.names, f"{rec.vehicle} at the start values")
     lo, hi = prob.bounds()
     res = least_squares(prob.residuals, np.zeros(len(names)), jac=prob.jacobian, bounds=(lo, hi), method="trf",
