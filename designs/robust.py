@@ -24,7 +24,8 @@ Automatica 21(3), 1985), minimised by the same Newton-CG as the single-model des
 Strategies (counterparts of :mod:`designs.lq`, all on the same model set and objective):
 
 * ``serial``: vehicle i's own multi-model gain (full gain of vehicle i alone tracking r, over the
-  M versions of vehicle i), started from its nominal single-vehicle LQR, repeated on the block
+  M versions of vehicle i), started from the single-model LQR gain of the set that stabilises all
+  M versions at the least average cost, repeated on the block
   diagonal and evaluated on the coupled systems;
 * ``decentralized``: masked (block-diagonal default) multi-model gain started from robust serial,
   so ``J_dec <= J_ser``;
@@ -165,7 +166,8 @@ def _check_set(systems: Sequence[AugmentedSystem]) -> None:
 def multi_model_cost(systems: Sequence[AugmentedSystem], K: np.ndarray, Q, R, X0="identity",
                      weights=None, objective: str = "average", temperature: float | None = None,
                      mask: np.ndarray | None = None) -> tuple[float, np.ndarray, np.ndarray]:
-    """(objective value, per-model costs, masked gradient) of gain K; inf cost if K destabilises a model."""
+    """(objective value, per-model costs, masked gradient) of gain K; the objective is inf (and the cost of
+    every model K destabilises) when K does not stabilise the whole set."""
     _check_set(systems)
     mask = full(systems[0]) if mask is None else mask
     weights = np.full(len(systems), 1.0 / len(systems)) if weights is None else np.asarray(weights, float)
@@ -173,7 +175,8 @@ def multi_model_cost(systems: Sequence[AugmentedSystem], K: np.ndarray, Q, R, X0
                         temperature if objective == "worst_case" else None)
     pt = prob.point(K)
     if not pt.stable:
-        return math.inf, np.full(len(systems), math.inf), np.full(K.shape, np.nan)
+        costs = np.array([q.cost if q.stable else math.inf for q in pt.points])
+        return math.inf, costs, np.full(K.shape, np.nan)
     return pt.cost, pt.costs, pt.gradient()
 
 
@@ -256,7 +259,22 @@ def _robust_serial(systems, Q, R, X0, objective, w, tol, max_iter) -> np.ndarray
         singles = [system.single(i) for system in systems]
         Qi, Ri = Qm[s, s], Rm[u, u]
         X0i = initial_covariance(first, X0)[s, s]
-        K0 = lqr(singles[0].A, singles[0].B, Qi, Ri, discrete, "slycot")[0]
         problems = [StructuredLQ(one.A, one.B, Qi, Ri, X0i, full(one), discrete) for one in singles]
-        K[u, s] = _optimise(problems, w, objective, K0, tol, max_iter)[0]
+        K[u, s] = _optimise(problems, w, objective, _start(singles, problems, w, Qi, Ri, discrete, first.names[i]),
+                            tol, max_iter)[0]
     return K
+
+
+def _start(singles, problems, w, Qi, Ri, discrete: bool, name: str) -> np.ndarray:
+    """The single-model LQR gain (of any model of the set) that stabilises every model at the least average cost."""
+    best, best_cost = None, math.inf
+    prob = MultiModelLQ(problems, w, None)
+    for one in singles:
+        K0 = lqr(one.A, one.B, Qi, Ri, discrete, "slycot")[0]
+        pt = prob.point(K0)
+        if pt.stable and pt.cost < best_cost:
+            best, best_cost = K0, pt.cost
+    if best is None:
+        raise DesignError(f"robust serial design of {name}: no single-model LQR gain of the set stabilises every "
+                          "model of the set; narrow the model set")
+    return best

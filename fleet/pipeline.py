@@ -18,6 +18,7 @@ from vehicles import LinearModel
 from .controllers import own_controllers
 from .experiment import OWN, Experiment, ExperimentError
 from .report import tracking_report
+from .robust_models import design_robust, models_spec
 from .sim.runner import RunLog, SimulationDiverged, simulate
 
 if TYPE_CHECKING:
@@ -64,6 +65,8 @@ def design_strategies(exp: Experiment, prep: Prepared, names: list[str] | None =
     needed = list(wanted)
     if "decentralized" in needed and "serial" not in needed:
         needed.insert(0, "serial")
+    if models_spec(exp):  # design.models: the multi-model counterparts fill prep.designs
+        design_robust(exp, prep, needed, MASKS)
     for name in ("serial", "decentralized", "centralized"):
         if name not in needed or name in prep.designs:
             continue

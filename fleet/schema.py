@@ -90,6 +90,20 @@ STRATEGY_OPTIONS = {
                    "mask": {"enum": ["block_diagonal", "own_plus_predecessor_outputs"]}},
 }
 
+#: design.models: the model set of robust designs (fleet.robust_models)
+MODELS = {
+    "type": "object", "additionalProperties": False,
+    "properties": {
+        "objective": {"enum": ["average", "worst_case"]},
+        "include_nominal": {"type": "boolean"},
+        "sets": {"type": "array", "minItems": 1, "items": {"type": "object", "additionalProperties": {"oneOf": [
+            {"type": "number"}, {"type": "string"}, {"type": "object", "additionalProperties": {"type": "number"}}]}}},
+        "spread": {"type": "object", "additionalProperties": {"type": "number", "minimum": 0}},
+        "samples": {"type": "integer", "minimum": 1},
+        "seed": {"type": "integer", "minimum": 0},
+    },
+}
+
 DESIGN = {
     "type": "object",
     "additionalProperties": False,
@@ -105,6 +119,7 @@ DESIGN = {
         "X0": {"oneOf": [{"enum": ["identity", "step"]}, MATRIX]},
         "sample_period": {"oneOf": [{"type": "null"}, POSITIVE]},
         "mask": {"enum": ["block_diagonal", "own_plus_predecessor_outputs"]},
+        "models": MODELS,
     },
 }
 

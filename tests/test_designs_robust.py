@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
 import designs
 import vehicles
-from designs.robust import MultiModelLQ, multi_model_cost, robust_design, _problems
+from designs.robust import MultiModelLQ, _problems, multi_model_cost, robust_design
 from designs.sparsity import sparsity_sweep
 
 VT = vehicles.get_type("tandem3dof")
@@ -86,3 +88,27 @@ def test_sparsity_search_spans_decentralized_to_centralized():
     costs = [p.polished.cost for p in sweep.points]
     assert all(cen.cost * (1 - 1e-9) <= c <= dec.cost * (1 + 1e-9) for c in costs)
     assert sweep.to_json()["possible_links"] == 6
+
+
+def test_design_models_in_an_experiment_gives_the_multi_model_counterparts(tmp_path):
+    import yaml
+
+    from fleet.experiment import ExperimentError, load_experiment, resolve_experiment
+    from fleet.pipeline import design_strategies, prepare
+    from fleet.robust_models import model_systems
+
+    path = Path(__file__).resolve().parents[1] / "experiments" / "liu2006_heavy_rigs_robust.yaml"
+    exp = load_experiment(path)
+    prep = prepare(exp)
+    result = design_strategies(exp, prep)
+    systems = model_systems(exp, prep)
+    assert len(systems) == 4
+    spec = exp.strategy("decentralized")
+    J, costs, _ = multi_model_cost(systems, result["decentralized"].K, spec.Q, spec.R, spec.X0)
+    assert J == pytest.approx(result["decentralized"].cost, rel=1e-10)
+    assert result["centralized"].cost <= result["decentralized"].cost <= result["serial"].cost
+    doc = yaml.safe_load(path.read_text())
+    doc["design"]["models"]["sets"].append({"heli9": {"m_h": 1.5}})
+    bad = resolve_experiment(doc, tmp_path / "bad.yaml")
+    with pytest.raises(ExperimentError, match=r"bad.yaml: design.models.sets\[3\].heli9: neither a vehicle id"):
+        design_strategies(bad, prepare(bad))

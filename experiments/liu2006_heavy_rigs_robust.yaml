@@ -1,0 +1,33 @@
+name: liu2006_heavy_rigs_robust
+description: >
+  The heavy rigs of liu2006_heavy_rigs.yaml flown with gains designed on a set of models instead of
+  the nominal Table 1 model alone (issue 15, part 4): design.models spans m_h = 1.44 kg (book) to
+  1.75 kg (hover 0.69 to 1.8 V per motor), and every strategy is its multi-model counterpart
+  minimising the average LQ cost over the set (designs/robust.py). Same rigs, motor lag, delay and
+  seed as liu2006_heavy_rigs.yaml; README "Identification workflow" has the comparison.
+fleet:
+  - {id: heli1, type: tandem3dof, design_params: tandem3dof-liu2006, params: {set: tandem3dof-liu2006, m_h: 1.60}}
+  - {id: heli2, type: tandem3dof, design_params: tandem3dof-liu2006, params: {set: tandem3dof-liu2006, m_h: 1.65}}
+  - {id: heli3, type: tandem3dof, design_params: tandem3dof-liu2006, params: {set: tandem3dof-liu2006, m_h: 1.70}}
+topology: serial
+design:
+  strategies: [serial, decentralized, centralized]
+  Q: [100, 10, 100, 1, 1, 1, 50, 10]
+  R: [1, 1]
+  X0: identity
+  models:
+    objective: average
+    sets: [{m_h: 1.55}, {m_h: 1.65}, {m_h: 1.75}]   # with the nominal (1.44): four fleet models
+reference:
+  elevation:
+    - step: {time: 1.0, magnitude: 10.0}
+  travel:
+    - step: {time: 10.0, magnitude: 20.0}
+plant:
+  model: nonlinear
+  motor_lag: 0.02
+  delay: 0.01
+  seed: 3
+run:
+  duration: 30
+  control_rate: 1000
