@@ -18,9 +18,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="Prediction-error least squares of the vehicle's own nonlinear model on a run written by "
         "`fleet run` (LOG_DIR/log.npz and experiment.yaml; fly e.g. experiments/identify_tandem3dof.yaml). The "
         "record is cut into windows of --horizon seconds, each predicted from its measured start state on the "
-        "recorded inputs; the last --holdout fraction only validates (fit %% per state). Start values: the "
+        "recorded inputs; the last --holdout fraction only validates (fit % per state). Start values: the "
         "vehicle's design_params in the run. Writes a parameter set usable as `params: FILE` in an experiment, "
-        "with the estimates, 95 %% intervals and fit percentages, and a PNG of measured vs predicted states. "
+        "with the estimates, 95 % intervals and fit percentages, and a PNG of measured vs predicted states. "
         "A parameter the record does not determine is refused, by name.",
     )
     p.add_argument("log_dir", type=Path, metavar="LOG_DIR", help="output directory of `fleet run`")
@@ -49,10 +49,12 @@ def run(args: argparse.Namespace) -> int:
     write_parameter_set(out, result)
     figure = prediction_figure(rec, result, out.with_suffix(".png"))
     if not args.quiet:
-        print(f"{'parameter':<12}{'start':>12}{'estimate':>12}{'95 % interval':>28}  unit")
+        print(f"{'parameter':<12}{'start':>12}{'estimate':>14}{'95 % interval (+-)':>20}  unit")
         for e in result.estimates:
-            lo, hi = e.ci95
-            print(f"{e.name:<12}{e.start:>12.5g}{e.value:>12.5g}   [{lo:>11.5g}, {hi:>11.5g}]  {e.unit}")
+            print(f"{e.name:<12}{e.start:>12.6g}{e.value:>14.7g}{1.96 * e.sd:>20.3g}  {e.unit}")
         print("fit on the held-out tail (%): " + ", ".join(f"{k} {v:.1f}" for k, v in result.fit_percent.items()))
+        if rec.simulated:
+            print("note: a simulated run logs the TRUE states (no encoder quantisation or noise), so this fit is "
+                  "noise-free; a rig's log holds what its sensors read (tests/test_identify.py fits such states)")
         print(f"wrote {out} and {figure}")
     return 0

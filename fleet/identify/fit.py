@@ -86,6 +86,7 @@ class Record:
     start: dict[str, float]
     motor_lag: float
     source: str
+    simulated: bool = False  #: the simulator logged the true states (bus logs of real rigs: the measurements)
 
     @property
     def state_names(self) -> list[str]:
@@ -135,8 +136,10 @@ def load_record(log_dir: str | Path, vehicle: str) -> Record:
         last = int(np.argmin(good))
         x, u, t = x[:last], u[:last], t[:last]
     plant = {**doc.get("plant", {}), **item.get("plant", {})}
+    backend = doc.get("backend", "sim")
+    remote = backend.get("remote_rigs", []) if isinstance(backend, dict) else []
     return Record(vehicle, vtype, t, x, u, Ts, max(1, int(round(Ts / step))), dict(start),
-                  float(plant.get("motor_lag", 0.0)), str(log_dir))
+                  float(plant.get("motor_lag", 0.0)), str(log_dir), simulated=vehicle not in remote)
 
 
 # ------------------------------------------------------------------ prediction
