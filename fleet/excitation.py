@@ -107,8 +107,9 @@ def check_excitation(segment: dict, where: str, control_rate: float) -> tuple[st
     if hi >= nyquist:
         return f"{where}.multisine.band", f"{hi:g} Hz is not below the Nyquist frequency {nyquist:g} Hz"
     if multisine_harmonics(s).size == 0:
-        return (f"{where}.multisine.band", f"no harmonic of 1/period = {1 / s['period']:g} Hz lies in "
-                f"[{lo:g}, {hi:g}] Hz; lengthen the period or widen the band")
+        return (f"{where}.multisine.band",
+                f"no harmonic of 1/period = {1 / s['period']:g} Hz lies in [{lo:g}, {hi:g}] Hz; lengthen the period "
+                "or widen the band")
     return None
 
 

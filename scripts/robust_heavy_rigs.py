@@ -52,7 +52,7 @@ def main() -> None:
         print(f"{label} {args.strategy} gain: average cost on the model set {J:.1f}, per model "
               + ", ".join(f"{c:.1f}" for c in costs))
     print()
-    print(f"| truth fleet | gains | elevation E | travel E | e_1, e_12, e_23 elevation | status |")
+    print("| truth fleet | gains | elevation E | travel E | e_1, e_12, e_23 elevation | status |")
     print("|---|---|---|---|---|---|")
     for name, masses in TRUTHS.items():
         for label, path in (("nominal", nominal_file), ("robust", robust_file)):

@@ -25,7 +25,7 @@ def test_filter_gain_equals_dlqe_and_solves_the_riccati_equation():
     kf = design()
     q = 2 * math.pi / 4096
     G = kf.Bd
-    L, P, E = control.dlqe(kf.Ad, G, kf.C, 0.05 ** 2 * np.eye(2), q * q / 12 * np.eye(3), method="slycot")
+    L, P, _ = control.dlqe(kf.Ad, G, kf.C, 0.05 ** 2 * np.eye(2), q * q / 12 * np.eye(3), method="slycot")
     # two solvers (scipy's DARE, SLICOT sb02od) on a stiff problem (P spans 1e-6 .. 1e-24): agree to 1e-5
     assert np.allclose(kf.P, P, rtol=1e-5, atol=1e-8 * np.abs(P).max())
     assert np.allclose(kf.Ad @ kf.M, L, rtol=1e-5, atol=1e-8 * np.abs(L).max())

@@ -44,7 +44,7 @@ def test_multi_model_gradient_and_hessian_match_finite_differences(objective, ts
     fd = (prob.point(K + h * D).cost - prob.point(K - h * D).cost) / (2 * h)
     assert np.sum(g * D) == pytest.approx(fd, rel=1e-6)
     # the summed gradient is the sum of the single-model gradients (each checked in test_designs_lq)
-    J, costs, g2 = multi_model_cost(systems, K, Q, R, mask=mask)
+    J, costs, _ = multi_model_cost(systems, K, Q, R, mask=mask)
     assert J == pytest.approx(np.mean(costs)) and costs[0] == pytest.approx(nominal.cost, rel=1e-10)
     fd_h = (prob.point(K + h * D).gradient() - prob.point(K - h * D).gradient()) / (2 * h)
     assert np.allclose(prob.hessp(pt, D), fd_h * mask, rtol=1e-4, atol=1e-6 * np.abs(fd_h).max())
@@ -104,7 +104,7 @@ def test_design_models_in_an_experiment_gives_the_multi_model_counterparts(tmp_p
     systems = model_systems(exp, prep)
     assert len(systems) == 4
     spec = exp.strategy("decentralized")
-    J, costs, _ = multi_model_cost(systems, result["decentralized"].K, spec.Q, spec.R, spec.X0)
+    J, _, _ = multi_model_cost(systems, result["decentralized"].K, spec.Q, spec.R, spec.X0)
     assert J == pytest.approx(result["decentralized"].cost, rel=1e-10)
     assert result["centralized"].cost <= result["decentralized"].cost <= result["serial"].cost
     doc = yaml.safe_load(path.read_text())

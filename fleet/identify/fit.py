@@ -36,6 +36,10 @@ Validation: the last ``holdout`` fraction of the record is never used by the fit
 fit percentage per state channel is ``100 (1 - ||y - yhat|| / ||y - mean(y)||)`` with yhat the
 same ``horizon``-ahead window predictions.
 
+The model is the vehicle type's rigid-body model plus the lag: friction is not modelled, and on a
+real rig a sensor delay shows in the residuals (fly identification runs without friction, or
+expect it in the residuals).
+
 Units: SI, radians, the vehicle's own input units; ``motor_lag`` in seconds.
 """
 
@@ -123,11 +127,12 @@ def load_record(log_dir: str | Path, vehicle: str) -> Record:
     t = np.asarray(data["t"], dtype=float)
     if t.size < 3:
         raise IdentificationError(f"{npz}: only {t.size} logged ticks")
-    Ts = float(np.median(np.diff(t)))
     run = doc.get("run", {})
-    if abs(Ts * float(run.get("control_rate", 1.0 / Ts)) - 1.0) > 1e-6:
-        raise IdentificationError(f"{npz}: logged every {Ts:g} s but the control period is "
-                                  f"{1.0 / run['control_rate']:g} s; identify from a run with outputs.log_every: 1")
+    Ts = 1.0 / float(run.get("control_rate", 1000.0))
+    spacing = float(np.median(np.diff(t)))
+    if abs(spacing / Ts - 1.0) > 1e-6:
+        raise IdentificationError(f"{npz}: logged every {spacing:g} s but the control period is {Ts:g} s; "
+                                  "identify from a run with outputs.log_every: 1")
     step = run.get("integration_step") or Ts
     x = np.asarray(data["x"][:, i, :vtype.n], dtype=float)
     u = np.asarray(data["u"][:, i, :vtype.m], dtype=float)
