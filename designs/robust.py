@@ -10,9 +10,8 @@ parameter spread; same topology, sizes and time domain) and weights ``w_k`` (def
   ``J_t(K) = t log sum_k w_k exp(J_k / t)``, with gradient ``sum_k s_k grad J_k`` (``s`` the
   soft-max weights) and exact Hessian ``sum_k s_k H_k + (sum_k s_k g_k g_k' - g g') / t``; the
   temperature is lowered in stages ``t = (0.05, 0.01, 0.002) * J_avg(start)``, and at the end
-  ``max_k J_k <= J_t <= max_k J_k + t log M`` (weights 1/M). The smoothing follows the
-  multi-model / simultaneous LQ designs of Geromel, Peres & Souza and the soft-max approach to
-  minimax control (e.g. Boyd & Vandenberghe, Convex Optimization, sec. 3.1.5 and 6.4).
+  ``max_k J_k <= J_t <= max_k J_k + t log M`` (weights 1/M); log-sum-exp as the smooth
+  approximation of the maximum: Boyd & Vandenberghe, Convex Optimization, sec. 3.1.5.
 
 The method is the multi-model structured LQ of Moerder & Calise (gradient of the summed costs
 over a set of plants for fixed-structure output feedback, "Convergence of a numerical algorithm
