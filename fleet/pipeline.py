@@ -17,6 +17,7 @@ from .backend import Backend, SimBackend
 from .controllers import own_controllers
 from .experiment import OWN, Experiment, ExperimentError
 from .report import tracking_report
+from .robust_models import design_robust, models_spec
 from .runlog import RunLog
 
 
@@ -65,6 +66,8 @@ def design_strategies(exp: Experiment, prep: Prepared, names: list[str] | None =
     needed = list(wanted)
     if "decentralized" in needed and "serial" not in needed:
         needed.insert(0, "serial")
+    if models_spec(exp):  # design.models: the multi-model counterparts fill prep.designs
+        design_robust(exp, prep, needed, MASKS)
     for name in ("serial", "decentralized", "centralized"):
         if name not in needed or name in prep.designs:
             continue

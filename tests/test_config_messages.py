@@ -53,7 +53,7 @@ def message(mutate) -> str:
     (lambda d: d["reference"]["elevation"][0]["step"].update(magnitude=float("-inf")),
      "x.yaml: reference.elevation[0].step.magnitude: must be a finite number, got -inf"),
     (lambda d: d["reference"].update(elevation=[{"stepp": {}}]),
-     "x.yaml: reference.elevation[0]: a reference segment is a mapping with one key: step, sine, waypoints"),
+     "x.yaml: reference.elevation[0]: a reference segment is a mapping with one key: step, sine, waypoints, prbs, multisine"),
     (lambda d: d["design"].update(strategies=[]), "x.yaml: design.strategies: must not be empty"),
     (lambda d: d["fleet"][0].update(params={"set": "tandem3dof-liu2006", "m_h": float("nan")}),
      "x.yaml: fleet[0].params: m_h: expected a finite number, got nan"),

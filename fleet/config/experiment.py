@@ -16,6 +16,7 @@ import math
 from pydantic import (AfterValidator, BeforeValidator, Discriminator, Field, Tag, ValidationInfo, create_model,
                       field_validator, model_validator)
 
+from ..excitation import SEGMENTS as EXCITATION_SEGMENTS
 from ..laws import check_entry, laws, tag_of
 from .base import Matrix, Name, NonNegative, Positive, Spec, Vector
 from .rig import SafetyOverrides
@@ -206,6 +207,20 @@ StrategiesSpec = Annotated[
     BeforeValidator(_known_strategies)]
 
 
+ModelSetEntry = dict[str, Union[float, str, dict[str, float]]]
+
+
+class ModelsSpec(Spec):
+    """``design.models``: the plant models a robust design averages over (:mod:`fleet.robust_models`)."""
+
+    objective: Literal["average", "worst_case"] = "average"
+    include_nominal: bool = True
+    sets: Annotated[list[ModelSetEntry], Field(min_length=1)] | None = None
+    spread: dict[str, NonNegative] | None = None
+    samples: Annotated[int, Field(ge=1, le=10_000)] | None = None
+    seed: Annotated[int, Field(ge=0, lt=2**63)] | None = None
+
+
 class DesignSpec(Spec):
     """LQ weights and strategies of the coordinated tracker (SI units; Q per vehicle: states then integrals)."""
 
@@ -216,6 +231,7 @@ class DesignSpec(Spec):
     sample_period: Positive | None = Field(None, description="null: continuous design; 1/control_rate: discrete")
     mask: MaskName = "block_diagonal"
     time_limit: Positive = Field(600.0, description="s, bound on a decentralized optimisation")
+    models: ModelsSpec | None = Field(None, description="robust design over several plant models")
     start: Literal["serial", "lmi"] = Field("serial", description="start gain of the decentralized optimisation: "
                                             "the serial gain, or a certified LMI gain (needs helilab[lmi])")
 
@@ -256,8 +272,10 @@ class WaypointsSpec(Spec):
         return v
 
 
-#: reference segment kinds: key -> model (a segment is a mapping with exactly one of these keys)
-SEGMENTS: dict[str, type[Spec]] = {"step": StepSpec, "sine": SineSpec, "waypoints": WaypointsSpec}
+#: reference segment kinds: key -> model (a segment is a mapping with exactly one of these keys);
+#: the excitation signals of identification flights come from :mod:`fleet.excitation`
+SEGMENTS: dict[str, type[Spec]] = {"step": StepSpec, "sine": SineSpec, "waypoints": WaypointsSpec,
+                                   **EXCITATION_SEGMENTS}
 
 
 def _segment_union():
