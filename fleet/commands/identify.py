@@ -6,10 +6,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from tqdm import tqdm
-
-from ..identify.fit import LAG, IdentificationError, identify, load_record
-from ..identify.report import prediction_figure, write_parameter_set
+from ..identify import LAG
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -36,6 +33,11 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from ..identify.fit import IdentificationError, identify, load_record
+    from ..identify.report import prediction_figure, write_parameter_set
+
     try:
         rec = load_record(args.log_dir, args.vehicle)
         with tqdm(desc=f"identify {args.vehicle}", unit=" model runs", disable=args.quiet or not sys.stderr.isatty(),

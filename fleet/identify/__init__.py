@@ -1,0 +1,4 @@
+
+
+#: the name under which the first-order motor lag (plant.motor_lag, s) is fitted
+LAG = "motor_lag"

@@ -59,8 +59,8 @@ from scipy.optimize import least_squares
 import vehicles
 from vehicles import ModelError, VehicleType
 
-#: pseudo-parameter: first-order actuator lag of every input (s); not a vehicle parameter
-LAG = "motor_lag"
+from . import LAG
+
 FD_STEP = 1e-4
 ZERO_COLUMN = 1e-8
 MAX_CONDITION = 1e8
