@@ -1,67 +1,14 @@
-"""Authentication and access control of the helilab bus: a lab security file -> zenoh settings.
-
-A security file (YAML) describes one process's side of zenoh's security; paths are relative
-to the file::
-
-    identity: {user: controller, password_file: secrets/controller.pass}  # this process's credentials
-    users_file: secrets/users.txt        # router side: "user:password" lines (zenoh usrpwd dictionary)
-    tls: {ca: certs/ca.pem, cert: certs/router.pem, key: certs/router.key, mutual: true}
-    acl:                                 # router side: who may command the rigs
-      controllers: [controller]          # usrpwd user names and/or TLS certificate common names
-      fleets: ["*"]                      # fleets the controllers may command ("*": every fleet)
-      open: []                           # extra key expressions everybody may publish on
-      rigs: {heli1: [rig1]}              # optional: who alone may speak for each vehicle's rig
-
-:func:`load_security` validates it; :meth:`Security.zenoh_settings` gives the zenoh config
-entries (``path -> JSON value``) for ``fleet.bus.session.make_config(extra=...)``.
-
-What zenoh 1.10 does with them (checked on loopback by ``tests/test_bus_security.py``):
-
-* **usrpwd** -- a router with ``transport/auth/usrpwd/dictionary_file`` closes the transport
-  of a client that brings no credentials (on InitSyn) or a wrong user or password (on OpenSyn):
-  ``zenoh.open`` of a client raises "Unable to connect to any of [...]". A *peer* session
-  opens anyway, but without any link to the router. The password is never sent in clear
-  (HMAC over a nonce), but plain TCP is neither encrypted nor does it authenticate the router.
-* **TLS** -- the router presents ``listen_certificate``; a client checks it against
-  ``root_ca_certificate`` and the name in ``tls/<host>:<port>`` against the certificate's
-  SAN (DNS name or IP address; the CN is not used). With ``enable_mtls`` the router
-  demands a client certificate signed by its CA, and the *client* must set ``enable_mtls``
-  too or it sends no certificate (rejected with "CertificateRequired").
-* **access control** is enforced by the router on every message it receives (ingress),
-  default deny. Only the controllers may put/delete on ``helilab/<fleet>/*/cmd``,
-  ``helilab/<fleet>/control`` and ``helilab/<fleet>/ref``, and only they may declare
-  queryables on and reply on ``helilab/<fleet>/*/config`` (the run configuration, which
-  carries the gains), for the fleets of ``acl.fleets``. Everybody authenticated may declare
-  subscribers and liveliness tokens, query, subscribe to everything (commands included),
-  and put/delete/reply/declare queryables on the other helilab topics (:data:`OPEN_KEYS`,
-  plus ``acl.open``); publishing outside ``helilab/`` needs ``acl.open``. With ``acl.rigs``,
-  a vehicle's ``state``, ``z``, ``truth`` and ``meta`` belong to its rig identities alone,
-  its ``status`` and ``log`` to them and the controllers (agents report there), and a vehicle
-  that is not listed has no rig that may publish. It is an *allow
-  list* because zenoh delivers a put on a wildcard key such as ``helilab/**`` to every
-  subscriber whose key it intersects, while an ACL rule matches a message only if the rule's
-  key expression *includes* the message's key: a deny rule on ``helilab/*/*/cmd`` does not
-  stop a put on ``helilab/**`` (checked), an allow list does.
-  Subjects: the user names of the usrpwd dictionary (``users_file``) and/or the common
-  names of client certificates (``tls.mutual``); with both, a controller must match in both
-  (its user name *and* its certificate CN are the controller name).
-* with TLS, ``transport/link/protocols: ["tls"]`` makes zenoh refuse any tcp endpoint
-  ("Unsupported protocol: tcp"), so no plain listener can be added by mistake.
-* zenoh logs its whole configuration, password included, at DEBUG level
-  (target ``zenoh::api::session``): start zenoh's log with :func:`init_zenoh_log`, which caps
-  that target at INFO whatever ``RUST_LOG`` says. ``str(zenoh.Config)`` shows the password too.
-
-Secrets (passwords) are read from files, held as :class:`Secret` (whose ``repr`` is ``'***'``)
-and never put into log records, exception messages or reprs.
+"""The lab security file: its model (:class:`Security`), validation (:func:`load_security`) and
+the zenoh settings it gives one process (:meth:`Security.zenoh_settings`). See the package
+docstring of :mod:`fleet.bus.security` for what zenoh does with them.
 """
 
 from __future__ import annotations
 
 import logging
 import os
-import re
 import stat
-from collections.abc import Iterable, Mapping
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -69,51 +16,20 @@ from typing import Any
 import yaml
 import zenoh
 
-from fleet.bus.keys import KeyNameError, check_name, check_vehicle
+from ..keys import KeyNameError, check_name, check_vehicle
+from .acl import PROTECTED_PUT, PROTECTED_REPLY, REPORT_PUT, RIG_PUT, RIG_REPLY, Acl, access_control
+from .redact import Secret
 
 log = logging.getLogger(__name__)
 
 ROLES = ("router", "client", "peer")
 
-#: zenoh ACL message types (zenoh 1.10); any other message type is denied (default deny).
-ACL_MESSAGES = ("put", "delete", "declare_subscriber", "query", "reply", "declare_queryable",
-                "liveliness_token", "liveliness_query", "declare_liveliness_subscriber")
-#: messages a router accepts (ingress) only on allow-listed keys: those that carry data to
-#: subscribers or queriers, and queryable declarations (a *complete* queryable on
-#: ``helilab/**`` would otherwise capture every query the supervisor should answer).
-ALLOW_LISTED = ("put", "delete", "reply", "declare_queryable")
-
-#: controller-only put/delete keys, ``{fleet}`` replaced by each fleet of ``acl.fleets``.
-PROTECTED_PUT = ("helilab/{fleet}/*/cmd", "helilab/{fleet}/control", "helilab/{fleet}/ref")
-#: controller-only reply and queryable keys (queryables served by the supervisor).
-PROTECTED_REPLY = ("helilab/{fleet}/*/config",)
-#: keys on which every authenticated session may put, delete, reply and declare queryables.
-#: They do not intersect the protected keys; the last one covers keys deeper than the scheme.
-OPEN_KEYS = ("helilab/*/*/state", "helilab/*/*/z", "helilab/*/*/truth", "helilab/*/*/status",
-             "helilab/*/*/log", "helilab/*/*/meta", "helilab/*/*/*/*/**")
-#: with ``acl.rigs``: what only the rig identities of ``{vehicle}`` may put/delete ...
-RIG_PUT = ("helilab/{fleet}/{vehicle}/state", "helilab/{fleet}/{vehicle}/z", "helilab/{fleet}/{vehicle}/truth")
-#: ... and reply on / declare queryables on (its metadata);
-RIG_REPLY = ("helilab/{fleet}/{vehicle}/meta",)
-#: ... and, with the controllers (agents report there too), put/delete on.
-REPORT_PUT = ("helilab/{fleet}/{vehicle}/status", "helilab/{fleet}/{vehicle}/log")
-
 _TLS = "transport/link/tls/"
 _USRPWD = "transport/auth/usrpwd/"
-_ENDPOINT = re.compile(r"(?P<scheme>[A-Za-z0-9_-]+)/(?P<rest>.+)")
 
 
 class SecurityConfigError(ValueError):
     """A security file zenoh could not use; names the file and the YAML path, never a secret."""
-
-
-class Secret(str):
-    """A secret string: its value for zenoh (``json.dumps``, ``str``), ``'***'`` as its ``repr``."""
-
-    __slots__ = ()
-
-    def __repr__(self) -> str:
-        return "'***'"
 
 
 @dataclass(frozen=True)
@@ -133,18 +49,6 @@ class Tls:
     cert: Path | None
     key: Path | None
     mutual: bool
-
-
-@dataclass(frozen=True)
-class Acl:
-    """Who may command the rigs: ``controllers`` on ``fleets``; ``open``: extra open keys;
-    ``rigs``: vehicle id -> the identities that alone may speak for that vehicle's rig (when
-    given, a vehicle that is not listed has no rig that may publish)."""
-
-    controllers: tuple[str, ...]
-    fleets: tuple[str, ...] = ("*",)
-    open: tuple[str, ...] = ()
-    rigs: tuple[tuple[str, tuple[str, ...]], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -203,58 +107,11 @@ class Security:
         return out
 
     def access_control(self) -> dict[str, Any]:
-        """The zenoh ``access_control`` section (router side): see the module docstring."""
+        """The zenoh ``access_control`` section (router side): see :mod:`fleet.bus.security.acl`."""
         if self.acl is None:
             raise SecurityConfigError(f"security file {self.source}: no 'acl' section")
-        acl = self.acl
-        others = [m for m in ACL_MESSAGES if m not in ALLOW_LISTED]
-        protected_put = [k.format(fleet=f) for f in acl.fleets for k in PROTECTED_PUT]
-        protected_reply = [k.format(fleet=f) for f in acl.fleets for k in PROTECTED_REPLY]
-        keyed = lambda keys, vehicle="*": [k.format(fleet=f, vehicle=vehicle) for f in acl.fleets  # noqa: E731
-                                           for k in keys]
-        open_keys = ["helilab/*/*/*/*/**"] if acl.rigs else list(OPEN_KEYS)  # rigs listed: their keys are theirs
-        put, reply = ["put", "delete"], ["reply", "declare_queryable"]
-        rules = [
-            {"id": "declare_and_query", "messages": others, "flows": ["ingress", "egress"],
-             "permission": "allow", "key_exprs": ["**"]},
-            {"id": "deliver", "messages": list(ALLOW_LISTED), "flows": ["egress"],
-             "permission": "allow", "key_exprs": ["**"]},
-            {"id": "publish_open", "messages": list(ALLOW_LISTED), "flows": ["ingress"],
-             "permission": "allow", "key_exprs": open_keys + list(acl.open)},
-            {"id": "command", "messages": put, "flows": ["ingress"], "permission": "allow",
-             "key_exprs": protected_put + (keyed(REPORT_PUT) if acl.rigs else [])},
-            {"id": "configure", "messages": reply, "flows": ["ingress"],
-             "permission": "allow", "key_exprs": protected_reply},
-        ]
-        by_user, by_cert = self.users_file is not None, self.tls is not None and self.tls.mutual
-        subject_of: dict[str, str] = {}  # identity name -> subject id
-
-        def subject(name: str) -> str:
-            if name not in subject_of:
-                subject_of[name] = f"identity{len(subject_of)}"
-            return subject_of[name]
-
-        policies = [{"id": "everybody", "rules": ["declare_and_query", "deliver", "publish_open"],
-                     "subjects": ["authenticated"]},
-                    {"id": "controllers", "rules": ["command", "configure"],
-                     "subjects": [subject(name) for name in acl.controllers]}]
-        for i, (vehicle, names) in enumerate(acl.rigs):
-            rules += [{"id": f"rig{i}_publish", "messages": put, "flows": ["ingress"], "permission": "allow",
-                       "key_exprs": keyed(RIG_PUT + REPORT_PUT, vehicle)},
-                      {"id": f"rig{i}_meta", "messages": reply, "flows": ["ingress"], "permission": "allow",
-                       "key_exprs": keyed(RIG_REPLY, vehicle)}]
-            policies.append({"id": f"rig{i}", "rules": [f"rig{i}_publish", f"rig{i}_meta"],
-                             "subjects": [subject(name) for name in names]})
-        subjects: list[dict[str, Any]] = [{"id": "authenticated"}]
-        for name, sid in subject_of.items():
-            entry: dict[str, Any] = {"id": sid}
-            if by_user:
-                entry["usernames"] = [name]
-            if by_cert:
-                entry["cert_common_names"] = [name]
-            subjects.append(entry)
-        return {"enabled": True, "default_permission": "deny", "rules": rules,
-                "subjects": subjects, "policies": policies}
+        return access_control(self.acl, by_user=self.users_file is not None,
+                              by_cert=self.tls is not None and self.tls.mutual)
 
 
 def load_security(path: str | Path) -> Security:
@@ -321,7 +178,7 @@ def security_from_mapping(doc: Any, source: str | Path) -> Security:
     acl = None
     if doc.get("acl") is not None:
         a = check.mapping(doc["acl"], "acl")
-        check.keys(a, "acl", {"controllers", "fleets", "open", "rigs"})
+        check.keys(a, "acl", {"controllers", "fleets", "open", "rigs", "readers"})
         controllers = check.names(a.get("controllers"), "acl.controllers")
         if not controllers:
             raise check.error("acl.controllers", "name at least one controller identity")
@@ -337,65 +194,16 @@ def security_from_mapping(doc: Any, source: str | Path) -> Security:
                 clash = [str(k) for k in owned if zenoh.KeyExpr(key).intersects(k)]
                 if clash:
                     raise check.error(f"acl.open[{i}]", f"{key!r} intersects the rig-only key {clash[0]} (acl.rigs)")
+        monitors, needs = check.readers(a.get("readers", {}), "acl.readers", rigs)
         if users_file is not None:
-            for where, names in (("acl.controllers", controllers),
+            for where, names in (("acl.controllers", controllers), ("acl.readers.monitors", monitors),
                                  *((f"acl.rigs.{v}", names) for v, names in rigs)):
                 unknown = [c for c in names if c not in users]
                 if unknown:
                     raise check.error(where, f"{', '.join(map(repr, unknown))} not in users_file {users_file}")
-        acl = Acl(controllers, fleets, open_keys, rigs)
+        acl = Acl(controllers, fleets, open_keys, rigs, monitors, needs)
 
     return Security(source, identity, users_file, users, tls, acl)
-
-
-def endpoint_scheme(security: Security | None) -> str:
-    """``"tls"`` if ``security`` turns TLS on, else ``"tcp"``."""
-    return "tls" if security is not None and security.uses_tls else "tcp"
-
-
-def secure_endpoint(endpoint: str, security: Security | None) -> str:
-    """``tcp/<host>:<port>`` -> ``tls/<host>:<port>`` when TLS is on; otherwise unchanged.
-
-    With TLS the host must be a name or address in the router certificate's SAN (e.g.
-    ``tls/localhost:7447`` or ``tls/127.0.0.1:7447`` for the test certificates).
-    Raises :class:`SecurityConfigError` for another protocol (udp, quic, ...) under TLS.
-    """
-    match = _ENDPOINT.fullmatch(endpoint) if isinstance(endpoint, str) else None
-    if match is None:
-        raise SecurityConfigError(f"endpoint {endpoint!r}: expected <protocol>/<address>, e.g. tcp/127.0.0.1:7447")
-    scheme = endpoint_scheme(security)
-    if scheme == "tcp" or match["scheme"] == "tls":
-        return endpoint
-    if match["scheme"] != "tcp":
-        raise SecurityConfigError(f"endpoint {endpoint!r}: with tls in {security.source} only tcp/ or tls/ "
-                                  "endpoints can be used")
-    return f"tls/{match['rest']}"
-
-
-def secure_endpoints(endpoints: Iterable[str], security: Security | None) -> list[str]:
-    """:func:`secure_endpoint` of each endpoint."""
-    return [secure_endpoint(e, security) for e in endpoints]
-
-
-def safe_rust_log(spec: str | None, default: str = "error") -> str:
-    """A zenoh log filter (``RUST_LOG`` syntax) that never logs the configuration.
-
-    zenoh logs its configuration, passwords included, at DEBUG on ``zenoh::api::session``;
-    this caps that target at WARN (ERROR or OFF when the global level is that strict; its INFO
-    lines would also land on stdout, where commands print JSON) and leaves the rest of ``spec``
-    (or ``default``) as it is.
-    """
-    spec = (spec or "").strip() or default
-    kept = [d for d in spec.split(",") if d.strip() and not d.strip().startswith("zenoh::api::session")]
-    levels = [d.strip().lower() for d in kept if "=" not in d]
-    cap = levels[-1] if levels and levels[-1] in ("error", "off") else "warn"
-    return ",".join(kept + [f"zenoh::api::session={cap}"])
-
-
-def init_zenoh_log(default: str = "error") -> None:
-    """Start zenoh's log like ``zenoh.init_log_from_env_or(default)``, with :func:`safe_rust_log`."""
-    os.environ["RUST_LOG"] = safe_rust_log(os.environ.get("RUST_LOG"), default)
-    zenoh.init_log_from_env_or(default)
 
 
 class _Checker:
@@ -447,6 +255,30 @@ class _Checker:
                 raise self.error(f"{where}.{vehicle}", "name at least one rig identity")
             out.append((vehicle, names))
         return tuple(out)
+
+    def readers(self, value: Any, where: str, rigs: tuple[tuple[str, tuple[str, ...]], ...]
+                ) -> tuple[tuple[str, ...], tuple[tuple[str, tuple[str, ...]], ...]]:
+        """(monitors, needs) of ``acl.readers``; read rules need ``acl.rigs`` (the rig identities)."""
+        readers = self.mapping(value, where)
+        self.keys(readers, where, {"monitors", "needs"})
+        if readers and not rigs:
+            raise self.error(where, "read rules need acl.rigs: without it every identity may act as a rig, "
+                             "and so may read what a rig reads")
+        monitors = self.names(readers.get("monitors", []), f"{where}.monitors")
+        needs = self.mapping(readers.get("needs", {}), f"{where}.needs")
+        out = []
+        for vehicle, others in needs.items():
+            if vehicle not in dict(rigs):
+                raise self.error(f"{where}.needs.{vehicle}", "not a vehicle of acl.rigs")
+            if not isinstance(others, list):
+                raise self.error(f"{where}.needs.{vehicle}", "expected a list of vehicle ids")
+            for i, other in enumerate(others):
+                try:
+                    check_vehicle(other)
+                except KeyNameError as exc:
+                    raise self.error(f"{where}.needs.{vehicle}[{i}]", str(exc)) from None
+            out.append((vehicle, tuple(others)))
+        return monitors, tuple(out)
 
     def fleets(self, value: Any, where: str) -> tuple[str, ...]:
         if not isinstance(value, list) or not value:
@@ -548,9 +380,3 @@ class _Checker:
         if b"-----BEGIN " not in head or label.encode() not in head:
             what = "private key" if secret else "certificate"
             raise self.error(where, f"file {path} is not a PEM {what} (no '-----BEGIN ...{label}-----' line)")
-
-
-def redact(settings: Mapping[str, Any]) -> dict[str, Any]:
-    """``settings`` with every :class:`Secret` replaced by ``'***'`` (for messages and logs)."""
-    return {k: ("***" if isinstance(v, Secret) else v) for k, v in settings.items()}
-
