@@ -46,7 +46,8 @@ from fleet.bus.security import (
 )
 from fleet.bus.session import free_tcp_port, open_session
 
-PASSWORDS = {"controller": "c0ntroller-Pw-91", "intruder": "intrud3r-Pw-27", "rig": "r1g-Pw-55"}
+PASSWORDS = {"controller": "c0ntroller-Pw-91", "intruder": "intrud3r-Pw-27", "rig": "r1g-Pw-55",
+             "dashboard": "d4shboard-Pw-13"}
 SECRETS = tuple(PASSWORDS.values())
 CMD, CONTROL, STATE = "helilab/lab/heli1/cmd", "helilab/lab/control", "helilab/lab/heli1/state"
 
@@ -163,7 +164,7 @@ def settle() -> None:
 def test_load_resolves_paths_and_builds_zenoh_settings(lab):
     router_sec = security_file(lab, "router", {"users_file": "secrets/users.txt", "tls": ROUTER_TLS,
                                                "acl": {"controllers": ["controller"]}})
-    assert router_sec.users == ("controller", "intruder", "rig")
+    assert router_sec.users == ("controller", "intruder", "rig", "dashboard")
     settings = router_sec.zenoh_settings("router")
     assert settings["transport/auth/usrpwd/dictionary_file"] == str(lab / "secrets/users.txt")
     assert settings["transport/link/tls/listen_certificate"] == str(lab / "certs/router.pem")
@@ -231,6 +232,17 @@ def test_endpoints_become_tls_when_tls_is_on(lab):
      "acl.rigs.heli1", "at least one rig identity"),
     ({"users_file": "secrets/users.txt", "acl": {"controllers": ["controller"], "rigs": ["rig"]}},
      "acl.rigs", "expected a mapping"),
+    ({"users_file": "secrets/users.txt", "acl": {"controllers": ["controller"], "readers": {"monitors": ["rig"]}}},
+     "acl.readers", "read rules need acl.rigs"),
+    ({"users_file": "secrets/users.txt", "acl": {"controllers": ["controller"], "rigs": {"heli1": ["rig"]},
+                                                 "readers": {"monitors": ["screen"]}}},
+     "acl.readers.monitors", "not in users_file"),
+    ({"users_file": "secrets/users.txt", "acl": {"controllers": ["controller"], "rigs": {"heli1": ["rig"]},
+                                                 "readers": {"needs": {"heli2": ["heli1"]}}}},
+     "acl.readers.needs.heli2", "not a vehicle of acl.rigs"),
+    ({"users_file": "secrets/users.txt", "acl": {"controllers": ["controller"], "rigs": {"heli1": ["rig"]},
+                                                 "readers": {"watchers": []}}},
+     "acl.readers.watchers", "unknown setting"),
     ({"users_file": "secrets/users.txt", "acl": {"controllers": ["controller"], "rigs": {"heli1": ["rig"]},
                                                  "open": ["helilab/lab/*/state"]}},
      "acl.open[0]", "intersects the rig-only key"),
@@ -537,4 +549,51 @@ def test_acl_by_certificate_common_name_and_both_factors(lab):
             assert_only_controller_commands(*sessions)  # the intruder's cert with the controller's password
         finally:
             for s in sessions:
+                s.close()
+
+
+def test_acl_readers_each_identity_receives_only_what_it_may_read(lab):
+    """With acl.rigs the router filters what it delivers: an identity that is neither controller,
+    rig nor monitor gets no command, state, control or configuration, even subscribed to
+    ``**``; heli1's rig gets its own vehicle's commands and configuration, not heli2's; the
+    dashboard (a monitor) reads everything but configurations and may publish control."""
+    router_sec = security_file(lab, "router-readers", {"users_file": "secrets/users.txt", "acl": {
+        "controllers": ["controller"], "fleets": ["lab"], "rigs": {"heli1": ["rig"], "heli2": ["controller"]},
+        "readers": {"monitors": ["dashboard"], "needs": {"heli1": ["heli2"]}}}})
+    with router(router_sec) as port:
+        sessions = {user: client(security_file(lab, user, {"identity": identity(user)}), port) for user in PASSWORDS}
+        ctl, intruder, rig, dash = (sessions[u] for u in ("controller", "intruder", "rig", "dashboard"))
+        try:
+            seen = {user: Inbox(s, "**") for user, s in sessions.items()}
+            config = ctl.declare_queryable("helilab/lab/*/config", lambda q: [
+                q.reply(str(q.key_expr), part) for part in config_parts({"K": "gains"})])
+            settle()
+            published = {"helilab/lab/heli1/cmd": ctl, "helilab/lab/heli2/cmd": ctl, CONTROL: ctl,
+                         "helilab/lab/heli1/state": rig, "helilab/lab/heli2/state": ctl,
+                         "helilab/lab/heli3/state": intruder, "helilab/lab/heli1/status": ctl}
+            for key, session in published.items():
+                session.put(key, key.encode())
+            dash.put(CONTROL, b"dashboard-abort")
+            intruder.put(CONTROL, b"forged-abort")
+            assert seen["controller"].wait_for(b"helilab/lab/heli1/status") and seen["controller"].wait_for(b"dashboard-abort")
+            assert seen["rig"].wait_for(b"dashboard-abort") and seen["dashboard"].wait_for(b"helilab/lab/heli1/state")
+            time.sleep(0.5)  # a bounded wait for anything that should not come
+            got = {user: {p.decode() for p in inbox.payloads()} for user, inbox in seen.items()}
+            assert got["intruder"] == {"helilab/lab/heli3/state", "forged-abort"}, got["intruder"]  # its own, locally
+            assert got["rig"] == {"helilab/lab/heli1/cmd", CONTROL, "helilab/lab/heli1/state", "helilab/lab/heli2/state",
+                                  "helilab/lab/heli1/status", "dashboard-abort"}, got["rig"]
+            assert got["dashboard"] == (set(published) - {"helilab/lab/heli3/state"}) | {"dashboard-abort"}, got["dashboard"]
+            assert all("forged-abort" not in got[u] and "helilab/lab/heli3/state" not in got[u] for u in got if u != "intruder")
+            # run configurations (with the gains): the controller and heli1's rig get theirs, nobody else
+            assert fetch_config(ctl, "helilab/lab/heli2/config", timeout=2.0)["K"] == "gains"
+            assert fetch_config(rig, "helilab/lab/heli1/config", timeout=2.0)["K"] == "gains"
+            for who, key in ((rig, "helilab/lab/heli2/config"), (dash, "helilab/lab/heli1/config"),
+                             (intruder, "helilab/lab/heli1/config")):
+                with pytest.raises(ProtocolError, match="no configuration"):
+                    fetch_config(who, key, timeout=1.0)
+            config.undeclare()
+            # presence stays public: everybody lists heli1's rig with its metadata
+            assert_rig_listed(rig, [ctl, intruder, dash])
+        finally:
+            for s in sessions.values():
                 s.close()
