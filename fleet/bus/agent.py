@@ -28,6 +28,8 @@ from ..sim.build import Layout, build_controller, build_plant
 from ..sim.kernels import control_step, control_workspace
 from .keys import vehicle_key
 from .node import BusNode
+from .origin import Origins
+from .plausibility import Plausibility
 from .hosttuning import CpuWakeLatency
 from .protocol import STALL_TIMEOUT, Control, Outbox, ProtocolError, Role, Status, fetch_config
 from .wire import Kind
@@ -65,11 +67,7 @@ class AgentProcess(BusNode):
         except (ProtocolError, ExperimentError, ValueError, KeyError) as exc:
             self.status(Status.REFUSED, 0, str(exc))
             return 3
-        # zenoh-python runs the callbacks on a Python thread of its own, fed by a queue (measured:
-        # running them on zenoh's receiving thread, Callback(indirect=False), was slower)
-        subs = [self.session.declare_subscriber(vehicle_key(self.fleet, self.exp.vehicles[j].id, "state"),
-                                                zenoh.handlers.Callback(self._on_sample, indirect=True))
-                for j in sorted(self.needed)]
+        subs = self.subscribe()
         try:
             gc.collect()  # before ARMED: the first states may come soon after START
             self.status(Status.ARMED)
@@ -86,8 +84,10 @@ class AgentProcess(BusNode):
                     if self.k != before:
                         progress_at, before = time.monotonic(), self.k
                     elif time.monotonic() - progress_at > STALL_TIMEOUT:  # the bus or the rigs are gone
+                        self.report_drops()
                         self.status(Status.ABORTED, self.k, f"no measurements for tick {self.k} within {STALL_TIMEOUT:g} s")
                         return 7
+            self.report_drops()
             if self.k >= self.ticks or (self.run_over.is_set() and not self.abort.is_set()):
                 self.status(Status.DONE, self.k - 1)  # realtime: late ticks may have been skipped
                 return 0
@@ -98,6 +98,14 @@ class AgentProcess(BusNode):
             for sub in subs:
                 sub.undeclare()
             self.cmd_out.close()
+
+    def subscribe(self) -> list:
+        """Subscribe to the measured states of the vehicles this agent's gain needs."""
+        # zenoh-python runs the callbacks on a Python thread of its own, fed by a queue (measured:
+        # running them on zenoh's receiving thread, Callback(indirect=False), was slower)
+        return [self.session.declare_subscriber(vehicle_key(self.fleet, self.exp.vehicles[j].id, "state"),
+                                                zenoh.handlers.Callback(self._on_sample, indirect=True))
+                for j in sorted(self.needed)]
 
     def setup(self, config: dict) -> None:
         exp = resolve_experiment(config["experiment"], Path(f"<bus {self.fleet}>/experiment.yaml"))
@@ -111,6 +119,8 @@ class AgentProcess(BusNode):
         layout = Layout.of(exp)
         self.layout, self.p = layout, layout.p
         self.needed = needed_vehicles(layout, K, prep.aug.Ce, self.index, self.p)
+        self.origins = Origins(self.fleet, [v.id for v in exp.vehicles], "state")
+        self.plausible = Plausibility([v.vtype for v in exp.vehicles])
         self.host_tuning = bool(config.get("host_tuning", True))
         self.Ts = exp.control_period
         self.ticks = int(round(exp.run["duration"] / self.Ts)) + 1
@@ -142,8 +152,13 @@ class AgentProcess(BusNode):
         msg = self.drops.decode(sample.payload.to_bytes())
         if msg is None:
             return
-        if msg.kind != Kind.STATE or msg.vehicle not in self.needed:
-            self.drops.drop("kind", f"unexpected {msg.kind.name} of vehicle {msg.vehicle}")
+        bad = ("kind", f"unexpected {msg.kind.name}") if msg.kind != Kind.STATE else \
+            self.origins.check(str(sample.key_expr), msg)  # the key (ACL-guarded) and the header: one vehicle
+        if not bad and msg.vehicle not in self.needed:
+            bad = ("kind", f"state of vehicle {msg.vehicle}, which this agent does not need")
+        bad = bad or self.plausible.check(msg.vehicle, msg.payload)  # never act on what no sensor can measure
+        if bad:
+            self.drops.drop(*bad)
             return
         with self.lock:
             if msg.tick < self.k or msg.tick >= self.ticks:

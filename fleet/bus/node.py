@@ -105,6 +105,11 @@ class BusNode:
         self.session.put(vehicle_key(self.fleet, self.vehicle, "log"),
                          f"{INFO}{self.role.name.lower()} {self.vehicle}: {text}")
 
+    def report_drops(self) -> None:
+        """Tell the run's log which samples this process dropped (by reason), if any."""
+        if self.drops.total:
+            self.info(f"dropped samples: {self.drops.counts}")
+
     def status(self, code: Status, tick: int = 0, reason: str = "") -> None:
         """Publish a status; a reason (refusal, abort, error) also goes to the vehicle's log key."""
         if reason:

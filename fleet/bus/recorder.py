@@ -25,6 +25,7 @@ from ..experiment import Experiment
 from ..reference import reference_signal
 from ..sim.runner import RunLog
 from .keys import vehicle_key
+from .origin import Origins
 from .wire import DropCounter, Kind, Message
 
 SYNC_PERIOD = 0.1  # s between fsyncs of the chunk file
@@ -207,11 +208,16 @@ class Recorder(TruthTable):
         workdir.mkdir(parents=True, exist_ok=True)
         (workdir / "run.json").write_text(json.dumps(run_info, indent=2))
         self.chunks = ChunkWriter(workdir / "truth.chunks")
+        self.origins = Origins(fleet, [v.id for v in exp.vehicles], "truth")
         self.subs = [session.declare_subscriber(vehicle_key(fleet, "*", "truth"), self._on_truth)]
 
     def _on_truth(self, sample: zenoh.Sample) -> None:
         raw = sample.payload.to_bytes()
-        if self.ingest(self.drops.decode(raw)):
+        msg = self.drops.decode(raw)
+        forged = msg is not None and self.origins.check(str(sample.key_expr), msg)
+        if forged:  # the key (which the router's ACL guards) and the header must name one vehicle
+            self.drops.drop(*forged)
+        elif self.ingest(msg):
             self.chunks.append(raw)
 
     def close(self) -> None:

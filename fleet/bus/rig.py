@@ -212,8 +212,7 @@ class RigProcess(BusNode):
                     self._wait_applied(run, k)
                 k += 1
             detach_and_publish()
-            if self.drops.total:
-                self.info(f"dropped samples: {dict(self.drops.counts)}")
+            self.report_drops()
             self.status(Status.DONE, ticks - 1)
             return 0
         finally:
