@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 
@@ -33,3 +35,22 @@ def kill_pid(pid: int) -> None:
         os.kill(pid, signal.SIGKILL)
     except ProcessLookupError:
         pass
+
+
+def safe_events(out: Path, logs: list[Path] | None = None) -> dict[str, dict]:
+    """The rigs' ``safe_state`` events by vehicle, from ``logs`` (default: the rig logs of run ``out``)."""
+    events = {}
+    for log in (out / "bus").glob("*-rig.log") if logs is None else logs:
+        for line in log.read_text().splitlines():
+            if line.startswith("{") and '"safe_state"' in line:
+                event = json.loads(line)
+                events[event["vehicle"]] = event
+    return events
+
+
+def wait_safe(out: Path, vehicles: set[str], timeout: float, logs: list[Path] | None = None) -> dict[str, dict]:
+    """Poll :func:`safe_events` until every one of ``vehicles`` is safe or ``timeout`` s passed."""
+    deadline = time.monotonic() + timeout
+    while not vehicles <= set(safe_events(out, logs)) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    return safe_events(out, logs)

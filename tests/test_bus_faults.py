@@ -20,9 +20,10 @@ import time
 from pathlib import Path
 
 import numpy as np
+import pytest
 import yaml
 
-from procs import fleet_process, kill_pid
+from procs import fleet_process, kill_pid, safe_events, wait_safe
 
 from fleet.bus.safety import DEFAULTS, SafetyConfig
 
@@ -63,25 +64,6 @@ def wait_running(out: Path, ticks: int, timeout: float = 90.0) -> dict:
                 return json.loads((out / "bus" / "pids.json").read_text())
         time.sleep(0.1)
     raise AssertionError(f"the run did not get going within {timeout} s")
-
-
-def safe_events(out: Path, logs: list[Path] | None = None) -> dict[str, dict]:
-    """The rigs' ``safe_state`` events by vehicle, from ``logs`` (default: the rig logs of run ``out``)."""
-    events = {}
-    for log in (out / "bus").glob("*-rig.log") if logs is None else logs:
-        for line in log.read_text().splitlines():
-            if line.startswith("{") and '"safe_state"' in line:
-                event = json.loads(line)
-                events[event["vehicle"]] = event
-    return events
-
-
-def wait_safe(out: Path, vehicles: set[str], timeout: float, logs: list[Path] | None = None) -> dict[str, dict]:
-    """Poll :func:`safe_events` until every one of ``vehicles`` is safe or ``timeout`` s passed."""
-    deadline = time.monotonic() + timeout
-    while not vehicles <= set(safe_events(out, logs)) and time.monotonic() < deadline:
-        time.sleep(0.2)
-    return safe_events(out, logs)
 
 
 WATCHDOG = 1.0  # s, the rigs' command watchdog in these tests
@@ -394,3 +376,37 @@ def test_router_restart_lands_the_rigs_and_they_rejoin(tmp_path):
         finish(proc, pids, timeout=1)
         for p in (*rigs, router):
             kill_pid(p.pid)
+
+
+@pytest.mark.parametrize("signame, mode", [("SIGINT", "realtime"), ("SIGTERM", "lockstep")])
+def test_a_signal_to_fleet_run_aborts_and_lands_every_rig(tmp_path, signame, mode):
+    """SIGINT/SIGTERM to `fleet run` alone: it publishes ABORT, every rig flies its descent (the
+    supervisor waits for it before ending the processes by PID), the report says where the run
+    was interrupted, and the command ends with exit code 130 and one line, no traceback."""
+    out = tmp_path / "out"
+    proc = start_run(write_experiment(tmp_path, mode=mode), out)
+    pids = {}
+    try:
+        pids = wait_running(out, ticks=60)
+        t_fault = time.time()
+        os.kill(proc.pid, getattr(signal, signame))
+        code = proc.wait(timeout=bound(500.0) + 60)
+    finally:
+        finish(proc, pids, timeout=1)
+    console = (out.parent / "out-run.log").read_text()
+    assert code == 130, console
+    assert "Traceback" not in console and len(console.strip().splitlines()) == 1, console
+    assert "interrupted at t = " in console
+    report = json.loads((out / "report.json").read_text())
+    assert report["status"].startswith("interrupted at t = "), report["status"]
+    events = safe_events(out)
+    assert set(events) == {"heli1", "heli2", "heli3"}, events
+    for vid, event in events.items():
+        print(f"MEASURED {signame} to fleet run ({mode}): {vid} safe after {event['t_safe'] - t_fault:.2f} s")
+        assert event["reason"].startswith("emergency stop") and event["landed"], event
+        assert event["t_safe"] - t_fault < bound(500.0)
+    for name, pid in pids.items():  # every process of the run has ended
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)
+    with np.load(out / "log.npz") as log:
+        assert log["t"].size > 50 and np.all(np.isfinite(log["x"][:, :, :6]))

@@ -154,16 +154,24 @@ class RigProcess(BusNode):
             truth_out.emit(run.final_rows())
             truth_out.flush()
 
-        def safe(reason: str, k: int, code: int) -> int:
-            """Log the reason, tell the bus, fly the descent, motors off."""
+        def land(reason: str, k: int, code: int, status: Status) -> int:
+            """Every end of a run: the closed ticks' rows out, the descent flown, motors off, the
+            outcome printed and logged. A fault is told to the bus (ABORTED/ERROR) before the
+            descent; a completed run is DONE once the vehicle has landed."""
             t_trigger = time.time()
             detach_and_publish()
-            self.status(Status.ABORTED, k, reason)
+            if status != Status.DONE:
+                self.status(status, k, reason)
             outcome = self.safety.descend(driver, wall_clock=realtime or not isinstance(driver, SimDriver))
             event = {"event": "safe_state", "vehicle": self.vehicle, "reason": reason, "tick": k,
                      "t_trigger": t_trigger, "t_safe": time.time(), **outcome}
             print(json.dumps(event), flush=True)
-            self.session.put(key("log"), f"rig {self.vehicle}: safe state reached: {json.dumps(event)}")
+            text = f"rig {self.vehicle}: safe state reached: {json.dumps({**event, 'trajectory': '...'})}"
+            if status == Status.DONE:
+                self.info(text)
+                self.status(Status.DONE, ticks - 1)
+            else:
+                self.session.put(key("log"), text)
             return code
 
         try:
@@ -204,17 +212,17 @@ class RigProcess(BusNode):
                     final = run.final_rows(before=k - 1)
                 truth_out.emit(final)
                 if run.fault:
-                    return safe(run.fault, k, run.fault_code)
+                    return land(run.fault, k, run.fault_code, Status.ABORTED)
                 if k == ticks:
                     break
                 z_out.send(y[outputs], tick=k, t_sim=k * Ts)
                 if not realtime:
                     self._wait_applied(run, k)
                 k += 1
-            detach_and_publish()
             self.report_drops()
-            self.status(Status.DONE, ticks - 1)
-            return 0
+            return land("run completed", ticks - 1, 0, Status.DONE)
+        except Exception as exc:  # noqa: BLE001 - an internal error: land if the driver still can
+            return land(f"internal error: {type(exc).__name__}: {exc}", run.k, 5, Status.ERROR)
         finally:
             with self._lock:
                 self._run = None

@@ -89,6 +89,13 @@ class SafetyConfig:
                                     "lockstep_timeout > 0 and descent_rate > 0 are required")
         return cfg
 
+    def descent_bound(self, vtype) -> float:
+        """Longest descent (s): the ramp from the far end of the first output's envelope (or
+        from 0 without one) to ``landing`` at ``descent_rate``, plus ``settle``."""
+        first = vtype.outputs[0].name
+        ends = self.envelope.get(first, [0.0, 0.0])
+        return max(abs(e - self.landing) for e in ends) / self.descent_rate + self.settle
+
     def periods(self, Ts: float) -> int:
         """The watchdog in control periods of length Ts."""
         return self.watchdog_periods or max(1, math.ceil(self.watchdog_time / Ts - 1e-9))
@@ -108,6 +115,7 @@ class SafetySupervisor:
         self.input_limits = [(inputs.index(k), lo, hi, k) for k, (lo, hi) in cfg.inputs.items() if k in inputs]
         Q, R = cfg.descent_weights
         self.K = regulators.lq_regulator_gain(model, np.diag(Q) if isinstance(Q, list) else Q, R)
+        self.u_lo, self.u_hi = self.descent_limits()
         self.misses = 0
         self.armed = False  # the watchdog counts from the first command on
 
@@ -138,8 +146,23 @@ class SafetySupervisor:
         return None
 
     # --------------------------------------------------------------- safe state
+    def descent_limits(self) -> tuple[np.ndarray, np.ndarray]:
+        """Bounds of the descent command (input units): the actuator limits of the vehicle's
+        parameters (``vtype.input_limits``) within the commanded-input envelope."""
+        vt = self.vtype
+        lo, hi = (a[0].astype(float) for a in vt.input_limits(vt.make_params([self.model.params])))
+        for j, env_lo, env_hi, _ in self.input_limits:
+            lo[j], hi[j] = max(lo[j], env_lo), min(hi[j], env_hi)
+        return lo, hi
+
     def descend(self, driver, wall_clock: bool) -> dict:
-        """Fly the descent with the local regulator, then motors off; returns what happened."""
+        """Fly the descent with the local regulator, then motors off; returns what happened.
+
+        The command ``u = u0 - K (y - x_ref)`` is clamped to :meth:`descent_limits`. The
+        outcome holds ``trajectory``: ``[t s, first output (display units), inputs...]`` every
+        :data:`TRAJECTORY_PERIOD` s of the descent, and the inputs written last before the
+        motors went off (``u_before_off``).
+        """
         vt, model = self.vtype, self.model
         k_out = vt.output_states[0]
         factor = display_factor(vt.outputs[0].unit)[0]
@@ -155,11 +178,15 @@ class SafetySupervisor:
         t0 = time.monotonic()
         steps = int(math.ceil((ramp_time + self.cfg.settle) / self.Ts))
         landed_at = None
+        every = max(1, round(TRAJECTORY_PERIOD / self.Ts))
+        trajectory, u = [], None
         for i in range(steps):
             t = i * self.Ts
             x_ref[k_out] = landing if t >= ramp_time else start + math.copysign(rate * t, landing - start)
             y = driver.read_sensors()
-            u = model.u0 - self.K @ (y - x_ref)
+            u = np.clip(model.u0 - self.K @ (y - x_ref), self.u_lo, self.u_hi)
+            if i % every == 0:
+                trajectory.append([round(t, 6), float(factor * y[k_out]), *map(float, u)])
             driver.write_actuators(u)
             driver.step()
             if t >= ramp_time and abs(y[k_out] - landing) < 0.01 * max(abs(start - landing), 1e-3) + 1e-3:
@@ -172,7 +199,11 @@ class SafetySupervisor:
         y = driver.read_sensors()
         return {"descent_s": (landed_at if landed_at is not None else steps * self.Ts),
                 "landed": landed_at is not None,
-                "output": float(factor * y[k_out]), "landing": float(self.cfg.landing)}
+                "output": float(factor * y[k_out]), "landing": float(self.cfg.landing),
+                "u_before_off": None if u is None else [float(v) for v in u], "trajectory": trajectory}
+
+
+TRAJECTORY_PERIOD = 0.1  # s between the samples of a descent kept in its outcome
 
 
 def _sleep_until_mono(when: float) -> None:

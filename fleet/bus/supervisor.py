@@ -10,10 +10,12 @@ from __future__ import annotations
 
 import json
 import random
+import signal
 import subprocess
 import sys
 import threading
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -30,11 +32,12 @@ from .keys import fleet_key, parse_rig_key, parse_vehicle_key, rig_key, vehicle_
 from .presence import wait_for_rigs
 from .protocol import INFO, STALL_TIMEOUT, Control, Outbox, Role, Status, config_parts
 from .recorder import Recorder
+from .safety import SafetyConfig
 from .security import load_security
 from .session import free_tcp_port, open_client, open_session, tcp_endpoint
 from .wire import DropCounter, Kind
 
-PROCESS_EXIT_TIMEOUT = 10.0
+PROCESS_EXIT_TIMEOUT = 10.0  # s for a process started here to exit by itself, on top of a rig's descent bound
 STARTUP_TIMEOUT = 60.0  # s for the processes started here to join the bus
 START_LEAD = 1.0  # s from START to tick 0 of a realtime run (the message must reach every process)
 LEAVE_GRACE = 1.0  # s after a rig's token vanished before that counts as the rig being lost
@@ -59,6 +62,14 @@ class BusRunError(RuntimeError):
     """The bus run could not start or finish; the message names the vehicle and the reason."""
 
 
+class RunInterrupted(BusRunError):
+    """SIGINT or SIGTERM before the run started (the processes started here are ended)."""
+
+    def __init__(self, signame: str):
+        super().__init__(f"interrupted by {signame} before the run started")
+        self.signame = signame
+
+
 class Supervisor:
     def __init__(self, exp: Experiment, strategy: str, K: np.ndarray, models: list, plan: BusPlan, workdir: Path):
         self.exp, self.strategy, self.K, self.models, self.plan = exp, strategy, K, models, plan
@@ -73,6 +84,8 @@ class Supervisor:
         self.lock = threading.Lock()
         self.children: list[subprocess.Popen] = []
         self.pids: dict[str, int] = {}  # "heli2-agent": PID, also in workdir/pids.json
+        self.interrupted: str | None = None  # name of the signal that ends the run
+        self.following = False  # a signal while following ends the run (ABORT), before it ends the start-up
 
     # --------------------------------------------------------------- callbacks
     def _on_config(self, query: zenoh.Query) -> None:
@@ -116,7 +129,31 @@ class Supervisor:
             self.reasons.append(sample.payload.to_string())
 
     # ---------------------------------------------------------------- running
+    @contextmanager
+    def signals(self):
+        """SIGINT/SIGTERM end the run: while it is followed, :meth:`follow` returns
+        ``interrupted`` (ABORT is published, the log kept); before, :class:`RunInterrupted`."""
+        if threading.current_thread() is not threading.main_thread():
+            yield
+            return
+
+        def handler(signum, _frame):
+            self.interrupted = signal.Signals(signum).name
+            if not self.following:
+                raise RunInterrupted(self.interrupted)
+
+        previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            yield
+        finally:
+            for sig, old in previous.items():
+                signal.signal(sig, old)
+
     def run(self, progress: bool = True) -> RunLog:
+        with self.signals():
+            return self._run(progress)
+
+    def _run(self, progress: bool) -> RunLog:
         security = load_security(self.plan.security_file) if self.plan.security_file else None
         if security is not None and not self.plan.connect:
             raise BusRunError("a secured bus run joins the lab's router: start 'fleet router --security FILE' and "
@@ -134,6 +171,7 @@ class Supervisor:
                              "run": self.run_number, "started": time.time()})
         control = Outbox(session, fleet_key(self.fleet, "control"), Kind.CONTROL)
         ids = [v.id for v in self.exp.vehicles]
+        ended = False  # STOP or ABORT published
         try:
             self.spawn(endpoint)
             local = [i for i in ids if i not in self.plan.remote_rigs]
@@ -149,12 +187,13 @@ class Supervisor:
             subs.append(watch)
             t_start = time.time() + (START_LEAD if self.plan.mode == "realtime" else 0.0)
             with CpuWakeLatency(self.plan.mode == "realtime" and self.plan.host_tuning) as wake:
+                self.following = True
+                if self.interrupted:  # a signal between arming and here
+                    raise RunInterrupted(self.interrupted)
                 control.send([Control.START, self.run_number, t_start])
                 status, message = self.follow(recorder, ids, progress)
-            if status != "completed":
-                control.send([Control.ABORT, self.run_number])
-            else:
-                control.send([Control.STOP, self.run_number])
+            control.send([Control.STOP if status == "completed" else Control.ABORT, self.run_number])
+            ended = True
             time.sleep(0.2)  # let the last samples in flight arrive
             log = recorder.log(status, message, self.plan.mode)
             log.meta["timing"]["host_tuning"] = {"cpu_wake_latency_0us": wake.state, "supervisor_host": True}
@@ -162,6 +201,9 @@ class Supervisor:
                 log.meta["bus_messages"] = list(self.reasons)
             return log
         finally:
+            self.following = True  # from here on a signal must not cut the clean-up short
+            if not ended:  # an exception, or a signal during start-up: whoever is armed or flying lands
+                control.send([Control.ABORT, self.run_number])
             recorder.close()
             for sub in subs:
                 sub.undeclare()
@@ -246,6 +288,10 @@ class Supervisor:
                     reasons += dead
                     bad.append(("process", (Status.ABORTED, done)))
                 faults = [r for r in reasons if not r.startswith(INFO)]
+                if self.interrupted:
+                    t = done * self.exp.control_period
+                    return f"interrupted at t = {t:.3f} s", \
+                        f"{self.interrupted} at tick {done}: ABORT sent, every rig lands; the log up to there is kept"
                 if bad:
                     return "aborted: " + "; ".join(faults or [f"{i} {s[0].name}" for i, s in bad]), \
                         f"bus run aborted at tick {min(s[1] for _, s in bad)}; the log up to there is kept"
@@ -266,16 +312,27 @@ class Supervisor:
         if dead:
             raise BusRunError(f"{'; '.join(dead)}; see {self.workdir}")
 
+    def descent_bound(self) -> float:
+        """The longest descent (s) of the rigs started here (their safety settings)."""
+        config = self.workdir / "rig-config.yaml" if self.plan.safety else None
+        return max(SafetyConfig.for_vehicle(v.vtype.name, config).descent_bound(v.vtype) for v in self.exp.vehicles)
+
     def reap(self) -> None:
-        """Every process this supervisor started is ended by its PID."""
-        deadline = time.monotonic() + PROCESS_EXIT_TIMEOUT
+        """Every process this supervisor started is ended by its PID: it gets the rigs' descent
+        bound plus :data:`PROCESS_EXIT_TIMEOUT` to exit by itself, then SIGTERM (a rig still
+        descending goes on) and the descent bound again, then SIGKILL."""
+        try:
+            descent = self.descent_bound()
+        except ValueError:  # unusable safety settings: the rigs refused to arm and fly nothing
+            descent = 0.0
+        deadline = time.monotonic() + descent + PROCESS_EXIT_TIMEOUT
         for child in self.children:
             try:
                 child.wait(timeout=max(0.1, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:
                 child.terminate()
                 try:
-                    child.wait(timeout=2.0)
+                    child.wait(timeout=descent + 2.0)
                 except subprocess.TimeoutExpired:
                     child.kill()
                     child.wait()

@@ -5,12 +5,15 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ..bus.supervisor import BusPlan, BusRunError
+from ..bus.supervisor import BusPlan, BusRunError, RunInterrupted
 from ..experiment import load_experiment
 from ..output import write_json, write_log, write_resolved_experiment
 from ..pipeline import prepare, run_strategy
 from ..plots import run_figure
 from .common import add_experiment_args, error_table, fail, out_dir, say
+
+
+INTERRUPTED = 130  # exit code after SIGINT/SIGTERM (128 + SIGINT), as shells report it
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -69,6 +72,9 @@ def run(args: argparse.Namespace) -> int:
     plan = bus_plan(exp, args) if backend == "bus" else None
     try:
         log, report = run_strategy(exp, prep, strategy, progress=not args.quiet, bus=plan, workdir=out / "bus")
+    except RunInterrupted as exc:
+        fail(f"{exp.path}: bus run: {exc}; the processes started here were ended")
+        return INTERRUPTED
     except (BusRunError, ConnectionError) as exc:
         return fail(f"{exp.path}: bus run: {exc}")
     write_log(out / "log.npz", exp, strategy, log)
@@ -79,6 +85,9 @@ def run(args: argparse.Namespace) -> int:
     if "timing" in report:
         say(args, timing_text(report["timing"]))
     say(args, f"wrote {out}/report.json, log.npz, experiment.yaml" + (" and figures" if exp.outputs["figures"] else ""))
+    if log.status.startswith("interrupted"):
+        fail(f"{exp.path}: {strategy}: {log.status}: {log.message}; wrote {out}")
+        return INTERRUPTED
     if not log.completed:
         return fail(f"{exp.path}: {strategy}: {log.message}")
     return 0
