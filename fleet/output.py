@@ -19,7 +19,10 @@ meta       ()               JSON text: labels, units, vehicle ids, status, messa
 from __future__ import annotations
 
 import json
+import os
 import subprocess
+from collections.abc import Iterator
+from contextlib import contextmanager
 from importlib.metadata import PackageNotFoundError, version
 from pathlib import Path
 
@@ -49,8 +52,26 @@ def git_commit() -> str | None:
     return commit + ("+dirty" if dirty else "")
 
 
+@contextmanager
+def atomic(path: Path) -> Iterator[Path]:
+    """Yield a temporary name next to ``path`` (same suffix) to write the file to; it is fsynced
+    and renamed to ``path`` when the block succeeds, deleted when it fails: a reader never finds a
+    truncated file under ``path`` (a full disk, a crash), only the old file or the new one."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.stem}.tmp-{os.getpid()}{path.suffix}")
+    try:
+        yield tmp
+        with open(tmp, "rb") as written:
+            os.fsync(written.fileno())
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
 def write_json(path: Path, data: dict) -> Path:
-    path.write_text(json.dumps(data, indent=2, default=_jsonable) + "\n")
+    """``data`` as JSON (numpy arrays as lists), written atomically (:func:`atomic`)."""
+    with atomic(path) as tmp:
+        tmp.write_text(json.dumps(data, indent=2, default=_jsonable) + "\n")
     return path
 
 
@@ -78,14 +99,16 @@ def write_log(path: Path, exp: Experiment, strategy: str, log) -> Path:
         "conventions": "SI units, radians; r, z, c are deviations from trim; x, u absolute",
         **log.meta,
     }
-    np.savez_compressed(path, t=log.t, r=log.r, z=log.z, c=log.c, x=log.x, u=log.u, xi=log.xi,
-                        meta=np.array(json.dumps(meta, default=_jsonable)))
+    with atomic(path) as tmp, open(tmp, "wb") as file:  # a file object: numpy adds no second .npz
+        np.savez_compressed(file, t=log.t, r=log.r, z=log.z, c=log.c, x=log.x, u=log.u, xi=log.xi,
+                            meta=np.array(json.dumps(meta, default=_jsonable)))
     return path
 
 
 def write_resolved_experiment(path: Path, exp: Experiment) -> Path:
-    """Write :func:`resolved_document` as YAML."""
-    path.write_text(yaml.safe_dump(resolved_document(exp), sort_keys=False))
+    """Write :func:`resolved_document` as YAML (atomically)."""
+    with atomic(path) as tmp:
+        tmp.write_text(yaml.safe_dump(resolved_document(exp), sort_keys=False))
     return path
 
 

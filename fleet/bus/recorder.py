@@ -4,13 +4,22 @@ so reports come from the same code as the simulator's.
 
 Crash safety: every ``truth`` sample is also appended, as received, to ``truth.chunks`` (records
 of ``u32 length, u32 CRC-32, wire message``), flushed and fsynced by a writer thread every
-:data:`SYNC_PERIOD` seconds. A recorder killed at any moment leaves a file whose records are all
-intact except possibly the last one, which :func:`read_chunks` detects and skips;
-``fleet report DIR`` rebuilds the log and the report from it.
+``sync_period`` seconds (:data:`SYNC_PERIOD`, 0.1 s, by default; ``fleet run --recorder-sync``).
+That is the unsynced window: a recorder killed with SIGKILL loses at most the samples of the
+last ``sync_period`` (measured: 44-60 ms of rows at 0.1 s), a shorter period costs one fsync
+more per period. A recorder killed at any moment leaves a file whose records are all intact
+except possibly the last one, which :func:`read_chunks` detects and skips; ``fleet report DIR``
+rebuilds the log and the report from it.
+
+Disk full: a write error stops the writer (:attr:`ChunkWriter.error` says why; the supervisor
+aborts the run on it); the file is cut back to its last complete record, and the writer's
+reserve (:data:`RESERVE_BYTES`, allocated when it opens) is released, so that the report of
+the aborted run still finds room.
 """
 
 from __future__ import annotations
 
+import errno
 import json
 import os
 import struct
@@ -28,16 +37,33 @@ from .keys import vehicle_key
 from .origin import Origins
 from .wire import DropCounter, Kind, Message
 
-SYNC_PERIOD = 0.1  # s between fsyncs of the chunk file
+SYNC_PERIOD = 0.1  # s between fsyncs of the chunk file (the unsynced window), by default
 RECORD = struct.Struct("<II")  # length, CRC-32 of the message bytes
+RESERVE_BYTES = 256 * 1024  # disk space held back for the report of a run whose disk filled up
 
 
 class ChunkWriter:
-    """Append-only, periodically fsynced record file written from a background thread."""
+    """Append-only record file, flushed and fsynced every ``sync_period`` s from a background thread.
 
-    def __init__(self, path: Path):
-        self.path = path
-        self.file = open(path, "ab")
+    A write error (e.g. ENOSPC) stops it: :attr:`error` says why, the file is cut back to its
+    last complete record, the reserve ``<path>.reserve`` is deleted to make room for the report.
+    """
+
+    def __init__(self, path: Path, sync_period: float = SYNC_PERIOD):
+        if not (0 < sync_period < float("inf")):
+            raise ValueError(f"recorder sync period {sync_period!r}: expected a positive number of seconds")
+        self.path, self.sync_period = path, sync_period
+        self.reserve = path.with_name(path.name + ".reserve")
+        with open(self.reserve, "wb") as ballast:
+            try:
+                os.posix_fallocate(ballast.fileno(), 0, RESERVE_BYTES)
+            except OSError as exc:
+                if exc.errno == errno.ENOSPC:
+                    raise
+                ballast.write(bytes(RESERVE_BYTES))  # a file system without fallocate
+        self.file = open(path, "ab", buffering=0)  # unbuffered: nothing is left to write after an error
+        self.good = self.file.tell()  # bytes of complete, synced records
+        self.error: str | None = None
         self.pending: list[bytes] = []
         self.lock = threading.Lock()
         self.stop = threading.Event()
@@ -46,25 +72,53 @@ class ChunkWriter:
 
     def append(self, raw: bytes) -> None:
         with self.lock:
-            self.pending.append(RECORD.pack(len(raw), zlib.crc32(raw)) + raw)
+            if self.error is None:
+                self.pending.append(RECORD.pack(len(raw), zlib.crc32(raw)) + raw)
 
     def _flush(self) -> None:
         with self.lock:
             batch, self.pending = self.pending, []
-        if batch:
-            self.file.write(b"".join(batch))
-            self.file.flush()
+        if not batch or self.error is not None:
+            return
+        data = memoryview(b"".join(batch))
+        try:
+            written = 0
+            while written < len(data):  # a short write (the disk filling up) is followed by the error
+                written += self.file.write(data[written:])
             os.fsync(self.file.fileno())
+            self.good += len(data)
+        except OSError as exc:
+            self._failed(exc)
+
+    def _failed(self, exc: OSError) -> None:
+        self.error = f"cannot write {self.path} ({exc.strerror or exc}); the recording stops at the last " \
+                     "complete record"
+        self.release()
+        try:  # a torn record would be skipped anyway; cutting it frees its space
+            os.truncate(self.path, self.good)
+        except OSError:
+            pass
+
+    def release(self) -> None:
+        """Give the reserved disk space back."""
+        try:
+            self.reserve.unlink()
+        except FileNotFoundError:
+            pass
 
     def _run(self) -> None:
-        while not self.stop.wait(SYNC_PERIOD):
+        while not self.stop.wait(self.sync_period):
             self._flush()
 
     def close(self) -> None:
         self.stop.set()
         self.thread.join(timeout=5)
         self._flush()
-        self.file.close()
+        try:
+            self.file.close()
+        except OSError as exc:  # the buffered rest could not be written
+            self._failed(exc)
+        self.release()
 
 
 def read_chunks(path: Path) -> tuple[list[bytes], int]:
@@ -203,11 +257,11 @@ class Recorder(TruthTable):
     """A :class:`TruthTable` fed by the bus, mirrored into ``workdir/truth.chunks``."""
 
     def __init__(self, session: zenoh.Session, fleet: str, exp: Experiment, x0_design: list[np.ndarray],
-                 workdir: Path, run_info: dict):
+                 workdir: Path, run_info: dict, sync_period: float = SYNC_PERIOD):
         super().__init__(exp, x0_design)
         workdir.mkdir(parents=True, exist_ok=True)
         (workdir / "run.json").write_text(json.dumps(run_info, indent=2))
-        self.chunks = ChunkWriter(workdir / "truth.chunks")
+        self.chunks = ChunkWriter(workdir / "truth.chunks", sync_period)
         self.origins = Origins(fleet, [v.id for v in exp.vehicles], "truth")
         self.subs = [session.declare_subscriber(vehicle_key(fleet, "*", "truth"), self._on_truth)]
 

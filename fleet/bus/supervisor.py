@@ -31,7 +31,7 @@ from .hosttuning import CpuWakeLatency
 from .keys import fleet_key, parse_rig_key, parse_vehicle_key, rig_key, vehicle_key
 from .presence import wait_for_rigs
 from .protocol import INFO, STALL_TIMEOUT, Control, Outbox, Role, Status, config_parts
-from .recorder import Recorder
+from .recorder import SYNC_PERIOD, Recorder
 from .safety import SafetyConfig
 from .security import load_security
 from .session import free_tcp_port, open_client, open_session, tcp_endpoint
@@ -56,6 +56,7 @@ class BusPlan:
     safety: dict | None = None  # safety section for the simulated rigs started here (see fleet.bus.safety)
     host_tuning: bool = True  # realtime: every process asks for 0 us CPU wake-up latency (fleet.bus.hosttuning)
     lowlatency: bool = True  # zenoh's lowlatency transport on the links whose both ends ask for it
+    recorder_sync: float = SYNC_PERIOD  # s between the recorder's fsyncs (its unsynced window)
 
 
 class BusRunError(RuntimeError):
@@ -168,7 +169,7 @@ class Supervisor:
                 session.declare_subscriber(vehicle_key(self.fleet, "*", "log"), self._on_log)]
         recorder = Recorder(session, self.fleet, self.exp, [m.x0 for m in self.models], self.workdir,
                             {"fleet": self.fleet, "strategy": self.strategy, "mode": self.plan.mode,
-                             "run": self.run_number, "started": time.time()})
+                             "run": self.run_number, "started": time.time()}, sync_period=self.plan.recorder_sync)
         control = Outbox(session, fleet_key(self.fleet, "control"), Kind.CONTROL)
         ids = [v.id for v in self.exp.vehicles]
         ended = False  # STOP or ABORT published
@@ -288,6 +289,9 @@ class Supervisor:
                     reasons += dead
                     bad.append(("process", (Status.ABORTED, done)))
                 faults = [r for r in reasons if not r.startswith(INFO)]
+                if recorder.chunks.error:  # e.g. the disk is full: nothing more would be recorded
+                    return f"aborted: recorder: {recorder.chunks.error}", \
+                        f"bus run aborted at tick {done}: the recorder cannot write; every rig lands"
                 if self.interrupted:
                     t = done * self.exp.control_period
                     return f"interrupted at t = {t:.3f} s", \

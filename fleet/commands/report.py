@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -30,6 +31,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(handler=run)
 
 
+class DamagedRun(ValueError):
+    """A run folder whose files cannot be read; names the file and what is wrong with it."""
+
+
+#: what reading a damaged log.npz can raise (numpy, zipfile, json)
+_UNREADABLE = (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile)
+
+
 def load_run(directory: Path) -> tuple[object, str, RunLog, str]:
     """(experiment, strategy, log, source description) of a run directory."""
     exp = load_experiment(directory / "experiment.yaml")
@@ -38,7 +47,12 @@ def load_run(directory: Path) -> tuple[object, str, RunLog, str]:
         from ..bus.recorder import replay
 
         prep = prepare(exp)
-        table, info, torn = replay(chunks.parent, exp, [m.x0 for m in prep.models])
+        try:
+            table, info, torn = replay(chunks.parent, exp, [m.x0 for m in prep.models])
+            info["mode"], info["strategy"]
+        except _UNREADABLE as exc:
+            raise DamagedRun(f"{chunks.parent}: run.json or truth.chunks cannot be read "
+                             f"({type(exc).__name__}: {exc})") from None
         kept = table.progress()
         previous = _previous_report(directory)
         if previous and previous.get("status", "").startswith("aborted"):
@@ -52,11 +66,19 @@ def load_run(directory: Path) -> tuple[object, str, RunLog, str]:
             status, message = "completed", ""
         log = table.log(status, message, info["mode"])
         return exp, info["strategy"], log, f"{chunks} ({kept} complete ticks)"
-    with np.load(directory / "log.npz") as data:
-        meta = json.loads(str(data["meta"]))
-        log = RunLog(t=data["t"], r=data["r"], z=data["z"], c=data["c"], x=data["x"], u=data["u"], xi=data["xi"],
-                     status=meta["status"], message=meta.get("message", ""))
-    return exp, meta["strategy"], log, str(directory / "log.npz")
+    path = directory / "log.npz"
+    if not path.is_file():
+        raise DamagedRun(f"{directory}: neither log.npz nor bus/truth.chunks: nothing to rebuild the report from")
+    try:
+        with np.load(path) as data:
+            meta = json.loads(str(data["meta"]))
+            log = RunLog(t=data["t"], r=data["r"], z=data["z"], c=data["c"], x=data["x"], u=data["u"], xi=data["xi"],
+                         status=meta["status"], message=meta.get("message", ""))
+            strategy = meta["strategy"]
+    except _UNREADABLE as exc:
+        raise DamagedRun(f"{path}: damaged, cannot be read ({type(exc).__name__}: {exc}); "
+                         "run the experiment again (fleet run DIR/experiment.yaml)") from None
+    return exp, strategy, log, str(path)
 
 
 def _previous_report(directory: Path) -> dict | None:
@@ -69,7 +91,10 @@ def _previous_report(directory: Path) -> dict | None:
 def run(args: argparse.Namespace) -> int:
     if not (args.directory / "experiment.yaml").is_file():
         return fail(f"{args.directory}: no experiment.yaml (is this an output directory of fleet run?)")
-    exp, strategy, log, source = load_run(args.directory)
+    try:
+        exp, strategy, log, source = load_run(args.directory)
+    except DamagedRun as exc:
+        return fail(str(exc))
     report = tracking_report(exp, strategy, log)
     write_json(args.directory / "report.json", report)
     if (args.directory / "bus" / "truth.chunks").is_file():

@@ -7,7 +7,7 @@ from pathlib import Path
 
 from ..bus.supervisor import BusPlan, BusRunError, RunInterrupted
 from ..experiment import load_experiment
-from ..output import write_json, write_log, write_resolved_experiment
+from ..output import atomic, write_json, write_log, write_resolved_experiment
 from ..pipeline import prepare, run_strategy
 from ..plots import run_figure
 from .common import add_experiment_args, error_table, fail, out_dir, say
@@ -35,6 +35,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="bus: lab security file (this run's controller identity), see README 'Security'")
     p.add_argument("--no-lowlatency", dest="lowlatency", action="store_false", default=None,
                    help="bus: zenoh's default transport instead of its lowlatency one (backend.lowlatency: false)")
+    p.add_argument("--recorder-sync", type=float, metavar="SECONDS", default=None,
+                   help="bus: seconds between the recorder's fsyncs of DIR/bus/truth.chunks, i.e. the most a "
+                        "crash of fleet run can lose (default 0.1)")
     p.set_defaults(handler=run)
 
 
@@ -45,6 +48,7 @@ def bus_plan(exp, args: argparse.Namespace) -> BusPlan:
                    rig_timeout=b.get("rig_timeout", 30.0), safety=b.get("safety"),
                    host_tuning=b.get("host_tuning", True),
                    lowlatency=b.get("lowlatency", True) if args.lowlatency is None else args.lowlatency,
+                   **({} if args.recorder_sync is None else {"recorder_sync": args.recorder_sync}),
                    security_file=args.security or (exp.path.parent / b["security"] if b.get("security") else None))
 
 
@@ -77,17 +81,38 @@ def run(args: argparse.Namespace) -> int:
         return INTERRUPTED
     except (BusRunError, ConnectionError) as exc:
         return fail(f"{exp.path}: bus run: {exc}")
-    write_log(out / "log.npz", exp, strategy, log)
-    write_json(out / "report.json", report)
-    if exp.outputs["figures"]:
-        run_figure(exp, strategy, log, out / f"{exp.name}-{strategy}.png")
+    unwritten = write_outputs(out, exp, strategy, log, report)
     say(args, error_table(exp, {strategy: report}))
     if "timing" in report:
         say(args, timing_text(report["timing"]))
-    say(args, f"wrote {out}/report.json, log.npz, experiment.yaml" + (" and figures" if exp.outputs["figures"] else ""))
-    if log.status.startswith("interrupted"):
-        fail(f"{exp.path}: {strategy}: {log.status}: {log.message}; wrote {out}")
-        return INTERRUPTED
-    if not log.completed:
-        return fail(f"{exp.path}: {strategy}: {log.message}")
+    if not unwritten:
+        say(args, f"wrote {out}/report.json, log.npz, experiment.yaml" + (" and figures" if exp.outputs["figures"] else ""))
+    problems = [] if log.completed else [f"{log.status}: {log.message}"]
+    if unwritten:
+        kept = f"; the recording stays readable in {out}/bus/truth.chunks ('fleet report {out}' rebuilds the " \
+               "rest once there is room)" if plan is not None and (out / "bus" / "truth.chunks").is_file() else ""
+        problems.append(f"cannot write {', '.join(unwritten)} in {out}{kept}")
+    if problems:
+        fail(f"{exp.path}: {strategy}: " + "; ".join(problems))
+        return INTERRUPTED if log.status.startswith("interrupted") else 1
     return 0
+
+
+def write_outputs(out: Path, exp, strategy: str, log, report: dict) -> list[str]:
+    """report.json (small: it holds the reason of an abort), log.npz and the figure, each written
+    to a temporary name and renamed; returns what could not be written, with the reason."""
+    writers = [("report.json", lambda: write_json(out / "report.json", report)),
+               ("log.npz", lambda: write_log(out / "log.npz", exp, strategy, log))]
+    if exp.outputs["figures"]:
+        name = f"{exp.name}-{strategy}.png"
+        def figure() -> None:
+            with atomic(out / name) as tmp:
+                run_figure(exp, strategy, log, tmp)
+        writers.append((name, figure))
+    unwritten = []
+    for name, write in writers:
+        try:
+            write()
+        except OSError as exc:
+            unwritten.append(f"{name} ({exc.strerror or exc})")
+    return unwritten
