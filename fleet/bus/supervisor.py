@@ -28,6 +28,7 @@ from ..experiment import Experiment
 from ..output import resolved_document
 from ..sim.runner import RunLog
 from .hosttuning import CpuWakeLatency
+from .logbook import LogBook
 from .keys import fleet_key, parse_rig_key, parse_vehicle_key, rig_key, vehicle_key
 from .presence import wait_for_rigs
 from .protocol import INFO, STALL_TIMEOUT, Control, Outbox, Role, Status, config_parts
@@ -79,9 +80,10 @@ class Supervisor:
         self.run_number = random.randrange(1, 2**31)
         self.document = resolved_document(exp)
         self.status: dict[tuple[str, int], tuple[Status, int]] = {}
-        self.reasons: list[str] = []
         self.left: list[tuple[str, float]] = []  # (rig, monotonic time) whose liveliness token disappeared
         self.drops = DropCounter("supervisor")
+        self.logbook = LogBook(self.drops)
+        self.reasons = self.logbook.lines  # the log lines kept, in arrival order
         self.lock = threading.Lock()
         self.children: list[subprocess.Popen] = []
         self.pids: dict[str, int] = {}  # "heli2-agent": PID, also in workdir/pids.json
@@ -106,15 +108,23 @@ class Supervisor:
 
     def _on_status(self, sample: zenoh.Sample) -> None:
         msg = self.drops.decode(sample.payload.to_bytes())
-        if msg is None or msg.kind != Kind.STATUS or msg.payload.size < 3:
+        if msg is None:
+            return
+        if msg.kind != Kind.STATUS or msg.payload.size < 3:
+            self.drops.drop("kind", f"{msg.kind.name} of {msg.payload.size} values on a status key")
+            return
+        code, tick, role = msg.payload[:3]  # status samples may carry NaN or inf (wire.NONFINITE_OK)
+        if not (np.isfinite(msg.payload[:3]).all() and 0 <= tick < 2**63):
+            self.drops.drop("range", f"status [{code}, {tick}, {role}]")
             return
         try:
             _, vehicle, _ = parse_vehicle_key(str(sample.key_expr))
-            code, role = Status(int(msg.payload[0])), Role(int(msg.payload[2]))
-        except ValueError:
+            code, role = Status(int(code)), Role(int(role))
+        except ValueError as exc:
+            self.drops.drop("range", str(exc))
             return
         with self.lock:
-            self.status[(vehicle, role)] = (code, int(msg.payload[1]))
+            self.status[(vehicle, role)] = (code, int(tick))
 
     def _on_rig_token(self, sample: zenoh.Sample) -> None:
         if sample.kind == zenoh.SampleKind.DELETE:
@@ -126,8 +136,13 @@ class Supervisor:
                 self.left.append((vehicle, time.monotonic()))
 
     def _on_log(self, sample: zenoh.Sample) -> None:
+        try:
+            _, vehicle, _ = parse_vehicle_key(str(sample.key_expr))
+        except ValueError as exc:
+            self.drops.drop("key", str(exc))
+            return
         with self.lock:
-            self.reasons.append(sample.payload.to_string())
+            self.logbook.add(vehicle, sample.payload.to_bytes())
 
     # ---------------------------------------------------------------- running
     @contextmanager
@@ -200,6 +215,9 @@ class Supervisor:
             log.meta["timing"]["host_tuning"] = {"cpu_wake_latency_0us": wake.state, "supervisor_host": True}
             with self.lock:
                 log.meta["bus_messages"] = list(self.reasons)
+            ours = self.drops.counts  # bad status and log samples
+            log.meta["bus_drops"] = {k: log.meta["bus_drops"].get(k, 0) + ours.get(k, 0)
+                                     for k in {**log.meta["bus_drops"], **ours}}
             return log
         finally:
             self.following = True  # from here on a signal must not cut the clean-up short
