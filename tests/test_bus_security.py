@@ -597,3 +597,30 @@ def test_acl_readers_each_identity_receives_only_what_it_may_read(lab):
         finally:
             for s in sessions.values():
                 s.close()
+
+
+def test_refused_clients_are_told_why(lab):
+    """open_client names the reason zenoh keeps in its log: nobody listening, missing or refused
+    credentials, a router certificate not trusted, a missing or foreign client certificate."""
+    from fleet.bus.session import open_client
+
+    def why(security: Security | None, endpoint: str) -> str:
+        with pytest.raises(ConnectionError) as info:
+            open_client([endpoint], timeout=0.5, security=security)
+        return str(info.value)
+
+    assert "nothing accepts connections there" in why(None, f"tcp/127.0.0.1:{free_tcp_port()}")
+    write_private(lab / "secrets/wrong.pass", "not-the-password")
+    with router(security_file(lab, "router-why", {"users_file": "secrets/users.txt"})) as port:
+        assert "probably asks for credentials" in why(None, f"tcp/127.0.0.1:{port}")
+        wrong = security_file(lab, "wrong-why", {"identity": {"user": "controller", "password_file": "secrets/wrong.pass"}})
+        assert "refused user 'controller'" in why(wrong, f"tcp/127.0.0.1:{port}")
+    with router(security_file(lab, "router-tls-why", {"tls": ROUTER_TLS})) as port:
+        endpoint = f"tls/localhost:{port}"
+        assert "demands a client certificate" in why(security_file(lab, "nc", {"tls": {"ca": "certs/ca.pem"}}), endpoint)
+        foreign = security_file(lab, "fc", {"tls": tls_client(lab, "controller", folder="other")})
+        assert "does not trust this process's certificate" in why(foreign, endpoint)
+        distrust = security_file(lab, "dc", {"tls": tls_client(lab, "controller", ca="other/other.pem")})
+        assert "router's certificate is not trusted" in why(distrust, endpoint)
+        text = why(distrust, endpoint)
+        assert not any(secret in text for secret in SECRETS)

@@ -180,7 +180,9 @@ def wait_for_rigs(session: zenoh.Session, fleet: str, ids: Iterable[str], timeou
     if missing:
         silent = [i for i in missing if i in found]
         problems.append(f"missing {', '.join(missing)}"
-                        + (f" (alive but not answering metadata: {', '.join(silent)})" if silent else ""))
+                        + (f" (alive but not answering metadata: {', '.join(silent)}; with access control the "
+                           "router passes a rig's metadata on only if acl.rigs lists its identity for that "
+                           "vehicle)" if silent else ""))
     if duplicated:
         problems.append(f"announced by more than one process: {', '.join(duplicated)}")
     present = sorted(found)

@@ -120,9 +120,10 @@ def open_client(connect: Sequence[str], timeout: float = 30.0, extra: Mapping[st
             return open_session(connect=connect, mode="client", extra=extra, security=security, lowlatency=lowlatency)
         except ConnectionError:
             if time.monotonic() >= deadline:
-                why = " or it refused our credentials/certificate" if security is not None else ""
-                raise ConnectionError(f"no zenoh router answered at {', '.join(connect)} within {timeout:g} s "
-                                      f"(is 'fleet router' running there?{why})") from None
+                from .refusal import diagnose
+
+                raise ConnectionError(f"no zenoh router let this client in within {timeout:g} s: "
+                                      f"{diagnose(secure_endpoints(connect, security), security)}") from None
             time.sleep(0.2)
 
 
