@@ -336,7 +336,7 @@ def test_open_keys_never_intersect_controller_only_keys():
     protected = [zenoh.KeyExpr(k.format(fleet="*")) for k in PROTECTED_PUT + PROTECTED_REPLY]
     for key in OPEN_KEYS:
         assert not any(zenoh.KeyExpr(key).intersects(p) for p in protected), key
-    for key in (CMD, CONTROL, "helilab/lab/ref", "helilab/lab/heli1/config"):
+    for key in (CMD, CONTROL, "helilab/lab/ref", "helilab/lab/heli1/config", "helilab/lab/heli1/gains"):
         assert not any(zenoh.KeyExpr(o).includes(zenoh.KeyExpr(key)) for o in OPEN_KEYS)
 
 
@@ -565,8 +565,9 @@ def test_acl_readers_each_identity_receives_only_what_it_may_read(lab):
         ctl, intruder, rig, dash = (sessions[u] for u in ("controller", "intruder", "rig", "dashboard"))
         try:
             seen = {user: Inbox(s, "**") for user, s in sessions.items()}
-            config = ctl.declare_queryable("helilab/lab/*/config", lambda q: [
-                q.reply(str(q.key_expr), part) for part in config_parts({"K": "gains"})])
+            configs = [ctl.declare_queryable(f"helilab/lab/*/{topic}", lambda q, body=body: [
+                q.reply(str(q.key_expr), part) for part in config_parts(body)])
+                for topic, body in (("config", {"K": None}), ("gains", {"K": "gains"}))]
             settle()
             published = {"helilab/lab/heli1/cmd": ctl, "helilab/lab/heli2/cmd": ctl, CONTROL: ctl,
                          "helilab/lab/heli1/state": rig, "helilab/lab/heli2/state": ctl,
@@ -584,14 +585,16 @@ def test_acl_readers_each_identity_receives_only_what_it_may_read(lab):
                                   "helilab/lab/heli1/status", "dashboard-abort"}, got["rig"]
             assert got["dashboard"] == (set(published) - {"helilab/lab/heli3/state"}) | {"dashboard-abort"}, got["dashboard"]
             assert all("forged-abort" not in got[u] and "helilab/lab/heli3/state" not in got[u] for u in got if u != "intruder")
-            # run configurations (with the gains): the controller and heli1's rig get theirs, nobody else
-            assert fetch_config(ctl, "helilab/lab/heli2/config", timeout=2.0)["K"] == "gains"
-            assert fetch_config(rig, "helilab/lab/heli1/config", timeout=2.0)["K"] == "gains"
-            for who, key in ((rig, "helilab/lab/heli2/config"), (dash, "helilab/lab/heli1/config"),
-                             (intruder, "helilab/lab/heli1/config")):
+            # run configurations: the controller gets every one, heli1's rig its own without the gains
+            assert fetch_config(ctl, "helilab/lab/heli2/gains", timeout=2.0)["K"] == "gains"
+            assert fetch_config(rig, "helilab/lab/heli1/config", timeout=2.0)["K"] is None
+            for who, key in ((rig, "helilab/lab/heli1/gains"), (rig, "helilab/lab/heli2/config"),
+                             (dash, "helilab/lab/heli1/config"), (dash, "helilab/lab/heli1/gains"),
+                             (intruder, "helilab/lab/heli1/config"), (intruder, "helilab/lab/heli1/gains")):
                 with pytest.raises(ProtocolError, match="no configuration"):
                     fetch_config(who, key, timeout=1.0)
-            config.undeclare()
+            for queryable in configs:
+                queryable.undeclare()
             # presence stays public: everybody lists heli1's rig with its metadata
             assert_rig_listed(rig, [ctl, intruder, dash])
         finally:

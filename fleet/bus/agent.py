@@ -62,7 +62,7 @@ class AgentProcess(BusNode):
 
     def run_once(self, run: int) -> int:
         try:
-            config = fetch_config(self.session, vehicle_key(self.fleet, self.vehicle, "config") + "?role=agent")
+            config = fetch_config(self.session, vehicle_key(self.fleet, self.vehicle, "gains"))
             self.setup(config)
         except (ProtocolError, ExperimentError, ValueError, KeyError) as exc:
             self.status(Status.REFUSED, 0, str(exc))

@@ -10,7 +10,8 @@ key                                    use
 ``helilab/<fleet>/<vehicle>/status``   health/diagnostics of a vehicle
 ``helilab/<fleet>/<vehicle>/log``      UTF-8 text: reasons for refusals, aborts, errors
 ``helilab/<fleet>/<vehicle>/meta``     queryable: JSON metadata of a rig
-``helilab/<fleet>/<vehicle>/config``   queryable (supervisor): JSON run configuration
+``helilab/<fleet>/<vehicle>/config``   queryable (supervisor): JSON run configuration of the rig
+``helilab/<fleet>/<vehicle>/gains``    queryable (supervisor): the agent's, with the gain K
 ``helilab/<fleet>/ref``                fleet reference trajectory
 ``helilab/<fleet>/control``            fleet-wide control (start, stop, mode)
 ``helilab/<fleet>/rigs/<vehicle>``     liveliness token of a live rig
@@ -28,7 +29,7 @@ from __future__ import annotations
 import re
 
 ROOT = "helilab"
-VEHICLE_TOPICS = ("state", "truth", "cmd", "z", "status", "log", "meta", "config")
+VEHICLE_TOPICS = ("state", "truth", "cmd", "z", "status", "log", "meta", "config", "gains")
 FLEET_TOPICS = ("ref", "control")
 RIGS = "rigs"
 RESERVED_VEHICLES = frozenset(FLEET_TOPICS + (RIGS,))

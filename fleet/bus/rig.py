@@ -50,7 +50,7 @@ class RigProcess(BusNode):
     # ----------------------------------------------------------------- serving
     def run_once(self, run: int) -> int:
         try:
-            config = fetch_config(self.session, vehicle_key(self.fleet, self.vehicle, "config") + "?role=rig")
+            config = fetch_config(self.session, vehicle_key(self.fleet, self.vehicle, "config"))
             exp = resolve_experiment(config["experiment"], Path(f"<bus {self.fleet}>/experiment.yaml"))
             index = [v.id for v in exp.vehicles].index(self.vehicle)
             self.check_match(exp, index)

@@ -93,18 +93,17 @@ class Supervisor:
     # --------------------------------------------------------------- callbacks
     def _on_config(self, query: zenoh.Query) -> None:
         try:
-            _, vehicle, _ = parse_vehicle_key(str(query.key_expr))
-            role = dict(p.split("=", 1) for p in str(query.parameters).split(";") if "=" in p).get("role", "rig")
+            _, vehicle, topic = parse_vehicle_key(str(query.key_expr))
             index = [v.id for v in self.exp.vehicles].index(vehicle)
         except (ValueError, KeyError):
             query.reply_err(f"no vehicle {query.key_expr} in experiment {self.fleet}")
             return
         config = {"run": self.run_number, "mode": self.plan.mode, "strategy": self.strategy,
                   "experiment": self.document, "vehicle": index, "host_tuning": self.plan.host_tuning}
-        if role == "agent":
+        if topic == "gains":  # an agent's: its own key, so that the router's ACL keeps the gains from rigs
             config["K"] = self.K.tolist()
         for part in config_parts(config):
-            query.reply(vehicle_key(self.fleet, vehicle, "config"), part)
+            query.reply(vehicle_key(self.fleet, vehicle, topic), part)
 
     def _on_status(self, sample: zenoh.Sample) -> None:
         msg = self.drops.decode(sample.payload.to_bytes())
@@ -180,6 +179,7 @@ class Supervisor:
             if self.plan.connect else open_session(listen=listen, mode="router", lowlatency=lowlatency)
         endpoint = self.plan.connect[0] if self.plan.connect else listen[0]
         subs = [session.declare_queryable(vehicle_key(self.fleet, "*", "config"), self._on_config),
+                session.declare_queryable(vehicle_key(self.fleet, "*", "gains"), self._on_config),
                 session.declare_subscriber(vehicle_key(self.fleet, "*", "status"), self._on_status),
                 session.declare_subscriber(vehicle_key(self.fleet, "*", "log"), self._on_log)]
         recorder = Recorder(session, self.fleet, self.exp, [m.x0 for m in self.models], self.workdir,

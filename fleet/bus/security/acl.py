@@ -9,8 +9,8 @@ generates an allow list (a deny rule on ``helilab/*/*/cmd`` would not stop a put
 Publishing (ingress put/delete, reply and queryable declarations):
 
 * controllers: ``helilab/<fleet>/*/cmd``, ``helilab/<fleet>/control``, ``helilab/<fleet>/ref``
-  and the ``config`` queryables and replies (the run configuration carries the gains), for
-  the fleets of ``acl.fleets``;
+  and the ``config`` and ``gains`` queryables and replies (the run configurations; an agent's,
+  on ``gains``, carries the gain), for the fleets of ``acl.fleets``;
 * without ``acl.rigs``: everybody authenticated publishes the rigs' topics (:data:`OPEN_KEYS`);
   with it, a vehicle's ``state``, ``z``, ``truth`` and ``meta`` belong to its rig identities,
   its ``status`` and ``log`` to them and the controllers (agents report there);
@@ -22,10 +22,10 @@ rig, so every one may read what a rig reads):
 
 * controllers: everything;
 * the rig identities of vehicle v: v's topics (its commands and its run configuration
-  included), the fleet's ``control`` and ``ref``, and ``state`` / ``z`` of the vehicles that
+  included, not its agent's ``gains``), the fleet's ``control`` and ``ref``, and ``state`` / ``z`` of the vehicles that
   ``acl.readers.needs`` lists for v (those its controller needs, when it runs there);
 * monitors: every vehicle's ``state``, ``z``, ``truth``, ``cmd``, ``status``, ``log``,
-  ``meta`` and the fleet's ``control`` and ``ref``, never ``config`` (the gains);
+  ``meta`` and the fleet's ``control`` and ``ref``, never ``config`` or ``gains``;
 * everybody: rig metadata and liveliness (``fleet rigs``), keys deeper than the scheme, ``acl.open``.
 
 Subscribing itself (``declare_subscriber``), queries and liveliness are allowed to everybody:
@@ -51,7 +51,7 @@ DATA = ("put", "delete", "reply")
 #: controller-only put/delete keys, ``{fleet}`` replaced by each fleet of ``acl.fleets``.
 PROTECTED_PUT = ("helilab/{fleet}/*/cmd", "helilab/{fleet}/control", "helilab/{fleet}/ref")
 #: controller-only reply and queryable keys (queryables served by the supervisor).
-PROTECTED_REPLY = ("helilab/{fleet}/*/config",)
+PROTECTED_REPLY = ("helilab/{fleet}/*/config", "helilab/{fleet}/*/gains")
 #: keys on which every authenticated session may put, delete, reply and declare queryables.
 #: They do not intersect the protected keys; the last one covers keys deeper than the scheme.
 OPEN_KEYS = ("helilab/*/*/state", "helilab/*/*/z", "helilab/*/*/truth", "helilab/*/*/status",
@@ -67,7 +67,9 @@ REPORT_PUT = ("helilab/{fleet}/{vehicle}/status", "helilab/{fleet}/{vehicle}/log
 #: reading with ``acl.rigs``: what every authenticated identity may receive ...
 PUBLIC_READ = ("helilab/*/*/meta", "helilab/*/rigs/*", DEEPER)
 #: ... what the rig identities of ``{vehicle}`` may receive ...
-RIG_READ = ("helilab/{fleet}/{vehicle}/*", "helilab/{fleet}/control", "helilab/{fleet}/ref")
+RIG_READ = tuple(f"helilab/{{fleet}}/{{vehicle}}/{t}" for t in ("state", "z", "truth", "cmd", "status", "log", "meta",
+                                                                  "config")) \
+    + ("helilab/{fleet}/control", "helilab/{fleet}/ref")
 #: ... of each vehicle their controller needs (``acl.readers.needs``) ...
 NEEDED_READ = ("helilab/{fleet}/{vehicle}/state", "helilab/{fleet}/{vehicle}/z")
 #: ... and what monitors may receive (no ``config``: it carries the gains).
