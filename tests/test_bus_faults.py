@@ -410,3 +410,38 @@ def test_a_signal_to_fleet_run_aborts_and_lands_every_rig(tmp_path, signame, mod
             os.kill(pid, 0)
     with np.load(out / "log.npz") as log:
         assert log["t"].size > 50 and np.all(np.isfinite(log["x"][:, :, :6]))
+
+
+def test_an_exception_while_following_the_run_aborts_and_lands_every_rig(tmp_path, monkeypatch):
+    """The supervisor fails while it follows a realtime run (here: an error raised from inside
+    its follow loop once the run is going): ABORT goes out before anything else, every rig lands
+    by emergency stop (not by a watchdog, not by flying the run out unsupervised)."""
+    from fleet.bus.supervisor import Supervisor
+    from fleet.commands.run import bus_plan
+    from fleet.experiment import load_experiment
+    from fleet.pipeline import prepare, run_strategy
+
+    real_follow = Supervisor.follow
+    failed_at = []
+
+    def failing_follow(self, recorder, ids, progress):
+        deadline = time.monotonic() + 60
+        while recorder.progress() < 100 and time.monotonic() < deadline:
+            time.sleep(0.02)
+        failed_at.append(time.time())
+        raise RuntimeError("injected failure while following the run")
+
+    monkeypatch.setattr(Supervisor, "follow", failing_follow)
+    exp = load_experiment(write_experiment(tmp_path))
+    out = tmp_path / "out"
+    args = type("Args", (), {"mode": None, "connect": None, "lowlatency": None, "security": None,
+                             "recorder_sync": None})()
+    with pytest.raises(RuntimeError, match="injected"):
+        run_strategy(exp, prepare(exp), "serial", progress=False, bus=bus_plan(exp, args), workdir=out / "bus")
+    assert real_follow is not Supervisor.follow and failed_at
+    events = safe_events(out)
+    assert set(events) == {"heli1", "heli2", "heli3"}, events
+    for vid, event in events.items():
+        print(f"MEASURED exception in the supervisor: {vid} safe after {event['t_safe'] - failed_at[0]:.2f} s")
+        assert event["reason"].startswith("emergency stop") and event["landed"], event
+        assert event["t_safe"] - failed_at[0] < bound(500.0)
