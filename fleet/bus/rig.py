@@ -165,7 +165,10 @@ class RigProcess(BusNode):
             outcome = self.safety.descend(driver, wall_clock=realtime or not isinstance(driver, SimDriver))
             event = {"event": "safe_state", "vehicle": self.vehicle, "reason": reason, "tick": k,
                      "t_trigger": t_trigger, "t_safe": time.time(), **outcome}
-            print(json.dumps(event), flush=True)
+            try:
+                print(json.dumps(event), flush=True)
+            except OSError:  # the log's disk may be full: the bus log below still carries the event
+                pass
             text = f"rig {self.vehicle}: safe state reached: {json.dumps({**event, 'trajectory': '...'})}"
             if status == Status.DONE:
                 self.info(text)
