@@ -70,3 +70,27 @@ def test_rig_configuration_overrides_and_is_validated(tmp_path):
     rig.write_text(yaml.safe_dump({"safety": {"descent_rate": 0}}))
     with pytest.raises(SafetyConfigError, match="descent_rate > 0"):
         SafetyConfig.for_vehicle("tandem3dof", rig)
+
+
+def test_the_descent_command_is_clamped_to_the_actuator_limits(tmp_path):
+    """Far from the descent's reference (pitched 50 deg, climbing at 100 deg/s) the regulator's
+    u0 - K (y - x_ref) asks for more than the motors can give: what is written stays within
+    the actuator limits (V_min, V_max of the parameters, within the input envelope)."""
+    exp = experiment("tandem3dof", tmp_path)
+    prep = prepare(exp)
+    driver = SimDriver(exp, 0, prep.models[0])
+    driver.open()
+    driver.S[1], driver.S[3] = np.radians(50.0), np.radians(100.0)
+    driver.ybuf[:] = driver.S[:6]
+    safety = SafetySupervisor(SafetyConfig.for_vehicle("tandem3dof"), exp.vehicles[0].vtype, prep.models[0],
+                              exp.control_period)
+    y = driver.read_sensors()
+    unclamped = prep.models[0].u0 - safety.K @ (y - prep.models[0].x0)
+    assert np.max(np.abs(unclamped)) > 5.0, unclamped  # the case this test is about
+    written = []
+    write = driver.write_actuators
+    driver.write_actuators = lambda u: (written.append(np.array(u, dtype=float)), write(u))
+    safety.descend(driver, wall_clock=False)
+    written = np.array(written[:-1])  # the last write: the motors off
+    params = prep.models[0].params
+    assert written.size and np.all(written >= params["V_min"]) and np.all(written <= params["V_max"])
