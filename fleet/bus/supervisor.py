@@ -10,10 +10,12 @@ from __future__ import annotations
 
 import json
 import random
+import signal
 import subprocess
 import sys
 import threading
 import time
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -26,15 +28,17 @@ from ..experiment import Experiment
 from ..output import resolved_document
 from ..runlog import RunLog
 from .hosttuning import CpuWakeLatency
+from .logbook import LogBook
 from .keys import fleet_key, parse_rig_key, parse_vehicle_key, rig_key, vehicle_key
 from .presence import wait_for_rigs
 from .protocol import INFO, STALL_TIMEOUT, Control, Outbox, Role, Status, config_parts
-from .recorder import Recorder
+from .recorder import SYNC_PERIOD, Recorder
+from .safety import SafetyConfig
 from .security import load_security
 from .session import free_tcp_port, open_client, open_session, tcp_endpoint
 from .wire import DropCounter, Kind
 
-PROCESS_EXIT_TIMEOUT = 10.0
+PROCESS_EXIT_TIMEOUT = 10.0  # s for a process started here to exit by itself, on top of a rig's descent bound
 STARTUP_TIMEOUT = 60.0  # s for the processes started here to join the bus
 START_LEAD = 1.0  # s from START to tick 0 of a realtime run (the message must reach every process)
 LEAVE_GRACE = 1.0  # s after a rig's token vanished before that counts as the rig being lost
@@ -53,10 +57,19 @@ class BusPlan:
     safety: dict | None = None  # safety section for the simulated rigs started here (see fleet.bus.safety)
     host_tuning: bool = True  # realtime: every process asks for 0 us CPU wake-up latency (fleet.bus.hosttuning)
     lowlatency: bool = True  # zenoh's lowlatency transport on the links whose both ends ask for it
+    recorder_sync: float = SYNC_PERIOD  # s between the recorder's fsyncs (its unsynced window)
 
 
 class BusRunError(RuntimeError):
     """The bus run could not start or finish; the message names the vehicle and the reason."""
+
+
+class RunInterrupted(BusRunError):
+    """SIGINT or SIGTERM before the run started (the processes started here are ended)."""
+
+    def __init__(self, signame: str):
+        super().__init__(f"interrupted by {signame} before the run started")
+        self.signame = signame
 
 
 class Supervisor:
@@ -67,40 +80,50 @@ class Supervisor:
         self.run_number = random.randrange(1, 2**31)
         self.document = resolved_document(exp)
         self.status: dict[tuple[str, int], tuple[Status, int]] = {}
-        self.reasons: list[str] = []
         self.left: list[tuple[str, float]] = []  # (rig, monotonic time) whose liveliness token disappeared
         self.drops = DropCounter("supervisor")
+        self.logbook = LogBook(self.drops)
+        self.reasons = self.logbook.lines  # the log lines kept, in arrival order
         self.lock = threading.Lock()
         self.children: list[subprocess.Popen] = []
         self.pids: dict[str, int] = {}  # "heli2-agent": PID, also in workdir/pids.json
+        self.interrupted: str | None = None  # name of the signal that ends the run
+        self.following = False  # a signal while following ends the run (ABORT), before it ends the start-up
 
     # --------------------------------------------------------------- callbacks
     def _on_config(self, query: zenoh.Query) -> None:
         try:
-            _, vehicle, _ = parse_vehicle_key(str(query.key_expr))
-            role = dict(p.split("=", 1) for p in str(query.parameters).split(";") if "=" in p).get("role", "rig")
+            _, vehicle, topic = parse_vehicle_key(str(query.key_expr))
             index = [v.id for v in self.exp.vehicles].index(vehicle)
         except (ValueError, KeyError):
             query.reply_err(f"no vehicle {query.key_expr} in experiment {self.fleet}")
             return
         config = {"run": self.run_number, "mode": self.plan.mode, "strategy": self.strategy,
                   "experiment": self.document, "vehicle": index, "host_tuning": self.plan.host_tuning}
-        if role == "agent":
+        if topic == "gains":  # an agent's: its own key, so that the router's ACL keeps the gains from rigs
             config["K"] = self.K.tolist()
         for part in config_parts(config):
-            query.reply(vehicle_key(self.fleet, vehicle, "config"), part)
+            query.reply(vehicle_key(self.fleet, vehicle, topic), part)
 
     def _on_status(self, sample: zenoh.Sample) -> None:
         msg = self.drops.decode(sample.payload.to_bytes())
-        if msg is None or msg.kind != Kind.STATUS or msg.payload.size < 3:
+        if msg is None:
+            return
+        if msg.kind != Kind.STATUS or msg.payload.size < 3:
+            self.drops.drop("kind", f"{msg.kind.name} of {msg.payload.size} values on a status key")
+            return
+        code, tick, role = msg.payload[:3]  # status samples may carry NaN or inf (wire.NONFINITE_OK)
+        if not (np.isfinite(msg.payload[:3]).all() and 0 <= tick < 2**63):
+            self.drops.drop("range", f"status [{code}, {tick}, {role}]")
             return
         try:
             _, vehicle, _ = parse_vehicle_key(str(sample.key_expr))
-            code, role = Status(int(msg.payload[0])), Role(int(msg.payload[2]))
-        except ValueError:
+            code, role = Status(int(code)), Role(int(role))
+        except ValueError as exc:
+            self.drops.drop("range", str(exc))
             return
         with self.lock:
-            self.status[(vehicle, role)] = (code, int(msg.payload[1]))
+            self.status[(vehicle, role)] = (code, int(tick))
 
     def _on_rig_token(self, sample: zenoh.Sample) -> None:
         if sample.kind == zenoh.SampleKind.DELETE:
@@ -112,11 +135,40 @@ class Supervisor:
                 self.left.append((vehicle, time.monotonic()))
 
     def _on_log(self, sample: zenoh.Sample) -> None:
+        try:
+            _, vehicle, _ = parse_vehicle_key(str(sample.key_expr))
+        except ValueError as exc:
+            self.drops.drop("key", str(exc))
+            return
         with self.lock:
-            self.reasons.append(sample.payload.to_string())
+            self.logbook.add(vehicle, sample.payload.to_bytes())
 
     # ---------------------------------------------------------------- running
+    @contextmanager
+    def signals(self):
+        """SIGINT/SIGTERM end the run: while it is followed, :meth:`follow` returns
+        ``interrupted`` (ABORT is published, the log kept); before, :class:`RunInterrupted`."""
+        if threading.current_thread() is not threading.main_thread():
+            yield
+            return
+
+        def handler(signum, _frame):
+            self.interrupted = signal.Signals(signum).name
+            if not self.following:
+                raise RunInterrupted(self.interrupted)
+
+        previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            yield
+        finally:
+            for sig, old in previous.items():
+                signal.signal(sig, old)
+
     def run(self, progress: bool = True) -> RunLog:
+        with self.signals():
+            return self._run(progress)
+
+    def _run(self, progress: bool) -> RunLog:
         security = load_security(self.plan.security_file) if self.plan.security_file else None
         if security is not None and not self.plan.connect:
             raise BusRunError("a secured bus run joins the lab's router: start 'fleet router --security FILE' and "
@@ -127,13 +179,15 @@ class Supervisor:
             if self.plan.connect else open_session(listen=listen, mode="router", lowlatency=lowlatency)
         endpoint = self.plan.connect[0] if self.plan.connect else listen[0]
         subs = [session.declare_queryable(vehicle_key(self.fleet, "*", "config"), self._on_config),
+                session.declare_queryable(vehicle_key(self.fleet, "*", "gains"), self._on_config),
                 session.declare_subscriber(vehicle_key(self.fleet, "*", "status"), self._on_status),
                 session.declare_subscriber(vehicle_key(self.fleet, "*", "log"), self._on_log)]
         recorder = Recorder(session, self.fleet, self.exp, [m.x0 for m in self.models], self.workdir,
                             {"fleet": self.fleet, "strategy": self.strategy, "mode": self.plan.mode,
-                             "run": self.run_number, "started": time.time()})
+                             "run": self.run_number, "started": time.time()}, sync_period=self.plan.recorder_sync)
         control = Outbox(session, fleet_key(self.fleet, "control"), Kind.CONTROL)
         ids = [v.id for v in self.exp.vehicles]
+        ended = False  # STOP or ABORT published
         try:
             self.spawn(endpoint)
             local = [i for i in ids if i not in self.plan.remote_rigs]
@@ -149,19 +203,26 @@ class Supervisor:
             subs.append(watch)
             t_start = time.time() + (START_LEAD if self.plan.mode == "realtime" else 0.0)
             with CpuWakeLatency(self.plan.mode == "realtime" and self.plan.host_tuning) as wake:
+                self.following = True
+                if self.interrupted:  # a signal between arming and here
+                    raise RunInterrupted(self.interrupted)
                 control.send([Control.START, self.run_number, t_start])
                 status, message = self.follow(recorder, ids, progress)
-            if status != "completed":
-                control.send([Control.ABORT, self.run_number])
-            else:
-                control.send([Control.STOP, self.run_number])
+            control.send([Control.STOP if status == "completed" else Control.ABORT, self.run_number])
+            ended = True
             time.sleep(0.2)  # let the last samples in flight arrive
             log = recorder.log(status, message, self.plan.mode)
             log.meta["timing"]["host_tuning"] = {"cpu_wake_latency_0us": wake.state, "supervisor_host": True}
             with self.lock:
                 log.meta["bus_messages"] = list(self.reasons)
+            ours = self.drops.counts  # bad status and log samples
+            log.meta["bus_drops"] = {k: log.meta["bus_drops"].get(k, 0) + ours.get(k, 0)
+                                     for k in {**log.meta["bus_drops"], **ours}}
             return log
         finally:
+            self.following = True  # from here on a signal must not cut the clean-up short
+            if not ended:  # an exception, or a signal during start-up: whoever is armed or flying lands
+                control.send([Control.ABORT, self.run_number])
             recorder.close()
             for sub in subs:
                 sub.undeclare()
@@ -246,6 +307,13 @@ class Supervisor:
                     reasons += dead
                     bad.append(("process", (Status.ABORTED, done)))
                 faults = [r for r in reasons if not r.startswith(INFO)]
+                if recorder.chunks.error:  # e.g. the disk is full: nothing more would be recorded
+                    return f"aborted: recorder: {recorder.chunks.error}", \
+                        f"bus run aborted at tick {done}: the recorder cannot write; every rig lands"
+                if self.interrupted:
+                    t = done * self.exp.control_period
+                    return f"interrupted at t = {t:.3f} s", \
+                        f"{self.interrupted} at tick {done}: ABORT sent, every rig lands; the log up to there is kept"
                 if bad:
                     return "aborted: " + "; ".join(faults or [f"{i} {s[0].name}" for i, s in bad]), \
                         f"bus run aborted at tick {min(s[1] for _, s in bad)}; the log up to there is kept"
@@ -266,16 +334,27 @@ class Supervisor:
         if dead:
             raise BusRunError(f"{'; '.join(dead)}; see {self.workdir}")
 
+    def descent_bound(self) -> float:
+        """The longest descent (s) of the rigs started here (their safety settings)."""
+        config = self.workdir / "rig-config.yaml" if self.plan.safety else None
+        return max(SafetyConfig.for_vehicle(v.vtype.name, config).descent_bound(v.vtype) for v in self.exp.vehicles)
+
     def reap(self) -> None:
-        """Every process this supervisor started is ended by its PID."""
-        deadline = time.monotonic() + PROCESS_EXIT_TIMEOUT
+        """Every process this supervisor started is ended by its PID: it gets the rigs' descent
+        bound plus :data:`PROCESS_EXIT_TIMEOUT` to exit by itself, then SIGTERM (a rig still
+        descending goes on) and the descent bound again, then SIGKILL."""
+        try:
+            descent = self.descent_bound()
+        except ValueError:  # unusable safety settings: the rigs refused to arm and fly nothing
+            descent = 0.0
+        deadline = time.monotonic() + descent + PROCESS_EXIT_TIMEOUT
         for child in self.children:
             try:
                 child.wait(timeout=max(0.1, deadline - time.monotonic()))
             except subprocess.TimeoutExpired:
                 child.terminate()
                 try:
-                    child.wait(timeout=2.0)
+                    child.wait(timeout=descent + 2.0)
                 except subprocess.TimeoutExpired:
                     child.kill()
                     child.wait()

@@ -7,6 +7,8 @@ from pathlib import Path
 
 from .common import add_experiment_args, error_table, fail, out_dir, say
 
+INTERRUPTED = 130  # exit code after SIGINT/SIGTERM (128 + SIGINT), as shells report it
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -27,6 +29,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="bus: lab security file (this run's controller identity), see README 'Security'")
     p.add_argument("--no-lowlatency", dest="lowlatency", action="store_false", default=None,
                    help="bus: zenoh's default transport instead of its lowlatency one (backend.lowlatency: false)")
+    p.add_argument("--recorder-sync", type=float, metavar="SECONDS", default=None,
+                   help="bus: seconds between the recorder's fsyncs of DIR/bus/truth.chunks, i.e. the most a "
+                        "crash of fleet run can lose (default 0.1)")
     p.set_defaults(handler=run)
 
 
@@ -40,6 +45,7 @@ def bus_plan(exp, args: argparse.Namespace):
                    remote_agents=b.remote_agents, rig_timeout=b.rig_timeout,
                    safety=b.safety.model_dump(exclude_none=True) if b.safety else None, host_tuning=b.host_tuning,
                    lowlatency=b.lowlatency if args.lowlatency is None else args.lowlatency,
+                   recorder_sync=b.recorder_sync if args.recorder_sync is None else args.recorder_sync,
                    security_file=args.security or (exp.path.parent / b.security if b.security else None))
 
 
@@ -59,9 +65,8 @@ def timing_text(t: dict) -> str:
 
 def run(args: argparse.Namespace) -> int:
     from ..experiment import load_experiment
-    from ..output import write_json, write_log, write_resolved_experiment
+    from ..output import write_resolved_experiment
     from ..pipeline import prepare, run_strategy
-    from ..plots import run_figure
 
     exp = load_experiment(args.experiment)
     backend = args.backend or exp.backend.type
@@ -69,25 +74,56 @@ def run(args: argparse.Namespace) -> int:
     out = out_dir(args.out)
     write_resolved_experiment(out / "experiment.yaml", exp)
     prep = prepare(exp)
+    backend_obj = None
     if backend == "bus":  # the bus is imported only when a run flies on it
         from ..bus.backend import BusBackend
-        from ..bus.supervisor import BusRunError
+        from ..bus.supervisor import BusRunError, RunInterrupted
 
+        backend_obj = BusBackend(bus_plan(exp, args), out / "bus")
         try:
-            log, report = run_strategy(exp, prep, strategy, progress=not args.quiet,
-                                       backend=BusBackend(bus_plan(exp, args), out / "bus"))
+            log, report = run_strategy(exp, prep, strategy, progress=not args.quiet, backend=backend_obj)
+        except RunInterrupted as exc:
+            fail(f"{exp.path}: bus run: {exc}; the processes started here were ended")
+            return INTERRUPTED
         except (BusRunError, ConnectionError) as exc:
             return fail(f"{exp.path}: bus run: {exc}")
     else:
         log, report = run_strategy(exp, prep, strategy, progress=not args.quiet)
-    write_log(out / "log.npz", exp, strategy, log)
-    write_json(out / "report.json", report)
-    if exp.outputs.figures:
-        run_figure(exp, strategy, log, out / f"{exp.name}-{strategy}.png")
+    unwritten = write_outputs(out, exp, strategy, log, report)
     say(args, error_table(exp, {strategy: report}))
     if "timing" in report:
         say(args, timing_text(report["timing"]))
-    say(args, f"wrote {out}/report.json, log.npz, experiment.yaml" + (" and figures" if exp.outputs.figures else ""))
-    if not log.completed:
-        return fail(f"{exp.path}: {strategy}: {log.message}")
+    if not unwritten:
+        say(args, f"wrote {out}/report.json, log.npz, experiment.yaml" + (" and figures" if exp.outputs.figures else ""))
+    problems = [] if log.completed else [f"{log.status}: {log.message}"]
+    if unwritten:
+        kept = f"; the recording stays readable in {out}/bus/truth.chunks ('fleet report {out}' rebuilds the " \
+               "rest once there is room)" if backend_obj is not None and (out / "bus" / "truth.chunks").is_file() else ""
+        problems.append(f"cannot write {', '.join(unwritten)} in {out}{kept}")
+    if problems:
+        fail(f"{exp.path}: {strategy}: " + "; ".join(problems))
+        return INTERRUPTED if log.status.startswith("interrupted") else 1
     return 0
+
+
+def write_outputs(out: Path, exp, strategy: str, log, report: dict) -> list[str]:
+    """report.json (small: it holds the reason of an abort), log.npz and the figure, each written
+    to a temporary name and renamed; returns what could not be written, with the reason."""
+    from ..output import atomic, write_json, write_log
+    from ..plots import run_figure
+
+    writers = [("report.json", lambda: write_json(out / "report.json", report)),
+               ("log.npz", lambda: write_log(out / "log.npz", exp, strategy, log))]
+    if exp.outputs.figures:
+        name = f"{exp.name}-{strategy}.png"
+        def figure() -> None:
+            with atomic(out / name) as tmp:
+                run_figure(exp, strategy, log, tmp)
+        writers.append((name, figure))
+    unwritten = []
+    for name, write in writers:
+        try:
+            write()
+        except OSError as exc:
+            unwritten.append(f"{name} ({exc.strerror or exc})")
+    return unwritten

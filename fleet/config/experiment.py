@@ -355,6 +355,8 @@ class BackendSpec(Spec):
     safety: SafetyOverrides | None = Field(None, description="safety section of the simulated rigs started here")
     host_tuning: bool = Field(True, description="realtime: ask for 0 us CPU wake-up latency")
     lowlatency: bool = Field(True, description="zenoh's lowlatency transport where both ends ask")
+    recorder_sync: Annotated[float, Field(gt=0, le=10)] = Field(
+        0.1, description="s between the recorder's fsyncs of DIR/bus/truth.chunks: the most a crash can lose")
 
     @field_validator("remote_rigs", "remote_agents")
     @classmethod
