@@ -1,0 +1,421 @@
+"""The dashboard's tap on the bus: subscriptions, decoding (:mod:`fleet.bus.wire`), decimation,
+link health, safety state, rigs present, and the emergency stop.
+
+Cost to the rigs: the high-rate topics (``z``: measured outputs, ``cmd``: input, command tracked,
+integral state) go into zenoh ring channels, which queue samples on zenoh's side without taking
+Python's GIL on its threads; one tap thread drains them ``rate`` times per second and turns each
+interval into one *frame* per vehicle with the minimum, maximum and last value of every signal
+(so no spike disappears between frames). A rig publishes ``z`` only while someone subscribes
+(:class:`fleet.bus.protocol.Outbox` ``only_if_matched``), so a connected dashboard adds that one
+message per tick to every rig. ``truth`` (about 100 messages/s per rig) gives the link health.
+
+Emergency stop (:meth:`BusTap.stop`): ABORT on ``helilab/<fleet>/control`` with the run number
+last seen there, encoded by the supervisor's own :class:`~fleet.bus.protocol.Outbox` (kind
+CONTROL, payload ``[Control.ABORT, run]``); every rig's and agent's :class:`~fleet.bus.node.BusNode`
+sets its abort flag on any ABORT, and the rigs fly their descent to the safe state.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import zenoh
+
+import vehicles
+from ..bus.keys import KeyNameError, fleet_key, parse_vehicle_key, vehicle_key
+from ..bus.presence import list_rigs
+from ..bus.protocol import Control, Outbox, ProtocolError, Role, Status, fetch_config
+from ..bus.wire import DropCounter, Kind
+
+log = logging.getLogger(__name__)
+
+RING = 8192  # samples queued per high-rate topic between two drains (about 2.7 s of 3 rigs at 1 kHz)
+LINK_WINDOW = 5.0  # s of ticks the link health is computed over
+STATE_PERIOD = 0.25  # s between two state messages (status, link health, progress, rigs)
+RIGS_PERIOD = 3.0  # s between two listings of the rigs present
+LOG_LINES = 30  # log lines kept per fleet
+
+
+@dataclass
+class VehicleInfo:
+    """What a vehicle's type and its rig's metadata say: labels, units, limits, truth row width."""
+
+    type: str
+    outputs: list[str]
+    output_units: list[str]
+    inputs: list[str]
+    input_units: list[str]
+    lower: list[float] | None
+    upper: list[float] | None
+    n: int
+    m: int
+    p: int
+    rate_hz: float
+
+    @classmethod
+    def from_meta(cls, meta: dict[str, Any]) -> VehicleInfo:
+        vtype = vehicles.get_type(meta["type"])
+        try:
+            lo, hi = vtype.input_limits(vtype.make_params([meta.get("parameters", {})]))
+            lower, upper = lo[0].tolist(), hi[0].tolist()
+        except (ValueError, KeyError, TypeError):  # parameters the type cannot use: limits unknown
+            lower = upper = None
+        return cls(vtype.name, [s.name for s in vtype.outputs], [s.unit for s in vtype.outputs],
+                   [s.name for s in vtype.inputs], [s.unit for s in vtype.inputs], lower, upper,
+                   vtype.n, vtype.m, vtype.p, float(meta.get("rate_hz") or 0.0))
+
+    def describe(self) -> dict[str, Any]:
+        return {"type": self.type, "outputs": self.outputs, "output_units": self.output_units,
+                "inputs": self.inputs, "input_units": self.input_units, "lower": self.lower, "upper": self.upper}
+
+
+class Bins:
+    """The samples of one signal group (rows of equal width) since the last frame."""
+
+    def __init__(self) -> None:
+        self.rows: list[np.ndarray] = []
+
+    def add(self, row: np.ndarray) -> None:
+        self.rows.append(row)
+
+    def take(self) -> dict[str, list[float]] | None:
+        """min / max / last of every column over the interval (None if nothing came)."""
+        if not self.rows:
+            return None
+        width = min(r.size for r in self.rows)
+        block = np.stack([r[:width] for r in self.rows])
+        self.rows = []
+        return {"min": block.min(axis=0).tolist(), "max": block.max(axis=0).tolist(), "last": block[-1].tolist()}
+
+
+@dataclass
+class Vehicle:
+    """Everything the tap knows about one vehicle of one fleet."""
+
+    fleet: str
+    id: str
+    index: int | None = None
+    info: VehicleInfo | None = None
+    meta: dict | None = None
+    z: Bins = field(default_factory=Bins)
+    c: Bins = field(default_factory=Bins)
+    u: Bins = field(default_factory=Bins)
+    t: list[float] = field(default_factory=list)  # t_sim of the samples in the interval (z, else cmd)
+    tick: int = -1
+    samples: int = 0
+    status: dict[str, tuple[str, int]] = field(default_factory=dict)  # role -> (status name, tick)
+    safe: dict | None = None  # the rig's safe_state event (trigger, landing) once it is safe
+    reason: str = ""  # last refusal / abort / error text
+    link: deque = field(default_factory=lambda: deque(maxlen=5000))  # (latency s or inf, miss 0/1)
+
+    @property
+    def key(self) -> str:
+        return f"{self.fleet}/{self.id}"
+
+
+@dataclass
+class FleetRun:
+    """Run state of one fleet: the last control code and run number seen, the run's length."""
+
+    run: int = 0
+    control: str = ""
+    mode: str = ""
+    ticks: int = 0  # 0: unknown (no configuration answered yet)
+    duration: float = 0.0
+    rate_hz: float = 0.0  # control rate of the run (rigs announce 0 until a run configures them)
+    config_for: int = -1  # run number the configuration was fetched for
+    log: deque = field(default_factory=lambda: deque(maxlen=LOG_LINES))
+
+
+class BusTap:
+    """Subscribes to the fleet(s) on ``session`` and produces frames and state for the page.
+
+    ``fleet``: a fleet name or ``"*"`` (every fleet). :meth:`start` runs the tap thread,
+    :meth:`since` returns the frames after a sequence number, :attr:`state` the latest state.
+    """
+
+    def __init__(self, session: zenoh.Session, fleet: str = "*", rate: float = 30.0):
+        self.session, self.fleet, self.rate = session, fleet, rate
+        self.drops = DropCounter("dashboard")
+        self.lock = threading.Lock()
+        self.vehicles: dict[tuple[str, str], Vehicle] = {}
+        self.fleets: dict[str, FleetRun] = {} if fleet == "*" else {fleet: FleetRun()}
+        self.rigs: list[dict] = []
+        self.frames: deque[tuple[int, dict]] = deque(maxlen=int(rate * 10))  # 10 s for slow pages
+        self.seq = 0
+        self.state: dict = {"seq": 0}
+        self._stop = threading.Event()
+        self._outboxes: dict[str, Outbox] = {}
+        self._out_lock = threading.Lock()
+        ring = lambda topic: session.declare_subscriber(vehicle_key(fleet, "*", topic),  # noqa: E731
+                                                        zenoh.handlers.RingChannel(RING))
+        self._fast = {"z": ring("z"), "cmd": ring("cmd"), "truth": ring("truth")}
+        self._subs = [session.declare_subscriber(vehicle_key(fleet, "*", "status"), self._on_status),
+                      session.declare_subscriber(vehicle_key(fleet, "*", "log"), self._on_log),
+                      session.declare_subscriber(fleet_key(fleet, "control"), self._on_control)]
+        self._threads = [threading.Thread(target=self._frames_loop, name="dashboard-tap", daemon=True),
+                         threading.Thread(target=self._rigs_loop, name="dashboard-rigs", daemon=True)]
+
+    # ------------------------------------------------------------- lifecycle
+    def start(self) -> None:
+        for thread in self._threads:
+            thread.start()
+
+    def close(self) -> None:
+        self._stop.set()
+        for thread in self._threads:
+            if thread.is_alive():
+                thread.join(timeout=5)
+        for sub in [*self._fast.values(), *self._subs]:
+            sub.undeclare()
+        with self._out_lock:
+            for out in self._outboxes.values():
+                out.close()
+
+    # ------------------------------------------------------------ emergency
+    def stop(self) -> list[dict]:
+        """Publish ABORT on the control key of every fleet known (the one given, or all seen).
+
+        Returns ``[{"fleet", "run"}]`` of what was sent (empty: no fleet known yet).
+        """
+        with self.lock:
+            targets = [(name, run.run) for name, run in self.fleets.items()]
+        sent = []
+        for name, run in targets:
+            with self._out_lock:
+                out = self._outboxes.get(name)
+                if out is None:
+                    out = self._outboxes[name] = Outbox(self.session, fleet_key(name, "control"), Kind.CONTROL)
+            out.send([Control.ABORT, run])
+            sent.append({"fleet": name, "run": run})
+        with self.lock:
+            for name, _ in targets:
+                self.fleets[name].log.append(f"dashboard: emergency stop sent (ABORT, run {self.fleets[name].run})")
+        return sent
+
+    # -------------------------------------------------------- slow callbacks
+    def _vehicle(self, key_expr: object) -> Vehicle | None:
+        """The vehicle a sample's key names (created on first sight); call with the lock held."""
+        try:
+            fleet, vid, _ = parse_vehicle_key(str(key_expr))
+        except KeyNameError:
+            return None
+        vehicle = self.vehicles.get((fleet, vid))
+        if vehicle is None:
+            vehicle = self.vehicles[(fleet, vid)] = Vehicle(fleet, vid)
+            self.fleets.setdefault(fleet, FleetRun())
+        return vehicle
+
+    def _on_status(self, sample: zenoh.Sample) -> None:
+        msg = self.drops.decode(sample.payload.to_bytes())
+        if msg is None or msg.kind != Kind.STATUS or msg.payload.size < 3:
+            return
+        try:
+            code, role = Status(int(msg.payload[0])), Role(int(msg.payload[2]))
+        except ValueError:
+            self.drops.drop("range", "status code or role")
+            return
+        with self.lock:
+            vehicle = self._vehicle(sample.key_expr)
+            if vehicle is not None:
+                vehicle.status[role.name.lower()] = (code.name, int(msg.payload[1]))
+
+    def _on_log(self, sample: zenoh.Sample) -> None:
+        text = sample.payload.to_string()
+        with self.lock:
+            vehicle = self._vehicle(sample.key_expr)
+            if vehicle is None:
+                return
+            self.fleets[vehicle.fleet].log.append(text)
+            marker = "safe state reached: "
+            if marker in text:
+                try:
+                    vehicle.safe = json.loads(text.split(marker, 1)[1])
+                except ValueError:
+                    vehicle.safe = {"reason": text}
+            elif not text.startswith("info: "):
+                vehicle.reason = text
+
+    def _on_control(self, sample: zenoh.Sample) -> None:
+        msg = self.drops.decode(sample.payload.to_bytes())
+        if msg is None or msg.kind != Kind.CONTROL or msg.payload.size < 2:
+            return
+        fleet = str(sample.key_expr).split("/")[1]
+        try:
+            code = Control(int(msg.payload[0]))
+        except ValueError:
+            return
+        with self.lock:
+            run = self.fleets.setdefault(fleet, FleetRun())
+            run.run, run.control = int(msg.payload[1]), code.name
+
+    # ------------------------------------------------------------- the tap
+    def _drain(self) -> None:
+        """Move every queued z / cmd / truth sample into its vehicle's bins (tap thread)."""
+        for topic, sub in self._fast.items():
+            batch = []
+            while len(batch) < RING:
+                sample = sub.try_recv()
+                if sample is None:
+                    break
+                batch.append(sample)
+            if not batch:
+                continue
+            with self.lock:
+                for sample in batch:
+                    msg = self.drops.decode(sample.payload.to_bytes())
+                    vehicle = self._vehicle(sample.key_expr) if msg is not None else None
+                    if vehicle is not None:
+                        self._file(topic, vehicle, msg)
+
+    def _file(self, topic: str, vehicle: Vehicle, msg) -> None:
+        vehicle.index = msg.vehicle
+        info = vehicle.info
+        if topic == "z" and msg.kind == Kind.Z:
+            vehicle.z.add(msg.payload)
+            vehicle.t.append(msg.t_sim)
+            vehicle.tick = max(vehicle.tick, msg.tick)
+            vehicle.samples += 1
+        elif info is None:
+            return  # commands and truth rows are split by the vehicle type, known from the rig's metadata
+        elif topic == "cmd" and msg.kind == Kind.CMD and msg.payload.size == info.m + 2 * info.p:
+            vehicle.u.add(msg.payload[: info.m])
+            vehicle.c.add(msg.payload[info.m : info.m + info.p])
+            if not vehicle.z.rows:  # no z (nobody publishes it, e.g. a replay without): time from commands
+                vehicle.t.append(msg.t_sim)
+                vehicle.tick = max(vehicle.tick, msg.tick)
+        elif topic == "truth" and msg.kind == Kind.STATE:
+            width = info.n + info.m + 2 * info.p + 3
+            if msg.payload.size % width == 0:
+                rows = msg.payload.reshape(-1, width)
+                for latency, miss in zip(rows[:, -3], rows[:, -1]):
+                    vehicle.link.append((np.inf if latency == -1.0 else latency, miss))
+        else:
+            self.drops.drop("kind", f"{msg.kind.name} on {topic} of {vehicle.key}")
+
+    def _frame(self) -> dict:
+        """One interval: per vehicle that sent something, min/max/last of z, c, u (call with the lock)."""
+        out = {}
+        for vehicle in self.vehicles.values():
+            z, c, u = vehicle.z.take(), vehicle.c.take(), vehicle.u.take()
+            if vehicle.t:
+                out[vehicle.key] = {"t": vehicle.t[-1], "t0": vehicle.t[0], "tick": vehicle.tick, "n": len(vehicle.t),
+                                    "z": z, "c": c, "u": u}
+                vehicle.t = []
+        return out
+
+    def _state(self) -> dict:
+        """Status, safety, link health, progress per vehicle; runs per fleet; rigs (call with the lock)."""
+        vehicles_out = {}
+        for vehicle in sorted(self.vehicles.values(), key=lambda v: (v.fleet, v.index if v.index is not None else 1e9, v.id)):
+            run = self.fleets.get(vehicle.fleet)
+            vehicles_out[vehicle.key] = {
+                "fleet": vehicle.fleet, "id": vehicle.id, "index": vehicle.index,
+                "info": vehicle.info.describe() if vehicle.info else None,
+                "status": {role: {"code": code, "tick": tick} for role, (code, tick) in vehicle.status.items()},
+                "safe": vehicle.safe, "reason": vehicle.reason, "samples": vehicle.samples, "tick": vehicle.tick,
+                "progress": (vehicle.tick + 1) / run.ticks if run and run.ticks and vehicle.tick >= 0 else None,
+                "link": link_health(vehicle.link, (vehicle.info.rate_hz if vehicle.info else 0.0)
+                                    or (run.rate_hz if run else 0.0)),
+            }
+        fleets = {name: {"run": r.run, "control": r.control, "mode": r.mode, "ticks": r.ticks,
+                         "duration": r.duration, "log": list(r.log)} for name, r in self.fleets.items()}
+        return {"vehicles": vehicles_out, "fleets": fleets, "rigs": list(self.rigs),
+                "drops": self.drops.counts, "wall": time.time()}
+
+    def _frames_loop(self) -> None:
+        period, next_state = 1.0 / self.rate, 0.0
+        while not self._stop.wait(period):
+            try:
+                self._drain()
+                with self.lock:
+                    frame = self._frame()
+                    state = self._state() if time.monotonic() >= next_state else None
+                    if frame:
+                        self.seq += 1
+                        self.frames.append((self.seq, frame))
+                    if state is not None:
+                        next_state = time.monotonic() + STATE_PERIOD
+                        self.state = {"seq": self.state["seq"] + 1, **state}
+            except Exception:  # noqa: BLE001 - the tap must outlive any one bad sample
+                log.exception("dashboard tap")
+
+    def since(self, seq: int) -> tuple[list[dict], int]:
+        """Frames after ``seq`` (the oldest ones may have been dropped) and the newest seq."""
+        with self.lock:
+            frames = [f for s, f in self.frames if s > seq]
+            return frames, self.seq
+
+    # -------------------------------------------------------- rigs, configs
+    def _rigs_loop(self) -> None:
+        while not self._stop.is_set():
+            try:
+                found = list_rigs(self.session, self.fleet, timeout=1.0)
+                self._file_rigs(found)
+                self._fetch_configs()
+            except Exception:  # noqa: BLE001 - listing again later is the remedy
+                log.exception("dashboard: listing rigs")
+            self._stop.wait(RIGS_PERIOD)
+
+    def _file_rigs(self, found) -> None:
+        rows = []
+        with self.lock:
+            for rig in found:
+                meta = dict(rig.meta or {})
+                rows.append({"fleet": rig.fleet, "id": rig.vehicle, "type": meta.get("type"),
+                             "driver": meta.get("driver"), "rate_hz": meta.get("rate_hz"),
+                             "software": meta.get("software"), "parameters": meta.get("parameters")})
+                vehicle = self.vehicles.get((rig.fleet, rig.vehicle))
+                if vehicle is None:
+                    vehicle = self.vehicles[(rig.fleet, rig.vehicle)] = Vehicle(rig.fleet, rig.vehicle)
+                    self.fleets.setdefault(rig.fleet, FleetRun())
+                if rig.meta and vehicle.meta != rig.meta:
+                    try:
+                        vehicle.info, vehicle.meta = VehicleInfo.from_meta(rig.meta), rig.meta
+                    except (KeyError, ValueError) as exc:
+                        vehicle.reason = f"metadata not understood: {exc}"
+            self.rigs = rows
+
+    def _fetch_configs(self) -> None:
+        """The length of each fleet's current run, from the supervisor's configuration queryable."""
+        with self.lock:
+            wanted = [(name, run.run, next((v.id for v in self.vehicles.values() if v.fleet == name), None))
+                      for name, run in self.fleets.items() if run.config_for != run.run]
+        for name, number, vid in wanted:
+            if vid is None:
+                continue
+            try:
+                config = fetch_config(self.session, vehicle_key(name, vid, "config") + "?role=rig", timeout=1.0)
+                run_doc = config["experiment"]["run"]
+                ticks = int(round(float(run_doc["duration"]) * float(run_doc["control_rate"]))) + 1
+            except (ProtocolError, KeyError, TypeError, ValueError):
+                continue  # no run armed yet: asked again next time
+            with self.lock:
+                run = self.fleets[name]
+                run.ticks, run.duration, run.mode = ticks, float(run_doc["duration"]), str(config.get("mode", ""))
+                run.rate_hz = float(run_doc["control_rate"])
+                run.config_for = number if number else int(config.get("run", 0))
+                if not run.run:
+                    run.run = int(config.get("run", 0))
+
+
+def link_health(rows, rate_hz: float) -> dict | None:
+    """Latency p50/p99 (us; None = falls on a lost command), misses and lost commands over the
+    last :data:`LINK_WINDOW` s of ``rows`` ((latency s, inf = lost; miss 0/1) per tick)."""
+    if not rows:
+        return None
+    last = list(rows)[-int(LINK_WINDOW * rate_hz):] if rate_hz > 0 else list(rows)
+    values = np.array(last)
+    latency, miss = values[:, 0], values[:, 1]
+    q = lambda p: float(np.percentile(latency, p, method="inverted_cdf")) * 1e6  # noqa: E731  inf-safe
+    p50, p99 = q(50), q(99)
+    return {"ticks": int(values.shape[0]), "p50_us": p50 if np.isfinite(p50) else None,
+            "p99_us": p99 if np.isfinite(p99) else None, "misses": int(miss.sum()),
+            "lost": int(np.sum(~np.isfinite(latency))), "window_s": LINK_WINDOW}

@@ -1,0 +1,124 @@
+"""A finished run's log in the dashboard's own message shapes (``fleet dashboard DIR``).
+
+The log is cut into :data:`BUCKETS` intervals of equal length; each becomes one frame with the
+min / max / last of every signal per vehicle, exactly as the live tap sends them, so the page
+draws a log with the same code as a live run. The state message comes from ``report.json``
+(status, the rigs' safe_state events in ``bus_messages``) and the per-tick timing of bus runs.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+import vehicles
+from ..runfolder import RunFolder, read_run
+from .bus_tap import link_health
+
+BUCKETS = 1500
+
+
+def log_view(directory: str | Path) -> dict:
+    """``{"frames": [...], "state": {...}, "title": ...}`` of the run folder ``directory``."""
+    run = read_run(directory)
+    return finite({"frames": frames(run), "state": state(run), "title": f"{run.meta.get('experiment')} "
+                   f"({run.meta.get('strategy')}) from {run.path}"})
+
+
+def finite(obj):
+    """``obj`` with every non-finite float replaced by None (JSON has no NaN)."""
+    if isinstance(obj, float):
+        return obj if np.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: finite(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [finite(v) for v in obj]
+    return obj
+
+
+def _key(run: RunFolder, i: int) -> str:
+    return f"{run.meta.get('experiment', 'run')}/{run.vehicles[i]}"
+
+
+def frames(run: RunFolder) -> list[dict]:
+    a = run.arrays
+    T = run.ticks
+    if T == 0:
+        return []
+    starts = np.unique(np.linspace(0, T, min(BUCKETS, T), endpoint=False).astype(int))
+    ends = np.append(starts[1:], T) - 1
+    per_vehicle = []
+    for i in range(len(run.vehicles)):
+        groups = {"z": a["z"][:, i], "c": a["c"][:, i], "u": a["u"][:, i, : len(run.inputs(i))]}
+        per_vehicle.append({name: (np.minimum.reduceat(v, starts, axis=0).tolist(),
+                                   np.maximum.reduceat(v, starts, axis=0).tolist(), v[ends].tolist())
+                            for name, v in groups.items()})
+    out = []
+    t = a["t"].tolist()
+    for b, (s, e) in enumerate(zip(starts.tolist(), ends.tolist())):
+        frame = {}
+        for i, groups in enumerate(per_vehicle):
+            frame[_key(run, i)] = {"t": t[e], "t0": t[s], "tick": e, "n": e - s + 1,
+                                   **{name: {"min": lo[b], "max": hi[b], "last": last[b]}
+                                      for name, (lo, hi, last) in groups.items()}}
+        out.append(frame)
+    return out
+
+
+def state(run: RunFolder) -> dict:
+    report = run.report or {}
+    status = report.get("status", run.meta.get("status", "?"))
+    doc_run = _experiment_run(run.path)
+    ticks = int(round(doc_run["duration"] * doc_run["control_rate"])) + 1 if doc_run else run.ticks
+    safe = _safe_events(report.get("bus_messages", []))
+    timing = report.get("timing") or {}
+    vehicles_out = {}
+    for i, vid in enumerate(run.vehicles):
+        vtype = vehicles.get_type(run.meta["types"][i])
+        limits = run.input_limits(i)
+        info = {"type": vtype.name, "outputs": run.outputs, "output_units": run.output_units(i),
+                "inputs": run.inputs(i), "input_units": run.units("u", i),
+                "lower": limits[0] if limits else None, "upper": limits[1] if limits else None}
+        rows = (np.stack([np.where(np.isfinite(run.timing["latency"][:, i]), run.timing["latency"][:, i], np.inf),
+                          run.timing["miss"][:, i]], axis=1) if run.timing else [])
+        link = link_health(rows, 0.0) if len(rows) else None
+        if link:
+            link["window_s"] = None  # the whole run
+        vehicles_out[_key(run, i)] = {
+            "fleet": run.meta.get("experiment"), "id": vid, "index": i, "info": info,
+            "status": {"run": {"code": status, "tick": run.ticks - 1}}, "safe": safe.get(vid), "reason": "",
+            "samples": run.ticks, "tick": run.ticks - 1, "progress": run.ticks / ticks if ticks else None,
+            "link": link,
+        }
+    fleet = run.meta.get("experiment", "run")
+    return {"vehicles": vehicles_out, "rigs": [],
+            "fleets": {fleet: {"run": 0, "control": status, "mode": timing.get("mode", "simulation"), "ticks": ticks,
+                               "duration": doc_run["duration"] if doc_run else None,
+                               "log": [report.get("message", "")] + list(report.get("bus_messages", []))}},
+            "report": {"status": status, "message": report.get("message", ""), "timing": timing or None},
+            "drops": report.get("bus_drops", {})}
+
+
+def _experiment_run(path: Path) -> dict | None:
+    import yaml
+
+    try:
+        run = yaml.safe_load((path / "experiment.yaml").read_text())["run"]
+        return {"duration": float(run["duration"]), "control_rate": float(run["control_rate"])}
+    except (OSError, KeyError, TypeError, ValueError, yaml.YAMLError):
+        return None
+
+
+def _safe_events(messages: list[str]) -> dict[str, dict]:
+    """The rigs' safe_state events, by vehicle, from a report's ``bus_messages``."""
+    events = {}
+    for text in messages:
+        if "safe state reached: " in text:
+            try:
+                event = json.loads(text.split("safe state reached: ", 1)[1])
+                events[event["vehicle"]] = event
+            except (ValueError, KeyError):
+                continue
+    return events
