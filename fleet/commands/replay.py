@@ -27,11 +27,15 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..replay import replay
+    from ..replay import ReplayError, replay
     from .bus import DEFAULT_ENDPOINT, security_of
+    from .common import fail
 
     if not args.speed > 0:
         raise ValueError(f"--speed must be > 0, got {args.speed}")
-    replay(args.directory, connect=args.connect or [DEFAULT_ENDPOINT], speed=args.speed, fleet=args.fleet,
-           security=security_of(args), lowlatency=args.lowlatency, loop=args.loop, progress=not args.quiet)
+    try:
+        replay(args.directory, connect=args.connect or [DEFAULT_ENDPOINT], speed=args.speed, fleet=args.fleet,
+               security=security_of(args), lowlatency=args.lowlatency, loop=args.loop, progress=not args.quiet)
+    except ReplayError as exc:
+        return fail(f"fleet replay {args.directory}: {exc}")
     return 0

@@ -1,0 +1,97 @@
+"""``fleet replay``: a recorded run goes back on a real bus, sample for sample, at its recorded times."""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+
+import numpy as np
+import pytest
+import zenoh
+
+from procs import fleet_process, stop
+from test_export import run_folder
+
+from fleet.bus import wire
+from fleet.bus.presence import announce_rig, list_rigs
+from fleet.bus.session import free_tcp_port, open_client, tcp_endpoint
+
+
+@pytest.fixture
+def router(tmp_path):
+    endpoint = tcp_endpoint(free_tcp_port())
+    proc = fleet_process("router", "--listen", endpoint, log=tmp_path / "router.log")
+    try:
+        yield endpoint
+    finally:
+        stop(proc)
+
+
+@pytest.mark.slow
+def test_replay_republishes_every_tick_at_its_time(tmp_path, router):
+    out = run_folder(tmp_path, duration=1.0)
+    with np.load(out / "log.npz") as data:
+        log = {k: data[k] for k in data.files}
+    meta = json.loads(str(log["meta"]))
+    fleet = "replay-test"
+    got: dict[str, list] = {}
+    lock = threading.Lock()
+
+    def on_sample(sample: zenoh.Sample) -> None:
+        msg = wire.decode(sample.payload.to_bytes())
+        with lock:
+            got.setdefault(str(sample.key_expr).split("/", 2)[2], []).append((msg, time.time()))
+
+    with open_client([router], timeout=30) as session:
+        sub = session.declare_subscriber(f"helilab/{fleet}/**", on_sample)
+        proc = fleet_process("replay", str(out), "--connect", router, "--fleet", fleet, "--speed", "2", "--quiet",
+                             log=tmp_path / "replay.log")
+        try:
+            deadline = time.monotonic() + 60
+            seen: list = []
+            while time.monotonic() < deadline and proc.poll() is None:
+                if not seen:  # while it plays, the replay is listed as rigs with metadata (driver replay)
+                    seen = [r for r in list_rigs(session, fleet, timeout=0.5) if r.meta]
+                time.sleep(0.1)
+            assert proc.wait(timeout=5) == 0, (tmp_path / "replay.log").read_text()
+        finally:
+            stop(proc)
+        time.sleep(0.3)
+        sub.undeclare()
+    assert sorted(r.vehicle for r in seen) == ["heli1", "heli2", "heli3"]
+    assert {r.meta["driver"] for r in seen} == {"replay"} and seen[0].meta["type"] == "tandem3dof"
+    T = log["t"].size
+    for i, vid in enumerate(meta["vehicles"]):
+        z, cmd, state = got[f"{vid}/z"], got[f"{vid}/cmd"], got[f"{vid}/state"]
+        assert len(z) == len(cmd) == len(state) == T
+        assert [m.tick for m, _ in z] == list(range(T))
+        np.testing.assert_array_equal([m.t_sim for m, _ in z], log["t"])
+        np.testing.assert_array_equal(np.stack([m.payload for m, _ in z]), log["z"][:, i])
+        np.testing.assert_array_equal(np.stack([m.payload for m, _ in state]), log["x"][:, i, :6])
+        np.testing.assert_array_equal(np.stack([m.payload for m, _ in cmd]),
+                                      np.concatenate([log["u"][:, i], log["c"][:, i], log["xi"][:, i]], axis=1))
+        assert all(m.vehicle == i for m, _ in z)
+        # recorded times at speed 2: tick k leaves start + t[k] / 2 (send stamps), give or take the host
+        sent = np.array([m.t_wall_ns for m, _ in z]) * 1e-9
+        schedule = sent[0] + (log["t"] - log["t"][0]) / 2
+        assert np.all(np.diff(sent) >= 0)
+        assert abs((sent[-1] - sent[0]) - log["t"][-1] / 2) < 0.2
+        assert np.percentile(sent - schedule, 50) < 0.02
+        codes = [int(m.payload[0]) for m, _ in got[f"{vid}/status"]]
+        assert codes[0] == 2 and codes[-1] == 3  # RUNNING, then DONE
+
+
+def test_replay_refuses_a_fleet_with_live_rigs(tmp_path, router):
+    out = run_folder(tmp_path, duration=0.1)
+    fleet = "busy-fleet"
+    with open_client([router], timeout=30) as session, \
+            announce_rig(session, fleet, "heli2", vehicle_type="tandem3dof", parameters={}, rate_hz=0, driver="sim"):
+        proc = fleet_process("replay", str(out), "--connect", router, "--fleet", fleet, "--quiet",
+                             log=tmp_path / "replay.log")
+        try:
+            code = proc.wait(timeout=60)
+        finally:
+            stop(proc)
+    text = (tmp_path / "replay.log").read_text()
+    assert code == 1 and "live rigs (heli2)" in text and "--fleet" in text and "Traceback" not in text
