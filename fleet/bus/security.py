@@ -11,6 +11,7 @@ to the file::
       fleets: ["*"]                      # fleets the controllers may command ("*": every fleet)
       open: []                           # extra key expressions everybody may publish on
       rigs: {heli1: [rig1]}              # optional: who alone may speak for each vehicle's rig
+      monitors: [dashboard]              # optional: may publish control (the dashboard's STOP), no commands
 
 :func:`load_security` validates it; :meth:`Security.zenoh_settings` gives the zenoh config
 entries (``path -> JSON value``) for ``fleet.bus.session.make_config(extra=...)``.
@@ -145,6 +146,7 @@ class Acl:
     fleets: tuple[str, ...] = ("*",)
     open: tuple[str, ...] = ()
     rigs: tuple[tuple[str, tuple[str, ...]], ...] = ()
+    monitors: tuple[str, ...] = ()  # may put/delete on helilab/<fleet>/control only (fleet dashboard's stop)
 
 
 @dataclass(frozen=True)
@@ -238,6 +240,11 @@ class Security:
                      "subjects": ["authenticated"]},
                     {"id": "controllers", "rules": ["command", "configure"],
                      "subjects": [subject(name) for name in acl.controllers]}]
+        if acl.monitors:  # the dashboard's emergency stop: control, not cmd, ref or config
+            rules.append({"id": "stop", "messages": put, "flows": ["ingress"], "permission": "allow",
+                          "key_exprs": [f"helilab/{f}/control" for f in acl.fleets]})
+            policies.append({"id": "monitors", "rules": ["stop"],
+                             "subjects": [subject(name) for name in acl.monitors]})
         for i, (vehicle, names) in enumerate(acl.rigs):
             rules += [{"id": f"rig{i}_publish", "messages": put, "flows": ["ingress"], "permission": "allow",
                        "key_exprs": keyed(RIG_PUT + REPORT_PUT, vehicle)},
@@ -321,7 +328,7 @@ def security_from_mapping(doc: Any, source: str | Path) -> Security:
     acl = None
     if doc.get("acl") is not None:
         a = check.mapping(doc["acl"], "acl")
-        check.keys(a, "acl", {"controllers", "fleets", "open", "rigs"})
+        check.keys(a, "acl", {"controllers", "fleets", "open", "rigs", "monitors"})
         controllers = check.names(a.get("controllers"), "acl.controllers")
         if not controllers:
             raise check.error("acl.controllers", "name at least one controller identity")
@@ -331,6 +338,7 @@ def security_from_mapping(doc: Any, source: str | Path) -> Security:
             raise check.error("acl", "access control needs authenticated identities: give users_file "
                               "(user names) and/or tls with mutual: true (certificate common names)")
         rigs = check.rigs(a.get("rigs", {}), "acl.rigs")
+        monitors = check.names(a.get("monitors", []), "acl.monitors")
         if rigs:  # an open key must not hand a rig's own keys to everybody again
             owned = [zenoh.KeyExpr(k.format(fleet="*", vehicle="*")) for k in RIG_PUT + RIG_REPLY + REPORT_PUT]
             for i, key in enumerate(open_keys):
@@ -338,12 +346,12 @@ def security_from_mapping(doc: Any, source: str | Path) -> Security:
                 if clash:
                     raise check.error(f"acl.open[{i}]", f"{key!r} intersects the rig-only key {clash[0]} (acl.rigs)")
         if users_file is not None:
-            for where, names in (("acl.controllers", controllers),
+            for where, names in (("acl.controllers", controllers), ("acl.monitors", monitors),
                                  *((f"acl.rigs.{v}", names) for v, names in rigs)):
                 unknown = [c for c in names if c not in users]
                 if unknown:
                     raise check.error(where, f"{', '.join(map(repr, unknown))} not in users_file {users_file}")
-        acl = Acl(controllers, fleets, open_keys, rigs)
+        acl = Acl(controllers, fleets, open_keys, rigs, monitors)
 
     return Security(source, identity, users_file, users, tls, acl)
 

@@ -110,7 +110,8 @@ class Vehicle:
     t: list[float] = field(default_factory=list)  # t_sim of the samples in the interval (z, else cmd)
     tick: int = -1
     samples: int = 0
-    status: dict[str, tuple[str, int]] = field(default_factory=dict)  # role -> (status name, tick)
+    status: dict[str, tuple[str, int, float]] = field(default_factory=dict)  # role -> (status name, tick, wall s)
+    data_wall: dict[str, float] = field(default_factory=dict)  # role -> wall time of its last z (rig) / cmd (agent)
     safe: dict | None = None  # the rig's safe_state event (trigger, landing) once it is safe
     reason: str = ""  # last refusal / abort / error text
     link: deque = field(default_factory=lambda: deque(maxlen=5000))  # (latency s or inf, miss 0/1)
@@ -225,7 +226,7 @@ class BusTap:
         with self.lock:
             vehicle = self._vehicle(sample.key_expr)
             if vehicle is not None:
-                vehicle.status[role.name.lower()] = (code.name, int(msg.payload[1]))
+                vehicle.status[role.name.lower()] = (code.name, int(msg.payload[1]), time.time())
 
     def _on_log(self, sample: zenoh.Sample) -> None:
         text = sample.payload.to_string()
@@ -280,12 +281,14 @@ class BusTap:
         info = vehicle.info
         if topic == "z" and msg.kind == Kind.Z:
             vehicle.z.add(msg.payload)
+            vehicle.data_wall["rig"] = time.time()
             vehicle.t.append(msg.t_sim)
             vehicle.tick = max(vehicle.tick, msg.tick)
             vehicle.samples += 1
         elif info is None:
             return  # commands and truth rows are split by the vehicle type, known from the rig's metadata
         elif topic == "cmd" and msg.kind == Kind.CMD and msg.payload.size == info.m + 2 * info.p:
+            vehicle.data_wall["agent"] = time.time()
             vehicle.u.add(msg.payload[: info.m])
             vehicle.c.add(msg.payload[info.m : info.m + info.p])
             if not vehicle.z.rows:  # no z (nobody publishes it, e.g. a replay without): time from commands
@@ -319,7 +322,7 @@ class BusTap:
             vehicles_out[vehicle.key] = {
                 "fleet": vehicle.fleet, "id": vehicle.id, "index": vehicle.index,
                 "info": vehicle.info.describe() if vehicle.info else None,
-                "status": {role: {"code": code, "tick": tick} for role, (code, tick) in vehicle.status.items()},
+                "status": statuses(vehicle),
                 "safe": vehicle.safe, "reason": vehicle.reason, "samples": vehicle.samples, "tick": vehicle.tick,
                 "progress": (vehicle.tick + 1) / run.ticks if run and run.ticks and vehicle.tick >= 0 else None,
                 "link": link_health(vehicle.link, (vehicle.info.rate_hz if vehicle.info else 0.0)
@@ -406,10 +409,23 @@ class BusTap:
                     run.run = int(config.get("run", 0))
 
 
+def statuses(vehicle: Vehicle, fresh: float = 1.0) -> dict[str, dict]:
+    """Status per role: the last one published, or RUNNING (``inferred``) while a role's data flows
+    and its last status is older (statuses are sent on changes only: a dashboard started during
+    a run has not seen them)."""
+    now = time.time()
+    out = {role: {"code": code, "tick": tick} for role, (code, tick, _) in vehicle.status.items()}
+    for role, last in vehicle.data_wall.items():
+        seen = vehicle.status.get(role)
+        if now - last < fresh and (seen is None or (seen[0] != "RUNNING" and seen[2] < last - 0.5)):
+            out[role] = {"code": "RUNNING", "tick": vehicle.tick, "inferred": True}
+    return out
+
+
 def link_health(rows, rate_hz: float) -> dict | None:
     """Latency p50/p99 (us; None = falls on a lost command), misses and lost commands over the
     last :data:`LINK_WINDOW` s of ``rows`` ((latency s, inf = lost; miss 0/1) per tick)."""
-    if not rows:
+    if len(rows) == 0:
         return None
     last = list(rows)[-int(LINK_WINDOW * rate_hz):] if rate_hz > 0 else list(rows)
     values = np.array(last)

@@ -88,13 +88,14 @@ def state(run: RunFolder) -> dict:
             link["window_s"] = None  # the whole run
         vehicles_out[_key(run, i)] = {
             "fleet": run.meta.get("experiment"), "id": vid, "index": i, "info": info,
-            "status": {"run": {"code": status, "tick": run.ticks - 1}}, "safe": safe.get(vid), "reason": "",
+            "status": {"run": {"code": status.split(":")[0], "tick": run.ticks - 1}}, "safe": safe.get(vid),
+            "reason": status if ":" in status else "",
             "samples": run.ticks, "tick": run.ticks - 1, "progress": run.ticks / ticks if ticks else None,
             "link": link,
         }
     fleet = run.meta.get("experiment", "run")
     return {"vehicles": vehicles_out, "rigs": [],
-            "fleets": {fleet: {"run": 0, "control": status, "mode": timing.get("mode", "simulation"), "ticks": ticks,
+            "fleets": {fleet: {"run": 0, "control": status.split(":")[0], "mode": timing.get("mode", "simulation"), "ticks": ticks,
                                "duration": doc_run["duration"] if doc_run else None,
                                "log": [report.get("message", "")] + list(report.get("bus_messages", []))}},
             "report": {"status": status, "message": report.get("message", ""), "timing": timing or None},

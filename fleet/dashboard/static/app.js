@@ -136,8 +136,9 @@ function scheduleDraw() {
 const STATUS_CLASS = {RUNNING: "ok", DONE: "ok", ARMED: "warn", IDLE: "idle", ABORTED: "bad", ERROR: "bad",
                       REFUSED: "bad", completed: "ok"};
 
-function badge(node, label, code) {
-  node.textContent = `${label} ${code || "?"}`;
+function badge(node, label, status) {
+  const code = status ? status.code : null;
+  node.textContent = `${label} ${code || "?"}${status && status.inferred ? " (data flowing)" : ""}`;
   node.className = `badge ${label} ${STATUS_CLASS[code] || (String(code).startsWith("aborted") ? "bad" : "idle")}`;
 }
 
@@ -147,9 +148,9 @@ function showState(s) {
     const c = card(key);
     if (v.info && !c.info) { c.info = v.info; scheduleDraw(); }
     const st = v.status || {};
-    badge(c.head.querySelector(".rig"), st.run ? "run" : "rig", (st.run || st.rig || {}).code);
+    badge(c.head.querySelector(".rig"), st.run ? "run" : "rig", st.run || st.rig);
     const agent = c.head.querySelector(".agent");
-    if (st.run) agent.style.display = "none"; else badge(agent, "agent", (st.agent || {}).code);
+    if (st.run) agent.style.display = "none"; else badge(agent, "agent", st.agent);
     const link = v.link, win = link && link.window_s ? `last ${link.window_s} s` : "whole run";
     const facts = [
       ["type", v.info ? v.info.type : "?"],
