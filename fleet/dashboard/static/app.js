@@ -176,7 +176,7 @@ function showState(s) {
     const ticks = Math.max(0, ...Object.values(s.vehicles).filter(v => v.fleet === name).map(v => v.tick + 1));
     const p = f.ticks ? Math.min(1, ticks / f.ticks) : 0;
     const bar = el("div", {class: "progress"}); const fill = el("div"); fill.style.width = `${100 * p}%`; bar.append(fill);
-    row.append(el("b", {}, name), el("span", {}, `run ${f.run || "?"} · ${f.control || "no control seen"}` +
+    row.append(el("b", {}, name), el("span", {}, `run ${f.run || "?"} · ${f.control || "no control message since the page's server started"}` +
       ` · ${f.mode || "?"}`), bar, el("span", {}, f.ticks ? `${ticks} / ${f.ticks} ticks (${f.duration} s)` : "length ?"));
     fleets.append(row);
     document.getElementById("log").textContent = (f.log || []).join("\n");
