@@ -3,8 +3,8 @@ and without it, measured in the same session.
 
 The same realtime experiment (N = 3 tandem3dof, serial strategy, every rig and agent its own
 process, joined to a ``fleet router`` on loopback) is flown four times: without a dashboard,
-with ``fleet dashboard`` subscribed (its tap makes every rig publish ``z`` at every tick and
-drains ``z``, ``cmd``, ``truth``), with the dashboard and a headless Chromium showing the page
+with ``fleet dashboard`` subscribed (its tap reads the rigs' ``truth``, about 100 messages per
+second per rig, which the router then delivers twice), with the dashboard and a headless Chromium showing the page
 (the charts drawing on the same two cores), and without again (the host's drift over the
 session). Printed per run: deadline misses (share of rig ticks whose command came after the
 next tick was due), commands lost, latency p50/p99 at the rigs, overruns, and the dashboard's

@@ -2,9 +2,9 @@
 
 For every vehicle of ``DIR/log.npz``, tick k goes out at ``start + t[k] / speed`` (wall clock) as
 the rigs and agents sent it: ``state`` (the logged true state x, n values), ``z`` (performance
-outputs, deviation from trim, p), ``cmd`` (u (m), c (p), xi (p)), and for bus runs ``truth`` (one
-row per tick, batched as the rigs do, with the recorded latency, jitter and miss flag of
-``bus/truth.chunks``); ``status`` RUNNING at the start and DONE (or ABORTED, as the run ended)
+outputs, deviation from trim, p), ``cmd`` (u (m), c (p), xi (p)), and ``truth`` (one row per tick,
+batched as the rigs do: x, u, c, xi and the timing, for bus runs the recorded latency, jitter and
+miss flag of ``bus/truth.chunks``, for simulations 0, 0, 0: a simulation has no transport); ``status`` RUNNING at the start and DONE (or ABORTED, as the run ended)
 at the end. Each vehicle also holds a liveliness token and answers ``meta`` (driver ``replay``),
 and ``config`` is answered with the recorded experiment, so ``fleet dashboard`` and ``fleet rigs``
 see the replay as a run. Wire messages carry the recorded tick and simulated time.
@@ -82,7 +82,7 @@ class Replay:
         run, a = self.run, self.run.arrays
         T, N = run.ticks, len(run.vehicles)
         widths = [(len(run.states(i)), len(run.inputs(i))) for i in range(N)]
-        truth = _truth_rows(run, widths) if run.timing else None
+        truth = _truth_rows(run, widths)
         batch, pending = truth_batch(self.rate), [[] for _ in range(N)]
         self.status(Status.RUNNING, 0)
         start = time.time() + 0.2
@@ -101,12 +101,11 @@ class Replay:
                     out["state"].send(a["x"][k, i, :n], tick=k, t_sim=t_sim)
                     out["z"].send(a["z"][k, i], tick=k, t_sim=t_sim)
                     out["cmd"].send(np.concatenate([a["u"][k, i, :m], a["c"][k, i], a["xi"][k, i]]), tick=k, t_sim=t_sim)
-                    if truth is not None:
-                        pending[i].append(truth[i][k])
-                        if len(pending[i]) == batch or k == T - 1:
-                            first = k + 1 - len(pending[i])
-                            out["truth"].send(np.concatenate(pending[i]), tick=first, t_sim=float(t[first]))
-                            pending[i] = []
+                    pending[i].append(truth[i][k])
+                    if len(pending[i]) == batch or k == T - 1:
+                        first = k + 1 - len(pending[i])
+                        out["truth"].send(np.concatenate(pending[i]), tick=first, t_sim=float(t[first]))
+                        pending[i] = []
                 k += 1
                 if k % 100 == 0 or k == T:
                     bar.update(k - bar.n)
@@ -128,12 +127,16 @@ def _rate(t: np.ndarray) -> float:
 
 
 def _truth_rows(run: RunFolder, widths: list[tuple[int, int]]) -> list[np.ndarray]:
-    """Per vehicle, the recorded ``truth`` rows (T, n+m+2p+3) of a bus run (see fleet.bus.rig.RigRun)."""
+    """Per vehicle, the ``truth`` rows (T, n+m+2p+3) of the run (see fleet.bus.rig.RigRun): the recorded
+    timing of a bus run, zeros (no transport) for a simulation."""
     a, tm = run.arrays, run.timing
     rows = []
     for i, (n, m) in enumerate(widths):
-        latency = np.where(np.isfinite(tm["latency"][:, i]), tm["latency"][:, i], -1.0)  # -1: lost, as rigs send it
-        timing = np.stack([latency, np.nan_to_num(tm["jitter"][:, i]), tm["miss"][:, i]], axis=1)
+        if tm:
+            latency = np.where(np.isfinite(tm["latency"][:, i]), tm["latency"][:, i], -1.0)  # -1: lost, as rigs send it
+            timing = np.stack([latency, np.nan_to_num(tm["jitter"][:, i]), tm["miss"][:, i]], axis=1)
+        else:
+            timing = np.zeros((run.ticks, 3))
         rows.append(np.concatenate([a["x"][:, i, :n], a["u"][:, i, :m], a["c"][:, i], a["xi"][:, i], timing], axis=1))
     return rows
 

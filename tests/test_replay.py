@@ -78,6 +78,10 @@ def test_replay_republishes_every_tick_at_its_time(tmp_path, router):
         assert np.all(np.diff(sent) >= 0)
         assert abs((sent[-1] - sent[0]) - log["t"][-1] / 2) < 0.2
         assert np.percentile(sent - schedule, 50) < 0.02
+        truth = np.concatenate([m.payload.reshape(-1, 6 + 2 + 2 + 2 + 3) for m, _ in got[f"{vid}/truth"]])
+        assert got[f"{vid}/truth"][0][0].tick == 0 and truth.shape[0] == T
+        np.testing.assert_array_equal(truth[:, :6], log["x"][:, i])
+        np.testing.assert_array_equal(truth[:, -3:], 0.0)  # a simulation: no transport, no latency
         codes = [int(m.payload[0]) for m, _ in got[f"{vid}/status"]]
         assert codes[0] == 2 and codes[-1] == 3  # RUNNING, then DONE
 

@@ -1,13 +1,18 @@
 """The dashboard's tap on the bus: subscriptions, decoding (:mod:`fleet.bus.wire`), decimation,
 link health, safety state, rigs present, and the emergency stop.
 
-Cost to the rigs: the high-rate topics (``z``: measured outputs, ``cmd``: input, command tracked,
-integral state) go into zenoh ring channels, which queue samples on zenoh's side without taking
-Python's GIL on its threads; one tap thread drains them ``rate`` times per second and turns each
-interval into one *frame* per vehicle with the minimum, maximum and last value of every signal
-(so no spike disappears between frames). A rig publishes ``z`` only while someone subscribes
-(:class:`fleet.bus.protocol.Outbox` ``only_if_matched``), so a connected dashboard adds that one
-message per tick to every rig. ``truth`` (about 100 messages/s per rig) gives the link health.
+Data: the rigs' ``truth`` messages, which the recorder reads anyway: about 100 per second per
+rig, each a batch of per-tick rows ``[x (n), u applied (m), c (p), xi (p), latency, jitter, miss]``
+(:class:`fleet.bus.rig.RigRun`), published a period after their ticks. They carry every signal the
+page draws: outputs ``z = x[outputs] - x0`` (x0: the trim of the vehicle's design parameters, as
+the recorder computes z; the true state of simulated rigs, the last measurement of real ones), the
+input applied, the command tracked, and the link health (latency state -> command, misses, lost).
+The tap does not subscribe to the per-tick topics (``state``, ``z``, ``cmd``): rigs publish ``z``
+only while someone subscribes, and receiving 1000 samples/s per rig costs a zenoh-python process
+about 4 % of a core per rig even before Python sees them (measured), on the rigs' own CPUs when
+the dashboard runs beside them. ``truth`` goes into a zenoh ring channel drained by one tap thread
+``rate`` times per second; each interval becomes one *frame* per vehicle with the minimum,
+maximum and last value of every signal (so no spike disappears between frames).
 
 Emergency stop (:meth:`BusTap.stop`): ABORT on ``helilab/<fleet>/control`` with the run number
 last seen there, encoded by the supervisor's own :class:`~fleet.bus.protocol.Outbox` (kind
@@ -36,7 +41,7 @@ from ..bus.wire import DropCounter, Kind
 
 log = logging.getLogger(__name__)
 
-RING = 8192  # samples queued per high-rate topic between two drains (about 2.7 s of 3 rigs at 1 kHz)
+RING = 4096  # truth samples queued between two drains (about 40 s of a rig; 4 s of 10 rigs)
 LINK_WINDOW = 5.0  # s of ticks the link health is computed over
 STATE_PERIOD = 0.25  # s between two state messages (status, link health, progress, rigs)
 RIGS_PERIOD = 3.0  # s between two listings of the rigs present
@@ -45,7 +50,7 @@ LOG_LINES = 30  # log lines kept per fleet
 
 @dataclass
 class VehicleInfo:
-    """What a vehicle's type and its rig's metadata say: labels, units, limits, truth row width."""
+    """What a vehicle's type and its rig's metadata say: labels, units, limits, truth row layout, trim."""
 
     type: str
     outputs: list[str]
@@ -58,6 +63,8 @@ class VehicleInfo:
     m: int
     p: int
     rate_hz: float
+    output_states: list[int]
+    x0: np.ndarray  # trim state of the rig's parameters (the design's, from the run configuration, wins)
 
     @classmethod
     def from_meta(cls, meta: dict[str, Any]) -> VehicleInfo:
@@ -69,29 +76,38 @@ class VehicleInfo:
             lower = upper = None
         return cls(vtype.name, [s.name for s in vtype.outputs], [s.unit for s in vtype.outputs],
                    [s.name for s in vtype.inputs], [s.unit for s in vtype.inputs], lower, upper,
-                   vtype.n, vtype.m, vtype.p, float(meta.get("rate_hz") or 0.0))
+                   vtype.n, vtype.m, vtype.p, float(meta.get("rate_hz") or 0.0), list(vtype.output_states),
+                   trim_state(meta["type"], meta.get("parameters", {})))
 
     def describe(self) -> dict[str, Any]:
         return {"type": self.type, "outputs": self.outputs, "output_units": self.output_units,
                 "inputs": self.inputs, "input_units": self.input_units, "lower": self.lower, "upper": self.upper}
 
 
+def trim_state(vehicle_type: str, parameters: dict) -> np.ndarray:
+    """Trim state x0 of one vehicle (zeros if the parameters do not make a model)."""
+    vtype = vehicles.get_type(vehicle_type)
+    try:
+        return vtype.trim(vtype.make_params([parameters]))[0][0]
+    except (ValueError, KeyError, TypeError):
+        return np.zeros(vtype.n)
+
+
 class Bins:
-    """The samples of one signal group (rows of equal width) since the last frame."""
+    """The rows of one signal group (blocks of rows of equal width) since the last frame."""
 
     def __init__(self) -> None:
-        self.rows: list[np.ndarray] = []
+        self.blocks: list[np.ndarray] = []
 
-    def add(self, row: np.ndarray) -> None:
-        self.rows.append(row)
+    def add(self, block: np.ndarray) -> None:
+        self.blocks.append(block)
 
     def take(self) -> dict[str, list[float]] | None:
         """min / max / last of every column over the interval (None if nothing came)."""
-        if not self.rows:
+        if not self.blocks:
             return None
-        width = min(r.size for r in self.rows)
-        block = np.stack([r[:width] for r in self.rows])
-        self.rows = []
+        block = np.concatenate(self.blocks)
+        self.blocks = []
         return {"min": block.min(axis=0).tolist(), "max": block.max(axis=0).tolist(), "last": block[-1].tolist()}
 
 
@@ -107,14 +123,18 @@ class Vehicle:
     z: Bins = field(default_factory=Bins)
     c: Bins = field(default_factory=Bins)
     u: Bins = field(default_factory=Bins)
-    t: list[float] = field(default_factory=list)  # t_sim of the samples in the interval (z, else cmd)
+    t: list[float] = field(default_factory=list)  # t_sim of the first and last rows in the interval
+    x0: np.ndarray | None = None  # trim of the design parameters, from the run configuration
+    period: float = 0.0  # control period s (from the run configuration, else from two truth messages)
+    last_msg: tuple[int, float] | None = None  # (tick, t_sim) of the previous truth message
     tick: int = -1
-    samples: int = 0
+    samples: int = 0  # rows received
+    sent: int = 0  # rows in the frames made so far
     status: dict[str, tuple[str, int, float]] = field(default_factory=dict)  # role -> (status name, tick, wall s)
-    data_wall: dict[str, float] = field(default_factory=dict)  # role -> wall time of its last z (rig) / cmd (agent)
+    data_wall: dict[str, float] = field(default_factory=dict)  # role -> wall time of its last rows / command
     safe: dict | None = None  # the rig's safe_state event (trigger, landing) once it is safe
     reason: str = ""  # last refusal / abort / error text
-    link: deque = field(default_factory=lambda: deque(maxlen=5000))  # (latency s or inf, miss 0/1)
+    link: deque = field(default_factory=lambda: deque(maxlen=2000))  # per truth message: (latency s/inf, miss) rows
 
     @property
     def key(self) -> str:
@@ -155,9 +175,7 @@ class BusTap:
         self._stop = threading.Event()
         self._outboxes: dict[str, Outbox] = {}
         self._out_lock = threading.Lock()
-        ring = lambda topic: session.declare_subscriber(vehicle_key(fleet, "*", topic),  # noqa: E731
-                                                        zenoh.handlers.RingChannel(RING))
-        self._fast = {"z": ring("z"), "cmd": ring("cmd"), "truth": ring("truth")}
+        self._truth = session.declare_subscriber(vehicle_key(fleet, "*", "truth"), zenoh.handlers.RingChannel(RING))
         self._subs = [session.declare_subscriber(vehicle_key(fleet, "*", "status"), self._on_status),
                       session.declare_subscriber(vehicle_key(fleet, "*", "log"), self._on_log),
                       session.declare_subscriber(fleet_key(fleet, "control"), self._on_control)]
@@ -174,7 +192,7 @@ class BusTap:
         for thread in self._threads:
             if thread.is_alive():
                 thread.join(timeout=5)
-        for sub in [*self._fast.values(), *self._subs]:
+        for sub in [self._truth, *self._subs]:
             sub.undeclare()
         with self._out_lock:
             for out in self._outboxes.values():
@@ -259,49 +277,50 @@ class BusTap:
 
     # ------------------------------------------------------------- the tap
     def _drain(self) -> None:
-        """Move every queued z / cmd / truth sample into its vehicle's bins (tap thread)."""
-        for topic, sub in self._fast.items():
-            batch = []
-            while len(batch) < RING:
-                sample = sub.try_recv()
-                if sample is None:
-                    break
-                batch.append(sample)
-            if not batch:
-                continue
-            with self.lock:
-                for sample in batch:
-                    msg = self.drops.decode(sample.payload.to_bytes())
-                    vehicle = self._vehicle(sample.key_expr) if msg is not None else None
-                    if vehicle is not None:
-                        self._file(topic, vehicle, msg)
+        """Move every queued truth sample into its vehicle's bins (tap thread)."""
+        batch = []
+        while len(batch) < RING:
+            sample = self._truth.try_recv()
+            if sample is None:
+                break
+            batch.append(sample)
+        if not batch:
+            return
+        with self.lock:
+            for sample in batch:
+                msg = self.drops.decode(sample.payload.to_bytes())
+                vehicle = self._vehicle(sample.key_expr) if msg is not None else None
+                if vehicle is not None and vehicle.info is not None:  # rows are split by the vehicle type
+                    self._file(vehicle, msg)
 
-    def _file(self, topic: str, vehicle: Vehicle, msg) -> None:
-        vehicle.index = msg.vehicle
+    def _file(self, vehicle: Vehicle, msg) -> None:
+        """One truth message: z, u, c, link health of its rows (see :class:`fleet.bus.rig.RigRun`)."""
         info = vehicle.info
-        if topic == "z" and msg.kind == Kind.Z:
-            vehicle.z.add(msg.payload)
-            vehicle.data_wall["rig"] = time.time()
-            vehicle.t.append(msg.t_sim)
-            vehicle.tick = max(vehicle.tick, msg.tick)
-            vehicle.samples += 1
-        elif info is None:
-            return  # commands and truth rows are split by the vehicle type, known from the rig's metadata
-        elif topic == "cmd" and msg.kind == Kind.CMD and msg.payload.size == info.m + 2 * info.p:
-            vehicle.data_wall["agent"] = time.time()
-            vehicle.u.add(msg.payload[: info.m])
-            vehicle.c.add(msg.payload[info.m : info.m + info.p])
-            if not vehicle.z.rows:  # no z (nobody publishes it, e.g. a replay without): time from commands
-                vehicle.t.append(msg.t_sim)
-                vehicle.tick = max(vehicle.tick, msg.tick)
-        elif topic == "truth" and msg.kind == Kind.STATE:
-            width = info.n + info.m + 2 * info.p + 3
-            if msg.payload.size % width == 0:
-                rows = msg.payload.reshape(-1, width)
-                for latency, miss in zip(rows[:, -3], rows[:, -1]):
-                    vehicle.link.append((np.inf if latency == -1.0 else latency, miss))
-        else:
-            self.drops.drop("kind", f"{msg.kind.name} on {topic} of {vehicle.key}")
+        n, m, p = info.n, info.m, info.p
+        width = n + m + 2 * p + 3
+        if msg.kind != Kind.STATE or msg.payload.size == 0 or msg.payload.size % width:
+            self.drops.drop("length", f"truth of {vehicle.key}: {msg.payload.size} values, rows of {width}")
+            return
+        rows = msg.payload.reshape(-1, width)
+        vehicle.index = msg.vehicle
+        if vehicle.last_msg is not None and not vehicle.period and msg.tick > vehicle.last_msg[0]:
+            vehicle.period = (msg.t_sim - vehicle.last_msg[1]) / (msg.tick - vehicle.last_msg[0])
+        vehicle.last_msg = (msg.tick, msg.t_sim)
+        out = info.output_states
+        x0 = vehicle.x0 if vehicle.x0 is not None else info.x0
+        vehicle.z.add(rows[:, out] - x0[out])
+        vehicle.u.add(rows[:, n : n + m])
+        vehicle.c.add(rows[:, n + m : n + m + p])
+        t_last = msg.t_sim + (rows.shape[0] - 1) * vehicle.period
+        vehicle.t = [vehicle.t[0] if vehicle.t else msg.t_sim, t_last]
+        vehicle.tick = max(vehicle.tick, msg.tick + rows.shape[0] - 1)
+        vehicle.samples += rows.shape[0]
+        now = time.time()
+        vehicle.data_wall["rig"] = now
+        latency = rows[:, -3]
+        if np.any(latency != -1.0):  # a command arrived for some of these ticks: the agent is flying
+            vehicle.data_wall["agent"] = now
+        vehicle.link.append(np.stack([np.where(latency == -1.0, np.inf, latency), rows[:, -1]], axis=1))
 
     def _frame(self) -> dict:
         """One interval: per vehicle that sent something, min/max/last of z, c, u (call with the lock)."""
@@ -309,9 +328,9 @@ class BusTap:
         for vehicle in self.vehicles.values():
             z, c, u = vehicle.z.take(), vehicle.c.take(), vehicle.u.take()
             if vehicle.t:
-                out[vehicle.key] = {"t": vehicle.t[-1], "t0": vehicle.t[0], "tick": vehicle.tick, "n": len(vehicle.t),
-                                    "z": z, "c": c, "u": u}
-                vehicle.t = []
+                out[vehicle.key] = {"t": vehicle.t[-1], "t0": vehicle.t[0], "tick": vehicle.tick,
+                                    "n": vehicle.samples - vehicle.sent, "z": z, "c": c, "u": u}
+                vehicle.t, vehicle.sent = [], vehicle.samples
         return out
 
     def _state(self) -> dict:
@@ -386,11 +405,21 @@ class BusTap:
                         vehicle.reason = f"metadata not understood: {exc}"
             self.rigs = rows
 
+    def _file_design(self, fleet: str, doc: dict, period: float) -> None:
+        """From a run configuration: each vehicle's index, control period and design trim (lock held)."""
+        for index, item in enumerate(doc.get("fleet") or []):
+            vehicle = self.vehicles.get((fleet, str(item.get("id"))))
+            if vehicle is None:
+                continue
+            vehicle.index, vehicle.period = index, period
+            if vehicle.info is not None:
+                vehicle.x0 = trim_state(vehicle.info.type, _design_parameters(item))
+
     def _fetch_configs(self) -> None:
         """The length of each fleet's current run, from the supervisor's configuration queryable."""
         with self.lock:
             wanted = [(name, run.run, next((v.id for v in self.vehicles.values() if v.fleet == name), None))
-                      for name, run in self.fleets.items() if run.config_for != run.run]
+                      for name, run in self.fleets.items() if run.config_for != run.run or not run.ticks]
         for name, number, vid in wanted:
             if vid is None:
                 continue
@@ -404,9 +433,15 @@ class BusTap:
                 run = self.fleets[name]
                 run.ticks, run.duration, run.mode = ticks, float(run_doc["duration"]), str(config.get("mode", ""))
                 run.rate_hz = float(run_doc["control_rate"])
+                self._file_design(name, config["experiment"], 1.0 / run.rate_hz)
                 run.config_for = number if number else int(config.get("run", 0))
                 if not run.run:
                     run.run = int(config.get("run", 0))
+
+
+def _design_parameters(item: dict) -> dict:
+    params = item.get("design_params") or item.get("params")
+    return params if isinstance(params, dict) else {}
 
 
 def statuses(vehicle: Vehicle, fresh: float = 1.0) -> dict[str, dict]:
@@ -422,13 +457,14 @@ def statuses(vehicle: Vehicle, fresh: float = 1.0) -> dict[str, dict]:
     return out
 
 
-def link_health(rows, rate_hz: float) -> dict | None:
+def link_health(blocks, rate_hz: float) -> dict | None:
     """Latency p50/p99 (us; None = falls on a lost command), misses and lost commands over the
-    last :data:`LINK_WINDOW` s of ``rows`` ((latency s, inf = lost; miss 0/1) per tick)."""
-    if len(rows) == 0:
+    last :data:`LINK_WINDOW` s (``rate_hz`` 0: all) of ``blocks`` of rows (latency s, inf = lost; miss 0/1)."""
+    if len(blocks) == 0:
         return None
-    last = list(rows)[-int(LINK_WINDOW * rate_hz):] if rate_hz > 0 else list(rows)
-    values = np.array(last)
+    values = np.concatenate(list(blocks))
+    if rate_hz > 0:
+        values = values[-int(LINK_WINDOW * rate_hz):]
     latency, miss = values[:, 0], values[:, 1]
     q = lambda p: float(np.percentile(latency, p, method="inverted_cdf")) * 1e6  # noqa: E731  inf-safe
     p50, p99 = q(50), q(99)

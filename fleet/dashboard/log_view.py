@@ -83,7 +83,7 @@ def state(run: RunFolder) -> dict:
                 "lower": limits[0] if limits else None, "upper": limits[1] if limits else None}
         rows = (np.stack([np.where(np.isfinite(run.timing["latency"][:, i]), run.timing["latency"][:, i], np.inf),
                           run.timing["miss"][:, i]], axis=1) if run.timing else [])
-        link = link_health(rows, 0.0) if len(rows) else None
+        link = link_health([rows], 0.0) if len(rows) else None
         if link:
             link["window_s"] = None  # the whole run
         vehicles_out[_key(run, i)] = {
