@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import json
 import logging
+import math
 import threading
 import time
 from collections import deque
@@ -365,7 +366,7 @@ class BusTap:
                         self.frames.append((self.seq, frame))
                     if state is not None:
                         next_state = time.monotonic() + STATE_PERIOD
-                        self.state = {"seq": self.state["seq"] + 1, **state}
+                        self.state = {"seq": self.state["seq"] + 1, **finite(state)}  # limits may be inf
             except Exception:  # noqa: BLE001 - the tap must outlive any one bad sample
                 log.exception("dashboard tap")
 
@@ -455,6 +456,17 @@ def statuses(vehicle: Vehicle, fresh: float = 1.0) -> dict[str, dict]:
         if now - last < fresh and (seen is None or (seen[0] != "RUNNING" and seen[2] < last - 0.5)):
             out[role] = {"code": "RUNNING", "tick": vehicle.tick, "inferred": True}
     return out
+
+
+def finite(obj):
+    """``obj`` with every non-finite float replaced by None (JSON has no NaN)."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: finite(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [finite(v) for v in obj]
+    return obj
 
 
 def link_health(blocks, rate_hz: float) -> dict | None:

@@ -15,7 +15,7 @@ import numpy as np
 
 import vehicles
 from ..runfolder import RunFolder, read_run
-from .bus_tap import link_health
+from .bus_tap import finite, link_health
 
 BUCKETS = 1500
 
@@ -25,17 +25,6 @@ def log_view(directory: str | Path) -> dict:
     run = read_run(directory)
     return finite({"frames": frames(run), "state": state(run), "title": f"{run.meta.get('experiment')} "
                    f"({run.meta.get('strategy')}) from {run.path}"})
-
-
-def finite(obj):
-    """``obj`` with every non-finite float replaced by None (JSON has no NaN)."""
-    if isinstance(obj, float):
-        return obj if np.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: finite(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [finite(v) for v in obj]
-    return obj
 
 
 def _key(run: RunFolder, i: int) -> str:

@@ -39,7 +39,10 @@ TOKEN_HEADER = "x-helilab-token"
 def build_app(*, token: str, tap=None, view: dict | None = None, rate: float = 30.0) -> Starlette:
     """The ASGI app: live from ``tap`` (a started :class:`~.bus_tap.BusTap`) or a log ``view``."""
     live = tap is not None
-    title = "live bus" + ("" if not live or tap.fleet == "*" else f" (fleet {tap.fleet})") if live else view["title"]
+    if live:
+        title = "live bus" if tap.fleet == "*" else f"live bus (fleet {tap.fleet})"
+    else:
+        title = view["title"]
 
     async def index(request: Request) -> FileResponse:
         return FileResponse(STATIC / "index.html", headers={"Cache-Control": "no-store"})
@@ -77,8 +80,7 @@ def build_app(*, token: str, tap=None, view: dict | None = None, rate: float = 3
                 if frames or state["seq"] != state_seq:
                     fresh = state if state["seq"] != state_seq else None
                     state_seq = state["seq"]
-                    await ws.send_text(json.dumps({"frames": frames, "state": fresh}, allow_nan=False,
-                                                  default=_jsonable))
+                    await ws.send_text(json.dumps({"frames": frames, "state": fresh}, allow_nan=False))
                 await asyncio.sleep(1.0 / rate)
         except (WebSocketDisconnect, RuntimeError, ConnectionError):
             return
@@ -91,10 +93,6 @@ def build_app(*, token: str, tap=None, view: dict | None = None, rate: float = 3
     if live:
         routes.append(WebSocketRoute("/ws", stream))
     return Starlette(routes=routes)
-
-
-def _jsonable(obj):
-    return None if isinstance(obj, float) else str(obj)
 
 
 def read_password(path: Path) -> str:
