@@ -2,15 +2,16 @@
 and without it, measured in the same session.
 
 The same realtime experiment (N = 3 tandem3dof, serial strategy, every rig and agent its own
-process, joined to a ``fleet router`` on loopback) is flown four times: without a dashboard,
+process, joined to a ``fleet router`` on loopback) is flown alternately without a dashboard and
 with ``fleet dashboard`` subscribed (its tap reads the rigs' ``truth``, about 100 messages per
-second per rig, which the router then delivers twice), with the dashboard and a headless Chromium showing the page
-(the charts drawing on the same two cores), and without again (the host's drift over the
-session). Printed per run: deadline misses (share of rig ticks whose command came after the
-next tick was due), commands lost, latency p50/p99 at the rigs, overruns, and the dashboard's
-(and the browser's) CPU time from rusage; ratios are against the first baseline.
+second per rig, which the router then delivers twice), ``--repeat`` pairs so that the host's
+drift over the session shows and the medians compare like with like; then once with the
+dashboard and a headless Chromium showing the page (the charts drawing on the same two cores).
+Printed per run: deadline misses (rig ticks whose command came after the next tick was due),
+commands lost, latency p50/p99 at the rigs, overruns, the dashboard's CPU seconds over its whole
+life and the browser's (rusage); ratios are against the first baseline.
 
-Usage: ``python3 benchmarks/bench_dashboard.py [--rate 500] [--seconds 5] [--no-browser]``.
+Usage: ``python3 benchmarks/bench_dashboard.py [--rate 500] [--seconds 5] [--repeat 2] [--no-browser]``.
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
 import yaml
 
 from fleet.bus.session import free_tcp_port, tcp_endpoint
@@ -122,6 +124,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--rate", type=float, default=500.0, help="control rate, Hz (default 500)")
     parser.add_argument("--seconds", type=float, default=5.0, help="run duration, s (default 5)")
+    parser.add_argument("--repeat", type=int, default=2, help="pairs of runs without / with the dashboard")
     parser.add_argument("--no-browser", dest="browser", action="store_false", help="skip the run with a page open")
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
@@ -131,9 +134,8 @@ def main() -> None:
         try:
             exp = experiment(args.rate, args.seconds, endpoint, tmp)
             prep = prepare(exp)
-            plan = [("baseline", False, False), ("dashboard", True, False)]
+            plan = [("baseline", False, False), ("dashboard", True, False)] * args.repeat
             plan += [("dashboard + page", True, True)] if args.browser else []
-            plan += [("baseline again", False, False)]
             results = []
             for i, (name, dashboard, browser) in enumerate(plan):
                 workdir = tmp / f"run{i}"
@@ -148,12 +150,17 @@ def main() -> None:
     print(f"| run | deadline misses | miss % | x baseline | lost | p50 (us) | p99 (us) | overruns | dashboard CPU s | "
           f"browser CPU s |")
     print("|---|---|---|---|---|---|---|---|---|---|")
-    us = lambda v: "lost" if v is None else f"{v:.0f}"  # noqa: E731
+    us = lambda v: "lost" if v is None else v if isinstance(v, str) else f"{v:.0f}"  # noqa: E731
     cpu = lambda v: "" if v is None else f"{v:.2f}"  # noqa: E731
+    for group in ("baseline", "dashboard"):
+        runs = [r for name, r in results if name == group]
+        med = {k: float(np.median([r[k] for r in runs])) for k in ("misses", "miss_percent", "lost", "overruns")}
+        results.append((f"median {group} ({len(runs)} runs)", {**med, "p50": "-", "p99": "-", "dashboard_cpu": None,
+                                                                "browser_cpu": None, "frames": None}))
     for name, r in results:
         ratio = r["misses"] / base["misses"] if base["misses"] else float("nan")
-        print(f"| {name} | {r['misses']} | {r['miss_percent']:.2f} | {ratio:.2f} | {r['lost']} | {us(r['p50'])} | "
-              f"{us(r['p99'])} | {r['overruns']} | {cpu(r['dashboard_cpu'])} | {cpu(r['browser_cpu'])} |")
+        print(f"| {name} | {r['misses']:g} | {r['miss_percent']:.2f} | {ratio:.2f} | {r['lost']:g} | {us(r['p50'])} | "
+              f"{us(r['p99'])} | {r['overruns']:g} | {cpu(r['dashboard_cpu'])} | {cpu(r['browser_cpu'])} |")
     print(f"(host: {os.cpu_count()} CPUs, load average {' '.join(f'{x:.1f}' for x in os.getloadavg())})")
     frames = [r["frames"] for _, r in results if r["frames"] is not None]
     if frames:

@@ -21,6 +21,7 @@ import contextlib
 import hmac
 import json
 import secrets
+import stat
 import sys
 import time
 from pathlib import Path
@@ -99,10 +100,14 @@ def read_password(path: Path) -> str:
     """The lab password from ``path`` (first line); a clear error if it is missing or empty."""
     try:
         text = path.read_text().strip()
+        mode = path.stat().st_mode
     except OSError as exc:
         raise ValueError(f"--password-file {path}: {exc.strerror or exc}") from None
     if not text:
         raise ValueError(f"--password-file {path}: the file is empty")
+    if mode & (stat.S_IRWXG | stat.S_IRWXO):  # as fleet.bus.security does for its password files
+        print(f"fleet dashboard: warning: {path} can be read by other users (mode {stat.S_IMODE(mode):o}); "
+              "chmod 600 it", file=sys.stderr)
     return text.splitlines()[0]
 
 
