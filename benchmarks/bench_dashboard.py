@@ -104,19 +104,28 @@ class Dashboard:
         return cpu_dashboard, browser_cpu
 
 
+def proc_cpu(pid: int) -> float:
+    """CPU seconds (user + system) a live process has used so far, from /proc."""
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def fly(exp, prep, workdir: Path, endpoint: str, dashboard: str, browser: bool) -> dict:
     dash = Dashboard(endpoint, exp.name, workdir, browser) if dashboard else None
     try:
         if dash:
             time.sleep(2.0)  # the tap subscribed, the page connected
+            before = proc_cpu(dash.proc.pid)
+        t0 = time.monotonic()
         _, report = run_strategy(exp, prep, "serial", progress=False, workdir=workdir / "bus",
                                  bus=BusPlan(mode="realtime", connect=[endpoint], safety={"watchdog_time": 2.0}))
+        run_cpu = 100 * (proc_cpu(dash.proc.pid) - before) / (time.monotonic() - t0) if dash else None
     finally:
         cpu = dash.close() if dash else (None, None)
     timing = report["timing"]
     return {"status": report["status"], "misses": timing["deadline_misses"], "miss_percent": timing["miss_percent"],
             "lost": timing["lost"], "p50": timing["latency_us"]["p50"], "p99": timing["latency_us"]["p99"],
-            "overruns": timing["overruns"], "dashboard_cpu": cpu[0], "browser_cpu": cpu[1],
+            "overruns": timing["overruns"], "dashboard_cpu": cpu[0], "browser_cpu": cpu[1], "run_cpu": run_cpu,
             "frames": dash.frames_seen if dash else None}
 
 
@@ -147,20 +156,21 @@ def main() -> None:
     base = results[0][1]
     ticks = 3 * (int(round(args.seconds * args.rate)) + 1)
     print(f"\nN = 3 at {args.rate:g} Hz for {args.seconds:g} s ({ticks} rig ticks per run), realtime, loopback router")
-    print(f"| run | deadline misses | miss % | x baseline | lost | p50 (us) | p99 (us) | overruns | dashboard CPU s | "
-          f"browser CPU s |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
+    print("| run | deadline misses | miss % | x baseline | lost | p50 (us) | p99 (us) | overruns | dashboard CPU % during the run | dashboard CPU s | "
+          "browser CPU s |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     us = lambda v: "lost" if v is None else v if isinstance(v, str) else f"{v:.0f}"  # noqa: E731
     cpu = lambda v: "" if v is None else f"{v:.2f}"  # noqa: E731
+    pct = lambda v: "" if v is None else f"{v:.1f}"  # noqa: E731
     for group in ("baseline", "dashboard"):
         runs = [r for name, r in results if name == group]
         med = {k: float(np.median([r[k] for r in runs])) for k in ("misses", "miss_percent", "lost", "overruns")}
         results.append((f"median {group} ({len(runs)} runs)", {**med, "p50": "-", "p99": "-", "dashboard_cpu": None,
-                                                                "browser_cpu": None, "frames": None}))
+                                                                "browser_cpu": None, "frames": None, "run_cpu": None}))
     for name, r in results:
         ratio = r["misses"] / base["misses"] if base["misses"] else float("nan")
         print(f"| {name} | {r['misses']:g} | {r['miss_percent']:.2f} | {ratio:.2f} | {r['lost']:g} | {us(r['p50'])} | "
-              f"{us(r['p99'])} | {r['overruns']:g} | {cpu(r['dashboard_cpu'])} | {cpu(r['browser_cpu'])} |")
+              f"{us(r['p99'])} | {r['overruns']:g} | {pct(r['run_cpu'])} | {cpu(r['dashboard_cpu'])} | {cpu(r['browser_cpu'])} |")
     print(f"(host: {os.cpu_count()} CPUs, load average {' '.join(f'{x:.1f}' for x in os.getloadavg())})")
     frames = [r["frames"] for _, r in results if r["frames"] is not None]
     if frames:

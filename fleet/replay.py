@@ -51,8 +51,7 @@ class Replay:
         self.out: list[dict[str, Outbox]] = []
         self.rigs = []
         for i, vid in enumerate(run.vehicles):
-            key = lambda topic: vehicle_key(fleet, vid, topic)  # noqa: E731
-            self.out.append({topic: Outbox(session, key(topic), kind, i, vid) for topic, kind in
+            self.out.append({topic: Outbox(session, vehicle_key(fleet, vid, topic), kind, i, vid) for topic, kind in
                              (("state", Kind.STATE), ("z", Kind.Z), ("cmd", Kind.CMD), ("status", Kind.STATUS),
                               ("truth", Kind.STATE))})
             params = ((self.doc.get("fleet") or [{}] * len(run.vehicles))[i] or {}).get("params") or {}
