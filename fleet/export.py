@@ -16,7 +16,7 @@ jitter s; deadline miss 0/1). The layouts are listed in the README ("Exporting l
   ``jitter``, ``miss`` (T x N).
 * **csv**, **parquet** -- one row per tick; columns ``t``, ``r.<output>``, then per vehicle
   ``<id>.z.<output>``, ``<id>.c.<output>``, ``<id>.x.<state>``, ``<id>.u.<input>``,
-  ``<id>.xi.<output>`` (and ``<id>.latency``, ``<id>.jitter``, ``<id>.miss``). CSV headers carry
+  ``<id>.xi.<output>`` (each vehicle's own output names; ``r`` is named by the experiment's channels) (and ``<id>.latency``, ``<id>.jitter``, ``<id>.miss``). CSV headers carry
   the unit in brackets (``heli1.x.elevation [rad]``); Parquet keeps it in each field's metadata
   (``unit``) and the log's meta in the schema metadata (``helilab``).
 """
@@ -62,8 +62,8 @@ def columns(run: RunFolder) -> Iterator[tuple[str, str, np.ndarray]]:
     """(name, unit, values (T,)) of every table column, in table order."""
     a = run.arrays
     yield "t", "s", a["t"]
-    for j, name in enumerate(run.outputs):
-        yield f"r.{name}", run.units("r", 0)[j], a["r"][:, j]
+    for j, (name, unit) in enumerate(zip(run.labels("r", 0), run.units("r", 0))):
+        yield f"r.{name}", unit, a["r"][:, j]
     for i, vid in enumerate(run.vehicles):
         for array in VEHICLE_ARRAYS:
             for j, (label, unit) in enumerate(zip(run.labels(array, i), run.units(array, i))):
@@ -129,7 +129,7 @@ def _cell(rows: list[list[str]], width: int | None = None) -> np.ndarray:
 def mcap_channels(run: RunFolder) -> list[tuple[str, list[str], list[str], np.ndarray]]:
     """(topic, field names, units, values (T, k)) of every MCAP channel."""
     a = run.arrays
-    out = [("/reference", run.outputs, run.units("r", 0), a["r"])]
+    out = [("/reference", run.labels("r", 0), run.units("r", 0), a["r"])]
     for i, vid in enumerate(run.vehicles):
         for array in VEHICLE_ARRAYS:
             labels = run.labels(array, i)

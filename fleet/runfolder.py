@@ -65,7 +65,9 @@ class RunFolder:
             return self.states(i)
         if name == "u":
             return self.inputs(i)
-        return self.outputs
+        if name == "r":
+            return self.outputs  # the reference is named by the experiment's channels (the leader's outputs)
+        return [s.name for s in vehicles.get_type(self.meta["types"][i]).outputs]  # z, c, xi: its own outputs
 
     def units(self, name: str, i: int) -> list[str]:
         """Units of the columns :meth:`labels` names."""

@@ -54,13 +54,14 @@ def mcap_arrays(path: Path) -> dict[str, dict[str, list]]:
             for k, v in body.items():
                 cols.setdefault(k, []).append(np.nan if v is None else v)
         meta = {m.name: m.metadata for m in reader.iter_metadata()}
-    assert json.loads(meta["helilab"]["meta"])["vehicles"] == ["heli1", "heli2", "heli3"]
+    topics["helilab"] = json.loads(meta["helilab"]["meta"])
     return topics
 
 
 def check_mcap(out: Path, log: dict) -> None:
     meta = json.loads(str(log["meta"]))
     topics = mcap_arrays(main_export(out, "mcap"))
+    assert topics["helilab"]["vehicles"] == ["heli1", "heli2", "heli3"]
     np.testing.assert_array_equal(topics["/reference"]["t"], log["t"])
     np.testing.assert_array_equal(topics["/reference"]["tick"], np.arange(log["t"].size))
     for j, name in enumerate(meta["outputs"]):
@@ -152,3 +153,24 @@ def test_a_folder_without_a_log_is_a_clear_error(tmp_path, capsys):
     assert main(["export", str(tmp_path), "--format", "mat"]) == 2
     err = capsys.readouterr().err
     assert "no log.npz" in err and str(tmp_path) in err and "Traceback" not in err
+
+
+def test_mixed_fleet_columns_use_each_vehicles_own_names_and_units(tmp_path):
+    """A tandem3dof leader with vstand_yaw followers: NaN padding stays in .mat, tables drop it."""
+    import pyarrow.parquet as pq
+    from scipy.io import loadmat
+
+    out = run_folder(tmp_path, "mixed_fleet_elevation", duration=0.2)
+    log = npz(out)
+    table = pq.read_table(main_export(out, "parquet"))
+    assert table.schema.field("stand1.z.altitude").metadata[b"unit"] == b"m"
+    assert table.schema.field("heli.z.elevation").metadata[b"unit"] == b"rad"
+    assert "stand1.x.pitch" not in table.column_names and "heli.x.pitch" in table.column_names
+    np.testing.assert_array_equal(table["stand1.c.yaw"].to_numpy(), log["c"][:, 1, 1])
+    np.testing.assert_array_equal(table["stand2.x.altitude_rate"].to_numpy(), log["x"][:, 2, 2])
+    mat = loadmat(main_export(out, "mat"))
+    np.testing.assert_array_equal(mat["x"], log["x"])  # NaN padding where it is in log.npz
+    assert np.isnan(mat["x"][:, 1, 4:]).all()
+    assert [str(u[0]) if u.size else "" for u in mat["units"][0, 0]["z"][1]] == ["m", "rad"]
+    check_mcap_topics = mcap_arrays(main_export(out, "mcap"))
+    np.testing.assert_array_equal(check_mcap_topics["/stand2/z"]["altitude"], log["z"][:, 2, 0])

@@ -67,7 +67,7 @@ def state(run: RunFolder) -> dict:
     for i, vid in enumerate(run.vehicles):
         vtype = vehicles.get_type(run.meta["types"][i])
         limits = run.input_limits(i)
-        info = {"type": vtype.name, "outputs": run.outputs, "output_units": run.output_units(i),
+        info = {"type": vtype.name, "outputs": run.labels("z", i), "output_units": run.output_units(i),
                 "inputs": run.inputs(i), "input_units": run.units("u", i),
                 "lower": limits[0] if limits else None, "upper": limits[1] if limits else None}
         rows = (np.stack([np.where(np.isfinite(run.timing["latency"][:, i]), run.timing["latency"][:, i], np.inf),
