@@ -86,6 +86,7 @@ def test_replay_republishes_every_tick_at_its_time(tmp_path, router):
         assert codes[0] == 2 and codes[-1] == 3  # RUNNING, then DONE
 
 
+@pytest.mark.slow
 def test_replay_refuses_a_fleet_with_live_rigs(tmp_path, router):
     out = run_folder(tmp_path, duration=0.1)
     fleet = "busy-fleet"
