@@ -1,0 +1,485 @@
+"""The dashboard's tap on the bus: subscriptions, decoding (:mod:`fleet.bus.wire`), decimation,
+link health, safety state, rigs present, and the emergency stop.
+
+Data: the rigs' ``truth`` messages, which the recorder reads anyway: about 100 per second per
+rig, each a batch of per-tick rows ``[x (n), u applied (m), c (p), xi (p), latency, jitter, miss]``
+(:class:`fleet.bus.rig.RigRun`), published a period after their ticks. They carry every signal the
+page draws: outputs ``z = x[outputs] - x0`` (x0: the trim of the vehicle's design parameters, as
+the recorder computes z; the true state of simulated rigs, the last measurement of real ones), the
+input applied, the command tracked, and the link health (latency state -> command, misses, lost).
+The tap does not subscribe to the per-tick topics (``state``, ``z``, ``cmd``): rigs publish ``z``
+only while someone subscribes, and receiving 1000 samples/s per rig costs a zenoh-python process
+about 4 % of a core per rig even before Python sees them (measured), on the rigs' own CPUs when
+the dashboard runs beside them. ``truth`` goes into a zenoh ring channel drained by one tap thread
+``rate`` times per second; each interval becomes one *frame* per vehicle with the minimum,
+maximum and last value of every signal (so no spike disappears between frames).
+
+Emergency stop (:meth:`BusTap.stop`): ABORT on ``helilab/<fleet>/control`` with the run number
+last seen there, encoded by the supervisor's own :class:`~fleet.bus.protocol.Outbox` (kind
+CONTROL, payload ``[Control.ABORT, run]``); every rig's and agent's :class:`~fleet.bus.node.BusNode`
+sets its abort flag on any ABORT, and the rigs fly their descent to the safe state.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import threading
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import zenoh
+
+import vehicles
+from ..bus.keys import KeyNameError, fleet_key, parse_vehicle_key, vehicle_key
+from ..bus.presence import list_rigs
+from ..bus.protocol import Control, Outbox, ProtocolError, Role, Status, fetch_config
+from ..bus.wire import DropCounter, Kind
+
+log = logging.getLogger(__name__)
+
+RING = 4096  # truth samples queued between two drains (about 40 s of a rig; 4 s of 10 rigs)
+LINK_WINDOW = 5.0  # s of ticks the link health is computed over
+STATE_PERIOD = 0.25  # s between two state messages (status, link health, progress, rigs)
+RIGS_PERIOD = 3.0  # s between two listings of the rigs present
+LOG_LINES = 30  # log lines kept per fleet
+
+
+@dataclass
+class VehicleInfo:
+    """What a vehicle's type and its rig's metadata say: labels, units, limits, truth row layout, trim."""
+
+    type: str
+    outputs: list[str]
+    output_units: list[str]
+    inputs: list[str]
+    input_units: list[str]
+    lower: list[float] | None
+    upper: list[float] | None
+    n: int
+    m: int
+    p: int
+    rate_hz: float
+    output_states: list[int]
+    x0: np.ndarray  # trim state of the rig's parameters (the design's, from the run configuration, wins)
+
+    @classmethod
+    def from_meta(cls, meta: dict[str, Any]) -> VehicleInfo:
+        vtype = vehicles.get_type(meta["type"])
+        try:
+            lo, hi = vtype.input_limits(vtype.make_params([meta.get("parameters", {})]))
+            lower, upper = lo[0].tolist(), hi[0].tolist()
+        except (ValueError, KeyError, TypeError):  # parameters the type cannot use: limits unknown
+            lower = upper = None
+        return cls(vtype.name, [s.name for s in vtype.outputs], [s.unit for s in vtype.outputs],
+                   [s.name for s in vtype.inputs], [s.unit for s in vtype.inputs], lower, upper,
+                   vtype.n, vtype.m, vtype.p, float(meta.get("rate_hz") or 0.0), list(vtype.output_states),
+                   trim_state(meta["type"], meta.get("parameters", {})))
+
+    def describe(self) -> dict[str, Any]:
+        return {"type": self.type, "outputs": self.outputs, "output_units": self.output_units,
+                "inputs": self.inputs, "input_units": self.input_units, "lower": self.lower, "upper": self.upper}
+
+
+def trim_state(vehicle_type: str, parameters: dict) -> np.ndarray:
+    """Trim state x0 of one vehicle (zeros if the parameters do not make a model)."""
+    vtype = vehicles.get_type(vehicle_type)
+    try:
+        return vtype.trim(vtype.make_params([parameters]))[0][0]
+    except (ValueError, KeyError, TypeError):
+        return np.zeros(vtype.n)
+
+
+class Bins:
+    """The rows of one signal group (blocks of rows of equal width) since the last frame."""
+
+    def __init__(self) -> None:
+        self.blocks: list[np.ndarray] = []
+
+    def add(self, block: np.ndarray) -> None:
+        self.blocks.append(block)
+
+    def take(self) -> dict[str, list[float]] | None:
+        """min / max / last of every column over the interval (None if nothing came)."""
+        if not self.blocks:
+            return None
+        block = np.concatenate(self.blocks)
+        self.blocks = []
+        return {"min": block.min(axis=0).tolist(), "max": block.max(axis=0).tolist(), "last": block[-1].tolist()}
+
+
+@dataclass
+class Vehicle:
+    """Everything the tap knows about one vehicle of one fleet."""
+
+    fleet: str
+    id: str
+    index: int | None = None
+    info: VehicleInfo | None = None
+    meta: dict | None = None
+    z: Bins = field(default_factory=Bins)
+    c: Bins = field(default_factory=Bins)
+    u: Bins = field(default_factory=Bins)
+    t: list[float] = field(default_factory=list)  # t_sim of the first and last rows in the interval
+    x0: np.ndarray | None = None  # trim of the design parameters, from the run configuration
+    period: float = 0.0  # control period s (from the run configuration, else from two truth messages)
+    last_msg: tuple[int, float] | None = None  # (tick, t_sim) of the previous truth message
+    tick: int = -1
+    samples: int = 0  # rows received
+    sent: int = 0  # rows in the frames made so far
+    status: dict[str, tuple[str, int, float]] = field(default_factory=dict)  # role -> (status name, tick, wall s)
+    data_wall: dict[str, float] = field(default_factory=dict)  # role -> wall time of its last rows / command
+    safe: dict | None = None  # the rig's safe_state event (trigger, landing) once it is safe
+    reason: str = ""  # last refusal / abort / error text
+    link: deque = field(default_factory=lambda: deque(maxlen=2000))  # per truth message: (latency s/inf, miss) rows
+
+    @property
+    def key(self) -> str:
+        return f"{self.fleet}/{self.id}"
+
+
+@dataclass
+class FleetRun:
+    """Run state of one fleet: the last control code and run number seen, the run's length."""
+
+    run: int = 0
+    control: str = ""
+    mode: str = ""
+    ticks: int = 0  # 0: unknown (no configuration answered yet)
+    duration: float = 0.0
+    rate_hz: float = 0.0  # control rate of the run (rigs announce 0 until a run configures them)
+    config_for: int = -1  # run number the configuration was fetched for
+    log: deque = field(default_factory=lambda: deque(maxlen=LOG_LINES))
+
+
+class BusTap:
+    """Subscribes to the fleet(s) on ``session`` and produces frames and state for the page.
+
+    ``fleet``: a fleet name or ``"*"`` (every fleet). :meth:`start` runs the tap thread,
+    :meth:`since` returns the frames after a sequence number, :attr:`state` the latest state.
+    """
+
+    def __init__(self, session: zenoh.Session, fleet: str = "*", rate: float = 30.0):
+        self.session, self.fleet, self.rate = session, fleet, rate
+        self.drops = DropCounter("dashboard")
+        self.lock = threading.Lock()
+        self.vehicles: dict[tuple[str, str], Vehicle] = {}
+        self.fleets: dict[str, FleetRun] = {} if fleet == "*" else {fleet: FleetRun()}
+        self.rigs: list[dict] = []
+        self.frames: deque[tuple[int, dict]] = deque(maxlen=int(rate * 10))  # 10 s for slow pages
+        self.seq = 0
+        self.state: dict = {"seq": 0}
+        self._stop = threading.Event()
+        self._outboxes: dict[str, Outbox] = {}
+        self._out_lock = threading.Lock()
+        self._truth = session.declare_subscriber(vehicle_key(fleet, "*", "truth"), zenoh.handlers.RingChannel(RING))
+        self._subs = [session.declare_subscriber(vehicle_key(fleet, "*", "status"), self._on_status),
+                      session.declare_subscriber(vehicle_key(fleet, "*", "log"), self._on_log),
+                      session.declare_subscriber(fleet_key(fleet, "control"), self._on_control)]
+        self._threads = [threading.Thread(target=self._frames_loop, name="dashboard-tap", daemon=True),
+                         threading.Thread(target=self._rigs_loop, name="dashboard-rigs", daemon=True)]
+
+    # ------------------------------------------------------------- lifecycle
+    def start(self) -> None:
+        for thread in self._threads:
+            thread.start()
+
+    def close(self) -> None:
+        self._stop.set()
+        for thread in self._threads:
+            if thread.is_alive():
+                thread.join(timeout=5)
+        for sub in [self._truth, *self._subs]:
+            sub.undeclare()
+        with self._out_lock:
+            for out in self._outboxes.values():
+                out.close()
+
+    # ------------------------------------------------------------ emergency
+    def stop(self) -> list[dict]:
+        """Publish ABORT on the control key of every fleet known (the one given, or all seen).
+
+        Returns ``[{"fleet", "run"}]`` of what was sent (empty: no fleet known yet).
+        """
+        with self.lock:
+            targets = [(name, run.run) for name, run in self.fleets.items()]
+        sent = []
+        for name, run in targets:
+            with self._out_lock:
+                out = self._outboxes.get(name)
+                if out is None:
+                    out = self._outboxes[name] = Outbox(self.session, fleet_key(name, "control"), Kind.CONTROL)
+            out.send([Control.ABORT, run])
+            sent.append({"fleet": name, "run": run})
+        with self.lock:
+            for name, _ in targets:
+                self.fleets[name].log.append(f"dashboard: emergency stop sent (ABORT, run {self.fleets[name].run})")
+        return sent
+
+    # -------------------------------------------------------- slow callbacks
+    def _vehicle(self, key_expr: object) -> Vehicle | None:
+        """The vehicle a sample's key names (created on first sight); call with the lock held."""
+        try:
+            fleet, vid, _ = parse_vehicle_key(str(key_expr))
+        except KeyNameError:
+            return None
+        vehicle = self.vehicles.get((fleet, vid))
+        if vehicle is None:
+            vehicle = self.vehicles[(fleet, vid)] = Vehicle(fleet, vid)
+            self.fleets.setdefault(fleet, FleetRun())
+        return vehicle
+
+    def _on_status(self, sample: zenoh.Sample) -> None:
+        msg = self.drops.decode(sample.payload.to_bytes())
+        if msg is None or msg.kind != Kind.STATUS or msg.payload.size < 3:
+            return
+        try:
+            code, role = Status(int(msg.payload[0])), Role(int(msg.payload[2]))
+        except ValueError:
+            self.drops.drop("range", "status code or role")
+            return
+        with self.lock:
+            vehicle = self._vehicle(sample.key_expr)
+            if vehicle is not None:
+                vehicle.status[role.name.lower()] = (code.name, int(msg.payload[1]), time.time())
+
+    def _on_log(self, sample: zenoh.Sample) -> None:
+        text = sample.payload.to_string()
+        with self.lock:
+            vehicle = self._vehicle(sample.key_expr)
+            if vehicle is None:
+                return
+            self.fleets[vehicle.fleet].log.append(text)
+            marker = "safe state reached: "
+            if marker in text:
+                try:
+                    vehicle.safe = json.loads(text.split(marker, 1)[1])
+                except ValueError:
+                    vehicle.safe = {"reason": text}
+            elif not text.startswith("info: "):
+                vehicle.reason = text
+
+    def _on_control(self, sample: zenoh.Sample) -> None:
+        msg = self.drops.decode(sample.payload.to_bytes())
+        if msg is None or msg.kind != Kind.CONTROL or msg.payload.size < 2:
+            return
+        fleet = str(sample.key_expr).split("/")[1]
+        try:
+            code = Control(int(msg.payload[0]))
+        except ValueError:
+            return
+        with self.lock:
+            run = self.fleets.setdefault(fleet, FleetRun())
+            run.run, run.control = int(msg.payload[1]), code.name
+
+    # ------------------------------------------------------------- the tap
+    def _drain(self) -> None:
+        """Move every queued truth sample into its vehicle's bins (tap thread)."""
+        batch = []
+        while len(batch) < RING:
+            sample = self._truth.try_recv()
+            if sample is None:
+                break
+            batch.append(sample)
+        if not batch:
+            return
+        with self.lock:
+            for sample in batch:
+                msg = self.drops.decode(sample.payload.to_bytes())
+                vehicle = self._vehicle(sample.key_expr) if msg is not None else None
+                if vehicle is not None and vehicle.info is not None:  # rows are split by the vehicle type
+                    self._file(vehicle, msg)
+
+    def _file(self, vehicle: Vehicle, msg) -> None:
+        """One truth message: z, u, c, link health of its rows (see :class:`fleet.bus.rig.RigRun`)."""
+        info = vehicle.info
+        n, m, p = info.n, info.m, info.p
+        width = n + m + 2 * p + 3
+        if msg.kind != Kind.STATE or msg.payload.size == 0 or msg.payload.size % width:
+            self.drops.drop("length", f"truth of {vehicle.key}: {msg.payload.size} values, rows of {width}")
+            return
+        rows = msg.payload.reshape(-1, width)
+        vehicle.index = msg.vehicle
+        if vehicle.last_msg is not None and not vehicle.period and msg.tick > vehicle.last_msg[0]:
+            vehicle.period = (msg.t_sim - vehicle.last_msg[1]) / (msg.tick - vehicle.last_msg[0])
+        vehicle.last_msg = (msg.tick, msg.t_sim)
+        out = info.output_states
+        x0 = vehicle.x0 if vehicle.x0 is not None else info.x0
+        vehicle.z.add(rows[:, out] - x0[out])
+        vehicle.u.add(rows[:, n : n + m])
+        vehicle.c.add(rows[:, n + m : n + m + p])
+        t_last = msg.t_sim + (rows.shape[0] - 1) * vehicle.period
+        vehicle.t = [vehicle.t[0] if vehicle.t else msg.t_sim, t_last]
+        vehicle.tick = max(vehicle.tick, msg.tick + rows.shape[0] - 1)
+        vehicle.samples += rows.shape[0]
+        now = time.time()
+        vehicle.data_wall["rig"] = now
+        latency = rows[:, -3]
+        if np.any(latency != -1.0):  # a command arrived for some of these ticks: the agent is flying
+            vehicle.data_wall["agent"] = now
+        vehicle.link.append(np.stack([np.where(latency == -1.0, np.inf, latency), rows[:, -1]], axis=1))
+
+    def _frame(self) -> dict:
+        """One interval: per vehicle that sent something, min/max/last of z, c, u (call with the lock)."""
+        out = {}
+        for vehicle in self.vehicles.values():
+            z, c, u = vehicle.z.take(), vehicle.c.take(), vehicle.u.take()
+            if vehicle.t:
+                out[vehicle.key] = {"t": vehicle.t[-1], "t0": vehicle.t[0], "tick": vehicle.tick,
+                                    "n": vehicle.samples - vehicle.sent, "z": z, "c": c, "u": u}
+                vehicle.t, vehicle.sent = [], vehicle.samples
+        return out
+
+    def _state(self) -> dict:
+        """Status, safety, link health, progress per vehicle; runs per fleet; rigs (call with the lock)."""
+        vehicles_out = {}
+        for vehicle in sorted(self.vehicles.values(), key=lambda v: (v.fleet, v.index if v.index is not None else 1e9, v.id)):
+            run = self.fleets.get(vehicle.fleet)
+            vehicles_out[vehicle.key] = {
+                "fleet": vehicle.fleet, "id": vehicle.id, "index": vehicle.index,
+                "info": vehicle.info.describe() if vehicle.info else None,
+                "status": statuses(vehicle),
+                "safe": vehicle.safe, "reason": vehicle.reason, "samples": vehicle.samples, "tick": vehicle.tick,
+                "progress": (vehicle.tick + 1) / run.ticks if run and run.ticks and vehicle.tick >= 0 else None,
+                "link": link_health(vehicle.link, (vehicle.info.rate_hz if vehicle.info else 0.0)
+                                    or (run.rate_hz if run else 0.0)),
+            }
+        fleets = {name: {"run": r.run, "control": r.control, "mode": r.mode, "ticks": r.ticks,
+                         "duration": r.duration, "log": list(r.log)} for name, r in self.fleets.items()}
+        return {"vehicles": vehicles_out, "fleets": fleets, "rigs": list(self.rigs),
+                "drops": self.drops.counts, "wall": time.time()}
+
+    def _frames_loop(self) -> None:
+        period, next_state = 1.0 / self.rate, 0.0
+        while not self._stop.wait(period):
+            try:
+                self._drain()
+                with self.lock:
+                    frame = self._frame()
+                    state = self._state() if time.monotonic() >= next_state else None
+                    if frame:
+                        self.seq += 1
+                        self.frames.append((self.seq, frame))
+                    if state is not None:
+                        next_state = time.monotonic() + STATE_PERIOD
+                        self.state = {"seq": self.state["seq"] + 1, **finite(state)}  # limits may be inf
+            except Exception:  # noqa: BLE001 - the tap must outlive any one bad sample
+                log.exception("dashboard tap")
+
+    def since(self, seq: int) -> tuple[list[dict], int]:
+        """Frames after ``seq`` (the oldest ones may have been dropped) and the newest seq."""
+        with self.lock:
+            frames = [f for s, f in self.frames if s > seq]
+            return frames, self.seq
+
+    # -------------------------------------------------------- rigs, configs
+    def _rigs_loop(self) -> None:
+        while not self._stop.is_set():
+            try:
+                found = list_rigs(self.session, self.fleet, timeout=1.0)
+                self._file_rigs(found)
+                self._fetch_configs()
+            except Exception:  # noqa: BLE001 - listing again later is the remedy
+                log.exception("dashboard: listing rigs")
+            self._stop.wait(RIGS_PERIOD)
+
+    def _file_rigs(self, found) -> None:
+        rows = []
+        with self.lock:
+            for rig in found:
+                meta = dict(rig.meta or {})
+                rows.append({"fleet": rig.fleet, "id": rig.vehicle, "type": meta.get("type"),
+                             "driver": meta.get("driver"), "rate_hz": meta.get("rate_hz"),
+                             "software": meta.get("software"), "parameters": meta.get("parameters")})
+                vehicle = self.vehicles.get((rig.fleet, rig.vehicle))
+                if vehicle is None:
+                    vehicle = self.vehicles[(rig.fleet, rig.vehicle)] = Vehicle(rig.fleet, rig.vehicle)
+                    self.fleets.setdefault(rig.fleet, FleetRun())
+                if rig.meta and vehicle.meta != rig.meta:
+                    try:
+                        vehicle.info, vehicle.meta = VehicleInfo.from_meta(rig.meta), rig.meta
+                    except (KeyError, ValueError) as exc:
+                        vehicle.reason = f"metadata not understood: {exc}"
+            self.rigs = rows
+
+    def _file_design(self, fleet: str, doc: dict, period: float) -> None:
+        """From a run configuration: each vehicle's index, control period and design trim (lock held)."""
+        for index, item in enumerate(doc.get("fleet") or []):
+            vehicle = self.vehicles.get((fleet, str(item.get("id"))))
+            if vehicle is None:
+                continue
+            vehicle.index, vehicle.period = index, period
+            if vehicle.info is not None:
+                vehicle.x0 = trim_state(vehicle.info.type, _design_parameters(item))
+
+    def _fetch_configs(self) -> None:
+        """The length of each fleet's current run, from the supervisor's configuration queryable."""
+        with self.lock:
+            wanted = [(name, run.run, next((v.id for v in self.vehicles.values() if v.fleet == name), None))
+                      for name, run in self.fleets.items() if run.config_for != run.run or not run.ticks]
+        for name, number, vid in wanted:
+            if vid is None:
+                continue
+            try:
+                config = fetch_config(self.session, vehicle_key(name, vid, "config") + "?role=rig", timeout=1.0)
+                run_doc = config["experiment"]["run"]
+                ticks = int(round(float(run_doc["duration"]) * float(run_doc["control_rate"]))) + 1
+            except (ProtocolError, KeyError, TypeError, ValueError):
+                continue  # no run armed yet: asked again next time
+            with self.lock:
+                run = self.fleets[name]
+                run.ticks, run.duration, run.mode = ticks, float(run_doc["duration"]), str(config.get("mode", ""))
+                run.rate_hz = float(run_doc["control_rate"])
+                self._file_design(name, config["experiment"], 1.0 / run.rate_hz)
+                run.config_for = number if number else int(config.get("run", 0))
+                if not run.run:
+                    run.run = int(config.get("run", 0))
+
+
+def _design_parameters(item: dict) -> dict:
+    params = item.get("design_params") or item.get("params")
+    return params if isinstance(params, dict) else {}
+
+
+def statuses(vehicle: Vehicle, fresh: float = 1.0) -> dict[str, dict]:
+    """Status per role: the last one published, or RUNNING (``inferred``) while a role's data flows
+    and its last status is older (statuses are sent on changes only: a dashboard started during
+    a run has not seen them)."""
+    now = time.time()
+    out = {role: {"code": code, "tick": tick} for role, (code, tick, _) in vehicle.status.items()}
+    for role, last in vehicle.data_wall.items():
+        seen = vehicle.status.get(role)
+        if now - last < fresh and (seen is None or (seen[0] != "RUNNING" and seen[2] < last - 0.5)):
+            out[role] = {"code": "RUNNING", "tick": vehicle.tick, "inferred": True}
+    return out
+
+
+def finite(obj):
+    """``obj`` with every non-finite float replaced by None (JSON has no NaN)."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: finite(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [finite(v) for v in obj]
+    return obj
+
+
+def link_health(blocks, rate_hz: float) -> dict | None:
+    """Latency p50/p99 (us; None = falls on a lost command), misses and lost commands over the
+    last :data:`LINK_WINDOW` s (``rate_hz`` 0: all) of ``blocks`` of rows (latency s, inf = lost; miss 0/1)."""
+    if len(blocks) == 0:
+        return None
+    values = np.concatenate(list(blocks))
+    if rate_hz > 0:
+        values = values[-int(LINK_WINDOW * rate_hz):]
+    latency, miss = values[:, 0], values[:, 1]
+    q = lambda p: float(np.percentile(latency, p, method="inverted_cdf")) * 1e6  # noqa: E731  inf-safe
+    p50, p99 = q(50), q(99)
+    return {"ticks": int(values.shape[0]), "p50_us": p50 if np.isfinite(p50) else None,
+            "p99_us": p99 if np.isfinite(p99) else None, "misses": int(miss.sum()),
+            "lost": int(np.sum(~np.isfinite(latency))), "window_s": LINK_WINDOW}
