@@ -25,7 +25,7 @@ from fleet.bus.session import free_tcp_port, tcp_endpoint
 
 CHROMIUM = "/usr/bin/chromium"
 VEHICLES = ["heli1", "heli2", "heli3"]
-pytestmark = [pytest.mark.browser, pytest.mark.slow,
+pytestmark = [pytest.mark.browser, pytest.mark.slow, pytest.mark.bus,
               pytest.mark.skipif(not os.path.exists(CHROMIUM), reason=f"no {CHROMIUM} (apt-get install chromium)")]
 
 

@@ -17,6 +17,8 @@ from fleet.bus.security import load_security
 from fleet.bus.session import free_tcp_port, open_session, tcp_endpoint
 from fleet.dashboard.bus_tap import BusTap
 
+pytestmark = pytest.mark.bus
+
 PASSWORDS = {"controller": "c0ntroller-Pw-3", "dashboard": "d4shboard-Pw-8", "student": "stud3nt-Pw-5"}
 
 

@@ -19,6 +19,8 @@ from fleet.dashboard.bus_tap import BusTap
 from fleet.dashboard.server import build_app
 
 N, M, P = 6, 2, 2  # tandem3dof: states, inputs, outputs
+pytestmark = pytest.mark.bus
+
 WIDTH = N + M + 2 * P + 3
 
 

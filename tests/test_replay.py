@@ -18,6 +18,8 @@ from fleet.bus.presence import announce_rig, list_rigs
 from fleet.bus.session import free_tcp_port, open_client, tcp_endpoint
 
 
+pytestmark = pytest.mark.bus
+
 @pytest.fixture
 def router(tmp_path):
     endpoint = tcp_endpoint(free_tcp_port())
