@@ -275,7 +275,7 @@ class _Resolver:
 
     def safety(self, overrides: SafetyOverrides, fleet: list[VehicleSpec]) -> None:
         """backend.safety is checked against every vehicle type it will be applied to, before anything runs."""
-        from .bus.safety import SafetyConfig
+        from .config.safety import SafetyConfig
 
         for vtype in {v.vtype.name: v.vtype for v in fleet}.values():
             try:
