@@ -1,0 +1,144 @@
+"""Design, simulate (batched) and report a list of runs; one flat result row per run.
+
+This is what a sweep task or a tuning trial executes. Reports come from
+:func:`fleet.report.tracking_report` (the code ``fleet run`` uses); the row flattens them.
+
+Row columns (units as in report.json; NaN where a value does not exist):
+
+==========================  ============================================================================
+column                      meaning
+==========================  ============================================================================
+scenario, strategy          scenario id (``s00017``) and strategy
+<parameter name>            each swept value as drawn (the factor for ``relative: true``)
+status                      ``completed``, ``aborted: non-finite state``, ``aborted: runaway state``, ``invalid``
+message                     why a run was aborted ("... at t = 3.141 s ...") or invalid (design error ...)
+aborted_at                  s, time of the last recorded tick of an aborted run
+l2.<output>.<vehicle>       L2 tracking error of the vehicle (report.json ``errors``), completed runs only
+total.<output>              sum over vehicles; followers.<output>: sum over vehicles not tracking r
+peak.<vehicle>.<input>      max |u| (absolute input, its unit)
+saturated                   share of logged ticks with some input at its limit (0 .. 1)
+overshoot|settling|rise     ``.<output>.<vehicle>``: step metrics of report.json (%, s from the step, s)
+damping_min, slowest_tau    dominant closed-loop modes of the design model (:mod:`fleet.sweep.modes`), -, s
+cost                        the design's LQ cost trace(P X0)
+==========================  ============================================================================
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..experiment import OWN, Experiment, ExperimentError, resolve_experiment
+from ..pipeline import Prepared, gains, prepare
+from ..report import tracking_report
+from .batch import Run, simulate_many
+from .modes import dominant_modes
+from .scenarios import apply
+
+NAN = float("nan")
+
+
+@dataclass
+class Unit:
+    """One run: a scenario (assignments into the base document) flown with one strategy."""
+
+    scenario: str
+    strategy: str
+    assignments: list[tuple[tuple, Any]] = field(default_factory=list)
+    inputs: dict[str, float] = field(default_factory=dict)
+
+
+def evaluate(base: dict, path: str, units: list[Unit], dominant_floor: float = 0.0) -> list[dict]:
+    """Result rows of the units, in order. Never raises for a bad scenario: it becomes a row."""
+    designs: dict[str, Prepared] = {}  # design models shared by scenarios that only change the truth
+    rows: list[dict | None] = [None] * len(units)
+    pending = []
+    for j, unit in enumerate(units):
+        try:
+            doc = apply(base, unit.assignments)
+            exp = resolve_experiment(doc, Path(path))
+            key = json.dumps([[v.vtype.name, v.design_params] for v in exp.vehicles]
+                             + [doc.get("topology"), doc.get("design"), exp.run["control_rate"]], sort_keys=True)
+            prep = designs.setdefault(key, prepare(exp)) if key not in designs else designs[key]
+            K, laws = gains(exp, prep, unit.strategy)
+        except (ExperimentError, ValueError) as exc:
+            rows[j] = {**_head(unit), "status": "invalid", "message": str(exc)}
+            continue
+        pending.append((j, exp, prep, Run(exp, K, prep.aug.Ce, prep.aug.De, prep.models, laws)))
+    for (j, exp, prep, _), log in zip(pending, _simulate([p[3] for p in pending])):
+        unit = units[j]
+        if isinstance(log, Exception):
+            rows[j] = {**_head(unit), "status": "invalid", "message": str(log)}
+            continue
+        log.meta.setdefault("strategy", unit.strategy)
+        rows[j] = row(unit, exp, prep, tracking_report(exp, unit.strategy, log), log, dominant_floor)
+    return rows  # type: ignore[return-value]
+
+
+def _simulate(runs: list[Run]) -> list:
+    try:
+        return simulate_many(runs)
+    except ValueError:  # a run the simulator refuses: find it, run the others
+        out = []
+        for r in runs:
+            try:
+                out += simulate_many([r])
+            except ValueError as exc:
+                out.append(exc)
+        return out
+
+
+def _head(unit: Unit) -> dict:
+    return {"scenario": unit.scenario, "strategy": unit.strategy, **unit.inputs}
+
+
+def row(unit: Unit, exp: Experiment, prep: Prepared, report: dict, log, dominant_floor: float = 0.0) -> dict:
+    """The flat result row of one run's report (see the module docstring)."""
+    done = report["status"] == "completed"
+    out = {**_head(unit), "status": report["status"], "message": report["message"],
+           "aborted_at": NAN if done or not log.t.size else float(log.t[-1])}
+    leaders = {e.follower for e in exp.edges if e.source is None}
+    for name in exp.channels:
+        errs = report["errors"][name]
+        for v, e in zip(exp.vehicles, errs):
+            out[f"l2.{name}.{v.id}"] = e if done else NAN
+        out[f"total.{name}"] = report["totals"][name] if done else NAN
+        out[f"followers.{name}"] = float(sum(e for i, e in enumerate(errs) if i not in leaders)) if done else NAN
+    for v, rep_v in zip(exp.vehicles, report["vehicles"]):
+        for sig, peak in rep_v["peak_input"].items():
+            out[f"peak.{v.id}.{sig}"] = NAN if peak["value"] is None else peak["value"]
+    out["saturated"] = saturated_share(exp, log)
+    for v, rep_v in zip(exp.vehicles, report["vehicles"]):
+        for name, o in rep_v["outputs"].items():
+            step = o["step_response"] or {}
+            for metric, key in (("overshoot", "overshoot_percent"), ("settling", "settling_time"), ("rise", "rise_time")):
+                value = step.get(key)
+                out[f"{metric}.{name}.{v.id}"] = NAN if value is None or not done else float(value)
+    design = prep.designs.get(unit.strategy) if unit.strategy != OWN else None
+    zeta, tau = dominant_modes(design.eigenvalues, design.system.sample_period, dominant_floor) if design else (NAN, NAN)
+    out.update(damping_min=zeta, slowest_tau=tau, cost=design.cost if design else NAN)
+    return out
+
+
+def saturated_share(exp: Experiment, log) -> float:
+    """Share of logged ticks at which some input of some vehicle sits at its saturation limit."""
+    if not log.t.size:
+        return NAN
+    hit = np.zeros(log.t.shape[0], dtype=bool)
+    for i, v in enumerate(exp.vehicles):
+        if not v.plant["saturation"]:
+            continue
+        lo, hi = v.vtype.input_limits(v.vtype.make_params([v.params], [f"fleet[{i}].params"]))
+        u = log.u[:, i, : v.vtype.m]
+        tol = 1e-9 * (1.0 + np.abs(hi[0]) + np.abs(lo[0]))
+        hit |= np.any((u >= hi[0] - tol) | (u <= lo[0] + tol), axis=1)
+    return float(hit.mean())
+
+
+def is_number(value: Any) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)

@@ -1,0 +1,146 @@
+"""Sweep files: what varies in a sweep, validated with pydantic (errors name file and YAML path).
+
+Example (``experiments/sweeps/liu2006_heavier_rigs.yaml``)::
+
+    mode: random            # grid: the cartesian product of every parameter's values
+    samples: 200            # random only: number of scenarios
+    seed: 0                 # random only: numpy seed of the draws
+    strategies: [serial, decentralized, centralized]   # default: the experiment's
+    parameters:
+      heli2_mass:                     # column name in the result table
+        target: params.m_h            # truth-plant parameter (the design model stays as it is)
+        vehicles: [heli2]             # default: every vehicle (one fleet-wide value)
+        distribution: normal          # uniform (low, high) | normal (mean, std) | log_uniform (low, high)
+        mean: 1.0
+        std: 0.05
+        relative: true                # value multiplies the experiment's own value
+      delay:
+        target: plant.delay           # s; fleet-wide
+        values: [0.0, 0.005, 0.01]    # grid: these values; random: a uniform choice among them
+
+Targets: ``params.NAME`` (truth plant), ``design_params.NAME`` (design model),
+``plant.KEY`` with KEY one of delay, motor_lag, seed, encoder_counts, input_resolution,
+``friction.static|coulomb|viscous`` or ``noise.STATE`` (per vehicle where the experiment allows
+it; ``seed`` and ``delay`` are fleet-wide), or any numeric entry of the experiment document by
+its YAML path, e.g. ``reference.elevation[0].step.magnitude``, ``design.Q[2]``, ``design.R[0]``.
+Grid values come from ``values`` or from ``low``, ``high``, ``steps`` (``log: true`` for
+geometric spacing).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from ..experiment import yaml_path
+
+#: plant options a sweep can set (SI units as in experiment files)
+PLANT_KEYS = ("delay", "motor_lag", "seed", "encoder_counts", "input_resolution")
+FLEET_WIDE_PLANT_KEYS = ("delay", "seed")
+FRICTION_KEYS = ("static", "coulomb", "viscous")
+
+
+class SweepError(ValueError):
+    """A sweep file that cannot be run; the message starts with file and YAML path."""
+
+
+class Parameter(BaseModel):
+    """One swept quantity; see the module docstring."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    target: str = Field(min_length=1)
+    vehicles: list[str] | None = Field(default=None, min_length=1)
+    values: list[float] | None = Field(default=None, min_length=1)
+    low: float | None = None
+    high: float | None = None
+    steps: int | None = Field(default=None, ge=1)
+    log: bool = False
+    distribution: Literal["uniform", "normal", "log_uniform"] | None = None
+    mean: float | None = None
+    std: float | None = Field(default=None, gt=0)
+    relative: bool = False
+
+    @model_validator(mode="after")
+    def _consistent(self) -> "Parameter":
+        if self.low is not None and self.high is not None and not self.low < self.high:
+            raise ValueError(f"empty range: low ({self.low:g}) must be below high ({self.high:g})")
+        if (self.log or self.distribution == "log_uniform") and self.low is not None and self.low <= 0:
+            raise ValueError("a logarithmic range needs low > 0")
+        if self.distribution == "normal" and (self.mean is None or self.std is None):
+            raise ValueError("distribution normal needs mean and std")
+        if self.distribution in ("uniform", "log_uniform") and (self.low is None or self.high is None):
+            raise ValueError(f"distribution {self.distribution} needs low and high")
+        if self.distribution and self.values:
+            raise ValueError("give either values or a distribution, not both")
+        return self
+
+    def grid(self) -> list[float]:
+        """The values of a grid sweep."""
+        if self.values is not None:
+            return list(self.values)
+        if self.low is None or self.high is None or self.steps is None:
+            raise ValueError("a grid sweep needs values, or low, high and steps")
+        space = np.geomspace if self.log else np.linspace
+        return [float(v) for v in space(self.low, self.high, self.steps)]
+
+
+class SweepSpec(BaseModel):
+    """A whole sweep file."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    mode: Literal["grid", "random"] = "grid"
+    samples: int | None = Field(default=None, ge=1)
+    seed: int = Field(default=0, ge=0)
+    strategies: list[Literal["serial", "decentralized", "centralized"]] | None = Field(default=None, min_length=1)
+    parameters: dict[str, Parameter] = Field(min_length=1)
+
+    @model_validator(mode="after")
+    def _mode(self) -> "SweepSpec":
+        if self.mode == "random" and self.samples is None:
+            raise ValueError("mode random needs samples (the number of scenarios)")
+        if self.mode == "grid" and self.samples is not None:
+            raise ValueError("samples is for mode random; a grid has one scenario per combination")
+        return self
+
+
+def _message(err: dict) -> str:
+    if err["type"] == "extra_forbidden":
+        return "unknown key"
+    text = err["msg"]
+    return text.removeprefix("Value error, ")
+
+
+def load_sweep(path: str | Path) -> SweepSpec:
+    """Read and validate a sweep file; raises :class:`SweepError` naming file and YAML path."""
+    path = Path(path)
+    try:
+        doc = yaml.safe_load(path.read_text())
+    except OSError as exc:
+        raise SweepError(f"{path}: cannot read sweep file: {exc.strerror}") from None
+    except yaml.YAMLError as exc:
+        raise SweepError(f"{path}: not valid YAML: {exc}") from None
+    if not isinstance(doc, dict):
+        raise SweepError(f"{path}: (top level): expected a mapping with 'parameters' (see README, 'Sweeps')")
+    try:
+        spec = SweepSpec.model_validate(doc)
+    except ValidationError as exc:
+        err = exc.errors()[0]
+        loc = [part for part in err["loc"] if part not in ("function-after",)]
+        raise SweepError(f"{path}: {yaml_path(loc)}: {_message(err)}") from None
+    if spec.mode == "grid":
+        for name, par in spec.parameters.items():
+            try:
+                par.grid()
+            except ValueError as exc:
+                raise SweepError(f"{path}: parameters.{name}: {exc}") from None
+    else:
+        for name, par in spec.parameters.items():
+            if par.distribution is None and par.values is None:
+                raise SweepError(f"{path}: parameters.{name}: a random sweep needs a distribution or values")
+    return spec
