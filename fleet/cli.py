@@ -7,7 +7,7 @@ import sys
 from importlib import import_module
 
 #: subcommand modules, each exposing ``register(subparsers)``; the order is the order in --help
-COMMANDS = ("model", "design", "run", "compare", "report", "bus")
+COMMANDS = ("model", "design", "run", "compare", "report", "bus", "sweep", "tune")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -33,6 +33,8 @@ from typing import Any
 
 import numpy as np
 
+from designs.errors import CostOrderingError
+
 from ..experiment import OWN, Experiment, ExperimentError, resolve_experiment
 from ..pipeline import Prepared, gains, prepare
 from ..report import tracking_report
@@ -66,7 +68,7 @@ def evaluate(base: dict, path: str, units: list[Unit], dominant_floor: float = 0
                              + [doc.get("topology"), doc.get("design"), exp.run["control_rate"]], sort_keys=True)
             prep = designs.setdefault(key, prepare(exp)) if key not in designs else designs[key]
             K, laws = gains(exp, prep, unit.strategy)
-        except (ExperimentError, ValueError) as exc:
+        except (ExperimentError, ValueError, CostOrderingError) as exc:
             rows[j] = {**_head(unit), "status": "invalid", "message": str(exc)}
             continue
         pending.append((j, exp, prep, Run(exp, K, prep.aug.Ce, prep.aug.De, prep.models, laws)))

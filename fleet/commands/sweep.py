@@ -1,0 +1,75 @@
+"""``fleet sweep``: run an experiment over a grid or a Monte Carlo set of scenarios."""
+
+from __future__ import annotations
+
+import argparse
+import math
+from pathlib import Path
+
+from .common import fail, say
+
+ENGINES = ("local", "dask", "serial")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "sweep", help="run an experiment over many scenarios (grid or seeded random), on Dask or in process",
+        description="Run every scenario of SWEEP.yaml (parameters of chosen vehicles, plant options, references, "
+        "weights; see README 'Sweeps') with each strategy, batched, on a Dask LocalCluster (default), an existing "
+        "Dask cluster or in this process. Writes DIR/results.parquet and DIR/results.csv (one row per scenario and "
+        "strategy: inputs, status, L2 errors, totals, peak inputs, step metrics, damping), DIR/summary.json (per "
+        "strategy mean, median, 95th percentile, share of aborted runs) and figures. A killed sweep keeps its "
+        "finished rows: the same command resumes it.",
+    )
+    p.add_argument("experiment", type=Path, help="experiment YAML file")
+    p.add_argument("--over", type=Path, required=True, metavar="SWEEP.yaml", help="sweep file: what varies")
+    p.add_argument("--out", type=Path, required=True, metavar="DIR", help="output directory (created; resumes)")
+    p.add_argument("--engine", choices=ENGINES, default="local",
+                   help="local: a Dask LocalCluster on this machine (default); dask: an existing cluster "
+                   "(--scheduler); serial: this process, no Dask")
+    p.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="address of a running Dask scheduler (--engine dask)")
+    p.add_argument("--workers", type=int, metavar="N", help="local engine: worker processes (default: one per core)")
+    p.add_argument("--batch", type=int, metavar="M", help="scenarios per task (default: automatic, at most 8)")
+    p.add_argument("--dominant-rate", type=float, default=0.0, metavar="1/s",
+                   help="damping_min column: modes slower than this always count as dominant")
+    p.add_argument("--no-figures", action="store_true", help="no PNG figures")
+    p.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
+    p.set_defaults(handler=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from ..sweep.run import run_sweep
+
+    if args.engine == "dask" and not args.scheduler:
+        return fail("--engine dask needs --scheduler tcp://HOST:PORT")
+    if args.scheduler and args.engine != "dask":
+        args.engine = "dask"
+    try:
+        result = run_sweep(args.experiment, args.over, args.out, args.engine, args.scheduler, args.workers,
+                           args.batch, progress=not args.quiet, figures=not args.no_figures,
+                           dominant_rate=args.dominant_rate)
+    except KeyboardInterrupt:
+        print(f"interrupted: the finished scenarios are kept in {args.out}/parts; run the same command to resume")
+        return 130
+    if result.skipped:
+        say(args, f"resumed: {result.skipped} scenarios were already finished")
+    rate = result.ran / result.seconds if result.seconds > 0 else math.nan
+    say(args, f"{result.ran} scenarios in {result.seconds:.1f} s ({rate:.2f} scenarios/s)")
+    say(args, summary_table(result.summary))
+    say(args, f"wrote {args.out}/results.parquet, results.csv, summary.json"
+              + (", " + ", ".join(p.name for p in result.figures) if result.figures else ""))
+    return 0
+
+
+def summary_table(summary: dict) -> str:
+    per = summary["strategies"]
+    keys = sorted({k for s in per.values() for k in s if k.startswith(("followers.", "total."))})
+    lines = []
+    for key in keys:
+        lines.append(f"{key}  (mean / median / p95 over completed runs)")
+        for name, s in per.items():
+            st = s.get(key)
+            cells = f"{st['mean']:10.4g} {st['median']:10.4g} {st['p95']:10.4g}" if st else f"{'-':>32}"
+            lines.append(f"  {name:<14}{cells}   {s['completed']}/{s['runs']} completed"
+                         + (f", {s['share_failed']:.0%} aborted or invalid" if s["share_failed"] else ""))
+    return "\n".join(lines)

@@ -1,0 +1,229 @@
+"""Weight tuning with Optuna: diagonal Q and R on a log scale, under closed-loop constraints.
+
+Search space: for every vehicle type of the fleet, log10 of each diagonal entry of Q (states,
+then the integrals of the tracking errors) in ``q_range`` and of R (inputs) in ``r_range``; the
+same weights for every vehicle of a type (as the shipped experiments do). A *group* of
+strategies shares one set of weights and is one Optuna study (``--per-strategy``: one group per
+strategy; ``--shared``: one group of all); the group's objective is the sum over its strategies
+(and the mean over the scenarios of ``--robust``) of the objective column of the result rows
+(:mod:`fleet.sweep.evaluate`): ``followers_l2`` = sum over outputs of the followers' L2 errors,
+``total_l2`` = the same over every vehicle.
+
+Constraints (each run of the group, every scenario): the run completes; the dominant
+closed-loop damping ratio of the design model (:mod:`fleet.sweep.modes`) is at least
+``min_damping``; every step response settles (2 %) inside the run, within ``max_settling`` if
+given; overshoot at most ``max_overshoot`` % if given; no input reaches its saturation limit
+unless ``allow_saturation``. A trial that violates them scores ``PENALTY * (1 + violation)``
+(violation = sum of the relative excesses), so every feasible trial beats every infeasible one
+and both samplers (TPE, CMA-ES; both rank-based) see how far a trial is from feasibility.
+
+The study lives in ``DIR/study.db`` (SQLite, Optuna RDB storage): the same command resumes it
+and runs only the trials still missing to reach ``trials``.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..experiment import Experiment
+from .evaluate import Unit, evaluate
+from .scenarios import Scenario, base_document
+
+PENALTY = 1e6
+OBJECTIVES = {"followers_l2": "followers", "total_l2": "total"}
+
+
+@dataclass
+class Constraints:
+    min_damping: float = 0.3
+    dominant_rate: float = 0.0  # 1/s, floor of the dominant-mode band (fleet.sweep.modes)
+    max_settling: float | None = None  # s after the step; None: inside the run
+    require_settling: bool = True
+    max_overshoot: float | None = None  # %
+    allow_saturation: bool = False
+
+
+@dataclass
+class Space:
+    """Log10 bounds of the diagonal weights and the labels of every weight, per vehicle type."""
+
+    labels: dict[str, tuple[list[str], list[str]]]  # type -> (Q labels, R labels)
+    q_range: tuple[float, float] = (1e-3, 1e4)
+    r_range: tuple[float, float] = (1e-2, 1e2)
+
+    @classmethod
+    def of(cls, exp: Experiment, q_range, r_range) -> "Space":
+        labels = {}
+        for v in exp.vehicles:
+            vt = v.vtype
+            labels[vt.name] = ([s.name for s in vt.states] + [f"int_e_{o.name}" for o in vt.outputs],
+                               [s.name for s in vt.inputs])
+        return cls(labels, tuple(q_range), tuple(r_range))
+
+    def names(self) -> list[tuple[str, str, str, tuple[float, float]]]:
+        """(optuna parameter name, vehicle type, 'Q'|'R', bounds) of every weight."""
+        single = len(self.labels) == 1
+        out = []
+        for vtype, (ql, rl) in self.labels.items():
+            pre = "" if single else f"{vtype}."
+            out += [(f"log10_Q.{pre}{lab}", vtype, "Q", self.q_range) for lab in ql]
+            out += [(f"log10_R.{pre}{lab}", vtype, "R", self.r_range) for lab in rl]
+        return out
+
+    def weights(self, params: dict[str, float]) -> dict[str, tuple[list[float], list[float]]]:
+        """Optuna parameters -> {vehicle type: (Q diagonal, R diagonal)} (3 significant digits)."""
+        out = {t: ([], []) for t in self.labels}
+        for name, vtype, kind, _ in self.names():
+            out[vtype][0 if kind == "Q" else 1].append(float(f"{10.0 ** params[name]:.3g}"))
+        return out
+
+    def start(self, exp: Experiment, strategy: str) -> dict[str, float]:
+        """The experiment's own diagonal weights of ``strategy`` (clipped into the bounds)."""
+        spec = exp.strategy(strategy)
+        params = {}
+        for name, vtype, kind, (lo, hi) in self.names():
+            i = next(k for k, v in enumerate(exp.vehicles) if v.vtype.name == vtype)
+            diag = np.diag(spec.Q[i] if kind == "Q" else spec.R[i])
+            labels = self.labels[vtype][0 if kind == "Q" else 1]
+            value = float(diag[labels.index(name.rsplit(".", 1)[-1])])
+            params[name] = float(np.clip(math.log10(max(value, lo)), math.log10(lo), math.log10(hi)))
+        return params
+
+
+def with_weights(base: dict, strategies: list[str], weights: dict[str, tuple[list[float], list[float]]]) -> dict:
+    """The base document with the weights written into design.strategies.<name> for each strategy."""
+    doc = copy.deepcopy(base)
+    single = len(weights) == 1
+    q = next(iter(weights.values()))[0] if single else {t: w[0] for t, w in weights.items()}
+    r = next(iter(weights.values()))[1] if single else {t: w[1] for t, w in weights.items()}
+    for name in strategies:
+        doc["design"]["strategies"][name] = {**(doc["design"]["strategies"].get(name) or {}), "Q": q, "R": r}
+    return doc
+
+
+def violation(row: dict, c: Constraints) -> float:
+    """Sum of the relative constraint excesses of one result row (0 = feasible)."""
+    if row["status"] != "completed":
+        return 10.0
+    v = 0.0
+    zeta = row.get("damping_min", float("nan"))
+    if c.min_damping > 0:
+        v += 1.0 if not math.isfinite(zeta) else max(0.0, c.min_damping - zeta) / c.min_damping
+    for key, value in row.items():
+        if key.startswith("settling.") and not math.isnan(row[key.replace("settling.", "overshoot.", 1)]):
+            if math.isnan(value):
+                v += 1.0 if c.require_settling else 0.0
+            elif c.max_settling is not None:
+                v += max(0.0, value - c.max_settling) / c.max_settling
+        if key.startswith("overshoot.") and c.max_overshoot is not None and not math.isnan(value):
+            v += max(0.0, value - c.max_overshoot) / max(c.max_overshoot, 1e-9)
+    if not c.allow_saturation and row["saturated"] > 0:
+        v += 0.01 + row["saturated"]
+    return v
+
+
+def objective_value(row: dict, objective: str) -> float:
+    prefix = OBJECTIVES[objective] + "."
+    return float(sum(v for k, v in row.items() if k.startswith(prefix)))
+
+
+@dataclass
+class Group:
+    """Strategies that share one set of weights: one Optuna study."""
+
+    strategies: list[str]
+
+    @property
+    def name(self) -> str:
+        return "+".join(self.strategies)
+
+
+@dataclass
+class Tuner:
+    exp: Experiment
+    space: Space
+    constraints: Constraints
+    objective: str = "followers_l2"
+    scenarios: list[Scenario] = field(default_factory=list)  # robust tuning: the plants to average over
+    base: dict = field(init=False)
+
+    def __post_init__(self):
+        self.base = base_document(self.exp)
+
+    def score(self, group: Group, weights) -> tuple[float, dict]:
+        """(value to minimise, details) of one set of weights for the group."""
+        doc = with_weights(self.base, group.strategies, weights)
+        plants = self.scenarios or [Scenario("nominal", {}, [])]
+        units = [Unit(s.id, name, s.assignments, s.inputs) for s in plants for name in group.strategies]
+        rows = evaluate(doc, str(self.exp.path), units, self.constraints.dominant_rate)
+        viol = sum(violation(r, self.constraints) for r in rows)
+        per = {name: [r for r in rows if r["strategy"] == name] for name in group.strategies}
+        objective = sum(float(np.mean([objective_value(r, self.objective) for r in rs])) for rs in per.values())
+        details = {"objective": objective, "violation": viol, "feasible": viol == 0.0,
+                   "strategies": {name: _summary(rs, self.objective) for name, rs in per.items()}}
+        if viol > 0 or not math.isfinite(objective):
+            return PENALTY * (1.0 + viol), details
+        return objective, details
+
+
+def _summary(rows: list[dict], objective: str) -> dict:
+    """Worst case over the scenarios of one strategy's rows (what the constraints look at);
+    settling is NaN when some step response never settles."""
+    def worst(metric: str) -> float | None:
+        vals = [v for r in rows for k, v in r.items() if k.startswith(metric + ".")
+                and math.isfinite(r.get(k.replace(metric, "overshoot", 1), float("nan")))]
+        return None if not vals else float("nan") if any(math.isnan(v) for v in vals) else max(vals)
+    done = [r for r in rows if r["status"] == "completed"]
+    return {"objective": float(np.mean([objective_value(r, objective) for r in rows])),
+            "status": sorted({r["status"] for r in rows}),
+            "damping_min": min(r.get("damping_min", float("nan")) for r in rows),
+            "slowest_tau": max(r.get("slowest_tau", float("nan")) for r in rows),
+            "settling_max": worst("settling"), "overshoot_max": worst("overshoot"),
+            "saturated": max(r.get("saturated", 0.0) for r in rows),
+            "followers": {k.split(".", 1)[1]: float(np.mean([r[k] for r in done])) for k in done[0]
+                          if k.startswith("followers.")} if done else {}}
+
+
+def run_study(tuner: Tuner, group: Group, trials: int, storage: str, sampler: str, seed: int,
+              progress: bool = True):
+    """Create or resume the group's study and run it up to ``trials`` finished trials."""
+    import optuna
+
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    start = tuner.space.start(tuner.exp, group.strategies[0])
+    if sampler == "cmaes":
+        chosen = optuna.samplers.CmaEsSampler(x0=start, seed=seed, warn_independent_sampling=False)
+    else:
+        chosen = optuna.samplers.TPESampler(seed=seed, multivariate=True)
+    study = optuna.create_study(storage=storage, study_name=f"{tuner.exp.name}:{group.name}", direction="minimize",
+                                sampler=chosen, load_if_exists=True)
+    finished = [t for t in study.trials if t.state.is_finished()]
+    if not finished:
+        study.enqueue_trial(start, user_attrs={"start": True})
+    missing = max(0, trials - len(finished))
+
+    def objective(trial) -> float:
+        params = {name: trial.suggest_float(name, math.log10(lo), math.log10(hi))
+                  for name, _, _, (lo, hi) in tuner.space.names()}
+        t0 = time.perf_counter()
+        value, details = tuner.score(group, tuner.space.weights(params))
+        trial.set_user_attr("details", details)
+        trial.set_user_attr("seconds", time.perf_counter() - t0)
+        return value
+
+    if missing:
+        from tqdm import tqdm
+
+        with tqdm(total=missing, desc=f"tune {group.name}", unit="trial", disable=not progress, delay=1.0) as bar:
+            def tick(study, trial):
+                best = study.best_value if study.best_trial else float("nan")
+                bar.set_postfix_str(f"best {best:.4g}" if best < PENALTY else "no feasible trial yet")
+                bar.update(1)
+            study.optimize(objective, n_trials=missing, callbacks=[tick], catch=())
+    return study
