@@ -64,6 +64,8 @@ def run(args: argparse.Namespace) -> int:
 def summary_table(summary: dict) -> str:
     per = summary["strategies"]
     keys = sorted({k for s in per.values() for k in s if k.startswith(("followers.", "total."))})
+    size = {k: max((s[k]["mean"] for s in per.values() if s.get(k)), default=0.0) for k in keys}
+    keys = [k for k in keys if size[k] > 1e-6 * max(size.values(), default=0.0)]  # outputs the sweep excites
     lines = []
     for key in keys:
         lines.append(f"{key}  (mean / median / p95 over completed runs)")

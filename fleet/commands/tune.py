@@ -53,6 +53,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="bounds of every diagonal Q entry (default 1e-3 1e4)")
     p.add_argument("--r-range", type=float, nargs=2, default=(1e-2, 1e2), metavar=("LO", "HI"),
                    help="bounds of every diagonal R entry (default 1e-2 1e2)")
+    p.add_argument("--scalar-r", action="store_true",
+                   help="R = r I: one weight for all inputs of a vehicle (twin motors; keeps symmetric loops symmetric)")
     p.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
     p.set_defaults(handler=run)
 
@@ -96,7 +98,7 @@ def run(args: argparse.Namespace) -> int:
     out = out_dir(args.out)
     constraints = Constraints(args.min_damping, args.dominant_rate, args.max_settling, not args.allow_unsettled,
                               args.max_overshoot, args.allow_saturation)
-    tuner = Tuner(exp, Space.of(exp, args.q_range, args.r_range), constraints, args.objective)
+    tuner = Tuner(exp, Space.of(exp, args.q_range, args.r_range, args.scalar_r), constraints, args.objective)
     if args.robust:
         tuner.scenarios = build_scenarios(load_sweep(args.robust), exp, tuner.base, args.robust)
     storage = f"sqlite:///{(out / 'study.db').resolve()}"

@@ -66,11 +66,16 @@ def error_vs_parameter(rows: list[dict], parameter: str, column: str, unit: str,
             continue
         ok = [r for r in mine if r["status"] == "completed" and math.isfinite(r[column])]
         bad = [r for r in mine if r not in ok]
-        ax.plot([r[parameter] for r in ok], [r[column] for r in ok], "o-" if len(ok) < 30 else "o",
-                ms=3.5, color=color, label=s, alpha=0.8)
+        x = np.array([r[parameter] for r in ok], dtype=float)
+        y = np.array([r[column] for r in ok], dtype=float)
+        ax.plot(x, y, "o", ms=3.5, color=color, alpha=0.6, label=s)
+        levels = np.unique(x)
+        if 1 < levels.size <= 30:  # a grid: the median over the other parameters at each value
+            ax.plot(levels, [np.median(y[x == v]) for v in levels], "-", color=color, lw=1.5,
+                    label=f"{s}: median")
         if bad:
             ax.plot([r[parameter] for r in bad], [0.0] * len(bad), "x", color=color, ms=7,
-                    label=f"{s}: aborted / invalid")
+                    label=f"{s}: aborted / invalid (drawn at 0)")
     ax.set_xlabel(parameter)
     ax.set_ylabel(f"{column} [{unit}]")
     ax.set_title(f"{column} against {parameter}")

@@ -56,15 +56,16 @@ class Space:
     labels: dict[str, tuple[list[str], list[str]]]  # type -> (Q labels, R labels)
     q_range: tuple[float, float] = (1e-3, 1e4)
     r_range: tuple[float, float] = (1e-2, 1e2)
+    scalar_r: bool = False  # R = r I (one weight for every input of a vehicle, e.g. twin motors)
 
     @classmethod
-    def of(cls, exp: Experiment, q_range, r_range) -> "Space":
+    def of(cls, exp: Experiment, q_range, r_range, scalar_r: bool = False) -> "Space":
         labels = {}
         for v in exp.vehicles:
             vt = v.vtype
             labels[vt.name] = ([s.name for s in vt.states] + [f"int_e_{o.name}" for o in vt.outputs],
                                [s.name for s in vt.inputs])
-        return cls(labels, tuple(q_range), tuple(r_range))
+        return cls(labels, tuple(q_range), tuple(r_range), scalar_r)
 
     def names(self) -> list[tuple[str, str, str, tuple[float, float]]]:
         """(optuna parameter name, vehicle type, 'Q'|'R', bounds) of every weight."""
@@ -73,7 +74,7 @@ class Space:
         for vtype, (ql, rl) in self.labels.items():
             pre = "" if single else f"{vtype}."
             out += [(f"log10_Q.{pre}{lab}", vtype, "Q", self.q_range) for lab in ql]
-            out += [(f"log10_R.{pre}{lab}", vtype, "R", self.r_range) for lab in rl]
+            out += [(f"log10_R.{pre}{lab}", vtype, "R", self.r_range) for lab in (["r"] if self.scalar_r else rl)]
         return out
 
     def weights(self, params: dict[str, float]) -> dict[str, tuple[list[float], list[float]]]:
@@ -81,6 +82,8 @@ class Space:
         out = {t: ([], []) for t in self.labels}
         for name, vtype, kind, _ in self.names():
             out[vtype][0 if kind == "Q" else 1].append(float(f"{10.0 ** params[name]:.3g}"))
+        if self.scalar_r:
+            out = {t: (q, r * len(self.labels[t][1])) for t, (q, r) in out.items()}
         return out
 
     def start(self, exp: Experiment, strategy: str) -> dict[str, float]:
@@ -91,7 +94,8 @@ class Space:
             i = next(k for k, v in enumerate(exp.vehicles) if v.vtype.name == vtype)
             diag = np.diag(spec.Q[i] if kind == "Q" else spec.R[i])
             labels = self.labels[vtype][0 if kind == "Q" else 1]
-            value = float(diag[labels.index(name.rsplit(".", 1)[-1])])
+            label = name.rsplit(".", 1)[-1]
+            value = float(np.mean(diag)) if label == "r" and self.scalar_r else float(diag[labels.index(label)])
             params[name] = float(np.clip(math.log10(max(value, lo)), math.log10(lo), math.log10(hi)))
         return params
 

@@ -1,0 +1,98 @@
+"""Batched simulation equals the single-run simulator bit for bit (fleet.sweep.batch)."""
+
+from __future__ import annotations
+
+import copy
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from fleet.experiment import load_experiment, resolve_experiment
+from fleet.pipeline import gains, prepare, run_strategy
+from fleet.report import tracking_report
+from fleet.sweep.batch import Run, simulate_many
+
+ROOT = Path(__file__).resolve().parents[1]
+ELEVATION = ROOT / "experiments" / "liu2006_elevation_step.yaml"
+FIELDS = ("t", "r", "z", "c", "x", "u", "xi")
+
+
+def scenario(changes: dict, duration: float = 2.0):
+    doc = yaml.safe_load(ELEVATION.read_text())
+    doc["run"]["duration"] = duration
+    for key, value in changes.items():
+        if key == "m_h":
+            doc["fleet"][1]["params"] = {"set": "tandem3dof-liu2006", "m_h": value}
+        elif key == "noise":
+            doc["plant"]["noise"] = {"elevation": value}
+        elif key == "seed":
+            doc["plant"]["seed"] = value
+        elif key == "step":
+            doc["reference"]["elevation"][0]["step"]["magnitude"] = value
+        elif key == "limit":
+            doc["run"]["divergence_limit"] = value
+        elif key == "motor_lag":
+            doc["plant"]["motor_lag"] = value
+    return resolve_experiment(copy.deepcopy(doc), ELEVATION)
+
+
+def single_and_run(exp, strategy: str):
+    prep = prepare(exp)
+    K, laws = gains(exp, prep, strategy)
+    log, report = run_strategy(exp, prep, strategy, progress=False)
+    return log, report, Run(exp, K, prep.aug.Ce, prep.aug.De, prep.models, laws)
+
+
+def assert_same(a, b):
+    for name in FIELDS:
+        assert np.array_equal(getattr(a, name), getattr(b, name), equal_nan=True), name
+    assert (a.status, a.message) == (b.status, b.message)
+
+
+def test_a_batch_of_one_is_fleet_run_bit_for_bit():
+    exp = load_experiment(ELEVATION)
+    exp.run["duration"] = 3.0
+    log, report, run = single_and_run(exp, "decentralized")
+    batched = simulate_many([run])[0]
+    assert_same(batched, log)
+    assert tracking_report(exp, "decentralized", batched) == report
+
+
+def test_every_scenario_of_a_batch_is_its_own_single_run():
+    cases = [({}, "serial"), ({"m_h": 1.6, "noise": 0.05, "seed": 3}, "decentralized"),
+             ({"m_h": 1.5, "step": 5.0, "motor_lag": 0.02}, "centralized"), ({"seed": 7, "noise": 0.02}, "serial")]
+    singles = [single_and_run(scenario(changes), strategy) for changes, strategy in cases]
+    logs = simulate_many([s[2] for s in singles])
+    for (log, report, run), batched in zip(singles, logs):
+        assert_same(batched, log)
+        assert tracking_report(run.exp, report["strategy"], batched) == report
+    assert not np.array_equal(logs[0].z, logs[3].z)  # the scenarios really differ
+
+
+def test_a_divergent_scenario_is_a_result_and_the_others_are_unchanged():
+    # a 0.1 rad runaway limit: the 10 deg step (0.17 rad) runs away, the 2 deg steps do not
+    cases = [({"limit": 0.1, "step": 2.0}, "serial"), ({"limit": 0.1, "step": 10.0}, "serial"),
+             ({"limit": 0.1, "step": 2.0, "m_h": 1.6}, "centralized")]
+    singles = []
+    for changes, strategy in cases:
+        exp = scenario(changes)
+        prep = prepare(exp)
+        K, laws = gains(exp, prep, strategy)
+        log, _ = run_strategy(exp, prep, strategy, progress=False)
+        singles.append((log, Run(exp, K, prep.aug.Ce, prep.aug.De, prep.models, laws)))
+    logs = simulate_many([s[1] for s in singles])
+    assert [log.status for log in logs] == ["completed", "aborted: runaway state", "completed"]
+    assert "at t = " in logs[1].message
+    for (log, _), batched in zip(singles, logs):
+        assert_same(batched, log)
+
+
+@pytest.mark.parametrize("strategy", ["serial", "centralized"])
+def test_stacks_split_by_time_grid(strategy):
+    a, b = scenario({}, duration=1.0), scenario({"m_h": 1.6}, duration=1.5)
+    singles = [single_and_run(exp, strategy) for exp in (a, b)]
+    logs = simulate_many([s[2] for s in singles])
+    for (log, _, _), batched in zip(singles, logs):
+        assert_same(batched, log)
