@@ -190,8 +190,8 @@ def _summary(rows: list[dict], objective: str) -> dict:
             "slowest_tau": max(r.get("slowest_tau", float("nan")) for r in rows),
             "settling_max": worst("settling"), "overshoot_max": worst("overshoot"),
             "saturated": max(r.get("saturated", 0.0) for r in rows),
-            "followers": {k.split(".", 1)[1]: float(np.mean([r[k] for r in done])) for k in done[0]
-                          if k.startswith("followers.")} if done else {}}
+            **{group: {k.split(".", 1)[1]: float(np.mean([r[k] for r in done])) for k in done[0]
+                       if k.startswith(f"{group}.")} if done else {} for group in ("followers", "total")}}
 
 
 def run_study(tuner: Tuner, group: Group, trials: int, storage: str, sampler: str, seed: int,

@@ -1,0 +1,70 @@
+"""fleet tune: a few Optuna trials improve on the start, the study resumes, best.yaml flies."""
+
+from __future__ import annotations
+
+import json
+
+import optuna
+import pytest
+import yaml
+
+from fleet.cli import main
+from fleet.experiment import load_experiment
+from fleet.sweep.evaluate import Unit, evaluate
+from fleet.sweep.scenarios import base_document
+from fleet.sweep.tune import Constraints, violation
+
+from sweep_helpers import ELEVATION, short_experiment
+
+
+def sluggish(tmp_path):
+    """The elevation experiment, 4 s, with weights far too small on the elevation error (slow, poor tracking;
+    the objective is every vehicle's error: with the followers' alone a lazy leader would score well)."""
+    path = short_experiment(tmp_path, duration=4.0)
+    doc = yaml.safe_load(path.read_text())
+    doc["design"] = {"Q": [0.01, 0.01, 1.0, 0.01, 0.01, 0.01, 0.01, 0.01], "R": [10.0, 10.0], "X0": "step",
+                     "strategies": ["centralized"]}
+    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return path
+
+
+@pytest.mark.slow
+def test_a_few_trials_improve_on_the_start_and_the_study_resumes(tmp_path, capsys):
+    exp = sluggish(tmp_path)
+    out = tmp_path / "tune"
+    args = ["tune", str(exp), "--out", str(out), "--trials", "6", "--seed", "1", "--min-damping", "0",
+            "--allow-unsettled", "--scalar-r", "--objective", "total_l2", "--quiet"]
+    assert main(args) == 0
+    result = json.loads((out / "tune.json").read_text())["groups"]["centralized"]
+    assert result["start_feasible"] and result["best_value"] < 0.8 * result["start_value"]
+    assert result["trials"] == 6 and (out / "convergence.png").stat().st_size > 10_000
+    study = optuna.load_study(study_name="liu2006_elevation_step:centralized", storage=f"sqlite:///{out / 'study.db'}")
+    assert len(study.trials) == 6
+    assert main(args[:4] + ["--trials", "8"] + args[6:]) == 0  # resumed: two more trials, not eight
+    study = optuna.load_study(study_name="liu2006_elevation_step:centralized", storage=f"sqlite:///{out / 'study.db'}")
+    assert len(study.trials) == 8
+    best = yaml.safe_load((out / "best.yaml").read_text())
+    R = best["design"]["strategies"]["centralized"]["R"]
+    assert len(R) == 2 and R[0] == R[1]
+    assert main(["run", str(out / "best.yaml"), "--out", str(tmp_path / "run"), "--quiet"]) == 0
+    report = json.loads((tmp_path / "run" / "report.json").read_text())
+    tuned = json.loads((out / "tune.json").read_text())["groups"]["centralized"]["best"]["strategies"]["centralized"]
+    assert report["totals"]["elevation"] == tuned["total"]["elevation"]  # fleet run flies what the tuner scored
+
+
+def test_the_damping_constraint_rejects_the_shipped_decentralized_gains():
+    exp = load_experiment(ELEVATION)
+    exp.run["duration"] = 3.0
+    rows = evaluate(base_document(exp), str(exp.path), [Unit("nominal", "decentralized"), Unit("nominal", "centralized")],
+                    dominant_floor=2.0)
+    dec, cen = rows
+    assert dec["damping_min"] == pytest.approx(0.068, abs=0.002)  # the -0.125 +- 1.83j pair of issue 16
+    assert violation(dec, Constraints(min_damping=0.3, require_settling=False)) > 0.7
+    assert cen["damping_min"] > 0.3
+    assert violation(cen, Constraints(min_damping=0.3, require_settling=False)) == 0.0
+    assert violation(cen, Constraints(min_damping=0.3, max_settling=0.5)) > 0  # 3 s run: no 0.5 s settling
+
+
+def test_groups_and_strategy_options(tmp_path, capsys):
+    assert main(["tune", str(ELEVATION), "--out", str(tmp_path), "--group", "serial,pid"]) == 2
+    assert "--group serial,pid: pid is not a tuned strategy" in capsys.readouterr().err
