@@ -53,6 +53,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="bounds of every diagonal Q entry (default 1e-3 1e4)")
     p.add_argument("--r-range", type=float, nargs=2, default=(1e-2, 1e2), metavar=("LO", "HI"),
                    help="bounds of every diagonal R entry (default 1e-2 1e2)")
+    p.add_argument("--X0", choices=["identity", "step"],
+                   help="X0 of the tuned strategies' LQ cost trace(P X0) (default: the experiment's). It shapes the "
+                   "decentralized gain only: with 'step' that design may leave modes a step does not excite poorly damped")
     p.add_argument("--scalar-r", action="store_true",
                    help="R = r I: one weight for all inputs of a vehicle (twin motors; keeps symmetric loops symmetric)")
     p.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
@@ -98,7 +101,7 @@ def run(args: argparse.Namespace) -> int:
     out = out_dir(args.out)
     constraints = Constraints(args.min_damping, args.dominant_rate, args.max_settling, not args.allow_unsettled,
                               args.max_overshoot, args.allow_saturation)
-    tuner = Tuner(exp, Space.of(exp, args.q_range, args.r_range, args.scalar_r), constraints, args.objective)
+    tuner = Tuner(exp, Space.of(exp, args.q_range, args.r_range, args.scalar_r), constraints, args.objective, args.X0)
     if args.robust:
         tuner.scenarios = build_scenarios(load_sweep(args.robust), exp, tuner.base, args.robust)
     storage = f"sqlite:///{(out / 'study.db').resolve()}"
@@ -110,7 +113,7 @@ def run(args: argparse.Namespace) -> int:
         best = study.best_trial
         start = next((t for t in study.trials if t.user_attrs.get("start")), study.trials[0])
         weights = tuner.space.weights(best.params)
-        doc = with_weights(doc, group.strategies, weights)
+        doc = with_weights(doc, group.strategies, weights, args.X0)
         summary[group.name] = {
             "strategies": group.strategies, "trials": len(study.trials),
             "feasible_trials": sum(1 for t in study.trials if t.value is not None and t.value < PENALTY),
@@ -125,6 +128,7 @@ def run(args: argparse.Namespace) -> int:
     write_yaml(out / "best.yaml", doc)
     write_json(out / "tune.json", {
         "experiment": str(exp.path), "objective": args.objective, "sampler": args.sampler, "seed": args.seed,
+        "X0": args.X0,
         "constraints": vars(constraints), "robust": str(args.robust) if args.robust else None,
         "scenarios": len(tuner.scenarios) or 1, "seconds_this_session": seconds, "penalty": PENALTY,
         "conventions": "Q on [states, integrals of the tracking errors], R on inputs, SI units (rad, rad/s, rad s, V); "

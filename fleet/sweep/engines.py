@@ -31,23 +31,25 @@ def _failed(task: Task, exc: BaseException) -> list[dict]:
 
 
 def run_tasks(base: dict, path: str, tasks: list[Task], engine: str = "local", scheduler: str | None = None,
-              workers: int | None = None, dominant_floor: float = 0.0) -> Iterator[list[dict]]:
-    """Yield the rows of every task as it finishes (any order)."""
+              workers: int | None = None, dominant_floor: float = 0.0, client=None) -> Iterator[list[dict]]:
+    """Yield the rows of every task as it finishes (any order). ``client``: an already connected
+    ``dask.distributed.Client`` to use instead of the engine's own (it is left open)."""
     if engine == "serial":
         for task in tasks:
             yield evaluate(base, path, task.units, dominant_floor)
         return
     from dask.distributed import Client, LocalCluster, as_completed
 
-    if engine == "local":
+    own, cluster = client is None, None
+    if own and engine == "local":
         cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
                                host="127.0.0.1", dashboard_address=None, silence_logs=logging.ERROR)
         client = Client(cluster)
-    elif engine == "dask":
+    elif own and engine == "dask":
         if not scheduler:
             raise ValueError("--engine dask needs --scheduler tcp://HOST:PORT (the address `dask scheduler` prints)")
-        cluster, client = None, Client(scheduler, timeout="20s")
-    else:
+        client = Client(scheduler, timeout="20s")
+    elif own:
         raise ValueError(f"unknown engine {engine!r}; known: {', '.join(ENGINES)}")
     try:
         shared = client.scatter(base, broadcast=True)
@@ -61,6 +63,7 @@ def run_tasks(base: dict, path: str, tasks: list[Task], engine: str = "local", s
             future.release()
             yield rows
     finally:
-        client.close()
+        if own:
+            client.close()
         if cluster is not None:
             cluster.close()

@@ -100,14 +100,16 @@ class Space:
         return params
 
 
-def with_weights(base: dict, strategies: list[str], weights: dict[str, tuple[list[float], list[float]]]) -> dict:
-    """The base document with the weights written into design.strategies.<name> for each strategy."""
+def with_weights(base: dict, strategies: list[str], weights: dict[str, tuple[list[float], list[float]]],
+                 X0: str | None = None) -> dict:
+    """The base document with the weights (and X0 when given) written into design.strategies.<name>."""
     doc = copy.deepcopy(base)
     single = len(weights) == 1
     q = next(iter(weights.values()))[0] if single else {t: w[0] for t, w in weights.items()}
     r = next(iter(weights.values()))[1] if single else {t: w[1] for t, w in weights.items()}
     for name in strategies:
-        doc["design"]["strategies"][name] = {**(doc["design"]["strategies"].get(name) or {}), "Q": q, "R": r}
+        doc["design"]["strategies"][name] = {**(doc["design"]["strategies"].get(name) or {}), "Q": q, "R": r,
+                                             **({"X0": X0} if X0 else {})}
     return doc
 
 
@@ -154,6 +156,7 @@ class Tuner:
     space: Space
     constraints: Constraints
     objective: str = "followers_l2"
+    X0: str | None = None  # override of the tuned strategies' X0 ("identity" or "step")
     scenarios: list[Scenario] = field(default_factory=list)  # robust tuning: the plants to average over
     base: dict = field(init=False)
 
@@ -162,7 +165,7 @@ class Tuner:
 
     def score(self, group: Group, weights) -> tuple[float, dict]:
         """(value to minimise, details) of one set of weights for the group."""
-        doc = with_weights(self.base, group.strategies, weights)
+        doc = with_weights(self.base, group.strategies, weights, self.X0)
         plants = self.scenarios or [Scenario("nominal", {}, [])]
         units = [Unit(s.id, name, s.assignments, s.inputs) for s in plants for name in group.strategies]
         rows = evaluate(doc, str(self.exp.path), units, self.constraints.dominant_rate)

@@ -1,0 +1,176 @@
+"""Sweep throughput: batched simulation, local Dask workers, a Dask cluster of worker processes.
+
+Workload: the shipped elevation-step experiment (N = 3 tandem3dof, 20 s at 1 kHz, nonlinear
+plant), one run per scenario = design + simulation + report; scenarios differ in the truth
+masses and motor constants (the design model stays the experiment's, as in a robustness sweep),
+strategies cycle serial, decentralized, centralized. Every ratio is measured in this run:
+
+1. one core: a loop of single in-process runs (``resolve_experiment`` + ``prepare`` +
+   ``run_strategy``, what ``fleet run`` does per scenario) against one batched
+   :func:`fleet.sweep.evaluate.evaluate` call over the same scenarios (target >= 5x);
+2. the local engine (Dask LocalCluster, one process per worker) with 2 workers against 1 worker
+   on the same sweep, cluster start-up excluded (target >= 1.7x);
+3. a Dask cluster started here as separate processes (``dask scheduler`` + ``--cluster-workers``
+   ``dask worker`` processes on loopback): scenarios/s.
+
+CPU seconds come from getrusage (this process and its children). Usage:
+``python benchmarks/bench_sweep.py [--scenarios 24] [--cluster-workers 3] [--batch 6]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import os
+import resource
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from fleet.experiment import load_experiment, resolve_experiment  # noqa: E402
+from fleet.pipeline import prepare, run_strategy  # noqa: E402
+from fleet.sweep.engines import Task, run_tasks  # noqa: E402
+from fleet.sweep.evaluate import Unit, evaluate  # noqa: E402
+from fleet.sweep.scenarios import apply, base_document  # noqa: E402
+
+EXPERIMENT = ROOT / "experiments" / "liu2006_elevation_step.yaml"
+STRATEGIES = ("serial", "decentralized", "centralized")
+
+
+def cpu() -> float:
+    a, b = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return a.ru_utime + a.ru_stime + b.ru_utime + b.ru_stime
+
+
+def units(n: int, seed: int = 0) -> list[Unit]:
+    rng = np.random.default_rng(seed)
+    out = []
+    for k in range(n):
+        m_h = 1.44 * rng.uniform(1.0, 1.1, size=3)
+        K_f = 0.625 * rng.normal(1.0, 0.03, size=3)
+        assignments = [(("fleet", i, "params", "m_h"), float(m_h[i])) for i in range(3)]
+        assignments += [(("fleet", i, "params", "K_f"), float(K_f[i])) for i in range(3)]
+        out.append(Unit(f"s{k:05d}", STRATEGIES[k % 3], assignments, {}))
+    return out
+
+
+def loop_of_single_runs(base: dict, us: list[Unit]) -> list[float]:
+    out = []
+    for u in us:
+        exp = resolve_experiment(apply(base, u.assignments), EXPERIMENT)
+        prep = prepare(exp)
+        _, report = run_strategy(exp, prep, u.strategy, progress=False)
+        out.append(sum(report["errors"]["elevation"][1:]))
+    return out
+
+
+def timed(fn, *args):
+    t0, c0 = time.perf_counter(), cpu()
+    value = fn(*args)
+    return value, time.perf_counter() - t0, cpu() - c0
+
+
+def stream(base: dict, us: list[Unit], batch: int, client) -> int:
+    tasks = [Task(us[k:k + batch]) for k in range(0, len(us), batch)]
+    return sum(len(rows) for rows in run_tasks(base, str(EXPERIMENT), tasks, client=client))
+
+
+def local_cluster(workers: int):
+    import logging
+
+    from dask.distributed import Client, LocalCluster
+
+    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1",
+                           dashboard_address=None, silence_logs=logging.ERROR)
+    return cluster, Client(cluster)
+
+
+def warm(client, base: dict) -> None:
+    """Import helilab and load the compiled kernels in every worker before timing."""
+    stream(base, units(len(client.scheduler_info()["workers"]), seed=99), 1, client)
+
+
+def process_cluster(n: int, logdir: Path):
+    port = socket.socket()
+    port.bind(("127.0.0.1", 0))
+    address = f"tcp://127.0.0.1:{port.getsockname()[1]}"
+    port.close()
+    env = {**os.environ, "PYTHONPATH": f"{ROOT}{os.pathsep}{os.environ.get('PYTHONPATH', '')}"}
+    dask = shutil.which("dask")
+    args = [[dask, "scheduler", "--host", "127.0.0.1", "--port", address.rsplit(":", 1)[1], "--no-dashboard"]]
+    args += [[dask, "worker", address, "--nthreads", "1", "--host", "127.0.0.1", "--no-dashboard"] for _ in range(n)]
+    procs = [subprocess.Popen(a, stdout=open(logdir / f"dask{k}.log", "wb"), stderr=subprocess.STDOUT, env=env,
+                              start_new_session=True) for k, a in enumerate(args)]
+    return address, procs
+
+
+def stop(procs) -> None:
+    for p in reversed(procs):
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGTERM)
+            try:
+                p.wait(15)
+            except subprocess.TimeoutExpired:
+                os.killpg(p.pid, signal.SIGKILL)
+                p.wait(5)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--scenarios", type=int, default=24, help="scenarios per measurement (default 24)")
+    ap.add_argument("--batch", type=int, default=6, help="scenarios per Dask task (default 6)")
+    ap.add_argument("--cluster-workers", type=int, default=3, help="dask worker processes of part 3 (default 3)")
+    args = ap.parse_args()
+    exp = load_experiment(EXPERIMENT)
+    base = base_document(exp)
+    us = units(args.scenarios)
+    evaluate(base, str(EXPERIMENT), units(3, seed=98))  # compile / load the kernels once
+    print(f"workload: {EXPERIMENT.name}, {args.scenarios} scenarios (design + 20 s at 1 kHz + report each), "
+          f"host {os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f}")
+
+    single, t_single, c_single = timed(loop_of_single_runs, base, us)
+    rows, t_batch, c_batch = timed(evaluate, base, str(EXPERIMENT), us)
+    same = np.array_equal(single, [r["followers.elevation"] for r in rows])
+    print(f"1. one core: loop of single runs {args.scenarios / t_single:6.2f} scenarios/s (cpu {c_single:.1f} s); "
+          f"batched {args.scenarios / t_batch:6.2f} scenarios/s (cpu {c_batch:.1f} s): "
+          f"{t_single / t_batch:.2f}x (target >= 5x); same errors bit for bit: {same}")
+
+    rates = {}
+    for workers in (1, 2):
+        cluster, client = local_cluster(workers)
+        try:
+            warm(client, base)
+            n, t, c = timed(stream, base, us, args.batch, client)
+            rates[workers] = n / t
+            print(f"2. local engine, {workers} worker(s): {n / t:6.2f} scenarios/s ({t:.1f} s wall)")
+        finally:
+            client.close()
+            cluster.close()
+    print(f"   2 workers / 1 worker: {rates[2] / rates[1]:.2f}x (target >= 1.7x)")
+
+    from dask.distributed import Client
+
+    logdir = Path(os.environ.get("TMPDIR", "/tmp"))
+    address, procs = process_cluster(args.cluster_workers, logdir)
+    try:
+        with Client(address, timeout="30s") as client:
+            client.wait_for_workers(args.cluster_workers, timeout=120)
+            warm(client, base)
+            n, t, _ = timed(stream, base, copy.deepcopy(us), args.batch, client)
+            print(f"3. dask scheduler + {args.cluster_workers} worker processes on loopback: {n / t:6.2f} scenarios/s "
+                  f"({t:.1f} s wall; {n / t / rates[1]:.2f}x one local worker)")
+    finally:
+        stop(procs)
+
+
+if __name__ == "__main__":
+    main()
