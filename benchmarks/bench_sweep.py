@@ -81,7 +81,11 @@ def timed(fn, *args):
 
 def stream(base: dict, us: list[Unit], batch: int, client) -> int:
     tasks = [Task(us[k:k + batch]) for k in range(0, len(us), batch)]
-    return sum(len(rows) for rows in run_tasks(base, str(EXPERIMENT), tasks, client=client))
+    rows = [r for part in run_tasks(base, str(EXPERIMENT), tasks, client=client) for r in part]
+    failed = [r["message"] for r in rows if r["status"] != "completed"]
+    if failed:
+        raise RuntimeError(f"{len(failed)} runs failed, e.g. {failed[0]}")
+    return len(rows)
 
 
 def local_cluster(workers: int):

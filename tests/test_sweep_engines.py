@@ -132,3 +132,27 @@ def test_fleet_help_imports_neither_dask_nor_optuna():
             "print(sorted(m for m in ('dask', 'distributed', 'optuna', 'pyarrow') if m in sys.modules))")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
     assert out.stdout.strip() == "[]"
+
+
+@pytest.mark.slow
+@pytest.mark.dask
+def test_one_client_serves_several_sweeps(tmp_path):
+    """An existing client (e.g. a notebook's) runs one sweep after another: the scattered base
+    document of one sweep must not clash with the next one's."""
+    import logging
+
+    from dask.distributed import Client, LocalCluster
+
+    from fleet.experiment import load_experiment
+    from fleet.sweep.engines import Task, run_tasks
+    from fleet.sweep.evaluate import Unit
+    from fleet.sweep.scenarios import base_document
+
+    exp = load_experiment(short_experiment(tmp_path, duration=1.5))
+    base = base_document(exp)
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None,
+                      silence_logs=logging.ERROR) as cluster, Client(cluster) as client:
+        for k in range(2):
+            tasks = [Task([Unit(f"s{k}{j}", "serial", [(("plant", "seed"), j)])]) for j in range(2)]
+            rows = [r for part in run_tasks(base, str(exp.path), tasks, client=client) for r in part]
+            assert [r["status"] for r in rows] == ["completed", "completed"], rows

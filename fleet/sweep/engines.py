@@ -52,7 +52,7 @@ def run_tasks(base: dict, path: str, tasks: list[Task], engine: str = "local", s
     elif own:
         raise ValueError(f"unknown engine {engine!r}; known: {', '.join(ENGINES)}")
     try:
-        shared = client.scatter(base, broadcast=True)
+        [shared] = client.scatter([base], broadcast=True, hash=False)  # a list: a dict would scatter per key
         futures = {client.submit(evaluate, shared, path, t.units, dominant_floor, pure=False): t for t in tasks}
         for future in as_completed(futures):
             task = futures.pop(future)
