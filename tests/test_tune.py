@@ -68,3 +68,20 @@ def test_the_damping_constraint_rejects_the_shipped_decentralized_gains():
 def test_groups_and_strategy_options(tmp_path, capsys):
     assert main(["tune", str(ELEVATION), "--out", str(tmp_path), "--group", "serial,pid"]) == 2
     assert "--group serial,pid: pid is not a tuned strategy" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_robust_tuning_averages_over_the_sweep_plants(tmp_path):
+    exp = sluggish(tmp_path)
+    sweep = tmp_path / "plants.yaml"
+    sweep.write_text(yaml.safe_dump({"parameters": {"m_h": {"target": "params.m_h", "values": [1.0, 1.1],
+                                                            "relative": True}}}))
+    out = tmp_path / "robust"
+    assert main(["tune", str(exp), "--out", str(out), "--trials", "2", "--robust", str(sweep), "--min-damping", "0",
+                 "--allow-unsettled", "--objective", "total_l2", "--quiet"]) == 0
+    info = json.loads((out / "tune.json").read_text())
+    assert info["scenarios"] == 2
+    start = info["groups"]["centralized"]["start"]["strategies"]["centralized"]
+    # the mean over the two plants: the nominal plant alone scores differently
+    nominal = evaluate(base_document(load_experiment(exp)), str(exp), [Unit("n", "centralized")])[0]
+    assert start["objective"] != pytest.approx(nominal["total.elevation"] + nominal["total.travel"], rel=1e-6)

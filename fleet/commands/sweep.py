@@ -6,9 +6,8 @@ import argparse
 import math
 from pathlib import Path
 
+from ..sweep import ENGINES
 from .common import fail, say
-
-ENGINES = ("local", "dask", "serial")
 
 
 def register(sub: argparse._SubParsersAction) -> None:

@@ -14,9 +14,8 @@ import os
 from dataclasses import dataclass
 from typing import Iterator
 
+from . import ENGINES
 from .evaluate import Unit, evaluate
-
-ENGINES = ("local", "dask", "serial")
 
 
 @dataclass

@@ -66,7 +66,9 @@ def evaluate(base: dict, path: str, units: list[Unit], dominant_floor: float = 0
             exp = resolve_experiment(doc, Path(path))
             key = json.dumps([[v.vtype.name, v.design_params] for v in exp.vehicles]
                              + [doc.get("topology"), doc.get("design"), exp.run["control_rate"]], sort_keys=True)
-            prep = designs.setdefault(key, prepare(exp)) if key not in designs else designs[key]
+            if key not in designs:
+                designs[key] = prepare(exp)
+            prep = designs[key]
             K, laws = gains(exp, prep, unit.strategy)
         except (ExperimentError, ValueError, CostOrderingError) as exc:
             rows[j] = {**_head(unit), "status": "invalid", "message": str(exc)}
