@@ -49,6 +49,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--allow-unsettled", action="store_true", help="do not require settling inside the run")
     p.add_argument("--max-overshoot", type=float, metavar="PCT", help="step overshoot <= PCT %%")
     p.add_argument("--allow-saturation", action="store_true", help="inputs may reach their limits")
+    p.add_argument("--max-input", type=float, default=1.0, metavar="FRACTION",
+                   help="peak input within this fraction of its half-range around the centre of its limits "
+                   "(0.8: at most 4 V of +-5 V); default 1 (only: never at a limit)")
     p.add_argument("--q-range", type=float, nargs=2, default=(1e-3, 1e4), metavar=("LO", "HI"),
                    help="bounds of every diagonal Q entry (default 1e-3 1e4)")
     p.add_argument("--r-range", type=float, nargs=2, default=(1e-2, 1e2), metavar=("LO", "HI"),
@@ -100,7 +103,7 @@ def run(args: argparse.Namespace) -> int:
     groups = groups_of(args, names)
     out = out_dir(args.out)
     constraints = Constraints(args.min_damping, args.dominant_rate, args.max_settling, not args.allow_unsettled,
-                              args.max_overshoot, args.allow_saturation)
+                              args.max_overshoot, args.allow_saturation, args.max_input)
     tuner = Tuner(exp, Space.of(exp, args.q_range, args.r_range, args.scalar_r), constraints, args.objective, args.X0)
     if args.robust:
         tuner.scenarios = build_scenarios(load_sweep(args.robust), exp, tuner.base, args.robust)
@@ -151,7 +154,8 @@ def _line(name: str, s: dict) -> str:
         settle = m["settling_max"]
         parts.append(f"{strategy}: objective {m['objective']:.4g}, damping {m['damping_min']:.3f}, settling "
                      + ("none" if settle is None else "never" if math.isnan(settle) else f"{settle:.2f} s")
-                     + (f", overshoot {m['overshoot_max']:.1f} %" if m["overshoot_max"] is not None else ""))
+                     + (f", overshoot {m['overshoot_max']:.1f} %" if m["overshoot_max"] is not None else "")
+                     + (f", input use {m['input_use']:.0%}" if math.isfinite(m.get("input_use", math.nan)) else ""))
     start = s["start_value"]
     return (f"{name}: best {s['best_value']:.5g} (trial {s['best_trial']}, {s['feasible_trials']}/{s['trials']} "
             f"feasible; start {start:.5g}{'' if s['start_feasible'] else ' infeasible'})\n  " + "\n  ".join(parts))

@@ -17,6 +17,7 @@ l2.<output>.<vehicle>       L2 tracking error of the vehicle (report.json ``erro
 total.<output>              sum over vehicles; followers.<output>: sum over vehicles not tracking r
 peak.<vehicle>.<input>      max |u| (absolute input, its unit)
 saturated                   share of logged ticks with some input at its limit (0 .. 1)
+input_use                   max |u - centre| / half-range of the inputs' limits (1 = at a limit)
 overshoot|settling|rise     ``.<output>.<vehicle>``: step metrics of report.json (%, s from the step, s)
 damping_min, slowest_tau    dominant closed-loop modes of the design model (:mod:`fleet.sweep.modes`), -, s
 cost                        the design's LQ cost trace(P X0)
@@ -116,7 +117,7 @@ def row(unit: Unit, exp: Experiment, prep: Prepared, report: dict, log, dominant
     for v, rep_v in zip(exp.vehicles, report["vehicles"]):
         for sig, peak in rep_v["peak_input"].items():
             out[f"peak.{v.id}.{sig}"] = NAN if peak["value"] is None else peak["value"]
-    out["saturated"] = saturated_share(exp, log)
+    out["saturated"], out["input_use"] = input_use(exp, log)
     for v, rep_v in zip(exp.vehicles, report["vehicles"]):
         for name, o in rep_v["outputs"].items():
             step = o["step_response"] or {}
@@ -129,11 +130,13 @@ def row(unit: Unit, exp: Experiment, prep: Prepared, report: dict, log, dominant
     return out
 
 
-def saturated_share(exp: Experiment, log) -> float:
-    """Share of logged ticks at which some input of some vehicle sits at its saturation limit."""
+def input_use(exp: Experiment, log) -> tuple[float, float]:
+    """(share of logged ticks at which some input sits at its saturation limit, the largest
+    |u - centre| / half-range over inputs and ticks: 1 = at a limit). NaN without limits."""
     if not log.t.size:
-        return NAN
+        return NAN, NAN
     hit = np.zeros(log.t.shape[0], dtype=bool)
+    use = NAN
     for i, v in enumerate(exp.vehicles):
         if not v.plant["saturation"]:
             continue
@@ -141,7 +144,9 @@ def saturated_share(exp: Experiment, log) -> float:
         u = log.u[:, i, : v.vtype.m]
         tol = 1e-9 * (1.0 + np.abs(hi[0]) + np.abs(lo[0]))
         hit |= np.any((u >= hi[0] - tol) | (u <= lo[0] + tol), axis=1)
-    return float(hit.mean())
+        share = np.max(np.abs(u - (hi[0] + lo[0]) / 2) / ((hi[0] - lo[0]) / 2))
+        use = float(share) if math.isnan(use) else max(use, float(share))
+    return float(hit.mean()), use
 
 
 def is_number(value: Any) -> bool:

@@ -97,7 +97,9 @@ def convergence_figure(studies: dict, penalty: float, path: Path) -> Path:
             n, v = zip(*ok)
             ax.plot(n, v, ".", color="tab:blue", ms=4, alpha=0.5, label="feasible trial")
             best = np.minimum.accumulate(np.array(v))
-            ax.step(n, best, where="post", color="k", lw=1.5, label=f"best so far ({best[-1]:.4g})")
+            last = trials[-1].number
+            ax.step(list(n) + [last], list(best) + [best[-1]], where="post", color="k", lw=1.5,
+                    label=f"best so far ({best[-1]:.4g})")
             top = float(np.percentile(v, 95))
             ax.set_ylim(min(v) * 0.95, top * 1.05 if top > min(v) else min(v) * 1.5)
             start = next((t for t in trials if t.user_attrs.get("start")), None)

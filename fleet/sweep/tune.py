@@ -13,7 +13,8 @@ Constraints (each run of the group, every scenario): the run completes; the domi
 closed-loop damping ratio of the design model (:mod:`fleet.sweep.modes`) is at least
 ``min_damping``; every step response settles (2 %) inside the run, within ``max_settling`` if
 given; overshoot at most ``max_overshoot`` % if given; no input reaches its saturation limit
-unless ``allow_saturation``. A trial that violates them scores ``PENALTY * (1 + violation)``
+unless ``allow_saturation``, and every input stays within ``max_input`` of its half-range around
+the centre of its limits (``input_use`` of the rows; 0.8: at most 4 V of a +-5 V amplifier). A trial that violates them scores ``PENALTY * (1 + violation)``
 (violation = sum of the relative excesses), so every feasible trial beats every infeasible one
 and both samplers (TPE, CMA-ES; both rank-based) see how far a trial is from feasibility.
 
@@ -47,6 +48,7 @@ class Constraints:
     require_settling: bool = True
     max_overshoot: float | None = None  # %
     allow_saturation: bool = False
+    max_input: float = 1.0  # largest input_use allowed (fraction of each input's half-range from its centre)
 
 
 @dataclass
@@ -129,8 +131,11 @@ def violation(row: dict, c: Constraints) -> float:
                 v += max(0.0, value - c.max_settling) / c.max_settling
         if key.startswith("overshoot.") and c.max_overshoot is not None and not math.isnan(value):
             v += max(0.0, value - c.max_overshoot) / max(c.max_overshoot, 1e-9)
-    if not c.allow_saturation and row["saturated"] > 0:
-        v += 0.01 + row["saturated"]
+    if not c.allow_saturation:
+        if row["saturated"] > 0:
+            v += 0.01 + row["saturated"]
+        if c.max_input < 1.0 and math.isfinite(row["input_use"]):
+            v += max(0.0, row["input_use"] - c.max_input) / c.max_input
     return v
 
 
@@ -193,6 +198,7 @@ def _summary(rows: list[dict], objective: str) -> dict:
             "slowest_tau": max(r.get("slowest_tau", float("nan")) for r in rows),
             "settling_max": worst("settling"), "overshoot_max": worst("overshoot"),
             "saturated": max(r.get("saturated", 0.0) for r in rows),
+            "input_use": max(r.get("input_use", float("nan")) for r in rows),
             **{group: {k.split(".", 1)[1]: float(np.mean([r[k] for r in done])) for k in done[0]
                        if k.startswith(f"{group}.")} if done else {} for group in ("followers", "total")}}
 

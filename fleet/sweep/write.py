@@ -35,5 +35,12 @@ def write_json(path: Path, data: dict) -> Path:
     return write_text(path, json.dumps(data, indent=2, default=_jsonable, allow_nan=True) + "\n")
 
 
+class _NoAliases(yaml.SafeDumper):
+    """Repeated lists (shared weights) written out in full, not as YAML anchors."""
+
+    def ignore_aliases(self, data) -> bool:
+        return True
+
+
 def write_yaml(path: Path, doc: dict) -> Path:
-    return write_text(path, yaml.safe_dump(doc, sort_keys=False))
+    return write_text(path, yaml.dump(doc, Dumper=_NoAliases, sort_keys=False))
