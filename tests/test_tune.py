@@ -85,3 +85,14 @@ def test_robust_tuning_averages_over_the_sweep_plants(tmp_path):
     # the mean over the two plants: the nominal plant alone scores differently
     nominal = evaluate(base_document(load_experiment(exp)), str(exp), [Unit("n", "centralized")])[0]
     assert start["objective"] != pytest.approx(nominal["total.elevation"] + nominal["total.travel"], rel=1e-6)
+
+
+@pytest.mark.slow
+def test_cmaes_sampler_runs_from_the_experiment_weights(tmp_path):
+    exp = sluggish(tmp_path)
+    out = tmp_path / "cma"
+    assert main(["tune", str(exp), "--out", str(out), "--trials", "4", "--sampler", "cmaes", "--min-damping", "0",
+                 "--allow-unsettled", "--objective", "total_l2", "--quiet"]) == 0
+    study = optuna.load_study(study_name="liu2006_elevation_step:centralized", storage=f"sqlite:///{out / 'study.db'}")
+    assert len(study.trials) == 4 and study.trials[0].user_attrs.get("start")
+    assert len({tuple(sorted(t.params.items())) for t in study.trials}) == 4  # the sampler moved

@@ -211,7 +211,9 @@ def run_study(tuner: Tuner, group: Group, trials: int, storage: str, sampler: st
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     start = tuner.space.start(tuner.exp, group.strategies[0])
     if sampler == "cmaes":
-        chosen = optuna.samplers.CmaEsSampler(x0=start, seed=seed, warn_independent_sampling=False)
+        # CMA-ES starts from the centre of the log bounds (Optuna >= 4.9 deprecates x0); the
+        # experiment's own weights are still the study's first, enqueued trial
+        chosen = optuna.samplers.CmaEsSampler(seed=seed, warn_independent_sampling=False)
     else:
         chosen = optuna.samplers.TPESampler(seed=seed, multivariate=True)
     study = optuna.create_study(storage=storage, study_name=f"{tuner.exp.name}:{group.name}", direction="minimize",
