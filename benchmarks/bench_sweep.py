@@ -36,11 +36,11 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from fleet.experiment import load_experiment, resolve_experiment  # noqa: E402
-from fleet.pipeline import prepare, run_strategy  # noqa: E402
-from fleet.sweep.engines import Task, run_tasks  # noqa: E402
-from fleet.sweep.evaluate import Unit, evaluate  # noqa: E402
-from fleet.sweep.scenarios import apply, base_document  # noqa: E402
+from fleet.experiment import load_experiment, resolve_experiment
+from fleet.pipeline import gains, prepare, run_strategy
+from fleet.sweep.engines import Task, run_tasks
+from fleet.sweep.evaluate import Unit, evaluate
+from fleet.sweep.scenarios import apply, base_document
 
 EXPERIMENT = ROOT / "experiments" / "liu2006_elevation_step.yaml"
 STRATEGIES = ("serial", "decentralized", "centralized")
@@ -63,12 +63,21 @@ def units(n: int, seed: int = 0) -> list[Unit]:
     return out
 
 
+SPLIT = {"load + design": 0.0, "simulation + report": 0.0}
+
+
 def loop_of_single_runs(base: dict, us: list[Unit]) -> list[float]:
+    """What `fleet run` does per scenario; SPLIT collects where the time goes."""
     out = []
     for u in us:
+        t0 = time.perf_counter()
         exp = resolve_experiment(apply(base, u.assignments), EXPERIMENT)
         prep = prepare(exp)
-        _, report = run_strategy(exp, prep, u.strategy, progress=False)
+        gains(exp, prep, u.strategy)
+        t1 = time.perf_counter()
+        _, report = run_strategy(exp, prep, u.strategy, progress=False)  # the design is cached in prep
+        SPLIT["load + design"] += t1 - t0
+        SPLIT["simulation + report"] += time.perf_counter() - t1
         out.append(sum(report["errors"]["elevation"][1:]))
     return out
 
@@ -147,13 +156,16 @@ def main() -> None:
     print(f"1. one core: loop of single runs {args.scenarios / t_single:6.2f} scenarios/s (cpu {c_single:.1f} s); "
           f"batched {args.scenarios / t_batch:6.2f} scenarios/s (cpu {c_batch:.1f} s): "
           f"{t_single / t_batch:.2f}x (target >= 5x); same errors bit for bit: {same}")
+    n = args.scenarios
+    print("   per single run: " + ", ".join(f"{k} {1e3 * v / n:.0f} ms" for k, v in SPLIT.items())
+          + " (the compiled simulation bounds what batching can save)")
 
     rates = {}
     for workers in (1, 2):
         cluster, client = local_cluster(workers)
         try:
             warm(client, base)
-            n, t, c = timed(stream, base, us, args.batch, client)
+            n, t, _ = timed(stream, base, us, args.batch, client)
             rates[workers] = n / t
             print(f"2. local engine, {workers} worker(s): {n / t:6.2f} scenarios/s ({t:.1f} s wall)")
         finally:

@@ -9,10 +9,9 @@ import sys
 
 import pyarrow.parquet as pq
 import pytest
+from sweep_helpers import PYTHON, free_port, short_experiment, start, stop, wait_for, write_yaml
 
 from fleet.sweep.run import run_sweep
-
-from sweep_helpers import PYTHON, free_port, short_experiment, start, stop, wait_for, write_yaml
 
 GRID = {"strategies": ["serial", "centralized"], "parameters": {
     "step": {"target": "reference.elevation[0].step.magnitude", "values": [5.0, 10.0]},

@@ -7,14 +7,13 @@ import json
 import optuna
 import pytest
 import yaml
+from sweep_helpers import ELEVATION, short_experiment
 
 from fleet.cli import main
 from fleet.experiment import load_experiment
 from fleet.sweep.evaluate import Unit, evaluate
 from fleet.sweep.scenarios import base_document
 from fleet.sweep.tune import Constraints, violation
-
-from sweep_helpers import ELEVATION, short_experiment
 
 
 def sluggish(tmp_path):

@@ -89,8 +89,8 @@ def groups_of(args: argparse.Namespace, names: list[str]):
 def run(args: argparse.Namespace) -> int:
     from ..experiment import OWN, load_experiment
     from ..sweep.figures import convergence_figure
-    from ..sweep.spec import load_sweep
     from ..sweep.scenarios import build_scenarios
+    from ..sweep.spec import load_sweep
     from ..sweep.tune import PENALTY, Constraints, Space, Tuner, run_study, with_weights
     from ..sweep.write import write_json, write_yaml
 

@@ -66,7 +66,7 @@ class Parameter(BaseModel):
     relative: bool = False
 
     @model_validator(mode="after")
-    def _consistent(self) -> "Parameter":
+    def _consistent(self) -> Parameter:
         if self.low is not None and self.high is not None and not self.low < self.high:
             raise ValueError(f"empty range: low ({self.low:g}) must be below high ({self.high:g})")
         if (self.log or self.distribution == "log_uniform") and self.low is not None and self.low <= 0:
@@ -101,7 +101,7 @@ class SweepSpec(BaseModel):
     parameters: dict[str, Parameter] = Field(min_length=1)
 
     @model_validator(mode="after")
-    def _mode(self) -> "SweepSpec":
+    def _mode(self) -> SweepSpec:
         if self.mode == "random" and self.samples is None:
             raise ValueError("mode random needs samples (the number of scenarios)")
         if self.mode == "grid" and self.samples is not None:

@@ -28,7 +28,6 @@ import copy
 import math
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
@@ -61,7 +60,7 @@ class Space:
     scalar_r: bool = False  # R = r I (one weight for every input of a vehicle, e.g. twin motors)
 
     @classmethod
-    def of(cls, exp: Experiment, q_range, r_range, scalar_r: bool = False) -> "Space":
+    def of(cls, exp: Experiment, q_range, r_range, scalar_r: bool = False) -> Space:
         labels = {}
         for v in exp.vehicles:
             vt = v.vtype
