@@ -7,8 +7,8 @@ import sys
 from importlib import import_module
 
 #: subcommand modules, each exposing ``register(subparsers)``; the order is the order in --help
-COMMANDS = ("model", "design", "run", "compare", "report", "bus", "identify", "export", "replay",
-            "dashboard", "schema")
+COMMANDS = ("model", "design", "run", "compare", "report", "sweep", "tune", "bus", "identify", "export",
+            "replay", "dashboard", "schema")
 
 
 def build_parser() -> argparse.ArgumentParser:
