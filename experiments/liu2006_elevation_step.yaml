@@ -9,20 +9,23 @@ fleet:
 topology: serial
 design:
   # Weights per helicopter on [elevation, pitch, travel, elevation_rate, pitch_rate, travel_rate,
-  # int_e_elevation, int_e_travel] (SI: rad, rad/s, rad s) and on [V_f, V_b] (V). Chosen with
-  # scripts/tune_liu2006.py (random search, seed 0): serial and decentralized share Q and R, so
-  # J_dec <= J_ser is guaranteed and checked; the centralized weights were tuned individually,
-  # as the paper did for its final design step (Table 10). X0 = step: the LQ cost averages over
-  # the deviation a unit reference step creates.
-  Q: [2.23, 2.0, 141.0, 23.9, 0.0441, 5.24, 94.5, 0.527]
-  R: [0.642, 0.642]
-  X0: step
+  # int_e_elevation, int_e_travel] (SI: rad, rad/s, rad s) and on [V_f, V_b] (V). Found by
+  #   fleet tune experiments/liu2006_elevation_step.yaml --out runs/tune --group serial,decentralized \
+  #       --trials 1000 --scalar-r --X0 identity --dominant-rate 2 --max-input 0.8 --seed 0
+  # (Optuna TPE; objective: the followers' summed L2 elevation error; constraints: dominant
+  # closed-loop damping >= 0.3, 2 % settling inside the run, peak input within 80 % of +-5 V).
+  # Serial and decentralized share Q and R, so J_dec <= J_ser is guaranteed and checked; the
+  # centralized weights were tuned on their own, as the paper did for its final design (Table 10).
+  # X0 = identity: with X0 = step the decentralized optimum keeps a pair of damping 0.07.
+  Q: [0.00718, 209.0, 4.69, 11.9, 35.4, 0.00291, 9760.0, 5.32]
+  R: [0.0105, 0.0105]
+  X0: identity
   strategies:
     serial:
     decentralized:
     centralized:
-      Q: [0.214, 0.337, 38.5, 7.84, 0.0144, 8.3, 1600.0, 2.74]
-      R: [2.06, 2.06]
+      Q: [0.00262, 13.9, 1740.0, 0.00327, 0.03, 2.58, 6180.0, 8.73]
+      R: [0.0115, 0.0115]
 reference:
   elevation:
     - step: {time: 1.0, magnitude: 10.0}

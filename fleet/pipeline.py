@@ -14,6 +14,7 @@ import designs
 from vehicles import LinearModel
 
 from .backend import Backend, SimBackend
+from .closed_loop import closed_loop
 from .controllers import own_controllers
 from .experiment import OWN, Experiment, ExperimentError
 from .report import tracking_report
@@ -118,7 +119,11 @@ def run_strategy(exp: Experiment, prep: Prepared, name: str, progress: bool = Tr
     K, laws = gains(exp, prep, name, progress)
     log = (backend or SimBackend()).fly(exp, name, K, laws, prep, progress)
     log.meta.setdefault("strategy", name)
-    return log, tracking_report(exp, name, log)
+    report = tracking_report(exp, name, log)
+    section = closed_loop(exp, prep, name, K, laws)
+    if section is not None:
+        report["closed_loop"] = section
+    return log, report
 
 
 def gains(exp: Experiment, prep: Prepared, name: str, progress: bool = False):

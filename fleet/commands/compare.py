@@ -64,6 +64,11 @@ def run(args: argparse.Namespace) -> int:
             compare_figure(exp, logs, k, out / f"compare-{channel}.png")
     say(args, f"{exp.name}: {exp.description.strip()}\n" if exp.description else "")
     say(args, error_table(exp, reports))
+    from ..closed_loop import closed_loop_text
+
+    for name, rep in reports.items():
+        if "closed_loop" in rep:
+            say(args, f"{name}: " + closed_loop_text(rep["closed_loop"]))
     if designed:
         say(args, cost_summary(exp, designed))
     say(args, f"wrote {out}/compare.json, design-*.json, compare-*.png and one folder per strategy")

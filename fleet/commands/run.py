@@ -91,6 +91,10 @@ def run(args: argparse.Namespace) -> int:
         log, report = run_strategy(exp, prep, strategy, progress=not args.quiet)
     unwritten = write_outputs(out, exp, strategy, log, report)
     say(args, error_table(exp, {strategy: report}))
+    if "closed_loop" in report:
+        from ..closed_loop import closed_loop_text
+
+        say(args, closed_loop_text(report["closed_loop"]))
     if "timing" in report:
         say(args, timing_text(report["timing"]))
     if not unwritten:

@@ -19,7 +19,7 @@ peak.<vehicle>.<input>      max |u| (absolute input, its unit)
 saturated                   share of logged ticks with some input at its limit (0 .. 1)
 input_use                   max |u - centre| / half-range of the inputs' limits (1 = at a limit)
 overshoot|settling|rise     ``.<output>.<vehicle>``: step metrics of report.json (%, s from the step, s)
-damping_min, slowest_tau    dominant closed-loop modes of the design model (:mod:`fleet.sweep.modes`), -, s
+damping_min, slowest_tau    dominant closed-loop modes of the design model (:mod:`designs.modes`), -, s
 cost                        the design's LQ cost trace(P X0)
 ==========================  ============================================================================
 """
@@ -40,7 +40,7 @@ from ..experiment import OWN, Experiment, ExperimentError, resolve_experiment
 from ..pipeline import Prepared, gains, prepare
 from ..report import tracking_report
 from .batch import Run, simulate_many
-from .modes import dominant_modes
+from designs.modes import dominant_modes
 from .scenarios import apply
 
 NAN = float("nan")

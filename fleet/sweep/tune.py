@@ -10,7 +10,7 @@ strategy; ``--shared``: one group of all); the group's objective is the sum over
 ``total_l2`` = the same over every vehicle.
 
 Constraints (each run of the group, every scenario): the run completes; the dominant
-closed-loop damping ratio of the design model (:mod:`fleet.sweep.modes`) is at least
+closed-loop damping ratio of the design model (:mod:`designs.modes`) is at least
 ``min_damping``; every step response settles (2 %) inside the run, within ``max_settling`` if
 given; overshoot at most ``max_overshoot`` % if given; no input reaches its saturation limit
 unless ``allow_saturation``, and every input stays within ``max_input`` of its half-range around
@@ -42,7 +42,7 @@ OBJECTIVES = {"followers_l2": "followers", "total_l2": "total"}
 @dataclass
 class Constraints:
     min_damping: float = 0.3
-    dominant_rate: float = 0.0  # 1/s, floor of the dominant-mode band (fleet.sweep.modes)
+    dominant_rate: float = 0.0  # 1/s, floor of the dominant-mode band (designs.modes)
     max_settling: float | None = None  # s after the step; None: inside the run
     require_settling: bool = True
     max_overshoot: float | None = None  # %

@@ -29,3 +29,6 @@ def dominant_modes(eigenvalues: np.ndarray, sample_period: float | None, floor: 
     dominant = s[rate <= max(DOMINANT_FACTOR * slowest, floor)]
     zeta = -dominant.real / np.abs(dominant)
     return float(zeta.min()), 1.0 / slowest
+
+#: 1/s: modes decaying slower than this are always dominant (``fleet tune --dominant-rate`` default in reports)
+REPORT_FLOOR = 2.0

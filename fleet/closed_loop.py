@@ -1,0 +1,59 @@
+"""The closed loop of the design model, summarised for reports and the console: dominant damping
+ratio and slowest time constant, for the fleet and per vehicle (issue 16 section 1).
+
+Per vehicle: the eigenvalues of its own diagonal block of A - B K on the augmented state. For a
+block-triangular closed loop (serial and decentralized gains on a serial chain or leader-follower
+graph) these are exactly the fleet's eigenvalues, vehicle by vehicle; for a centralized gain they
+describe the vehicle's own loop with its neighbours' states frozen. Dominant modes: see
+:func:`designs.modes.dominant_modes`, with the floor :data:`designs.modes.REPORT_FLOOR`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from designs.modes import DOMINANT_FACTOR, REPORT_FLOOR, dominant_modes
+
+DEFINITION = (f"closed loop of the design model (A - B K on the augmented state; discrete designs mapped by "
+              f"s = ln(z)/Ts); dominant modes decay within {DOMINANT_FACTOR:g}x of the slowest mode or slower than "
+              f"{REPORT_FLOOR:g} 1/s; damping = min -Re(s)/|s| over them; slowest time constant = 1/min(-Re(s)) s; "
+              "per vehicle: its own diagonal block (exact for block-triangular closed loops)")
+
+
+def _summary(eigenvalues: np.ndarray, sample_period: float | None) -> dict:
+    zeta, tau = dominant_modes(eigenvalues, sample_period, REPORT_FLOOR)
+    finite = np.isfinite(zeta)
+    return {"dominant_damping": float(zeta) if finite else None,
+            "slowest_time_constant_s": float(tau) if finite else None,
+            "stable": bool(finite)}
+
+
+def closed_loop(exp, prep, name: str, K: np.ndarray, laws) -> dict | None:
+    """The report's ``closed_loop`` section of strategy ``name`` with gain K; None when a vehicle flies a
+    nonlinear law (its loop has no linear closed-loop matrix)."""
+    if laws is not None and np.any(laws.law != 0):
+        return None
+    design = prep.designs.get(name)
+    system = design.system if design is not None else (
+        prep.aug if exp.sample_period is None else prep.aug.discretise(exp.sample_period))
+    Acl = system.A - system.B @ K
+    Ts = system.sample_period
+    vehicles = []
+    for v, s in zip(exp.vehicles, system.state_slices):
+        vehicles.append({"id": v.id, **_summary(np.linalg.eigvals(Acl[s, s]), Ts)})
+    return {"definition": DEFINITION, "fleet": _summary(np.linalg.eigvals(Acl), Ts), "vehicles": vehicles}
+
+
+def closed_loop_text(section: dict | None) -> str:
+    """One console line per vehicle."""
+    if not section:
+        return ""
+    fmt = lambda v, f: "-" if v is None else format(v, f)  # noqa: E731
+    lines = ["closed loop of the design model (dominant modes):"]
+    for v in section["vehicles"]:
+        lines.append(f"  {v['id']:<12} damping {fmt(v['dominant_damping'], '.2f'):>5}   "
+                     f"slowest time constant {fmt(v['slowest_time_constant_s'], '.2f'):>6} s")
+    f = section["fleet"]
+    lines.append(f"  {'fleet':<12} damping {fmt(f['dominant_damping'], '.2f'):>5}   "
+                 f"slowest time constant {fmt(f['slowest_time_constant_s'], '.2f'):>6} s")
+    return "\n".join(lines)
