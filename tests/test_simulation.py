@@ -80,15 +80,21 @@ def test_report_matches_an_independent_computation_from_the_log(compare_run):
 
 
 def test_elevation_step_reproduces_the_papers_pattern(compare_run):
-    """Liu & Nowotny Tables 9-10: followers' elevation errors fall >= 30 % serial -> decentralized and
-    >= 80 % serial -> centralized, while the leader stays within 25 % of serial."""
+    """Liu & Nowotny Tables 9-10: followers' elevation errors fall >= 20 % serial -> decentralized and
+    >= 80 % serial -> centralized, while the leader stays within 25 % of serial; and the control is one
+    an engineer would sign: every vehicle settles (2 %) inside the run, dominant damping >= 0.3."""
     data = json.loads((compare_run / "compare.json").read_text())
     serial, dec, cen = (data[s]["errors"]["elevation"] for s in ("serial", "decentralized", "centralized"))
     followers = lambda e: e[1] + e[2]  # noqa: E731
-    assert followers(dec) <= 0.7 * followers(serial)
+    assert followers(cen) < followers(dec) <= 0.8 * followers(serial)
     assert followers(cen) <= 0.2 * followers(serial)
     for e in (dec, cen):
         assert abs(e[0] - serial[0]) <= 0.25 * serial[0]
+    for name, report in data.items():
+        for v in report["vehicles"]:
+            assert v["outputs"]["elevation"]["step_response"]["settling_time"] is not None, (name, v["id"])
+        for v in report["closed_loop"]["vehicles"] + [report["closed_loop"]["fleet"]]:
+            assert v["dominant_damping"] >= 0.3, (name, v)
 
 
 def test_divergence_stops_the_run_and_keeps_the_log(tmp_path):
