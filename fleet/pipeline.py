@@ -119,11 +119,17 @@ def run_strategy(exp: Experiment, prep: Prepared, name: str, progress: bool = Tr
     K, laws = gains(exp, prep, name, progress)
     log = (backend or SimBackend()).fly(exp, name, K, laws, prep, progress)
     log.meta.setdefault("strategy", name)
+    return log, strategy_report(exp, prep, name, K, laws, log)
+
+
+def strategy_report(exp: Experiment, prep: Prepared, name: str, K: np.ndarray, laws, log: RunLog) -> dict:
+    """The report of one flown strategy: tracking errors and step metrics of the log
+    (:func:`fleet.report.tracking_report`) and the design model's closed loop (:mod:`fleet.closed_loop`)."""
     report = tracking_report(exp, name, log)
     section = closed_loop(exp, prep, name, K, laws)
     if section is not None:
         report["closed_loop"] = section
-    return log, report
+    return report
 
 
 def gains(exp: Experiment, prep: Prepared, name: str, progress: bool = False):

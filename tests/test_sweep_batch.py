@@ -10,8 +10,7 @@ import pytest
 import yaml
 
 from fleet.experiment import load_experiment, resolve_experiment
-from fleet.pipeline import gains, prepare, run_strategy
-from fleet.report import tracking_report
+from fleet.pipeline import gains, prepare, run_strategy, strategy_report
 from fleet.sweep.batch import Run, simulate_many
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -57,7 +56,7 @@ def test_a_batch_of_one_is_fleet_run_bit_for_bit():
     log, report, run = single_and_run(exp, "decentralized")
     batched = simulate_many([run])[0]
     assert_same(batched, log)
-    assert tracking_report(exp, "decentralized", batched) == report
+    assert strategy_report(exp, prepare(exp), "decentralized", run.K, run.laws, batched) == report
 
 
 def test_every_scenario_of_a_batch_is_its_own_single_run():
@@ -67,7 +66,7 @@ def test_every_scenario_of_a_batch_is_its_own_single_run():
     logs = simulate_many([s[2] for s in singles])
     for (log, report, run), batched in zip(singles, logs):
         assert_same(batched, log)
-        assert tracking_report(run.exp, report["strategy"], batched) == report
+        assert strategy_report(run.exp, prepare(run.exp), report["strategy"], run.K, run.laws, batched) == report
     assert not np.array_equal(logs[0].z, logs[3].z)  # the scenarios really differ
 
 

@@ -51,12 +51,21 @@ def test_a_few_trials_improve_on_the_start_and_the_study_resumes(tmp_path, capsy
     assert report["totals"]["elevation"] == tuned["total"]["elevation"]  # fleet run flies what the tuner scored
 
 
-def test_the_damping_constraint_rejects_the_shipped_decentralized_gains():
+#: the elevation step's weights before they were tuned under constraints (a random search for the L2 pattern)
+OLD_WEIGHTS = {"Q": [2.23, 2.0, 141.0, 23.9, 0.0441, 5.24, 94.5, 0.527], "R": [0.642, 0.642], "X0": "step"}
+
+
+def test_the_damping_constraint_rejects_the_old_decentralized_gains_and_passes_the_shipped_ones():
     exp = load_experiment(ELEVATION)
     exp.run.duration = 3.0
-    rows = evaluate(base_document(exp), str(exp.path), [Unit("nominal", "decentralized"), Unit("nominal", "centralized")],
-                    dominant_floor=2.0)
-    dec, cen = rows
+    units = [Unit("nominal", "decentralized"), Unit("nominal", "centralized")]
+    shipped = evaluate(base_document(exp), str(exp.path), units, dominant_floor=2.0)
+    assert all(r["damping_min"] >= 0.3 for r in shipped)
+    doc = base_document(exp)
+    doc["design"].update(OLD_WEIGHTS)
+    doc["design"]["strategies"]["centralized"] = {"Q": [0.214, 0.337, 38.5, 7.84, 0.0144, 8.3, 1600.0, 2.74],
+                                                  "R": [2.06, 2.06]}
+    dec, cen = evaluate(doc, str(exp.path), units, dominant_floor=2.0)
     assert dec["damping_min"] == pytest.approx(0.068, abs=0.002)  # the -0.125 +- 1.83j pair of issue 16
     assert violation(dec, Constraints(min_damping=0.3, require_settling=False)) > 0.7
     assert cen["damping_min"] > 0.3

@@ -1,7 +1,7 @@
 """Design, simulate (batched) and report a list of runs; one flat result row per run.
 
 This is what a sweep task or a tuning trial executes. Reports come from
-:func:`fleet.report.tracking_report` (the code ``fleet run`` uses); the row flattens them.
+:func:`fleet.pipeline.strategy_report` (the code ``fleet run`` uses); the row flattens them.
 
 Row columns (units as in report.json; NaN where a value does not exist):
 
@@ -37,8 +37,7 @@ import numpy as np
 from designs.errors import CostOrderingError
 
 from ..experiment import OWN, Experiment, ExperimentError, resolve_experiment
-from ..pipeline import Prepared, gains, prepare
-from ..report import tracking_report
+from ..pipeline import Prepared, gains, prepare, strategy_report
 from .batch import Run, simulate_many
 from designs.modes import dominant_modes
 from .scenarios import apply
@@ -75,13 +74,14 @@ def evaluate(base: dict, path: str, units: list[Unit], dominant_floor: float = 0
             rows[j] = {**_head(unit), "status": "invalid", "message": str(exc)}
             continue
         pending.append((j, exp, prep, Run(exp, K, prep.aug.Ce, prep.aug.De, prep.models, laws)))
-    for (j, exp, prep, _), log in zip(pending, _simulate([p[3] for p in pending])):
+    for (j, exp, prep, run), log in zip(pending, _simulate([p[3] for p in pending])):
         unit = units[j]
         if isinstance(log, Exception):
             rows[j] = {**_head(unit), "status": "invalid", "message": str(log)}
             continue
         log.meta.setdefault("strategy", unit.strategy)
-        rows[j] = row(unit, exp, prep, tracking_report(exp, unit.strategy, log), log, dominant_floor)
+        report = strategy_report(exp, prep, unit.strategy, run.K, run.laws, log)
+        rows[j] = row(unit, exp, prep, report, log, dominant_floor)
     return rows  # type: ignore[return-value]
 
 
