@@ -340,8 +340,9 @@ def test_delay_and_loss_on_a_link_in_realtime_land_the_rig(tmp_path):
 
 
 def test_router_restart_lands_the_rigs_and_they_rejoin(tmp_path):
-    """The lab router dies mid-run: every rig lands by its watchdog; after the router comes back
-    the hand-started rigs rejoin the bus and fly the next run."""
+    """The lab router dies mid-run: every rig lands by its own supervisor, without the network (its
+    watchdog, or its envelope first when the input it holds drives it out during the step's
+    transient); after the router comes back the hand-started rigs rejoin the bus and fly the next run."""
     from fleet.bus.session import free_tcp_port, tcp_endpoint
     from fleet.experiment import load_experiment
 
@@ -369,7 +370,8 @@ def test_router_restart_lands_the_rigs_and_they_rejoin(tmp_path):
         assert set(events) == set(ids)
         for event in events.values():
             print(f"MEASURED router killed: {event['vehicle']} safe after {event['t_safe'] - t_fault:.2f} s")
-            assert event["reason"].startswith("watchdog") and event["t_safe"] - t_fault < bound(500.0)
+            assert event["reason"].startswith(("watchdog", "envelope")), event
+            assert event["t_safe"] - t_fault < bound(500.0)
         finish(proc, {}, timeout=60)
         router = hand_started(["router", "--listen", endpoint], tmp_path / "router2.log")
         again = subprocess.run([sys.executable, "-m", "fleet.cli", "run", str(path), "--out", str(tmp_path / "again"),
