@@ -21,10 +21,10 @@ from dataclasses import dataclass, replace
 from typing import Sequence
 
 import numpy as np
-import scipy.linalg
 
 from vehicles import LinearModel
 
+from .discrete import zoh
 from .errors import DesignError
 from .topology import Topology
 
@@ -96,7 +96,7 @@ class AugmentedSystem:
         B = np.zeros_like(self.B)
         for i, model in enumerate(self.models):
             x, u = self.plant_slice(i), self.input_slices[i]
-            A[x, x], B[x, u] = _zoh(model.A, model.B, Ts)
+            A[x, x], B[x, u] = zoh(model.A, model.B, Ts)
             xi = self.integral_slice(i)
             A[xi] = Ts * self.Ce[i * self.p:(i + 1) * self.p]
             A[xi, xi] += np.eye(self.p)
@@ -166,12 +166,6 @@ def build_augmented(
     )
 
 
-def _zoh(A: np.ndarray, B: np.ndarray, Ts: float) -> tuple[np.ndarray, np.ndarray]:
-    n, m = B.shape
-    M = np.zeros((n + m, n + m))
-    M[:n, :n], M[:n, n:] = A * Ts, B * Ts
-    F = scipy.linalg.expm(M)
-    return F[:n, :n], F[:n, n:]
 
 
 def _vehicle_names(models: tuple[LinearModel, ...], names: Sequence[str] | None) -> tuple[str, ...]:

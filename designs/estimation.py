@@ -36,7 +36,7 @@ import scipy.linalg
 
 from vehicles import LinearModel
 
-from .augment import _zoh
+from .discrete import zoh
 from .errors import DesignError
 
 
@@ -81,7 +81,7 @@ def steady_state_kalman(model: LinearModel, sample_period: float, input_sigma: S
     measured = tuple(angle_states if measured is None else measured)
     if not measured:
         raise DesignError(f"{model.vehicle_id or model.vehicle}: no measured states for the filter")
-    Ad, Bd = _zoh(model.A, model.B, Ts)
+    Ad, Bd = zoh(model.A, model.B, Ts)
     C = np.zeros((len(measured), n))
     C[np.arange(len(measured)), list(measured)] = 1.0
     var = np.broadcast_to(np.asarray(measurement_sigma, dtype=float) ** 2, (len(measured),)).copy()

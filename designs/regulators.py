@@ -36,16 +36,15 @@ import scipy.signal
 import vehicles
 from vehicles.base import LinearModel
 
+from .discrete import zoh
+
+
 # ------------------------------------------------------------------ helpers
 def discretise(model: LinearModel, sample_period: float) -> tuple[np.ndarray, np.ndarray]:
     """ZOH discretisation ``(Ad, Bd)`` of the linearisation at ``sample_period`` (s)."""
     if not (np.isfinite(sample_period) and sample_period > 0.0):
         raise ValueError(f"sample_period must be a positive number of seconds, got {sample_period!r}")
-    n, m = model.n, model.m
-    M = np.zeros((n + m, n + m))
-    M[:n, :n], M[:n, n:] = model.A, model.B
-    E = scipy.linalg.expm(M * sample_period)
-    return E[:n, :n], E[:n, n:]
+    return zoh(model.A, model.B, sample_period)
 
 
 def closed_loop_poles(model: LinearModel, K: np.ndarray, sample_period: float | None = None) -> np.ndarray:
