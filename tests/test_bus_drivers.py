@@ -32,6 +32,35 @@ class FakeHIL:
         self.reads += 1
         buffer[:n] = self.counts[:n]
 
+    def task_create_encoder_reader(self, samples_in_buffer, channels, n):
+        self.task_channels = list(channels)[:n]
+        return "task"
+
+    def task_start(self, task, clock, frequency, samples):
+        self.task_started = (clock, frequency, samples)
+
+    def task_read_encoder(self, task, samples, buffer):
+        self.read_encoder(self.task_channels, len(self.task_channels), buffer)
+
+    def task_stop(self, task):
+        self.task_started = None
+
+    def task_delete(self, task):
+        self.task_deleted = True
+
+    def watchdog_set_analog_expiration_state(self, channels, n, volts):
+        self.expiration = list(volts[:n])
+
+    def watchdog_start(self, timeout):
+        self.watchdog = timeout
+
+    def watchdog_reload(self):
+        self.reloads = getattr(self, "reloads", 0) + 1
+        return True
+
+    def watchdog_stop(self):
+        self.watchdog = None
+
     def write_analog(self, channels, n, buffer):
         self.writes.append((list(channels), np.array(buffer[:n], dtype=float)))
 

@@ -158,6 +158,9 @@ class QuanserConfig:
     dac_limits: tuple[float, float]
     rate_filter: float
     sample_period: float
+    clock: int = 0
+    task_buffer: float = 0.05
+    watchdog: float = 0.1
 
     @classmethod
     def load(cls, path: str | Path, sample_period: float) -> "QuanserConfig":
@@ -172,7 +175,8 @@ class QuanserConfig:
             raise DriverError(f"quanser rig configuration {exc}") from None
         return cls(spec.board_type, spec.board_id, list(spec.encoder_channels), list(spec.counts_per_rev),
                    [float(x) for x in spec.encoder_sign], list(spec.encoder_offset), list(spec.analog_channels),
-                   spec.amplifier_gain, tuple(spec.dac_limits), spec.rate_filter, sample_period)
+                   spec.amplifier_gain, tuple(spec.dac_limits), spec.rate_filter, sample_period, spec.clock,
+                   spec.task_buffer, spec.watchdog)
 
 
 class QuanserDriver(Driver):
@@ -181,6 +185,15 @@ class QuanserDriver(Driver):
     Angles from encoder counts (``2 pi counts / counts_per_rev * sign + offset``), rates by
     first-order differences at the sample period (optionally low-pass filtered), motor volts
     divided by the amplifier gain and clipped to the DAC limits.
+
+    Paced by the board, as QUARC's "HIL Read Encoder Timebase" block: the encoders are read by a
+    hardware-timed task (``task_create_encoder_reader`` + ``task_start`` on ``clock`` at the control
+    rate), and every read blocks until the board's next sample, so the board's clock, not the OS
+    timer, paces the rig. A rig that falls more than ``task_buffer`` seconds behind gets the board's
+    buffer overflow; the driver restarts the task and the rig treats the gap as a resync. The board's
+    own watchdog is armed with the analog outputs' expiration state at 0 V (``watchdog`` s) and
+    reloaded at every read, so a rig process that dies or stalls drops the amplifiers to 0 V without
+    any software.
     """
 
     name = "quanser"
@@ -208,6 +221,43 @@ class QuanserDriver(Driver):
         self._prev = None
         self._rates = np.zeros(3)
         self.safe_state()
+        self._infinite = getattr(HIL, "INFINITE", -1)
+        buffer = max(2, math.ceil(self.cfg.task_buffer / self.cfg.sample_period))
+        self.task = self.hil.task_create_encoder_reader(buffer, self._enc, len(self._enc))
+        self.hil.watchdog_set_analog_expiration_state(self._dac, len(self._dac), np.zeros(len(self._dac)))
+        self.running = False
+        self.overflows = 0
+
+    def warm_up(self) -> None:
+        """One immediate read before the first tick (the board-timed task and the watchdog start at the first
+        tick's read, so nothing slow may come between them)."""
+        self.hil.read_encoder(self._enc, len(self._enc), self._counts)
+
+    def _start(self) -> None:
+        """Start the board-timed task and arm the board's watchdog (at the first read: not while the rig waits
+        to be armed)."""
+        self.hil.task_start(self.task, self.cfg.clock, 1.0 / self.cfg.sample_period, self._infinite)
+        if not self.running:
+            self.hil.watchdog_start(self.cfg.watchdog)
+        self.running = True
+
+    def _read_counts(self) -> None:
+        if not self.running:
+            self._start()
+        try:
+            self.hil.task_read_encoder(self.task, 1, self._counts)  # blocks until the board's next sample
+        except Exception as exc:  # noqa: BLE001 - the SDK's HILError: a buffer overflow after a stall
+            self.overflows += 1
+            self.hil.task_stop(self.task)
+            self.hil.task_start(self.task, self.cfg.clock, 1.0 / self.cfg.sample_period, self._infinite)
+            self._prev = None  # no rate over the gap
+            try:
+                self.hil.task_read_encoder(self.task, 1, self._counts)
+            except Exception as again:  # noqa: BLE001
+                raise DriverError(f"quanser: encoder task failed twice ({exc}; {again})") from None
+        if not self.hil.watchdog_reload():
+            raise DriverError(f"quanser: the board's watchdog expired (no reload for {self.cfg.watchdog:g} s): "
+                              "the amplifiers are at 0 V")
 
     def angles(self, counts: np.ndarray) -> np.ndarray:
         cfg = self.cfg
@@ -215,7 +265,7 @@ class QuanserDriver(Driver):
             + np.asarray(cfg.encoder_offset)
 
     def read_sensors(self) -> np.ndarray:
-        self.hil.read_encoder(self._enc, len(self._enc), self._counts)
+        self._read_counts()
         q = self.angles(self._counts.astype(float))
         if self._prev is not None:
             raw = (q - self._prev) / self.cfg.sample_period
@@ -246,5 +296,9 @@ class QuanserDriver(Driver):
     def close(self) -> None:
         if self.hil is not None:
             self.safe_state()
+            if self.running:
+                self.hil.watchdog_stop()
+                self.hil.task_stop(self.task)
+            self.hil.task_delete(self.task)
             self.hil.close()
             self.hil = None

@@ -63,6 +63,12 @@ class QuanserSpec(Spec):
     amplifier_gain: Positive
     dac_limits: Interval = [-5.0, 5.0]
     rate_filter: NonNegative = 0.0
+    clock: int = Field(0, description="the board clock that paces the encoder reads (Quanser Clock: 0 = "
+                       "HARDWARE_CLOCK_0, negative = system clocks)")
+    task_buffer: Annotated[float, Field(gt=0, le=10)] = Field(
+        0.05, description="s of samples the board buffers; a rig further behind faults (buffer overflow)")
+    watchdog: Annotated[float, Field(gt=0, le=10)] = Field(
+        0.1, description="s: the board's own watchdog drops the amplifiers to 0 V when the rig stops reloading it")
 
     @field_validator("board_id", mode="before")
     @classmethod
@@ -91,6 +97,9 @@ class RigConfigFile(Spec):
     amplifier_gain: float | None = None
     dac_limits: list | None = None
     rate_filter: float | None = None
+    clock: int | None = None
+    task_buffer: float | None = None
+    watchdog: float | None = None
 
     def hardware(self) -> dict:
         """The hardware keys given (validated as :class:`QuanserSpec` by the driver that needs them)."""
