@@ -25,6 +25,7 @@ from .config import ConfigError, read_yaml, validate
 from .config.experiment import (STRATEGY_NAMES, BackendSpec, DesignSpec, ExperimentFile, OutputsSpec, PlantSpec,
                                 RunSpec, VehicleEntry)
 from .config.rig import SafetyOverrides
+from .estimator import EstimatorConfigError, resolve_estimator
 from .excitation import check_excitation, envelope_problem, is_excitation
 from .units import display_factor
 
@@ -53,6 +54,7 @@ class VehicleSpec:
     initial: np.ndarray  # deviation from trim, SI units, shape (n,)
     plant: PlantSpec  # truth-plant options (experiment-wide merged with per-vehicle)
     controller: Any  # the configuration model of its control law (fleet.laws)
+    estimator: Any = None  # fleet.estimator.EstimatorSettings, or None: the measured state is fed back
 
 
 @dataclass
@@ -209,7 +211,11 @@ class _Resolver:
         if law.vehicle_types is not None and vtype.name not in law.vehicle_types:
             self.fail(f"{where}.controller", f"the {law.title or law.name} law is for "
                       f"{', '.join(law.vehicle_types)}, not {vtype.name}")
-        return VehicleSpec(item.id, vtype, params, design_params, initial, plant, controller)
+        try:
+            estimator = resolve_estimator(item.estimator, vtype, plant, f"{where}.estimator")
+        except EstimatorConfigError as exc:
+            self.fail(exc.where, exc.message)
+        return VehicleSpec(item.id, vtype, params, design_params, initial, plant, controller, estimator)
 
     def params(self, spec, vtype: VehicleType, where: str) -> dict[str, float]:
         """A shipped set or file (relative to the experiment) updated with inline values."""

@@ -35,26 +35,35 @@ from .protocol import STALL_TIMEOUT, Control, Outbox, ProtocolError, Role, Statu
 from .wire import Kind
 
 
-def needed_vehicles(layout: Layout, K: np.ndarray, Ce: np.ndarray, index: int, p: int) -> set[int]:
+def needed_vehicles(layout: Layout, K: np.ndarray, Ce: np.ndarray, index: int, p: int,
+                    estimated: frozenset[int] = frozenset()) -> set[int]:
     """The vehicles whose measured state agent ``index`` needs (its own always).
 
     Starts from the nonzero columns of K's rows for this vehicle's inputs and of Ce's rows for
     its errors; an integral state of another vehicle pulls in that vehicle's error columns too
-    (the agent integrates that error itself).
+    (the agent integrates that error itself). The state of a vehicle in ``estimated`` (one with a
+    state estimator) is that vehicle's filter estimate, whose prediction needs the vehicle's own
+    inputs: the agent computes them too, so that vehicle's K rows and errors are pulled in as well.
     """
     owner = np.searchsorted(layout.aoff, np.arange(layout.aoff[-1]), side="right") - 1
     n_of = np.diff(layout.xoff)
     is_integral = np.arange(layout.aoff[-1]) - layout.aoff[owner] >= n_of[owner]
-    rows_u = range(layout.uoff[index], layout.uoff[index + 1])
-    columns = set(np.nonzero(K[list(rows_u)].any(axis=0))[0])
-    errors_of = {index}
-    while True:
-        columns |= set(np.nonzero(Ce[[j * p + q for j in errors_of for q in range(p)]].any(axis=0))[0])
-        integrals = {int(owner[c]) for c in columns if is_integral[c]}
-        if integrals <= errors_of:
-            break
-        errors_of |= integrals
-    return {int(owner[c]) for c in columns if not is_integral[c]} | {index}
+    inputs_of, errors_of, columns = set(), set(), set()
+    wanted = {index}
+    while wanted:
+        rows_u = [j for i in wanted for j in range(layout.uoff[i], layout.uoff[i + 1])]
+        columns |= set(np.nonzero(K[rows_u].any(axis=0))[0])
+        inputs_of |= wanted
+        errors_of |= wanted
+        while True:
+            columns |= set(np.nonzero(Ce[[j * p + q for j in errors_of for q in range(p)]].any(axis=0))[0])
+            integrals = {int(owner[c]) for c in columns if is_integral[c]}
+            if integrals <= errors_of:
+                break
+            errors_of |= integrals
+        states = {int(owner[c]) for c in columns if not is_integral[c]} | {index}
+        wanted = (states & estimated) - inputs_of
+    return states
 
 
 class AgentProcess(BusNode):
@@ -118,7 +127,8 @@ class AgentProcess(BusNode):
         self.ctrl = build_controller(exp, K, prep.aug.Ce, prep.aug.De, plant, prep.models, laws)
         layout = Layout.of(exp)
         self.layout, self.p = layout, layout.p
-        self.needed = needed_vehicles(layout, K, prep.aug.Ce, self.index, self.p)
+        self.needed = needed_vehicles(layout, K, prep.aug.Ce, self.index, self.p,
+                                      frozenset(np.nonzero(self.ctrl.est_on)[0].tolist()))
         self.origins = Origins(self.fleet, [v.id for v in exp.vehicles], "state")
         self.plausible = Plausibility([v.vtype for v in exp.vehicles])
         self.host_tuning = bool(config.get("host_tuning", True))
@@ -143,10 +153,12 @@ class AgentProcess(BusNode):
 
     def _warm_up(self) -> None:
         """Load the compiled controller before the first tick is due (on copies of the state)."""
-        law_state = self.ctrl.law_state.copy()  # the laws' own states must not move
+        law_state = self.ctrl.law_state.copy()  # the laws' and filters' own states must not move
+        estimate = self.ctrl.est_x.copy()
         control_step(self.ctrl, self.Y.copy(), self.R[0], self.xi.copy(), self.Ts, self.u, self.z, self.c,
                      self.sat.copy(), self.work)
         self.ctrl.law_state[:] = law_state
+        self.ctrl.est_x[:] = estimate
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
         msg = self.drops.decode(sample.payload.to_bytes())
@@ -185,7 +197,9 @@ class AgentProcess(BusNode):
         own = slice(self.index * self.p, (self.index + 1) * self.p)
         xi_before = self.xi[own].copy()
         # the integrators and adaptive laws advance by the time since the last tick controlled:
-        # one period, or more after realtime ticks skipped because their samples came late
+        # one period, or more after realtime ticks skipped because their samples came late (a state
+        # estimator predicts one period per tick controlled: after skipped ticks its measurement
+        # update pulls the estimate back)
         dt = self.Ts * (self.k - self.last if self.last >= 0 else 1)
         self.last = self.k
         control_step(self.ctrl, self.Y, self.R[self.k], self.xi, dt, self.u, self.z, self.c, self.sat, self.work)

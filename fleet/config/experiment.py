@@ -143,6 +143,26 @@ def _controller_union():
 ControllerSpec = _controller_union()
 
 
+class EstimatorSpec(Spec):
+    """A steady-state Kalman filter in the vehicle's controller (:mod:`fleet.estimator`).
+
+    Designed on the vehicle's design model, discrete at the control rate; the controller feeds back
+    its estimate instead of the measured state, so the rates come from the model. Sigmas in display
+    units (``state_noise`` per sqrt(s)), ``input_noise`` in the inputs' own units.
+    """
+
+    type: Literal["kalman"]
+    measured: Annotated[list[str], Field(min_length=1)] | None = Field(
+        None, description="measured states (default: the vehicle type's encoder angles)")
+    measurement_noise: dict[str, NonNegative] = Field(
+        default_factory=dict, description="sigma per measured state (default: the plant's noise); encoder "
+                                          "quantisation (plant.encoder_counts) is added")
+    input_noise: dict[str, NonNegative] = Field(
+        default_factory=dict, description="sigma of an input disturbance per input (process noise)")
+    state_noise: dict[str, NonNegative] = Field(
+        default_factory=dict, description="process-noise intensity per state, display units per sqrt(s)")
+
+
 class VehicleEntry(Spec):
     """One vehicle of ``fleet``."""
 
@@ -153,6 +173,8 @@ class VehicleEntry(Spec):
     initial: dict[str, float] = Field(default_factory=dict, description="initial deviation from trim, display units")
     plant: PlantOverrides = Field(default_factory=PlantOverrides)
     controller: ControllerSpec = Field(default_factory=lambda: laws()["tracker"].specs["tracker"]())
+    estimator: EstimatorSpec | None = Field(None, description="state estimator in the controller (none: the "
+                                                             "measured state is fed back)")
 
 
 class Edge(Spec):

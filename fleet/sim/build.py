@@ -8,6 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
+from ..estimator import estimator_arrays
 from ..experiment import Experiment
 from ..units import display_factor
 from .dispatch import kernel_codes
@@ -130,8 +131,10 @@ def build_controller(exp: Experiment, K: np.ndarray, Ce: np.ndarray, De: np.ndar
     laws = laws or ControlLaws.matrix_only(exp, int(layout.uoff[-1]))
     u_step = np.concatenate([np.full(v.vtype.m, float(v.plant.input_resolution)) for v in exp.vehicles])
     lo, hi = design_input_limits(exp)
+    estimators = estimator_arrays(exp, linear_models, layout.xoff, layout.uoff)
     return Controller(*_csr(K), *_csr(Ce), *_csr(De), zidx, aug_of_x, aug_of_xi, owner_u, owner_z,
-                      x0, u0, lo, hi, *_csr(laws.F), laws.law, laws.params, laws.state.copy(), u_step)
+                      x0, u0, lo, hi, *_csr(laws.F), laws.law, laws.params, laws.state.copy(), u_step,
+                      **estimators.fields())
 
 
 def design_input_limits(exp: Experiment) -> tuple[np.ndarray, np.ndarray]:

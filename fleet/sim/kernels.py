@@ -52,6 +52,14 @@ Controller = namedtuple("Controller", [
     "law_par",     # (N, LAW_PARAMS) parameters of the law
     "law_state",   # (N,) mutable state of the law (Dzul: the estimate theta of the hover collective)
     "u_step",      # (m_total,) command resolution, e.g. 1 us for servo pulse widths (0 = continuous)
+    # steady-state Kalman filters (fleet.estimator, designs.estimation), per vehicle, deviations from trim:
+    "est_on",      # (N,) bool: the vehicle's controller feeds back its estimate instead of Y
+    "est_xoff", "est_uoff",  # (N+1,) int64 offsets of each vehicle's states / inputs
+    "est_Ad", "est_Bd",      # (N, nmax, nmax), (N, nmax, mmax) ZOH design model at the control period
+    "est_M",       # (N, nmax, ymax) measurement-update gain
+    "est_meas",    # (N, ymax) int64 measured states (vehicle-local indices)
+    "est_ny",      # (N,) int64 number of measured states
+    "est_x",       # (n_total,) mutable a priori estimate xh[k|k-1]
 ])
 
 #: control laws (Controller.law)
@@ -125,18 +133,28 @@ def control_step(ctrl, Y, r, xi, Ts, u, z, c, saturated, work):
     to the input limits of the *design* model, ``ctrl.lo``/``ctrl.hi``),
     then the integrators advance xi += Ts e, except for vehicles with a saturated input
     (clamping anti-windup). Writes z, c, u and xi in place; ``work`` is scratch of length
-    n_aug + 2 N p (see :func:`control_workspace`).
+    3 n_total + 3 N p (see :func:`control_workspace`).
+
+    A vehicle with a filter (``ctrl.est_on``) is fed back its estimate instead: the measured states
+    correct the a priori estimate, ``xh[k|k] = xh[k|k-1] + M (y_meas - x0 - xh[k|k-1])``, the law
+    runs on ``x0 + xh[k|k]`` in place of Y, and after the clamping the filter predicts
+    ``xh[k+1|k] = Ad xh[k|k] + Bd (u - u0)`` with the command sent (:mod:`designs.estimation`).
     """
     nz = ctrl.zidx.shape[0]
     n_x = ctrl.aug_of_x.shape[0]
     xa = work[: n_x + nz]
     e = work[n_x + nz : n_x + 2 * nz]
     er = work[n_x + 2 * nz : n_x + 3 * nz]
+    Yh = work[n_x + 3 * nz : 2 * n_x + 3 * nz]  # what the law sees: Y, or the estimate
+    tmp = work[2 * n_x + 3 * nz : 3 * n_x + 3 * nz]
+    Yh[:] = Y
+    if ctrl.est_on.any():
+        _estimate(ctrl, Y, Yh, tmp)
     for j in range(n_x):
-        xa[ctrl.aug_of_x[j]] = Y[j] - ctrl.x0[j]
+        xa[ctrl.aug_of_x[j]] = Yh[j] - ctrl.x0[j]
     for k in range(nz):
         xa[ctrl.aug_of_xi[k]] = xi[k]
-        z[k] = Y[ctrl.zidx[k]] - ctrl.x0[ctrl.zidx[k]]
+        z[k] = Yh[ctrl.zidx[k]] - ctrl.x0[ctrl.zidx[k]]
     _csr_matvec(ctrl.ce_ptr, ctrl.ce_idx, ctrl.ce_val, xa, e)
     _csr_matvec(ctrl.de_ptr, ctrl.de_idx, ctrl.de_val, r, er)
     for k in range(nz):
@@ -149,7 +167,7 @@ def control_step(ctrl, Y, r, xi, Ts, u, z, c, saturated, work):
             u[j] += ctrl.f_val[q] * c[ctrl.f_idx[q]]
     for i in range(ctrl.law.shape[0]):
         if ctrl.law[i] == LAW_DZUL:
-            _dzul_law(ctrl, i, Y, c, Ts, u)
+            _dzul_law(ctrl, i, Yh, c, Ts, u)
     for v in range(saturated.shape[0]):
         saturated[v] = False
     for j in range(u.shape[0]):
@@ -166,6 +184,47 @@ def control_step(ctrl, Y, r, xi, Ts, u, z, c, saturated, work):
     for k in range(nz):
         if not saturated[ctrl.owner_z[k]]:
             xi[k] += Ts * e[k]
+    if ctrl.est_on.any():
+        _predict(ctrl, u, tmp)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _estimate(ctrl, Y, Yh, post):
+    """Measurement update of every filter: est_x becomes xh[k|k] and Yh = x0 + xh[k|k] for the
+    vehicles with one (``post`` is scratch of length n_total)."""
+    for i in range(ctrl.est_on.shape[0]):
+        if not ctrl.est_on[i]:
+            continue
+        a, b = ctrl.est_xoff[i], ctrl.est_xoff[i + 1]
+        for r in range(b - a):
+            s = ctrl.est_x[a + r]
+            for q in range(ctrl.est_ny[i]):
+                j = a + ctrl.est_meas[i, q]
+                s += ctrl.est_M[i, r, q] * ((Y[j] - ctrl.x0[j]) - ctrl.est_x[j])
+            post[a + r] = s
+        for j in range(a, b):
+            ctrl.est_x[j] = post[j]
+            Yh[j] = ctrl.x0[j] + post[j]
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _predict(ctrl, u, prior):
+    """Time update of every filter with the command sent: est_x = Ad xh[k|k] + Bd (u - u0) = xh[k+1|k]
+    (``prior`` is scratch of length n_total)."""
+    for i in range(ctrl.est_on.shape[0]):
+        if not ctrl.est_on[i]:
+            continue
+        a, b = ctrl.est_xoff[i], ctrl.est_xoff[i + 1]
+        c, d = ctrl.est_uoff[i], ctrl.est_uoff[i + 1]
+        for r in range(b - a):
+            s = 0.0
+            for q in range(b - a):
+                s += ctrl.est_Ad[i, r, q] * ctrl.est_x[a + q]
+            for q in range(d - c):
+                s += ctrl.est_Bd[i, r, q] * (u[c + q] - ctrl.u0[c + q])
+            prior[a + r] = s
+        for j in range(a, b):
+            ctrl.est_x[j] = prior[j]
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -207,4 +266,4 @@ def _dzul_law(ctrl, i, Y, c, Ts, u):
 
 def control_workspace(ctrl: Controller) -> np.ndarray:
     """Scratch memory for :func:`control_step`."""
-    return np.empty(ctrl.aug_of_x.shape[0] + 3 * ctrl.zidx.shape[0])
+    return np.empty(3 * ctrl.aug_of_x.shape[0] + 3 * ctrl.zidx.shape[0])

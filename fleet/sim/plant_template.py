@@ -91,7 +91,7 @@ def simulate_chunk(plant, ctrl, S, xi, ybuf, head, k0, k1, R, noise, qstep, Ts, 
     c = np.empty(nz)
     sat = np.zeros(N, dtype=np.bool_)
     pwork = np.empty((5, S.shape[0] + m_total))
-    cwork = np.empty(n_total + 3 * nz)
+    cwork = np.empty(3 * n_total + 3 * nz)  # control_workspace
     xi_before = np.empty(nz)
     for k in range(k0, k1):
         row = k - k0

@@ -118,8 +118,8 @@ def _stack(parts: list[_Prepared]) -> tuple[Plant, Controller, np.ndarray, np.nd
     def offsets(name: str, shift: list) -> np.ndarray:
         return np.concatenate([[0]] + [getattr(pl, name)[1:] + s for pl, s in zip(plants, shift)]).astype(np.int64)
 
-    def padded(name: str) -> np.ndarray:
-        arrays = [getattr(pl, name) for pl in plants]
+    def padded(name: str, of: list | None = None) -> np.ndarray:
+        arrays = [getattr(pl, name) for pl in (of or plants)]
         shape = tuple(max(a.shape[k] for a in arrays) for k in range(1, arrays[0].ndim))
         out = np.zeros((sum(a.shape[0] for a in arrays),) + shape)
         row = 0
@@ -159,7 +159,11 @@ def _stack(parts: list[_Prepared]) -> tuple[Plant, Controller, np.ndarray, np.nd
     ctrl = Controller(*csr("k", oa), *csr("ce", oa), *csr("de", orf),
                       cat("zidx", ox), cat("aug_of_x", oa), cat("aug_of_xi", oa), cat("owner_u", ov),
                       cat("owner_z", ov), cat("x0"), cat("u0"), cat("lo"), cat("hi"), *csr("f", oz),
-                      cat("law"), cat("law_par"), cat("law_state").copy(), cat("u_step"))
+                      cat("law"), cat("law_par"), cat("law_state").copy(), cat("u_step"),
+                      est_on=cat("est_on"), est_xoff=offsets("xoff", ox), est_uoff=offsets("uoff", ou),
+                      est_Ad=padded("est_Ad", ctrls), est_Bd=padded("est_Bd", ctrls), est_M=padded("est_M", ctrls),
+                      est_meas=padded("est_meas", ctrls).astype(np.int64), est_ny=cat("est_ny"),
+                      est_x=cat("est_x").copy())
     R = np.concatenate([p.R for p in parts], axis=1)
     S = np.concatenate([p.S0[: nx[j]] for j, p in enumerate(parts)] + [p.S0[nx[j]:] for j, p in enumerate(parts)])
     qstep = np.concatenate([p.qstep for p in parts])
