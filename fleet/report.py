@@ -84,6 +84,10 @@ def tracking_report(exp: Experiment, strategy: str, log) -> dict:
         for j, sig in enumerate(v.vtype.inputs):
             per_vehicle[i]["peak_input"][sig.name] = {"value": float(np.nanmax(np.abs(log.u[:, i, j]))) if t.size else None,
                                                      "unit": sig.unit}
+    for i, v in enumerate(exp.vehicles):
+        if v.estimator is not None:  # the controller fed back its Kalman filter's estimate (fleet.estimator)
+            per_vehicle[i]["estimator"] = {"type": "kalman",
+                                           "measured": [v.vtype.states[k].name for k in v.estimator.measured]}
     pairs = [_pair_name(exp, i) for i in range(exp.N)]
     return {
         "experiment": exp.name,
