@@ -9,8 +9,9 @@ filter should come close to. Prints per strategy, summed over the vehicles:
 
 * L2 tracking error of elevation and travel (deg*s^0.5, as in report.json);
 * peak input |u| over the run (V; the actuators saturate at +-5 V);
-* input noise RMS: rms(u[k+1] - u[k]) / sqrt(2) over every tick and input (V; for white noise on
-  the command this is its sigma), the part of the command that only shakes the motors;
+* input noise RMS: rms of u minus its centred 0.1 s moving average over every tick and input (V):
+  the part of the command faster than about 10 Hz, well above the loops' bandwidth, which only
+  shakes the motors;
 
 and the ratio filter / measured rates of each. Usage: ``python3 benchmarks/bench_estimator.py [--duration S]``.
 """
@@ -24,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 import yaml
+from scipy.ndimage import uniform_filter1d
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
@@ -34,10 +36,10 @@ from fleet.pipeline import prepare, run_strategy  # noqa: E402
 FILE = ROOT / "experiments" / "liu2006_trajectory_observer.yaml"
 
 
-def input_noise_rms(u: np.ndarray) -> float:
-    """rms of the tick-to-tick change of every input, / sqrt(2) (V)."""
-    du = np.diff(u, axis=0)
-    return float(np.sqrt(np.nanmean(du ** 2)) / np.sqrt(2.0))
+def input_noise_rms(u: np.ndarray, ticks: int) -> float:
+    """rms of u (T, N, m) minus its centred moving average over ``ticks`` ticks (V)."""
+    fast = u - uniform_filter1d(u, ticks, axis=0, mode="nearest")
+    return float(np.sqrt(np.nanmean(fast ** 2)))
 
 
 def fly(doc: dict, strategy: str) -> dict:
@@ -45,7 +47,7 @@ def fly(doc: dict, strategy: str) -> dict:
     log, report = run_strategy(exp, prepare(exp), strategy, progress=False)
     return {"status": report["status"], "L2 elevation": report["totals"]["elevation"],
             "L2 travel": report["totals"]["travel"], "peak |u|": float(np.nanmax(np.abs(log.u))),
-            "input noise rms": input_noise_rms(log.u)}
+            "input noise rms": input_noise_rms(log.u, int(round(0.1 * exp.run.control_rate)))}
 
 
 def main() -> None:

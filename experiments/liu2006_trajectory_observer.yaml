@@ -5,22 +5,23 @@ description: >
   encoders at 1 kHz: the difference of two roundings has sigma sqrt(2) (2 pi / 4096) / sqrt(12) / Ts
   = 0.626 rad/s = 35.9 deg/s (simulated as white Gaussian noise of that sigma on the rates). Every
   controller runs a steady-state Kalman filter on its design model, corrected by the encoder angles
-  only, and feeds back the filter's rates. Process noise: 0.5 V on each motor (unmodelled thrust)
-  and 1 deg/s per sqrt(s) on the travel rate (the stick-slip friction the design model lacks).
+  only, and feeds back the filter's rates. Process noise: 0.05 V on each motor (unmodelled thrust)
+  and 0.3 deg/s per sqrt(s) on the travel rate (the stick-slip friction the design model lacks),
+  chosen for tracking as with clean rates at the clean-rate input noise (README).
   benchmarks/bench_estimator.py flies it with and without the filters.
 fleet:
   - id: heli1
     type: tandem3dof
     params: tandem3dof-liu2006
-    estimator: {type: kalman, input_noise: {V_f: 0.5, V_b: 0.5}, state_noise: {travel_rate: 1.0}}
+    estimator: {type: kalman, input_noise: {V_f: 0.05, V_b: 0.05}, state_noise: {travel_rate: 0.3}}
   - id: heli2
     type: tandem3dof
     params: tandem3dof-liu2006
-    estimator: {type: kalman, input_noise: {V_f: 0.5, V_b: 0.5}, state_noise: {travel_rate: 1.0}}
+    estimator: {type: kalman, input_noise: {V_f: 0.05, V_b: 0.05}, state_noise: {travel_rate: 0.3}}
   - id: heli3
     type: tandem3dof
     params: tandem3dof-liu2006
-    estimator: {type: kalman, input_noise: {V_f: 0.5, V_b: 0.5}, state_noise: {travel_rate: 1.0}}
+    estimator: {type: kalman, input_noise: {V_f: 0.05, V_b: 0.05}, state_noise: {travel_rate: 0.3}}
 topology: serial
 design:
   strategies: [serial, decentralized, centralized]

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import scipy.linalg
+from scipy.ndimage import uniform_filter1d
 import yaml
 
 from fleet.bus.agent import needed_vehicles
@@ -121,7 +122,8 @@ def test_the_filter_estimates_rates_better_than_the_noisy_rate_sensors(tmp_path)
 
 
 def input_noise(log) -> float:
-    return float(np.sqrt(np.nanmean(np.diff(log.u, axis=0) ** 2)) / math.sqrt(2))
+    """rms of the inputs minus their centred 0.1 s moving average (V): what is faster than ~10 Hz."""
+    return float(np.sqrt(np.nanmean((log.u - uniform_filter1d(log.u, 100, axis=0, mode="nearest")) ** 2)))
 
 
 def test_the_filter_quietens_the_inputs_and_tracks_as_well(tmp_path):
