@@ -187,7 +187,8 @@ def test_killed_recorder_leaves_a_readable_log_and_rigs_land(tmp_path):
     assert set(events) == {"heli1", "heli2", "heli3"}
     for event in events.values():
         print(f"MEASURED recorder killed: {event['vehicle']} safe after {event['t_safe'] - t_fault:.2f} s")
-        assert event["reason"].startswith("watchdog") and event["t_safe"] - t_fault < bound(500.0)
+        # its own supervisor lands it: the watchdog, or the envelope first when the input it holds drives it out
+        assert event["reason"].startswith(("watchdog", "envelope")) and event["t_safe"] - t_fault < bound(500.0)
     rebuilt = subprocess.run([sys.executable, "-m", "fleet.cli", "report", str(out)], capture_output=True, text=True,
                              timeout=120)
     assert rebuilt.returncode == 0, rebuilt.stderr

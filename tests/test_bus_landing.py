@@ -85,7 +85,7 @@ def test_a_completed_run_lands_a_quanser_rig_before_its_motors_go_off(tmp_path):
     rig_config = tmp_path / "quanser.yaml"
     rig_config.write_text(yaml.safe_dump({"board_type": "q8_usb", "encoder_channels": [0, 1, 2],
                                           "analog_channels": [0, 1], "dac_limits": [-5.0, 5.0],
-                                          "rate_filter": 0.01, **board}))
+                                          "rate_filter": 0.01, "watchdog": 0.5, **board}))
     dac_log = tmp_path / "dac.jsonl"
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT / "tests" / "quanser_standin"),
                                                         os.environ.get("PYTHONPATH", str(ROOT))]),

@@ -291,7 +291,11 @@ class QuanserDriver(Driver):
 
     def disable(self) -> None:
         if self.hil is not None:
-            self.hil.write_analog(self._dac, len(self._dac), np.zeros(len(self._dac)))
+            try:
+                self.hil.write_analog(self._dac, len(self._dac), np.zeros(len(self._dac)))
+            except Exception:  # noqa: BLE001 - an expired watchdog protects the outputs: they are at 0 V already
+                if self.running and self.hil.watchdog_reload():
+                    raise
 
     def close(self) -> None:
         if self.hil is not None:

@@ -162,7 +162,12 @@ class RigProcess(BusNode):
             detach_and_publish()
             if status != Status.DONE:
                 self.status(status, k, reason)
-            outcome = self.safety.descend(driver, wall_clock=realtime or not isinstance(driver, SimDriver))
+            try:
+                outcome = self.safety.descend(driver, wall_clock=realtime or not isinstance(driver, SimDriver))
+            except DriverError as exc:  # e.g. the board's watchdog already dropped the outputs to 0 V
+                driver.safe_state()
+                outcome = {"landed": False, "descent_s": 0.0, "output": None, "trajectory": [],
+                           "driver": f"no descent: {exc}"}
             event = {"event": "safe_state", "vehicle": self.vehicle, "reason": reason, "tick": k,
                      "t_trigger": t_trigger, "t_safe": time.time(), **outcome}
             try:
