@@ -6,6 +6,8 @@ import argparse
 import sys
 from importlib import import_module
 
+from .commands.run import INTERRUPTED
+
 #: subcommand modules, each exposing ``register(subparsers)``; the order is the order in --help
 COMMANDS = ("model", "design", "run", "compare", "report", "sweep", "tune", "bus", "identify", "export",
             "replay", "dashboard", "schema")
@@ -35,6 +37,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return int(args.handler(args) or 0)
+    except KeyboardInterrupt:  # Ctrl-C outside a run's tick loop (design, writing): one line, no traceback
+        print(f"fleet {args.command}: interrupted", file=sys.stderr)
+        return INTERRUPTED
     except (ModelError, ValueError, OSError) as exc:
         print(f"fleet {args.command}: error: {exc}", file=sys.stderr)
         return 2

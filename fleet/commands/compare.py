@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 
 from .common import add_experiment_args, error_table, fail, out_dir, say
+from .run import INTERRUPTED, write_outputs
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -35,9 +36,9 @@ def cost_summary(exp, designed: dict) -> str:
 
 def run(args: argparse.Namespace) -> int:
     from ..experiment import load_experiment
-    from ..output import write_json, write_log, write_resolved_experiment
+    from ..output import atomic, write_json, write_resolved_experiment
     from ..pipeline import design_strategies, prepare, run_strategy
-    from ..plots import compare_figure, run_figure
+    from ..plots import compare_figure
 
     exp = load_experiment(args.experiment)
     out = out_dir(args.out)
@@ -50,18 +51,19 @@ def run(args: argparse.Namespace) -> int:
     reports, logs, failed = {}, {}, []
     for name in names:
         log, report = run_strategy(exp, prep, name, progress=not args.quiet)
-        sub = out_dir(out / name)
-        write_log(sub / "log.npz", exp, name, log)
-        write_json(sub / "report.json", report)
-        if exp.outputs.figures:
-            run_figure(exp, name, log, sub / f"{exp.name}-{name}.png")
+        unwritten = write_outputs(out_dir(out / name), exp, name, log, report)
+        if unwritten:
+            failed.append(f"{name}: cannot write {', '.join(unwritten)}")
         reports[name], logs[name] = report, log
         if not log.completed:
-            failed.append(f"{name}: {log.message}")
+            failed.append(f"{name}: {log.status}: {log.message}")
+        if log.status.startswith("interrupted"):  # Ctrl-C: the strategies flown so far are written, no more
+            break
     write_json(out / "compare.json", reports)
     if exp.outputs.figures:
         for k, channel in enumerate(exp.channels):
-            compare_figure(exp, logs, k, out / f"compare-{channel}.png")
+            with atomic(out / f"compare-{channel}.png") as tmp:
+                compare_figure(exp, logs, k, tmp)
     say(args, f"{exp.name}: {exp.description.strip()}\n" if exp.description else "")
     say(args, error_table(exp, reports))
     from ..closed_loop import closed_loop_text
@@ -72,4 +74,7 @@ def run(args: argparse.Namespace) -> int:
     if designed:
         say(args, cost_summary(exp, designed))
     say(args, f"wrote {out}/compare.json, design-*.json, compare-*.png and one folder per strategy")
-    return fail("; ".join(failed)) if failed else 0
+    if failed:
+        fail(f"{exp.path}: " + "; ".join(failed))
+        return INTERRUPTED if any(r["status"].startswith("interrupted") for r in reports.values()) else 1
+    return 0

@@ -5,7 +5,8 @@ hold, input saturation with clamping anti-windup, seeded measurement noise (one 
 vehicle: ``numpy.random.default_rng([seed, vehicle index])``), encoder quantisation and a
 measurement transport delay rounded to whole control ticks. The time loop runs in compiled
 chunks of ticks; between chunks Python draws the noise, updates the progress bar and
-checks for divergence.
+checks for divergence. A Ctrl-C (KeyboardInterrupt) ends the run after the last whole chunk:
+the log up to there is returned with status ``interrupted at t = ... s``.
 """
 
 from __future__ import annotations
@@ -66,32 +67,44 @@ def simulate(exp: Experiment, K: np.ndarray, Ce: np.ndarray, De: np.ndarray, lin
     log_c = np.full((rows, N * p), np.nan)
     log_xi = np.full((rows, N * p), np.nan)
 
-    status, bad_tick = 0, ticks
+    status, bad_tick, done, interrupted = 0, ticks, 0, False
     simulate_chunk = plant_kernels().simulate_chunk
     show = progress and sys.stderr.isatty()
     with tqdm(total=round(exp.run.duration, 6), unit="sim s", desc=exp.name, disable=not show, delay=2.0,
               leave=False, bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} sim s [{elapsed}<{remaining}]") as bar:
-        for k0 in range(0, ticks, CHUNK_TICKS):
-            k1 = min(ticks, k0 + CHUNK_TICKS)
-            noise = np.zeros((k1 - k0, n_total))
-            if sigma.any():
-                for i in range(N):
-                    a, b = layout.xoff[i], layout.xoff[i + 1]
-                    noise[:, a:b] = rngs[i].standard_normal((k1 - k0, b - a)) * sigma[a:b]
-            status, head, bad_tick = simulate_chunk(
-                plant, ctrl, S, xi, ybuf, head, k0, k1, R[k0:k1], noise, qstep, Ts,
-                exp.run.integration_step, exp.run.substeps, exp.run.divergence_limit, every,
-                log_t, log_r, log_x, log_u, log_z, log_c, log_xi)
-            bar.update(min((k1 - k0) * Ts, bar.total - bar.n))
-            if status:
-                break
-    kept = rows if status == 0 else bad_tick // every + 1
+        try:
+            for k0 in range(0, ticks, CHUNK_TICKS):
+                k1 = min(ticks, k0 + CHUNK_TICKS)
+                noise = np.zeros((k1 - k0, n_total))
+                if sigma.any():
+                    for i in range(N):
+                        a, b = layout.xoff[i], layout.xoff[i + 1]
+                        noise[:, a:b] = rngs[i].standard_normal((k1 - k0, b - a)) * sigma[a:b]
+                status, head, bad_tick = simulate_chunk(
+                    plant, ctrl, S, xi, ybuf, head, k0, k1, R[k0:k1], noise, qstep, Ts,
+                    exp.run.integration_step, exp.run.substeps, exp.run.divergence_limit, every,
+                    log_t, log_r, log_x, log_u, log_z, log_c, log_xi)
+                done = k1
+                bar.update(min((k1 - k0) * Ts, bar.total - bar.n))
+                if status:
+                    break
+        except KeyboardInterrupt:  # Ctrl-C: keep the whole chunks flown so far (rows of ticks < done)
+            interrupted = True
+    if interrupted and not status:
+        kept = (done - 1) // every + 1 if done else 0
+    else:
+        kept = rows if status == 0 else bad_tick // every + 1
     log = RunLog(
         t=log_t[:kept], r=log_r[:kept],
         z=log_z[:kept].reshape(kept, N, p), c=log_c[:kept].reshape(kept, N, p),
         x=_per_vehicle(log_x[:kept], layout.xoff), u=_per_vehicle(log_u[:kept], layout.uoff),
         xi=log_xi[:kept].reshape(kept, N, p), status=STATUS[status],
     )
+    if interrupted and not status:
+        log.status = f"interrupted at t = {done * Ts:.3f} s"
+        log.message = (f"SIGINT (Ctrl-C) at tick {done} of {ticks}: the run was stopped and the log up to "
+                       "that tick is kept")
+        return log
     if status:
         log.message = (f"{STATUS[status]} at t = {bad_tick * Ts:.3f} s (tick {bad_tick}); the run was stopped and "
                        f"the log up to that tick is kept. Check the gains, the input limits and "
