@@ -17,6 +17,12 @@ def add_experiment_args(p: argparse.ArgumentParser, out_required: bool = True) -
     p.add_argument("--quiet", action="store_true", help="no progress bar and no summary table")
 
 
+def add_strict_arg(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--strict", action="store_true",
+                   help="refuse the experiment (exit code 2) instead of warning when its reference leaves a "
+                        "vehicle's safety envelope or a reference segment starts after the end of the run")
+
+
 def out_dir(path: Path) -> Path:
     path.mkdir(parents=True, exist_ok=True)
     return path

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from .common import add_experiment_args, error_table, fail, out_dir, say
+from .common import add_experiment_args, add_strict_arg, error_table, fail, out_dir, say
 from .run import INTERRUPTED, write_outputs
 
 
@@ -17,6 +17,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "Liu & Nowotny's Table 10 with the change of each total against serial.",
     )
     add_experiment_args(p)
+    add_strict_arg(p)
     p.set_defaults(handler=run)
 
 
@@ -36,11 +37,13 @@ def cost_summary(exp, designed: dict) -> str:
 
 def run(args: argparse.Namespace) -> int:
     from ..experiment import load_experiment
+    from ..sanity import check
     from ..output import atomic, write_json, write_resolved_experiment
     from ..pipeline import design_strategies, prepare, run_strategy
     from ..plots import compare_figure
 
     exp = load_experiment(args.experiment)
+    check(exp, args.strict, "compare")
     out = out_dir(args.out)
     write_resolved_experiment(out / "experiment.yaml", exp)
     prep = prepare(exp)

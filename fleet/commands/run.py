@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from .common import add_experiment_args, error_table, fail, out_dir, say
+from .common import add_experiment_args, add_strict_arg, error_table, fail, out_dir, say
 
 INTERRUPTED = 130  # exit code after SIGINT/SIGTERM (128 + SIGINT), as shells report it
 
@@ -18,6 +18,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "DIR/<experiment>-<strategy>.png and DIR/experiment.yaml (the resolved experiment with provenance).",
     )
     add_experiment_args(p)
+    add_strict_arg(p)
     p.add_argument("--strategy", choices=["serial", "decentralized", "centralized"],
                    help="strategy to run (default: the first in design.strategies)")
     p.add_argument("--backend", choices=["sim", "bus"], help="override the experiment's backend")
@@ -65,10 +66,12 @@ def timing_text(t: dict) -> str:
 
 def run(args: argparse.Namespace) -> int:
     from ..experiment import load_experiment
+    from ..sanity import check
     from ..output import write_resolved_experiment
     from ..pipeline import prepare, run_strategy
 
     exp = load_experiment(args.experiment)
+    check(exp, args.strict, "run")
     backend = args.backend or exp.backend.type
     strategy = args.strategy or exp.strategies[0].name
     out = out_dir(args.out)
