@@ -3,14 +3,27 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from importlib import import_module
 
 from .commands.run import INTERRUPTED
 
+BROKEN_PIPE = 141  # exit code when stdout's reader went away (128 + SIGPIPE), as shells report it
+
 #: subcommand modules, each exposing ``register(subparsers)``; the order is the order in --help
 COMMANDS = ("model", "design", "run", "compare", "report", "sweep", "tune", "bus", "identify", "export",
             "replay", "dashboard", "schema")
+
+
+def installed_version() -> str:
+    """helilab's version from the installed distribution's metadata ("unknown" when run from a bare checkout)."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("helilab")
+    except PackageNotFoundError:
+        return "unknown"
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -20,6 +33,7 @@ def build_parser() -> argparse.ArgumentParser:
         "Inspect vehicle models, design serial/decentralized/centralized LQ trackers, "
         "run experiments from YAML files and compare strategies.",
     )
+    parser.add_argument("--version", action="version", version=f"helilab {installed_version()}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name in COMMANDS:
         import_module(f"fleet.commands.{name}").register(sub)
@@ -36,7 +50,13 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     args = parser.parse_args(argv)
     try:
-        return int(args.handler(args) or 0)
+        code = int(args.handler(args) or 0)
+        sys.stdout.flush()  # inside the try: a reader that went away (| head) shows here, not at exit
+        return code
+    except BrokenPipeError:  # the reader of stdout closed it: stop quietly, as cat and grep do
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())  # the interpreter's final flush must not fail again
+        return BROKEN_PIPE
     except KeyboardInterrupt:  # Ctrl-C outside a run's tick loop (design, writing): one line, no traceback
         print(f"fleet {args.command}: interrupted", file=sys.stderr)
         return INTERRUPTED

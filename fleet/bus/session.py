@@ -27,6 +27,8 @@ import zenoh
 from .security import Secret, Security, init_zenoh_log, secure_endpoints
 
 MODES = ("peer", "client", "router")
+#: a zenoh endpoint as zenoh parses it: <protocol>/<address>[?<metadata>][#<config>]
+ENDPOINT = re.compile(r"^[A-Za-z][A-Za-z0-9+.-]*/[^/?#\s][^\s]*$")
 #: zenoh's lowlatency unicast transport: a sample is written to the link by the thread that
 #: publishes it (no batching queue, no transmit-thread wake-up) and QoS is off. A link uses it
 #: only when both of its ends ask for it (otherwise the default transport), so buses may mix.
@@ -181,12 +183,19 @@ def run_router(
 
 
 def zenoh_message(exc: BaseException) -> str:
-    """The text of a zenoh error without the Rust source locations it carries."""
-    return re.sub(r" at \S+\.rs:\d+\.?", "", str(exc)).strip()
+    """The text of a zenoh error without the Rust source locations and debug structures it carries
+    (``Json5Err(Message { msg: "...", location: ... })`` becomes its ``msg``)."""
+    text = re.sub(r" at \S+\.rs:\d+\.?", "", str(exc)).strip()
+    inner = re.search(r'Message \{ msg: "((?:[^"\\]|\\.)*)"', text)
+    return inner.group(1).replace('\\"', '"') if inner else text
 
 
 def _endpoints(what: str, endpoints: Sequence[str]) -> list[str]:
     if isinstance(endpoints, str) or not all(isinstance(e, str) for e in endpoints):
         raise BusConfigError(f"{what} endpoints must be a list of strings like 'tcp/127.0.0.1:7447', "
                              f"got {endpoints!r}")
+    for e in endpoints:
+        if not ENDPOINT.match(e):
+            raise BusConfigError(f"{what}/endpoints: {e!r} is not an endpoint of the form <protocol>/<address>, "
+                                 "e.g. tcp/127.0.0.1:7447 or tls/lab-router:7447")
     return list(endpoints)

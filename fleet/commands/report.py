@@ -3,7 +3,8 @@
 Reads ``DIR/experiment.yaml`` and either the bus recorder's crash-safe ``DIR/bus/truth.chunks``
 (also after the recorder was killed: the complete records are used, a torn last record is
 skipped) or the simulator's ``DIR/log.npz``; writes ``DIR/report.json`` (and ``DIR/log.npz`` for
-bus runs) and prints the error table.
+bus runs) and prints the error table. For an output directory of ``fleet compare`` (one folder
+per strategy under it) it rebuilds every strategy's report and ``DIR/compare.json``.
 """
 
 from __future__ import annotations
@@ -36,15 +37,16 @@ class DamagedRun(ValueError):
 _UNREADABLE = (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile)
 
 
-def load_run(directory: Path) -> tuple[object, str, "RunLog", str]:
-    """(experiment, strategy, log, source description) of a run directory."""
+def load_run(directory: Path, experiment: Path | None = None) -> tuple[object, str, "RunLog", str]:
+    """(experiment, strategy, log, source description) of a run directory; ``experiment`` is the
+    experiment file when it is not ``directory/experiment.yaml`` (a strategy folder of fleet compare)."""
     import numpy as np
 
     from ..experiment import load_experiment
     from ..pipeline import prepare
     from ..runlog import RunLog
 
-    exp = load_experiment(directory / "experiment.yaml")
+    exp = load_experiment(experiment or directory / "experiment.yaml")
     chunks = directory / "bus" / "truth.chunks"
     if chunks.is_file():
         from ..bus.recorder import replay
@@ -91,20 +93,36 @@ def _previous_report(directory: Path) -> dict | None:
         return None
 
 
+def strategy_folders(directory: Path) -> list[Path]:
+    """The per-strategy run folders of a fleet compare output directory (each with a log)."""
+    return [d for d in sorted(directory.iterdir()) if d.is_dir() and
+            ((d / "log.npz").is_file() or (d / "bus" / "truth.chunks").is_file())]
+
+
 def run(args: argparse.Namespace) -> int:
     from ..output import write_json, write_log
     from ..report import tracking_report
 
-    if not (args.directory / "experiment.yaml").is_file():
-        return fail(f"{args.directory}: no experiment.yaml (is this an output directory of fleet run?)")
-    try:
-        exp, strategy, log, source = load_run(args.directory)
-    except DamagedRun as exc:
-        return fail(str(exc))
-    report = tracking_report(exp, strategy, log)
-    write_json(args.directory / "report.json", report)
-    if (args.directory / "bus" / "truth.chunks").is_file():
-        write_log(args.directory / "log.npz", exp, strategy, log)
-    say(args, f"from {source}: {report['status']}" + (f" - {report['message']}" if report["message"] else ""))
-    say(args, error_table(exp, {strategy: report}))
+    directory = args.directory
+    if not (directory / "experiment.yaml").is_file():
+        return fail(f"{directory}: no experiment.yaml (is this an output directory of fleet run or fleet compare?)")
+    folders = [] if (directory / "log.npz").is_file() or (directory / "bus").is_dir() else strategy_folders(directory)
+    runs = folders or [directory]
+    reports = {}
+    for folder in runs:
+        try:
+            exp, strategy, log, source = load_run(folder, directory / "experiment.yaml")
+        except DamagedRun as exc:
+            return fail(str(exc))
+        report = tracking_report(exp, strategy, log)
+        write_json(folder / "report.json", report)
+        if (folder / "bus" / "truth.chunks").is_file():
+            write_log(folder / "log.npz", exp, strategy, log)
+        say(args, f"from {source}: {report['status']}" + (f" - {report['message']}" if report["message"] else ""))
+        reports[strategy] = report
+    if folders:  # in the experiment's order of strategies, as fleet compare writes it
+        order = [st.name for st in exp.strategies]
+        reports = dict(sorted(reports.items(), key=lambda kv: order.index(kv[0]) if kv[0] in order else len(order)))
+        write_json(directory / "compare.json", reports)
+    say(args, error_table(exp, reports))
     return 0
