@@ -6,6 +6,7 @@ import queue
 import signal
 import threading
 import time
+from collections.abc import Callable
 
 import numpy as np
 import zenoh
@@ -18,6 +19,12 @@ from .session import open_client
 from .wire import FLEET_WIDE, DropCounter, Kind
 
 
+#: console line of each status (``run``: the run number, ``reason``: why)
+STATUS_TEXT = {Status.IDLE: "waiting to be armed", Status.ARMED: "armed for run {run}", Status.RUNNING: "running run {run}",
+               Status.DONE: "finished run {run}", Status.REFUSED: "refused run {run}: {reason}",
+               Status.ABORTED: "run {run} aborted: {reason}", Status.ERROR: "run {run} failed: {reason}"}
+
+
 class BusNode:
     """A process on the bus serving one vehicle in one role (rig or agent).
 
@@ -28,11 +35,19 @@ class BusNode:
     role: Role
 
     def __init__(self, fleet: str, vehicle: str, connect: list[str], connect_timeout: float = 60.0,
-                 security: Security | None = None, lowlatency: bool = True):
+                 security: Security | None = None, lowlatency: bool = True,
+                 console: Callable[[str], None] | None = None):
+        """``console`` (e.g. ``print`` of ``fleet rig``) is told what the process does: connecting,
+        connected, waiting to be armed, armed for run N, refused (why), finished."""
         self.fleet, self.vehicle = fleet, vehicle
+        self.console, self.current_run = console, None
         reduce_timer_slack()  # before zenoh starts its threads, which inherit it
-        self.session: zenoh.Session = open_client(connect, connect_timeout, security=security,
-                                                    lowlatency=lowlatency)
+        self.say(f"connecting to {', '.join(connect)}")
+        self.session: zenoh.Session = open_client(
+            connect, connect_timeout, security=security, lowlatency=lowlatency,
+            on_wait=lambda waited: self.say(f"no router answers at {', '.join(connect)} within {waited:.0f} s; "
+                                            "still trying (Ctrl-C to stop)"))
+        self.say("connected")
         self.drops = DropCounter(f"{self.role.name.lower()} {vehicle}")
         self.controls: queue.Queue = queue.Queue()
         self.stopping = threading.Event()
@@ -49,12 +64,14 @@ class BusNode:
             ctl = self.next_control({Control.ARM}, None, timeout=3600.0)
             if ctl is None or ctl[0] != Control.ARM or ctl[1] == last_run:
                 continue  # repeated ARMs of a run already served are ignored
-            last_run = ctl[1]
+            last_run = self.current_run = ctl[1]
             self.abort.clear()
             self.run_over.clear()
             code = self.run_once(ctl[1])
             if once:
                 break
+            if not self.stopping.is_set():
+                self.say("waiting to be armed")
         return code
 
     def run_once(self, run: int) -> int:
@@ -110,8 +127,15 @@ class BusNode:
         if self.drops.total:
             self.info(f"dropped samples: {self.drops.counts}")
 
+    def say(self, text: str) -> None:
+        """One line for the person watching this process (nothing without a ``console``)."""
+        if self.console is not None:
+            self.console(f"{self.vehicle}: {text}")
+
     def status(self, code: Status, tick: int = 0, reason: str = "") -> None:
-        """Publish a status; a reason (refusal, abort, error) also goes to the vehicle's log key."""
+        """Publish a status; a reason (refusal, abort, error) also goes to the vehicle's log key
+        (and every status to the console, see :meth:`say`)."""
+        self.say(STATUS_TEXT[code].format(run=self.current_run, reason=reason or "no reason given"))
         if reason:
             self.session.put(vehicle_key(self.fleet, self.vehicle, "log"),
                              f"{self.role.name.lower()} {self.vehicle}: {code.name}: {reason}")

@@ -13,6 +13,7 @@ import json
 import math
 import threading
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -38,8 +39,10 @@ class RigProcess(BusNode):
 
     def __init__(self, fleet: str, vehicle: str, vehicle_type: str, params: dict[str, float], driver: str,
                  connect: list[str], rig_config: str | None = None, rate_hz: float = 0.0,
-                 security: Security | None = None, lowlatency: bool = True):
-        super().__init__(fleet, vehicle, connect, security=security, lowlatency=lowlatency)
+                 security: Security | None = None, lowlatency: bool = True, connect_timeout: float = 60.0,
+                 console: Callable[[str], None] | None = None):
+        super().__init__(fleet, vehicle, connect, connect_timeout, security=security, lowlatency=lowlatency,
+                         console=console)
         self.vehicle_type, self.params, self.driver_name = vehicle_type, params, driver
         self.rig_config = rig_config
         self.presence = announce_rig(self.session, fleet, vehicle, vehicle_type=vehicle_type, parameters=params,

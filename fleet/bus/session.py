@@ -27,6 +27,10 @@ import zenoh
 from .security import Secret, Security, init_zenoh_log, secure_endpoints
 
 MODES = ("peer", "client", "router")
+#: zenoh's own log (Rust, coloured, on stderr) is off unless RUST_LOG asks for it: its ERROR lines
+#: about internal bookkeeping (e.g. "Unknown token id=0" when a peer leaves) are not faults of a
+#: run, and every fault that matters reaches the user in helilab's words (ConnectionError, BusRunError).
+ZENOH_LOG = "off"
 #: a zenoh endpoint as zenoh parses it: <protocol>/<address>[?<metadata>][#<config>]
 ENDPOINT = re.compile(r"^[A-Za-z][A-Za-z0-9+.-]*/[^/?#\s][^\s]*$")
 #: zenoh's lowlatency unicast transport: a sample is written to the link by the thread that
@@ -97,7 +101,7 @@ def open_session(
     Raises :class:`BusConfigError` for a bad configuration and :class:`ConnectionError`
     if zenoh cannot open the session (e.g. a client finds no router at ``connect``).
     """
-    init_zenoh_log("error")
+    init_zenoh_log(ZENOH_LOG)
     if security is not None:
         connect, listen = secure_endpoints(connect, security), secure_endpoints(listen, security)
         extra = {**security.zenoh_settings(mode), **(extra or {})}
@@ -112,15 +116,22 @@ def open_session(
 
 
 def open_client(connect: Sequence[str], timeout: float = 30.0, extra: Mapping[str, Any] | None = None,
-                security: Security | None = None, lowlatency: bool = False) -> zenoh.Session:
-    """A client session of the router at ``connect``, retrying while the router is not up yet."""
+                security: Security | None = None, lowlatency: bool = False,
+                on_wait: Callable[[float], None] | None = None, wait_notice: float = 3.0) -> zenoh.Session:
+    """A client session of the router at ``connect``, retrying while the router is not up yet
+    (``timeout`` s, may be ``math.inf``); ``on_wait(seconds)`` is called once when no router let
+    this client in within ``wait_notice`` s."""
     import time
 
-    deadline = time.monotonic() + timeout
+    t0 = time.monotonic()
+    deadline, noticed = t0 + timeout, on_wait is None
     while True:
         try:
             return open_session(connect=connect, mode="client", extra=extra, security=security, lowlatency=lowlatency)
         except ConnectionError:
+            if not noticed and time.monotonic() - t0 >= wait_notice:
+                noticed = True
+                on_wait(time.monotonic() - t0)
             if time.monotonic() >= deadline:
                 from .refusal import diagnose
 
@@ -167,7 +178,7 @@ def run_router(
     stop = threading.Event()
     previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
-        init_zenoh_log("error")
+        init_zenoh_log(ZENOH_LOG)
         try:
             session = zenoh.open(config)
         except zenoh.ZError as exc:

@@ -246,7 +246,7 @@ class Supervisor:
                 params = self.workdir / f"{v.id}-params.yaml"
                 params.write_text(yaml.safe_dump({"vehicle": v.vtype.name, "params": dict(v.params)}))
                 self._start(base + ["rig", "--vehicle", v.vtype.name, "--params", str(params), "--driver", "sim",
-                                    *rig_config, *common], f"{v.id}-rig.log")
+                                    "--connect-timeout", "60", *rig_config, *common], f"{v.id}-rig.log")
             if v.id not in self.plan.remote_agents:
                 self._start(base + ["agent", *common], f"{v.id}-agent.log")
 

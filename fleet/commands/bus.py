@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -32,6 +33,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--params", metavar="FILE_OR_SET", help="parameter set of this rig (shipped name or YAML file)")
     p.add_argument("--driver", choices=["sim", "quanser"], default="sim", help="plant driver (default sim)")
     p.add_argument("--rig-config", metavar="FILE", help="hardware configuration (channels, gains) for real drivers")
+    p.add_argument("--connect-timeout", type=float, default=math.inf, metavar="SECONDS",
+                   help="give up when no router let this rig in within SECONDS (default: keep trying; it says so "
+                        "after 3 s)")
     add_node_options(p)
     p.set_defaults(handler=rig)
 
@@ -103,11 +107,11 @@ def rig(args: argparse.Namespace) -> int:
     params = vehicles.instance_params(vtype, [vehicles.load_param_set(args.params or vtype.default_param_set, vtype)],
                                       None, ["--params"]).row(0)
     check_rig_config(args, vtype)
+    print(f"fleet rig: {args.id} ({vtype.name}, driver {args.driver}) on fleet {args.fleet}", flush=True)
     node = RigProcess(args.fleet, args.id, vtype.name, params, args.driver, args.connect or [DEFAULT_ENDPOINT],
-                      args.rig_config, security=security_of(args), lowlatency=args.lowlatency)
+                      args.rig_config, security=security_of(args), lowlatency=args.lowlatency,
+                      connect_timeout=args.connect_timeout, console=lambda text: print(f"fleet rig: {text}", flush=True))
     node.install_signal_handlers()
-    print(f"fleet rig: {args.id} ({vtype.name}, driver {args.driver}) on fleet {args.fleet}, waiting to be armed",
-          flush=True)
     try:
         return node.serve(once=args.once)
     finally:
