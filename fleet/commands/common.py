@@ -28,33 +28,59 @@ def out_dir(path: Path) -> Path:
     return path
 
 
+#: fleets larger than this get a summary per output (mean, worst vehicle) instead of one column per vehicle
+WIDE_FLEET = 10
+
+
 def error_table(exp: "Experiment", reports: dict[str, dict]) -> str:
     """Liu & Nowotny Table 10 style: rows = strategies, columns = per-vehicle errors and totals
-    per output, plus the change of each total against serial in percent."""
+    per output (one total per unit: a mixed fleet never adds deg*s^0.5 to m*s^0.5), plus the
+    change of each total against serial in percent when serial and another strategy are shown.
+    Fleets of more than :data:`WIDE_FLEET` vehicles get mean and worst vehicle instead of a
+    column per vehicle."""
     if exp.topology_name == "serial" and exp.N <= 9:  # the paper's names
         pairs = ["e_1"] + [f"e_{i}{i + 1}" for i in range(1, exp.N)]
     else:  # any other topology: the error of each vehicle against its own command
         pairs = [f"e[{v.id}]" for v in exp.vehicles]
+    wide = exp.N > WIDE_FLEET
+    compare = "serial" in reports and len(reports) > 1
     lines = []
     first = next(iter(reports.values()))
     for name in exp.channels:
         unit = first["units"][name]
-        header = f"{name} [{unit if isinstance(unit, str) else ', '.join(unit)}]"
-        cols = pairs + ["E", "vs serial"]
+        units = [unit] * exp.N if isinstance(unit, str) else list(unit)
+        groups = list(dict.fromkeys(units))  # one total per unit, in fleet order
+        totals = ["E"] if len(groups) == 1 else [f"E[{u.split('*')[0]}]" for u in groups]
+        lines.append(f"{name} [{', '.join(groups)}]" + (f" ({exp.N} vehicles)" if wide else ""))
+        changes = ["vs serial"] if len(groups) == 1 else [f"vs serial[{u.split('*')[0]}]" for u in groups]
+        cols = (["mean e", "max e", "worst"] if wide else pairs) + totals + (changes if compare else [])
         widths = [max(9, len(c) + 1) for c in cols]
-        lines.append(header)
+        if wide:
+            widths[2] = max(widths[2], 2 + max(len(v.id) for v in exp.vehicles))
         lines.append(f"  {'strategy':<14}" + "".join(f"{c:>{w}}" for c, w in zip(cols, widths)))
-        base = reports.get("serial", {}).get("totals", {}).get(name)
+        base = _unit_totals(reports["serial"]["errors"][name], units, groups) if compare else None
         for strategy, rep in reports.items():
             errs = rep["errors"][name]
-            total = rep["totals"][name]
-            meaningful = base is not None and base > 1e-6 and strategy != "serial"
-            change = f"{100.0 * (total - base) / base:+.1f}%" if meaningful else "-"
-            cells = [_number(e) for e in errs] + [_number(total), change]
+            sums = _unit_totals(errs, units, groups)
+            if wide:
+                worst = max(range(exp.N), key=lambda i: errs[i])
+                cells = [_number(sum(errs) / exp.N) if len(groups) == 1 else "-", _number(errs[worst]),
+                         exp.vehicles[worst].id]
+            else:
+                cells = [_number(e) for e in errs]
+            cells += [_number(total) for total in sums]
+            if compare:
+                cells += [f"{100.0 * (total - b) / b:+.1f}%" if b > 1e-6 and strategy != "serial" else "-"
+                          for total, b in zip(sums, base)]
             flag = "" if rep["status"] == "completed" else f"  ({rep['status']})"
             lines.append(f"  {strategy:<14}" + "".join(f"{c:>{w}}" for c, w in zip(cells, widths)) + flag)
         lines.append("")
     return "\n".join(lines)
+
+
+def _unit_totals(errors: list[float], units: list[str], groups: list[str]) -> list[float]:
+    """Sum of the errors of each unit group, in the order of ``groups``."""
+    return [float(sum(e for e, u in zip(errors, units) if u == g)) for g in groups]
 
 
 def _number(value: float) -> str:

@@ -104,14 +104,18 @@ def run(args: argparse.Namespace) -> int:
     from ..report import tracking_report
 
     directory = args.directory
-    if not (directory / "experiment.yaml").is_file():
+    experiment = directory / "experiment.yaml"
+    if not experiment.is_file() and (directory.parent / "compare.json").is_file():  # one strategy of a compare
+        experiment = directory.parent / "experiment.yaml"
+    if not experiment.is_file():
         return fail(f"{directory}: no experiment.yaml (is this an output directory of fleet run or fleet compare?)")
-    folders = [] if (directory / "log.npz").is_file() or (directory / "bus").is_dir() else strategy_folders(directory)
+    single = (directory / "log.npz").is_file() or (directory / "bus").is_dir()
+    folders = [] if single else strategy_folders(directory)
     runs = folders or [directory]
     reports = {}
     for folder in runs:
         try:
-            exp, strategy, log, source = load_run(folder, directory / "experiment.yaml")
+            exp, strategy, log, source = load_run(folder, experiment)
         except DamagedRun as exc:
             return fail(str(exc))
         report = tracking_report(exp, strategy, log)

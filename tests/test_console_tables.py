@@ -1,0 +1,78 @@
+"""Console tables (issue 16 section 4): one total per unit in a mixed fleet, "vs serial" only when
+there is something to compare, a summary instead of a column per vehicle for large fleets."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import yaml
+
+from fleet.commands.common import error_table
+from fleet.experiment import load_experiment
+from fleet.report import tracking_report
+from fleet.runlog import RunLog
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def fake_reports(exp, errors: dict[str, list[float]]) -> dict[str, dict]:
+    """Reports of each strategy with the given elevation errors (a real report, its numbers replaced)."""
+    T, N, p = 3, exp.N, len(exp.channels)
+    zeros = np.zeros((T, N, p))
+    log = RunLog(t=np.arange(T) * 0.1, r=np.zeros((T, p)), z=zeros, c=zeros, x=np.zeros((T, N, 8)),
+                 u=np.zeros((T, N, 2)), xi=zeros)
+    reports = {}
+    for name, errs in errors.items():
+        rep = tracking_report(exp, name, log)
+        rep["errors"]["elevation"] = errs
+        rep["totals"]["elevation"] = float(sum(errs))
+        reports[name] = rep
+    return reports
+
+
+def table_lines(text: str, output: str) -> list[str]:
+    lines = text.splitlines()
+    start = next(i for i, ln in enumerate(lines) if ln.startswith(output + " ["))
+    end = lines.index("", start)
+    return lines[start:end]
+
+
+def test_mixed_fleet_has_one_total_per_unit():
+    exp = load_experiment(ROOT / "experiments" / "mixed_fleet_elevation.yaml")
+    rows = table_lines(error_table(exp, fake_reports(exp, {"serial": [10.0, 0.2, 0.1], "centralized": [5.0, 0.3, 0.3]})),
+                       "elevation")
+    assert rows[0] == "elevation [deg*s^0.5, m*s^0.5]"
+    assert rows[1].split() == ["strategy", "e[heli]", "e[stand1]", "e[stand2]", "E[deg]", "E[m]",
+                               "vs", "serial[deg]", "vs", "serial[m]"]
+    assert rows[2].split() == ["serial", "10.000", "0.200", "0.100", "10.000", "0.300", "-", "-"]
+    assert rows[3].split() == ["centralized", "5.000", "0.300", "0.300", "5.000", "0.600", "-50.0%", "+100.0%"]
+
+
+def test_vs_serial_only_when_there_is_something_to_compare():
+    exp = load_experiment(ROOT / "experiments" / "liu2006_elevation_step.yaml")
+    alone = table_lines(error_table(exp, fake_reports(exp, {"serial": [1.0, 2.0, 3.0]})), "elevation")
+    assert "vs serial" not in "\n".join(alone)
+    assert alone[2].split() == ["serial", "1.000", "2.000", "3.000", "6.000"]
+    no_serial = fake_reports(exp, {"decentralized": [1.0, 1.0, 1.0], "centralized": [1.0, 0.5, 0.5]})
+    assert "vs serial" not in error_table(exp, no_serial)
+    both = table_lines(error_table(exp, fake_reports(exp, {"serial": [1.0, 2.0, 3.0], "centralized": [1.0, 1.0, 1.0]})),
+                       "elevation")
+    assert both[1].split()[-2:] == ["vs", "serial"] and both[3].split()[-1] == "-50.0%"
+
+
+def test_large_fleet_is_summarised(tmp_path):
+    doc = yaml.safe_load((ROOT / "experiments" / "liu2006_elevation_step.yaml").read_text())
+    doc["fleet"] = [{"id": f"heli{i + 1}", "type": "tandem3dof", "params": "tandem3dof-liu2006"} for i in range(30)]
+    doc["design"]["strategies"] = {"serial": None, "decentralized": None}
+    path = tmp_path / "thirty.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    exp = load_experiment(path)
+    errs = [1.0] * 30
+    errs[16] = 4.0
+    rows = table_lines(error_table(exp, fake_reports(exp, {"serial": errs, "decentralized": [0.5] * 30})), "elevation")
+    assert rows[0] == "elevation [deg*s^0.5] (30 vehicles)"
+    assert rows[1].split() == ["strategy", "mean", "e", "max", "e", "worst", "E", "vs", "serial"]
+    assert rows[2].split() == ["serial", "1.100", "4.000", "heli17", "33.000", "-"]
+    assert rows[3].split() == ["decentralized", "0.500", "0.500", "heli1", "15.000", "-54.5%"]
+    assert max(len(r) for r in rows) < 100
