@@ -40,7 +40,7 @@ def run(args: argparse.Namespace) -> int:
     from ..sanity import check
     from ..output import atomic, write_json, write_resolved_experiment
     from ..pipeline import design_strategies, prepare, run_strategy
-    from ..plots import compare_figure
+    from ..plots import compare_figure, excited_channels
 
     exp = load_experiment(args.experiment)
     check(exp, args.strict, "compare")
@@ -64,7 +64,8 @@ def run(args: argparse.Namespace) -> int:
             break
     write_json(out / "compare.json", reports)
     if exp.outputs.figures:
-        for k, channel in enumerate(exp.channels):
+        for k in excited_channels(exp, list(logs.values())):  # an output that never moves gets no figure
+            channel = exp.channels[k]
             with atomic(out / f"compare-{channel}.png") as tmp:
                 compare_figure(exp, logs, k, tmp)
     say(args, f"{exp.name}: {exp.description.strip()}\n" if exp.description else "")

@@ -1,0 +1,102 @@
+"""Figures a person would rather look at than read (issue 16 section 4): a time axis under every
+panel column, a legend entry for every line, no panel for outputs that never move, [-] for
+dimensionless units, a colour map and outside legends for large fleets, the abort marked."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import matplotlib.pyplot as plt
+import numpy as np
+import pytest
+import yaml
+
+from fleet.experiment import load_experiment
+from fleet.pipeline import prepare, run_strategy
+from fleet.plots import build_compare_figure, build_run_figure, excited_channels
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def flown(path: Path, duration: float, strategies=("serial",)) -> tuple:
+    exp = load_experiment(path)
+    exp.run.duration = duration
+    prep = prepare(exp)
+    return exp, {name: run_strategy(exp, prep, name, progress=False)[0] for name in strategies}
+
+
+def check_axes(fig) -> None:
+    axes = [ax for ax in fig.axes if ax.get_visible()]
+    columns = {}
+    for ax in axes:
+        columns.setdefault(round(ax.get_position().x0, 2), []).append(ax)
+    for column in columns.values():
+        bottom = min(column, key=lambda ax: ax.get_position().y0)
+        assert bottom.get_xlabel() == "time [s]"
+    for ax in axes:
+        handles, labels = ax.get_legend_handles_labels()
+        drawn = [ln for ln in ax.get_lines() if not ln.get_label().startswith("_")]
+        unlabelled = [ln for ln in ax.get_lines() if ln.get_label().startswith("_") and len(ln.get_xdata()) > 2]
+        assert not unlabelled, ax.get_ylabel()
+        assert ax.get_legend() is not None or not drawn or len(fig.axes) > 12, ax.get_ylabel()
+
+
+@pytest.fixture(scope="module")
+def mixed():
+    return flown(ROOT / "experiments" / "mixed_fleet_elevation.yaml", 12.0, ("serial", "centralized"))
+
+
+def test_run_figure_of_a_mixed_fleet(mixed):
+    exp, logs = mixed
+    fig = build_run_figure(exp, "serial", logs["serial"])
+    check_axes(fig)
+    labels = [ax.get_ylabel() for ax in fig.axes]
+    assert "inputs [-, V]" in labels  # the stands' normalised collective commands are dimensionless
+    errors = [t.get_text() for ax in fig.axes for t in (ax.get_legend().get_texts() if ax.get_legend() else [])]
+    assert "e(heli->stand1)" in errors and "e(r->heli)" in errors
+    plt.close(fig)
+
+
+def test_compare_figure_labels_the_command_line(mixed):
+    exp, logs = mixed
+    fig = build_compare_figure(exp, logs, 0)
+    check_axes(fig)
+    assert "command (serial run)" in [t.get_text() for t in fig.axes[1].get_legend().get_texts()]
+    plt.close(fig)
+
+
+def test_unexcited_outputs_are_not_drawn():
+    exp, logs = flown(ROOT / "experiments" / "liu2006_elevation_step.yaml", 3.0)
+    log = logs["serial"]
+    assert np.abs(log.z[:, :, 1]).max() < 1e-9  # travel: numerically zero
+    assert excited_channels(exp, [log]) == [0]
+    fig = build_run_figure(exp, "serial", log)
+    labels = [ax.get_ylabel() for ax in fig.axes if ax.get_visible()]
+    assert not any("travel" in lb for lb in labels) and not any("pitch" in lb for lb in labels)
+    check_axes(fig)
+    plt.close(fig)
+
+
+def test_large_fleet_and_abort(tmp_path):
+    doc = yaml.safe_load((ROOT / "experiments" / "liu2006_elevation_step.yaml").read_text())
+    doc["fleet"] = [{"id": f"heli{i + 1}", "type": "tandem3dof", "params": "tandem3dof-liu2006"} for i in range(12)]
+    doc["design"]["strategies"] = {"serial": None}
+    path = tmp_path / "twelve.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    exp, logs = flown(path, 2.0)
+    log = logs["serial"]
+    keep = log.t.size // 2
+    aborted = dataclasses.replace(log, t=log.t[:keep], r=log.r[:keep], z=log.z[:keep], c=log.c[:keep], x=log.x[:keep],
+                                  u=log.u[:keep], xi=log.xi[:keep], status="aborted: runaway state at t = 1.000 s")
+    fig = build_run_figure(exp, "serial", aborted)
+    check_axes(fig)
+    ax = fig.axes[0]
+    colours = {tuple(np.round(ln.get_color(), 3)) for ln in ax.get_lines()[1:13]}
+    assert len(colours) == 12  # a colour map, not tab10 repeating
+    legend = ax.get_legend()
+    assert legend.get_bbox_to_anchor().x0 > ax.get_window_extent().x1 - 1  # outside the axes
+    assert "e(heli9->heli10)" in [t.get_text() for t in fig.axes[1].get_legend().get_texts()]
+    marks = [ln for ln in ax.get_lines() if ln.get_label() == aborted.status]
+    assert len(marks) == 1 and marks[0].get_xdata()[0] == pytest.approx(aborted.t[-1])
+    plt.close(fig)
