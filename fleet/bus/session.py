@@ -32,7 +32,7 @@ MODES = ("peer", "client", "router")
 #: run, and every fault that matters reaches the user in helilab's words (ConnectionError, BusRunError).
 ZENOH_LOG = "off"
 #: a zenoh endpoint as zenoh parses it: <protocol>/<address>[?<metadata>][#<config>]
-ENDPOINT = re.compile(r"^[A-Za-z][A-Za-z0-9+.-]*/[^/?#\s][^\s]*$")
+ENDPOINT = re.compile(r"^[A-Za-z][A-Za-z0-9+.-]*/[^?#\s][^\s]*$")
 #: zenoh's lowlatency unicast transport: a sample is written to the link by the thread that
 #: publishes it (no batching queue, no transmit-thread wake-up) and QoS is off. A link uses it
 #: only when both of its ends ask for it (otherwise the default transport), so buses may mix.
