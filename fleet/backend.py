@@ -38,6 +38,7 @@ class SimBackend:
         from .sim.runner import SimulationDiverged, simulate
 
         try:
-            return simulate(exp, K, prep.aug.Ce, prep.aug.De, prep.models, progress=progress, laws=laws)
+            return simulate(exp, K, prep.aug.Ce, prep.aug.De, prep.models, progress=progress, laws=laws,
+                            label=f"{exp.name} {strategy}")
         except SimulationDiverged as exc:
             return exc.log

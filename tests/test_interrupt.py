@@ -90,6 +90,7 @@ def test_ctrl_c_during_run(tmp_path):
     out = tmp_path / "out"
     code, stderr = interrupt_when_simulating(["run", str(long_experiment(tmp_path, ["serial"])), "--out", str(out)])
     assert code == 130
+    assert "liu2006_elevation_step serial:" in stderr  # the progress bar names experiment and strategy
     assert "Traceback" not in stderr
     lines = [ln for ln in stderr.replace("\r", "\n").splitlines() if "error" in ln or "interrupted" in ln]
     assert len(lines) == 1 and "interrupted at t = " in lines[0], stderr[-2000:]

@@ -35,9 +35,10 @@ class SimulationDiverged(RuntimeError):
 
 
 def simulate(exp: Experiment, K: np.ndarray, Ce: np.ndarray, De: np.ndarray, linear_models: list,
-             progress: bool = True, laws=None) -> RunLog:
+             progress: bool = True, laws=None, label: str | None = None) -> RunLog:
     """Run the experiment's scenario with gain K (u = -K x_aug) and optional extra control laws
-    (:class:`fleet.sim.build.ControlLaws`); raises SimulationDiverged."""
+    (:class:`fleet.sim.build.ControlLaws`); ``label`` names the progress bar (default: the
+    experiment's name); raises SimulationDiverged."""
     plant, qstep, sigma, delay = build_plant(exp, linear_models)
     ctrl = build_controller(exp, K, Ce, De, plant, linear_models, laws)
     layout = Layout.of(exp)
@@ -70,7 +71,7 @@ def simulate(exp: Experiment, K: np.ndarray, Ce: np.ndarray, De: np.ndarray, lin
     status, bad_tick, done, interrupted = 0, ticks, 0, False
     simulate_chunk = plant_kernels().simulate_chunk
     show = progress and sys.stderr.isatty()
-    with tqdm(total=round(exp.run.duration, 6), unit="sim s", desc=exp.name, disable=not show, delay=2.0,
+    with tqdm(total=round(exp.run.duration, 6), unit="sim s", desc=label or exp.name, disable=not show, delay=2.0,
               leave=False, bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} sim s [{elapsed}<{remaining}]") as bar:
         try:
             for k0 in range(0, ticks, CHUNK_TICKS):
