@@ -7,6 +7,7 @@ import os
 import sys
 from importlib import import_module
 
+from .commands import common
 from .commands.run import INTERRUPTED
 
 BROKEN_PIPE = 141  # exit code when stdout's reader went away (128 + SIGPIPE), as shells report it
@@ -49,6 +50,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"fleet: error: {exc}", file=sys.stderr)
         return 2
     args = parser.parse_args(argv)
+    common.PREFIX = f"fleet {args.command}"  # one prefix for every error (fleet.commands.common.fail)
     try:
         code = int(args.handler(args) or 0)
         sys.stdout.flush()  # inside the try: a reader that went away (| head) shows here, not at exit

@@ -39,6 +39,13 @@ def test_closed_pipe_is_quiet():
     assert proc.returncode == 141
 
 
+def test_run_failures_have_the_command_prefix(tmp_path):
+    proc = fleet("report", str(tmp_path), timeout=60)
+    assert proc.returncode == 1
+    assert proc.stderr == (f"fleet report: error: {tmp_path}: no experiment.yaml (is this an output directory of "
+                           "fleet run or fleet compare?)\n")
+
+
 def test_router_endpoint_is_a_sentence():
     proc = fleet("router", "--listen", "foo", timeout=60)
     assert proc.returncode == 2

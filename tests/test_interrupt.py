@@ -94,6 +94,7 @@ def test_ctrl_c_during_run(tmp_path):
     assert "Traceback" not in stderr
     lines = [ln for ln in stderr.replace("\r", "\n").splitlines() if "error" in ln or "interrupted" in ln]
     assert len(lines) == 1 and "interrupted at t = " in lines[0], stderr[-2000:]
+    assert "fleet run: error: " in lines[0]  # the one prefix of every error
     check_folder(out, 2000.0)
 
 

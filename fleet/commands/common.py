@@ -92,6 +92,11 @@ def say(args: argparse.Namespace, text: str) -> None:
         print(text)
 
 
+#: prefix of every message on stderr, ``fleet COMMAND`` once :func:`fleet.cli.main` parsed the command line
+PREFIX = "fleet"
+
+
 def fail(text: str) -> int:
-    print(f"error: {text}", file=sys.stderr)
+    """Print ``fleet COMMAND: error: TEXT`` on stderr; returns exit code 1 (a run that failed)."""
+    print(f"{PREFIX}: error: {text}", file=sys.stderr)
     return 1
