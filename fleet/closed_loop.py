@@ -34,8 +34,9 @@ def closed_loop(exp, prep, name: str, K: np.ndarray, laws) -> dict | None:
     if laws is not None and np.any(laws.law != 0):
         return None
     design = prep.designs.get(name)
-    system = design.system if design is not None else (
-        prep.aug if exp.sample_period is None else prep.aug.discretise(exp.sample_period))
+    system = getattr(design, "system", None)  # a robust design spans several systems: the nominal one below
+    if system is None:
+        system = prep.aug if exp.sample_period is None else prep.aug.discretise(exp.sample_period)
     Acl = system.A - system.B @ K
     Ts = system.sample_period
     vehicles = []
