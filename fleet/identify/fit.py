@@ -53,12 +53,11 @@ from typing import Callable, Sequence
 
 import numba
 import numpy as np
-import yaml
 from scipy.optimize import least_squares
 
-import vehicles
 from vehicles import ModelError, VehicleType
 
+from ..experiment import ExperimentError, load_experiment
 from . import LAG
 
 FD_STEP = 1e-4
@@ -112,39 +111,34 @@ def load_record(log_dir: str | Path, vehicle: str) -> Record:
     try:
         data = np.load(npz)
         meta = json.loads(str(data["meta"]))
-        doc = yaml.safe_load(doc_path.read_text())
-    except (OSError, ValueError, KeyError, yaml.YAMLError) as exc:
+    except (OSError, ValueError, KeyError) as exc:
         raise IdentificationError(f"{log_dir}: cannot read the run log: {exc}") from None
+    try:
+        exp = load_experiment(doc_path)  # the typed configuration: its defaults, merges and resolution
+    except ExperimentError as exc:
+        raise IdentificationError(str(exc)) from None
     ids = meta.get("vehicles", [])
     if vehicle not in ids:
         raise IdentificationError(f"{npz}: no vehicle {vehicle!r} in this log; it has {', '.join(ids)}")
     i = ids.index(vehicle)
-    vtype = vehicles.get_type(meta["types"][i])
-    item = doc["fleet"][i]
-    start = item.get("design_params", item.get("params"))
-    if not isinstance(start, dict):
-        raise IdentificationError(f"{doc_path}: fleet[{i}].params is not resolved to values")
+    v = exp.vehicles[i]
+    vtype = v.vtype
     t = np.asarray(data["t"], dtype=float)
     if t.size < 3:
         raise IdentificationError(f"{npz}: only {t.size} logged ticks")
-    run = doc.get("run", {})
-    Ts = 1.0 / float(run.get("control_rate", 1000.0))
+    Ts = exp.run.period
     spacing = float(np.median(np.diff(t)))
     if abs(spacing / Ts - 1.0) > 1e-6:
         raise IdentificationError(f"{npz}: logged every {spacing:g} s but the control period is {Ts:g} s; "
                                   "identify from a run with outputs.log_every: 1")
-    step = run.get("integration_step") or Ts
     x = np.asarray(data["x"][:, i, :vtype.n], dtype=float)
     u = np.asarray(data["u"][:, i, :vtype.m], dtype=float)
     good = np.all(np.isfinite(x), axis=1) & np.all(np.isfinite(u), axis=1)
     if not good.all():
         last = int(np.argmin(good))
         x, u, t = x[:last], u[:last], t[:last]
-    plant = {**doc.get("plant", {}), **item.get("plant", {})}
-    backend = doc.get("backend", "sim")
-    remote = backend.get("remote_rigs", []) if isinstance(backend, dict) else []
-    return Record(vehicle, vtype, t, x, u, Ts, max(1, int(round(Ts / step))), dict(start),
-                  float(plant.get("motor_lag", 0.0)), str(log_dir), simulated=vehicle not in remote)
+    return Record(vehicle, vtype, t, x, u, Ts, exp.run.substeps, dict(v.design_params), v.plant.motor_lag,
+                  str(log_dir), simulated=vehicle not in exp.backend.remote_rigs)
 
 
 # ------------------------------------------------------------------ prediction
