@@ -107,11 +107,15 @@ def simulate(exp: Experiment, K: np.ndarray, Ce: np.ndarray, De: np.ndarray, lin
                        "that tick is kept")
         return log
     if status:
-        log.message = (f"{STATUS[status]} at t = {bad_tick * Ts:.3f} s (tick {bad_tick}); the run was stopped and "
-                       f"the log up to that tick is kept. Check the gains, the input limits and "
-                       f"run.divergence_limit ({exp.run.divergence_limit:g}).")
+        log.message = divergence_message(status, bad_tick, Ts, exp.run.divergence_limit)
         raise SimulationDiverged(log.message, log)
     return log
+
+
+def divergence_message(status: int, tick: int, Ts: float, limit: float) -> str:
+    """What a run stopped by ``simulate_chunk``'s status (1 non-finite, 2 runaway) at ``tick`` says."""
+    return (f"{STATUS[status]} at t = {tick * Ts:.3f} s (tick {tick}); the run was stopped and the log up to that "
+            f"tick is kept. Check the gains, the input limits and run.divergence_limit ({limit:g}).")
 
 
 def _per_vehicle(flat: np.ndarray, offsets: np.ndarray) -> np.ndarray:

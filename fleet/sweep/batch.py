@@ -29,7 +29,7 @@ from ..runlog import RunLog
 from ..sim.build import ControlLaws, Layout, build_controller, build_plant
 from ..sim.dispatch import plant_kernels
 from ..sim.kernels import Controller, Plant, measure
-from ..sim.runner import CHUNK_TICKS, STATUS, _per_vehicle
+from ..sim.runner import CHUNK_TICKS, STATUS, _per_vehicle, divergence_message
 
 
 @dataclass
@@ -227,9 +227,7 @@ def _simulate_stack(parts: list[_Prepared]) -> list[RunLog | None]:
                          u=_per_vehicle(cols("u", uoff, m)[:kept], p.layout.uoff),
                          xi=cols("xi", zoff, N * pp)[:kept].reshape(kept, N, pp), status=STATUS[own])
             if own:
-                log.message = (f"{STATUS[own]} at t = {bad_tick * Ts:.3f} s (tick {bad_tick}); the run was stopped "
-                               f"and the log up to that tick is kept. Check the gains, the input limits and "
-                               f"run.divergence_limit ({limit:g}).")
+                log.message = divergence_message(own, bad_tick, Ts, limit)
             out.append(log)
         zoff += N * pp
         uoff += m
