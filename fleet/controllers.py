@@ -37,7 +37,7 @@ def own_controllers(exp: Experiment, models: list) -> tuple[np.ndarray, ControlL
         if law.build is None:
             raise ValueError(f"{exp.path}: fleet[{i}].controller: a fleet flying its own controllers cannot mix in "
                              f"{v.controller.type!r}")
-        target = LawTarget(i, v.controller, v, model, exp.control_period, K, laws.F, laws,
+        target = LawTarget(i, v.controller, v, model, exp.control_period, K, laws,
                            rows=slice(int(layout.uoff[i]), int(layout.uoff[i + 1])),
                            cols=slice(int(layout.aoff[i]), int(layout.aoff[i]) + v.vtype.n),
                            fcols=slice(i * p, (i + 1) * p))

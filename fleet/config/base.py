@@ -7,14 +7,12 @@ degrees for angles, metres for lengths, the inputs' own units).
 
 from __future__ import annotations
 
-from typing import Annotated, Any
+from typing import Annotated
 
 from pydantic import BaseModel, ConfigDict, Field, StringConstraints
 
 #: a vehicle, fleet or experiment name
 Name = Annotated[str, StringConstraints(pattern=r"^[A-Za-z][A-Za-z0-9_-]*$", max_length=64)]
-#: any finite number
-Number = float
 Positive = Annotated[float, Field(gt=0)]
 NonNegative = Annotated[float, Field(ge=0)]
 Vector = Annotated[list[float], Field(min_length=1)]
@@ -26,7 +24,3 @@ class Spec(BaseModel):
 
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False, validate_default=True,
                               arbitrary_types_allowed=False)
-
-    def to_document(self) -> dict[str, Any]:
-        """The section as it would be written in a file (defaults included)."""
-        return self.model_dump(mode="json", exclude_none=True)

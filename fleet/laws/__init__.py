@@ -87,8 +87,8 @@ class LawTarget:
     """What a law's ``build`` writes for vehicle ``index`` (see :func:`fleet.controllers.own_controllers`).
 
     ``K`` rows ``rows`` and columns ``cols`` (its own states on the augmented layout; u = u0 - K x_aug),
-    ``F`` (command feedforward, u += F c), ``law_code``/``law_params``/``law_state`` of the kernel's
-    nonlinear laws (:data:`fleet.sim.kernels.LAW_DZUL`).
+    and in ``laws`` (:class:`fleet.sim.build.ControlLaws`) the command feedforward ``F`` (u += F c, columns
+    ``fcols``) and the kernel's nonlinear laws (``law``, ``params``, ``state``; :data:`fleet.sim.kernels.LAW_DZUL`).
     """
 
     index: int
@@ -97,7 +97,6 @@ class LawTarget:
     model: Any          # vehicles.LinearModel of the design parameters
     control_period: float
     K: np.ndarray
-    F: np.ndarray
     laws: Any           # fleet.sim.build.ControlLaws
     rows: slice
     cols: slice

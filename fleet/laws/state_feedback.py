@@ -47,7 +47,7 @@ def build(t: LawTarget) -> None:
     else:
         Ki = regulators.lq_regulator_gain(t.model, spec.Q, spec.R, t.control_period if spec.discrete else None)
     t.K[t.rows, t.cols] = Ki
-    t.F[t.rows, t.fcols] = regulators.setpoint_feedforward(t.model, Ki, None)
+    t.laws.F[t.rows, t.fcols] = regulators.setpoint_feedforward(t.model, Ki, None)
 
 
 register(Law("state_feedback", {"state_feedback/pole_placement": PolePlacementSpec, "state_feedback/lq": LQSpec},
