@@ -357,9 +357,10 @@ class _Resolver:
                     if problem:
                         self.fail(*problem)
                 resolved.append(seg)
-            problem = envelope_problem(channel, resolved, self.trim_display(leader, channel), leader.vtype.name)
-            if problem:
-                self.fail(f"reference.{channel}", problem)
+            if any(is_excitation(seg) for seg in resolved):  # the trim is computed only for excitation flights
+                problem = envelope_problem(channel, resolved, self.trim_display(leader, channel), leader.vtype.name)
+                if problem:
+                    self.fail(f"reference.{channel}", problem)
             out[channel] = resolved
         return out
 
