@@ -76,13 +76,18 @@ def run(args: argparse.Namespace) -> int:
     strategy = args.strategy or exp.strategies[0].name
     out = out_dir(args.out)
     write_resolved_experiment(out / "experiment.yaml", exp)
+    plan = bus_plan(exp, args) if backend == "bus" else None
+    if plan is not None and plan.security_file:  # validated before the design (the supervisor loads it to use it)
+        from ..bus.security import load_security
+
+        load_security(plan.security_file)
     prep = prepare(exp)
     backend_obj = None
     if backend == "bus":  # the bus is imported only when a run flies on it
         from ..bus.backend import BusBackend
         from ..bus.supervisor import BusRunError, RunInterrupted
 
-        backend_obj = BusBackend(bus_plan(exp, args), out / "bus")
+        backend_obj = BusBackend(plan, out / "bus")
         try:
             log, report = run_strategy(exp, prep, strategy, progress=not args.quiet, backend=backend_obj)
         except RunInterrupted as exc:

@@ -15,7 +15,9 @@ to the file::
         monitors: [dashboard]            # read everything but run configurations; may publish control
         needs: {heli2: [heli1]}          # heli2's rig identities may also read heli1's state and z
 
-Modules, one job each: :mod:`.file` (the file model and its validation, :func:`load_security`),
+Modules, one job each: :mod:`.spec` (the typed model of the document, pydantic like every
+configuration file; ``fleet schema security``), :mod:`.file` (files, certificates and passwords
+checked, the validated :class:`Security`, :func:`load_security`),
 :mod:`.acl` (the zenoh ACL rules generated from ``acl``), :mod:`.endpoints` (``tcp/`` ->
 ``tls/``), :mod:`.redact` (secrets out of reprs and logs).
 

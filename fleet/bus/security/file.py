@@ -13,12 +13,14 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import yaml
 import zenoh
+from pydantic import ValidationError
 
-from ..keys import KeyNameError, check_name, check_vehicle
+from ...config.errors import ConfigError, describe
+from ...config.yamlfile import parse_yaml
 from .acl import PROTECTED_PUT, PROTECTED_REPLY, REPORT_PUT, RIG_PUT, RIG_REPLY, Acl, access_control
 from .redact import Secret
+from .spec import SecurityFile
 
 log = logging.getLogger(__name__)
 
@@ -119,91 +121,95 @@ def load_security(path: str | Path) -> Security:
     source = Path(path).expanduser().absolute()
     try:
         text = source.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise SecurityConfigError(f"security file {source}: cannot read it ({exc.strerror})") from None
-    try:
-        doc = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        where = getattr(exc, "problem_mark", None)
-        at = f" at line {where.line + 1}" if where is not None else ""
-        raise SecurityConfigError(f"security file {source}: not valid YAML{at}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        why = getattr(exc, "strerror", None) or "not UTF-8 text"
+        raise SecurityConfigError(f"security file {source}: cannot read it ({why})") from None
+    try:  # bounded like every configuration file; the message never quotes the document
+        doc = parse_yaml(text, f"security file {source}")
+    except ConfigError as exc:
+        raise SecurityConfigError(str(exc).split(": not valid YAML")[0] + ": not valid YAML"
+                                  + _line_of(str(exc)) if "not valid YAML" in str(exc) else str(exc)) from None
     return security_from_mapping(doc, source)
 
 
 def security_from_mapping(doc: Any, source: str | Path) -> Security:
-    """Validate a parsed security document; relative paths are relative to ``source``'s folder."""
+    """Validate a parsed security document; relative paths are relative to ``source``'s folder.
+
+    The document's shape is validated by the typed model :class:`.spec.SecurityFile` (the mechanism
+    of every helilab configuration file); what needs the file system or zenoh is checked here.
+    """
     source = Path(source).absolute()
     check = _Checker(source)
-    if not isinstance(doc, Mapping):
-        raise check.error("", "expected a mapping with identity, users_file, tls and/or acl")
-    check.keys(doc, "", {"identity", "users_file", "tls", "acl"})
-    if not doc:
+    if isinstance(doc, Mapping) and not doc:
         raise check.error("", "empty: give at least one of identity, users_file, tls, acl")
+    if isinstance(doc, Mapping) and isinstance(doc.get("identity"), Mapping) and "password" in doc["identity"]:
+        raise check.error("identity.password", "never write a password into the security file; "
+                          "put it in a file of its own and give identity.password_file")
+    try:
+        spec = SecurityFile.model_validate(doc)
+    except ValidationError as exc:
+        raise SecurityConfigError(str(describe(exc, doc, f"security file {source}"))) from None
 
     identity = None
-    if doc.get("identity") is not None:
-        ident = check.mapping(doc["identity"], "identity")
-        if "password" in ident:
-            raise check.error("identity.password", "never write a password into the security file; "
-                              "put it in a file of its own and give identity.password_file")
-        check.keys(ident, "identity", {"user", "password_file"})
-        user = check.user_name(ident.get("user"), "identity.user")
-        password_file = check.file(ident.get("password_file"), "identity.password_file")
-        identity = Identity(user, password_file, check.password(password_file, "identity.password_file"))
+    if spec.identity is not None:
+        password_file = check.file(spec.identity.password_file, "identity.password_file")
+        identity = Identity(spec.identity.user, password_file, check.password(password_file, "identity.password_file"))
 
     users_file, users = None, ()
-    if doc.get("users_file") is not None:
-        users_file = check.file(doc["users_file"], "users_file")
+    if spec.users_file is not None:
+        users_file = check.file(spec.users_file, "users_file")
         users = check.dictionary(users_file, "users_file")
 
     tls = None
-    if doc.get("tls") is not None:
-        t = check.mapping(doc["tls"], "tls")
-        check.keys(t, "tls", {"ca", "cert", "key", "mutual"})
-        ca = check.file(t.get("ca"), "tls.ca")
-        cert = check.file(t["cert"], "tls.cert") if t.get("cert") is not None else None
-        key = check.file(t["key"], "tls.key") if t.get("key") is not None else None
-        if (cert is None) != (key is None):
-            raise check.error("tls", "give both cert and key, or neither")
-        mutual = t.get("mutual", False)
-        if not isinstance(mutual, bool):
-            raise check.error("tls.mutual", f"expected true or false, got {mutual!r}")
+    if spec.tls is not None:
+        ca = check.file(spec.tls.ca, "tls.ca")
         check.pem(ca, "tls.ca", "CERTIFICATE")
-        if cert is not None:
+        cert = key = None
+        if spec.tls.cert is not None:
+            cert, key = check.file(spec.tls.cert, "tls.cert"), check.file(spec.tls.key, "tls.key")
             check.pem(cert, "tls.cert", "CERTIFICATE")
             check.pem(key, "tls.key", "PRIVATE KEY", secret=True)
             check.private(key, "tls.key")
-        tls = Tls(ca, cert, key, mutual)
+        tls = Tls(ca, cert, key, spec.tls.mutual)
 
     acl = None
-    if doc.get("acl") is not None:
-        a = check.mapping(doc["acl"], "acl")
-        check.keys(a, "acl", {"controllers", "fleets", "open", "rigs", "readers"})
-        controllers = check.names(a.get("controllers"), "acl.controllers")
-        if not controllers:
-            raise check.error("acl.controllers", "name at least one controller identity")
-        fleets = check.fleets(a.get("fleets", ["*"]), "acl.fleets")
-        open_keys = check.open_keys(a.get("open", []), "acl.open")
+    if spec.acl is not None:
+        a = spec.acl
         if users_file is None and not (tls is not None and tls.mutual):
             raise check.error("acl", "access control needs authenticated identities: give users_file "
                               "(user names) and/or tls with mutual: true (certificate common names)")
-        rigs = check.rigs(a.get("rigs", {}), "acl.rigs")
+        fleets = ("*",) if "*" in a.fleets else tuple(dict.fromkeys(a.fleets))
+        open_keys = check.open_keys(a.open, "acl.open")
+        rigs = tuple((vehicle, tuple(names)) for vehicle, names in a.rigs.items())
         if rigs:  # an open key must not hand a rig's own keys to everybody again
             owned = [zenoh.KeyExpr(k.format(fleet="*", vehicle="*")) for k in RIG_PUT + RIG_REPLY + REPORT_PUT]
             for i, key in enumerate(open_keys):
                 clash = [str(k) for k in owned if zenoh.KeyExpr(key).intersects(k)]
                 if clash:
                     raise check.error(f"acl.open[{i}]", f"{key!r} intersects the rig-only key {clash[0]} (acl.rigs)")
-        monitors, needs = check.readers(a.get("readers", {}), "acl.readers", rigs)
+        if a.readers.model_fields_set and not rigs:
+            raise check.error("acl.readers", "read rules need acl.rigs: without it every identity may act as a rig, "
+                              "and so may read what a rig reads")
+        for vehicle in a.readers.needs:
+            if vehicle not in a.rigs:
+                raise check.error(f"acl.readers.needs.{vehicle}", "not a vehicle of acl.rigs")
+        monitors = tuple(a.readers.monitors)
         if users_file is not None:
-            for where, names in (("acl.controllers", controllers), ("acl.readers.monitors", monitors),
+            for where, names in (("acl.controllers", a.controllers), ("acl.readers.monitors", monitors),
                                  *((f"acl.rigs.{v}", names) for v, names in rigs)):
                 unknown = [c for c in names if c not in users]
                 if unknown:
                     raise check.error(where, f"{', '.join(map(repr, unknown))} not in users_file {users_file}")
-        acl = Acl(controllers, fleets, open_keys, rigs, monitors, needs)
+        needs = tuple((vehicle, tuple(others)) for vehicle, others in a.readers.needs.items())
+        acl = Acl(tuple(a.controllers), fleets, open_keys, rigs, monitors, needs)
 
     return Security(source, identity, users_file, users, tls, acl)
+
+
+def _line_of(message: str) -> str:
+    """' (line L, column C)' of a YAML syntax error, without the parser's text (it may quote a secret)."""
+    head = message.split(": not valid YAML", 1)[1]
+    return head.split(":", 1)[0] if head.startswith(" (line") else ""
 
 
 class _Checker:
@@ -214,82 +220,6 @@ class _Checker:
 
     def error(self, where: str, message: str) -> SecurityConfigError:
         return SecurityConfigError(f"security file {self.source}{': ' + where if where else ''}: {message}")
-
-    def keys(self, doc: Mapping[str, Any], where: str, allowed: set[str]) -> None:
-        unknown = sorted(str(k) for k in doc if k not in allowed)
-        if unknown:
-            prefix = f"{where}." if where else ""
-            raise self.error(prefix + unknown[0], f"unknown setting (expected {', '.join(sorted(allowed))})")
-
-    def mapping(self, value: Any, where: str) -> Mapping[str, Any]:
-        if not isinstance(value, Mapping):
-            raise self.error(where, f"expected a mapping, got {type(value).__name__}")
-        return value
-
-    def user_name(self, value: Any, where: str) -> str:
-        if not isinstance(value, str) or not value.strip():
-            raise self.error(where, "expected a non-empty user name")
-        if value != value.strip() or ":" in value or "\n" in value:
-            raise self.error(where, f"user name {value!r} must not contain ':', line breaks or surrounding blanks")
-        return value
-
-    def names(self, value: Any, where: str) -> tuple[str, ...]:
-        if not isinstance(value, list):
-            raise self.error(where, "expected a list of user names or certificate common names")
-        names = tuple(self.user_name(v, f"{where}[{i}]") for i, v in enumerate(value))
-        if len(set(names)) != len(names):
-            raise self.error(where, "a name is listed twice")
-        return names
-
-    def rigs(self, value: Any, where: str) -> tuple[tuple[str, tuple[str, ...]], ...]:
-        if not isinstance(value, dict):
-            raise self.error(where, "expected a mapping: vehicle id -> list of rig identities")
-        out = []
-        for vehicle, names in value.items():
-            try:
-                check_vehicle(vehicle)
-            except KeyNameError as exc:
-                raise self.error(f"{where}.{vehicle}", str(exc)) from None
-            names = self.names(names, f"{where}.{vehicle}")
-            if not names:
-                raise self.error(f"{where}.{vehicle}", "name at least one rig identity")
-            out.append((vehicle, names))
-        return tuple(out)
-
-    def readers(self, value: Any, where: str, rigs: tuple[tuple[str, tuple[str, ...]], ...]
-                ) -> tuple[tuple[str, ...], tuple[tuple[str, tuple[str, ...]], ...]]:
-        """(monitors, needs) of ``acl.readers``; read rules need ``acl.rigs`` (the rig identities)."""
-        readers = self.mapping(value, where)
-        self.keys(readers, where, {"monitors", "needs"})
-        if readers and not rigs:
-            raise self.error(where, "read rules need acl.rigs: without it every identity may act as a rig, "
-                             "and so may read what a rig reads")
-        monitors = self.names(readers.get("monitors", []), f"{where}.monitors")
-        needs = self.mapping(readers.get("needs", {}), f"{where}.needs")
-        out = []
-        for vehicle, others in needs.items():
-            if vehicle not in dict(rigs):
-                raise self.error(f"{where}.needs.{vehicle}", "not a vehicle of acl.rigs")
-            if not isinstance(others, list):
-                raise self.error(f"{where}.needs.{vehicle}", "expected a list of vehicle ids")
-            for i, other in enumerate(others):
-                try:
-                    check_vehicle(other)
-                except KeyNameError as exc:
-                    raise self.error(f"{where}.needs.{vehicle}[{i}]", str(exc)) from None
-            out.append((vehicle, tuple(others)))
-        return monitors, tuple(out)
-
-    def fleets(self, value: Any, where: str) -> tuple[str, ...]:
-        if not isinstance(value, list) or not value:
-            raise self.error(where, 'expected a non-empty list of fleet names, or ["*"] for every fleet')
-        fleets = []
-        for i, fleet in enumerate(value):
-            try:
-                fleets.append(check_name(fleet, "fleet name", wildcard=True))
-            except KeyNameError as exc:
-                raise self.error(f"{where}[{i}]", str(exc)) from None
-        return ("*",) if "*" in fleets else tuple(dict.fromkeys(fleets))
 
     def open_keys(self, value: Any, where: str) -> tuple[str, ...]:
         if not isinstance(value, list):
