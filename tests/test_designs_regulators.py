@@ -1,4 +1,4 @@
-"""Pallett & Ahmad's pole-placement and LQ hover regulators on the vstand_rotor linearisation (designs.regulators).
+"""Pallett & Ahmad's pole-placement and LQ hover regulators on the vstand_rotor linearisation (designs.pole_placement, designs.regulators).
 
 Paper numbers used (Purdue TR-EE 91-35, section 4.1; signs restored where the PDF extraction lost them):
 pole-placement poles -2, -2, -20, -20, -20 and one gain "1607.1213" (4.1.2.1); decoupled flight-test
@@ -15,7 +15,8 @@ import pytest
 import scipy.signal
 
 import vehicles
-from designs.regulators import closed_loop_poles, discretise, lq_regulator_gain, pole_placement_gain, setpoint_feedforward
+from designs.pole_placement import pole_placement_gain
+from designs.regulators import closed_loop_poles, discretise, lq_regulator_gain, setpoint_feedforward
 from vehicles.vstand_rotor_regulators import (
     PALLETT_DECOUPLED_K, PALLETT_LQ_POLES, PALLETT_POLES, PALLETT_Q, PALLETT_R, PALLETT_THROTTLE_GAINS,
 )

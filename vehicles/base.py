@@ -233,7 +233,7 @@ class VehicleType(ABC):
     #: bus rig drivers (``fleet rig --driver``) that can fly this type
     drivers: ClassVar[tuple[str, ...]] = ("sim",)
     #: the input whose feedback a structured pole placement restricts to chosen states
-    #: (``throttle_states`` of :func:`designs.regulators.pole_placement_gain`), or None
+    #: (``throttle_states`` of :func:`designs.pole_placement.pole_placement_gain`), or None
     throttle_input: ClassVar[str | None] = None
 
     # ------------------------------------------------------------------ sizes

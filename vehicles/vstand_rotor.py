@@ -160,7 +160,7 @@ class VStandRotor(VehicleType):
         "settle": 5.0,
     }
     drivers = ("sim",)
-    #: the input a structured pole placement restricts (designs.regulators.pole_placement_gain)
+    #: the input a structured pole placement restricts (designs.pole_placement.pole_placement_gain)
     throttle_input = "u_th"
     rhs = staticmethod(rhs)
     jac = staticmethod(jac)

@@ -39,11 +39,11 @@ class LQSpec(Spec):
 
 
 def build(t: LawTarget) -> None:
-    from designs import regulators
+    from designs import pole_placement, regulators
 
     spec = t.spec
     if isinstance(spec, PolePlacementSpec):
-        Ki = regulators.pole_placement_gain(t.model, spec.poles, spec.throttle_states, throttle_gains=spec.throttle_gains)
+        Ki = pole_placement.pole_placement_gain(t.model, spec.poles, spec.throttle_states, throttle_gains=spec.throttle_gains)
     else:
         Ki = regulators.lq_regulator_gain(t.model, spec.Q, spec.R, t.control_period if spec.discrete else None)
     t.K[t.rows, t.cols] = Ki
