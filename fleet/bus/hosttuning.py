@@ -1,4 +1,5 @@
-"""Host settings that realtime bus runs ask for: CPU wake-up latency and timer slack.
+"""Host settings that realtime bus runs ask for: CPU wake-up latency, timer slack, and the
+real-time settings SCHED_FIFO, mlockall and CPU affinity (one context manager: :class:`RealtimeHost`).
 
 A process blocked on a socket or a timer wakes on a CPU that is usually idle. When idle CPUs
 halt (deep C-states on lab PCs, ``haltpoll`` in KVM/Firecracker guests), every such wake-up
@@ -10,22 +11,54 @@ of power. Measured on the 2-core development VM: raw zenoh ping-pong RTT p50 235
 
 Timer slack (``prctl(PR_SET_TIMERSLACK)``, 50 us by default) lets the kernel defer a sleeping
 thread's wake-up; realtime processes set it to 1 ns so a rig wakes on its tick. Threads
-inherit it, so it is set before the zenoh session (and its threads) exists.
+inherit it, so it is set before the zenoh session (and its threads) exists
+(:class:`fleet.bus.node.BusNode` does; :class:`RealtimeHost` only reports it).
 
-Both need nothing but Linux: without permission (``/dev/cpu_dma_latency`` is root-only
-unless a lab grants access) the run goes on and :class:`CpuWakeLatency` says why in
-:attr:`~CpuWakeLatency.state`, which the run report carries.
+The real-time settings (see :class:`HostSettings`), applied to *every thread* of the process
+(zenoh's threads exist before a run starts; threads started later inherit them):
+
+* ``fifo``: ``SCHED_FIFO`` at that priority (1..99): a runnable thread preempts every normal
+  one at once. Needs CAP_SYS_NICE or ``RLIMIT_RTPRIO`` >= the priority. Linux's RT throttling
+  (``sched_rt_runtime_us``, 95 % by default) keeps a runaway thread from freezing the host.
+  Lockstep runs never ask for it (they wait for each other, not for a clock).
+* ``mlockall``: ``mlockall(MCL_CURRENT | MCL_FUTURE)``: no page fault on a page the process
+  once had. Needs CAP_IPC_LOCK or an ``RLIMIT_MEMLOCK`` above the process's size.
+* ``affinity``: pin the process to one CPU (``auto``: CPU ``slot % n`` of the n it may use,
+  where the caller gives the slot, e.g. the vehicle's index; without a slot the CPU it runs on
+  now), or to a list of CPUs; skipped on a one-CPU host. No permission needed for oneself.
+
+Each one that is not permitted is *refused*, not raised: the run goes on and the state says
+why. Everything is restored when the ``with`` block ends (policy and priority, affinity, locks).
+
+What the run report's ``timing.host_tuning`` carries (the supervisor assembles it): one entry
+per helilab process, keyed ``"supervisor"`` (the router and recorder host), ``"<vehicle>-rig"``,
+``"<vehicle>-agent"``, each :attr:`RealtimeHost.states`, e.g.::
+
+    {"wake_latency": "held", "fifo": "SCHED_FIFO 20 on 14 threads", "mlockall": "off",
+     "affinity": "refused: ...", "timer_slack_ns": "1"}
+
+Every value is ``"off"`` (not selected, or not a realtime run), what was applied, or
+``"refused: ..."`` / ``"not permitted: ..."`` / ``"unavailable: ..."`` / ``"skipped: ..."`` with the reason.
 """
 
 from __future__ import annotations
 
 import ctypes
+import errno
 import os
 import struct
 import sys
+from collections.abc import Mapping, Sequence
+from dataclasses import asdict, dataclass, replace
+from typing import Any
 
 PM_QOS_DEVICE = "/dev/cpu_dma_latency"
 PR_SET_TIMERSLACK = 29  # <linux/prctl.h>
+PR_GET_TIMERSLACK = 30
+MCL_CURRENT, MCL_FUTURE = 1, 2  # <sys/mman.h>
+FIFO_PRIORITY = 20  # what ``fifo: true`` or a bare ``fifo`` asks for: above kernel threads' default 1..,
+#                     below the 50 of threaded IRQ handlers, so the NIC and timer IRQs still run first
+SETTINGS = ("wake_latency", "fifo", "mlockall", "affinity")
 
 
 def reduce_timer_slack(slack_ns: int = 1) -> bool:
@@ -77,3 +110,258 @@ class CpuWakeLatency:
         if self._fd is not None:
             os.close(self._fd)
             self._fd = None
+
+
+class HostTuningError(ValueError):
+    """A host tuning selection that cannot be understood; the message names the key."""
+
+
+@dataclass(frozen=True)
+class HostSettings:
+    """The host settings a realtime process asks for (see the module docstring).
+
+    ``fifo`` is a ``SCHED_FIFO`` priority (0 = off); ``affinity`` is None (off), ``"auto"``, or
+    a tuple of CPU numbers.
+    """
+
+    wake_latency: bool = True
+    fifo: int = 0
+    mlockall: bool = False
+    affinity: str | tuple[int, ...] | None = None
+
+    @classmethod
+    def parse(cls, value: Any, where: str = "backend.host_tuning") -> "HostSettings":
+        """Settings from a configuration value: ``true`` (:data:`DEFAULT`), ``false`` (all off), a
+        list of setting names (those on at their usual values, the others off), or a mapping
+        ``{wake_latency: bool, fifo: bool | priority, mlockall: bool, affinity: off | auto | [CPU, ...]}``
+        (keys left out keep their :data:`DEFAULT`); also a pydantic model of that mapping."""
+        if isinstance(value, HostSettings):
+            return value
+        if isinstance(value, bool):
+            return DEFAULT if value else OFF
+        if hasattr(value, "model_dump"):
+            value = value.model_dump(exclude_none=True)
+        if isinstance(value, Mapping):
+            unknown = [k for k in value if k not in SETTINGS]
+            if unknown:
+                raise HostTuningError(f"{where}: unknown setting {unknown[0]!r} (known: {', '.join(SETTINGS)})")
+            return replace(DEFAULT, **{k: _setting(k, v, f"{where}.{k}") for k, v in value.items()})
+        if isinstance(value, Sequence) and not isinstance(value, str):
+            names = list(value)
+            for name in names:
+                if name not in SETTINGS:
+                    raise HostTuningError(f"{where}: unknown setting {name!r} (known: {', '.join(SETTINGS)})")
+            return replace(OFF, **{k: _setting(k, True, f"{where}.{k}") for k in names})
+        raise HostTuningError(f"{where}: expected true, false, a list of settings or a mapping, got {value!r}")
+
+    def to_config(self) -> dict[str, Any]:
+        """Plain JSON for a bus run's configuration; :meth:`parse` reads it back."""
+        d = asdict(self)
+        d["affinity"] = list(self.affinity) if isinstance(self.affinity, tuple) else (self.affinity or "off")
+        return d
+
+
+def _setting(name: str, value: Any, where: str) -> Any:
+    """One setting's value, normalised (``fifo`` to a priority, ``affinity`` to None/"auto"/CPUs)."""
+    if name in ("wake_latency", "mlockall"):
+        if not isinstance(value, bool):
+            raise HostTuningError(f"{where}: expected true or false, got {value!r}")
+        return value
+    if name == "fifo":
+        if isinstance(value, bool):
+            return FIFO_PRIORITY if value else 0
+        if not isinstance(value, int) or not 0 <= value <= 99:
+            raise HostTuningError(f"{where}: expected true, false or a SCHED_FIFO priority 1..99 (0 = off), got {value!r}")
+        return value
+    if value is None or value is False or value == "off":
+        return None
+    if value is True or value == "auto":
+        return "auto"
+    if (isinstance(value, Sequence) and not isinstance(value, str) and value
+            and all(isinstance(c, int) and not isinstance(c, bool) and c >= 0 for c in value)):
+        return tuple(sorted(set(value)))
+    raise HostTuningError(f"{where}: expected off, auto or a non-empty list of CPU numbers, got {value!r}")
+
+
+#: what ``host_tuning: true`` means: only the settings the A/B benchmark found to help
+#: (benchmarks/bench_host_tuning.py; the measurement is in its docstring)
+DEFAULT = HostSettings()
+OFF = HostSettings(wake_latency=False)
+
+
+def _threads() -> list[int]:
+    """Thread ids of this process (just 0, "the calling thread", where /proc is missing)."""
+    try:
+        return sorted(int(t) for t in os.listdir("/proc/self/task"))
+    except OSError:
+        return [0]
+
+
+def _status_kb(field: str) -> int:
+    """A ``kB`` field of /proc/self/status (e.g. VmLck, VmRSS), 0 where unavailable."""
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith(field + ":"):
+                    return int(line.split()[1])
+    except (OSError, ValueError, IndexError):
+        pass
+    return 0
+
+
+def current_cpu() -> int | None:
+    """The CPU this thread last ran on (/proc/thread-self/stat field 39), None where unknown."""
+    try:
+        with open("/proc/thread-self/stat") as f:
+            return int(f.read().rsplit(")", 1)[1].split()[36])
+    except (OSError, ValueError, IndexError):
+        return None
+
+
+def _libc() -> ctypes.CDLL:
+    return ctypes.CDLL(None, use_errno=True)
+
+
+class RealtimeHost:
+    """Apply the selected :class:`HostSettings` to this process while in the ``with`` block.
+
+    ``enabled=False`` (lockstep runs, or ``host_tuning: false``) applies nothing. ``slot`` picks
+    the CPU of ``affinity: auto`` (e.g. the vehicle's index). :attr:`states` maps each setting
+    to what happened (see the module docstring); :attr:`state` is ``"held"`` when every selected
+    setting applied, ``"off"`` when none was selected, else the settings that did not apply
+    (the same meaning as :attr:`CpuWakeLatency.state`, so callers that log it keep working).
+
+        with RealtimeHost(HostSettings.parse(config.get("host_tuning", True)), realtime) as host:
+            report["host_tuning"] = host.states
+    """
+
+    def __init__(self, settings: HostSettings | Any = True, enabled: bool = True, slot: int | None = None,
+                 device: str = PM_QOS_DEVICE):
+        self.settings = HostSettings.parse(settings)
+        self.enabled, self.slot = enabled, slot
+        self._wake = CpuWakeLatency(enabled and self.settings.wake_latency, device)
+        self._policies: dict[int, tuple[int, os.sched_param]] = {}
+        self._cpus: dict[int, set[int]] = {}
+        self._locked = False
+        self.states: dict[str, str] = dict.fromkeys(SETTINGS, "off")
+
+    @property
+    def state(self) -> str:
+        selected = [k for k, v in self.states.items() if k in SETTINGS and v != "off"]
+        problems = [f"{k} {v}" for k, v in self.states.items() if k in SETTINGS and _not_applied(v)]
+        return "; ".join(problems) if problems else ("held" if selected else "off")
+
+    def __enter__(self) -> "RealtimeHost":
+        if not self.enabled:
+            return self
+        s = self.settings
+        self._wake.__enter__()
+        self.states["wake_latency"] = self._wake.state
+        if s.mlockall:
+            self.states["mlockall"] = self._lock_memory()
+        if s.affinity is not None:
+            self.states["affinity"] = self._pin(s.affinity)
+        if s.fifo:
+            self.states["fifo"] = self._fifo(s.fifo)
+        slack = _libc().prctl(PR_GET_TIMERSLACK, 0, 0, 0, 0) if sys.platform.startswith("linux") else -1
+        self.states["timer_slack_ns"] = str(slack) if slack >= 0 else "unavailable"
+        return self
+
+    def __exit__(self, *exc) -> None:
+        default_policy = self._policies.get(os.getpid())
+        if self._policies:
+            for tid in _threads():  # threads started in the block inherited the main thread's setting
+                policy, param = self._policies.get(tid, default_policy)
+                try:
+                    os.sched_setscheduler(tid, policy, param)
+                except OSError:
+                    pass  # the thread ended
+            self._policies = {}
+        default_cpus = self._cpus.get(os.getpid())
+        if self._cpus:
+            for tid in _threads():
+                try:
+                    os.sched_setaffinity(tid, self._cpus.get(tid, default_cpus))
+                except OSError:
+                    pass
+            self._cpus = {}
+        if self._locked:
+            _libc().munlockall()
+            self._locked = False
+        self._wake.__exit__(*exc)
+
+    # ------------------------------------------------------------------ settings
+    def _fifo(self, priority: int) -> str:
+        lo, hi = os.sched_get_priority_min(os.SCHED_FIFO), os.sched_get_priority_max(os.SCHED_FIFO)
+        if not lo <= priority <= hi:
+            return f"refused: SCHED_FIFO priority {priority} outside {lo}..{hi}"
+        done = {}
+        for tid in _threads():
+            try:
+                before = (os.sched_getscheduler(tid), os.sched_getparam(tid))
+                os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
+            except ProcessLookupError:
+                continue  # the thread ended meanwhile
+            except OSError as exc:
+                for t, (policy, param) in done.items():  # all threads or none
+                    try:
+                        os.sched_setscheduler(t, policy, param)
+                    except OSError:
+                        pass
+                if exc.errno == errno.EPERM:
+                    return (f"refused: SCHED_FIFO {priority}: {exc.strerror} (needs CAP_SYS_NICE or "
+                            f"RLIMIT_RTPRIO >= {priority}; e.g. limits.conf '@lab - rtprio {priority}')")
+                return f"unavailable: SCHED_FIFO {priority}: {exc.strerror}"
+            done[tid] = before
+        self._policies = done
+        return f"SCHED_FIFO {priority} on {len(done)} threads"
+
+    def _lock_memory(self) -> str:
+        if not sys.platform.startswith("linux"):
+            return "unavailable: mlockall is Linux-only here"
+        if _status_kb("VmLck"):
+            return f"skipped: {_status_kb('VmLck') // 1024} MB already locked by someone else, left as is"
+        libc = _libc()
+        if libc.mlockall(MCL_CURRENT | MCL_FUTURE) != 0:
+            code = ctypes.get_errno()
+            if code in (errno.EPERM, errno.ENOMEM):
+                return (f"refused: mlockall: {os.strerror(code)} (needs CAP_IPC_LOCK or RLIMIT_MEMLOCK above "
+                        f"the process's {_status_kb('VmSize') // 1024} MB)")
+            return f"unavailable: mlockall: {os.strerror(code)}"
+        self._locked = True
+        return f"locked {_status_kb('VmLck') // 1024} MB (current and future pages)"
+
+    def _pin(self, affinity: str | tuple[int, ...]) -> str:
+        allowed = sorted(os.sched_getaffinity(0))
+        if affinity == "auto":
+            if len(allowed) < 2:
+                return f"skipped: only CPU {allowed[0]} to run on"
+            here = current_cpu() if self.slot is None else None
+            cpus = {allowed[self.slot % len(allowed)] if self.slot is not None
+                    else (here if here in allowed else allowed[0])}
+        else:
+            cpus = set(affinity) & set(allowed)
+            if not cpus:
+                return f"refused: CPUs {list(affinity)} not among the allowed {allowed}"
+        done = {}
+        for tid in _threads():
+            try:
+                before = os.sched_getaffinity(tid)
+                os.sched_setaffinity(tid, cpus)
+            except ProcessLookupError:
+                continue
+            except OSError as exc:
+                for t, was in done.items():
+                    try:
+                        os.sched_setaffinity(t, was)
+                    except OSError:
+                        pass
+                what = "refused" if exc.errno == errno.EPERM else "unavailable"
+                return f"{what}: CPU affinity {sorted(cpus)}: {exc.strerror}"
+            done[tid] = before
+        self._cpus = done
+        return f"CPU {','.join(map(str, sorted(cpus)))} on {len(done)} threads"
+
+
+def _not_applied(state: str) -> bool:
+    return state.startswith(("refused", "not permitted", "unavailable", "skipped"))

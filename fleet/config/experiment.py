@@ -364,6 +364,21 @@ class RunSpec(Spec):
         return int(round(self.duration * self.control_rate)) + 1
 
 
+class HostTuningSpec(Spec):
+    """Real-time host settings of a realtime bus run's processes (fleet.bus.hosttuning); a key left
+    out keeps what ``host_tuning: true`` means."""
+
+    wake_latency: bool | None = Field(None, description="hold a 0 us PM QoS CPU wake-up latency request")
+    fifo: bool | Annotated[int, Field(ge=0, le=99)] | None = Field(
+        None, description="SCHED_FIFO priority of every thread (true: 20, 0 or false: off)")
+    mlockall: bool | None = Field(None, description="mlockall(MCL_CURRENT | MCL_FUTURE)")
+    affinity: Literal["off", "auto"] | Annotated[list[Annotated[int, Field(ge=0)]], Field(min_length=1)] | None = Field(
+        None, description="pin each process to one CPU (auto) or to these CPUs")
+
+
+HostTuningName = Literal["wake_latency", "fifo", "mlockall", "affinity"]
+
+
 class BackendSpec(Spec):
     """Where the run flies: ``sim`` (in process) or ``bus`` (Zenoh; see README 'The bus')."""
 
@@ -375,7 +390,9 @@ class BackendSpec(Spec):
     rig_timeout: Annotated[float, Field(gt=0, le=3600)] = Field(30.0, description="s to wait for the remote rigs")
     security: str | None = Field(None, description="lab security file, relative to the experiment")
     safety: SafetyOverrides | None = Field(None, description="safety section of the simulated rigs started here")
-    host_tuning: bool = Field(True, description="realtime: ask for 0 us CPU wake-up latency")
+    host_tuning: bool | list[HostTuningName] | HostTuningSpec = Field(
+        True, description="realtime: host settings (true: the measured defaults, false: none, a list of "
+        "settings, or a mapping); see README 'Realtime'")
     lowlatency: bool = Field(True, description="zenoh's lowlatency transport where both ends ask")
     recorder_sync: Annotated[float, Field(gt=0, le=10)] = Field(
         0.1, description="s between the recorder's fsyncs of DIR/bus/truth.chunks: the most a crash can lose")
