@@ -126,3 +126,24 @@ def test_selections_parse_from_the_experiment_and_travel_as_json(value, expected
 def test_bad_selections_name_the_key(value, named):
     with pytest.raises(HostTuningError, match=named.replace(".", r"\.")):
         HostSettings.parse(value)
+
+
+@pytest.mark.skipif(not may_lock, reason="needs CAP_IPC_LOCK (root) or an unlimited RLIMIT_MEMLOCK")
+def test_pages_locked_before_stay_locked_after_the_block():
+    """zenoh locks a shared-memory page of its own; munlockall at the end must not unlock it."""
+    import ctypes
+    import mmap
+
+    page = mmap.mmap(-1, mmap.PAGESIZE)
+    libc = ctypes.CDLL(None, use_errno=True)
+    address = ctypes.addressof(ctypes.c_char.from_buffer(page))
+    assert libc.mlock(ctypes.c_void_p(address), ctypes.c_size_t(mmap.PAGESIZE)) == 0
+    try:
+        with RealtimeHost({"wake_latency": False, "mlockall": True}) as host:
+            assert vm_locked_kb() > mmap.PAGESIZE // 1024
+        assert host.states["mlockall"].startswith("locked")
+        assert vm_locked_kb() == mmap.PAGESIZE // 1024
+    finally:
+        libc.munlock(ctypes.c_void_p(address), ctypes.c_size_t(mmap.PAGESIZE))
+        del address
+        page.close()

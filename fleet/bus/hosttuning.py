@@ -209,6 +209,23 @@ def _status_kb(field: str) -> int:
     return 0
 
 
+def _locked_ranges() -> list[tuple[int, int]]:
+    """Address ranges (start, end) of this process's mappings with locked pages (/proc/self/smaps)."""
+    ranges, current = [], None
+    try:
+        with open("/proc/self/smaps") as f:
+            for line in f:
+                head = line.split(maxsplit=1)[0]
+                if "-" in head and not head.endswith(":"):
+                    start, end = head.split("-")
+                    current = (int(start, 16), int(end, 16))
+                elif head == "Locked:" and current is not None and int(line.split()[1]) > 0:
+                    ranges.append(current)
+    except (OSError, ValueError, IndexError):
+        pass
+    return ranges
+
+
 def current_cpu() -> int | None:
     """The CPU this thread last ran on (/proc/thread-self/stat field 39), None where unknown."""
     try:
@@ -243,6 +260,7 @@ class RealtimeHost:
         self._policies: dict[int, tuple[int, os.sched_param]] = {}
         self._cpus: dict[int, set[int]] = {}
         self._locked = False
+        self._kept: list[tuple[int, int]] = []
         self.states: dict[str, str] = dict.fromkeys(SETTINGS, "off")
 
     @property
@@ -286,7 +304,10 @@ class RealtimeHost:
                     pass
             self._cpus = {}
         if self._locked:
-            _libc().munlockall()
+            libc = _libc()
+            libc.munlockall()
+            for start, end in self._kept:
+                libc.mlock(ctypes.c_void_p(start), ctypes.c_size_t(end - start))
             self._locked = False
         self._wake.__exit__(*exc)
 
@@ -319,8 +340,7 @@ class RealtimeHost:
     def _lock_memory(self) -> str:
         if not sys.platform.startswith("linux"):
             return "unavailable: mlockall is Linux-only here"
-        if _status_kb("VmLck"):
-            return f"skipped: {_status_kb('VmLck') // 1024} MB already locked by someone else, left as is"
+        self._kept = _locked_ranges()  # e.g. zenoh's shared-memory page: locked again after munlockall
         libc = _libc()
         if libc.mlockall(MCL_CURRENT | MCL_FUTURE) != 0:
             code = ctypes.get_errno()
