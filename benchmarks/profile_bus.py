@@ -1,0 +1,338 @@
+"""Where the CPU goes in a realtime bus run, per process role: py-spy samples plus /proc thread times.
+
+Flies ``experiments/liu2006_elevation_step.yaml`` (N = 3 at 1 kHz, serial strategy) with
+``fleet run --backend bus --mode realtime`` in today's per-vehicle layout (one rig and one agent
+process per vehicle; the supervisor process hosts the router and the recorder) and, in a window
+of the steady flight, measures every process:
+
+* ``/proc/PID/task/*/stat``: utime and stime of every thread over the window. Threads named like
+  the main thread are Python threads; the others (``rx-*``, ``tx-*``, ``acc-*``, ``app-*``,
+  ``net-*``) are zenoh's runtime (Rust) threads, which in the supervisor *are* the router.
+* ``py-spy record --nonblocking --format raw`` (no ``--idle``: samples of threads py-spy sees as
+  active, which includes *runnable, waiting for a CPU*), every Python thread. Each stack falls in the
+  class of its leaf-most frame that a rule names: ``decode`` (fleet.bus.wire decode), ``publish``
+  (Outbox.send: encoding, zenoh's ``put`` and its send system call), ``lock`` (waiting for the tick
+  lock shared by a rig's main loop and its command callback), ``sleep`` (time.sleep, waits: seen as
+  active when the thread is waking up or waits for a CPU on a loaded host), ``work`` (plant step and
+  tick bookkeeping of a rig, the agent's control law, the recorder's writer), ``callback`` (the rest
+  of a zenoh subscriber callback ``_on_*``), ``dispatch`` (a zenoh-python callback thread inside
+  zenoh-python's native code: taking the sample off the channel, converting it, waking up), ``other``.
+  A class's share of the Python threads' samples is scaled by the Python threads' share of the CPU
+  (an approximation: a sample of a runnable thread is not CPU time).
+
+Columns are in microseconds of CPU per control tick (window seconds x 1000 ticks) and in percent
+of that role's CPU; ``kernel`` is stime / (utime + stime) over all threads (system calls: sends,
+receives, futex wake-ups, timers). ``off-CPU`` is the share of the window no thread of the process
+ran (as if on one core): the time it sleeps. Sampling costs CPU of its own (py-spy at ``--rate``
+per process, without pausing the targets), so the run's misses are higher than without it.
+
+Usage: ``python3 benchmarks/profile_bus.py [--seconds 14] [--window 8] [--rate 100] [--out FILE.md]``
+(needs py-spy and permission to read other processes' memory: root, or ptrace_scope 0).
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from collections import defaultdict
+from pathlib import Path
+
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+EXPERIMENT = ROOT / "experiments" / "liu2006_elevation_step.yaml"
+TICK_HZ = 1000.0
+CLK_TCK = os.sysconf("SC_CLK_TCK")
+STATES = ("elevation", "pitch", "travel", "elevation_rate", "pitch_rate", "travel_rate")  # tandem3dof
+CLASSES = ("dispatch", "callback", "decode", "publish", "work", "lock", "sleep", "other")
+
+
+def frame_parts(frame: str) -> tuple[str, str]:
+    """("method", "file") of one py-spy frame ``Class.method (file:line)``."""
+    name, _, where = frame.partition(" (")
+    return name.rsplit(".", 1)[-1], where.rsplit(":", 1)[0]
+
+
+#: (class, predicate on (method, file) of one frame), tried from the leaf of each stack
+RULES = (
+    ("decode", lambda f, w: f == "decode" and w.endswith("wire.py")),
+    ("publish", lambda f, w: (f == "send" and w.endswith("protocol.py")) or f in ("encode", "encode_fields")),
+    ("lock", lambda f, w: f == "__enter__" and w == "threading.py"),
+    ("sleep", lambda f, w: f in ("_sleep_until", "wait", "sleep", "select", "_wait_for_tstate_lock")),
+    ("work", lambda f, w: any(part in w for part in ("drivers.py", "/laws/", "controllers.py", "/sim/", "recorder.py"))
+     or f in ("_control", "open_tick", "close_tick", "final_rows", "emit")),
+    ("callback", lambda f, w: f.startswith("_on_")),
+)
+
+
+def classify(stack: str) -> str:
+    """The class of one sampled stack (root first): its leaf-most frame that a rule names; a stack that
+    ends in ``Thread.run`` is a zenoh-python callback thread inside zenoh (receiving, waking up, the
+    sample's conversion): ``dispatch``."""
+    frames = [frame_parts(f) for f in stack.split(";") if f]
+    for f, w in reversed(frames):
+        for name, match in RULES:
+            if match(f, w):
+                return name
+    if frames and frames[-1] == ("run", "threading.py"):
+        return "dispatch"
+    return "other"
+
+
+def experiment_file(tmp: Path, seconds: float, hover: bool) -> Path:
+    doc = copy.deepcopy(yaml.safe_load(EXPERIMENT.read_text()))
+    doc["name"] = "profile-bus"
+    doc["design"]["strategies"] = {"serial": None}
+    doc["run"]["duration"] = seconds
+    if hover:  # no step: the fleet holds its trim, so a host that misses most deadlines cannot tip it over
+        doc["reference"] = {"elevation": [{"step": {"time": 1.0, "magnitude": 0.0}}]}
+    # profiling, not safety: neither the watchdog nor the envelope may end the run (a loaded host
+    # that misses most deadlines makes the loop unstable; the work per tick stays the same)
+    wide = {name: [-1e6, 1e6] for name in STATES}
+    doc["backend"] = {"type": "bus", "mode": "realtime",
+                      "safety": {"watchdog_time": 30.0, "startup_grace": 30.0, "envelope": wide}}
+    path = tmp / "profile-bus.yaml"
+    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+    return path
+
+
+def children(pid: int) -> list[int]:
+    """Every descendant of ``pid`` (from /proc/*/stat parent ids)."""
+    parent = {}
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                stat = Path(f"/proc/{entry}/stat").read_text()
+                parent[int(entry)] = int(stat.rsplit(")", 1)[1].split()[1])
+            except (OSError, ValueError, IndexError):
+                pass
+    found, frontier = [], [pid]
+    while frontier:
+        p = frontier.pop()
+        kids = [c for c, pp in parent.items() if pp == p]
+        found += kids
+        frontier += kids
+    return found
+
+
+def role_of(pid: int) -> str | None:
+    try:
+        argv = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+    except OSError:
+        return None
+    args = [a.decode() for a in argv]
+    for role in ("rig", "agent"):
+        if role in args:
+            vehicle = args[args.index("--id") + 1] if "--id" in args else "?"
+            return f"{vehicle}-{role}"
+    return None
+
+
+def thread_times(pid: int) -> dict[int, tuple[str, float, float]]:
+    """tid -> (name, utime s, stime s) of every thread of ``pid``."""
+    out = {}
+    try:
+        tids = os.listdir(f"/proc/{pid}/task")
+    except OSError:
+        return out
+    for tid in tids:
+        try:
+            stat = Path(f"/proc/{pid}/task/{tid}/stat").read_text()
+        except OSError:
+            continue
+        name = stat[stat.index("(") + 1 : stat.rindex(")")]
+        fields = stat.rsplit(")", 1)[1].split()
+        out[int(tid)] = (name, int(fields[11]) / CLK_TCK, int(fields[12]) / CLK_TCK)
+    return out
+
+
+def cpu_of(pid: int) -> float:
+    return sum(u + s for _, u, s in thread_times(pid).values())
+
+
+def read_raw(path: Path) -> dict[str, int]:
+    """py-spy's raw (collapsed) output: one ``frame;frame;... count`` per line -> samples per class."""
+    counts: dict[str, int] = defaultdict(int)
+    if path.exists():
+        for line in path.read_text().splitlines():
+            stack, _, n = line.rpartition(" ")
+            if stack and n.isdigit():
+                counts[classify(stack)] += int(n)
+    return counts
+
+
+def wait_ticking(logs: Path, vehicles: int, timeout: float = 120.0) -> None:
+    """Until every rig's log says it is running (its first tick is due), at most ``timeout`` s."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        running = 0
+        for log in logs.glob("*-rig.log"):
+            try:
+                running += "running run" in log.read_text()
+            except OSError:
+                pass
+        if running >= vehicles:
+            return
+        time.sleep(0.2)
+    raise RuntimeError(f"the rigs did not start ticking within {timeout:g} s (see {logs}/*-rig.log)")
+
+
+def set_fifo(pid: int, priority: int) -> int:
+    """SCHED_FIFO ``priority`` on every thread of ``pid`` from outside (as ``chrt -a -f -p``); threads set."""
+    done = 0
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        try:
+            os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(priority))
+            done += 1
+        except ProcessLookupError:
+            pass
+    return done
+
+
+def profile(seconds: float, window: float, rate: int, keep: Path | None, hover: bool,
+            fifo: int = 0) -> tuple[dict, dict]:
+    py_spy = shutil.which("py-spy")
+    if py_spy is None:
+        sys.exit("profile_bus: py-spy not found (pip install py-spy)")
+    tmp = Path(tempfile.mkdtemp(prefix="profile-bus-"))
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    run = subprocess.Popen([sys.executable, "-m", "fleet.cli", "run", str(experiment_file(tmp, seconds, hover)),
+                            "--out", str(tmp / "out"), "--quiet"], env=env, cwd=ROOT,
+                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    spies: list[subprocess.Popen] = []
+    procs: dict[int, str] = {}
+    try:
+        deadline = time.monotonic() + 120
+        while len(procs) < 6 and time.monotonic() < deadline and run.poll() is None:
+            time.sleep(0.3)
+            procs = {p: r for p in children(run.pid) if (r := role_of(p))}
+        if len(procs) < 6:
+            raise RuntimeError(f"found {len(procs)} of the 6 rig and agent processes of the run")
+        procs[run.pid] = "supervisor"
+        for p in procs if fifo else ():  # before the run starts: as RealtimeHost would in each process
+            set_fifo(p, fifo)
+        wait_ticking(tmp / "out" / "bus", 3)
+        time.sleep(1.0)  # the first ticks: kernels warming up
+        before = {p: thread_times(p) for p in procs}
+        for p, role in procs.items():
+            spies.append(subprocess.Popen([py_spy, "record", "--pid", str(p), "--duration", f"{window:g}",
+                                           "--rate", str(rate), "--nonblocking", "--format", "raw",
+                                           "--output", str(tmp / f"{role}.raw")],
+                                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+        t0 = time.monotonic()
+        time.sleep(window)
+        after = {p: thread_times(p) for p in procs}
+        wall = time.monotonic() - t0
+        gone = [procs[p] for p, threads in after.items() if not threads]
+        if gone:
+            raise RuntimeError(f"{', '.join(gone)} ended inside the window: make --seconds longer than the "
+                               f"start-up plus --window (the run's output: {run.communicate()[0][-300:]})")
+        for spy in spies:
+            spy.wait(timeout=window + 30)
+        out, _ = run.communicate(timeout=seconds + 60)
+        report_path = tmp / "out" / "report.json"
+        report = json.loads(report_path.read_text()) if report_path.exists() else {"status": out[-500:]}
+        rows = {role: measure(before[p], after[p], read_raw(tmp / f"{role}.raw"), wall)
+                for p, role in procs.items()}
+        return rows, report
+    finally:
+        for proc in [*spies, run]:
+            if proc.poll() is None:
+                os.kill(proc.pid, signal.SIGKILL)
+                proc.wait(timeout=10)
+        for pid in procs:  # the rigs and agents it started, should it have been killed before ending them
+            try:
+                os.kill(pid, signal.SIGKILL)
+            except ProcessLookupError:
+                pass
+        if keep is not None:
+            shutil.copytree(tmp, keep, dirs_exist_ok=True)
+        shutil.rmtree(tmp, ignore_errors=True)
+
+
+def measure(before: dict, after: dict, samples: dict[str, int], wall: float) -> dict:
+    """CPU of one process over the window: total, kernel, runtime vs Python threads, and the classes."""
+    main = min(after)  # the main thread's id is the process id, the lowest
+    main_name = after[main][0]
+    user = kernel = runtime = 0.0
+    for tid, (name, u, s) in after.items():
+        u0, s0 = before.get(tid, (name, 0.0, 0.0))[1:]
+        du, ds = u - u0, s - s0
+        user, kernel = user + du, kernel + ds
+        if name != main_name:
+            runtime += du + ds
+    total = user + kernel
+    python = total - runtime
+    n = sum(samples.values()) or 1
+    return {"cpu_s": total, "kernel_s": kernel, "runtime_s": runtime, "wall_s": wall,
+            **{c: python * samples.get(c, 0) / n for c in CLASSES}, "samples": sum(samples.values())}
+
+
+def table(rows: dict[str, dict], ticks: float) -> list[str]:
+    groups: dict[str, list[dict]] = defaultdict(list)
+    for role, row in rows.items():
+        groups[role.split("-")[-1] if role != "supervisor" else "supervisor"].append(row)
+    lines = ["| role (processes) | CPU us/tick per process | off-CPU % | kernel % | zenoh runtime threads % | "
+             + " | ".join(f"Py {c} %" for c in CLASSES) + " | py-spy samples |",
+             "|---" * (6 + len(CLASSES)) + "|"]
+    total = 0.0
+    for name in ("rig", "agent", "supervisor"):
+        group = groups.get(name, [])
+        if not group:
+            continue
+        mean = {k: sum(r[k] for r in group) / len(group) for k in group[0]}
+        total += sum(r["cpu_s"] for r in group)
+        cpu = mean["cpu_s"] or 1e-12
+        label = {"supervisor": "supervisor = router (runtime threads) + recorder (Python)"}.get(name, name)
+        pct = lambda k: f"{100 * mean[k] / cpu:.0f}"  # noqa: E731
+        lines.append(f"| {label} ({len(group)}) | {1e6 * mean['cpu_s'] / ticks:.0f} | "
+                     f"{100 * max(0.0, 1 - mean['cpu_s'] / mean['wall_s']):.0f} | {pct('kernel_s')} | "
+                     f"{pct('runtime_s')} | " + " | ".join(pct(c) for c in CLASSES) + f" | {mean['samples']:.0f} |")
+    lines.append(f"| all helilab processes | {1e6 * total / ticks:.0f} (sum) |" + " |" * (4 + len(CLASSES)))
+    return lines
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--seconds", type=float, default=14.0, help="duration of the realtime run (s)")
+    ap.add_argument("--window", type=float, default=8.0, help="seconds of steady flight measured")
+    ap.add_argument("--rate", type=int, default=100, help="py-spy samples per second and process")
+    ap.add_argument("--out", type=Path, help="also write the table (markdown) to this file")
+    ap.add_argument("--step", action="store_true",
+                    help="fly the experiment's 10 deg elevation step (default: hold the trim, which a host that "
+                         "misses most deadlines cannot tip over; the work per tick is the same)")
+    ap.add_argument("--fifo", type=int, default=0, metavar="PRIORITY",
+                    help="put every thread of every helilab process of the run on SCHED_FIFO PRIORITY from "
+                         "outside once they are up (an A/B of fifo in the real run; needs root)")
+    ap.add_argument("--keep", type=Path, help="copy the raw py-spy stacks and the run's output here")
+    args = ap.parse_args()
+    if args.window > args.seconds - 3:
+        ap.error("--window must leave at least 3 s of the run for start-up and landing")
+    load0 = os.getloadavg()
+    print(f"profiling {EXPERIMENT.name}: N = 3 at {TICK_HZ:g} Hz, realtime, per-vehicle layout, "
+          f"{'SCHED_FIFO ' + str(args.fifo) + ' on every thread, ' if args.fifo else ''}"
+          f"{args.window:g} s window, py-spy {args.rate} Hz per process; load average {load0}", flush=True)
+    rows, report = profile(args.seconds, args.window, args.rate, args.keep, hover=not args.step, fifo=args.fifo)
+    t = report.get("timing", {})
+    lines = [f"load average before {tuple(round(x, 2) for x in load0)}, after "
+             f"{tuple(round(x, 2) for x in os.getloadavg())}; {os.cpu_count()} CPUs",
+             f"run: {str(report.get('status'))[:80]}; deadline misses {t.get('miss_percent', float('nan')):.1f} %, "
+             f"latency {t.get('latency_us')}; host tuning {t.get('host_tuning')}", "",
+             *table(rows, TICK_HZ * rows["supervisor"]["wall_s"])]
+    print("\n".join(lines))
+    if args.out:
+        tmp = args.out.with_suffix(".tmp")
+        tmp.write_text("\n".join(lines) + "\n")
+        tmp.rename(args.out)
+
+
+if __name__ == "__main__":
+    main()
