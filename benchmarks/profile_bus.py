@@ -51,6 +51,7 @@ ROOT = Path(__file__).resolve().parents[1]
 EXPERIMENT = ROOT / "experiments" / "liu2006_elevation_step.yaml"
 TICK_HZ = 1000.0
 CLK_TCK = os.sysconf("SC_CLK_TCK")
+SPIN_LIMIT = 0.8  # of one CPU: a process above it while on SCHED_FIFO is taken off it
 STATES = ("elevation", "pitch", "travel", "elevation_rate", "pitch_rate", "travel_rate")  # tandem3dof
 CLASSES = ("dispatch", "callback", "decode", "publish", "work", "lock", "sleep", "other")
 
@@ -185,16 +186,51 @@ def wait_ticking(logs: Path, vehicles: int, timeout: float = 120.0) -> None:
     raise RuntimeError(f"the rigs did not start ticking within {timeout:g} s (see {logs}/*-rig.log)")
 
 
-def set_fifo(pid: int, priority: int) -> int:
-    """SCHED_FIFO ``priority`` on every thread of ``pid`` from outside (as ``chrt -a -f -p``); threads set."""
+def set_policy(pid: int, policy: int, priority: int) -> int:
+    """``policy`` at ``priority`` on every thread of ``pid`` from outside (as ``chrt -a -p``); threads set."""
     done = 0
-    for tid in os.listdir(f"/proc/{pid}/task"):
+    try:
+        tids = os.listdir(f"/proc/{pid}/task")
+    except OSError:
+        return 0
+    for tid in tids:
         try:
-            os.sched_setscheduler(int(tid), os.SCHED_FIFO, os.sched_param(priority))
+            os.sched_setscheduler(int(tid), policy, os.sched_param(priority))
             done += 1
         except ProcessLookupError:
             pass
     return done
+
+
+def sample_window(procs: dict[int, str], window: float, fifo: int) -> tuple[dict, dict, float, str]:
+    """Thread times of every process before and after ``window`` s; with ``fifo``, SCHED_FIFO on every
+    thread for the window only (after start-up, as RealtimeHost does around the tick loop), dropped at
+    once should any process use more than SPIN_LIMIT of a CPU (a FIFO thread that spins starves a
+    two-CPU host but for the kernel's RT throttling)."""
+    if fifo:
+        for p in procs:
+            set_policy(p, os.SCHED_FIFO, fifo)
+    note = f"SCHED_FIFO {fifo} on every thread during the window" if fifo else "no SCHED_FIFO"
+    before = {p: thread_times(p) for p in procs}
+    t0 = last_t = time.monotonic()
+    last = {p: cpu_of(p) for p in procs}
+    try:
+        while (now := time.monotonic()) < t0 + window:
+            time.sleep(min(0.5, t0 + window - now))
+            cpu, t = {p: cpu_of(p) for p in procs}, time.monotonic()
+            spinning = [procs[p] for p in procs if fifo and (cpu[p] - last[p]) / (t - last_t) > SPIN_LIMIT]
+            if spinning:
+                note = f"SCHED_FIFO {fifo} dropped after {t - t0:.1f} s: {', '.join(spinning)} spun (> {SPIN_LIMIT:.0%} CPU)"
+                for p in procs:
+                    set_policy(p, os.SCHED_OTHER, 0)
+                fifo = 0
+            last, last_t = cpu, t
+        after = {p: thread_times(p) for p in procs}
+        return before, after, time.monotonic() - t0, note
+    finally:
+        if fifo:
+            for p in procs:
+                set_policy(p, os.SCHED_OTHER, 0)
 
 
 def profile(seconds: float, window: float, rate: int, keep: Path | None, hover: bool,
@@ -217,24 +253,18 @@ def profile(seconds: float, window: float, rate: int, keep: Path | None, hover: 
         if len(procs) < 6:
             raise RuntimeError(f"found {len(procs)} of the 6 rig and agent processes of the run")
         procs[run.pid] = "supervisor"
-        for p in procs if fifo else ():  # before the run starts: as RealtimeHost would in each process
-            set_fifo(p, fifo)
         wait_ticking(tmp / "out" / "bus", 3)
         time.sleep(1.0)  # the first ticks: kernels warming up
-        before = {p: thread_times(p) for p in procs}
         for p, role in procs.items():
             spies.append(subprocess.Popen([py_spy, "record", "--pid", str(p), "--duration", f"{window:g}",
                                            "--rate", str(rate), "--nonblocking", "--format", "raw",
                                            "--output", str(tmp / f"{role}.raw")],
                                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
-        t0 = time.monotonic()
-        time.sleep(window)
-        after = {p: thread_times(p) for p in procs}
-        wall = time.monotonic() - t0
+        before, after, wall, note = sample_window(procs, window, fifo)
         gone = [procs[p] for p, threads in after.items() if not threads]
         if gone:
             raise RuntimeError(f"{', '.join(gone)} ended inside the window: make --seconds longer than the "
-                               f"start-up plus --window (the run's output: {run.communicate()[0][-300:]})")
+                               f"start-up plus --window")
         for spy in spies:
             spy.wait(timeout=window + 30)
         out, _ = run.communicate(timeout=seconds + 60)
@@ -242,6 +272,7 @@ def profile(seconds: float, window: float, rate: int, keep: Path | None, hover: 
         report = json.loads(report_path.read_text()) if report_path.exists() else {"status": out[-500:]}
         rows = {role: measure(before[p], after[p], read_raw(tmp / f"{role}.raw"), wall)
                 for p, role in procs.items()}
+        report["profile_note"] = note
         return rows, report
     finally:
         for proc in [*spies, run]:
@@ -311,7 +342,7 @@ def main() -> None:
                          "misses most deadlines cannot tip over; the work per tick is the same)")
     ap.add_argument("--fifo", type=int, default=0, metavar="PRIORITY",
                     help="put every thread of every helilab process of the run on SCHED_FIFO PRIORITY from "
-                         "outside once they are up (an A/B of fifo in the real run; needs root)")
+                         "outside for the window only (an A/B of fifo in the real run; needs root)")
     ap.add_argument("--keep", type=Path, help="copy the raw py-spy stacks and the run's output here")
     args = ap.parse_args()
     if args.window > args.seconds - 3:
@@ -325,7 +356,7 @@ def main() -> None:
     lines = [f"load average before {tuple(round(x, 2) for x in load0)}, after "
              f"{tuple(round(x, 2) for x in os.getloadavg())}; {os.cpu_count()} CPUs",
              f"run: {str(report.get('status'))[:80]}; deadline misses {t.get('miss_percent', float('nan')):.1f} %, "
-             f"latency {t.get('latency_us')}; host tuning {t.get('host_tuning')}", "",
+             f"latency {t.get('latency_us')}; host tuning {t.get('host_tuning')}; {report.get('profile_note')}", "",
              *table(rows, TICK_HZ * rows["supervisor"]["wall_s"])]
     print("\n".join(lines))
     if args.out:
