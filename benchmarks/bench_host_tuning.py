@@ -2,7 +2,8 @@
 
 Variants: ``none`` (no setting), ``wake`` (0 us PM QoS wake-up latency: today's default),
 ``wake+fifo`` (SCHED_FIFO 20 on every thread), ``wake+mlockall``, ``wake+affinity`` (each process
-pinned to one CPU, ``auto`` by slot: router CPU 0, ping CPU 1, pong CPU 0 on two CPUs) and ``all``.
+pinned to one CPU, ``auto`` by slot: router CPU 0, ping CPU 1, pong CPU 0 on two CPUs),
+``wake+fifo+affinity`` and ``all``.
 Timer slack is 1 ns in every variant (bus processes always set it). For each variant, in fresh
 processes:
 
@@ -55,6 +56,7 @@ VARIANTS = {
     "wake+fifo": {"wake_latency": True, "fifo": 20},
     "wake+mlockall": {"wake_latency": True, "mlockall": True},
     "wake+affinity": {"wake_latency": True, "affinity": "auto"},
+    "wake+fifo+affinity": {"wake_latency": True, "fifo": 20, "affinity": "auto"},
     "all": {"wake_latency": True, "fifo": 20, "mlockall": True, "affinity": "auto"},
 }
 SLOTS = {"sleep": 1, "router": 0, "ping": 1, "pong": 2}  # affinity "auto": CPU slot % n

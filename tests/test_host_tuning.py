@@ -10,10 +10,11 @@ import subprocess
 import sys
 import textwrap
 import threading
+import time
 
 import pytest
 
-from fleet.bus.hosttuning import DEFAULT, OFF, HostSettings, HostTuningError, RealtimeHost
+from fleet.bus.hosttuning import DEFAULT, OFF, SPIN_WINDOW, HostSettings, HostTuningError, RealtimeHost
 from fleet.config.experiment import BackendSpec
 
 ALL = {"wake_latency": True, "fifo": 20, "mlockall": True, "affinity": "auto"}
@@ -147,3 +148,23 @@ def test_pages_locked_before_stay_locked_after_the_block():
         libc.munlock(ctypes.c_void_p(address), ctypes.c_size_t(mmap.PAGESIZE))
         del address
         page.close()
+
+
+@pytest.mark.skipif(not may_fifo, reason="needs CAP_SYS_NICE (root) or RLIMIT_RTPRIO >= 20")
+def test_a_process_that_spins_on_fifo_is_taken_off_it():
+    """A busy loop on SCHED_FIFO would starve the host: the guard drops FIFO within a few windows."""
+    with RealtimeHost({"wake_latency": False, "fifo": 10}) as host:
+        end = time.monotonic() + 4 * SPIN_WINDOW
+        while time.monotonic() < end and not host.states["fifo"].startswith("dropped"):
+            pass  # spinning, bounded
+        assert policy() == os.SCHED_OTHER
+    assert host.states["fifo"].startswith("dropped: SCHED_FIFO 10 taken off") and "fifo dropped" in host.state
+
+
+@pytest.mark.skipif(not may_fifo, reason="needs CAP_SYS_NICE (root) or RLIMIT_RTPRIO >= 20")
+def test_a_process_that_mostly_sleeps_keeps_fifo():
+    with RealtimeHost({"wake_latency": False, "fifo": 10}) as host:
+        for _ in range(int(2.5 * SPIN_WINDOW / 1e-3)):
+            time.sleep(1e-3)  # a 1 kHz loop
+        assert policy() == os.SCHED_FIFO
+    assert host.states["fifo"].startswith("SCHED_FIFO 10 on")

@@ -18,9 +18,12 @@ The real-time settings (see :class:`HostSettings`), applied to *every thread* of
 (zenoh's threads exist before a run starts; threads started later inherit them):
 
 * ``fifo``: ``SCHED_FIFO`` at that priority (1..99): a runnable thread preempts every normal
-  one at once. Needs CAP_SYS_NICE or ``RLIMIT_RTPRIO`` >= the priority. Linux's RT throttling
-  (``sched_rt_runtime_us``, 95 % by default) keeps a runaway thread from freezing the host.
-  Lockstep runs never ask for it (they wait for each other, not for a clock).
+  one at once. Needs CAP_SYS_NICE or ``RLIMIT_RTPRIO`` >= the priority. Lockstep runs never ask
+  for it (they wait for each other, not for a clock). A FIFO thread that spins starves every
+  normal process but for Linux's RT throttling (``sched_rt_runtime_us``: 5 % left to them); seen
+  here when FIFO was put on rigs *during start-up* (two rigs at 92 % CPU, load average 72). So it
+  is entered only around the tick loop, and a guard thread one priority higher takes the process
+  off FIFO ("dropped: ...") once it uses more than :data:`SPIN_LIMIT` of a CPU over :data:`SPIN_WINDOW`.
 * ``mlockall``: ``mlockall(MCL_CURRENT | MCL_FUTURE)``: no page fault on a page the process
   once had. Needs CAP_IPC_LOCK or an ``RLIMIT_MEMLOCK`` above the process's size.
 * ``affinity``: pin the process to one CPU (``auto``: CPU ``slot % n`` of the n it may use,
@@ -48,6 +51,8 @@ import errno
 import os
 import struct
 import sys
+import threading
+import time
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, replace
 from typing import Any
@@ -59,6 +64,8 @@ MCL_CURRENT, MCL_FUTURE = 1, 2  # <sys/mman.h>
 FIFO_PRIORITY = 20  # what ``fifo: true`` or a bare ``fifo`` asks for: above kernel threads' default 1..,
 #                     below the 50 of threaded IRQ handlers, so the NIC and timer IRQs still run first
 SETTINGS = ("wake_latency", "fifo", "mlockall", "affinity")
+SPIN_LIMIT = 0.9  # of one CPU, averaged over SPIN_WINDOW: a process on SCHED_FIFO above it is taken off it
+SPIN_WINDOW = 1.0  # s
 
 
 def reduce_timer_slack(slack_ns: int = 1) -> bool:
@@ -261,6 +268,9 @@ class RealtimeHost:
         self._cpus: dict[int, set[int]] = {}
         self._locked = False
         self._kept: list[tuple[int, int]] = []
+        self._guard: threading.Thread | None = None
+        self._guard_stop = threading.Event()
+        self._policy_lock = threading.Lock()
         self.states: dict[str, str] = dict.fromkeys(SETTINGS, "off")
 
     @property
@@ -286,15 +296,11 @@ class RealtimeHost:
         return self
 
     def __exit__(self, *exc) -> None:
-        default_policy = self._policies.get(os.getpid())
-        if self._policies:
-            for tid in _threads():  # threads started in the block inherited the main thread's setting
-                policy, param = self._policies.get(tid, default_policy)
-                try:
-                    os.sched_setscheduler(tid, policy, param)
-                except OSError:
-                    pass  # the thread ended
-            self._policies = {}
+        if self._guard is not None:
+            self._guard_stop.set()
+            self._guard.join(5 * SPIN_WINDOW)
+            self._guard = None
+        self._restore_policies()
         default_cpus = self._cpus.get(os.getpid())
         if self._cpus:
             for tid in _threads():
@@ -310,6 +316,37 @@ class RealtimeHost:
                 libc.mlock(ctypes.c_void_p(start), ctypes.c_size_t(end - start))
             self._locked = False
         self._wake.__exit__(*exc)
+
+    def _restore_policies(self) -> None:
+        with self._policy_lock:
+            default_policy = self._policies.get(os.getpid())
+            for tid in _threads() if self._policies else ():  # threads started in the block inherited it
+                policy, param = self._policies.get(tid, default_policy)
+                try:
+                    os.sched_setscheduler(tid, policy, param)
+                except OSError:
+                    pass  # the thread ended
+            self._policies = {}
+
+    def _watch_spin(self, priority: int) -> None:
+        """Take the process off SCHED_FIFO should it use more than SPIN_LIMIT of a CPU: a FIFO thread
+        that spins (a busy wait, a retry loop) starves every normal process of its CPU but for the
+        kernel's RT throttling. Runs one priority above the others, so a spinning thread cannot stop it."""
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(min(priority + 1, os.sched_get_priority_max(os.SCHED_FIFO))))
+        except OSError:
+            pass
+        last_cpu, last_t = _process_cpu(), time.monotonic()
+        while not self._guard_stop.wait(SPIN_WINDOW):
+            cpu, t = _process_cpu(), time.monotonic()
+            share = (cpu - last_cpu) / max(t - last_t, 1e-9)
+            if share > SPIN_LIMIT:
+                self._restore_policies()
+                self.states["fifo"] = (f"dropped: SCHED_FIFO {priority} taken off after the process used "
+                                       f"{share:.0%} of a CPU for {t - last_t:.1f} s (a spinning real-time thread "
+                                       f"starves the host)")
+                return
+            last_cpu, last_t = cpu, t
 
     # ------------------------------------------------------------------ settings
     def _fifo(self, priority: int) -> str:
@@ -335,6 +372,9 @@ class RealtimeHost:
                 return f"unavailable: SCHED_FIFO {priority}: {exc.strerror}"
             done[tid] = before
         self._policies = done
+        self._guard_stop.clear()
+        self._guard = threading.Thread(target=self._watch_spin, args=(priority,), name="fifo-spin-guard", daemon=True)
+        self._guard.start()
         return f"SCHED_FIFO {priority} on {len(done)} threads"
 
     def _lock_memory(self) -> str:
@@ -384,4 +424,10 @@ class RealtimeHost:
 
 
 def _not_applied(state: str) -> bool:
-    return state.startswith(("refused", "not permitted", "unavailable", "skipped"))
+    return state.startswith(("refused", "not permitted", "unavailable", "skipped", "dropped"))
+
+
+def _process_cpu() -> float:
+    """CPU seconds (user + system) of every thread of this process so far."""
+    t = os.times()
+    return t.user + t.system
