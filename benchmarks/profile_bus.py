@@ -202,15 +202,38 @@ def set_policy(pid: int, policy: int, priority: int) -> int:
     return done
 
 
-def sample_window(procs: dict[int, str], window: float, fifo: int) -> tuple[dict, dict, float, str]:
+def slot_of(role: str) -> int:
+    """The ``affinity: auto`` slot of a process (CPU slot % n): supervisor 0, rig of vehicle i 2i+1,
+    agent 2i+2, so on two CPUs the router and the agents share one and the rigs the other."""
+    if role == "supervisor":
+        return 0
+    vehicle, kind = role.rsplit("-", 1)
+    i = int("".join(c for c in vehicle if c.isdigit()) or 1) - 1
+    return 2 * i + (1 if kind == "rig" else 2)
+
+
+def set_affinity(pid: int, cpus: set[int]) -> None:
+    for tid in os.listdir(f"/proc/{pid}/task"):
+        try:
+            os.sched_setaffinity(int(tid), cpus)
+        except OSError:
+            pass
+
+
+def sample_window(procs: dict[int, str], window: float, fifo: int, pin: bool) -> tuple[dict, dict, float, str]:
     """Thread times of every process before and after ``window`` s; with ``fifo``, SCHED_FIFO on every
     thread for the window only (after start-up, as RealtimeHost does around the tick loop), dropped at
     once should any process use more than SPIN_LIMIT of a CPU (a FIFO thread that spins starves a
     two-CPU host but for the kernel's RT throttling)."""
+    allowed = sorted(os.sched_getaffinity(0))
+    if pin:
+        for p, role in procs.items():
+            set_affinity(p, {allowed[slot_of(role) % len(allowed)]})
     if fifo:
         for p in procs:
             set_policy(p, os.SCHED_FIFO, fifo)
     note = f"SCHED_FIFO {fifo} on every thread during the window" if fifo else "no SCHED_FIFO"
+    note += "; pinned by slot (supervisor 0, rig i 2i+1, agent i 2i+2)" if pin else "; not pinned"
     before = {p: thread_times(p) for p in procs}
     t0 = last_t = time.monotonic()
     last = {p: cpu_of(p) for p in procs}
@@ -228,13 +251,15 @@ def sample_window(procs: dict[int, str], window: float, fifo: int) -> tuple[dict
         after = {p: thread_times(p) for p in procs}
         return before, after, time.monotonic() - t0, note
     finally:
-        if fifo:
-            for p in procs:
+        for p in procs:
+            if fifo:
                 set_policy(p, os.SCHED_OTHER, 0)
+            if pin:
+                set_affinity(p, set(allowed))
 
 
 def profile(seconds: float, window: float, rate: int, keep: Path | None, hover: bool,
-            fifo: int = 0) -> tuple[dict, dict]:
+            fifo: int = 0, pin: bool = False) -> tuple[dict, dict]:
     py_spy = shutil.which("py-spy")
     if py_spy is None:
         sys.exit("profile_bus: py-spy not found (pip install py-spy)")
@@ -260,7 +285,7 @@ def profile(seconds: float, window: float, rate: int, keep: Path | None, hover: 
                                            "--rate", str(rate), "--nonblocking", "--format", "raw",
                                            "--output", str(tmp / f"{role}.raw")],
                                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
-        before, after, wall, note = sample_window(procs, window, fifo)
+        before, after, wall, note = sample_window(procs, window, fifo, pin)
         gone = [procs[p] for p, threads in after.items() if not threads]
         if gone:
             raise RuntimeError(f"{', '.join(gone)} ended inside the window: make --seconds longer than the "
@@ -343,6 +368,8 @@ def main() -> None:
     ap.add_argument("--fifo", type=int, default=0, metavar="PRIORITY",
                     help="put every thread of every helilab process of the run on SCHED_FIFO PRIORITY from "
                          "outside for the window only (an A/B of fifo in the real run; needs root)")
+    ap.add_argument("--affinity", action="store_true",
+                    help="pin every process to one CPU for the window, by slot as affinity: auto would")
     ap.add_argument("--keep", type=Path, help="copy the raw py-spy stacks and the run's output here")
     args = ap.parse_args()
     if args.window > args.seconds - 3:
@@ -351,7 +378,8 @@ def main() -> None:
     print(f"profiling {EXPERIMENT.name}: N = 3 at {TICK_HZ:g} Hz, realtime, per-vehicle layout, "
           f"{'SCHED_FIFO ' + str(args.fifo) + ' on every thread, ' if args.fifo else ''}"
           f"{args.window:g} s window, py-spy {args.rate} Hz per process; load average {load0}", flush=True)
-    rows, report = profile(args.seconds, args.window, args.rate, args.keep, hover=not args.step, fifo=args.fifo)
+    rows, report = profile(args.seconds, args.window, args.rate, args.keep, hover=not args.step, fifo=args.fifo,
+                           pin=args.affinity)
     t = report.get("timing", {})
     lines = [f"load average before {tuple(round(x, 2) for x in load0)}, after "
              f"{tuple(round(x, 2) for x in os.getloadavg())}; {os.cpu_count()} CPUs",

@@ -11,6 +11,7 @@ import sys
 import textwrap
 import threading
 import time
+from dataclasses import replace
 
 import pytest
 
@@ -88,6 +89,14 @@ def test_without_permission_each_setting_is_refused_with_a_reason_and_nothing_ra
     assert "fifo refused" in out["state"] and "mlockall refused" in out["state"]
 
 
+def test_affinity_auto_without_a_slot_is_skipped():
+    """Pinning each process to wherever it runs now could stack them all on one CPU."""
+    before = os.sched_getaffinity(0)
+    with RealtimeHost({"wake_latency": False, "affinity": "auto"}) as host:
+        assert os.sched_getaffinity(0) == before
+    assert host.states["affinity"].startswith("skipped: affinity auto needs")
+
+
 def test_disabled_applies_nothing():
     before = os.sched_getaffinity(0)
     with RealtimeHost(ALL, enabled=False) as host:
@@ -106,9 +115,9 @@ def test_a_priority_outside_the_schedulers_range_is_refused(monkeypatch):
     (True, DEFAULT),
     (False, OFF),
     (["fifo", "affinity"], HostSettings(wake_latency=False, fifo=20, affinity="auto")),
-    ({"fifo": 30, "mlockall": True}, HostSettings(wake_latency=DEFAULT.wake_latency, fifo=30, mlockall=True)),
-    ({"affinity": [1, 0, 1]}, HostSettings(wake_latency=DEFAULT.wake_latency, affinity=(0, 1))),
-    ({"fifo": False, "affinity": "off"}, HostSettings(wake_latency=DEFAULT.wake_latency)),
+    ({"fifo": 30, "mlockall": True}, replace(DEFAULT, fifo=30, mlockall=True)),
+    ({"affinity": [1, 0, 1]}, replace(DEFAULT, affinity=(0, 1))),
+    ({"fifo": False, "affinity": "off"}, replace(DEFAULT, fifo=0, affinity=None)),
 ])
 def test_selections_parse_from_the_experiment_and_travel_as_json(value, expected):
     spec = BackendSpec(host_tuning=value).host_tuning

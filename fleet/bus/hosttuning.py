@@ -26,9 +26,11 @@ The real-time settings (see :class:`HostSettings`), applied to *every thread* of
   off FIFO ("dropped: ...") once it uses more than :data:`SPIN_LIMIT` of a CPU over :data:`SPIN_WINDOW`.
 * ``mlockall``: ``mlockall(MCL_CURRENT | MCL_FUTURE)``: no page fault on a page the process
   once had. Needs CAP_IPC_LOCK or an ``RLIMIT_MEMLOCK`` above the process's size.
-* ``affinity``: pin the process to one CPU (``auto``: CPU ``slot % n`` of the n it may use,
-  where the caller gives the slot, e.g. the vehicle's index; without a slot the CPU it runs on
-  now), or to a list of CPUs; skipped on a one-CPU host. No permission needed for oneself.
+* ``affinity``: pin the process to one CPU (``auto``: CPU ``slot % n`` of the n it may use, where
+  the caller gives the slot; skipped without one, and on a one-CPU host), or to a list of CPUs.
+  No permission needed for oneself. Measured best (bench_host_tuning): the router and the
+  controller side on one CPU, the rig side on the other, i.e. slots supervisor 0, rig host 1,
+  controller host 2 (per-vehicle layout: rig i 2i+1, agent i 2i+2).
 
 Each one that is not permitted is *refused*, not raised: the run goes on and the state says
 why. Everything is restored when the ``with`` block ends (policy and priority, affinity, locks).
@@ -190,9 +192,15 @@ def _setting(name: str, value: Any, where: str) -> Any:
     raise HostTuningError(f"{where}: expected off, auto or a non-empty list of CPU numbers, got {value!r}")
 
 
-#: what ``host_tuning: true`` means: only the settings the A/B benchmark found to help
-#: (benchmarks/bench_host_tuning.py; the measurement is in its docstring)
-DEFAULT = HostSettings()
+#: what ``host_tuning: true`` means: the settings the A/B benchmark found to help, measured on the
+#: 2-vCPU development VM under load averages 5-16 (benchmarks/bench_host_tuning.py, three runs, ratios
+#: against no setting): SCHED_FIFO with each process pinned cut the 1 kHz sleep loop's misses to
+#: 0.02x and the router ping-pong's to 0.07x at 0.87x the CPU and 0.74x the RTT p99; FIFO unpinned
+#: cut misses as much but cost 1.8-2.8x the CPU; pinning alone hurt (sleep-loop p99 5-44x); mlockall
+#: did not measurably help and locks ~630 MB per process; the wake-latency request made no
+#: difference on the loaded host (its CPUs were never idle) and is kept for the idle one
+#: (ping-pong RTT p50 235 -> 51 us).
+DEFAULT = HostSettings(wake_latency=True, fifo=FIFO_PRIORITY, mlockall=False, affinity="auto")
 OFF = HostSettings(wake_latency=False)
 
 
@@ -231,15 +239,6 @@ def _locked_ranges() -> list[tuple[int, int]]:
     except (OSError, ValueError, IndexError):
         pass
     return ranges
-
-
-def current_cpu() -> int | None:
-    """The CPU this thread last ran on (/proc/thread-self/stat field 39), None where unknown."""
-    try:
-        with open("/proc/thread-self/stat") as f:
-            return int(f.read().rsplit(")", 1)[1].split()[36])
-    except (OSError, ValueError, IndexError):
-        return None
 
 
 def _libc() -> ctypes.CDLL:
@@ -396,9 +395,9 @@ class RealtimeHost:
         if affinity == "auto":
             if len(allowed) < 2:
                 return f"skipped: only CPU {allowed[0]} to run on"
-            here = current_cpu() if self.slot is None else None
-            cpus = {allowed[self.slot % len(allowed)] if self.slot is not None
-                    else (here if here in allowed else allowed[0])}
+            if self.slot is None:  # pinning every process to wherever it runs now could stack them on one CPU
+                return "skipped: affinity auto needs the process's slot (RealtimeHost(..., slot=N))"
+            cpus = {allowed[self.slot % len(allowed)]}
         else:
             cpus = set(affinity) & set(allowed)
             if not cpus:
