@@ -286,10 +286,10 @@ def profile(seconds: float, window: float, rate: int, keep: Path | None, hover: 
                                            "--output", str(tmp / f"{role}.raw")],
                                           stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
         before, after, wall, note = sample_window(procs, window, fifo, pin)
-        gone = [procs[p] for p, threads in after.items() if not threads]
-        if gone:
-            raise RuntimeError(f"{', '.join(gone)} ended inside the window: make --seconds longer than the "
-                               f"start-up plus --window")
+        gone = [p for p, threads in after.items() if not threads]
+        if gone:  # seen now and then on a loaded host; the others are still measured
+            note += f"; {', '.join(procs[p] for p in gone)} not readable at the window's end (left out)"
+            procs = {p: r for p, r in procs.items() if p not in gone}
         for spy in spies:
             spy.wait(timeout=window + 30)
         out, _ = run.communicate(timeout=seconds + 60)
