@@ -21,6 +21,14 @@ over rounds. Ratios are against ``none`` of the same run. ``halts/s`` counts the
 into the haltpoll/C-state halt (sysfs cpuidle): near 0 means someone holds a wake-latency request.
 Load averages are printed with every row: the figures mean little without them.
 
+Measured 2026-12-16 on the 2-vCPU Firecracker guest (three runs, load averages 5-16 from other work;
+ratios against ``none``): ``wake+fifo+affinity`` sleep-loop misses 0.02x, ping-pong misses 0.07x,
+RTT p99 0.74x, CPU 0.87x; ``wake+fifo`` as few misses (0.01-0.12x) at 1.8-2.8x the CPU and 1.3-1.9x
+RTT p50; ``wake+affinity`` sleep-loop p99 5-44x; ``wake+mlockall`` within the noise (0.76-2.24x)
+with ~630 MB locked per process; ``wake`` within the noise (0.57-2.8x) on a host whose CPUs are
+never idle. SCHED_FIFO only wins against load inside the guest: a vCPU the hypervisor deschedules
+stays descheduled.
+
 Usage: ``python3 benchmarks/bench_host_tuning.py [--seconds 3] [--rounds 4] [--variants none,wake,...]``
 (root, or RLIMIT_RTPRIO / RLIMIT_MEMLOCK and write access to /dev/cpu_dma_latency, for every setting
 to apply; the table says which were refused).

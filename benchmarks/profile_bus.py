@@ -26,6 +26,13 @@ receives, futex wake-ups, timers). ``off-CPU`` is the share of the window no thr
 ran (as if on one core): the time it sleeps. Sampling costs CPU of its own (py-spy at ``--rate``
 per process, without pausing the targets), so the run's misses are higher than without it.
 
+Measured 2026-12-16 on the 2-vCPU Firecracker VM, load average 16-18 from other work, py-spy at 100 Hz
+(CPU us per tick per process; shares of that process's CPU): rig 209 (kernel 19 %, zenoh runtime
+threads 10 %, publish 28 %, sleep/wake-up 29 %, callback thread dispatch 13 %, plant work 10 %, tick
+lock 6 %), agent 160 (runtime 27 %, dispatch 45 %, publish 16 %, decode 4 %, law 4 %), supervisor 224
+(router threads 81 %, kernel 54 %); all seven processes 1331 us per 1 ms tick, 99.8 % deadline misses
+(99.0 % with py-spy at 1 Hz). ``--fifo 20`` over 9 s of the 13 s run: 67-70 % misses at 1455-1853 us.
+
 Usage: ``python3 benchmarks/profile_bus.py [--seconds 14] [--window 8] [--rate 100] [--out FILE.md]``
 (needs py-spy and permission to read other processes' memory: root, or ptrace_scope 0).
 """
