@@ -248,14 +248,17 @@ def _libc() -> ctypes.CDLL:
 class RealtimeHost:
     """Apply the selected :class:`HostSettings` to this process while in the ``with`` block.
 
-    ``enabled=False`` (lockstep runs, or ``host_tuning: false``) applies nothing. ``slot`` picks
-    the CPU of ``affinity: auto`` (e.g. the vehicle's index). :attr:`states` maps each setting
+    ``settings`` is anything :meth:`HostSettings.parse` reads (the bus configuration's JSON value).
+    ``enabled=False`` (lockstep runs) applies nothing. ``slot`` picks the CPU of ``affinity: auto``
+    (supervisor 0, rig host 1, controller host 2; per-vehicle: rig i 2i+1, agent i 2i+2). :attr:`states` maps each setting
     to what happened (see the module docstring); :attr:`state` is ``"held"`` when every selected
     setting applied, ``"off"`` when none was selected, else the settings that did not apply
     (the same meaning as :attr:`CpuWakeLatency.state`, so callers that log it keep working).
 
-        with RealtimeHost(HostSettings.parse(config.get("host_tuning", True)), realtime) as host:
-            report["host_tuning"] = host.states
+        with RealtimeHost(config.get("host_tuning", True), enabled=realtime, slot=1) as host:
+            if host.state not in ("held", "off"):
+                self.info(f"host settings: {host.state}")
+            ...  # the tick loop; host.states goes to the run report's timing.host_tuning
     """
 
     def __init__(self, settings: HostSettings | Any = True, enabled: bool = True, slot: int | None = None,
