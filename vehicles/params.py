@@ -3,6 +3,7 @@ random spreads."""
 
 from __future__ import annotations
 
+from functools import lru_cache
 from importlib import resources
 from pathlib import Path
 from typing import Mapping, Sequence
@@ -45,7 +46,7 @@ def load_param_set(name_or_path: str | Path, vtype: VehicleType) -> dict[str, fl
                              f"shipped for {vtype.name}: {', '.join(shipped_param_sets(vtype.name))}")
         source, text = str(path), path.read_text()
     try:
-        doc = yaml.safe_load(text)
+        doc = _parse(text)
     except yaml.YAMLError as exc:
         raise ModelError(f"{source}: not valid YAML: {exc}") from None
     if not isinstance(doc, dict) or not isinstance(doc.get("params"), dict):
@@ -53,6 +54,13 @@ def load_param_set(name_or_path: str | Path, vtype: VehicleType) -> dict[str, fl
     if doc.get("vehicle", vtype.name) != vtype.name:
         raise ModelError(f"{source}: parameter set is for {doc['vehicle']!r}, not {vtype.name!r}")
     return dict(doc["params"])
+
+
+@lru_cache(maxsize=64)
+def _parse(text: str):
+    """The parsed YAML of a parameter-set file's text (cached: sweeps resolve the same sets for every
+    scenario; callers copy what they return and never change it)."""
+    return yaml.safe_load(text)
 
 
 def instance_params(

@@ -220,12 +220,14 @@ def _simulate_stack(parts: list[_Prepared]) -> list[RunLog | None]:
             out.append(None)
         else:
             kept = rows if own == 0 else bad_tick // every + 1
+            def own_block(name: str) -> np.ndarray:  # a contiguous copy, as a single run's log (reports read it often)
+                return np.ascontiguousarray(cols(name, zoff, N * pp)[:kept]).reshape(kept, N, pp)
+
             log = RunLog(t=logs["t"][:kept, 0].copy(), r=cols("r", roff, pp)[:kept].copy(),
-                         z=cols("z", zoff, N * pp)[:kept].reshape(kept, N, pp),
-                         c=cols("c", zoff, N * pp)[:kept].reshape(kept, N, pp),
+                         z=own_block("z"), c=own_block("c"),
                          x=_per_vehicle(cols("x", a, b - a)[:kept], p.layout.xoff),
                          u=_per_vehicle(cols("u", uoff, m)[:kept], p.layout.uoff),
-                         xi=cols("xi", zoff, N * pp)[:kept].reshape(kept, N, pp), status=STATUS[own])
+                         xi=own_block("xi"), status=STATUS[own])
             if own:
                 log.message = divergence_message(own, bad_tick, Ts, limit)
             out.append(log)

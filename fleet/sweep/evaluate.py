@@ -133,20 +133,19 @@ def row(unit: Unit, exp: Experiment, prep: Prepared, report: dict, log, dominant
 def input_use(exp: Experiment, log) -> tuple[float, float]:
     """(share of logged ticks at which some input sits at its saturation limit, the largest
     |u - centre| / half-range over inputs and ticks: 1 = at a limit). NaN without limits."""
-    if not log.t.size:
-        return NAN, NAN
-    hit = np.zeros(log.t.shape[0], dtype=bool)
-    use = NAN
+    width = log.u.shape[2] if log.u.ndim == 3 else 0
+    lo, hi = np.full((exp.N, width), np.nan), np.full((exp.N, width), np.nan)  # NaN: no limit (never counts)
     for i, v in enumerate(exp.vehicles):
-        if not v.plant.saturation:
-            continue
-        lo, hi = v.vtype.input_limits(v.vtype.make_params([v.params], [f"fleet[{i}].params"]))
-        u = log.u[:, i, : v.vtype.m]
-        tol = 1e-9 * (1.0 + np.abs(hi[0]) + np.abs(lo[0]))
-        hit |= np.any((u >= hi[0] - tol) | (u <= lo[0] + tol), axis=1)
-        share = np.max(np.abs(u - (hi[0] + lo[0]) / 2) / ((hi[0] - lo[0]) / 2))
-        use = float(share) if math.isnan(use) else max(use, float(share))
-    return float(hit.mean()), use
+        if v.plant.saturation:
+            limits = v.vtype.input_limits(v.vtype.make_params([v.params], [f"fleet[{i}].params"]))
+            lo[i, : v.vtype.m], hi[i, : v.vtype.m] = limits[0][0], limits[1][0]
+    if not log.t.size or np.isnan(hi).all():
+        return NAN, NAN
+    tol = 1e-9 * (1.0 + np.abs(hi) + np.abs(lo))
+    u = log.u  # (T, N, width), NaN-padded: NaN compares False and is skipped by nanmax
+    hit = ((u >= hi - tol) | (u <= lo + tol)).any(axis=(1, 2))
+    share = np.nanmax(np.abs(u - (hi + lo) / 2) / ((hi - lo) / 2))
+    return float(hit.mean()), float(share)
 
 
 def is_number(value: Any) -> bool:
