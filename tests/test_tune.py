@@ -104,3 +104,39 @@ def test_cmaes_sampler_runs_from_the_experiment_weights(tmp_path):
     study = optuna.load_study(study_name="liu2006_elevation_step:centralized", storage=f"sqlite:///{out / 'study.db'}")
     assert len(study.trials) == 4 and study.trials[0].user_attrs.get("start")
     assert len({tuple(sorted(t.params.items())) for t in study.trials}) == 4  # the sampler moved
+
+
+@pytest.mark.slow
+@pytest.mark.dask
+def test_trials_run_in_batches_on_a_local_cluster_and_improve_on_the_start(tmp_path):
+    import logging
+
+    from dask.distributed import Client, LocalCluster, get_task_stream
+
+    from fleet.sweep.tune import Group, Space, Tuner, run_study
+
+    exp = load_experiment(sluggish(tmp_path))
+    tuner = Tuner(exp, Space.of(exp, (1e-3, 1e4), (1e-2, 1e2), scalar_r=True),
+                  Constraints(min_damping=0.0, require_settling=False), objective="total_l2")
+    storage = f"sqlite:///{tmp_path / 'study.db'}"
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None,
+                      silence_logs=logging.ERROR) as cluster, Client(cluster) as client, get_task_stream(client) as ts:
+        study = run_study(tuner, Group(["centralized"]), 8, storage, "tpe", 1, progress=False, engine="local",
+                          batch=2, client=client)
+    tasks = [t for t in ts.data if "evaluate" in t["key"]]
+    assert len(tasks) == 4 and len({t["worker"] for t in tasks}) == 2  # 4 tasks of 2 trials, on both workers
+    trials = study.trials
+    assert len(trials) == 8 and all(t.state == optuna.trial.TrialState.COMPLETE for t in trials)
+    start = next(t for t in trials if t.user_attrs.get("start"))
+    assert start.value < 1e6 and study.best_value < 0.8 * start.value
+    # a trial's value is what the tuner scores in this process for its weights
+    best = study.best_trial
+    value, _ = tuner.score(Group(["centralized"]), tuner.space.weights(best.params))
+    assert value == best.value
+
+
+def test_tune_engine_options_are_checked(tmp_path, capsys):
+    assert main(["tune", str(ELEVATION), "--out", str(tmp_path), "--engine", "dask"]) == 2
+    assert "--engine dask needs --scheduler tcp://HOST:PORT" in capsys.readouterr().err
+    assert main(["tune", str(ELEVATION), "--out", str(tmp_path), "--batch", "0"]) == 2
+    assert "--batch must be at least 1" in capsys.readouterr().err

@@ -8,6 +8,7 @@ import sys
 import time
 from pathlib import Path
 
+from ..sweep import ENGINES
 from .common import fail, out_dir, say
 
 
@@ -61,6 +62,15 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "decentralized gain only: with 'step' that design may leave modes a step does not excite poorly damped")
     p.add_argument("--scalar-r", action="store_true",
                    help="R = r I: one weight for all inputs of a vehicle (twin motors; keeps symmetric loops symmetric)")
+    p.add_argument("--engine", choices=ENGINES, default="serial",
+                   help="serial: one trial after the other in this process (default; the same trials as an "
+                   "earlier serial study with the same --seed); local: trials in parallel on a Dask LocalCluster; "
+                   "dask: on an existing cluster (--scheduler). In parallel the sampler sees the running trials, "
+                   "so the sequence of trials differs from the serial one")
+    p.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="address of a running Dask scheduler (--engine dask)")
+    p.add_argument("--workers", type=int, metavar="N", help="local engine: worker processes (default: one per core)")
+    p.add_argument("--batch", type=int, default=1, metavar="M",
+                   help="trials per task: their runs are simulated together (default 1)")
     p.add_argument("--quiet", action="store_true", help="no progress bar and no summary")
     p.set_defaults(handler=run)
 
@@ -100,6 +110,12 @@ def run(args: argparse.Namespace) -> int:
         return fail(f"{exp.path}: the fleet flies its own controllers; there are no LQ weights to tune")
     if args.trials < 1:
         return fail("--trials must be at least 1")
+    if args.batch < 1:
+        raise ValueError("--batch must be at least 1")
+    if args.engine == "dask" and not args.scheduler:
+        raise ValueError("--engine dask needs --scheduler tcp://HOST:PORT")
+    if args.scheduler:
+        args.engine = "dask"
     groups = groups_of(args, names)
     out = out_dir(args.out)
     constraints = Constraints(args.min_damping, args.dominant_rate, args.max_settling, not args.allow_unsettled,
@@ -111,7 +127,8 @@ def run(args: argparse.Namespace) -> int:
     doc, summary, studies = tuner.base, {}, {}
     t0 = time.perf_counter()
     for group in groups:
-        study = run_study(tuner, group, args.trials, storage, args.sampler, args.seed, progress=not args.quiet)
+        study = run_study(tuner, group, args.trials, storage, args.sampler, args.seed, progress=not args.quiet,
+                          engine=args.engine, scheduler=args.scheduler, workers=args.workers, batch=args.batch)
         studies[group.name] = study
         best = study.best_trial
         start = next((t for t in study.trials if t.user_attrs.get("start")), study.trials[0])
@@ -131,6 +148,7 @@ def run(args: argparse.Namespace) -> int:
     write_yaml(out / "best.yaml", doc)
     write_json(out / "tune.json", {
         "experiment": str(exp.path), "objective": args.objective, "sampler": args.sampler, "seed": args.seed,
+        "engine": args.engine, "batch": args.batch,
         "X0": args.X0,
         "constraints": vars(constraints), "robust": str(args.robust) if args.robust else None,
         "scenarios": len(tuner.scenarios) or 1, "seconds_this_session": seconds, "penalty": PENALTY,

@@ -2,7 +2,8 @@
 
 A task is a batch of runs (:class:`fleet.sweep.evaluate.Unit`) of one experiment; it executes
 :func:`fleet.sweep.evaluate.evaluate` and returns its rows. Results are yielded as tasks finish
-(``dask.distributed.as_completed``), so the caller can write them as they come. Dask is imported
+(``dask.distributed.as_completed``), so the caller can write them as they come (a sweep) or submit
+more work meanwhile (the tuner's batches of trials, :mod:`fleet.sweep.tune`). Dask is imported
 only when a Dask engine is used. Workers of an existing cluster need helilab importable
 (the same version; see README, "Sweeps on a cluster").
 """
@@ -29,40 +30,85 @@ def _failed(task: Task, exc: BaseException) -> list[dict]:
              "message": f"task failed: {type(exc).__name__}: {exc}"} for u in task.units]
 
 
-def run_tasks(base: dict, path: str, tasks: list[Task], engine: str = "local", scheduler: str | None = None,
-              workers: int | None = None, dominant_floor: float = 0.0, client=None) -> Iterator[list[dict]]:
-    """Yield the rows of every task as it finishes (any order). ``client``: an already connected
-    ``dask.distributed.Client`` to use instead of the engine's own (it is left open)."""
-    if engine == "serial":
-        for task in tasks:
-            yield evaluate(base, path, task.units, dominant_floor)
-        return
-    from dask.distributed import Client, LocalCluster, as_completed
+class Pool:
+    """Tasks of :func:`fleet.sweep.evaluate.evaluate` on an engine, submitted at any time and collected
+    as they finish (the sweep submits all at once, the tuner keeps a few batches of trials in flight).
 
-    own, cluster = client is None, None
-    if own and engine == "local":
-        cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1, processes=True,
-                               host="127.0.0.1", dashboard_address=None, silence_logs=logging.ERROR)
-        client = Client(cluster)
-    elif own and engine == "dask":
-        if not scheduler:
+    ``with Pool(base, path, engine, ...) as pool: pool.submit(task); for task, rows in pool.finished(): ...``.
+    ``client``: an already connected ``dask.distributed.Client`` to use instead of the engine's own
+    (it is left open). ``slots`` is how many tasks keep every worker busy (2 per worker thread; 1 serially).
+    """
+
+    def __init__(self, base: dict, path: str, engine: str = "local", scheduler: str | None = None,
+                 workers: int | None = None, dominant_floor: float = 0.0, client=None):
+        if engine not in ENGINES:
+            raise ValueError(f"unknown engine {engine!r}; known: {', '.join(ENGINES)}")
+        if engine == "dask" and client is None and not scheduler:
             raise ValueError("--engine dask needs --scheduler tcp://HOST:PORT (the address `dask scheduler` prints)")
-        client = Client(scheduler, timeout="20s")
-    elif own:
-        raise ValueError(f"unknown engine {engine!r}; known: {', '.join(ENGINES)}")
-    try:
-        [shared] = client.scatter([base], broadcast=True, hash=False)  # a list: a dict would scatter per key
-        futures = {client.submit(evaluate, shared, path, t.units, dominant_floor, pure=False): t for t in tasks}
-        for future in as_completed(futures):
-            task = futures.pop(future)
+        self.base, self.path, self.engine, self.dominant_floor = base, path, engine, dominant_floor
+        self.scheduler, self.workers = scheduler, workers
+        self.client, self._own, self._cluster = client, client is None, None
+        self._queue: list[Task] = []  # serial engine
+        self._futures: dict = {}
+
+    def __enter__(self) -> "Pool":
+        if self.engine == "serial" and self.client is None:
+            return self
+        from dask.distributed import Client, LocalCluster, as_completed
+
+        if self.client is None and self.engine == "local":
+            self._cluster = LocalCluster(n_workers=self.workers or os.cpu_count() or 1, threads_per_worker=1,
+                                         processes=True, host="127.0.0.1", dashboard_address=None,
+                                         silence_logs=logging.ERROR)
+            self.client = Client(self._cluster)
+        elif self.client is None:
+            self.client = Client(self.scheduler, timeout="20s")
+        [self._shared] = self.client.scatter([self.base], broadcast=True, hash=False)  # a list: a dict would scatter per key
+        self._done = as_completed()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self.client is not None and self._own:
+            self.client.close()
+        if self._cluster is not None:
+            self._cluster.close()
+
+    @property
+    def slots(self) -> int:
+        if self.client is None:
+            return 1
+        return 2 * max(1, sum(w.get("nthreads", 1) for w in self.client.scheduler_info()["workers"].values()))
+
+    def submit(self, task: Task) -> None:
+        if self.client is None:
+            self._queue.append(task)
+            return
+        future = self.client.submit(evaluate, self._shared, self.path, task.units, self.dominant_floor, pure=False)
+        self._futures[future] = task
+        self._done.add(future)
+
+    def finished(self) -> Iterator[tuple[Task, list[dict]]]:
+        """(task, rows) of every submitted task as it finishes, also of tasks submitted meanwhile."""
+        if self.client is None:
+            while self._queue:
+                task = self._queue.pop(0)
+                yield task, evaluate(self.base, self.path, task.units, self.dominant_floor)
+            return
+        for future in self._done:
+            task = self._futures.pop(future)
             try:
                 rows = future.result()
-            except Exception as exc:  # noqa: BLE001 - a failed task is reported in its rows, the sweep goes on
+            except Exception as exc:  # noqa: BLE001 - a failed task is reported in its rows, the work goes on
                 rows = _failed(task, exc)
             future.release()
+            yield task, rows
+
+
+def run_tasks(base: dict, path: str, tasks: list[Task], engine: str = "local", scheduler: str | None = None,
+              workers: int | None = None, dominant_floor: float = 0.0, client=None) -> Iterator[list[dict]]:
+    """Yield the rows of every task as it finishes (any order); ``client`` as for :class:`Pool`."""
+    with Pool(base, path, engine, scheduler, workers, dominant_floor, client) as pool:
+        for task in tasks:
+            pool.submit(task)
+        for _, rows in pool.finished():
             yield rows
-    finally:
-        if own:
-            client.close()
-        if cluster is not None:
-            cluster.close()

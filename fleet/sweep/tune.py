@@ -24,7 +24,6 @@ and runs only the trials still missing to reach ``trials``.
 
 from __future__ import annotations
 
-import copy
 import math
 import time
 from dataclasses import dataclass, field
@@ -33,7 +32,7 @@ import numpy as np
 
 from ..experiment import Experiment
 from .evaluate import Unit, evaluate
-from .scenarios import Scenario, base_document
+from .scenarios import Scenario, apply, base_document
 
 PENALTY = 1e6
 OBJECTIVES = {"followers_l2": "followers", "total_l2": "total"}
@@ -101,17 +100,24 @@ class Space:
         return params
 
 
-def with_weights(base: dict, strategies: list[str], weights: dict[str, tuple[list[float], list[float]]],
-                 X0: str | None = None) -> dict:
-    """The base document with the weights (and X0 when given) written into design.strategies.<name>."""
-    doc = copy.deepcopy(base)
+def weight_assignments(strategies: list[str], weights: dict[str, tuple[list[float], list[float]]],
+                       X0: str | None = None) -> list[tuple[tuple, object]]:
+    """Assignments (:func:`fleet.sweep.scenarios.apply`) writing the weights (and X0 when given) into
+    design.strategies.<name> of every strategy: one list for one vehicle type, else per type."""
     single = len(weights) == 1
     q = next(iter(weights.values()))[0] if single else {t: w[0] for t, w in weights.items()}
     r = next(iter(weights.values()))[1] if single else {t: w[1] for t, w in weights.items()}
+    out = []
     for name in strategies:
-        doc["design"]["strategies"][name] = {**(doc["design"]["strategies"].get(name) or {}), "Q": q, "R": r,
-                                             **({"X0": X0} if X0 else {})}
-    return doc
+        where = ("design", "strategies", name)
+        out += [(where + ("Q",), q), (where + ("R",), r)] + ([(where + ("X0",), X0)] if X0 else [])
+    return out
+
+
+def with_weights(base: dict, strategies: list[str], weights: dict[str, tuple[list[float], list[float]]],
+                 X0: str | None = None) -> dict:
+    """The base document with the weights (and X0 when given) written into design.strategies.<name>."""
+    return apply(base, weight_assignments(strategies, weights, X0))
 
 
 def violation(row: dict, c: Constraints) -> float:
@@ -167,12 +173,21 @@ class Tuner:
     def __post_init__(self):
         self.base = base_document(self.exp)
 
-    def score(self, group: Group, weights) -> tuple[float, dict]:
-        """(value to minimise, details) of one set of weights for the group."""
-        doc = with_weights(self.base, group.strategies, weights, self.X0)
+    def units(self, group: Group, weights, tag: str = "") -> list[Unit]:
+        """The runs that score one set of weights: every plant of the group's scenarios with every strategy
+        of the group, the weights (and X0) written as assignments into the base document (as
+        :func:`with_weights` writes them); ``tag`` prefixes the scenario ids (one trial of a batch)."""
+        design = weight_assignments(group.strategies, weights, self.X0)
         plants = self.scenarios or [Scenario("nominal", {}, [])]
-        units = [Unit(s.id, name, s.assignments, s.inputs) for s in plants for name in group.strategies]
-        rows = evaluate(doc, str(self.exp.path), units, self.constraints.dominant_rate)
+        return [Unit(tag + s.id, name, design + s.assignments, s.inputs) for s in plants for name in group.strategies]
+
+    def score(self, group: Group, weights) -> tuple[float, dict]:
+        """(value to minimise, details) of one set of weights for the group, evaluated in this process."""
+        return self.score_rows(group, evaluate(self.base, str(self.exp.path), self.units(group, weights),
+                                               self.constraints.dominant_rate))
+
+    def score_rows(self, group: Group, rows: list[dict]) -> tuple[float, dict]:
+        """(value to minimise, details) from the result rows of :meth:`units`."""
         viol = sum(violation(r, self.constraints) for r in rows)
         per = {name: [r for r in rows if r["strategy"] == name] for name in group.strategies}
         objective = sum(float(np.mean([objective_value(r, self.objective) for r in rs])) for rs in per.values())
@@ -203,9 +218,21 @@ def _summary(rows: list[dict], objective: str) -> dict:
 
 
 def run_study(tuner: Tuner, group: Group, trials: int, storage: str, sampler: str, seed: int,
-              progress: bool = True):
-    """Create or resume the group's study and run it up to ``trials`` finished trials."""
+              progress: bool = True, engine: str = "serial", scheduler: str | None = None,
+              workers: int | None = None, batch: int = 1, client=None):
+    """Create or resume the group's study and run it up to ``trials`` finished trials.
+
+    Optuna's ask-and-tell interface: the trials are asked here and told here (the study's storage is
+    touched by this process only); each task of the engine (:class:`fleet.sweep.engines.Pool`)
+    scores ``batch`` trials in one :func:`fleet.sweep.evaluate.evaluate` call, and enough tasks are
+    kept in flight to keep every worker busy. With the serial engine and ``batch`` 1 one trial is in
+    flight at a time, as ``study.optimize`` runs it (the same samples for the same seed); in parallel
+    the samplers see the trials still running (TPE's constant liar, CMA-ES generations).
+    """
     import optuna
+    from tqdm import tqdm
+
+    from .engines import Pool, Task
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     start = tuner.space.start(tuner.exp, group.strategies[0])
@@ -218,26 +245,50 @@ def run_study(tuner: Tuner, group: Group, trials: int, storage: str, sampler: st
     study = optuna.create_study(storage=storage, study_name=f"{tuner.exp.name}:{group.name}", direction="minimize",
                                 sampler=chosen, load_if_exists=True)
     finished = [t for t in study.trials if t.state.is_finished()]
+    for t in study.trials:  # trials left running by an interrupted session are asked again
+        if not t.state.is_finished():
+            study.tell(t.number, state=optuna.trial.TrialState.FAIL, skip_if_finished=True)
     if not finished:
         study.enqueue_trial(start, user_attrs={"start": True})
     missing = max(0, trials - len(finished))
+    if not missing:
+        return study
+    bounds = [(name, math.log10(lo), math.log10(hi)) for name, _, _, (lo, hi) in tuner.space.names()]
+    batch = max(1, batch)
 
-    def objective(trial) -> float:
-        params = {name: trial.suggest_float(name, math.log10(lo), math.log10(hi))
-                  for name, _, _, (lo, hi) in tuner.space.names()}
-        t0 = time.perf_counter()
-        value, details = tuner.score(group, tuner.space.weights(params))
-        trial.set_user_attr("details", details)
-        trial.set_user_attr("seconds", time.perf_counter() - t0)
-        return value
+    pending: dict[int, tuple[list, float]] = {}  # id(task) -> (its trials, submission time)
 
-    if missing:
-        from tqdm import tqdm
+    def submit(pool: Pool, n: int) -> None:
+        trials_, units = [], []
+        for _ in range(n):  # ask and sample one trial after the other, as study.optimize does
+            trial = study.ask()
+            params = {name: trial.suggest_float(name, lo, hi) for name, lo, hi in bounds}
+            units += tuner.units(group, tuner.space.weights(params), tag=f"t{trial.number}:")
+            trials_.append(trial)
+        task = Task(units)
+        pending[id(task)] = (trials_, time.perf_counter())
+        pool.submit(task)
 
-        with tqdm(total=missing, desc=f"tune {group.name}", unit="trial", disable=not progress, delay=1.0) as bar:
-            def tick(study, trial):
-                best = study.best_value if study.best_trial else float("nan")
-                bar.set_postfix_str(f"best {best:.4g}" if best < PENALTY else "no feasible trial yet")
-                bar.update(1)
-            study.optimize(objective, n_trials=missing, callbacks=[tick], catch=())
+    with Pool(tuner.base, str(tuner.exp.path), engine, scheduler, workers, tuner.constraints.dominant_rate,
+              client) as pool, \
+            tqdm(total=missing, desc=f"tune {group.name}", unit="trial", disable=not progress, delay=1.0) as bar:
+        asked = 0
+        for _ in range(pool.slots):
+            if asked < missing:
+                submit(pool, min(batch, missing - asked))
+                asked += min(batch, missing - asked)
+        for task, rows in pool.finished():
+            trials_, submitted = pending.pop(id(task))
+            seconds = time.perf_counter() - submitted
+            for trial in trials_:
+                value, details = tuner.score_rows(group, [r for r in rows if r["scenario"].startswith(f"t{trial.number}:")])
+                trial.set_user_attr("details", details)
+                trial.set_user_attr("seconds", seconds / len(trials_))  # wall time of its task, per trial
+                study.tell(trial, value)
+            bar.update(len(trials_))
+            best = study.best_value if study.best_trial else float("nan")
+            bar.set_postfix_str(f"best {best:.4g}" if best < PENALTY else "no feasible trial yet")
+            if asked < missing:
+                submit(pool, min(batch, missing - asked))
+                asked += min(batch, missing - asked)
     return study
