@@ -36,10 +36,12 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from fleet.backend import SimBackend
 from fleet.experiment import load_experiment, resolve_experiment
-from fleet.pipeline import gains, prepare, run_strategy
+from fleet.pipeline import gains, prepare, run_strategy, strategy_report
+from fleet.sweep.batch import Run, simulate_many
 from fleet.sweep.engines import Task, run_tasks
-from fleet.sweep.evaluate import Unit, evaluate
+from fleet.sweep.evaluate import Unit, clear_design_cache, evaluate, prepared, row
 from fleet.sweep.scenarios import apply, base_document
 
 EXPERIMENT = ROOT / "experiments" / "liu2006_elevation_step.yaml"
@@ -63,23 +65,69 @@ def units(n: int, seed: int = 0) -> list[Unit]:
     return out
 
 
-SPLIT = {"load + design": 0.0, "simulation + report": 0.0}
-
-
 def loop_of_single_runs(base: dict, us: list[Unit]) -> list[float]:
-    """What `fleet run` does per scenario; SPLIT collects where the time goes."""
+    """What `fleet run` does per scenario (resolve, prepare, design, simulate, report)."""
     out = []
     for u in us:
-        t0 = time.perf_counter()
         exp = resolve_experiment(apply(base, u.assignments), EXPERIMENT)
-        prep = prepare(exp)
-        gains(exp, prep, u.strategy)
-        t1 = time.perf_counter()
-        _, report = run_strategy(exp, prep, u.strategy, progress=False)  # the design is cached in prep
-        SPLIT["load + design"] += t1 - t0
-        SPLIT["simulation + report"] += time.perf_counter() - t1
+        _, report = run_strategy(exp, prepare(exp), u.strategy, progress=False)
         out.append(sum(report["errors"]["elevation"][1:]))
     return out
+
+
+class Phases:
+    """CPU seconds (rusage) per named phase."""
+
+    def __init__(self):
+        self.seconds: dict[str, float] = {}
+        self._last = cpu()
+
+    def mark(self, name: str) -> None:
+        now = cpu()
+        self.seconds[name] = self.seconds.get(name, 0.0) + now - self._last
+        self._last = now
+
+
+def single_phases(base: dict, us: list[Unit]) -> dict[str, float]:
+    """The single-run loop split into its phases (the body of run_strategy, piece by piece)."""
+    clock = Phases()
+    for u in us:
+        exp = resolve_experiment(apply(base, u.assignments), EXPERIMENT)
+        clock.mark("resolve")
+        prep = prepare(exp)
+        clock.mark("prepare")
+        K, laws = gains(exp, prep, u.strategy)
+        clock.mark("design")
+        log = SimBackend().fly(exp, u.strategy, K, laws, prep, False)
+        clock.mark("simulation")
+        strategy_report(exp, prep, u.strategy, K, laws, log)
+        clock.mark("report")
+    return clock.seconds
+
+
+def batched_phases(base: dict, us: list[Unit]) -> dict[str, float]:
+    """:func:`fleet.sweep.evaluate.evaluate` split into its phases (designs shared as it shares them)."""
+    clear_design_cache()
+    clock = Phases()
+    docs = [apply(base, u.assignments) for u in us]
+    exps = [resolve_experiment(doc, EXPERIMENT) for doc in docs]
+    clock.mark("resolve")
+    preps = [prepared(exp, doc) for exp, doc in zip(exps, docs)]
+    clock.mark("prepare")
+    runs = []
+    for u, exp, prep in zip(us, exps, preps):
+        K, laws = gains(exp, prep, u.strategy)
+        runs.append(Run(exp, K, prep.aug.Ce, prep.aug.De, prep.models, laws))
+    clock.mark("design")
+    logs = simulate_many(runs)
+    clock.mark("simulation")
+    reports = [strategy_report(exp, prep, u.strategy, r.K, r.laws, log)
+               for u, exp, prep, r, log in zip(us, exps, preps, runs, logs)]
+    clock.mark("report")
+    for u, exp, prep, rep, log in zip(us, exps, preps, reports, logs):
+        row(u, exp, prep, rep, log)
+    clock.mark("result row")
+    return clock.seconds
 
 
 def timed(fn, *args):
@@ -142,6 +190,7 @@ def main() -> None:
     ap.add_argument("--scenarios", type=int, default=24, help="scenarios per measurement (default 24)")
     ap.add_argument("--batch", type=int, default=6, help="scenarios per Dask task (default 6)")
     ap.add_argument("--cluster-workers", type=int, default=3, help="dask worker processes of part 3 (default 3)")
+    ap.add_argument("--part", type=int, choices=(1, 2, 3), help="run only part 1 (one core) or up to part 2; default all")
     args = ap.parse_args()
     exp = load_experiment(EXPERIMENT)
     base = base_document(exp)
@@ -150,15 +199,25 @@ def main() -> None:
     print(f"workload: {EXPERIMENT.name}, {args.scenarios} scenarios (design + 20 s at 1 kHz + report each), "
           f"host {os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f}")
 
+    n = args.scenarios
+    load0 = os.getloadavg()[0]
     single, t_single, c_single = timed(loop_of_single_runs, base, us)
+    clear_design_cache()  # the batched call designs its own gains too (the warm-up designed the same ones)
     rows, t_batch, c_batch = timed(evaluate, base, str(EXPERIMENT), us)
     same = np.array_equal(single, [r["followers.elevation"] for r in rows])
-    print(f"1. one core: loop of single runs {args.scenarios / t_single:6.2f} scenarios/s (cpu {c_single:.1f} s); "
-          f"batched {args.scenarios / t_batch:6.2f} scenarios/s (cpu {c_batch:.1f} s): "
-          f"{t_single / t_batch:.2f}x (target >= 5x); same errors bit for bit: {same}")
-    n = args.scenarios
-    print("   per single run: " + ", ".join(f"{k} {1e3 * v / n:.0f} ms" for k, v in SPLIT.items())
-          + " (the compiled simulation bounds what batching can save)")
+    print(f"1. one core: loop of single runs {n / t_single:6.2f} scenarios/s (cpu {c_single:.2f} s); "
+          f"batched {n / t_batch:6.2f} scenarios/s (cpu {c_batch:.2f} s)\n"
+          f"   batched / loop of single runs: cpu {c_single / c_batch:.2f}x, wall {t_single / t_batch:.2f}x "
+          f"(target >= 5x; load average {load0:.1f} -> {os.getloadavg()[0]:.1f}); "
+          f"same errors bit for bit: {same}")
+    split = {"single run": single_phases(base, us), "batched": batched_phases(base, us)}
+    names = list(dict.fromkeys(k for d in split.values() for k in d))
+    print("   cpu ms per scenario  " + "".join(f"{k:>12}" for k in names) + f"{'total':>10}")
+    for label, d in split.items():
+        print(f"   {label:<20} " + "".join(f"{1e3 * d.get(k, 0.0) / n:12.1f}" for k in names)
+              + f"{1e3 * sum(d.values()) / n:10.1f}")
+    if args.part == 1:
+        return
 
     rates = {}
     for workers in (1, 2):
@@ -172,6 +231,8 @@ def main() -> None:
             client.close()
             cluster.close()
     print(f"   2 workers / 1 worker: {rates[2] / rates[1]:.2f}x (target >= 1.7x)")
+    if args.part == 2:
+        return
 
     from dask.distributed import Client
 

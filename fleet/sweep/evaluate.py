@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections import OrderedDict
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -55,20 +56,41 @@ class Unit:
     inputs: dict[str, float] = field(default_factory=dict)
 
 
+#: design models and gains kept per process (least recently used dropped first): a sweep's tasks
+#: that only change the truth plant (a Monte Carlo robustness sweep) design once per worker
+DESIGN_CACHE = 32
+_designs: OrderedDict[str, Prepared] = OrderedDict()
+
+
+def prepared(exp: Experiment, doc: dict) -> Prepared:
+    """The design models (and, once designed, the gains) of scenario ``exp`` (its document ``doc``),
+    shared with every earlier scenario of this process whose design inputs are the same: experiment
+    file, vehicle types and design parameters, topology, the design section and the control rate."""
+    key = json.dumps([str(exp.path)] + [[v.vtype.name, v.design_params] for v in exp.vehicles]
+                     + [doc.get("topology"), doc.get("design"), exp.run.control_rate], sort_keys=True)
+    if key in _designs:
+        _designs.move_to_end(key)
+    else:
+        _designs[key] = prepare(exp)
+        while len(_designs) > DESIGN_CACHE:
+            _designs.popitem(last=False)
+    return _designs[key]
+
+
+def clear_design_cache() -> None:
+    """Forget the shared designs (benchmarks time a design from scratch)."""
+    _designs.clear()
+
+
 def evaluate(base: dict, path: str, units: list[Unit], dominant_floor: float = 0.0) -> list[dict]:
     """Result rows of the units, in order. Never raises for a bad scenario: it becomes a row."""
-    designs: dict[str, Prepared] = {}  # design models shared by scenarios that only change the truth
     rows: list[dict | None] = [None] * len(units)
     pending = []
     for j, unit in enumerate(units):
         try:
             doc = apply(base, unit.assignments)
             exp = resolve_experiment(doc, Path(path))
-            key = json.dumps([[v.vtype.name, v.design_params] for v in exp.vehicles]
-                             + [doc.get("topology"), doc.get("design"), exp.run.control_rate], sort_keys=True)
-            if key not in designs:
-                designs[key] = prepare(exp)
-            prep = designs[key]
+            prep = prepared(exp, doc)
             K, laws = gains(exp, prep, unit.strategy)
         except (ExperimentError, ValueError, CostOrderingError) as exc:
             rows[j] = {**_head(unit), "status": "invalid", "message": str(exc)}
