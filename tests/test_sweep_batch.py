@@ -95,3 +95,20 @@ def test_stacks_split_by_time_grid(strategy):
     logs = simulate_many([s[2] for s in singles])
     for (log, _, _), batched in zip(singles, logs):
         assert_same(batched, log)
+
+
+def test_a_mixed_fleet_batch_pads_like_the_single_run():
+    # vehicles of different state and input widths: the per-vehicle logs are NaN-padded as in fleet run
+    doc = yaml.safe_load((ROOT / "experiments" / "mixed_fleet_elevation.yaml").read_text())
+    doc["run"]["duration"] = 1.5
+    singles = []
+    for strategy, mass in (("serial", None), ("centralized", 1.6)):
+        d = copy.deepcopy(doc)
+        if mass is not None:
+            d["fleet"][0]["params"] = {"set": "tandem3dof-liu2006", "m_h": mass}
+        singles.append(single_and_run(resolve_experiment(d, ROOT / "experiments" / "mixed_fleet_elevation.yaml"),
+                                      strategy))
+    logs = simulate_many([s[2] for s in singles])
+    assert np.isnan(logs[0].x[:, 1, -1]).all()  # the stand has fewer states than the helicopter
+    for (log, _, _), batched in zip(singles, logs):
+        assert_same(batched, log)

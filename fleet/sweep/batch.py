@@ -188,7 +188,8 @@ def _simulate_stack(parts: list[_Prepared]) -> list[RunLog | None]:
     head = 0
     noisy = [(j, p) for j, p in enumerate(parts) if p.sigma.any()]
     rngs = {j: [np.random.default_rng([p.run.exp.plant_seed, i]) for i in range(p.run.exp.N)] for j, p in noisy}
-    logs = {name: np.full((rows, width), np.nan) for name, width in
+    # every row a run keeps is written by the kernel (rows up to its last tick), so no NaN fill
+    logs = {name: np.empty((rows, width)) for name, width in
             (("t", 1), ("r", R.shape[1]), ("x", n_total), ("u", m_total), ("z", nz), ("c", nz), ("xi", nz))}
     status, bad_tick = 0, ticks
     for k0 in range(0, ticks, CHUNK_TICKS):
@@ -215,19 +216,18 @@ def _simulate_stack(parts: list[_Prepared]) -> list[RunLog | None]:
             bad = np.nonzero(~np.isfinite(S[a:b]) | (np.abs(dev) > limit))[0]
             own = 0 if bad.size == 0 else (1 if not np.isfinite(S[a + bad[0]]) else 2)
         N, pp, m = p.run.exp.N, p.layout.p, int(p.layout.uoff[-1])
-        cols = lambda name, lo, width: logs[name][:, lo:lo + width]  # noqa: E731
         if status and not own:
             out.append(None)
         else:
             kept = rows if own == 0 else bad_tick // every + 1
-            def own_block(name: str) -> np.ndarray:  # a contiguous copy, as a single run's log (reports read it often)
-                return np.ascontiguousarray(cols(name, zoff, N * pp)[:kept]).reshape(kept, N, pp)
-
-            log = RunLog(t=logs["t"][:kept, 0].copy(), r=cols("r", roff, pp)[:kept].copy(),
-                         z=own_block("z"), c=own_block("c"),
-                         x=_per_vehicle(cols("x", a, b - a)[:kept], p.layout.xoff),
-                         u=_per_vehicle(cols("u", uoff, m)[:kept], p.layout.uoff),
-                         xi=own_block("xi"), status=STATUS[own])
+            block = lambda name, lo, width: logs[name][:kept, lo:lo + width]  # noqa: E731
+            zs = [block(name, zoff, N * pp).reshape(kept, N, pp) for name in ("z", "c", "xi")]
+            # z, c and u as contiguous copies (the reports read them several times); x and xi stay views
+            # of the stacked log when every vehicle has the same width (no padding to add)
+            log = RunLog(t=logs["t"][:kept, 0].copy(), r=block("r", roff, pp).copy(),
+                         z=np.ascontiguousarray(zs[0]), c=np.ascontiguousarray(zs[1]), xi=zs[2],
+                         x=_vehicle_blocks(block("x", a, b - a), p.layout.xoff, copy=False),
+                         u=_vehicle_blocks(block("u", uoff, m), p.layout.uoff, copy=True), status=STATUS[own])
             if own:
                 log.message = divergence_message(own, bad_tick, Ts, limit)
             out.append(log)
@@ -235,3 +235,13 @@ def _simulate_stack(parts: list[_Prepared]) -> list[RunLog | None]:
         uoff += m
         roff += pp
     return out
+
+
+def _vehicle_blocks(flat: np.ndarray, offsets: np.ndarray, copy: bool) -> np.ndarray:
+    """(T, total) -> (T, N, width) per-vehicle blocks, as :func:`fleet.sim.runner._per_vehicle` gives them:
+    a reshape (a view unless ``copy``) when every vehicle has the same width, else NaN-padded."""
+    sizes = np.diff(offsets)
+    if np.all(sizes == sizes[0]):
+        blocks = flat.reshape(flat.shape[0], sizes.shape[0], int(sizes[0]))
+        return np.ascontiguousarray(blocks) if copy else blocks
+    return _per_vehicle(flat, offsets)
