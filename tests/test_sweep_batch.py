@@ -112,3 +112,24 @@ def test_a_mixed_fleet_batch_pads_like_the_single_run():
     assert np.isnan(logs[0].x[:, 1, -1]).all()  # the stand has fewer states than the helicopter
     for (log, _, _), batched in zip(singles, logs):
         assert_same(batched, log)
+
+
+def test_scenarios_that_change_only_the_truth_share_one_design_per_process(tmp_path):
+    from fleet.sweep import evaluate as ev
+    from fleet.sweep.scenarios import base_document
+
+    exp = load_experiment(ELEVATION)
+    exp.run.duration = 1.5
+    base = base_document(exp)
+    truth = [ev.Unit(f"s{k}", "decentralized", [(("fleet", 1, "params", "m_h"), 1.44 * (1 + 0.05 * k))])
+             for k in range(3)]
+    heavier = ev.Unit("q", "decentralized", [(("design", "Q"), [1.0] * 8)])
+    ev.clear_design_cache()
+    rows = ev.evaluate(base, str(ELEVATION), truth[:2]) + ev.evaluate(base, str(ELEVATION), truth[2:] + [heavier])
+    assert len(ev._designs) == 2  # the three truth scenarios share a design; the new weights have their own
+    assert all(r["status"] == "completed" for r in rows)
+    for unit, shared in zip(truth + [heavier], rows):
+        ev.clear_design_cache()
+        fresh = ev.evaluate(base, str(ELEVATION), [unit])[0]
+        assert fresh.keys() == shared.keys()
+        assert all(fresh[k] == shared[k] or (fresh[k] != fresh[k] and shared[k] != shared[k]) for k in fresh)
