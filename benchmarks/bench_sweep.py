@@ -11,10 +11,11 @@ strategies cycle serial, decentralized, centralized. Every ratio is measured in 
 2. the local engine (Dask LocalCluster, one process per worker) with 2 workers against 1 worker
    on the same sweep, cluster start-up excluded (target >= 1.7x);
 3. a Dask cluster started here as separate processes (``dask scheduler`` + ``--cluster-workers``
-   ``dask worker`` processes on loopback): scenarios/s.
+   ``dask worker`` processes on loopback): scenarios/s;
+4. ``fleet tune``'s trials/s on the serial engine against a LocalCluster of 2 workers.
 
 CPU seconds come from getrusage (this process and its children). Usage:
-``python benchmarks/bench_sweep.py [--scenarios 24] [--cluster-workers 3] [--batch 6]``.
+``python benchmarks/bench_sweep.py [--scenarios 24] [--cluster-workers 3] [--batch 6] [--part 1|2|4]``.
 """
 
 from __future__ import annotations
@@ -185,12 +186,40 @@ def stop(procs) -> None:
                 p.wait(5)
 
 
+def tuning(exp, base: dict, trials: int) -> None:
+    """4. fleet tune's trials/s: serial engine against a LocalCluster of 2 workers (batches of 2 trials)."""
+    import tempfile
+
+    from fleet.sweep.tune import Constraints, Group, Space, Tuner, run_study
+
+    tuner = Tuner(exp, Space.of(exp, (1e-3, 1e4), (1e-2, 1e2), scalar_r=True), Constraints())
+    rates = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        run_study(tuner, Group(["centralized"]), trials, f"sqlite:///{tmp}/serial.db", "tpe", 0, progress=False)
+        rates["serial"] = trials / (time.perf_counter() - t0)
+        cluster, client = local_cluster(2)
+        try:
+            warm(client, base)
+            t0 = time.perf_counter()
+            run_study(tuner, Group(["centralized"]), trials, f"sqlite:///{tmp}/local.db", "tpe", 0, progress=False,
+                      engine="local", batch=2, client=client)
+            rates["local"] = trials / (time.perf_counter() - t0)
+        finally:
+            client.close()
+            cluster.close()
+    print(f"4. fleet tune, {trials} trials: serial {rates['serial']:.2f} trials/s, local engine with 2 workers "
+          f"(batches of 2) {rates['local']:.2f} trials/s: {rates['local'] / rates['serial']:.2f}x")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--scenarios", type=int, default=24, help="scenarios per measurement (default 24)")
     ap.add_argument("--batch", type=int, default=6, help="scenarios per Dask task (default 6)")
     ap.add_argument("--cluster-workers", type=int, default=3, help="dask worker processes of part 3 (default 3)")
-    ap.add_argument("--part", type=int, choices=(1, 2, 3), help="run only part 1 (one core) or up to part 2; default all")
+    ap.add_argument("--part", type=int, choices=(1, 2, 4), help="run only part 1 (one core), only parts 1-2, "
+                    "or only part 4 (tuning); default all four")
+    ap.add_argument("--trials", type=int, default=24, help="tuning trials of part 4 (default 24)")
     args = ap.parse_args()
     exp = load_experiment(EXPERIMENT)
     base = base_document(exp)
@@ -199,6 +228,9 @@ def main() -> None:
     print(f"workload: {EXPERIMENT.name}, {args.scenarios} scenarios (design + 20 s at 1 kHz + report each), "
           f"host {os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f}")
 
+    if args.part == 4:
+        tuning(exp, base, args.trials)
+        return
     n = args.scenarios
     load0 = os.getloadavg()[0]
     single, t_single, c_single = timed(loop_of_single_runs, base, us)
@@ -247,6 +279,7 @@ def main() -> None:
                   f"({t:.1f} s wall; {n / t / rates[1]:.2f}x one local worker)")
     finally:
         stop(procs)
+    tuning(exp, base, args.trials)
 
 
 if __name__ == "__main__":
