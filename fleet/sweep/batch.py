@@ -220,7 +220,9 @@ def _simulate_stack(parts: list[_Prepared]) -> list[RunLog | None]:
             out.append(None)
         else:
             kept = rows if own == 0 else bad_tick // every + 1
-            block = lambda name, lo, width: logs[name][:kept, lo:lo + width]  # noqa: E731
+            def block(name: str, lo: int, width: int, kept: int = kept) -> np.ndarray:
+                return logs[name][:kept, lo:lo + width]
+
             zs = [block(name, zoff, N * pp).reshape(kept, N, pp) for name in ("z", "c", "xi")]
             # z, c and u as contiguous copies (the reports read them several times); x and xi stay views
             # of the stacked log when every vehicle has the same width (no padding to add)

@@ -51,7 +51,7 @@ class Pool:
         self._queue: list[Task] = []  # serial engine
         self._futures: dict = {}
 
-    def __enter__(self) -> "Pool":
+    def __enter__(self) -> Pool:
         if self.engine == "serial" and self.client is None:
             return self
         from dask.distributed import Client, LocalCluster, as_completed
