@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections import OrderedDict
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -55,20 +56,41 @@ class Unit:
     inputs: dict[str, float] = field(default_factory=dict)
 
 
+#: design models and gains kept per process (least recently used dropped first): a sweep's tasks
+#: that only change the truth plant (a Monte Carlo robustness sweep) design once per worker
+DESIGN_CACHE = 32
+_designs: OrderedDict[str, Prepared] = OrderedDict()
+
+
+def prepared(exp: Experiment, doc: dict) -> Prepared:
+    """The design models (and, once designed, the gains) of scenario ``exp`` (its document ``doc``),
+    shared with every earlier scenario of this process whose design inputs are the same: experiment
+    file, vehicle types and design parameters, topology, the design section and the control rate."""
+    key = json.dumps([str(exp.path)] + [[v.vtype.name, v.design_params] for v in exp.vehicles]
+                     + [doc.get("topology"), doc.get("design"), exp.run.control_rate], sort_keys=True)
+    if key in _designs:
+        _designs.move_to_end(key)
+    else:
+        _designs[key] = prepare(exp)
+        while len(_designs) > DESIGN_CACHE:
+            _designs.popitem(last=False)
+    return _designs[key]
+
+
+def clear_design_cache() -> None:
+    """Forget the shared designs (benchmarks time a design from scratch)."""
+    _designs.clear()
+
+
 def evaluate(base: dict, path: str, units: list[Unit], dominant_floor: float = 0.0) -> list[dict]:
     """Result rows of the units, in order. Never raises for a bad scenario: it becomes a row."""
-    designs: dict[str, Prepared] = {}  # design models shared by scenarios that only change the truth
     rows: list[dict | None] = [None] * len(units)
     pending = []
     for j, unit in enumerate(units):
         try:
             doc = apply(base, unit.assignments)
             exp = resolve_experiment(doc, Path(path))
-            key = json.dumps([[v.vtype.name, v.design_params] for v in exp.vehicles]
-                             + [doc.get("topology"), doc.get("design"), exp.run.control_rate], sort_keys=True)
-            if key not in designs:
-                designs[key] = prepare(exp)
-            prep = designs[key]
+            prep = prepared(exp, doc)
             K, laws = gains(exp, prep, unit.strategy)
         except (ExperimentError, ValueError, CostOrderingError) as exc:
             rows[j] = {**_head(unit), "status": "invalid", "message": str(exc)}
@@ -133,20 +155,19 @@ def row(unit: Unit, exp: Experiment, prep: Prepared, report: dict, log, dominant
 def input_use(exp: Experiment, log) -> tuple[float, float]:
     """(share of logged ticks at which some input sits at its saturation limit, the largest
     |u - centre| / half-range over inputs and ticks: 1 = at a limit). NaN without limits."""
-    if not log.t.size:
-        return NAN, NAN
-    hit = np.zeros(log.t.shape[0], dtype=bool)
-    use = NAN
+    width = log.u.shape[2] if log.u.ndim == 3 else 0
+    lo, hi = np.full((exp.N, width), np.nan), np.full((exp.N, width), np.nan)  # NaN: no limit (never counts)
     for i, v in enumerate(exp.vehicles):
-        if not v.plant.saturation:
-            continue
-        lo, hi = v.vtype.input_limits(v.vtype.make_params([v.params], [f"fleet[{i}].params"]))
-        u = log.u[:, i, : v.vtype.m]
-        tol = 1e-9 * (1.0 + np.abs(hi[0]) + np.abs(lo[0]))
-        hit |= np.any((u >= hi[0] - tol) | (u <= lo[0] + tol), axis=1)
-        share = np.max(np.abs(u - (hi[0] + lo[0]) / 2) / ((hi[0] - lo[0]) / 2))
-        use = float(share) if math.isnan(use) else max(use, float(share))
-    return float(hit.mean()), use
+        if v.plant.saturation:
+            limits = v.vtype.input_limits(v.vtype.make_params([v.params], [f"fleet[{i}].params"]))
+            lo[i, : v.vtype.m], hi[i, : v.vtype.m] = limits[0][0], limits[1][0]
+    if not log.t.size or np.isnan(hi).all():
+        return NAN, NAN
+    tol = 1e-9 * (1.0 + np.abs(hi) + np.abs(lo))
+    u = log.u  # (T, N, width), NaN-padded: NaN compares False and is skipped by nanmax
+    hit = ((u >= hi - tol) | (u <= lo + tol)).any(axis=(1, 2))
+    share = np.nanmax(np.abs(u - (hi + lo) / 2) / ((hi - lo) / 2))
+    return float(hit.mean()), float(share)
 
 
 def is_number(value: Any) -> bool:
