@@ -27,7 +27,7 @@ from .errors import DesignError
 #: relative tolerance of the symmetry and semidefiniteness checks
 MATRIX_TOL = 1e-10
 #: X0 = "step" adds this multiple of trace(V V')/n_aug times the identity (see :func:`initial_covariance`)
-STEP_REGULARISATION = 1e-3
+STEP_REGULARISATION = 0.3
 
 
 def state_weight(aug: AugmentedSystem, Q) -> np.ndarray:
@@ -51,8 +51,20 @@ def initial_covariance(aug: AugmentedSystem, X0="identity") -> np.ndarray:
     unit step (1 output unit) of reference channel k creates: plant parts ``-x_ss,i``, where
     ``x_ss,i`` is the plant steady state of vehicle i with every output at its new equilibrium
     (:func:`step_directions`), integral parts zero. ``delta = STEP_REGULARISATION *
-    trace(V V') / n_aug`` keeps X0 positive definite, so every state direction carries a
-    little weight and the structured problem is well posed.
+    trace(V V') / n_aug`` keeps X0 positive definite, so every state direction carries
+    weight and the structured problem is well posed: the ridge's trace is 0.3 of the steps'.
+
+    Why 0.3 and not a token ridge: V V' has rank p (2 of 8 N states for tandem3dof), so J is
+    flat, within delta, along the gains that act only on states a step does not excite. With
+    delta = 1e-3 trace(V V') / n_aug (condition number of X0 4e4 at N = 10, 1.2e5 at N = 30)
+    the decentralized optimum was ill-posed (runs from different starts or with other step
+    rules ended up to 4e-4 apart in J, all at gradient 1e-6 J), Newton-CG met negative
+    curvature in 12 of 21 iterations, and the design took about 10x the time of X0 = identity
+    (N = 10 and 30; 481 s at N = 50); its closed loop kept a mode of damping 0.06 that no step
+    excites. With 0.3: condition number 1.3e2 (N = 10; 4e2 at N = 30), 1.3-1.8x the identity
+    CPU time (README, design benchmark), smallest damping 0.25; the step part trace(P V V')
+    of the optimum is 16 % above the 1e-3 design's (N = 10), the price of weighting every
+    direction.
     """
     n = aug.n
     if isinstance(X0, str):

@@ -4,7 +4,15 @@ command, the inputs and the remaining attitude state (pitch for ``tandem3dof``).
 Every panel column has a time axis and every line a legend entry; outputs that are never
 excited (range below :data:`UNEXCITED` of the excited outputs' range) are not drawn; dimensionless
 units read ``[-]``; fleets of more than ten vehicles get colours from a colour map and legends
-outside the axes; a run that did not complete is marked where it stopped."""
+outside the axes; a run that did not complete is marked where it stopped.
+
+Values: outputs are deviations from each vehicle's trim, except the outputs its type lists in
+``absolute_outputs`` (the trim added back, as the type's paper plots them, e.g. Pallett's stand
+altitude 0.75 -> 1.20 m; the axis label says ``absolute``). In a mixed fleet, vehicles whose output
+has another unit than the leader's get their own y axis (right). Inputs get one panel per unit; a
+panel whose inputs sit at very different levels (one input's excursion below :data:`FLAT` of the
+panel's range, e.g. a stand's collective 1.6 next to its tail rotor 7.5) shows deviations from
+the trim inputs, labelled ``- trim``."""
 
 from __future__ import annotations
 
@@ -27,6 +35,8 @@ STRATEGY_STYLE = {"serial": ":", "decentralized": "--", "centralized": "-"}
 UNEXCITED = 1e-6
 #: fleets larger than this get colours from a colour map and their legends outside the axes
 MANY = 10
+#: an input panel shows deviations from trim when some input's excursion is below this fraction of its range
+FLAT = 0.05
 
 
 def _color(i: int, n: int = 1):
@@ -106,36 +116,80 @@ def _save(fig, path: Path) -> Path:
     return path
 
 
+def output_offsets(exp: Experiment) -> np.ndarray:
+    """(N, p) SI offsets added to the logged deviations for display: the trim value of each output
+    its vehicle type plots absolute (``VehicleType.absolute_outputs``), else 0."""
+    out = np.zeros((exp.N, len(exp.channels)))
+    for i, v in enumerate(exp.vehicles):
+        if v.vtype.absolute_outputs:
+            x0 = v.vtype.trim(exp.param_array([i]))[0][0]
+            for k, sig in enumerate(v.vtype.outputs):
+                if sig.name in v.vtype.absolute_outputs:
+                    out[i, k] = x0[v.vtype.output_states[k]]
+    return out
+
+
+def input_panels(exp: Experiment, log) -> list[tuple[str, list[tuple[int, int]], np.ndarray | None]]:
+    """Input panels: (unit, [(vehicle, input)], trim inputs to subtract (N, m) or None), one per unit."""
+    groups: dict[str, list[tuple[int, int]]] = {}
+    for i, v in enumerate(exp.vehicles):
+        for j, sig in enumerate(v.vtype.inputs):
+            groups.setdefault(_unit(sig.unit), []).append((i, j))
+    panels = []
+    for unit, members in groups.items():
+        whole = _span(np.concatenate([log.u[:, i, j] for i, j in members])) if log.t.size else 0.0
+        moving = [span for span in (_span(log.u[:, i, j]) for i, j in members) if span > 0.0]
+        trims = None
+        if moving and min(moving) < FLAT * whole:
+            trims = np.full(log.u.shape[1:], np.nan)
+            for i in {i for i, _ in members}:
+                trims[i, :len(exp.vehicles[i].vtype.inputs)] = exp.vehicles[i].vtype.trim(exp.param_array([i]))[1][0]
+        panels.append((unit, members, trims))
+    return panels
+
+
 def build_run_figure(exp: Experiment, strategy: str, log):
     """The :func:`run_figure` as a matplotlib Figure."""
     leader = exp.vehicles[0].vtype
     shown = excited_channels(exp, [log])
     extra = [k for k in leader.angle_states if k not in leader.output_states]
-    rows = len(shown) + 1
+    panels = input_panels(exp, log)
+    rows = len(shown) + len(panels)
     many = exp.N > MANY
     fig, axes = plt.subplots(rows, 2, figsize=(14 if many else 12, 2.6 * rows), sharex=True, squeeze=False)
     c = commands(exp, log.r, log.z)
+    offset = output_offsets(exp)
     serial = exp.topology_name == "serial"
+    twins = {}
     for row, k in enumerate(shown):
-        factor = display_factor(leader.outputs[k].unit)[0]
+        factor, lead_unit = display_factor(leader.outputs[k].unit)
         ax, ax_e = axes[row]
-        ax.plot(log.t, factor * log.r[:, k], color="black", ls="--", lw=1.2, label="reference r")
+        ax.plot(log.t, factor * (log.r[:, k] + offset[0, k]), color="black", ls="--", lw=1.2, label="reference r")
         for i, v in enumerate(exp.vehicles):
-            f_i = display_factor(v.vtype.outputs[k].unit)[0]
-            ax.plot(log.t, f_i * log.z[:, i, k], color=_color(i, exp.N), lw=1.4, label=v.id)
+            f_i, unit_i = display_factor(v.vtype.outputs[k].unit)
+            target = ax
+            if unit_i != lead_unit:  # mixed fleet: another unit gets its own (right) axis
+                if ax not in twins:
+                    twins[ax] = ax.twinx()
+                    twins[ax].set_ylabel(_output_label(v.vtype, k, unit_i))
+                target = twins[ax]
+            target.plot(log.t, f_i * (log.z[:, i, k] + offset[i, k]), color=_color(i, exp.N), lw=1.4, label=v.id)
             pair = (f"e_{i + 1}" if i == 0 else f"e_{i}{i + 1}") if serial and exp.N <= 9 else _pair(exp, i)
             ax_e.plot(log.t, f_i * (c[:, i, k] - log.z[:, i, k]), color=_color(i, exp.N), lw=1.2, label=pair)
-        label = _channel_label(exp, k)
-        ax.set_ylabel(label)
-        ax_e.set_ylabel(f"error: {label}")
+        ax.set_ylabel(_output_label(leader, k, lead_unit))
+        ax_e.set_ylabel(f"error: {_channel_label(exp, k)}")
         ax_e.axhline(0, color="0.6", lw=0.8)
-    ax_u = axes[-1, 0]
-    for i, v in enumerate(exp.vehicles):
-        for j, sig in enumerate(v.vtype.inputs):
-            ax_u.plot(log.t, log.u[:, i, j], color=_color(i, exp.N), lw=1.0, ls="-" if j == 0 else "--",
-                      label=f"{v.id} {sig.name}")
-    ax_u.set_ylabel("inputs [" + ", ".join(sorted({_unit(s.unit) for v in exp.vehicles for s in v.vtype.inputs})) + "]")
-    ax_x = axes[-1, 1]
+    for n, (unit, members, trims) in enumerate(panels):
+        ax_u = axes[len(shown) + n, 0]
+        for i, j in members:
+            v = exp.vehicles[i]
+            u = log.u[:, i, j] - (trims[i, j] if trims is not None else 0.0)
+            ax_u.plot(log.t, u, color=_color(i, exp.N), lw=1.0, ls="-" if j == 0 else "--",
+                      label=f"{v.id} {v.vtype.inputs[j].name}")
+        ax_u.set_ylabel(f"inputs - trim [{unit}]" if trims is not None else f"inputs [{unit}]")
+        if trims is not None:
+            ax_u.axhline(0, color="0.6", lw=0.8)
+    ax_x = axes[len(shown), 1]
     if extra and _span(display_factor(leader.states[extra[0]].unit)[0] * log.x[:, :, extra[0]]) >= \
             UNEXCITED * max(_span(display_factor(leader.outputs[k].unit)[0] * log.z[:, :, k]) for k in shown):
         k = extra[0]
@@ -144,20 +198,31 @@ def build_run_figure(exp: Experiment, strategy: str, log):
             if v.vtype.name == leader.name:  # mixed fleets: the state exists for the leader's type only
                 ax_x.plot(log.t, factor * log.x[:, i, k], color=_color(i, exp.N), lw=1.0, label=v.id)
         ax_x.set_ylabel(f"{leader.states[k].name} [{_unit(unit)}]")
-        bottom = [ax_u, ax_x]
     else:
         ax_x.set_visible(False)
-        bottom = [ax_u, axes[-2, 1]]
-        bottom[1].xaxis.set_tick_params(labelbottom=True)
+    for ax in axes[len(shown) + 1:, 1]:
+        ax.set_visible(False)
     visible = [ax for ax in axes.flat if ax.get_visible()]
     _mark_stop(visible, log)
-    for ax in bottom:
-        ax.set_xlabel("time [s]")
+    for column in range(2):  # a time axis under the lowest visible panel of each column
+        bottom = [ax for ax in axes[:, column] if ax.get_visible()][-1]
+        bottom.set_xlabel("time [s]")
+        bottom.xaxis.set_tick_params(labelbottom=True)
     for ax in visible:
         ax.grid(True, alpha=0.3)
-        _legend(ax, len(ax.get_lines()), many, fontsize=7 if ax is ax_u else 8)
+        if ax in twins:  # one legend for both y axes
+            lines = ax.get_lines() + twins[ax].get_lines()
+            ax.legend(lines, [ln.get_label() for ln in lines], loc="best", fontsize=8, ncol=2 if len(lines) > 3 else 1)
+        else:
+            _legend(ax, len(ax.get_lines()), many, fontsize=7 if ax in axes[len(shown):, 0] else 8)
     fig.suptitle(f"{exp.name} - {strategy} ({log.status})")
     return fig
+
+
+def _output_label(vtype, k: int, unit: str) -> str:
+    """'altitude [m]', or 'altitude (absolute) [m]' for an output the type plots with its trim added."""
+    sig = vtype.outputs[k]
+    return f"{sig.name}{' (absolute)' if sig.name in vtype.absolute_outputs else ''} [{_unit(unit)}]"
 
 
 def build_compare_figure(exp: Experiment, logs: dict, channel: int):
@@ -169,22 +234,25 @@ def build_compare_figure(exp: Experiment, logs: dict, channel: int):
     fig, axes = plt.subplots(exp.N, 1, figsize=(12 if many else 10, (1.4 if many else 2.3) * exp.N + 0.6),
                              sharex=True, squeeze=False)
     first = next(iter(logs))
+    offset = output_offsets(exp)
     for i, v in enumerate(exp.vehicles):
         ax = axes[i, 0]
         signal = v.vtype.outputs[channel]
         factor, unit = display_factor(signal.unit)
         for s, (strategy, log) in enumerate(logs.items()):
             if s == 0 and signal.unit == leader.outputs[channel].unit:
-                ax.plot(log.t, factor * log.r[:, channel], color="black", lw=1.0, ls="-.", label="reference r")
-            ax.plot(log.t, factor * log.z[:, i, channel], color=COLORS[s % len(COLORS)],
+                ax.plot(log.t, factor * (log.r[:, channel] + offset[i, channel]), color="black", lw=1.0, ls="-.",
+                        label="reference r")
+            ax.plot(log.t, factor * (log.z[:, i, channel] + offset[i, channel]), color=COLORS[s % len(COLORS)],
                     ls=STRATEGY_STYLE.get(strategy, "-"), lw=1.5, label=strategy)
             if i > 0 and s == 0:
                 c = commands(exp, log.r, log.z)
-                ax.plot(log.t, factor * c[:, i, channel], color="0.5", lw=0.8, label=f"command ({first} run)")
+                ax.plot(log.t, factor * (c[:, i, channel] + offset[i, channel]), color="0.5", lw=0.8,
+                        label=f"command ({first} run)")
             if not log.completed and log.t.size:
                 ax.axvline(log.t[-1], color=COLORS[s % len(COLORS)], lw=1.0, alpha=0.8,
                            label=f"{strategy}: {log.status}")
-        ax.set_ylabel(f"{v.id}\n{signal.name} [{_unit(unit)}]", fontsize=7 if many else None)
+        ax.set_ylabel(f"{v.id}\n{_output_label(v.vtype, channel, unit)}", fontsize=7 if many else None)
         ax.grid(True, alpha=0.3)
         if i < 2 or not many:  # every distinct line appears in the first two panels' legends
             _legend(ax, len(ax.get_lines()), many)

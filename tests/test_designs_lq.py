@@ -193,7 +193,7 @@ def test_step_initial_state(aug3):
     ds = design_all(aug3, STRATEGIES, Q_HELI, R_HELI, X0="step")
     assert ds["centralized"].cost < ds["decentralized"].cost < ds["serial"].cost
     X0 = ds["serial"].X0
-    assert np.allclose(X0 - V @ V.T, 1e-3 * 6 / 24 * np.eye(24))  # trace(V V') = 6 unit entries
+    assert np.allclose(X0 - V @ V.T, 0.3 * 6 / 24 * np.eye(24))  # trace(V V') = 6 unit entries
 
 
 def test_mixed_parameter_sets_get_one_serial_design_each():

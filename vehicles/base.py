@@ -230,6 +230,9 @@ class VehicleType(ABC):
     safety_defaults: ClassVar[Mapping[str, Any]] = {}
     #: display units: SI unit -> (factor, display unit), value_display = factor * value_si
     display_units: ClassVar[Mapping[str, tuple[float, str]]] = DEFAULT_DISPLAY
+    #: outputs whose figures show absolute values (the trim state added back to the deviation), as
+    #: the type's paper plots them (e.g. Pallett & Ahmad's stand altitude 0.75 -> 1.20 m)
+    absolute_outputs: ClassVar[tuple[str, ...]] = ()
     #: bus rig drivers (``fleet rig --driver``) that can fly this type
     drivers: ClassVar[tuple[str, ...]] = ("sim",)
     #: the input whose feedback a structured pole placement restricts to chosen states

@@ -117,6 +117,7 @@ class VStandRotor(VehicleType):
     )
     outputs = (states[0],)
     output_states = (0,)
+    absolute_outputs = ("altitude",)  # figures: Pallett & Ahmad plot the height on the stand, 0.75 -> 1.20 m
     angle_states = ()  # height and collective are read by potentiometers, rotor speed by a tachometer
     friction_axis = None
     parameters = (

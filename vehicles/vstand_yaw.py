@@ -68,6 +68,7 @@ class VStandYaw(VehicleType):
     )
     outputs = (states[0], states[1])
     output_states = (0, 1)
+    absolute_outputs = ("altitude",)  # figures: Dzul et al. plot the height on the stand (1.8 to 2.5 m)
     angle_states = (1,)  # psi: angular encoder; z comes from a linear optical encoder
     friction_axis = None
     parameters = (
