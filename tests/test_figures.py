@@ -1,6 +1,8 @@
 """Figures a person would rather look at than read (issue 16 section 4): a time axis under every
 panel column, a legend entry for every line, no panel for outputs that never move, [-] for
-dimensionless units, a colour map and outside legends for large fleets, the abort marked."""
+dimensionless units, a colour map and outside legends for large fleets, the abort marked; inputs
+of other units or very different levels on their own axes or as deviations from trim, and
+absolute values where the vehicle's paper plots them."""
 
 from __future__ import annotations
 
@@ -14,7 +16,7 @@ import yaml
 
 from fleet.experiment import load_experiment
 from fleet.pipeline import prepare, run_strategy
-from fleet.plots import build_compare_figure, build_run_figure, excited_channels
+from fleet.plots import build_compare_figure, build_run_figure, excited_channels, input_panels, output_offsets
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -32,14 +34,15 @@ def check_axes(fig) -> None:
     for ax in axes:
         columns.setdefault(round(ax.get_position().x0, 2), []).append(ax)
     for column in columns.values():
-        bottom = min(column, key=lambda ax: ax.get_position().y0)
-        assert bottom.get_xlabel() == "time [s]"
+        lowest = min(ax.get_position().y0 for ax in column)
+        assert "time [s]" in [ax.get_xlabel() for ax in column if ax.get_position().y0 == lowest]
+    legends = {t.get_text() for ax in axes if ax.get_legend() for t in ax.get_legend().get_texts()}
     for ax in axes:
-        handles, labels = ax.get_legend_handles_labels()
         drawn = [ln for ln in ax.get_lines() if not ln.get_label().startswith("_")]
         unlabelled = [ln for ln in ax.get_lines() if ln.get_label().startswith("_") and len(ln.get_xdata()) > 2]
         assert not unlabelled, ax.get_ylabel()
-        assert ax.get_legend() is not None or not drawn or len(fig.axes) > 12, ax.get_ylabel()
+        if ax.get_legend() is None and drawn and len(fig.axes) <= 12:  # a twin y axis: legend on its sibling
+            assert {ln.get_label() for ln in drawn} <= legends, ax.get_ylabel()
 
 
 @pytest.fixture(scope="module")
@@ -52,7 +55,15 @@ def test_run_figure_of_a_mixed_fleet(mixed):
     fig = build_run_figure(exp, "serial", logs["serial"])
     check_axes(fig)
     labels = [ax.get_ylabel() for ax in fig.axes]
-    assert "inputs [-, V]" in labels  # the stands' normalised collective commands are dimensionless
+    # volts and the stands' dimensionless collectives get a panel each (not one axis "[-, V]"); the
+    # stands' u1 (about 1.6) and u2 (about 7.5) barely move against their gap: deviations from trim
+    assert "inputs [V]" in labels and "inputs - trim [-]" in labels and "inputs [-, V]" not in labels
+    panel = next(ax for ax in fig.axes if ax.get_ylabel() == "inputs - trim [-]")
+    assert max(abs(y) for ln in panel.get_lines() for y in ln.get_ydata()) < 0.5
+    # the stands' altitude (m, absolute: about 2.15 m) on its own right-hand axis next to the heli's deg
+    twin = next(ax for ax in fig.axes if ax.get_ylabel() == "altitude (absolute) [m]")
+    stand = next(ln for ln in twin.get_lines() if ln.get_label() == "stand1")
+    assert 2.0 < np.mean(stand.get_ydata()) < 2.5
     errors = [t.get_text() for ax in fig.axes for t in (ax.get_legend().get_texts() if ax.get_legend() else [])]
     assert "e(heli->stand1)" in errors and "e(r->heli)" in errors
     plt.close(fig)
@@ -100,3 +111,36 @@ def test_large_fleet_and_abort(tmp_path):
     marks = [ln for ln in ax.get_lines() if ln.get_label() == aborted.status]
     assert len(marks) == 1 and marks[0].get_xdata()[0] == pytest.approx(aborted.t[-1])
     plt.close(fig)
+
+
+def test_stand_altitude_is_absolute_and_inputs_are_split_by_level():
+    """Pallett & Ahmad plot the stand's height 0.75 -> 1.20 m; Dzul et al.'s collectives u1 ~ 1.6 and
+    u2 ~ 7.5 share a unit but not a level, so they are drawn as deviations from the trim inputs."""
+    exp, logs = flown(ROOT / "experiments" / "pallett_height_step.yaml", 8.0, ("own",))
+    log = logs["own"]
+    assert output_offsets(exp)[:, 0] == pytest.approx([0.75, 0.75])
+    fig = build_run_figure(exp, "own", log)
+    check_axes(fig)
+    ax = next(a for a in fig.axes if a.get_ylabel() == "altitude (absolute) [m]")
+    ref = next(ln for ln in ax.get_lines() if ln.get_label() == "reference r").get_ydata()
+    assert ref[0] == pytest.approx(0.75) and ref[-1] == pytest.approx(1.20)
+    lq = next(ln for ln in ax.get_lines() if ln.get_label() == "lq").get_ydata()
+    assert lq[0] == pytest.approx(0.75, abs=1e-6) and abs(lq[-1] - 1.20) < 0.02
+    plt.close(fig)
+
+    exp, logs = flown(ROOT / "experiments" / "dzul2003_adaptive_altitude.yaml", 3.0, ("own",))
+    (unit, members, trims), = input_panels(exp, logs["own"])
+    assert unit == "-" and trims is not None
+    assert trims[0] == pytest.approx(exp.vehicles[0].vtype.trim(exp.param_array([0]))[1][0])
+    fig = build_run_figure(exp, "own", logs["own"])
+    check_axes(fig)
+    panel = next(a for a in fig.axes if a.get_ylabel() == "inputs - trim [-]")
+    assert max(abs(y) for ln in panel.get_lines() for y in ln.get_ydata()) < 0.05  # starts at hover
+    plt.close(fig)
+
+
+def test_inputs_of_one_level_stay_absolute():
+    exp, logs = flown(ROOT / "experiments" / "liu2006_elevation_step.yaml", 3.0)
+    panels = input_panels(exp, logs["serial"])
+    assert [(unit, trims is None) for unit, _, trims in panels] == [("V", True)]
+    assert not output_offsets(exp).any()  # Liu & Nowotny plot deviations (elevation from 0)
