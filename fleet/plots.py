@@ -156,7 +156,8 @@ def build_run_figure(exp: Experiment, strategy: str, log):
     panels = input_panels(exp, log)
     rows = len(shown) + len(panels)
     many = exp.N > MANY
-    fig, axes = plt.subplots(rows, 2, figsize=(14 if many else 12, 2.6 * rows), sharex=True, squeeze=False)
+    mixed = len({(k, display_factor(v.vtype.outputs[k].unit)[1]) for v in exp.vehicles for k in shown}) > len(shown)
+    fig, axes = plt.subplots(rows, 2, figsize=(14 if many or mixed else 12, 2.6 * rows), sharex=True, squeeze=False)
     c = commands(exp, log.r, log.z)
     offset = output_offsets(exp)
     serial = exp.topology_name == "serial"
@@ -177,7 +178,7 @@ def build_run_figure(exp: Experiment, strategy: str, log):
             pair = (f"e_{i + 1}" if i == 0 else f"e_{i}{i + 1}") if serial and exp.N <= 9 else _pair(exp, i)
             ax_e.plot(log.t, f_i * (c[:, i, k] - log.z[:, i, k]), color=_color(i, exp.N), lw=1.2, label=pair)
         ax.set_ylabel(_output_label(leader, k, lead_unit))
-        ax_e.set_ylabel(f"error: {_channel_label(exp, k)}")
+        ax_e.set_ylabel(f"error: {_channel_label(exp, k)}".replace(" / ", "\n/ "))  # mixed fleets: two lines
         ax_e.axhline(0, color="0.6", lw=0.8)
     for n, (unit, members, trims) in enumerate(panels):
         ax_u = axes[len(shown) + n, 0]
