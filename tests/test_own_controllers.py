@@ -35,6 +35,17 @@ def test_dzul_adaptive_law_removes_the_steady_state_error():
     assert log.u[-1, 1, 0] == pytest.approx(1.6 + 0.08 * final["fixed"], rel=1e-3)  # fixed: theta0 - a2 (z - zd)
     yaw = [v["outputs"]["yaw"]["final_error"] for v in report["vehicles"]]
     assert max(abs(e) for e in yaw) < 0.5  # deg: the coupling is cancelled for both
+    # the run starts from hover: at the altitude where u1 = theta0 - alpha2 (z - z_d) = k2/k1, at rest,
+    # so nothing sags after t = 0 (it sagged 0.19 / 0.30 m when started at trim)
+    before = log.t < 5.0  # the altitude step comes at 5 s
+    z = log.z[before, :, 0]
+    assert z[0] == pytest.approx([(1.6 - hover) / 0.08] * 2, abs=1e-4)
+    assert np.ptp(z[:, 1]) < 1e-4  # fixed law: holds still
+    assert z[:, 0].min() > z[0, 0] - 1e-4  # adaptive: only climbs towards its command
+    # yaw: k7 = 0.45 with the paper's k8 = 0.1 (damping 0.71); the paper's k7 = 0.1 gave 61 % and 83 s
+    for v in report["vehicles"]:
+        step = v["outputs"]["yaw"]["step_response"]
+        assert step["overshoot_percent"] < 6.0 and step["settling_time"] < 25.0
 
 
 def test_pallett_regulators_fly_the_height_step_with_integer_commands():
