@@ -19,5 +19,5 @@ plant:
   model: nonlinear
   seed: 1
 run:
-  duration: 30
+  duration: 60  # every vehicle within 2 % by 38.4 s (decentralized heli3: 37.4 s after the step); 30 s cut the chain short
   control_rate: 1000

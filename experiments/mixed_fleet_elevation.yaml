@@ -30,5 +30,5 @@ plant:
   model: nonlinear
   seed: 6
 run:
-  duration: 30
+  duration: 50  # every travel within 2 % by 33 s (23 s after the step); 30 s cut stand1 short
   control_rate: 1000

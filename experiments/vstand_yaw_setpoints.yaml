@@ -21,6 +21,6 @@ plant:
   model: nonlinear
   seed: 2
 run:
-  duration: 20
+  duration: 40  # every yaw within 2 % by 21.4 s (13.4 s after the turn); 20 s cut stand2 short
   control_rate: 200
   integration_step: 0.001
