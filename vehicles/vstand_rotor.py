@@ -34,7 +34,11 @@ Output z = [z]                                       (m)
 Height is the only performance output (p = 1 <= m = 2; the paper controls height in hover,
 section 4.1); rotor speed and pitch are internal states. At the paper's operating point the
 linearisation has eigenvalues 0, -0.100, -1.644, -16.49, -48.51 (paper: 0, -0.10, -1.65,
--16.49, -48.51).
+-16.49, -48.51). The rotor-speed mode -K8 (6.4338 + 2 0.0257 Omega0) - 2 K7 Omega0 sin(theta_c0)
+= -1.4718 - 0.1721 differs from the printed -1.65 by 0.4 %, more than the printed rounding; the
+trim is Omega0 = 138.009 rad/s, u_th0 = 1614.48 us, u_tc0 = 1318.43 us (paper: 138.01, 1615.18,
+1318.84; u_tc0 = (theta_c0 - A2)/A1 is exact with the printed A1, A2, and 1318.84 would need
+A2 = 0.54373), i.e. within the 3-4 printed digits of the constants and below the 1 us servo step.
 """
 
 from __future__ import annotations

@@ -11,6 +11,10 @@ Flying Stand", 42nd IEEE CDC 2003, section II. With the main-rotor speed nearly 
 ``k5 u1 + k6`` is the main-rotor torque reaction the tail rotor must cancel.
 Neither z nor psi appears on the right-hand side, so any (z0, psi0) is an equilibrium
 with u1 = k2/k1 and u2 = (k5 u1 + k6)/k3.
+A controller whose hover estimate differs from k2/k1 holds the stand elsewhere: Dzul's
+non-adaptive law u1 = theta0 - alpha2 (z - z_d) at z - z_d = (theta0 - k2/k1)/alpha2 (-0.248 m
+for theta0 = 1.6, k1 = 6.05, alpha2 = 0.08); an experiment starts there from hover with
+``fleet[i].initial`` (experiments/dzul2003_adaptive_altitude.yaml).
 
 The paper gives no unit for u1 ("the blades collective pitch angle") and u2 (tail-rotor
 collective); both are the commands the PC's D/A card applies to the transmitter's stick
