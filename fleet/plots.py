@@ -16,6 +16,7 @@ the trim inputs, labelled ``- trim``."""
 
 from __future__ import annotations
 
+import textwrap
 from pathlib import Path
 
 import matplotlib
@@ -65,12 +66,17 @@ def _legend(ax, n_lines: int, many: bool, fontsize: float = 8) -> None:
         ax.legend(loc="best", fontsize=fontsize, ncol=2 if n_lines > 3 else 1)
 
 
+def _status(status: str, width: int = 70) -> str:
+    """A run's status short enough for a title or a legend entry (an abort can name every rig's reason)."""
+    return textwrap.shorten(status, width, placeholder=" ...")
+
+
 def _mark_stop(axes, log) -> None:
     """A vertical line where a run that did not complete stopped, labelled with its status (once)."""
     if log.completed or log.t.size == 0:
         return
     for n, ax in enumerate(axes):
-        ax.axvline(log.t[-1], color="red", lw=1.2, ls="-", alpha=0.8, label=log.status if n == 0 else None)
+        ax.axvline(log.t[-1], color="red", lw=1.2, ls="-", alpha=0.8, label=_status(log.status) if n == 0 else None)
 
 
 def _span(values: np.ndarray) -> float:
@@ -216,7 +222,7 @@ def build_run_figure(exp: Experiment, strategy: str, log):
             ax.legend(lines, [ln.get_label() for ln in lines], loc="best", fontsize=8, ncol=2 if len(lines) > 3 else 1)
         else:
             _legend(ax, len(ax.get_lines()), many, fontsize=7 if ax in axes[len(shown):, 0] else 8)
-    fig.suptitle(f"{exp.name} - {strategy} ({log.status})")
+    fig.suptitle(f"{exp.name} - {strategy} ({_status(log.status)})")
     return fig
 
 
@@ -252,7 +258,7 @@ def build_compare_figure(exp: Experiment, logs: dict, channel: int):
                         label=f"command ({first} run)")
             if not log.completed and log.t.size:
                 ax.axvline(log.t[-1], color=COLORS[s % len(COLORS)], lw=1.0, alpha=0.8,
-                           label=f"{strategy}: {log.status}")
+                           label=f"{strategy}: {_status(log.status)}")
         ax.set_ylabel(f"{v.id}\n{_output_label(v.vtype, channel, unit)}", fontsize=7 if many else None)
         ax.grid(True, alpha=0.3)
         if i < 2 or not many:  # every distinct line appears in the first two panels' legends

@@ -144,3 +144,20 @@ def test_inputs_of_one_level_stay_absolute():
     panels = input_panels(exp, logs["serial"])
     assert [(unit, trims is None) for unit, _, trims in panels] == [("V", True)]
     assert not output_offsets(exp).any()  # Liu & Nowotny plot deviations (elevation from 0)
+
+
+def test_a_long_abort_reason_does_not_take_over_the_figure():
+    """A watchdog abort names every rig's reason (over 200 characters): title and legend get it shortened."""
+    exp, logs = flown(ROOT / "experiments" / "liu2006_elevation_step.yaml", 0.5)
+    log = logs["serial"]
+    reason = "; ".join(f"rig heli{i}: ABORTED: watchdog: no fresh command for 3 periods (6 ms)" for i in (1, 2, 3))
+    aborted = dataclasses.replace(log, status=f"aborted: {reason}")
+    fig = build_run_figure(exp, "serial", aborted)
+    check_axes(fig)
+    assert len(fig._suptitle.get_text()) < 110 and fig._suptitle.get_text().endswith("...)")
+    labels = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
+    assert any(lb.startswith("aborted: rig heli1: ABORTED: watchdog") and len(lb) <= 70 for lb in labels)
+    fig.tight_layout()
+    width = fig.get_window_extent().width
+    assert all(ax.get_window_extent().width > 0.25 * width for ax in fig.axes if ax.get_visible())
+    plt.close(fig)
