@@ -61,10 +61,10 @@ def initial_covariance(aug: AugmentedSystem, X0="identity") -> np.ndarray:
     rules ended up to 4e-4 apart in J, all at gradient 1e-6 J), Newton-CG met negative
     curvature in 12 of 21 iterations, and the design took about 10x the time of X0 = identity
     (N = 10 and 30; 481 s at N = 50); its closed loop kept a mode of damping 0.06 that no step
-    excites. With 0.3: condition number 1.3e2 (N = 10; 4e2 at N = 30), 1.3-1.8x the identity
-    CPU time (README, design benchmark), smallest damping 0.25; the step part trace(P V V')
-    of the optimum is 16 % above the 1e-3 design's (N = 10), the price of weighting every
-    direction.
+    excites. With 0.3: condition number 1.3e2 (N = 10; 4e2 at N = 30), 1.2-2.0x the identity
+    CPU time at N = 10-50 (README, design benchmark), smallest damping 0.25; the step part
+    trace(P V V') of the optimum is 16 % above the 1e-3 design's (N = 10), the price of
+    weighting every direction.
     """
     n = aug.n
     if isinstance(X0, str):
