@@ -94,6 +94,7 @@ def test_controller_choices_are_validated(tmp_path, change, message):
     doc["fleet"][1].update(change)
     doc["fleet"][1].pop("params") if "type" in change else None
     doc["fleet"][1].pop("design_params") if "type" in change else None
+    doc["fleet"][1].pop("initial") if "type" in change else None  # a stand's altitude, not a tandem3dof state
     with pytest.raises(ExperimentError, match=message):
         resolve_experiment(doc, tmp_path / "x.yaml")
 
