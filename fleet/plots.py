@@ -9,7 +9,8 @@ outside the axes; a run that did not complete is marked where it stopped.
 Values: outputs are deviations from each vehicle's trim, except the outputs its type lists in
 ``absolute_outputs`` (the trim added back, as the type's paper plots them, e.g. Pallett's stand
 altitude 0.75 -> 1.20 m; the axis label says ``absolute``). In a mixed fleet, vehicles whose output
-has another unit than the leader's get their own y axis (right). Inputs get one panel per unit; a
+has another unit than the leader's (or is absolute where the leader's is not) get their own y axis
+(right). Inputs get one panel per unit; a
 panel whose inputs sit at very different levels (one input's excursion below :data:`FLAT` of the
 panel's range, e.g. a stand's collective 1.6 next to its tail rotor 7.5) shows deviations from
 the trim inputs, labelled ``- trim``."""
@@ -162,7 +163,7 @@ def build_run_figure(exp: Experiment, strategy: str, log):
     panels = input_panels(exp, log)
     rows = len(shown) + len(panels)
     many = exp.N > MANY
-    mixed = len({(k, display_factor(v.vtype.outputs[k].unit)[1]) for v in exp.vehicles for k in shown}) > len(shown)
+    mixed = len({(k, _axis_key(v.vtype, k)) for v in exp.vehicles for k in shown}) > len(shown)
     fig, axes = plt.subplots(rows, 2, figsize=(14 if many or mixed else 12, 2.6 * rows), sharex=True, squeeze=False)
     c = commands(exp, log.r, log.z)
     offset = output_offsets(exp)
@@ -175,7 +176,8 @@ def build_run_figure(exp: Experiment, strategy: str, log):
         for i, v in enumerate(exp.vehicles):
             f_i, unit_i = display_factor(v.vtype.outputs[k].unit)
             target = ax
-            if unit_i != lead_unit:  # mixed fleet: another unit gets its own (right) axis
+            if _axis_key(v.vtype, k) != _axis_key(leader, k):  # mixed fleet: another unit (or absolute
+                # values next to deviations) gets its own (right) axis
                 if ax not in twins:
                     twins[ax] = ax.twinx()
                     twins[ax].set_ylabel(_output_label(v.vtype, k, unit_i))
@@ -224,6 +226,11 @@ def build_run_figure(exp: Experiment, strategy: str, log):
             _legend(ax, len(ax.get_lines()), many, fontsize=7 if ax in axes[len(shown):, 0] else 8)
     fig.suptitle(f"{exp.name} - {strategy} ({_status(log.status)})")
     return fig
+
+
+def _axis_key(vtype, k: int) -> tuple[str, bool]:
+    """What output k of a vehicle type can share a y axis with: its display unit and whether it is absolute."""
+    return display_factor(vtype.outputs[k].unit)[1], vtype.outputs[k].name in vtype.absolute_outputs
 
 
 def _output_label(vtype, k: int, unit: str) -> str:
