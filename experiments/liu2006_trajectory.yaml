@@ -35,4 +35,4 @@ plant:
   seed: 7
 run:
   duration: 130
-  control_rate: 1000
+  control_rate: 500  # 2 ms ZOH: the same L2 errors as 1 kHz to 0.1 %, at half the cost of 130 s

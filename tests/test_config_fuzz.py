@@ -79,5 +79,7 @@ def test_mutated_experiments_fail_clearly_or_run(tmp_path, case):
     text = err.getvalue()
     assert "Traceback" not in text, f"{where}: {text}"
     if code != 0:
+        # sanity warnings (a reference outside the envelope) may come first; the failure is one error line
+        text = "".join(ln for ln in text.splitlines(keepends=True) if not ln.startswith("fleet run: warning:"))
         assert text.startswith("fleet run: error:") or text.startswith("error:"), f"{where}: {text!r}"
         assert str(exp) in text or "fleet run" in text, f"{where}: the message does not name the file: {text!r}"
