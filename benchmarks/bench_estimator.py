@@ -5,7 +5,9 @@ Flies ``experiments/liu2006_trajectory_observer.yaml`` (rates as noisy as first-
 steady-state Kalman filter (the file as shipped) and with the filters removed (the controller feeds
 back the measured state, as helilab did before); a third run with the filters removed and the rate
 noise of ``liu2006_trajectory.yaml`` (0.05 deg/s: near-perfect rate sensors) is the baseline the
-filter should come close to. Prints per strategy, summed over the vehicles:
+filter should come close to; a fourth flies the filters removed with ``plant.rates: difference`` and no
+rate noise: the rates are the backward differences of the 4096-count encoder angles at 1 kHz, as a
+real encoder-only rig measures them. Prints per strategy, summed over the vehicles:
 
 * L2 tracking error of elevation and travel (deg*s^0.5, as in report.json);
 * peak input |u| over the run (V; the actuators saturate at +-5 V);
@@ -63,13 +65,18 @@ def main() -> None:
         v.pop("estimator")
     clean = copy.deepcopy(measured)
     clean["plant"]["noise"] = {"elevation_rate": 0.05, "pitch_rate": 0.05, "travel_rate": 0.05}
+    differenced = copy.deepcopy(measured)
+    differenced["plant"]["noise"] = {}
+    differenced["plant"]["rates"] = "difference"
     print(f"{'strategy':14s} {'metric':16s} {'measured rates':>15s} {'Kalman filter':>14s} {'ratio':>9s} "
-          f"{'clean rates':>12s}")
+          f"{'clean rates':>12s} {'differenced':>12s}")
     for strategy in args.strategies:
-        a, b, c = fly(measured, strategy), fly(observer, strategy), fly(clean, strategy)
-        print(f"{strategy:14s} {'status':16s} {a['status']:>15s} {b['status']:>14s} {'':9s} {c['status']:>12s}")
+        a, b, c, d = (fly(doc, strategy) for doc in (measured, observer, clean, differenced))
+        print(f"{strategy:14s} {'status':16s} {a['status']:>15s} {b['status']:>14s} {'':9s} {c['status']:>12s} "
+              f"{d['status']:>12s}")
         for key in ("L2 elevation", "L2 travel", "peak |u|", "input noise rms"):
-            print(f"{'':14s} {key:16s} {a[key]:15.4g} {b[key]:14.4g} {b[key] / a[key]:9.3g} {c[key]:12.4g}")
+            print(f"{'':14s} {key:16s} {a[key]:15.4g} {b[key]:14.4g} {b[key] / a[key]:9.3g} {c[key]:12.4g} "
+                  f"{d[key]:12.4g}")
 
 
 if __name__ == "__main__":

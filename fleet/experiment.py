@@ -204,6 +204,16 @@ class _Resolver:
             if key not in names:
                 self.fail(f"plant.noise.{key}", f"unknown state of {vtype.name} (vehicle {item.id}); "
                           f"known: {', '.join(names)}")
+        if plant.rates == "difference":
+            rates_at = f"{where}.plant.rates" if item.plant.rates is not None else "plant.rates"
+            if not vtype.rate_of:
+                self.fail(rates_at, f"difference needs to know which states are rates of which: {vtype.name} "
+                          f"(vehicle {item.id}) declares no rate_of; use measured")
+            for key in plant.noise:
+                if names.index(key) in vtype.rate_of:
+                    self.fail(f"plant.noise.{key}", f"with plant.rates: difference {key} is the difference of the "
+                              f"measured {names[vtype.rate_of[names.index(key)]]}; its noise comes from that "
+                              f"state's noise and quantisation (vehicle {item.id})")
         controller = item.controller
         from .laws import get_law
 

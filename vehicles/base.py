@@ -218,6 +218,9 @@ class VehicleType(ABC):
     output_states: ClassVar[tuple[int, ...]]
     #: indices of states that are angles read by encoders (quantisation applies)
     angle_states: ClassVar[tuple[int, ...]] = ()
+    #: rate state -> the state it is the time derivative of (``plant.rates: difference`` measures the
+    #: former as the backward difference of the latter); a type without it cannot use that option
+    rate_of: ClassVar[Mapping[int, int]] = {}
     #: (position index, velocity index) of the axis that may carry truth-plant friction, or None
     friction_axis: ClassVar[tuple[int, int] | None] = None
     rhs: ClassVar[Callable]

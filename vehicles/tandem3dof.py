@@ -90,6 +90,7 @@ class Tandem3DOF(VehicleType):
     outputs = (states[0], states[2])
     output_states = (0, 2)
     angle_states = (0, 1, 2)
+    rate_of = {3: 0, 4: 1, 5: 2}
     friction_axis = (2, 5)
     parameters = (
         ParamSpec("g", "m/s^2", "gravitational acceleration", minimum=0.0),

@@ -69,6 +69,7 @@ class VStandYaw(VehicleType):
     outputs = (states[0], states[1])
     output_states = (0, 1)
     angle_states = (1,)  # psi: angular encoder; z comes from a linear optical encoder
+    rate_of = {2: 0, 3: 1}
     friction_axis = None
     parameters = (
         ParamSpec("k1", "m/s^2", "altitude acceleration per unit u1 (c8 Omega^2 / m)", minimum=0.0),

@@ -18,10 +18,10 @@ from pathlib import Path
 import numpy as np
 
 from ..experiment import Experiment
-from ..sim.build import build_plant
+from ..sim.build import build_plant_arrays, build_sensing
 from ..sim.dispatch import plant_kernels
-from ..sim.kernels import measure, plant_workspace
-from ..sim.runner import CHUNK_TICKS
+from ..sim.kernels import plant_workspace
+from ..sim.tick import NoiseStream
 
 
 class DriverError(RuntimeError):
@@ -76,9 +76,10 @@ class Driver(ABC):
 class SimDriver(Driver):
     """Vehicle ``index`` of an experiment's truth plant, integrated alone.
 
-    Noise (stream ``default_rng([seed, index])`` drawn in chunks of
-    :data:`fleet.sim.runner.CHUNK_TICKS`), quantisation and the measurement delay follow the
-    in-process simulator exactly.
+    Composed of the tick's pieces that the in-process simulator runs (:mod:`fleet.sim.tick`):
+    ``read_sensors`` is the sense step (the vehicle's own noise stream ``default_rng([seed, index])``,
+    quantisation, differenced rates, the delay ring), ``step`` actuates and integrates
+    (``plant_advance``) and shifts the sensor, so a lockstep bus run reproduces the simulation exactly.
     """
 
     name = "sim"
@@ -88,51 +89,44 @@ class SimDriver(Driver):
         self.exp, self.index = exp, index
         self.x0_design = linear_model.x0.copy()  # the simulator's divergence check is relative to it
         self.single = _single_vehicle(exp, index)
-        self.plant, self.qstep, self.sigma, self.delay = build_plant(self.single, [linear_model])
+        self.plant = build_plant_arrays(self.single, [linear_model])
+        self.sensing = build_sensing(self.single)
         self.n = exp.vehicles[index].vtype.n
-        self.ticks = exp.run.ticks
-        self.advance = plant_kernels().plant_advance
+        kernels = plant_kernels()
+        self.advance, self.sense, self.shift = kernels.plant_advance, kernels.sense, kernels.sensor_shift
 
     def open(self) -> None:
         v = self.exp.vehicles[self.index]
         self.S = np.concatenate([self.plant.x0 + v.initial, self.plant.u0])
         self.work = plant_workspace(self.S, self.plant.u0)
         self.u = self.plant.u0.copy()
-        self.ybuf = np.empty((self.delay + 1, self.n))
-        measure(self.S, np.zeros(self.n), self.qstep, self.ybuf[0])
-        self.ybuf[:] = self.ybuf[0]
-        self.head = 0
-        self.k = 0
-        self.rng = np.random.default_rng([self.exp.plant_seed, self.index])
-        self.noise = np.zeros((0, self.n))
-        self.chunk_start = 0
+        self.sensor = self.sensing.sensor(self.S, self.exp.control_period)
+        self.noise = NoiseStream(self.exp.plant_seed, self.index, self.sensing.sigma)
+        self.noise_row = self.noise.next_row()  # this tick's noise (the stream runs on past the run: a descent)
 
     def read_sensors(self) -> np.ndarray:
-        if self.k >= self.chunk_start + self.noise.shape[0]:
-            # the simulator's chunks while the run lasts; beyond it (a descent) further chunks
-            self.chunk_start = self.k
-            rows = min(CHUNK_TICKS, self.ticks - self.k) if self.k < self.ticks else CHUNK_TICKS
-            self.noise = np.zeros((rows, self.n))
-            if self.sigma.any():
-                self.noise[:] = self.rng.standard_normal((rows, self.n)) * self.sigma
-        measure(self.S, self.noise[self.k - self.chunk_start], self.qstep, self.ybuf[self.head])
-        depth = self.ybuf.shape[0]
-        return (self.ybuf[(self.head + 1) % depth] if depth > 1 else self.ybuf[self.head]).copy()
+        return self.sense(self.sensor, self.S, self.noise_row).copy()
 
     def write_actuators(self, u: np.ndarray) -> None:
         self.u[:] = u
 
     def step(self) -> None:
         self.advance(self.plant, self.S, self.u, self.exp.run.integration_step, self.exp.run.substeps, self.work)
-        self.head = (self.head + 1) % self.ybuf.shape[0]
-        self.k += 1
+        self.shift(self.sensor)
+        self.noise_row = self.noise.next_row()
 
     def truth(self) -> np.ndarray:
         return self.S[: self.n].copy()
 
+    @property
+    def ybuf(self) -> np.ndarray:
+        """The sensor's delay ring, (delay + 1, n) measurements (a test may set it to start elsewhere)."""
+        return self.sensor.ybuf
+
     def warm_up(self) -> None:
         S = self.S.copy()
         self.advance(self.plant, S, self.u.copy(), self.exp.run.integration_step, 1, self.work)
+        self.sense(self.sensing.sensor(S, self.exp.control_period), S, self.noise_row)
 
 
 def _single_vehicle(exp: Experiment, index: int) -> Experiment:

@@ -71,6 +71,12 @@ class FrictionSpec(Spec):
     viscous: NonNegative = 0.0
 
 
+RatesMode = Literal["measured", "difference"]
+RATES_DOC = ("measured: rate sensors (truth + plant.noise); difference: the rates are the backward differences "
+             "of the measured (noisy, quantised, delayed) angles at the control period, as an encoder-only rig "
+             "gives them (the vehicle type's rate_of)")
+
+
 class PlantSpec(Spec):
     """The truth plant flown in simulation (the design model stays the clean linearisation)."""
 
@@ -82,6 +88,7 @@ class PlantSpec(Spec):
     noise: dict[str, NonNegative] = Field(default_factory=dict, description="Gaussian sigma per state, display units")
     delay: NonNegative = Field(0.0, description="s, measurement transport delay, rounded to control ticks")
     input_resolution: NonNegative = Field(0.0, description="command resolution in input units; 0 = continuous")
+    rates: RatesMode = Field("measured", description=RATES_DOC)
 
 
 class PlantOverrides(Spec):
@@ -95,6 +102,7 @@ class PlantOverrides(Spec):
     noise: dict[str, NonNegative] | None = None
     delay: NonNegative | None = None
     input_resolution: NonNegative | None = None
+    rates: RatesMode | None = Field(None, description=RATES_DOC)
 
 
 class FleetPlantSpec(PlantSpec):

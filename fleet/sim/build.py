@@ -13,6 +13,7 @@ from ..experiment import Experiment
 from ..units import display_factor
 from .dispatch import kernel_codes
 from .kernels import LAW_PARAMS, Controller, Plant
+from .tick import Sensing
 
 
 @dataclass
@@ -41,7 +42,42 @@ def _csr(M: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def build_plant(exp: Experiment, linear_models: list) -> tuple[Plant, np.ndarray, np.ndarray, int]:
-    """Plant arrays, encoder quantisation steps (n_total,), noise sigmas (n_total,) and delay ticks."""
+    """Plant arrays, encoder quantisation steps (n_total,), noise sigmas (n_total,) and delay ticks
+    (the last three: :func:`build_sensing`)."""
+    sensing = build_sensing(exp)
+    return build_plant_arrays(exp, linear_models), sensing.qstep, sensing.sigma, sensing.delay
+
+
+def build_sensing(exp: Experiment) -> Sensing:
+    """The fleet's sensors (:class:`fleet.sim.tick.Sensing`): encoder steps of the vehicle types' angle
+    states, ``plant.noise`` in SI units, the rates differenced under ``plant.rates: difference``
+    (:attr:`vehicles.VehicleType.rate_of`) and the transport delay in control ticks."""
+    layout = Layout.of(exp)
+    n_total = int(layout.xoff[-1])
+    qstep = np.zeros(n_total)
+    sigma = np.zeros(n_total)
+    rate_of = np.full(n_total, -1, dtype=np.int64)
+    delays = set()
+    for i, v in enumerate(exp.vehicles):
+        vt, opts, a = v.vtype, v.plant, int(layout.xoff[i])
+        if opts.encoder_counts:
+            for k in vt.angle_states:
+                qstep[a + k] = 2 * math.pi / opts.encoder_counts
+        for name, value in opts.noise.items():
+            k = [s.name for s in vt.states].index(name)
+            sigma[a + k] = value / display_factor(vt.states[k].unit)[0]
+        if opts.rates == "difference":
+            for rate, angle in vt.rate_of.items():
+                rate_of[a + rate] = a + angle
+        delays.add(int(round(opts.delay * exp.run.control_rate)))
+    if len(delays) > 1:
+        raise ValueError("plant.delay: all vehicles must share one transport delay (per-vehicle delays "
+                         "are not supported by the simulator yet)")
+    return Sensing(qstep, sigma, rate_of, delays.pop())
+
+
+def build_plant_arrays(exp: Experiment, linear_models: list) -> Plant:
+    """The truth plant's arrays (:data:`fleet.sim.kernels.Plant`)."""
     layout = Layout.of(exp)
     N = exp.N
     nmax = max(v.vtype.n for v in exp.vehicles)
@@ -58,9 +94,6 @@ def build_plant(exp: Experiment, linear_models: list) -> tuple[Plant, np.ndarray
     fric[:, :2] = -1
     lo = np.full(m_total, -np.inf)
     hi = np.full(m_total, np.inf)
-    qstep = np.zeros(n_total)
-    sigma = np.zeros(n_total)
-    delays = set()
     codes = kernel_codes()
     for i, v in enumerate(exp.vehicles):
         vt, opts = v.vtype, v.plant
@@ -86,18 +119,8 @@ def build_plant(exp: Experiment, linear_models: list) -> tuple[Plant, np.ndarray
             J = float(vt.friction_inertia(params)[0])
             f = opts.friction
             fric[i] = [a + pos, a + vel, f.static / J, f.coulomb / J, f.viscous / J]
-        if opts.encoder_counts:
-            for k in vt.angle_states:
-                qstep[a + k] = 2 * math.pi / opts.encoder_counts
-        for name, value in opts.noise.items():
-            k = [s.name for s in vt.states].index(name)
-            sigma[a + k] = value / display_factor(vt.states[k].unit)[0]
-        delays.add(int(round(opts.delay * exp.run.control_rate)))
-    if len(delays) > 1:
-        raise ValueError("plant.delay: all vehicles must share one transport delay (per-vehicle delays "
-                         "are not supported by the simulator yet)")
-    plant = Plant(code, layout.xoff, layout.uoff, P, Alin, Blin, x0, u0, tau, fric, lo, hi)
-    return plant, qstep, sigma, delays.pop()
+    return Plant(code=code, xoff=layout.xoff, uoff=layout.uoff, P=P, Alin=Alin, Blin=Blin, x0=x0, u0=u0, tau=tau,
+                 fric=fric, lo=lo, hi=hi)
 
 
 def build_controller(exp: Experiment, K: np.ndarray, Ce: np.ndarray, De: np.ndarray, plant: Plant,

@@ -37,6 +37,15 @@ Plant = namedtuple("Plant", [
     "lo", "hi",    # (m_total,) the actuators' own limits (+-inf with plant.saturation off)
 ])
 
+Sensor = namedtuple("Sensor", [
+    "qstep",       # (n,) encoder step of each state, rad (0 = not quantised)
+    "rate_of",     # (n,) int64: -1 = measured as truth + noise; a >= 0 = backward difference of state a
+    "Ts",          # float, control period, s (the differences' time step)
+    "ybuf",        # (depth, n) ring of measurements: the transport delay is depth - 1 ticks
+    "head",        # (1,) int64 ring row of this tick's measurement (mutable)
+    "last",        # (n,) the previous tick's undelayed measurement (mutable)
+])
+
 Controller = namedtuple("Controller", [
     "k_ptr", "k_idx", "k_val",      # CSR of K (m_total x n_aug), u = u0 - K xa
     "ce_ptr", "ce_idx", "ce_val",   # CSR of Ce (N p x n_aug): errors e = Ce xa + De r
@@ -115,6 +124,49 @@ def measure(S, noise, qstep, Y):
 
 
 @numba.njit(cache=True, error_model="numpy")
+def sense(sensor, S, noise):
+    """The sense step of a tick: this tick's measurement into the delay ring, and the delayed one out.
+
+    ``measure`` (truth + noise, quantised), then every state with ``rate_of[j] = a >= 0`` is replaced by
+    the backward difference ``(y_a[k] - y_a[k-1]) / Ts`` of the measured (noisy, quantised) state a, as an
+    encoder-only rig differentiates its angles (``plant.rates: difference``). Returns the measurement
+    of ``depth - 1`` ticks ago (a view into the ring, valid until the next :func:`sensor_shift`).
+    Calling it twice in one tick gives the same row: the tick ends with :func:`sensor_shift`.
+    """
+    head = sensor.head[0]
+    row = sensor.ybuf[head]
+    measure(S, noise, sensor.qstep, row)
+    for j in range(row.shape[0]):
+        a = sensor.rate_of[j]
+        if a >= 0:
+            row[j] = (row[a] - sensor.last[a]) / sensor.Ts
+    return sensor.ybuf[(head + 1) % sensor.ybuf.shape[0]]
+
+
+@numba.njit(cache=True, error_model="numpy")
+def sensor_shift(sensor):
+    """End of a tick: this tick's measurement becomes the previous one, the ring moves by one row."""
+    head = sensor.head[0]
+    sensor.last[:] = sensor.ybuf[head]
+    sensor.head[0] = (head + 1) % sensor.ybuf.shape[0]
+
+
+@numba.njit(cache=True, error_model="numpy")
+def sensor_reset(sensor, S):
+    """Fill the ring with the noise-free measurement of S (the rig at rest before its first tick):
+    measured states quantised, differenced rates 0 (no earlier sample to difference)."""
+    row = sensor.ybuf[0]
+    measure(S, np.zeros(row.shape[0]), sensor.qstep, row)
+    for j in range(row.shape[0]):
+        if sensor.rate_of[j] >= 0:
+            row[j] = 0.0
+    for d in range(1, sensor.ybuf.shape[0]):
+        sensor.ybuf[d] = row
+    sensor.last[:] = row
+    sensor.head[0] = 0
+
+
+@numba.njit(cache=True, error_model="numpy")
 def _csr_matvec(ptr, idx, val, v, out):
     for r in range(ptr.shape[0] - 1):
         s = 0.0
@@ -186,6 +238,14 @@ def control_step(ctrl, Y, r, xi, Ts, u, z, c, saturated, work):
             xi[k] += Ts * e[k]
     if ctrl.est_on.any():
         _predict(ctrl, u, tmp)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def control_tick(ctrl, Y, r, xi, Ts, u, z, c, saturated, work, xi_before):
+    """The control step of a tick: :func:`control_step`, with the integral states as they were before
+    its update copied to ``xi_before`` (what the logs and the agents' command messages record for the tick)."""
+    xi_before[:] = xi
+    control_step(ctrl, Y, r, xi, Ts, u, z, c, saturated, work)
 
 
 @numba.njit(cache=True, error_model="numpy")

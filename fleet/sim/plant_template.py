@@ -11,7 +11,7 @@ a caller cached elsewhere would keep an old dispatcher. Conventions as in
 import numba
 import numpy as np
 
-from fleet.sim.kernels import _karnopp, control_step, measure
+from fleet.sim.kernels import Sensor, _karnopp, control_tick, sense, sensor_shift
 
 # {vehicle_deriv}: fleet.sim.dispatch puts the generated dispatcher here
 
@@ -72,33 +72,32 @@ def plant_advance(plant, S, ucmd, dt, substeps, work):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def simulate_chunk(plant, ctrl, S, xi, ybuf, head, k0, k1, R, noise, qstep, Ts, dt, substeps, limit,
+def simulate_ticks(plant, ctrl, sensor, S, xi, k0, k1, R, noise, Ts, dt, substeps, limit,
                    log_every, log_t, log_r, log_x, log_u, log_z, log_c, log_xi):
-    """Run control ticks k0 <= k < k1 (R and noise rows are indexed k - k0).
+    """Run control ticks k0 <= k < k1 (R and noise rows are indexed k - k0), each composed of the
+    tick's pieces (:mod:`fleet.sim.tick`): ``sense`` -> ``control_tick`` -> log -> ``plant_advance`` ->
+    ``sensor_shift``.
 
-    ``ybuf`` is a ring buffer of past measurements implementing the transport delay
-    (its length - 1 ticks). Logs every ``log_every``-th tick into row k // log_every.
-    Returns (status, head, tick): status 0 = ok, 1 = non-finite state, 2 = runaway state
+    Logs every ``log_every``-th tick into row k // log_every (truth x, its outputs' deviations z, the
+    commands c, the inputs u and the integral states before the tick's update).
+    Returns (status, tick): status 0 = ok, 1 = non-finite state, 2 = runaway state
     (|x - x0| > limit); tick is the first bad tick.
     """
     n_total = ctrl.aug_of_x.shape[0]
     m_total = ctrl.u0.shape[0]
     nz = ctrl.zidx.shape[0]
     N = plant.code.shape[0]
-    depth = ybuf.shape[0]
     u = np.empty(m_total)
     z = np.empty(nz)
     c = np.empty(nz)
     sat = np.zeros(N, dtype=np.bool_)
-    pwork = np.empty((5, S.shape[0] + m_total))
+    pwork = np.empty((5, S.shape[0] + m_total))  # plant_workspace
     cwork = np.empty(3 * n_total + 3 * nz)  # control_workspace
     xi_before = np.empty(nz)
     for k in range(k0, k1):
         row = k - k0
-        measure(S, noise[row], qstep, ybuf[head])
-        delayed = ybuf[(head + 1) % depth] if depth > 1 else ybuf[head]
-        xi_before[:] = xi
-        control_step(ctrl, delayed, R[row], xi, Ts, u, z, c, sat, cwork)
+        delayed = sense(sensor, S, noise[row])
+        control_tick(ctrl, delayed, R[row], xi, Ts, u, z, c, sat, cwork, xi_before)
         if k % log_every == 0:
             L = k // log_every
             log_t[L] = k * Ts
@@ -110,10 +109,23 @@ def simulate_chunk(plant, ctrl, S, xi, ybuf, head, k0, k1, R, noise, qstep, Ts, 
             log_c[L] = c
             log_xi[L] = xi_before
         plant_advance(plant, S, u, dt, substeps, pwork)
-        head = (head + 1) % depth
+        sensor_shift(sensor)
         for j in range(n_total):
             if not np.isfinite(S[j]):
-                return 1, head, k
+                return 1, k
             if abs(S[j] - ctrl.x0[j]) > limit:
-                return 2, head, k
-    return 0, head, k1
+                return 2, k
+    return 0, k1
+
+
+def simulate_chunk(plant, ctrl, S, xi, ybuf, head, k0, k1, R, noise, qstep, Ts, dt, substeps, limit,
+                   log_every, log_t, log_r, log_x, log_u, log_z, log_c, log_xi):
+    """:func:`simulate_ticks` with the sensor as separate arguments (measured rates only), returning
+    (status, head, tick): the entry point of :mod:`fleet.sweep.batch` until it builds a
+    :class:`fleet.sim.kernels.Sensor` (``Sensing.sensor``) itself; remove it then."""
+    depth = ybuf.shape[0]
+    sensor = Sensor(qstep, np.full(qstep.shape[0], -1, dtype=np.int64), float(Ts), ybuf,
+                    np.array([head], dtype=np.int64), ybuf[(head - 1) % depth].copy())
+    status, tick = simulate_ticks(plant, ctrl, sensor, S, xi, k0, k1, R, noise, Ts, dt, substeps, limit,
+                                  log_every, log_t, log_r, log_x, log_u, log_z, log_c, log_xi)
+    return status, int(sensor.head[0]), tick

@@ -2,10 +2,11 @@
 
 RK4 at ``run.integration_step``, the controller at ``run.control_rate`` with zero-order
 hold, input saturation with clamping anti-windup, seeded measurement noise (one stream per
-vehicle: ``numpy.random.default_rng([seed, vehicle index])``), encoder quantisation and a
-measurement transport delay rounded to whole control ticks. The time loop runs in compiled
-chunks of ticks; between chunks Python draws the noise, updates the progress bar and
-checks for divergence. A Ctrl-C (KeyboardInterrupt) ends the run after the last whole chunk:
+vehicle: :class:`fleet.sim.tick.NoiseStream`), encoder quantisation, rates measured or
+differenced from the measured angles, and a measurement transport delay rounded to whole
+control ticks (the tick's pieces: :mod:`fleet.sim.tick`). The time loop runs in compiled
+chunks of ticks (``simulate_ticks``); between chunks Python draws the noise, updates the
+progress bar and checks for divergence; the results do not depend on the chunk size. A Ctrl-C (KeyboardInterrupt) ends the run after the last whole chunk:
 the log up to there is returned with status ``interrupted at t = ... s``.
 """
 
@@ -18,9 +19,9 @@ from tqdm import tqdm
 from ..experiment import Experiment
 from ..reference import reference_signal
 from ..runlog import RunLog
-from .build import Layout, build_controller, build_plant
+from .build import Layout, build_controller, build_plant_arrays, build_sensing
 from .dispatch import plant_kernels
-from .kernels import measure
+from .tick import FleetNoise
 
 CHUNK_TICKS = 1000
 STATUS = {0: "completed", 1: "aborted: non-finite state", 2: "aborted: runaway state"}
@@ -39,7 +40,8 @@ def simulate(exp: Experiment, K: np.ndarray, Ce: np.ndarray, De: np.ndarray, lin
     """Run the experiment's scenario with gain K (u = -K x_aug) and optional extra control laws
     (:class:`fleet.sim.build.ControlLaws`); ``label`` names the progress bar (default: the
     experiment's name); raises SimulationDiverged."""
-    plant, qstep, sigma, delay = build_plant(exp, linear_models)
+    plant = build_plant_arrays(exp, linear_models)
+    sensing = build_sensing(exp)
     ctrl = build_controller(exp, K, Ce, De, plant, linear_models, laws)
     layout = Layout.of(exp)
     N, p = exp.N, layout.p
@@ -54,11 +56,8 @@ def simulate(exp: Experiment, K: np.ndarray, Ce: np.ndarray, De: np.ndarray, lin
     m_total = int(layout.uoff[-1])
     S = np.concatenate([plant.x0 + np.concatenate([v.initial for v in exp.vehicles]), plant.u0])
     xi = np.zeros(N * p)
-    ybuf = np.empty((delay + 1, n_total))
-    measure(S, np.zeros(n_total), qstep, ybuf[0])
-    ybuf[:] = ybuf[0]
-    head = 0
-    rngs = [np.random.default_rng([exp.plant_seed, i]) for i in range(N)]
+    sensor = sensing.sensor(S, Ts)
+    noise = FleetNoise(exp.plant_seed, sensing.sigma, layout.xoff)
 
     log_t = np.full(rows, np.nan)
     log_r = np.full((rows, p), np.nan)
@@ -69,20 +68,15 @@ def simulate(exp: Experiment, K: np.ndarray, Ce: np.ndarray, De: np.ndarray, lin
     log_xi = np.full((rows, N * p), np.nan)
 
     status, bad_tick, done, interrupted = 0, ticks, 0, False
-    simulate_chunk = plant_kernels().simulate_chunk
+    simulate_ticks = plant_kernels().simulate_ticks
     show = progress and sys.stderr.isatty()
     with tqdm(total=round(exp.run.duration, 6), unit="sim s", desc=label or exp.name, disable=not show, delay=2.0,
               leave=False, bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} sim s [{elapsed}<{remaining}]") as bar:
         try:
             for k0 in range(0, ticks, CHUNK_TICKS):
                 k1 = min(ticks, k0 + CHUNK_TICKS)
-                noise = np.zeros((k1 - k0, n_total))
-                if sigma.any():
-                    for i in range(N):
-                        a, b = layout.xoff[i], layout.xoff[i + 1]
-                        noise[:, a:b] = rngs[i].standard_normal((k1 - k0, b - a)) * sigma[a:b]
-                status, head, bad_tick = simulate_chunk(
-                    plant, ctrl, S, xi, ybuf, head, k0, k1, R[k0:k1], noise, qstep, Ts,
+                status, bad_tick = simulate_ticks(
+                    plant, ctrl, sensor, S, xi, k0, k1, R[k0:k1], noise.take(k1 - k0), Ts,
                     exp.run.integration_step, exp.run.substeps, exp.run.divergence_limit, every,
                     log_t, log_r, log_x, log_u, log_z, log_c, log_xi)
                 done = k1

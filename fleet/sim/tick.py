@@ -1,0 +1,97 @@
+"""The pieces of one control tick, shared by the in-process simulator, a simulated rig and batches.
+
+A tick is: **sense** (noise, quantisation, differenced rates, transport delay:
+:func:`fleet.sim.kernels.sense` on a :class:`fleet.sim.kernels.Sensor`), **control**
+(:func:`control_tick`: ``control_step`` with the integral state logged before its update) and
+**actuate + integrate** (``plant_advance`` of :mod:`fleet.sim.plant_template`), then
+:func:`fleet.sim.kernels.sensor_shift`. The compiled time loop (``simulate_ticks``) and
+:class:`fleet.bus.drivers.SimDriver` compose these same functions, so they execute the same
+floating-point operations.
+
+Measurement noise: vehicle i draws from its own stream ``numpy.random.default_rng([seed, i])``,
+one row of ``n_i`` standard normals per tick (times the sigmas), in tick order. numpy's
+``Generator`` fills arrays sequentially, so the stream does not depend on how many ticks are
+drawn at once (:class:`NoiseStream`): the simulator's chunks, a rig's ticks and a batch all see
+the same noise.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .kernels import Sensor, sensor_reset
+
+#: ticks a :class:`NoiseStream` draws at once when read tick by tick (does not change the draws)
+NOISE_BLOCK = 256
+
+
+@dataclass(frozen=True)
+class Sensing:
+    """What the sensors of a fleet (or of one vehicle) do, flat over its states (SI units).
+
+    ``qstep``: encoder step per state (rad; 0 = not quantised); ``sigma``: Gaussian noise sigma per
+    state; ``rate_of``: -1 for a state measured as truth + noise, ``a`` for a rate measured as the
+    backward difference of state ``a`` (``plant.rates: difference``); ``delay``: transport delay in
+    control ticks.
+    """
+
+    qstep: np.ndarray
+    sigma: np.ndarray
+    rate_of: np.ndarray
+    delay: int
+
+    def sensor(self, S: np.ndarray, Ts: float) -> Sensor:
+        """A fresh sensor for the plant state S (the ring filled with its noise-free measurement)."""
+        n = self.qstep.shape[0]
+        sensor = Sensor(self.qstep, self.rate_of, float(Ts), np.empty((self.delay + 1, n)),
+                        np.zeros(1, dtype=np.int64), np.empty(n))
+        sensor_reset(sensor, S)
+        return sensor
+
+
+class NoiseStream:
+    """Measurement noise of one vehicle: ``default_rng([seed, index])``, a row per tick, times ``sigma``.
+
+    :meth:`take` (the next ``rows`` ticks) and :meth:`next_row` (the next tick) read the same stream in
+    order and may be mixed; a stream with every sigma 0 draws nothing and gives zeros.
+    """
+
+    def __init__(self, seed: int, index: int, sigma: np.ndarray):
+        self.sigma = np.asarray(sigma, dtype=float)
+        self.n = self.sigma.shape[0]
+        self.rng = np.random.default_rng([seed, index]) if self.sigma.any() else None
+        self._block = np.zeros((0, self.n))
+        self._pos = 0
+
+    def _draw(self, rows: int) -> np.ndarray:
+        if self.rng is None:
+            return np.zeros((rows, self.n))
+        return self.rng.standard_normal((rows, self.n)) * self.sigma
+
+    def take(self, rows: int) -> np.ndarray:
+        """Noise of the next ``rows`` ticks, shape (rows, n)."""
+        kept = self._block[self._pos : self._pos + rows]
+        self._pos += kept.shape[0]
+        if kept.shape[0] == rows:
+            return kept.copy()
+        return np.concatenate([kept, self._draw(rows - kept.shape[0])])
+
+    def next_row(self) -> np.ndarray:
+        """Noise of the next tick, shape (n,) (drawn :data:`NOISE_BLOCK` ticks at a time)."""
+        if self._pos == self._block.shape[0]:
+            self._block, self._pos = self._draw(NOISE_BLOCK), 0
+        self._pos += 1
+        return self._block[self._pos - 1]
+
+
+class FleetNoise:
+    """The noise streams of a fleet's vehicles side by side: ``take(rows)`` is (rows, n_total)."""
+
+    def __init__(self, seed: int, sigma: np.ndarray, xoff: np.ndarray):
+        self.xoff = np.asarray(xoff)
+        self.streams = [NoiseStream(seed, i, sigma[self.xoff[i] : self.xoff[i + 1]]) for i in range(len(xoff) - 1)]
+
+    def take(self, rows: int) -> np.ndarray:
+        return np.concatenate([s.take(rows) for s in self.streams], axis=1)
