@@ -23,9 +23,8 @@ from fleet.bus.backend import BusBackend
 from fleet.bus.supervisor import BusPlan
 from fleet.experiment import ExperimentError, resolve_experiment
 from fleet.pipeline import gains, prepare, run_strategy
-from fleet.sim.build import Layout, build_controller, build_plant
+from fleet.sim.build import Layout, build_controller, build_plant_arrays, build_sensing
 from fleet.sim.dispatch import plant_kernels
-from fleet.sim.kernels import measure
 
 ROOT = Path(__file__).resolve().parents[1]
 BASE = yaml.safe_load((ROOT / "experiments" / "liu2006_elevation_step.yaml").read_text())
@@ -89,27 +88,26 @@ def rate_errors(doc: dict, tmp_path: Path, ticks: int) -> tuple[float, float]:
     """RMS over the run and every rate state of (filter estimate - truth) and (measured - truth), rad/s,
     stepping the simulator's own compiled chunk one tick at a time to read the filter's state."""
     exp, prep, ctrl = controller_of(doc, tmp_path)
-    plant, qstep, sigma, delay = build_plant(exp, prep.models)
+    plant, sensing = build_plant_arrays(exp, prep.models), build_sensing(exp)
     layout = Layout.of(exp)
     n_total = int(layout.xoff[-1])
     rates = np.concatenate([layout.xoff[i] + np.arange(3, 6) for i in range(exp.N)])
     S = np.concatenate([plant.x0, plant.u0])
     xi = np.zeros(exp.N * layout.p)
-    ybuf = np.empty((1, n_total))
-    measure(S, np.zeros(n_total), qstep, ybuf[0])
+    sensor = sensing.sensor(S, exp.control_period)
     rng = np.random.default_rng(3)
     R = np.tile(np.radians([10.0, 5.0]), (ticks, 1))
     one = lambda w: np.full((1, w), np.nan)  # noqa: E731
     err_est, err_meas = [], []
     for k in range(ticks):
-        noise = (rng.standard_normal(n_total) * sigma)[None, :]
+        noise = (rng.standard_normal(n_total) * sensing.sigma)[None, :]
         truth = S[rates].copy()
-        status, _, _ = plant_kernels().simulate_chunk(
-            plant, ctrl, S, xi, ybuf, 0, k, k + 1, R[k : k + 1], noise, qstep, exp.control_period,
+        status, _ = plant_kernels().simulate_ticks(
+            plant, ctrl, sensor, S, xi, k, k + 1, R[k : k + 1], noise, exp.control_period,
             exp.run.integration_step, exp.run.substeps, 1e3, 10 ** 9, one(1)[0], one(2), one(n_total),
             one(plant.u0.shape[0]), one(xi.shape[0]), one(xi.shape[0]), one(xi.shape[0]))
         assert status == 0
-        err_meas.append(ybuf[0][rates] - truth)  # what tick k measured, against the truth at tick k
+        err_meas.append(sensor.last[rates] - truth)  # what tick k measured, against the truth at tick k
         if k >= 200:  # past the filter's transient: est_x = xh[k+1|k] against the truth at k + 1
             err_est.append(ctrl.est_x[rates] + ctrl.x0[rates] - S[rates])
     return float(np.sqrt(np.mean(np.square(err_est)))), float(np.sqrt(np.mean(np.square(err_meas))))
