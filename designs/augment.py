@@ -29,12 +29,53 @@ from .errors import DesignError
 from .topology import Topology
 
 
+@dataclass(frozen=True, eq=False)
+class Layout:
+    """Where every vehicle's signals live in the flat fleet arrays: the one layout of the designs, the
+    simulator and the bus.
+
+    Vehicle i owns the plant states ``xoff[i]:xoff[i+1]``, the inputs ``uoff[i]:uoff[i+1]`` and the
+    augmented states ``aoff[i]:aoff[i+1]`` = ``[x_i, xi_i]`` (its n_i plant deviations, then its p error
+    integrals); offsets are (N+1,) int64.
+    """
+
+    xoff: np.ndarray
+    uoff: np.ndarray
+    aoff: np.ndarray
+    p: int
+
+    @classmethod
+    def of_sizes(cls, n: Sequence[int], m: Sequence[int], p: int) -> "Layout":
+        """The layout of vehicles with n[i] states and m[i] inputs, each with p performance outputs."""
+        def offsets(sizes) -> np.ndarray:
+            return np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+
+        return cls(offsets(n), offsets(m), offsets(np.add(n, p)), int(p))
+
+    @classmethod
+    def of(cls, fleet) -> "Layout":
+        """The layout of a fleet whose ``vehicles`` carry their vehicle type as ``vtype`` (an experiment;
+        :attr:`fleet.experiment.Experiment.layout` holds it, computed once)."""
+        types = [v.vtype for v in fleet.vehicles]
+        return cls.of_sizes([t.n for t in types], [t.m for t in types], types[0].p)
+
+    @property
+    def state_slices(self) -> tuple[slice, ...]:
+        """Vehicle i's augmented states ``[x_i, xi_i]``."""
+        return tuple(slice(int(a), int(b)) for a, b in zip(self.aoff[:-1], self.aoff[1:]))
+
+    @property
+    def input_slices(self) -> tuple[slice, ...]:
+        """Vehicle i's inputs."""
+        return tuple(slice(int(a), int(b)) for a, b in zip(self.uoff[:-1], self.uoff[1:]))
+
+
 @dataclass(frozen=True)
 class AugmentedSystem:
     """Stacked augmented system; matrices in deviation variables, see the module docstring.
 
-    ``state_slices[i]`` / ``input_slices[i]`` index vehicle i's augmented states / inputs.
-    ``sample_period`` is None for continuous time, else the period ``Ts`` in seconds.
+    ``layout`` (:class:`Layout`) places vehicle i's augmented states and inputs (``state_slices[i]`` /
+    ``input_slices[i]``). ``sample_period`` is None for continuous time, else the period ``Ts`` in seconds.
     """
 
     A: np.ndarray
@@ -44,8 +85,7 @@ class AugmentedSystem:
     Ce: np.ndarray
     De: np.ndarray
     e_offset: np.ndarray
-    state_slices: tuple[slice, ...]
-    input_slices: tuple[slice, ...]
+    layout: Layout
     state_labels: tuple[str, ...]
     input_labels: tuple[str, ...]
     names: tuple[str, ...]
@@ -53,6 +93,14 @@ class AugmentedSystem:
     topology: Topology
     p: int
     sample_period: float | None = None
+
+    @property
+    def state_slices(self) -> tuple[slice, ...]:
+        return self.layout.state_slices
+
+    @property
+    def input_slices(self) -> tuple[slice, ...]:
+        return self.layout.input_slices
 
     @property
     def n(self) -> int:
@@ -127,14 +175,9 @@ def build_augmented(
     p = _common_p(names, models)
 
     N = len(models)
-    n_aug = sum(mo.n + p for mo in models)
-    m_tot = sum(mo.m for mo in models)
-    state_slices, input_slices = [], []
-    s0 = u0 = 0
-    for mo in models:
-        state_slices.append(slice(s0, s0 + mo.n + p))
-        input_slices.append(slice(u0, u0 + mo.m))
-        s0, u0 = s0 + mo.n + p, u0 + mo.m
+    layout = Layout.of_sizes([mo.n for mo in models], [mo.m for mo in models], p)
+    state_slices, input_slices = layout.state_slices, layout.input_slices
+    n_aug, m_tot = int(layout.aoff[-1]), int(layout.uoff[-1])
 
     Cz = np.zeros((N * p, n_aug))
     z0 = np.zeros(N * p)
@@ -160,7 +203,7 @@ def build_augmented(
         input_labels += [f"{name}.{s.name}" for s in mo.inputs]
     return AugmentedSystem(
         A=A, B=B, E=E, Cz=Cz, Ce=Ce, De=Gr, e_offset=Gz @ z0 - z0,
-        state_slices=tuple(state_slices), input_slices=tuple(input_slices),
+        layout=layout,
         state_labels=tuple(state_labels), input_labels=tuple(input_labels),
         names=names, models=models, topology=topology, p=p,
     )

@@ -21,13 +21,13 @@ import numpy as np
 
 from .experiment import Experiment
 from .laws import LawTarget, get_law
-from .sim.build import ControlLaws, Layout
+from .sim.build import ControlLaws
 
 
 def own_controllers(exp: Experiment, models: list) -> tuple[np.ndarray, ControlLaws]:
     """K (m_total x n_aug, on the augmented layout; integral columns zero) and the control laws,
     each vehicle's written by its law's ``build`` (:mod:`fleet.laws`)."""
-    layout = Layout.of(exp)
+    layout = exp.layout
     p = layout.p
     m_total, n_aug = int(layout.uoff[-1]), int(layout.aoff[-1])
     K = np.zeros((m_total, n_aug))

@@ -12,12 +12,14 @@ from __future__ import annotations
 
 import copy
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 import vehicles
+from designs.augment import Layout
 from designs.topology import Edge
 from vehicles import ModelError, ParamArray, VehicleType
 
@@ -92,6 +94,11 @@ class Experiment:
     @property
     def control_period(self) -> float:
         return self.run.period
+
+    @cached_property
+    def layout(self) -> Layout:
+        """Where every vehicle's signals live in the flat fleet arrays (computed once per experiment)."""
+        return Layout.of(self)
 
     def strategy(self, name: str) -> StrategySpec:
         for s in self.strategies:

@@ -23,7 +23,7 @@ from fleet.bus.backend import BusBackend
 from fleet.bus.supervisor import BusPlan
 from fleet.experiment import ExperimentError, resolve_experiment
 from fleet.pipeline import gains, prepare, run_strategy
-from fleet.sim.build import Layout, build_controller, build_plant_arrays, build_sensing
+from fleet.sim.build import build_controller, build_plant_arrays, build_sensing
 from fleet.sim.dispatch import plant_kernels
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -51,7 +51,7 @@ def controller_of(doc: dict, tmp_path: Path):
     exp = resolve_experiment(doc, tmp_path / "est.yaml")
     prep = prepare(exp)
     K, laws = gains(exp, prep, "serial", False)
-    plant = build_plant(exp, prep.models)[0]
+    plant = build_plant_arrays(exp, prep.models)
     return exp, prep, build_controller(exp, K, prep.aug.Ce, prep.aug.De, plant, prep.models, laws)
 
 
@@ -89,7 +89,7 @@ def rate_errors(doc: dict, tmp_path: Path, ticks: int) -> tuple[float, float]:
     stepping the simulator's own compiled chunk one tick at a time to read the filter's state."""
     exp, prep, ctrl = controller_of(doc, tmp_path)
     plant, sensing = build_plant_arrays(exp, prep.models), build_sensing(exp)
-    layout = Layout.of(exp)
+    layout = exp.layout
     n_total = int(layout.xoff[-1])
     rates = np.concatenate([layout.xoff[i] + np.arange(3, 6) for i in range(exp.N)])
     S = np.concatenate([plant.x0, plant.u0])
@@ -153,7 +153,7 @@ def test_vehicles_without_a_filter_feed_back_the_measurement_bit_for_bit(tmp_pat
 def test_an_agent_needs_the_inputs_of_the_estimated_vehicles_it_reads(tmp_path):
     exp, prep, ctrl = controller_of(short_doc(), tmp_path)
     K, _ = gains(exp, prep, "serial", False)
-    layout = Layout.of(exp)
+    layout = exp.layout
     assert needed_vehicles(layout, K, prep.aug.Ce, 2, layout.p) == {1, 2}
     # heli3 reads heli2's estimate, whose prediction needs heli2's inputs, which read heli1
     assert needed_vehicles(layout, K, prep.aug.Ce, 2, layout.p, frozenset({0, 1, 2})) == {0, 1, 2}
@@ -185,7 +185,7 @@ def message(mutate, build: bool = False) -> str:
         if build:
             prep = prepare(exp)
             K, laws = gains(exp, prep, "serial", False)
-            build_controller(exp, K, prep.aug.Ce, prep.aug.De, build_plant(exp, prep.models)[0], prep.models, laws)
+            build_controller(exp, K, prep.aug.Ce, prep.aug.De, build_plant_arrays(exp, prep.models), prep.models, laws)
     return str(info.value)
 
 

@@ -18,7 +18,7 @@ import yaml
 from fleet.bus.drivers import SimDriver
 from fleet.experiment import ExperimentError, resolve_experiment
 from fleet.pipeline import design_strategies, prepare, run_strategy
-from fleet.sim.build import Layout, build_controller, build_plant_arrays
+from fleet.sim.build import build_controller, build_plant_arrays
 from fleet.sim.dispatch import plant_kernels
 from fleet.sim.kernels import control_workspace
 from fleet.sim.tick import FleetNoise, NoiseStream
@@ -112,7 +112,7 @@ def test_simulated_rigs_composed_tick_by_tick_equal_the_simulation(tmp_path):
     assert report["status"] == "completed"
     K = design_strategies(exp, prep, ["centralized"])["centralized"].K
     ctrl = build_controller(exp, K, prep.aug.Ce, prep.aug.De, build_plant_arrays(exp, prep.models), prep.models)
-    layout = Layout.of(exp)
+    layout = exp.layout
     drivers = [SimDriver(exp, i, prep.models[i]) for i in range(exp.N)]
     for d in drivers:
         d.open()

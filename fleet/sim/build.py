@@ -8,6 +8,8 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
+from designs.augment import Layout  # noqa: F401 - the one layout (designs.augment), re-exported
+
 from ..estimator import estimator_arrays
 from ..experiment import Experiment
 from ..units import display_factor
@@ -16,29 +18,12 @@ from .kernels import LAW_PARAMS, Controller, Plant
 from .tick import Sensing
 
 
-@dataclass
-class Layout:
-    """Where every vehicle's signals live in the flat fleet arrays."""
-
-    xoff: np.ndarray  # (N+1,) plant-state offsets
-    uoff: np.ndarray  # (N+1,) input offsets
-    aoff: np.ndarray  # (N+1,) augmented-state offsets: vehicle i owns [x_i, xi_i]
-    p: int
-
-    @classmethod
-    def of(cls, exp: Experiment) -> "Layout":
-        n = [v.vtype.n for v in exp.vehicles]
-        m = [v.vtype.m for v in exp.vehicles]
-        p = exp.vehicles[0].vtype.p
-        return cls(np.concatenate([[0], np.cumsum(n)]).astype(np.int64),
-                   np.concatenate([[0], np.cumsum(m)]).astype(np.int64),
-                   np.concatenate([[0], np.cumsum(np.add(n, p))]).astype(np.int64), p)
-
-
-def _csr(M: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _csr_fields(prefix: str, M: np.ndarray) -> dict[str, np.ndarray]:
+    """``{prefix}_ptr``, ``{prefix}_idx``, ``{prefix}_val``: the CSR arrays of M (explicit zeros dropped)."""
     A = sp.csr_matrix(np.asarray(M, dtype=float))
     A.eliminate_zeros()
-    return A.indptr.astype(np.int64), A.indices.astype(np.int64), A.data.astype(float)
+    return {f"{prefix}_ptr": A.indptr.astype(np.int64), f"{prefix}_idx": A.indices.astype(np.int64),
+            f"{prefix}_val": A.data.astype(float)}
 
 
 def build_plant(exp: Experiment, linear_models: list) -> tuple[Plant, np.ndarray, np.ndarray, int]:
@@ -52,7 +37,7 @@ def build_sensing(exp: Experiment) -> Sensing:
     """The fleet's sensors (:class:`fleet.sim.tick.Sensing`): encoder steps of the vehicle types' angle
     states, ``plant.noise`` in SI units, the rates differenced under ``plant.rates: difference``
     (:attr:`vehicles.VehicleType.rate_of`) and the transport delay in control ticks."""
-    layout = Layout.of(exp)
+    layout = exp.layout
     n_total = int(layout.xoff[-1])
     qstep = np.zeros(n_total)
     sigma = np.zeros(n_total)
@@ -78,7 +63,7 @@ def build_sensing(exp: Experiment) -> Sensing:
 
 def build_plant_arrays(exp: Experiment, linear_models: list) -> Plant:
     """The truth plant's arrays (:data:`fleet.sim.kernels.Plant`)."""
-    layout = Layout.of(exp)
+    layout = exp.layout
     N = exp.N
     nmax = max(v.vtype.n for v in exp.vehicles)
     mmax = max(v.vtype.m for v in exp.vehicles)
@@ -132,7 +117,7 @@ def build_controller(exp: Experiment, K: np.ndarray, Ce: np.ndarray, De: np.ndar
     the rest; it clamps its commands to the limits it knows and freezes the integrators of a vehicle
     whose command it clamped (anti-windup), whatever ``plant.saturation`` says about the truth plant.
     """
-    layout = Layout.of(exp)
+    layout = exp.layout
     p = layout.p
     n_total = int(layout.xoff[-1])
     n_aug = int(layout.aoff[-1])
@@ -155,9 +140,10 @@ def build_controller(exp: Experiment, K: np.ndarray, Ce: np.ndarray, De: np.ndar
     u_step = np.concatenate([np.full(v.vtype.m, float(v.plant.input_resolution)) for v in exp.vehicles])
     lo, hi = design_input_limits(exp)
     estimators = estimator_arrays(exp, linear_models, layout.xoff, layout.uoff)
-    return Controller(*_csr(K), *_csr(Ce), *_csr(De), zidx, aug_of_x, aug_of_xi, owner_u, owner_z,
-                      x0, u0, lo, hi, *_csr(laws.F), laws.law, laws.params, laws.state.copy(), u_step,
-                      **estimators.fields())
+    return Controller(**_csr_fields("k", K), **_csr_fields("ce", Ce), **_csr_fields("de", De), zidx=zidx,
+                      aug_of_x=aug_of_x, aug_of_xi=aug_of_xi, owner_u=owner_u, owner_z=owner_z, x0=x0, u0=u0,
+                      lo=lo, hi=hi, **_csr_fields("f", laws.F), law=laws.law, law_par=laws.params,
+                      law_state=laws.state.copy(), u_step=u_step, **estimators.fields())
 
 
 def design_input_limits(exp: Experiment) -> tuple[np.ndarray, np.ndarray]:

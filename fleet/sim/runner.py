@@ -19,7 +19,7 @@ from tqdm import tqdm
 from ..experiment import Experiment
 from ..reference import reference_signal
 from ..runlog import RunLog
-from .build import Layout, build_controller, build_plant_arrays, build_sensing
+from .build import build_controller, build_plant_arrays, build_sensing
 from .dispatch import plant_kernels
 from .tick import FleetNoise
 
@@ -43,7 +43,7 @@ def simulate(exp: Experiment, K: np.ndarray, Ce: np.ndarray, De: np.ndarray, lin
     plant = build_plant_arrays(exp, linear_models)
     sensing = build_sensing(exp)
     ctrl = build_controller(exp, K, Ce, De, plant, linear_models, laws)
-    layout = Layout.of(exp)
+    layout = exp.layout
     N, p = exp.N, layout.p
     Ts = exp.control_period
     ticks = exp.run.ticks
