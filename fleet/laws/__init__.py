@@ -6,8 +6,13 @@ function that writes the law's gains into the fleet's controller arrays (:class:
 The coordinated tracker (``tracker``) is the default and is designed by :mod:`designs`; the
 others are a vehicle's own controllers (``fleet[i].controller``).
 
+A law that computes the inputs itself each tick (beyond u = u0 - K x_aug + F c) names its compiled
+kernel, ``kernel(ctrl, i, Y, c, Ts, u)`` (see :mod:`fleet.laws.dzul_kernel`), as ``"module:function"``;
+the controller kernel's dispatch over the laws is generated from this registry
+(:mod:`fleet.sim.dispatch`), each such law with a code of :func:`law_codes`.
+
 Adding a law: a new module here with ``SPEC`` (its model), ``build`` and a :func:`register` call
-at its end, plus its name in :data:`BUILTIN`.
+at its end (and its kernel module, if it has one), plus its name in :data:`BUILTIN`.
 """
 
 from __future__ import annotations
@@ -32,6 +37,8 @@ class Law:
     variant_key: str | None = None  # key that selects a variant (state_feedback: "design")
     vehicle_types: tuple[str, ...] | None = None  # the vehicle types it is written for (None: any)
     title: str = ""  # how messages name it (default: its name)
+    kernel: str | None = None  # "module:function" of its compiled per-tick kernel (None: the matrix law only)
+    kernel_params: int = 0  # columns of Controller.law_par its kernel reads
 
 
 _LAWS: dict[str, Law] = {}
@@ -48,6 +55,16 @@ def laws() -> dict[str, Law]:
         if name not in _LAWS:
             import_module(module)
     return dict(_LAWS)
+
+
+def law_codes() -> dict[str, int]:
+    """Kernel code (``Controller.law``) of every law with a kernel: 1, 2, ... in name order (0: none)."""
+    return {name: code for code, name in enumerate(sorted(n for n, law in laws().items() if law.kernel), start=1)}
+
+
+def law_params_width() -> int:
+    """Columns of ``Controller.law_par``: the most any law's kernel reads (at least 1)."""
+    return max([1] + [law.kernel_params for law in laws().values()])
 
 
 def get_law(name: str) -> Law:
@@ -88,7 +105,7 @@ class LawTarget:
 
     ``K`` rows ``rows`` and columns ``cols`` (its own states on the augmented layout; u = u0 - K x_aug),
     and in ``laws`` (:class:`fleet.sim.build.ControlLaws`) the command feedforward ``F`` (u += F c, columns
-    ``fcols``) and the kernel's nonlinear laws (``law``, ``params``, ``state``; :data:`fleet.sim.kernels.LAW_DZUL`).
+    ``fcols``) and the law's kernel (``law``: its code of :func:`law_codes`, ``params``, ``state``).
     """
 
     index: int

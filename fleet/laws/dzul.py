@@ -1,5 +1,5 @@
 """Dzul, Lozano & Castillo's altitude law (adaptive or not) with yaw pole placement after cancelling
-the coupling, for ``vstand_yaw`` (kernel :func:`fleet.sim.kernels._dzul_law`).
+the coupling, for ``vstand_yaw`` (kernel :func:`fleet.laws.dzul_kernel.dzul_law`).
 
 Defaults are the paper's section IV values (alpha1, alpha2: altitude pole placement; k7, k8: yaw;
 gamma: adaptation rate; theta0 +- delta: the known interval of the hover collective k2/k1;
@@ -14,7 +14,7 @@ from __future__ import annotations
 from typing import Literal
 
 from ..config.base import NonNegative, Spec
-from . import Law, LawTarget, register
+from . import Law, LawTarget, law_codes, register
 
 
 class DzulSpec(Spec):
@@ -34,11 +34,11 @@ class DzulSpec(Spec):
 
 
 def build(t: LawTarget) -> None:
-    from ..sim.kernels import (DZ_A1, DZ_A2, DZ_ADAPTIVE, DZ_C1, DZ_C2, DZ_DELTA, DZ_GAMMA, DZ_K3, DZ_K4, DZ_K5,
-                               DZ_K6, DZ_K7, DZ_K8, DZ_THETA0, LAW_DZUL)
+    from .dzul_kernel import (DZ_A1, DZ_A2, DZ_ADAPTIVE, DZ_C1, DZ_C2, DZ_DELTA, DZ_GAMMA, DZ_K3, DZ_K4, DZ_K5,
+                              DZ_K6, DZ_K7, DZ_K8, DZ_THETA0)
 
     s, k = t.spec, t.vehicle.design_params  # the controller knows the nominal model
-    t.laws.law[t.index] = LAW_DZUL
+    t.laws.law[t.index] = law_codes()["dzul"]
     row = t.laws.params[t.index]
     row[DZ_ADAPTIVE] = 1.0 if s.adaptive else 0.0
     for index, value in ((DZ_THETA0, s.theta0), (DZ_DELTA, s.delta), (DZ_GAMMA, s.gamma), (DZ_C1, s.c1),
@@ -48,4 +48,5 @@ def build(t: LawTarget) -> None:
     t.laws.state[t.index] = s.theta0
 
 
-register(Law("dzul", {"dzul": DzulSpec}, build, vehicle_types=("vstand_yaw",), title="Dzul et al."))
+register(Law("dzul", {"dzul": DzulSpec}, build, vehicle_types=("vstand_yaw",), title="Dzul et al.",
+             kernel="fleet.laws.dzul_kernel:dzul_law", kernel_params=14))

@@ -12,9 +12,10 @@ from designs.augment import Layout  # noqa: F401 - the one layout (designs.augme
 
 from ..estimator import estimator_arrays
 from ..experiment import Experiment
+from ..laws import law_params_width
 from ..units import display_factor
 from .dispatch import kernel_codes
-from .kernels import LAW_PARAMS, Controller, Plant
+from .kernels import Controller, Plant
 from .tick import Sensing
 
 
@@ -159,16 +160,16 @@ def design_input_limits(exp: Experiment) -> tuple[np.ndarray, np.ndarray]:
 @dataclass
 class ControlLaws:
     """What the controller does besides u = u0 - K x_aug: command feedforward F (u += F c) and
-    per-vehicle nonlinear laws (:data:`fleet.sim.kernels.LAW_DZUL`) with their parameters and
+    per-vehicle law kernels (codes of :func:`fleet.laws.law_codes`, 0 = none) with their parameters and
     initial state."""
 
     F: np.ndarray       # (m_total, N p)
     law: np.ndarray     # (N,) int64
-    params: np.ndarray  # (N, LAW_PARAMS)
+    params: np.ndarray  # (N, fleet.laws.law_params_width())
     state: np.ndarray   # (N,)
 
     @classmethod
     def matrix_only(cls, exp: Experiment, m_total: int) -> "ControlLaws":
         p = exp.vehicles[0].vtype.p
         return cls(np.zeros((m_total, exp.N * p)), np.zeros(exp.N, dtype=np.int64),
-                   np.zeros((exp.N, LAW_PARAMS)), np.zeros(exp.N))
+                   np.zeros((exp.N, law_params_width())), np.zeros(exp.N))

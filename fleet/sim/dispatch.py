@@ -1,20 +1,23 @@
-"""The simulator's vehicle dispatch, generated from the vehicle registry.
+"""The simulator's vehicle dispatch and the controller's law dispatch, generated from the registries.
 
 ``vehicle_deriv(i, code, ...)`` calls the ``rhs`` kernel of the vehicle type with dynamics code
 ``code``: 0 is the linear design model (:func:`fleet.sim.kernels.linear_deriv`), 1, 2, ... are
-the registered types in registry order (:func:`vehicles.type_names`), so adding a vehicle type
-needs no edit here. The dispatcher and the functions that call it (source:
-:mod:`fleet.sim.plant_template`) are written into a module of the kernel cache
-(:mod:`vehicles.codecache`) named by the hash of its text, which records the files it depends on
-(this template, :mod:`fleet.sim.kernels` and every type's module) with their hashes: numba's
-``cache=True`` then works as for any module, a second run compiles nothing, and editing a
-vehicle model gives a fresh module instead of a stale cache.
+the registered types in registry order (:func:`vehicles.type_names`). ``law_kernel(code, ctrl, i,
+...)`` calls the kernel of the control law with code ``code`` (:func:`fleet.laws.law_codes`; 0, the
+matrix law, has none). Adding a vehicle type or a law therefore needs no edit here. The
+dispatchers and the functions that call them (source: :mod:`fleet.sim.plant_template`) are
+written into a module of the kernel cache (:mod:`vehicles.codecache`) named by the hash of its
+text, which records the files it depends on (this template, :mod:`fleet.sim.kernels`, every
+type's module and every law kernel's module) with their hashes: numba's ``cache=True`` then
+works as for any module, a second run compiles nothing, and editing a vehicle model or a law
+kernel gives a fresh module instead of a stale cache.
 """
 
 from __future__ import annotations
 
 import ast
 import sys
+from importlib import import_module
 from pathlib import Path
 from types import ModuleType
 from typing import Sequence
@@ -23,12 +26,14 @@ import vehicles
 from vehicles.codecache import file_digest, load_generated
 
 from . import kernels
+from ..laws import law_codes, laws
 
 TEMPLATE = Path(__file__).with_name("plant_template.py")
-#: the line of the template replaced by the generated dispatcher
+#: the lines of the template replaced by the generated dispatchers
 MARKER = "# {vehicle_deriv}: fleet.sim.dispatch puts the generated dispatcher here\n"
+LAW_MARKER = "# {law_kernel}: fleet.sim.dispatch puts the generated dispatcher here\n"
 
-_loaded: dict[tuple[str, ...], ModuleType] = {}
+_loaded: dict[tuple, ModuleType] = {}
 
 
 def kernel_codes() -> dict[str, int]:
@@ -37,21 +42,31 @@ def kernel_codes() -> dict[str, int]:
 
 
 def plant_kernels() -> ModuleType:
-    """The compiled plant functions for the registered types: ``fleet_deriv``, ``plant_advance``,
-    ``simulate_chunk`` (:mod:`fleet.sim.plant_template`)."""
+    """The compiled tick functions for the registered vehicle types and laws: ``plant_advance``,
+    ``control_step``, ``control_tick``, ``simulate_ticks``, ... (:mod:`fleet.sim.plant_template`)."""
     types = vehicles.registered_types()
-    key = tuple(t.name for t in types)
+    kernel_laws = law_kernels()
+    key = (tuple(t.name for t in types), tuple(kernel_laws.items()))
     module = _loaded.get(key)
     if module is None:
-        module = _loaded[key] = load_generated("plant", dispatch_source(types))
+        module = _loaded[key] = load_generated("plant", dispatch_source(types, kernel_laws))
     return module
 
 
-def dispatch_source(types: Sequence[vehicles.VehicleType]) -> str:
-    """Python source of the plant module for ``types`` (in code order, codes from 1)."""
+def law_kernels() -> dict[int, str]:
+    """Law code -> ``"module:function"`` of its kernel, for every registered law with one."""
+    known = laws()
+    return {code: known[name].kernel for name, code in law_codes().items()}
+
+
+def dispatch_source(types: Sequence[vehicles.VehicleType], kernel_laws: dict[int, str] | None = None) -> str:
+    """Python source of the plant module for ``types`` (in code order, codes from 1) and the law kernels
+    ``kernel_laws`` (code -> "module:function"; default: the registered ones)."""
+    kernel_laws = law_kernels() if kernel_laws is None else kernel_laws
     template = TEMPLATE.read_text()
-    if MARKER not in template:
-        raise RuntimeError(f"{TEMPLATE}: marker line {MARKER.strip()!r} missing")
+    for marker in (MARKER, LAW_MARKER):
+        if marker not in template:
+            raise RuntimeError(f"{TEMPLATE}: marker line {marker.strip()!r} missing")
     docstring_end = ast.parse(template).body[0].end_lineno  # the template's docstring is not the module's
     template = "".join(template.splitlines(keepends=True)[docstring_end:])
     stamps = [f"# depends on {kernels.__file__} sha256:{file_digest(kernels.__file__)}"]
@@ -65,12 +80,25 @@ def dispatch_source(types: Sequence[vehicles.VehicleType]) -> str:
         imports.append(f"from {cls.__module__} import {cls.__qualname__} as _type_{code}")
         kernels_of.append(f"_rhs_{code} = _type_{code}.rhs")
         branches += [f"    elif code == {code}:  # {vtype.name}", f"        _rhs_{code}(x, u, P[i], dx)"]
+    law_branches = []
+    for code, target in sorted(kernel_laws.items()):
+        module, function = target.split(":")
+        path = import_module(module).__file__
+        stamps.append(f"# depends on {path} sha256:{file_digest(path)} (law kernel {target}, code {code})")
+        imports.append(f"from {module} import {function} as _law_{code}")
+        law_branches += [f"    {'if' if not law_branches else 'elif'} code == {code}:  # {target}",
+                         f"        _law_{code}(ctrl, i, Y, c, Ts, u)"]
     names = ", ".join(f"{code} {t.name}" for code, t in enumerate(types, start=1))
-    docstring = f'"""Plant kernels for the vehicle types {names} (generated by fleet.sim.dispatch; do not edit)."""\n'
+    docstring = f'"""Tick kernels for the vehicle types {names} (generated by fleet.sim.dispatch; do not edit)."""\n'
     generated = "\n".join([
         *stamps, *imports, "", *kernels_of, "", "",
         '@numba.njit(cache=True, error_model="numpy", inline="always")',
         "def vehicle_deriv(i, code, x, u, P, Alin, Blin, x0, u0, dx):",
         '    """x\' of vehicle i (slices x, u, x0, u0, dx belong to that vehicle), by dynamics code."""',
         *branches])
-    return docstring + template.replace(MARKER, generated + "\n")
+    law_dispatch = "\n".join([
+        '@numba.njit(cache=True, error_model="numpy")',
+        "def law_kernel(code, ctrl, i, Y, c, Ts, u):",
+        '    """Vehicle i\'s inputs from the kernel of the law with code ``code`` (fleet.laws.law_codes)."""',
+        *(law_branches or ["    pass"])])
+    return docstring + template.replace(MARKER, generated + "\n").replace(LAW_MARKER, law_dispatch + "\n")

@@ -11,10 +11,13 @@ Data layout (flat arrays over the whole fleet):
 * ``Plant`` and ``Controller`` are namedtuples of arrays (see :mod:`fleet.sim.build`).
 
 Vehicle dynamics are dispatched on an integer code: code 0 is the linear design model
-(:func:`linear_deriv`), the others call the registered vehicle types' own ``rhs`` kernels.
-The functions that run the dispatch (``fleet_deriv``, ``plant_advance``, ``simulate_chunk``) are
-compiled in a module generated from the vehicle registry (:mod:`fleet.sim.dispatch`, source
-:mod:`fleet.sim.plant_template`); the rest is here.
+(:func:`linear_deriv`), the others call the registered vehicle types' own ``rhs`` kernels; the
+control laws with a kernel of their own (:mod:`fleet.laws`) are dispatched likewise. The functions
+that run a dispatch (``fleet_deriv``, ``plant_advance``, ``control_step``, ``control_tick``,
+``simulate_ticks``) are compiled in a module generated from the registries
+(:func:`fleet.sim.dispatch.plant_kernels`, source :mod:`fleet.sim.plant_template`); the rest is
+here. ``fleet.sim.kernels.control_step`` and ``control_tick`` still resolve (to the generated
+module's) for callers written before the law dispatch was generated.
 """
 
 from __future__ import annotations
@@ -57,8 +60,8 @@ Controller = namedtuple("Controller", [
     "owner_z",     # (N p,) vehicle of each output / integral state
     "x0", "u0", "lo", "hi",
     "f_ptr", "f_idx", "f_val",      # CSR of F (m_total x N p): command feedforward, u += F c
-    "law",         # (N,) int64 control law: 0 = matrix law, 1 = Dzul et al. altitude/yaw law
-    "law_par",     # (N, LAW_PARAMS) parameters of the law
+    "law",         # (N,) int64 control-law kernel: LAW_MATRIX (none), else fleet.laws.law_codes()
+    "law_par",     # (N, fleet.laws.law_params_width()) parameters of the law (its own columns)
     "law_state",   # (N,) mutable state of the law (Dzul: the estimate theta of the hover collective)
     "u_step",      # (m_total,) command resolution, e.g. 1 us for servo pulse widths (0 = continuous)
     # steady-state Kalman filters (fleet.estimator, designs.estimation), per vehicle, deviations from trim:
@@ -71,11 +74,9 @@ Controller = namedtuple("Controller", [
     "est_x",       # (n_total,) mutable a priori estimate xh[k|k-1]
 ])
 
-#: control laws (Controller.law)
-LAW_MATRIX, LAW_DZUL = 0, 1
-#: Dzul law parameter layout (Controller.law_par columns)
-DZ_ADAPTIVE, DZ_THETA0, DZ_DELTA, DZ_GAMMA, DZ_C1, DZ_C2, DZ_A1, DZ_A2, DZ_K7, DZ_K8, DZ_K3, DZ_K4, DZ_K5, DZ_K6 = range(14)
-LAW_PARAMS = 14
+#: Controller.law of a vehicle that flies the matrix law alone; the laws with a kernel have the codes
+#: 1, 2, ... of :func:`fleet.laws.law_codes`
+LAW_MATRIX = 0
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
@@ -176,79 +177,6 @@ def _csr_matvec(ptr, idx, val, v, out):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def control_step(ctrl, Y, r, xi, Ts, u, z, c, saturated, work):
-    """One control tick from measurements Y and reference r (deviation, SI).
-
-    Augmented deviation state xa = [y - x0; xi] (layout of the design), tracking errors
-    e = Ce xa + De r (paper eqs 11 and 36), commands c = e + z, inputs
-    u = sat(u0 - K xa) (paper eq 14 with the sign convention u = -K x_aug on deviations; sat clamps
-    to the input limits of the *design* model, ``ctrl.lo``/``ctrl.hi``),
-    then the integrators advance xi += Ts e, except for vehicles with a saturated input
-    (clamping anti-windup). Writes z, c, u and xi in place; ``work`` is scratch of length
-    3 n_total + 3 N p (see :func:`control_workspace`).
-
-    A vehicle with a filter (``ctrl.est_on``) is fed back its estimate instead: the measured states
-    correct the a priori estimate, ``xh[k|k] = xh[k|k-1] + M (y_meas - x0 - xh[k|k-1])``, the law
-    runs on ``x0 + xh[k|k]`` in place of Y, and after the clamping the filter predicts
-    ``xh[k+1|k] = Ad xh[k|k] + Bd (u - u0)`` with the command sent (:mod:`designs.estimation`).
-    """
-    nz = ctrl.zidx.shape[0]
-    n_x = ctrl.aug_of_x.shape[0]
-    xa = work[: n_x + nz]
-    e = work[n_x + nz : n_x + 2 * nz]
-    er = work[n_x + 2 * nz : n_x + 3 * nz]
-    Yh = work[n_x + 3 * nz : 2 * n_x + 3 * nz]  # what the law sees: Y, or the estimate
-    tmp = work[2 * n_x + 3 * nz : 3 * n_x + 3 * nz]
-    Yh[:] = Y
-    if ctrl.est_on.any():
-        _estimate(ctrl, Y, Yh, tmp)
-    for j in range(n_x):
-        xa[ctrl.aug_of_x[j]] = Yh[j] - ctrl.x0[j]
-    for k in range(nz):
-        xa[ctrl.aug_of_xi[k]] = xi[k]
-        z[k] = Yh[ctrl.zidx[k]] - ctrl.x0[ctrl.zidx[k]]
-    _csr_matvec(ctrl.ce_ptr, ctrl.ce_idx, ctrl.ce_val, xa, e)
-    _csr_matvec(ctrl.de_ptr, ctrl.de_idx, ctrl.de_val, r, er)
-    for k in range(nz):
-        e[k] += er[k]
-        c[k] = e[k] + z[k]
-    _csr_matvec(ctrl.k_ptr, ctrl.k_idx, ctrl.k_val, xa, u)
-    for j in range(u.shape[0]):
-        u[j] = ctrl.u0[j] - u[j]
-        for q in range(ctrl.f_ptr[j], ctrl.f_ptr[j + 1]):
-            u[j] += ctrl.f_val[q] * c[ctrl.f_idx[q]]
-    for i in range(ctrl.law.shape[0]):
-        if ctrl.law[i] == LAW_DZUL:
-            _dzul_law(ctrl, i, Yh, c, Ts, u)
-    for v in range(saturated.shape[0]):
-        saturated[v] = False
-    for j in range(u.shape[0]):
-        uj = u[j]
-        if uj > ctrl.hi[j]:
-            uj = ctrl.hi[j]
-            saturated[ctrl.owner_u[j]] = True
-        elif uj < ctrl.lo[j]:
-            uj = ctrl.lo[j]
-            saturated[ctrl.owner_u[j]] = True
-        if ctrl.u_step[j] > 0.0:  # integer commands (limits are whole steps on real servos)
-            uj = np.round(uj / ctrl.u_step[j]) * ctrl.u_step[j]
-        u[j] = uj
-    for k in range(nz):
-        if not saturated[ctrl.owner_z[k]]:
-            xi[k] += Ts * e[k]
-    if ctrl.est_on.any():
-        _predict(ctrl, u, tmp)
-
-
-@numba.njit(cache=True, error_model="numpy")
-def control_tick(ctrl, Y, r, xi, Ts, u, z, c, saturated, work, xi_before):
-    """The control step of a tick: :func:`control_step`, with the integral states as they were before
-    its update copied to ``xi_before`` (what the logs and the agents' command messages record for the tick)."""
-    xi_before[:] = xi
-    control_step(ctrl, Y, r, xi, Ts, u, z, c, saturated, work)
-
-
-@numba.njit(cache=True, error_model="numpy")
 def _estimate(ctrl, Y, Yh, post):
     """Measurement update of every filter: est_x becomes xh[k|k] and Yh = x0 + xh[k|k] for the
     vehicles with one (``post`` is scratch of length n_total)."""
@@ -287,43 +215,15 @@ def _predict(ctrl, u, prior):
             ctrl.est_x[j] = prior[j]
 
 
-@numba.njit(cache=True, error_model="numpy")
-def _dzul_law(ctrl, i, Y, c, Ts, u):
-    """Dzul, Lozano & Castillo section III, for a ``vstand_yaw`` vehicle i (absolute inputs).
-
-    Altitude: ``u1 = theta - a1 z_dot - a2 (z - z_d)`` (pole placement around the hover
-    collective theta = k2/k1). Adaptive: ``theta' = -gamma (c1 (z - z_d) + c2 z_dot)`` (gradient
-    rule, paper eq 53) projected onto [theta0 - delta, theta0 + delta]; non-adaptive: theta
-    stays theta0. Yaw: ``u2 = [(k4 - k7) psi_dot + k5 u1 + k6 - k8 (psi - psi_d)] / k3``
-    (eq 17, coupling cancelled with the nominal k3..k6). z - z_d and psi - psi_d are the
-    deviations of the outputs from the vehicle's command.
-    """
-    p = ctrl.law_par[i]
-    a = 0
-    for j in range(ctrl.owner_u.shape[0]):
-        if ctrl.owner_u[j] == i:
-            a = j
-            break
-    zi = 0
-    for k in range(ctrl.owner_z.shape[0]):
-        if ctrl.owner_z[k] == i:
-            zi = k
-            break
-    x_base = ctrl.zidx[zi]  # global index of the vehicle's first state (altitude)
-    z_err = (Y[x_base] - ctrl.x0[x_base]) - c[zi]
-    psi_err = (Y[x_base + 1] - ctrl.x0[x_base + 1]) - c[zi + 1]
-    z_dot = Y[x_base + 2]
-    psi_dot = Y[x_base + 3]
-    theta = ctrl.law_state[i]
-    u1 = theta - p[DZ_A1] * z_dot - p[DZ_A2] * z_err
-    u[a] = u1
-    u[a + 1] = ((p[DZ_K4] - p[DZ_K7]) * psi_dot + p[DZ_K5] * u1 + p[DZ_K6] - p[DZ_K8] * psi_err) / p[DZ_K3]
-    if p[DZ_ADAPTIVE] != 0.0:
-        theta -= Ts * p[DZ_GAMMA] * (p[DZ_C1] * z_err + p[DZ_C2] * z_dot)
-        lo, hi = p[DZ_THETA0] - p[DZ_DELTA], p[DZ_THETA0] + p[DZ_DELTA]
-        ctrl.law_state[i] = min(max(theta, lo), hi)
-
-
 def control_workspace(ctrl: Controller) -> np.ndarray:
     """Scratch memory for :func:`control_step`."""
     return np.empty(3 * ctrl.aug_of_x.shape[0] + 3 * ctrl.zidx.shape[0])
+
+
+def __getattr__(name: str):
+    """``control_step`` / ``control_tick`` of the generated module (:func:`fleet.sim.dispatch.plant_kernels`)."""
+    if name in ("control_step", "control_tick"):
+        from .dispatch import plant_kernels
+
+        return getattr(plant_kernels(), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -1,19 +1,21 @@
-"""Source of the compiled functions that call the vehicle dispatcher ``vehicle_deriv``.
+"""Source of the compiled functions that call the generated dispatchers ``vehicle_deriv`` and ``law_kernel``.
 
-Not imported as it stands: :mod:`fleet.sim.dispatch` copies this text below a ``vehicle_deriv``
-generated from the vehicle registry (one branch per registered type) into a module in the
-kernel cache (:mod:`vehicles.codecache`) and imports that. Every function that calls
-``vehicle_deriv``, directly or not, must live here: numba compiles a callee into its caller, so
-a caller cached elsewhere would keep an old dispatcher. Conventions as in
+Not imported as it stands: :mod:`fleet.sim.dispatch` replaces the marker lines below by a
+``vehicle_deriv`` generated from the vehicle registry (one branch per registered type) and a
+``law_kernel`` generated from the control-law registry (one branch per law with a kernel), writes
+the text into a module in the kernel cache (:mod:`vehicles.codecache`) and imports that. Every
+function that calls a dispatcher, directly or not, must live here: numba compiles a callee into
+its caller, so a caller cached elsewhere would keep an old dispatcher. Conventions as in
 :mod:`fleet.sim.kernels`.
 """
 
 import numba
 import numpy as np
 
-from fleet.sim.kernels import Sensor, _karnopp, control_tick, sense, sensor_shift
+from fleet.sim.kernels import LAW_MATRIX, Sensor, _csr_matvec, _estimate, _karnopp, _predict, sense, sensor_shift
 
 # {vehicle_deriv}: fleet.sim.dispatch puts the generated dispatcher here
+# {law_kernel}: fleet.sim.dispatch puts the generated dispatcher here
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -69,6 +71,80 @@ def plant_advance(plant, S, ucmd, dt, substeps, work):
         fleet_deriv(plant, tmp, uact, k4, dt, uapp)
         for j in range(n):
             S[j] += dt / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+
+
+@numba.njit(cache=True, error_model="numpy")
+def control_step(ctrl, Y, r, xi, Ts, u, z, c, saturated, work):
+    """One control tick from measurements Y and reference r (deviation, SI).
+
+    Augmented deviation state xa = [y - x0; xi] (layout of the design), tracking errors
+    e = Ce xa + De r (paper eqs 11 and 36), commands c = e + z, inputs
+    u = sat(u0 - K xa) (paper eq 14 with the sign convention u = -K x_aug on deviations; sat clamps
+    to the input limits of the *design* model, ``ctrl.lo``/``ctrl.hi``),
+    then the integrators advance xi += Ts e, except for vehicles with a saturated input
+    (clamping anti-windup). A vehicle whose law has a kernel (``ctrl.law``, :mod:`fleet.laws`) gets its
+    inputs from it before the clamping. Writes z, c, u and xi in place; ``work`` is scratch of length
+    3 n_total + 3 N p (see :func:`control_workspace`).
+
+    A vehicle with a filter (``ctrl.est_on``) is fed back its estimate instead: the measured states
+    correct the a priori estimate, ``xh[k|k] = xh[k|k-1] + M (y_meas - x0 - xh[k|k-1])``, the law
+    runs on ``x0 + xh[k|k]`` in place of Y, and after the clamping the filter predicts
+    ``xh[k+1|k] = Ad xh[k|k] + Bd (u - u0)`` with the command sent (:mod:`designs.estimation`).
+    """
+    nz = ctrl.zidx.shape[0]
+    n_x = ctrl.aug_of_x.shape[0]
+    xa = work[: n_x + nz]
+    e = work[n_x + nz : n_x + 2 * nz]
+    er = work[n_x + 2 * nz : n_x + 3 * nz]
+    Yh = work[n_x + 3 * nz : 2 * n_x + 3 * nz]  # what the law sees: Y, or the estimate
+    tmp = work[2 * n_x + 3 * nz : 3 * n_x + 3 * nz]
+    Yh[:] = Y
+    if ctrl.est_on.any():
+        _estimate(ctrl, Y, Yh, tmp)
+    for j in range(n_x):
+        xa[ctrl.aug_of_x[j]] = Yh[j] - ctrl.x0[j]
+    for k in range(nz):
+        xa[ctrl.aug_of_xi[k]] = xi[k]
+        z[k] = Yh[ctrl.zidx[k]] - ctrl.x0[ctrl.zidx[k]]
+    _csr_matvec(ctrl.ce_ptr, ctrl.ce_idx, ctrl.ce_val, xa, e)
+    _csr_matvec(ctrl.de_ptr, ctrl.de_idx, ctrl.de_val, r, er)
+    for k in range(nz):
+        e[k] += er[k]
+        c[k] = e[k] + z[k]
+    _csr_matvec(ctrl.k_ptr, ctrl.k_idx, ctrl.k_val, xa, u)
+    for j in range(u.shape[0]):
+        u[j] = ctrl.u0[j] - u[j]
+        for q in range(ctrl.f_ptr[j], ctrl.f_ptr[j + 1]):
+            u[j] += ctrl.f_val[q] * c[ctrl.f_idx[q]]
+    for i in range(ctrl.law.shape[0]):
+        if ctrl.law[i] != LAW_MATRIX:
+            law_kernel(ctrl.law[i], ctrl, i, Yh, c, Ts, u)
+    for v in range(saturated.shape[0]):
+        saturated[v] = False
+    for j in range(u.shape[0]):
+        uj = u[j]
+        if uj > ctrl.hi[j]:
+            uj = ctrl.hi[j]
+            saturated[ctrl.owner_u[j]] = True
+        elif uj < ctrl.lo[j]:
+            uj = ctrl.lo[j]
+            saturated[ctrl.owner_u[j]] = True
+        if ctrl.u_step[j] > 0.0:  # integer commands (limits are whole steps on real servos)
+            uj = np.round(uj / ctrl.u_step[j]) * ctrl.u_step[j]
+        u[j] = uj
+    for k in range(nz):
+        if not saturated[ctrl.owner_z[k]]:
+            xi[k] += Ts * e[k]
+    if ctrl.est_on.any():
+        _predict(ctrl, u, tmp)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def control_tick(ctrl, Y, r, xi, Ts, u, z, c, saturated, work, xi_before):
+    """The control step of a tick: :func:`control_step`, with the integral states as they were before
+    its update copied to ``xi_before`` (what the logs and the agents' command messages record for the tick)."""
+    xi_before[:] = xi
+    control_step(ctrl, Y, r, xi, Ts, u, z, c, saturated, work)
 
 
 @numba.njit(cache=True, error_model="numpy")

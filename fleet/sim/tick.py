@@ -2,9 +2,10 @@
 
 A tick is: **sense** (noise, quantisation, differenced rates, transport delay:
 :func:`fleet.sim.kernels.sense` on a :class:`fleet.sim.kernels.Sensor`), **control**
-(:func:`control_tick`: ``control_step`` with the integral state logged before its update) and
-**actuate + integrate** (``plant_advance`` of :mod:`fleet.sim.plant_template`), then
-:func:`fleet.sim.kernels.sensor_shift`. The compiled time loop (``simulate_ticks``) and
+(``control_tick``: ``control_step`` with the integral state logged before its update) and
+**actuate + integrate** (``plant_advance``), then
+:func:`fleet.sim.kernels.sensor_shift` (the compiled ones that dispatch over vehicle types and laws
+are in the module of :func:`fleet.sim.dispatch.plant_kernels`). The time loop (``simulate_ticks``) and
 :class:`fleet.bus.drivers.SimDriver` compose these same functions, so they execute the same
 floating-point operations.
 
