@@ -73,6 +73,7 @@ def test_signals_and_sizes(vtype):
     assert H.shape == (vtype.p, vtype.n)
     assert all(0 <= k < vtype.n for k in vtype.angle_states)
     assert vtype.friction_axis is None or all(0 <= k < vtype.n for k in vtype.friction_axis)
+    assert all(0 <= r < vtype.n and 0 <= a < vtype.n and r != a for r, a in vtype.rate_of.items())
     assert vtype.default_param_set in vehicles.shipped_param_sets(vtype.name)
 
 
@@ -124,6 +125,24 @@ def test_batch_of_100_spread_instances(vtype):
         np.testing.assert_array_equal(vtype.jacobians(x[i:i + 1], u[i:i + 1], one)[0][0], A[i])
     models = vtype.linearise(params)
     assert len(models) == 100 and len({m.A.tobytes() for m in models}) > 1
+
+
+def test_linearisation_equals_the_compiled_jacobians_bit_for_bit(vtype):
+    """linearise runs the jac kernel's Python source (no compiler start-up): the same numbers as the compiled
+    batch kernel, at every shipped set's trim and at 100 spread instances off trim."""
+    for name in vehicles.shipped_param_sets(vtype.name):
+        params = vehicles.instance_params(vtype, [load_param_set(name, vtype)])
+        x0, u0 = vtype.trim(params)
+        A, B = vtype.jacobians(x0, u0, params)
+        model = vtype.linearise(params)[0]
+        np.testing.assert_array_equal(model.A, A[0] + 0.0)
+        np.testing.assert_array_equal(model.B, B[0] + 0.0)
+    params = spread_params(vtype, load_param_set(vtype.default_param_set, vtype), 100, SPREADS[vtype.name], seed=3)
+    x0, u0 = vtype.trim(params)
+    dx, du = PERTURBATIONS[vtype.name]
+    for compiled, interpreted in zip(vtype.jacobians(x0 + dx, u0 + du, params),
+                                     vtype._jacobians_interpreted(x0 + dx, u0 + du, params)):
+        np.testing.assert_array_equal(compiled, interpreted)
 
 
 def test_unknown_parameter_refused(vtype):

@@ -20,6 +20,7 @@ Conventions (all vehicle types):
 from __future__ import annotations
 
 import sys
+import types
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from typing import Any, Callable, ClassVar, Mapping, Sequence
@@ -199,6 +200,22 @@ def batch_jac(x, u, P):
 '''
 
 
+def _interpreted(kernel: Callable, _patched: dict[int, dict] | None = None) -> Callable:
+    """The Python source of a numba kernel (its ``py_func``), calling the Python sources of the kernels it
+    calls (their module globals copied with every compiled function replaced likewise), so that running
+    it never starts numba's compiler."""
+    memo = {} if _patched is None else _patched
+    py = getattr(kernel, "py_func", kernel)
+    g = py.__globals__
+    patched = memo.get(id(g))
+    if patched is None:
+        patched = memo[id(g)] = dict(g)
+        for name, value in g.items():
+            if callable(value) and hasattr(value, "py_func") and value is not kernel:
+                patched[name] = _interpreted(value, memo)
+    return types.FunctionType(py.__code__, patched, py.__name__, py.__defaults__, py.__closure__)
+
+
 class VehicleType(ABC):
     """A kind of helicopter: signals, parameters, dynamics, trim and linearisation.
 
@@ -323,6 +340,18 @@ class VehicleType(ABC):
         x, u = self._check_shapes(x, u, params)
         return self._batch_kernels().batch_jac(x, u, params.values)
 
+    def _jacobians_interpreted(self, x: np.ndarray, u: np.ndarray, params: ParamArray) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`jacobians` for a few points (a fleet's trims) by running the ``jac`` kernel's own Python
+        source: the same IEEE operations (tests/test_vehicles_common.py checks bit equality with the
+        compiled kernel), without starting numba's compiler, which costs a process about half a second."""
+        x, u = self._check_shapes(x, u, params)
+        jac = _interpreted(type(self).jac)
+        A = np.zeros((len(params), self.n, self.n))
+        B = np.zeros((len(params), self.n, self.m))
+        for i in range(len(params)):
+            jac(x[i], u[i], params.values[i], A[i], B[i])
+        return A, B
+
     def _batch_kernels(self):
         """The generated, disk-cached module holding ``batch_rhs`` and ``batch_jac`` of this type."""
         cls = type(self)
@@ -350,7 +379,7 @@ class VehicleType(ABC):
     def linearise(self, params: ParamArray, ids: Sequence[str] | None = None) -> list[LinearModel]:
         """Analytic linearisation at the trim of every instance."""
         x0, u0 = self.trim(params)
-        A, B = self.jacobians(x0, u0, params)
+        A, B = self._jacobians_interpreted(x0, u0, params)
         A, B = A + 0.0, B + 0.0  # no negative zeros in printed matrices
         H = self.output_matrix()
         ids = list(ids) if ids is not None else [f"{self.name}{i + 1}" for i in range(len(params))]
