@@ -16,7 +16,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.ndimage import gaussian_filter1d
 
 from .excitation import excitation_values, is_excitation
 from .units import display_factor
@@ -41,6 +40,8 @@ def segment_values(segment: dict, t: np.ndarray, Ts: float) -> np.ndarray:
     values = np.interp(t, pts[:, 0], pts[:, 1])
     sigma = w.get("smoothing", 0.0) / Ts
     if sigma > 0:
+        from scipy.ndimage import gaussian_filter1d  # only smoothed waypoints need it (0.1 s of start-up)
+
         values = gaussian_filter1d(values, sigma, mode="nearest")
     return values
 

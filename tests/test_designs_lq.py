@@ -242,3 +242,17 @@ def test_lmi_start_is_certified_and_refined(aug3, sample_period):
     refined = design(sys, "decentralized", Q_HELI, R_HELI, start="lmi")
     assert refined.cost <= cost and refined.gradient_norm <= 1e-6 * refined.cost
     assert "LMI gain" in refined.solver
+
+
+def test_zoh_is_scipy_cont2discrete_bit_for_bit():
+    import scipy.signal
+
+    from designs.discrete import zoh
+
+    rng = np.random.default_rng(11)
+    for n, m, Ts in ((6, 2, 1e-3), (4, 2, 0.02), (5, 3, 0.5)):
+        A, B = rng.standard_normal((n, n)), rng.standard_normal((n, m))
+        Ad, Bd, _, _, _ = scipy.signal.cont2discrete((A, B, np.zeros((0, n)), np.zeros((0, m))), Ts, method="zoh")
+        got = zoh(A, B, Ts)
+        np.testing.assert_array_equal(got[0], Ad)
+        np.testing.assert_array_equal(got[1], Bd)

@@ -117,13 +117,14 @@ def write_outputs(out: Path, exp, strategy: str, log, report: dict) -> list[str]
     """report.json (small: it holds the reason of an abort), log.npz and the figure, each written
     to a temporary name and renamed; returns what could not be written, with the reason."""
     from ..output import atomic, write_json, write_log
-    from ..plots import run_figure
 
     writers = [("report.json", lambda: write_json(out / "report.json", report)),
                ("log.npz", lambda: write_log(out / "log.npz", exp, strategy, log))]
     if exp.outputs.figures:
         name = f"{exp.name}-{strategy}.png"
         def figure() -> None:
+            from ..plots import run_figure  # matplotlib only when a figure is asked for
+
             with atomic(out / name) as tmp:
                 run_figure(exp, strategy, log, tmp)
         writers.append((name, figure))
