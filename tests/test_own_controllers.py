@@ -117,3 +117,11 @@ def test_pallett_designs_place_the_stated_poles():
         poles = np.sort(regulators.closed_loop_poles(prep.models[i], Ki).real)
         np.testing.assert_allclose(poles, np.sort(stated[v.id]), rtol=0.01)
     assert np.count_nonzero(K[0, :5]) == 1 and K[0, 2] == pytest.approx(20.0)  # throttle on rotor speed only
+
+
+def test_the_dzul_registration_states_its_kernel_parameter_count():
+    from fleet.laws import get_law, law_codes, law_params_width
+    from fleet.laws.dzul_kernel import PARAMS
+
+    assert get_law("dzul").kernel_params == PARAMS <= law_params_width()
+    assert law_codes()["dzul"] >= 1 and get_law("state_feedback").kernel is None

@@ -49,4 +49,5 @@ def build(t: LawTarget) -> None:
 
 
 register(Law("dzul", {"dzul": DzulSpec}, build, vehicle_types=("vstand_yaw",), title="Dzul et al.",
-             kernel="fleet.laws.dzul_kernel:dzul_law", kernel_params=14))
+             kernel="fleet.laws.dzul_kernel:dzul_law", kernel_params=14))  # dzul_kernel.PARAMS (not imported
+# here: reading an experiment must not import numba; tests/test_own_controllers.py checks they agree)
