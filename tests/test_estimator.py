@@ -107,7 +107,7 @@ def rate_errors(doc: dict, tmp_path: Path, ticks: int) -> tuple[float, float]:
             exp.run.integration_step, exp.run.substeps, 1e3, 10 ** 9, one(1)[0], one(2), one(n_total),
             one(plant.u0.shape[0]), one(xi.shape[0]), one(xi.shape[0]), one(xi.shape[0]))
         assert status == 0
-        err_meas.append(sensor.last[rates] - truth)  # what tick k measured, against the truth at tick k
+        err_meas.append(sensor.ybuf[0][rates] - truth)  # what tick k measured (no delay: one ring row), against the truth at k
         if k >= 200:  # past the filter's transient: est_x = xh[k+1|k] against the truth at k + 1
             err_est.append(ctrl.est_x[rates] + ctrl.x0[rates] - S[rates])
     return float(np.sqrt(np.mean(np.square(err_est)))), float(np.sqrt(np.mean(np.square(err_meas))))

@@ -42,11 +42,12 @@ Plant = namedtuple("Plant", [
 
 Sensor = namedtuple("Sensor", [
     "qstep",       # (n,) encoder step of each state, rad (0 = not quantised)
-    "rate_of",     # (n,) int64: -1 = measured as truth + noise; a >= 0 = backward difference of state a
+    "diff_rate",   # (k,) int64 states measured as backward differences (plant.rates: difference) ...
+    "diff_of",     # (k,) int64 ... of these states (the rest: truth + noise)
     "Ts",          # float, control period, s (the differences' time step)
     "ybuf",        # (depth, n) ring of measurements: the transport delay is depth - 1 ticks
     "head",        # (1,) int64 ring row of this tick's measurement (mutable)
-    "last",        # (n,) the previous tick's undelayed measurement (mutable)
+    "last",        # (n,) the previous tick's undelayed measurement of the diff_of states (mutable)
 ])
 
 Controller = namedtuple("Controller", [
@@ -124,31 +125,31 @@ def measure(S, noise, qstep, Y):
         Y[j] = y
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def sense(sensor, S, noise):
     """The sense step of a tick: this tick's measurement into the delay ring, and the delayed one out.
 
-    ``measure`` (truth + noise, quantised), then every state with ``rate_of[j] = a >= 0`` is replaced by
-    the backward difference ``(y_a[k] - y_a[k-1]) / Ts`` of the measured (noisy, quantised) state a, as an
-    encoder-only rig differentiates its angles (``plant.rates: difference``). Returns the measurement
+    ``measure`` (truth + noise, quantised), then every state ``diff_rate[q]`` is replaced by
+    the backward difference ``(y_a[k] - y_a[k-1]) / Ts`` of the measured (noisy, quantised) state
+    ``a = diff_of[q]``, as an encoder-only rig differentiates its angles (``plant.rates: difference``). Returns the measurement
     of ``depth - 1`` ticks ago (a view into the ring, valid until the next :func:`sensor_shift`).
     Calling it twice in one tick gives the same row: the tick ends with :func:`sensor_shift`.
     """
     head = sensor.head[0]
     row = sensor.ybuf[head]
     measure(S, noise, sensor.qstep, row)
-    for j in range(row.shape[0]):
-        a = sensor.rate_of[j]
-        if a >= 0:
-            row[j] = (row[a] - sensor.last[a]) / sensor.Ts
+    for q in range(sensor.diff_rate.shape[0]):
+        a = sensor.diff_of[q]
+        row[sensor.diff_rate[q]] = (row[a] - sensor.last[a]) / sensor.Ts
     return sensor.ybuf[(head + 1) % sensor.ybuf.shape[0]]
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def sensor_shift(sensor):
-    """End of a tick: this tick's measurement becomes the previous one, the ring moves by one row."""
+    """End of a tick: this tick's differenced states become the previous ones, the ring moves by one row."""
     head = sensor.head[0]
-    sensor.last[:] = sensor.ybuf[head]
+    for q in range(sensor.diff_of.shape[0]):
+        sensor.last[sensor.diff_of[q]] = sensor.ybuf[head, sensor.diff_of[q]]
     sensor.head[0] = (head + 1) % sensor.ybuf.shape[0]
 
 
@@ -158,9 +159,8 @@ def sensor_reset(sensor, S):
     measured states quantised, differenced rates 0 (no earlier sample to difference)."""
     row = sensor.ybuf[0]
     measure(S, np.zeros(row.shape[0]), sensor.qstep, row)
-    for j in range(row.shape[0]):
-        if sensor.rate_of[j] >= 0:
-            row[j] = 0.0
+    for q in range(sensor.diff_rate.shape[0]):
+        row[sensor.diff_rate[q]] = 0.0
     for d in range(1, sensor.ybuf.shape[0]):
         sensor.ybuf[d] = row
     sensor.last[:] = row

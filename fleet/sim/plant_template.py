@@ -139,7 +139,7 @@ def control_step(ctrl, Y, r, xi, Ts, u, z, c, saturated, work):
         _predict(ctrl, u, tmp)
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def control_tick(ctrl, Y, r, xi, Ts, u, z, c, saturated, work, xi_before):
     """The control step of a tick: :func:`control_step`, with the integral states as they were before
     its update copied to ``xi_before`` (what the logs and the agents' command messages record for the tick)."""
@@ -200,8 +200,9 @@ def simulate_chunk(plant, ctrl, S, xi, ybuf, head, k0, k1, R, noise, qstep, Ts, 
     (status, head, tick): the entry point of :mod:`fleet.sweep.batch` until it builds a
     :class:`fleet.sim.kernels.Sensor` (``Sensing.sensor``) itself; remove it then."""
     depth = ybuf.shape[0]
-    sensor = Sensor(qstep, np.full(qstep.shape[0], -1, dtype=np.int64), float(Ts), ybuf,
-                    np.array([head], dtype=np.int64), ybuf[(head - 1) % depth].copy())
+    none = np.zeros(0, dtype=np.int64)
+    sensor = Sensor(qstep, none, none, float(Ts), ybuf, np.array([head], dtype=np.int64),
+                    ybuf[(head - 1) % depth].copy())
     status, tick = simulate_ticks(plant, ctrl, sensor, S, xi, k0, k1, R, noise, Ts, dt, substeps, limit,
                                   log_every, log_t, log_r, log_x, log_u, log_z, log_c, log_xi)
     return status, int(sensor.head[0]), tick

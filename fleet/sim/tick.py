@@ -46,8 +46,9 @@ class Sensing:
     def sensor(self, S: np.ndarray, Ts: float) -> Sensor:
         """A fresh sensor for the plant state S (the ring filled with its noise-free measurement)."""
         n = self.qstep.shape[0]
-        sensor = Sensor(self.qstep, self.rate_of, float(Ts), np.empty((self.delay + 1, n)),
-                        np.zeros(1, dtype=np.int64), np.empty(n))
+        rates = np.flatnonzero(self.rate_of >= 0).astype(np.int64)
+        sensor = Sensor(self.qstep, rates, self.rate_of[rates].astype(np.int64), float(Ts),
+                        np.empty((self.delay + 1, n)), np.zeros(1, dtype=np.int64), np.empty(n))
         sensor_reset(sensor, S)
         return sensor
 
