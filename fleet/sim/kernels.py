@@ -167,7 +167,7 @@ def sensor_reset(sensor, S):
     sensor.head[0] = 0
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def _csr_matvec(ptr, idx, val, v, out):
     for r in range(ptr.shape[0] - 1):
         s = 0.0
