@@ -168,3 +168,18 @@ def test_lockstep_bus_run_with_differenced_rates_equals_the_simulation(tmp_path)
     assert bus_report["status"] == "completed", bus_report["message"]
     np.testing.assert_array_equal(sim_log.x, bus_log.x)
     np.testing.assert_array_equal(sim_log.u, bus_log.u)
+
+
+def test_a_kalman_filter_corrected_by_the_angles_flies_the_same_whichever_way_the_rates_are_measured(tmp_path):
+    path = ROOT / "experiments" / "liu2006_trajectory_observer.yaml"
+    doc = yaml.safe_load(path.read_text())
+    doc["run"]["duration"] = 1.0
+    differenced = copy.deepcopy(doc)
+    differenced["plant"]["noise"] = {}
+    differenced["plant"]["rates"] = "difference"
+    logs = []
+    for d in (doc, differenced):
+        exp = resolve_experiment(d, path)
+        logs.append(run_strategy(exp, prepare(exp), "serial", progress=False)[0])
+    np.testing.assert_array_equal(logs[0].u, logs[1].u)
+    np.testing.assert_array_equal(logs[0].x, logs[1].x)
