@@ -12,12 +12,14 @@ from __future__ import annotations
 
 import copy
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 import vehicles
+from designs.augment import Layout
 from designs.topology import Edge
 from vehicles import ModelError, ParamArray, VehicleType
 
@@ -92,6 +94,11 @@ class Experiment:
     @property
     def control_period(self) -> float:
         return self.run.period
+
+    @cached_property
+    def layout(self) -> Layout:
+        """Where every vehicle's signals live in the flat fleet arrays (computed once per experiment)."""
+        return Layout.of(self)
 
     def strategy(self, name: str) -> StrategySpec:
         for s in self.strategies:
@@ -204,6 +211,16 @@ class _Resolver:
             if key not in names:
                 self.fail(f"plant.noise.{key}", f"unknown state of {vtype.name} (vehicle {item.id}); "
                           f"known: {', '.join(names)}")
+        if plant.rates == "difference":
+            rates_at = f"{where}.plant.rates" if item.plant.rates is not None else "plant.rates"
+            if not vtype.rate_of:
+                self.fail(rates_at, f"difference needs to know which states are rates of which: {vtype.name} "
+                          f"(vehicle {item.id}) declares no rate_of; use measured")
+            for key in plant.noise:
+                if names.index(key) in vtype.rate_of:
+                    self.fail(f"plant.noise.{key}", f"with plant.rates: difference {key} is the difference of the "
+                              f"measured {names[vtype.rate_of[names.index(key)]]}; its noise comes from that "
+                              f"state's noise and quantisation (vehicle {item.id})")
         controller = item.controller
         from .laws import get_law
 

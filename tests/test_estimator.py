@@ -23,9 +23,8 @@ from fleet.bus.backend import BusBackend
 from fleet.bus.supervisor import BusPlan
 from fleet.experiment import ExperimentError, resolve_experiment
 from fleet.pipeline import gains, prepare, run_strategy
-from fleet.sim.build import Layout, build_controller, build_plant
+from fleet.sim.build import build_controller, build_plant_arrays, build_sensing
 from fleet.sim.dispatch import plant_kernels
-from fleet.sim.kernels import measure
 
 ROOT = Path(__file__).resolve().parents[1]
 BASE = yaml.safe_load((ROOT / "experiments" / "liu2006_elevation_step.yaml").read_text())
@@ -52,7 +51,7 @@ def controller_of(doc: dict, tmp_path: Path):
     exp = resolve_experiment(doc, tmp_path / "est.yaml")
     prep = prepare(exp)
     K, laws = gains(exp, prep, "serial", False)
-    plant = build_plant(exp, prep.models)[0]
+    plant = build_plant_arrays(exp, prep.models)
     return exp, prep, build_controller(exp, K, prep.aug.Ce, prep.aug.De, plant, prep.models, laws)
 
 
@@ -89,27 +88,26 @@ def rate_errors(doc: dict, tmp_path: Path, ticks: int) -> tuple[float, float]:
     """RMS over the run and every rate state of (filter estimate - truth) and (measured - truth), rad/s,
     stepping the simulator's own compiled chunk one tick at a time to read the filter's state."""
     exp, prep, ctrl = controller_of(doc, tmp_path)
-    plant, qstep, sigma, delay = build_plant(exp, prep.models)
-    layout = Layout.of(exp)
+    plant, sensing = build_plant_arrays(exp, prep.models), build_sensing(exp)
+    layout = exp.layout
     n_total = int(layout.xoff[-1])
     rates = np.concatenate([layout.xoff[i] + np.arange(3, 6) for i in range(exp.N)])
     S = np.concatenate([plant.x0, plant.u0])
     xi = np.zeros(exp.N * layout.p)
-    ybuf = np.empty((1, n_total))
-    measure(S, np.zeros(n_total), qstep, ybuf[0])
+    sensor = sensing.sensor(S, exp.control_period)
     rng = np.random.default_rng(3)
     R = np.tile(np.radians([10.0, 5.0]), (ticks, 1))
     one = lambda w: np.full((1, w), np.nan)  # noqa: E731
     err_est, err_meas = [], []
     for k in range(ticks):
-        noise = (rng.standard_normal(n_total) * sigma)[None, :]
+        noise = (rng.standard_normal(n_total) * sensing.sigma)[None, :]
         truth = S[rates].copy()
-        status, _, _ = plant_kernels().simulate_chunk(
-            plant, ctrl, S, xi, ybuf, 0, k, k + 1, R[k : k + 1], noise, qstep, exp.control_period,
+        status, _ = plant_kernels().simulate_ticks(
+            plant, ctrl, sensor, S, xi, k, k + 1, R[k : k + 1], noise, exp.control_period,
             exp.run.integration_step, exp.run.substeps, 1e3, 10 ** 9, one(1)[0], one(2), one(n_total),
             one(plant.u0.shape[0]), one(xi.shape[0]), one(xi.shape[0]), one(xi.shape[0]))
         assert status == 0
-        err_meas.append(ybuf[0][rates] - truth)  # what tick k measured, against the truth at tick k
+        err_meas.append(sensor.ybuf[0][rates] - truth)  # what tick k measured (no delay: one ring row), against the truth at k
         if k >= 200:  # past the filter's transient: est_x = xh[k+1|k] against the truth at k + 1
             err_est.append(ctrl.est_x[rates] + ctrl.x0[rates] - S[rates])
     return float(np.sqrt(np.mean(np.square(err_est)))), float(np.sqrt(np.mean(np.square(err_meas))))
@@ -155,7 +153,7 @@ def test_vehicles_without_a_filter_feed_back_the_measurement_bit_for_bit(tmp_pat
 def test_an_agent_needs_the_inputs_of_the_estimated_vehicles_it_reads(tmp_path):
     exp, prep, ctrl = controller_of(short_doc(), tmp_path)
     K, _ = gains(exp, prep, "serial", False)
-    layout = Layout.of(exp)
+    layout = exp.layout
     assert needed_vehicles(layout, K, prep.aug.Ce, 2, layout.p) == {1, 2}
     # heli3 reads heli2's estimate, whose prediction needs heli2's inputs, which read heli1
     assert needed_vehicles(layout, K, prep.aug.Ce, 2, layout.p, frozenset({0, 1, 2})) == {0, 1, 2}
@@ -187,7 +185,7 @@ def message(mutate, build: bool = False) -> str:
         if build:
             prep = prepare(exp)
             K, laws = gains(exp, prep, "serial", False)
-            build_controller(exp, K, prep.aug.Ce, prep.aug.De, build_plant(exp, prep.models)[0], prep.models, laws)
+            build_controller(exp, K, prep.aug.Ce, prep.aug.De, build_plant_arrays(exp, prep.models), prep.models, laws)
     return str(info.value)
 
 

@@ -74,6 +74,7 @@ class VStandYaw(VehicleType):
     output_states = (0, 1)
     absolute_outputs = ("altitude",)  # figures: Dzul et al. plot the height on the stand (1.8 to 2.5 m)
     angle_states = (1,)  # psi: angular encoder; z comes from a linear optical encoder
+    rate_of = {2: 0, 3: 1}
     friction_axis = None
     parameters = (
         ParamSpec("k1", "m/s^2", "altitude acceleration per unit u1 (c8 Omega^2 / m)", minimum=0.0),

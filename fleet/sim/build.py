@@ -8,41 +8,63 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.sparse as sp
 
+from designs.augment import Layout  # noqa: F401 - the one layout (designs.augment), re-exported
+
 from ..estimator import estimator_arrays
 from ..experiment import Experiment
+from ..laws import law_params_width
 from ..units import display_factor
 from .dispatch import kernel_codes
-from .kernels import LAW_PARAMS, Controller, Plant
+from .kernels import Controller, Plant
+from .tick import Sensing
 
 
-@dataclass
-class Layout:
-    """Where every vehicle's signals live in the flat fleet arrays."""
-
-    xoff: np.ndarray  # (N+1,) plant-state offsets
-    uoff: np.ndarray  # (N+1,) input offsets
-    aoff: np.ndarray  # (N+1,) augmented-state offsets: vehicle i owns [x_i, xi_i]
-    p: int
-
-    @classmethod
-    def of(cls, exp: Experiment) -> "Layout":
-        n = [v.vtype.n for v in exp.vehicles]
-        m = [v.vtype.m for v in exp.vehicles]
-        p = exp.vehicles[0].vtype.p
-        return cls(np.concatenate([[0], np.cumsum(n)]).astype(np.int64),
-                   np.concatenate([[0], np.cumsum(m)]).astype(np.int64),
-                   np.concatenate([[0], np.cumsum(np.add(n, p))]).astype(np.int64), p)
-
-
-def _csr(M: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _csr_fields(prefix: str, M: np.ndarray) -> dict[str, np.ndarray]:
+    """``{prefix}_ptr``, ``{prefix}_idx``, ``{prefix}_val``: the CSR arrays of M (explicit zeros dropped)."""
     A = sp.csr_matrix(np.asarray(M, dtype=float))
     A.eliminate_zeros()
-    return A.indptr.astype(np.int64), A.indices.astype(np.int64), A.data.astype(float)
+    return {f"{prefix}_ptr": A.indptr.astype(np.int64), f"{prefix}_idx": A.indices.astype(np.int64),
+            f"{prefix}_val": A.data.astype(float)}
 
 
 def build_plant(exp: Experiment, linear_models: list) -> tuple[Plant, np.ndarray, np.ndarray, int]:
-    """Plant arrays, encoder quantisation steps (n_total,), noise sigmas (n_total,) and delay ticks."""
-    layout = Layout.of(exp)
+    """Plant arrays, encoder quantisation steps (n_total,), noise sigmas (n_total,) and delay ticks
+    (the last three: :func:`build_sensing`)."""
+    sensing = build_sensing(exp)
+    return build_plant_arrays(exp, linear_models), sensing.qstep, sensing.sigma, sensing.delay
+
+
+def build_sensing(exp: Experiment) -> Sensing:
+    """The fleet's sensors (:class:`fleet.sim.tick.Sensing`): encoder steps of the vehicle types' angle
+    states, ``plant.noise`` in SI units, the rates differenced under ``plant.rates: difference``
+    (:attr:`vehicles.VehicleType.rate_of`) and the transport delay in control ticks."""
+    layout = exp.layout
+    n_total = int(layout.xoff[-1])
+    qstep = np.zeros(n_total)
+    sigma = np.zeros(n_total)
+    rate_of = np.full(n_total, -1, dtype=np.int64)
+    delays = set()
+    for i, v in enumerate(exp.vehicles):
+        vt, opts, a = v.vtype, v.plant, int(layout.xoff[i])
+        if opts.encoder_counts:
+            for k in vt.angle_states:
+                qstep[a + k] = 2 * math.pi / opts.encoder_counts
+        for name, value in opts.noise.items():
+            k = [s.name for s in vt.states].index(name)
+            sigma[a + k] = value / display_factor(vt.states[k].unit)[0]
+        if opts.rates == "difference":
+            for rate, angle in vt.rate_of.items():
+                rate_of[a + rate] = a + angle
+        delays.add(int(round(opts.delay * exp.run.control_rate)))
+    if len(delays) > 1:
+        raise ValueError("plant.delay: all vehicles must share one transport delay (per-vehicle delays "
+                         "are not supported by the simulator yet)")
+    return Sensing(qstep, sigma, rate_of, delays.pop())
+
+
+def build_plant_arrays(exp: Experiment, linear_models: list) -> Plant:
+    """The truth plant's arrays (:data:`fleet.sim.kernels.Plant`)."""
+    layout = exp.layout
     N = exp.N
     nmax = max(v.vtype.n for v in exp.vehicles)
     mmax = max(v.vtype.m for v in exp.vehicles)
@@ -58,9 +80,6 @@ def build_plant(exp: Experiment, linear_models: list) -> tuple[Plant, np.ndarray
     fric[:, :2] = -1
     lo = np.full(m_total, -np.inf)
     hi = np.full(m_total, np.inf)
-    qstep = np.zeros(n_total)
-    sigma = np.zeros(n_total)
-    delays = set()
     codes = kernel_codes()
     for i, v in enumerate(exp.vehicles):
         vt, opts = v.vtype, v.plant
@@ -86,18 +105,8 @@ def build_plant(exp: Experiment, linear_models: list) -> tuple[Plant, np.ndarray
             J = float(vt.friction_inertia(params)[0])
             f = opts.friction
             fric[i] = [a + pos, a + vel, f.static / J, f.coulomb / J, f.viscous / J]
-        if opts.encoder_counts:
-            for k in vt.angle_states:
-                qstep[a + k] = 2 * math.pi / opts.encoder_counts
-        for name, value in opts.noise.items():
-            k = [s.name for s in vt.states].index(name)
-            sigma[a + k] = value / display_factor(vt.states[k].unit)[0]
-        delays.add(int(round(opts.delay * exp.run.control_rate)))
-    if len(delays) > 1:
-        raise ValueError("plant.delay: all vehicles must share one transport delay (per-vehicle delays "
-                         "are not supported by the simulator yet)")
-    plant = Plant(code, layout.xoff, layout.uoff, P, Alin, Blin, x0, u0, tau, fric, lo, hi)
-    return plant, qstep, sigma, delays.pop()
+    return Plant(code=code, xoff=layout.xoff, uoff=layout.uoff, P=P, Alin=Alin, Blin=Blin, x0=x0, u0=u0, tau=tau,
+                 fric=fric, lo=lo, hi=hi)
 
 
 def build_controller(exp: Experiment, K: np.ndarray, Ce: np.ndarray, De: np.ndarray, plant: Plant,
@@ -109,7 +118,7 @@ def build_controller(exp: Experiment, K: np.ndarray, Ce: np.ndarray, De: np.ndar
     the rest; it clamps its commands to the limits it knows and freezes the integrators of a vehicle
     whose command it clamped (anti-windup), whatever ``plant.saturation`` says about the truth plant.
     """
-    layout = Layout.of(exp)
+    layout = exp.layout
     p = layout.p
     n_total = int(layout.xoff[-1])
     n_aug = int(layout.aoff[-1])
@@ -132,9 +141,10 @@ def build_controller(exp: Experiment, K: np.ndarray, Ce: np.ndarray, De: np.ndar
     u_step = np.concatenate([np.full(v.vtype.m, float(v.plant.input_resolution)) for v in exp.vehicles])
     lo, hi = design_input_limits(exp)
     estimators = estimator_arrays(exp, linear_models, layout.xoff, layout.uoff)
-    return Controller(*_csr(K), *_csr(Ce), *_csr(De), zidx, aug_of_x, aug_of_xi, owner_u, owner_z,
-                      x0, u0, lo, hi, *_csr(laws.F), laws.law, laws.params, laws.state.copy(), u_step,
-                      **estimators.fields())
+    return Controller(**_csr_fields("k", K), **_csr_fields("ce", Ce), **_csr_fields("de", De), zidx=zidx,
+                      aug_of_x=aug_of_x, aug_of_xi=aug_of_xi, owner_u=owner_u, owner_z=owner_z, x0=x0, u0=u0,
+                      lo=lo, hi=hi, **_csr_fields("f", laws.F), law=laws.law, law_par=laws.params,
+                      law_state=laws.state.copy(), u_step=u_step, **estimators.fields())
 
 
 def design_input_limits(exp: Experiment) -> tuple[np.ndarray, np.ndarray]:
@@ -150,16 +160,16 @@ def design_input_limits(exp: Experiment) -> tuple[np.ndarray, np.ndarray]:
 @dataclass
 class ControlLaws:
     """What the controller does besides u = u0 - K x_aug: command feedforward F (u += F c) and
-    per-vehicle nonlinear laws (:data:`fleet.sim.kernels.LAW_DZUL`) with their parameters and
+    per-vehicle law kernels (codes of :func:`fleet.laws.law_codes`, 0 = none) with their parameters and
     initial state."""
 
     F: np.ndarray       # (m_total, N p)
     law: np.ndarray     # (N,) int64
-    params: np.ndarray  # (N, LAW_PARAMS)
+    params: np.ndarray  # (N, fleet.laws.law_params_width())
     state: np.ndarray   # (N,)
 
     @classmethod
     def matrix_only(cls, exp: Experiment, m_total: int) -> "ControlLaws":
         p = exp.vehicles[0].vtype.p
         return cls(np.zeros((m_total, exp.N * p)), np.zeros(exp.N, dtype=np.int64),
-                   np.zeros((exp.N, LAW_PARAMS)), np.zeros(exp.N))
+                   np.zeros((exp.N, law_params_width())), np.zeros(exp.N))
