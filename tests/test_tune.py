@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import optuna
 import pytest
 import yaml
@@ -52,7 +53,18 @@ def test_a_few_trials_improve_on_the_start_and_the_study_resumes(tmp_path, capsy
 
 
 #: the elevation step's weights before they were tuned under constraints (a random search for the L2 pattern)
-OLD_WEIGHTS = {"Q": [2.23, 2.0, 141.0, 23.9, 0.0441, 5.24, 94.5, 0.527], "R": [0.642, 0.642], "X0": "step"}
+OLD_WEIGHTS = {"Q": [2.23, 2.0, 141.0, 23.9, 0.0441, 5.24, 94.5, 0.527], "R": [0.642, 0.642]}
+
+
+def old_step_covariance(exp) -> list:
+    """The X0 = step of the old weights, with the 1e-3 ridge it had then (designs.weights explains why
+    it is 0.3 now): an explicit matrix, so the old design is reproduced exactly."""
+    from designs.weights import step_directions
+    from fleet.pipeline import prepare
+
+    aug = prepare(exp).aug
+    VV = step_directions(aug) @ step_directions(aug).T
+    return (VV + 1e-3 * np.trace(VV) / aug.n * np.eye(aug.n)).tolist()
 
 
 def test_the_damping_constraint_rejects_the_old_decentralized_gains_and_passes_the_shipped_ones():
@@ -62,7 +74,7 @@ def test_the_damping_constraint_rejects_the_old_decentralized_gains_and_passes_t
     shipped = evaluate(base_document(exp), str(exp.path), units, dominant_floor=2.0)
     assert all(r["damping_min"] >= 0.3 for r in shipped)
     doc = base_document(exp)
-    doc["design"].update(OLD_WEIGHTS)
+    doc["design"].update(OLD_WEIGHTS, X0=old_step_covariance(exp))
     doc["design"]["strategies"]["centralized"] = {"Q": [0.214, 0.337, 38.5, 7.84, 0.0144, 8.3, 1600.0, 2.74],
                                                   "R": [2.06, 2.06]}
     dec, cen = evaluate(doc, str(exp.path), units, dominant_floor=2.0)
