@@ -10,8 +10,8 @@ Values: outputs are deviations from each vehicle's trim, except the outputs its 
 ``absolute_outputs`` (the trim added back, as the type's paper plots them, e.g. Pallett's stand
 altitude 0.75 -> 1.20 m; the axis label says ``absolute``). In a mixed fleet, vehicles whose output
 has another unit than the leader's (or is absolute where the leader's is not) get their own y axis
-(right). Inputs get one panel per unit; a
-panel whose inputs sit at very different levels (one input's excursion below :data:`FLAT` of the
+(right), and so do their tracking errors when the unit differs (degrees left, metres right, with
+the zeros of both axes at one height). Inputs get one panel per unit; a panel whose inputs sit at very different levels (one input's excursion below :data:`FLAT` of the
 panel's range, e.g. a stand's collective 1.6 next to its tail rotor 7.5) shows deviations from
 the trim inputs, labelled ``- trim``."""
 
@@ -95,15 +95,17 @@ def excited_channels(exp: Experiment, logs) -> list[int]:
     return [k for k in range(len(exp.channels)) if top > 0 and spans[k] >= UNEXCITED * top] or [0]
 
 
-def _channel_label(exp: Experiment, k: int) -> str:
-    """'elevation [deg]', or 'elevation [deg] / altitude [m]' for mixed fleets."""
-    seen = []
-    for v in exp.vehicles:
-        sig = v.vtype.outputs[k]
-        text = f"{sig.name} [{_unit(display_factor(sig.unit)[1])}]"
-        if text not in seen:
-            seen.append(text)
-    return " / ".join(seen)
+def _align_zero(*axes) -> None:
+    """Set the y limits of axes that share a panel (a left and a twin right axis) so that their zeros
+    lie at the same height and one zero line serves both; every axis still shows all its data."""
+    lims = [ax.get_ylim() for ax in axes]
+    below = [max(-lo, 0.0) / max(hi - lo, 1e-300) for lo, hi in lims]
+    above = [max(hi, 0.0) / max(hi - lo, 1e-300) for lo, hi in lims]
+    fl, fu = max(below), max(above)
+    for ax, (lo, hi) in zip(axes, lims):
+        scale = max(max(-lo, 0.0) / fl if fl > 0 else 0.0, max(hi, 0.0) / fu if fu > 0 else 0.0)
+        if scale > 0:
+            ax.set_ylim(-fl * scale, fu * scale)
 
 
 def run_figure(exp: Experiment, strategy: str, log, path: Path) -> Path:
@@ -184,10 +186,18 @@ def build_run_figure(exp: Experiment, strategy: str, log):
                 target = twins[ax]
             target.plot(log.t, f_i * (log.z[:, i, k] + offset[i, k]), color=_color(i, exp.N), lw=1.4, label=v.id)
             pair = (f"e_{i + 1}" if i == 0 else f"e_{i}{i + 1}") if serial and exp.N <= 9 else _pair(exp, i)
-            ax_e.plot(log.t, f_i * (c[:, i, k] - log.z[:, i, k]), color=_color(i, exp.N), lw=1.2, label=pair)
+            target_e = ax_e
+            if unit_i != lead_unit:  # errors are deviations: only another unit needs its own (right) axis
+                if ax_e not in twins:
+                    twins[ax_e] = ax_e.twinx()
+                    twins[ax_e].set_ylabel(f"error: {v.vtype.outputs[k].name} [{_unit(unit_i)}]")
+                target_e = twins[ax_e]
+            target_e.plot(log.t, f_i * (c[:, i, k] - log.z[:, i, k]), color=_color(i, exp.N), lw=1.2, label=pair)
         ax.set_ylabel(_output_label(leader, k, lead_unit))
-        ax_e.set_ylabel(f"error: {_channel_label(exp, k)}".replace(" / ", "\n/ "))  # mixed fleets: two lines
-        ax_e.axhline(0, color="0.6", lw=0.8)
+        ax_e.set_ylabel(f"error: {leader.outputs[k].name} [{_unit(lead_unit)}]")
+        ax_e.axhline(0, color="0.6", lw=0.8, label="_zero")
+        if ax_e in twins:
+            _align_zero(ax_e, twins[ax_e])
     for n, (unit, members, trims) in enumerate(panels):
         ax_u = axes[len(shown) + n, 0]
         for i, j in members:
@@ -220,7 +230,7 @@ def build_run_figure(exp: Experiment, strategy: str, log):
     for ax in visible:
         ax.grid(True, alpha=0.3)
         if ax in twins:  # one legend for both y axes
-            lines = ax.get_lines() + twins[ax].get_lines()
+            lines = [ln for ln in ax.get_lines() + twins[ax].get_lines() if not ln.get_label().startswith("_")]
             ax.legend(lines, [ln.get_label() for ln in lines], loc="best", fontsize=8, ncol=2 if len(lines) > 3 else 1)
         else:
             _legend(ax, len(ax.get_lines()), many, fontsize=7 if ax in axes[len(shown):, 0] else 8)

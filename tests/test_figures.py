@@ -69,6 +69,28 @@ def test_run_figure_of_a_mixed_fleet(mixed):
     plt.close(fig)
 
 
+def test_errors_of_different_units_get_their_own_axes(mixed):
+    """The heli's elevation error (deg) and the stands' altitude errors (m) on one axis made the
+    metres look flat (a 10 deg step against centimetres): each unit gets its own axis, zeros aligned."""
+    exp, logs = mixed
+    fig = build_run_figure(exp, "serial", logs["serial"])
+    check_axes(fig)
+    left = next(ax for ax in fig.axes if ax.get_ylabel() == "error: elevation [deg]")
+    right = next(ax for ax in fig.axes if ax.get_ylabel() == "error: altitude [m]")
+    assert right.get_position().bounds == pytest.approx(left.get_position().bounds)  # a twin of that panel
+    drawn = {ax: {ln.get_label(): ln for ln in ax.get_lines() if not ln.get_label().startswith("_")}
+             for ax in (left, right)}
+    assert set(drawn[left]) == {"e(r->heli)"} and set(drawn[right]) == {"e(heli->stand1)", "e(stand1->stand2)"}
+    for ax in (left, right):  # every error fills a visible part of its own axis
+        lo, hi = ax.get_ylim()
+        assert max(np.ptp(ln.get_ydata()) for ln in drawn[ax].values()) > 0.3 * (hi - lo), ax.get_ylabel()
+    (l_lo, l_hi), (r_lo, r_hi) = left.get_ylim(), right.get_ylim()
+    assert -l_lo / (l_hi - l_lo) == pytest.approx(-r_lo / (r_hi - r_lo))  # one zero line for both
+    legend = {t.get_text() for t in left.get_legend().get_texts()}
+    assert {"e(r->heli)", "e(heli->stand1)", "e(stand1->stand2)"} <= legend
+    plt.close(fig)
+
+
 def test_compare_figure_labels_the_command_line(mixed):
     exp, logs = mixed
     fig = build_compare_figure(exp, logs, 0)
