@@ -1,7 +1,7 @@
 """Observer-based controllers against feeding back the measured (finite-difference grade) rates.
 
 Flies ``experiments/liu2006_trajectory_observer.yaml`` (rates as noisy as first-order differences of
-4096-count encoders at 1 kHz) twice per strategy, in the in-process simulation: with every vehicle's
+4096-count encoders at the control rate) twice per strategy, in the in-process simulation: with every vehicle's
 steady-state Kalman filter (the file as shipped) and with the filters removed (the controller feeds
 back the measured state, as helilab did before); a third run with the filters removed and the rate
 noise of ``liu2006_trajectory.yaml`` (0.05 deg/s: near-perfect rate sensors) is the baseline the
@@ -52,7 +52,7 @@ def fly(doc: dict, strategy: str) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--duration", type=float, default=None, help="s (default: the file's 45 s)")
+    ap.add_argument("--duration", type=float, default=None, help="s (default: the file's duration)")
     ap.add_argument("--strategies", nargs="+", default=["serial", "decentralized", "centralized"])
     args = ap.parse_args()
     observer = yaml.safe_load(FILE.read_text())

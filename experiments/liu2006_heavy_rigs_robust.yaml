@@ -4,7 +4,10 @@ description: >
   the nominal Table 1 model alone (issue 15, part 4): design.models spans m_h = 1.44 kg (book) to
   1.75 kg (hover 0.69 to 1.8 V per motor), and every strategy is its multi-model counterpart
   minimising the average LQ cost over the set (designs/robust.py). Same rigs, motor lag, delay and
-  seed as liu2006_heavy_rigs.yaml; README "Identification workflow" has the comparison.
+  seed as liu2006_heavy_rigs.yaml; README "Identification workflow" has the comparison. Where the
+  nominal gains let a pitch oscillation grow on these rigs, every robust strategy is stable on them
+  (linearised with lag and delay: slowest Re s -0.29 / -0.18 / -0.14 1/s) and settles: the last
+  travel 2 % settling 31 / 39 / 31 s after the step at 10 s, inside the 90 s run.
 fleet:
   - {id: heli1, type: tandem3dof, design_params: tandem3dof-liu2006, params: {set: tandem3dof-liu2006, m_h: 1.60}}
   - {id: heli2, type: tandem3dof, design_params: tandem3dof-liu2006, params: {set: tandem3dof-liu2006, m_h: 1.65}}
@@ -29,5 +32,5 @@ plant:
   delay: 0.01
   seed: 3
 run:
-  duration: 30
+  duration: 90  # s, as liu2006_heavy_rigs.yaml
   control_rate: 1000
