@@ -9,7 +9,9 @@ description: >
   0.71 / 1.32 / 0.83 s, dominant damping 0.47 / 0.31 / 0.32 serial / decentralized / centralized)
   reach every plateau within 0.3 deg and end within 0.04 deg; peak inputs 0.93 / 1.94 / 2.41 V of
   the +-5 V limits. Followers' L2 error (e_12 + e_23 over elevation and travel, deg s^0.5):
-  48.3 serial > 34.8 decentralized > 2.4 centralized.
+  48.3 serial > 34.8 decentralized > 2.4 centralized. Price: the decentralized and centralized
+  gains are high (R 0.042, 0.012) and pass sensor noise to the motors (input noise rms 0.21 and
+  0.25 V against 0.045 V serial; README).
 fleet:
   - {id: heli1, type: tandem3dof, params: tandem3dof-liu2006}
   - {id: heli2, type: tandem3dof, params: tandem3dof-liu2006}
