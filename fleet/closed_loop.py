@@ -28,15 +28,21 @@ def _summary(eigenvalues: np.ndarray, sample_period: float | None) -> dict:
             "stable": bool(finite)}
 
 
+def design_system(exp, prep, name: str):
+    """The augmented design model whose closed loop strategy ``name`` is judged on: its design's own
+    system, or, for a robust design (it spans several systems), the nominal one at the design's rate."""
+    system = getattr(prep.designs.get(name), "system", None)
+    if system is None:
+        system = prep.aug if exp.sample_period is None else prep.aug.discretise(exp.sample_period)
+    return system
+
+
 def closed_loop(exp, prep, name: str, K: np.ndarray, laws) -> dict | None:
     """The report's ``closed_loop`` section of strategy ``name`` with gain K; None when a vehicle flies a
     nonlinear law (its loop has no linear closed-loop matrix)."""
     if laws is not None and np.any(laws.law != 0):
         return None
-    design = prep.designs.get(name)
-    system = getattr(design, "system", None)  # a robust design spans several systems: the nominal one below
-    if system is None:
-        system = prep.aug if exp.sample_period is None else prep.aug.discretise(exp.sample_period)
+    system = design_system(exp, prep, name)
     Acl = system.A - system.B @ K
     Ts = system.sample_period
     vehicles = []

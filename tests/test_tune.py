@@ -152,3 +152,12 @@ def test_tune_engine_options_are_checked(tmp_path, capsys):
     assert "--engine dask needs --scheduler tcp://HOST:PORT" in capsys.readouterr().err
     assert main(["tune", str(ELEVATION), "--out", str(tmp_path), "--batch", "0"]) == 2
     assert "--batch must be at least 1" in capsys.readouterr().err
+
+
+def test_robust_designs_are_scored_on_their_nominal_closed_loop():
+    """A design.models file (robust gains) tunes like any other: its damping is that of the nominal loop."""
+    exp = load_experiment(ELEVATION.parent / "liu2006_heavy_rigs_robust.yaml")
+    exp.run.duration = 2.0
+    row, = evaluate(base_document(exp), str(exp.path), [Unit("nominal", "decentralized")], dominant_floor=2.0)
+    assert row["status"] == "completed", row
+    assert 0.0 < row["damping_min"] < 1.0 and np.isfinite(row["slowest_tau"])

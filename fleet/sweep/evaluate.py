@@ -36,11 +36,12 @@ from typing import Any
 import numpy as np
 
 from designs.errors import CostOrderingError
+from designs.modes import dominant_modes
 
+from ..closed_loop import design_system
 from ..experiment import OWN, Experiment, ExperimentError, resolve_experiment
 from ..pipeline import Prepared, gains, prepare, strategy_report
 from .batch import Run, simulate_many
-from designs.modes import dominant_modes
 from .scenarios import apply
 
 NAN = float("nan")
@@ -147,7 +148,12 @@ def row(unit: Unit, exp: Experiment, prep: Prepared, report: dict, log, dominant
                 value = step.get(key)
                 out[f"{metric}.{name}.{v.id}"] = NAN if value is None or not done else float(value)
     design = prep.designs.get(unit.strategy) if unit.strategy != OWN else None
-    zeta, tau = dominant_modes(design.eigenvalues, design.system.sample_period, dominant_floor) if design else (NAN, NAN)
+    if design is not None:  # the closed loop of the design model (the nominal one for a robust design)
+        system = design_system(exp, prep, unit.strategy)
+        zeta, tau = dominant_modes(np.linalg.eigvals(system.A - system.B @ design.K), system.sample_period,
+                                   dominant_floor)
+    else:
+        zeta, tau = NAN, NAN
     out.update(damping_min=zeta, slowest_tau=tau, cost=design.cost if design else NAN)
     return out
 
