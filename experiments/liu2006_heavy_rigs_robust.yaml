@@ -15,7 +15,7 @@ fleet:
 topology: serial
 design:
   strategies: [serial, decentralized, centralized]
-  Q: [100, 10, 100, 1, 1, 1, 50, 10]
+  Q: [100, 10, 100, 1, 1, 60, 50, 10]  # travel-rate weight 60: dominant damping >= 0.3 on the design model
   R: [1, 1]
   X0: identity
   models:
