@@ -1,8 +1,8 @@
 """The simulator's vehicle dispatch and the controller's law dispatch, generated from the registries.
 
-``vehicle_deriv(i, code, ...)`` calls the ``rhs`` kernel of the vehicle type with dynamics code
-``code``: 0 is the linear design model (:func:`fleet.sim.kernels.linear_deriv`), 1, 2, ... are
-the registered types in registry order (:func:`vehicles.type_names`). ``law_kernel(code, ctrl, i,
+``vehicle_deriv(code, ...)`` calls the ``rhs`` kernel of the vehicle type with dynamics code
+``code``: 1, 2, ... are the registered types in registry order (:func:`vehicles.type_names`); 0, the
+linear design model (:data:`fleet.sim.kernels.LINEAR`), is not dispatched (``fleet_deriv`` writes it out). ``law_kernel(code, ctrl, i,
 ...)`` calls the kernel of the control law with code ``code`` (:func:`fleet.laws.law_codes`; 0, the
 matrix law, has none). Adding a vehicle type or a law therefore needs no edit here. The
 dispatchers and the functions that call them (source: :mod:`fleet.sim.plant_template`) are
@@ -70,16 +70,16 @@ def dispatch_source(types: Sequence[vehicles.VehicleType], kernel_laws: dict[int
     docstring_end = ast.parse(template).body[0].end_lineno  # the template's docstring is not the module's
     template = "".join(template.splitlines(keepends=True)[docstring_end:])
     stamps = [f"# depends on {kernels.__file__} sha256:{file_digest(kernels.__file__)}"]
-    imports = ["from fleet.sim.kernels import linear_deriv"]
+    imports = []
     kernels_of = []
-    branches = ["    if code == 0:", "        linear_deriv(i, x, u, Alin, Blin, x0, u0, dx)"]
+    branches = []
     for code, vtype in enumerate(types, start=1):
         cls = type(vtype)
         path = sys.modules[cls.__module__].__file__
         stamps.append(f"# depends on {path} sha256:{file_digest(path)} (type {vtype.name!r}, code {code})")
         imports.append(f"from {cls.__module__} import {cls.__qualname__} as _type_{code}")
         kernels_of.append(f"_rhs_{code} = _type_{code}.rhs")
-        branches += [f"    elif code == {code}:  # {vtype.name}", f"        _rhs_{code}(x, u, P[i], dx)"]
+        branches += [f"    {'if' if not branches else 'elif'} code == {code}:  # {vtype.name}", f"        _rhs_{code}(x, u, P, dx)"]
     law_branches = []
     for code, target in sorted(kernel_laws.items()):
         module, function = target.split(":")
@@ -93,9 +93,9 @@ def dispatch_source(types: Sequence[vehicles.VehicleType], kernel_laws: dict[int
     generated = "\n".join([
         *stamps, *imports, "", *kernels_of, "", "",
         '@numba.njit(cache=True, error_model="numpy", inline="always")',
-        "def vehicle_deriv(i, code, x, u, P, Alin, Blin, x0, u0, dx):",
-        '    """x\' of vehicle i (slices x, u, x0, u0, dx belong to that vehicle), by dynamics code."""',
-        *branches])
+        "def vehicle_deriv(code, x, u, P, dx):",
+        '    """x\' of one vehicle (x, u, dx: its slices; P: its parameter row), by dynamics code."""',
+        *(branches or ["    pass"])])
     law_dispatch = "\n".join([
         '@numba.njit(cache=True, error_model="numpy")',
         "def law_kernel(code, ctrl, i, Y, c, Ts, u):",

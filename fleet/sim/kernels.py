@@ -11,7 +11,7 @@ Data layout (flat arrays over the whole fleet):
 * ``Plant`` and ``Controller`` are namedtuples of arrays (see :mod:`fleet.sim.build`).
 
 Vehicle dynamics are dispatched on an integer code: code 0 is the linear design model
-(:func:`linear_deriv`), the others call the registered vehicle types' own ``rhs`` kernels; the
+(:data:`LINEAR`, written out in ``fleet_deriv``), the others call the registered vehicle types' own ``rhs`` kernels; the
 control laws with a kernel of their own (:mod:`fleet.laws`) are dispatched likewise. The functions
 that run a dispatch (``fleet_deriv``, ``plant_advance``, ``control_step``, ``control_tick``,
 ``simulate_ticks``) are compiled in a module generated from the registries
@@ -75,21 +75,13 @@ Controller = namedtuple("Controller", [
     "est_x",       # (n_total,) mutable a priori estimate xh[k|k-1]
 ])
 
+#: Plant.code of a vehicle flown as its linear design model, x' = A (x - x0) + B (u - u0) (written out in
+#: ``fleet_deriv``); the registered vehicle types have the codes 1, 2, ... (:func:`fleet.sim.dispatch.kernel_codes`)
+LINEAR = 0
+
 #: Controller.law of a vehicle that flies the matrix law alone; the laws with a kernel have the codes
 #: 1, 2, ... of :func:`fleet.laws.law_codes`
 LAW_MATRIX = 0
-
-
-@numba.njit(cache=True, error_model="numpy", inline="always")
-def linear_deriv(i, x, u, Alin, Blin, x0, u0, dx):
-    """x' = A (x - x0) + B (u - u0) of vehicle i's linear design model (dynamics code 0)."""
-    for a in range(x.shape[0]):
-        s = 0.0
-        for b in range(x.shape[0]):
-            s += Alin[i, a, b] * (x[b] - x0[b])
-        for b in range(u.shape[0]):
-            s += Blin[i, a, b] * (u[b] - u0[b])
-        dx[a] = s
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")

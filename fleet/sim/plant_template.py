@@ -12,7 +12,7 @@ its caller, so a caller cached elsewhere would keep an old dispatcher. Conventio
 import numba
 import numpy as np
 
-from fleet.sim.kernels import LAW_MATRIX, Sensor, _csr_matvec, _estimate, _karnopp, _predict, sense, sensor_shift
+from fleet.sim.kernels import LAW_MATRIX, LINEAR, _csr_matvec, _estimate, _karnopp, _predict, sense, sensor_shift
 
 # {vehicle_deriv}: fleet.sim.dispatch puts the generated dispatcher here
 # {law_kernel}: fleet.sim.dispatch puts the generated dispatcher here
@@ -21,7 +21,12 @@ from fleet.sim.kernels import LAW_MATRIX, Sensor, _csr_matvec, _estimate, _karno
 @numba.njit(cache=True, error_model="numpy")
 def fleet_deriv(plant, S, ucmd, dS, dt, uapp):
     """dS/dt for the whole fleet with the actuator command ``ucmd`` held (already within the
-    actuators' limits, see :func:`plant_advance`); uapp is scratch."""
+    actuators' limits, see :func:`plant_advance`); uapp is scratch.
+
+    The linear design model (code :data:`fleet.sim.kernels.LINEAR`) is written out here over global
+    offsets rather than dispatched: as a branch of ``vehicle_deriv`` taking the Alin/Blin/x0/u0 arrays
+    and their slices it made numba touch the reference counts of the Plant's arrays on every call
+    (4x per RK4 step), which cost three quarters of ``plant_advance``."""
     N = plant.code.shape[0]
     n_total = plant.xoff[N]
     ua = S[n_total:]
@@ -36,8 +41,16 @@ def fleet_deriv(plant, S, ucmd, dS, dt, uapp):
     for i in range(N):
         a, b = plant.xoff[i], plant.xoff[i + 1]
         c, d = plant.uoff[i], plant.uoff[i + 1]
-        vehicle_deriv(i, plant.code[i], S[a:b], uapp[c:d], plant.P, plant.Alin, plant.Blin,
-                      plant.x0[a:b], plant.u0[c:d], dS[a:b])
+        if plant.code[i] == LINEAR:  # x' = A (x - x0) + B (u - u0), the linear design model
+            for r in range(b - a):
+                s = 0.0
+                for q in range(b - a):
+                    s += plant.Alin[i, r, q] * (S[a + q] - plant.x0[a + q])
+                for q in range(d - c):
+                    s += plant.Blin[i, r, q] * (uapp[c + q] - plant.u0[c + q])
+                dS[a + r] = s
+        else:
+            vehicle_deriv(plant.code[i], S[a:b], uapp[c:d], plant.P[i], dS[a:b])
         pos = int(plant.fric[i, 0])
         if pos >= 0:
             vel = int(plant.fric[i, 1])
@@ -193,16 +206,3 @@ def simulate_ticks(plant, ctrl, sensor, S, xi, k0, k1, R, noise, Ts, dt, substep
                 return 2, k
     return 0, k1
 
-
-def simulate_chunk(plant, ctrl, S, xi, ybuf, head, k0, k1, R, noise, qstep, Ts, dt, substeps, limit,
-                   log_every, log_t, log_r, log_x, log_u, log_z, log_c, log_xi):
-    """:func:`simulate_ticks` with the sensor as separate arguments (measured rates only), returning
-    (status, head, tick): the entry point of :mod:`fleet.sweep.batch` until it builds a
-    :class:`fleet.sim.kernels.Sensor` (``Sensing.sensor``) itself; remove it then."""
-    depth = ybuf.shape[0]
-    none = np.zeros(0, dtype=np.int64)
-    sensor = Sensor(qstep, none, none, float(Ts), ybuf, np.array([head], dtype=np.int64),
-                    ybuf[(head - 1) % depth].copy())
-    status, tick = simulate_ticks(plant, ctrl, sensor, S, xi, k0, k1, R, noise, Ts, dt, substeps, limit,
-                                  log_every, log_t, log_r, log_x, log_u, log_z, log_c, log_xi)
-    return status, int(sensor.head[0]), tick

@@ -4,8 +4,9 @@ The M runs are stacked into one big fleet of sum(N_j) vehicles for the existing 
 :mod:`fleet.sim.kernels`: plant arrays are concatenated, the gains K, error maps Ce, De and
 feedforwards F are block-diagonal (each run keeps its own design, its own reference columns
 r_j in the stacked reference [r_1, ..., r_M], its own trims, limits, noise streams
-``default_rng([seed_j, vehicle index])`` and encoder steps). Every run therefore executes the
-same floating-point operations as :func:`fleet.sim.runner.simulate` on its own, and its log and
+(:class:`fleet.sim.tick.FleetNoise` of its seed), encoder steps and differenced rates), and the
+stack runs the simulator's own tick (``simulate_ticks`` on a stacked :class:`fleet.sim.tick.Sensing`).
+Every run therefore executes the same floating-point operations as :func:`fleet.sim.runner.simulate` on its own, and its log and
 report are bit for bit those of ``fleet run`` (tests/test_sweep_batch.py proves it).
 
 The kernels stop the whole stack at the first non-finite or runaway state; the run(s) that
@@ -26,10 +27,11 @@ import numpy as np
 from ..experiment import Experiment
 from ..reference import reference_signal
 from ..runlog import RunLog
-from ..sim.build import ControlLaws, Layout, build_controller, build_plant
+from ..sim.build import ControlLaws, build_controller, build_plant_arrays, build_sensing
 from ..sim.dispatch import plant_kernels
-from ..sim.kernels import Controller, Plant, measure
+from ..sim.kernels import Controller, Plant
 from ..sim.runner import CHUNK_TICKS, STATUS, _per_vehicle, divergence_message
+from ..sim.tick import FleetNoise, Sensing
 
 
 @dataclass
@@ -51,10 +53,7 @@ class _Prepared:
     run: Run
     plant: Plant
     ctrl: Controller
-    qstep: np.ndarray
-    sigma: np.ndarray
-    delay: int
-    layout: Layout
+    sensing: Sensing
     R: np.ndarray  # (ticks, p) reference, SI deviation
     S0: np.ndarray  # initial plant state [x, ua]
 
@@ -68,15 +67,14 @@ def stack_key(exp: Experiment, delay: int) -> tuple:
 
 def _prepare(run: Run) -> _Prepared:
     exp = run.exp
-    plant, qstep, sigma, delay = build_plant(exp, run.models)
+    plant = build_plant_arrays(exp, run.models)
     ctrl = build_controller(exp, run.K, run.Ce, run.De, plant, run.models, run.laws)
-    layout = Layout.of(exp)
     Ts = exp.control_period
     ticks = exp.run.ticks
     R = reference_signal(exp.reference, exp.channels, [s.unit for s in exp.vehicles[0].vtype.outputs],
                          np.arange(ticks) * Ts, Ts)
     S0 = np.concatenate([plant.x0 + np.concatenate([v.initial for v in exp.vehicles]), plant.u0])
-    return _Prepared(run, plant, ctrl, qstep, sigma, delay, layout, R, S0)
+    return _Prepared(run, plant, ctrl, build_sensing(exp), R, S0)
 
 
 def simulate_many(runs: list[Run]) -> list[RunLog]:
@@ -88,7 +86,7 @@ def simulate_many(runs: list[Run]) -> list[RunLog]:
     prepared = [_prepare(r) for r in runs]
     groups: dict[tuple, list[int]] = {}
     for j, p in enumerate(prepared):
-        groups.setdefault(stack_key(p.run.exp, p.delay), []).append(j)
+        groups.setdefault(stack_key(p.run.exp, p.sensing.delay), []).append(j)
     logs: list[RunLog | None] = [None] * len(runs)
     for members in groups.values():
         pending = list(members)
@@ -102,16 +100,18 @@ def simulate_many(runs: list[Run]) -> list[RunLog]:
     return logs  # type: ignore[return-value]
 
 
-def _stack(parts: list[_Prepared]) -> tuple[Plant, Controller, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Concatenated plant and block-diagonal controller of the runs (offsets shifted per run)."""
+def _stack(parts: list[_Prepared]) -> tuple[Plant, Controller, Sensing, np.ndarray, np.ndarray, np.ndarray]:
+    """Concatenated plant and sensors, block-diagonal controller, stacked reference R and state S of the
+    runs (offsets shifted per run), and each run's offset in the stacked states."""
     plants = [p.plant for p in parts]
     ctrls = [p.ctrl for p in parts]
-    nx = [int(p.layout.xoff[-1]) for p in parts]
-    nu = [int(p.layout.uoff[-1]) for p in parts]
+    layouts = [p.run.exp.layout for p in parts]
+    nx = [int(lay.xoff[-1]) for lay in layouts]
+    nu = [int(lay.uoff[-1]) for lay in layouts]
     nv = [p.run.exp.N for p in parts]
     nz = [c.zidx.shape[0] for c in ctrls]
-    naug = [int(p.layout.aoff[-1]) for p in parts]
-    pr = [p.layout.p for p in parts]
+    naug = [int(lay.aoff[-1]) for lay in layouts]
+    pr = [lay.p for lay in layouts]
     ox, ou, ov, oz, oa, orf = (np.concatenate([[0], np.cumsum(v)[:-1]]).astype(np.int64)
                                for v in (nx, nu, nv, nz, naug, pr))
 
@@ -166,41 +166,34 @@ def _stack(parts: list[_Prepared]) -> tuple[Plant, Controller, np.ndarray, np.nd
                       est_x=cat("est_x").copy())
     R = np.concatenate([p.R for p in parts], axis=1)
     S = np.concatenate([p.S0[: nx[j]] for j, p in enumerate(parts)] + [p.S0[nx[j]:] for j, p in enumerate(parts)])
-    qstep = np.concatenate([p.qstep for p in parts])
-    return plant, ctrl, R, S, qstep, ox
+    sensing = Sensing(np.concatenate([p.sensing.qstep for p in parts]), np.concatenate([p.sensing.sigma for p in parts]),
+                      np.concatenate([np.where(p.sensing.rate_of >= 0, p.sensing.rate_of + ox[j], -1)
+                                      for j, p in enumerate(parts)]).astype(np.int64), parts[0].sensing.delay)
+    return plant, ctrl, sensing, R, S, ox
 
 
 def _simulate_stack(parts: list[_Prepared]) -> list[RunLog | None]:
     """Simulate the stacked runs; returns every run's log, or None for runs to simulate again
     (those that were fine when another run of the stack diverged)."""
     exp0 = parts[0].run.exp
-    plant, ctrl, R, S, qstep, ox = _stack(parts)
-    delay = parts[0].delay
+    plant, ctrl, sensing, R, S, ox = _stack(parts)
     Ts = exp0.control_period
     ticks = R.shape[0]
     every = int(exp0.outputs.log_every)
     rows = (ticks - 1) // every + 1
     n_total, m_total, nz = S.shape[0] - plant.u0.shape[0], plant.u0.shape[0], ctrl.zidx.shape[0]
     xi = np.zeros(nz)
-    ybuf = np.empty((delay + 1, n_total))
-    measure(S, np.zeros(n_total), qstep, ybuf[0])
-    ybuf[:] = ybuf[0]
-    head = 0
-    noisy = [(j, p) for j, p in enumerate(parts) if p.sigma.any()]
-    rngs = {j: [np.random.default_rng([p.run.exp.plant_seed, i]) for i in range(p.run.exp.N)] for j, p in noisy}
+    sensor = sensing.sensor(S, Ts)
+    noises = [FleetNoise(p.run.exp.plant_seed, p.sensing.sigma, p.run.exp.layout.xoff) for p in parts]
     # every row a run keeps is written by the kernel (rows up to its last tick), so no NaN fill
     logs = {name: np.empty((rows, width)) for name, width in
             (("t", 1), ("r", R.shape[1]), ("x", n_total), ("u", m_total), ("z", nz), ("c", nz), ("xi", nz))}
     status, bad_tick = 0, ticks
     for k0 in range(0, ticks, CHUNK_TICKS):
         k1 = min(ticks, k0 + CHUNK_TICKS)
-        noise = np.zeros((k1 - k0, n_total))
-        for j, p in noisy:
-            for i in range(p.run.exp.N):
-                a, b = ox[j] + p.layout.xoff[i], ox[j] + p.layout.xoff[i + 1]
-                noise[:, a:b] = rngs[j][i].standard_normal((k1 - k0, b - a)) * p.sigma[a - ox[j]:b - ox[j]]
-        status, head, bad_tick = plant_kernels().simulate_chunk(
-            plant, ctrl, S, xi, ybuf, head, k0, k1, R[k0:k1], noise, qstep, Ts,
+        noise = np.concatenate([n.take(k1 - k0) for n in noises], axis=1)
+        status, bad_tick = plant_kernels().simulate_ticks(
+            plant, ctrl, sensor, S, xi, k0, k1, R[k0:k1], noise, Ts,
             exp0.run.integration_step, exp0.run.substeps, exp0.run.divergence_limit, every,
             logs["t"][:, 0], logs["r"], logs["x"], logs["u"], logs["z"], logs["c"], logs["xi"])
         if status:
@@ -209,13 +202,14 @@ def _simulate_stack(parts: list[_Prepared]) -> list[RunLog | None]:
     out: list[RunLog | None] = []
     zoff = uoff = roff = 0
     for j, p in enumerate(parts):
-        a, b = int(ox[j]), int(ox[j]) + int(p.layout.xoff[-1])
+        lay = p.run.exp.layout
+        a, b = int(ox[j]), int(ox[j]) + int(lay.xoff[-1])
         own = 0
         if status:
             dev = S[a:b] - ctrl.x0[a:b]
             bad = np.nonzero(~np.isfinite(S[a:b]) | (np.abs(dev) > limit))[0]
             own = 0 if bad.size == 0 else (1 if not np.isfinite(S[a + bad[0]]) else 2)
-        N, pp, m = p.run.exp.N, p.layout.p, int(p.layout.uoff[-1])
+        N, pp, m = p.run.exp.N, lay.p, int(lay.uoff[-1])
         if status and not own:
             out.append(None)
         else:
@@ -228,8 +222,8 @@ def _simulate_stack(parts: list[_Prepared]) -> list[RunLog | None]:
             # of the stacked log when every vehicle has the same width (no padding to add)
             log = RunLog(t=logs["t"][:kept, 0].copy(), r=block("r", roff, pp).copy(),
                          z=np.ascontiguousarray(zs[0]), c=np.ascontiguousarray(zs[1]), xi=zs[2],
-                         x=_vehicle_blocks(block("x", a, b - a), p.layout.xoff, copy=False),
-                         u=_vehicle_blocks(block("u", uoff, m), p.layout.uoff, copy=True), status=STATUS[own])
+                         x=_vehicle_blocks(block("x", a, b - a), lay.xoff, copy=False),
+                         u=_vehicle_blocks(block("u", uoff, m), lay.uoff, copy=True), status=STATUS[own])
             if own:
                 log.message = divergence_message(own, bad_tick, Ts, limit)
             out.append(log)
