@@ -111,9 +111,9 @@ def control_step(ctrl, Y, r, xi, Ts, u, z, c, saturated, work):
     er = work[n_x + 2 * nz : n_x + 3 * nz]
     Yh = work[n_x + 3 * nz : 2 * n_x + 3 * nz]  # what the law sees: Y, or the estimate
     tmp = work[2 * n_x + 3 * nz : 3 * n_x + 3 * nz]
-    Yh[:] = Y
-    if ctrl.est_on.any():
-        _estimate(ctrl, Y, Yh, tmp)
+    for j in range(n_x):
+        Yh[j] = Y[j]
+    _estimate(ctrl, Y, Yh, tmp)  # the vehicles with a filter (ctrl.est_on)
     for j in range(n_x):
         xa[ctrl.aug_of_x[j]] = Yh[j] - ctrl.x0[j]
     for k in range(nz):
@@ -148,8 +148,7 @@ def control_step(ctrl, Y, r, xi, Ts, u, z, c, saturated, work):
     for k in range(nz):
         if not saturated[ctrl.owner_z[k]]:
             xi[k] += Ts * e[k]
-    if ctrl.est_on.any():
-        _predict(ctrl, u, tmp)
+    _predict(ctrl, u, tmp)
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")
