@@ -117,7 +117,7 @@ def measure(S, noise, qstep, Y):
         Y[j] = y
 
 
-@numba.njit(cache=True, error_model="numpy", inline="always")
+@numba.njit(cache=True, error_model="numpy")
 def sense(sensor, S, noise):
     """The sense step of a tick: this tick's measurement into the delay ring, and the delayed one out.
 
@@ -157,6 +157,14 @@ def sensor_reset(sensor, S):
         sensor.ybuf[d] = row
     sensor.last[:] = row
     sensor.head[0] = 0
+
+
+@numba.njit(cache=True, error_model="numpy")
+def hold_integrals(xi, xi_before):
+    """Copy the integral states into ``xi_before`` before the control step updates them: what the logs
+    and the agents' command messages record for the tick."""
+    for k in range(xi.shape[0]):
+        xi_before[k] = xi[k]
 
 
 @numba.njit(cache=True, error_model="numpy", inline="always")

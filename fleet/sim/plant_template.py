@@ -12,7 +12,8 @@ its caller, so a caller cached elsewhere would keep an old dispatcher. Conventio
 import numba
 import numpy as np
 
-from fleet.sim.kernels import LAW_MATRIX, LINEAR, _csr_matvec, _estimate, _karnopp, _predict, sense, sensor_shift
+from fleet.sim.kernels import (LAW_MATRIX, LINEAR, _csr_matvec, _estimate, _karnopp, _predict, hold_integrals,
+                               sense, sensor_shift)
 
 # {vehicle_deriv}: fleet.sim.dispatch puts the generated dispatcher here
 # {law_kernel}: fleet.sim.dispatch puts the generated dispatcher here
@@ -151,11 +152,11 @@ def control_step(ctrl, Y, r, xi, Ts, u, z, c, saturated, work):
     _predict(ctrl, u, tmp)
 
 
-@numba.njit(cache=True, error_model="numpy", inline="always")
+@numba.njit(cache=True, error_model="numpy")
 def control_tick(ctrl, Y, r, xi, Ts, u, z, c, saturated, work, xi_before):
     """The control step of a tick: :func:`control_step`, with the integral states as they were before
     its update copied to ``xi_before`` (what the logs and the agents' command messages record for the tick)."""
-    xi_before[:] = xi
+    hold_integrals(xi, xi_before)
     control_step(ctrl, Y, r, xi, Ts, u, z, c, saturated, work)
 
 
@@ -163,8 +164,8 @@ def control_tick(ctrl, Y, r, xi, Ts, u, z, c, saturated, work, xi_before):
 def simulate_ticks(plant, ctrl, sensor, S, xi, k0, k1, R, noise, Ts, dt, substeps, limit,
                    log_every, log_t, log_r, log_x, log_u, log_z, log_c, log_xi):
     """Run control ticks k0 <= k < k1 (R and noise rows are indexed k - k0), each composed of the
-    tick's pieces (:mod:`fleet.sim.tick`): ``sense`` -> ``control_tick`` -> log -> ``plant_advance`` ->
-    ``sensor_shift``.
+    tick's pieces (:mod:`fleet.sim.tick`): ``sense`` -> ``hold_integrals`` + ``control_step`` (``control_tick``)
+    -> log -> ``plant_advance`` -> ``sensor_shift``.
 
     Logs every ``log_every``-th tick into row k // log_every (truth x, its outputs' deviations z, the
     commands c, the inputs u and the integral states before the tick's update).
@@ -185,17 +186,24 @@ def simulate_ticks(plant, ctrl, sensor, S, xi, k0, k1, R, noise, Ts, dt, substep
     for k in range(k0, k1):
         row = k - k0
         delayed = sense(sensor, S, noise[row])
-        control_tick(ctrl, delayed, R[row], xi, Ts, u, z, c, sat, cwork, xi_before)
+        # control_tick's two steps, called here directly: numba copies the arguments of an inlined function
+        # (an incref of every Controller array per tick, kept because the opaque control_step call sits
+        # between them and their decrefs), and a call of a non-inlined control_tick does the same on entry
+        hold_integrals(xi, xi_before)
+        control_step(ctrl, delayed, R[row], xi, Ts, u, z, c, sat, cwork)
         if k % log_every == 0:
             L = k // log_every
-            log_t[L] = k * Ts
-            log_r[L] = R[row]
-            log_x[L] = S[:n_total]
-            log_u[L] = u
+            log_t[L] = k * Ts  # element loops: a row slice here would be a reference to count per tick
+            for q in range(R.shape[1]):
+                log_r[L, q] = R[row, q]
+            for j in range(n_total):
+                log_x[L, j] = S[j]
+            for j in range(m_total):
+                log_u[L, j] = u[j]
             for q in range(nz):
                 log_z[L, q] = S[ctrl.zidx[q]] - ctrl.x0[ctrl.zidx[q]]
-            log_c[L] = c
-            log_xi[L] = xi_before
+                log_c[L, q] = c[q]
+                log_xi[L, q] = xi_before[q]
         plant_advance(plant, S, u, dt, substeps, pwork)
         sensor_shift(sensor)
         for j in range(n_total):

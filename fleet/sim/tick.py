@@ -2,7 +2,8 @@
 
 A tick is: **sense** (noise, quantisation, differenced rates, transport delay:
 :func:`fleet.sim.kernels.sense` on a :class:`fleet.sim.kernels.Sensor`), **control**
-(``control_tick``: ``control_step`` with the integral state logged before its update) and
+(:func:`fleet.sim.kernels.hold_integrals`, the integral state logged before its update, then
+``control_step``; ``control_tick`` composes the two) and
 **actuate + integrate** (``plant_advance``), then
 :func:`fleet.sim.kernels.sensor_shift` (the compiled ones that dispatch over vehicle types and laws
 are in the module of :func:`fleet.sim.dispatch.plant_kernels`). The time loop (``simulate_ticks``) and
