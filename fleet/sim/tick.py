@@ -15,6 +15,16 @@ one row of ``n_i`` standard normals per tick (times the sigmas), in tick order. 
 ``Generator`` fills arrays sequentially, so the stream does not depend on how many ticks are
 drawn at once (:class:`NoiseStream`): the simulator's chunks, a rig's ticks and a batch all see
 the same noise.
+
+Reference counts: numba increments the count of every array of a Plant/Controller/Sensor namedtuple
+that an inlined function receives (it copies its arguments) or that a view is taken of, and drops the
+pair only when no opaque call lies between and no other decrement is left in the function; each pair
+is an atomic add per call. The per-tick kernels therefore pass the namedtuples to non-inlined
+functions (borrowed), copy by element loops instead of slices or broadcasts, and avoid guards such as
+``array.any()`` whose leftover decrement blocked the pruning of all the others (``control_step`` had 42
+pairs per call: 10 of its 14 ms per 20 000 ticks; the linear-model branch of the vehicle dispatch did
+the same to ``plant_advance``: 42 of 54 ms). ``inspect_llvm()`` of a kernel compiled without the cache
+(``NUMBA_CACHE_DIR`` empty) shows what is left (``NRT_incref``).
 """
 
 from __future__ import annotations
