@@ -25,6 +25,7 @@ from fleet.experiment import ExperimentError, resolve_experiment
 from fleet.pipeline import gains, prepare, run_strategy
 from fleet.sim.build import build_controller, build_plant_arrays, build_sensing
 from fleet.sim.dispatch import plant_kernels
+from fleet.sim.tick import FleetNoise
 
 ROOT = Path(__file__).resolve().parents[1]
 BASE = yaml.safe_load((ROOT / "experiments" / "liu2006_elevation_step.yaml").read_text())
@@ -95,12 +96,12 @@ def rate_errors(doc: dict, tmp_path: Path, ticks: int) -> tuple[float, float]:
     S = np.concatenate([plant.x0, plant.u0])
     xi = np.zeros(exp.N * layout.p)
     sensor = sensing.sensor(S, exp.control_period)
-    rng = np.random.default_rng(3)
+    noise_of = FleetNoise(3, sensing.sigma, layout.xoff)  # the simulator's own streams (seed 3)
     R = np.tile(np.radians([10.0, 5.0]), (ticks, 1))
     one = lambda w: np.full((1, w), np.nan)  # noqa: E731
     err_est, err_meas = [], []
     for k in range(ticks):
-        noise = (rng.standard_normal(n_total) * sensing.sigma)[None, :]
+        noise = noise_of.take(1)
         truth = S[rates].copy()
         status, _ = plant_kernels().simulate_ticks(
             plant, ctrl, sensor, S, xi, k, k + 1, R[k : k + 1], noise, exp.control_period,

@@ -107,7 +107,7 @@ def simulate(exp: Experiment, K: np.ndarray, Ce: np.ndarray, De: np.ndarray, lin
 
 
 def divergence_message(status: int, tick: int, Ts: float, limit: float) -> str:
-    """What a run stopped by ``simulate_chunk``'s status (1 non-finite, 2 runaway) at ``tick`` says."""
+    """What a run stopped by ``simulate_ticks``'s status (1 non-finite, 2 runaway) at ``tick`` says."""
     return (f"{STATUS[status]} at t = {tick * Ts:.3f} s (tick {tick}); the run was stopped and the log up to that "
             f"tick is kept. Check the gains, the input limits and run.divergence_limit ({limit:g}).")
 
