@@ -7,8 +7,7 @@ kernel (:func:`fleet.sim.dispatch.plant_kernels`) 20 000 times on the run's arra
 * ``plant_advance`` (actuators + RK4 integration), for the nonlinear plant and for the linear
   design model (``plant.model: linear``) with motor lag;
 * ``control_step`` (the control law);
-* ``simulate_ticks`` (the whole tick: sense -> control -> log -> integrate -> shift);
-* a bare compiled loop doing one multiply-add per tick (the floor of a compiled call's loop).
+* ``simulate_ticks`` (the whole tick: sense -> control -> log -> integrate -> shift).
 
 The sum of the phases against ``simulate_ticks`` shows what the composition adds; ms per vehicle-tick
 normalises by N. CPU time from ``resource.getrusage(RUSAGE_SELF)`` (stable on a loaded host), best of
@@ -49,14 +48,6 @@ def advance_loop(plant, S, u, dt, substeps, work, ticks):
 def control_loop(ctrl, Y, r, xi, Ts, u, z, c, sat, work, ticks):
     for _ in range(ticks):
         _control(ctrl, Y, r, xi, Ts, u, z, c, sat, work)
-
-
-@numba.njit
-def bare_loop(x, ticks):
-    s = 0.0
-    for k in range(ticks):
-        s += x[k % x.shape[0]] * 1.000001
-    return s
 
 
 def cpu() -> float:
@@ -124,13 +115,11 @@ def main() -> None:
         K.simulate_ticks(plant, c, sensing.sensor(S, Ts), S, np.zeros(nz), 0, T, R, noise, Ts, dt, sub,
                          exp.run.divergence_limit, int(exp.outputs.log_every), *logs)
 
-    xs = np.ones(1024)
     table = {
         "plant_advance (nonlinear)": best_ms(advance(plant), args.repeats),
         "plant_advance (linear + motor lag)": best_ms(advance(lplant), args.repeats),
         "control_step": best_ms(control, args.repeats),
         "simulate_ticks (whole tick)": best_ms(whole, args.repeats),
-        "bare compiled loop": best_ms(lambda: bare_loop(xs, T), args.repeats),
     }
     print(f"N = {N}, {T} ticks, {sub} RK4 substep(s) per tick; CPU ms (best of {args.repeats}), "
           f"us per vehicle-tick")
