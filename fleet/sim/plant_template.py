@@ -12,7 +12,8 @@ its caller, so a caller cached elsewhere would keep an old dispatcher. Conventio
 import numba
 import numpy as np
 
-from fleet.sim.kernels import LAW_MATRIX, Sensor, _csr_matvec, _estimate, _karnopp, _predict, sense, sensor_shift
+from fleet.sim.kernels import (LAW_MATRIX, LINEAR, _csr_matvec, _estimate, _karnopp, _predict, hold_integrals,
+                               sense, sensor_shift)
 
 # {vehicle_deriv}: fleet.sim.dispatch puts the generated dispatcher here
 # {law_kernel}: fleet.sim.dispatch puts the generated dispatcher here
@@ -21,7 +22,12 @@ from fleet.sim.kernels import LAW_MATRIX, Sensor, _csr_matvec, _estimate, _karno
 @numba.njit(cache=True, error_model="numpy")
 def fleet_deriv(plant, S, ucmd, dS, dt, uapp):
     """dS/dt for the whole fleet with the actuator command ``ucmd`` held (already within the
-    actuators' limits, see :func:`plant_advance`); uapp is scratch."""
+    actuators' limits, see :func:`plant_advance`); uapp is scratch.
+
+    The linear design model (code :data:`fleet.sim.kernels.LINEAR`) is written out here over global
+    offsets rather than dispatched: as a branch of ``vehicle_deriv`` taking the Alin/Blin/x0/u0 arrays
+    and their slices it made numba touch the reference counts of the Plant's arrays on every call
+    (4x per RK4 step), which cost three quarters of ``plant_advance``."""
     N = plant.code.shape[0]
     n_total = plant.xoff[N]
     ua = S[n_total:]
@@ -36,8 +42,16 @@ def fleet_deriv(plant, S, ucmd, dS, dt, uapp):
     for i in range(N):
         a, b = plant.xoff[i], plant.xoff[i + 1]
         c, d = plant.uoff[i], plant.uoff[i + 1]
-        vehicle_deriv(i, plant.code[i], S[a:b], uapp[c:d], plant.P, plant.Alin, plant.Blin,
-                      plant.x0[a:b], plant.u0[c:d], dS[a:b])
+        if plant.code[i] == LINEAR:  # x' = A (x - x0) + B (u - u0), the linear design model
+            for r in range(b - a):
+                s = 0.0
+                for q in range(b - a):
+                    s += plant.Alin[i, r, q] * (S[a + q] - plant.x0[a + q])
+                for q in range(d - c):
+                    s += plant.Blin[i, r, q] * (uapp[c + q] - plant.u0[c + q])
+                dS[a + r] = s
+        else:
+            vehicle_deriv(plant.code[i], S[a:b], uapp[c:d], plant.P[i], dS[a:b])
         pos = int(plant.fric[i, 0])
         if pos >= 0:
             vel = int(plant.fric[i, 1])
@@ -98,9 +112,9 @@ def control_step(ctrl, Y, r, xi, Ts, u, z, c, saturated, work):
     er = work[n_x + 2 * nz : n_x + 3 * nz]
     Yh = work[n_x + 3 * nz : 2 * n_x + 3 * nz]  # what the law sees: Y, or the estimate
     tmp = work[2 * n_x + 3 * nz : 3 * n_x + 3 * nz]
-    Yh[:] = Y
-    if ctrl.est_on.any():
-        _estimate(ctrl, Y, Yh, tmp)
+    for j in range(n_x):
+        Yh[j] = Y[j]
+    _estimate(ctrl, Y, Yh, tmp)  # the vehicles with a filter (ctrl.est_on)
     for j in range(n_x):
         xa[ctrl.aug_of_x[j]] = Yh[j] - ctrl.x0[j]
     for k in range(nz):
@@ -135,15 +149,14 @@ def control_step(ctrl, Y, r, xi, Ts, u, z, c, saturated, work):
     for k in range(nz):
         if not saturated[ctrl.owner_z[k]]:
             xi[k] += Ts * e[k]
-    if ctrl.est_on.any():
-        _predict(ctrl, u, tmp)
+    _predict(ctrl, u, tmp)
 
 
-@numba.njit(cache=True, error_model="numpy", inline="always")
+@numba.njit(cache=True, error_model="numpy")
 def control_tick(ctrl, Y, r, xi, Ts, u, z, c, saturated, work, xi_before):
     """The control step of a tick: :func:`control_step`, with the integral states as they were before
     its update copied to ``xi_before`` (what the logs and the agents' command messages record for the tick)."""
-    xi_before[:] = xi
+    hold_integrals(xi, xi_before)
     control_step(ctrl, Y, r, xi, Ts, u, z, c, saturated, work)
 
 
@@ -151,8 +164,8 @@ def control_tick(ctrl, Y, r, xi, Ts, u, z, c, saturated, work, xi_before):
 def simulate_ticks(plant, ctrl, sensor, S, xi, k0, k1, R, noise, Ts, dt, substeps, limit,
                    log_every, log_t, log_r, log_x, log_u, log_z, log_c, log_xi):
     """Run control ticks k0 <= k < k1 (R and noise rows are indexed k - k0), each composed of the
-    tick's pieces (:mod:`fleet.sim.tick`): ``sense`` -> ``control_tick`` -> log -> ``plant_advance`` ->
-    ``sensor_shift``.
+    tick's pieces (:mod:`fleet.sim.tick`): ``sense`` -> ``hold_integrals`` + ``control_step`` (``control_tick``)
+    -> log -> ``plant_advance`` -> ``sensor_shift``.
 
     Logs every ``log_every``-th tick into row k // log_every (truth x, its outputs' deviations z, the
     commands c, the inputs u and the integral states before the tick's update).
@@ -173,17 +186,24 @@ def simulate_ticks(plant, ctrl, sensor, S, xi, k0, k1, R, noise, Ts, dt, substep
     for k in range(k0, k1):
         row = k - k0
         delayed = sense(sensor, S, noise[row])
-        control_tick(ctrl, delayed, R[row], xi, Ts, u, z, c, sat, cwork, xi_before)
+        # control_tick's two steps, called here directly: numba copies the arguments of an inlined function
+        # (an incref of every Controller array per tick, kept because the opaque control_step call sits
+        # between them and their decrefs), and a call of a non-inlined control_tick does the same on entry
+        hold_integrals(xi, xi_before)
+        control_step(ctrl, delayed, R[row], xi, Ts, u, z, c, sat, cwork)
         if k % log_every == 0:
             L = k // log_every
-            log_t[L] = k * Ts
-            log_r[L] = R[row]
-            log_x[L] = S[:n_total]
-            log_u[L] = u
+            log_t[L] = k * Ts  # element loops: a row slice here would be a reference to count per tick
+            for q in range(R.shape[1]):
+                log_r[L, q] = R[row, q]
+            for j in range(n_total):
+                log_x[L, j] = S[j]
+            for j in range(m_total):
+                log_u[L, j] = u[j]
             for q in range(nz):
                 log_z[L, q] = S[ctrl.zidx[q]] - ctrl.x0[ctrl.zidx[q]]
-            log_c[L] = c
-            log_xi[L] = xi_before
+                log_c[L, q] = c[q]
+                log_xi[L, q] = xi_before[q]
         plant_advance(plant, S, u, dt, substeps, pwork)
         sensor_shift(sensor)
         for j in range(n_total):
@@ -193,16 +213,3 @@ def simulate_ticks(plant, ctrl, sensor, S, xi, k0, k1, R, noise, Ts, dt, substep
                 return 2, k
     return 0, k1
 
-
-def simulate_chunk(plant, ctrl, S, xi, ybuf, head, k0, k1, R, noise, qstep, Ts, dt, substeps, limit,
-                   log_every, log_t, log_r, log_x, log_u, log_z, log_c, log_xi):
-    """:func:`simulate_ticks` with the sensor as separate arguments (measured rates only), returning
-    (status, head, tick): the entry point of :mod:`fleet.sweep.batch` until it builds a
-    :class:`fleet.sim.kernels.Sensor` (``Sensing.sensor``) itself; remove it then."""
-    depth = ybuf.shape[0]
-    none = np.zeros(0, dtype=np.int64)
-    sensor = Sensor(qstep, none, none, float(Ts), ybuf, np.array([head], dtype=np.int64),
-                    ybuf[(head - 1) % depth].copy())
-    status, tick = simulate_ticks(plant, ctrl, sensor, S, xi, k0, k1, R, noise, Ts, dt, substeps, limit,
-                                  log_every, log_t, log_r, log_x, log_u, log_z, log_c, log_xi)
-    return status, int(sensor.head[0]), tick
