@@ -5,15 +5,13 @@ description: >
   model (design_params) while the truth plants carry heavier bodies (m_h 1.6 to 1.7 kg, hover
   about 2 V), a 20 ms motor lag and a 10 ms measurement delay; the integrators absorb the trim
   mismatch, but not the dynamic one. None of the three nominal gains is stable on these rigs: a
-  pitch oscillation at about 0.66 Hz (4.1-4.2 rad/s) grows slowly, by e every 15-25 s (the truth
-  plant linearised with the motor lag and a first-order Pade delay puts that pair at Re s =
-  +0.056 serial, +0.065 decentralized, +0.040 centralized, 1/s; without lag and delay it is
-  marginal, Re s -0.005 / +0.001 / -0.018). The 90 s run shows it: heli3's pitch swings by 0.5 /
-  1.2 / 10 deg peak to peak at the end, centralized heli3's travel leaves its 2 % band again after
-  about 80 s (settling_time null); serial and decentralized still report a 2 % settling time only
-  because the growing swing has not yet reached the travel band. The design model's closed loops
-  are well damped (0.67 / 0.49 / 0.65): the damping is lost in the mismatch. The robust design of
-  liu2006_heavy_rigs_robust.yaml on the same rigs settles.
+  pitch oscillation at about 0.66 Hz (4.1-4.2 rad/s) grows slowly, at about +0.06 / +0.07 / +0.05
+  1/s (serial / decentralized / centralized, from heli3's pitch swing in the log: 0.12 / 0.27 / 6.5
+  deg peak to peak at 60-70 s, 0.39 / 1.14 / 17.3 deg at 80-90 s). Centralized heli3's travel
+  leaves its 2 % band again (settling_time null); serial and decentralized still report a 2 %
+  settling time only because the growing swing has not yet reached the travel band. The design
+  model's closed loops are well damped (dominant damping 0.70 / 0.55 / 0.70): the damping is lost in
+  the mismatch. The robust design of liu2006_heavy_rigs_robust.yaml on the same rigs settles.
 fleet:
   - {id: heli1, type: tandem3dof, design_params: tandem3dof-liu2006, params: {set: tandem3dof-liu2006, m_h: 1.60}}
   - {id: heli2, type: tandem3dof, design_params: tandem3dof-liu2006, params: {set: tandem3dof-liu2006, m_h: 1.65}}

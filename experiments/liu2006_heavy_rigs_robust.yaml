@@ -6,8 +6,8 @@ description: >
   minimising the average LQ cost over the set (designs/robust.py). Same rigs, motor lag, delay and
   seed as liu2006_heavy_rigs.yaml; README "Identification workflow" has the comparison. Where the
   nominal gains let a pitch oscillation grow on these rigs, every robust strategy is stable on them
-  (linearised with lag and delay: slowest Re s -0.29 / -0.18 / -0.14 1/s) and settles: the last
-  travel 2 % settling 31 / 39 / 31 s after the step at 10 s, inside the 90 s run.
+  (no pitch swing left at the end) and settles: the last travel 2 % settling 30 / 39 / 31 s after the
+  step at 10 s, inside the 90 s run; dominant damping on the nominal design model 0.41 / 0.34 / 0.42.
 fleet:
   - {id: heli1, type: tandem3dof, design_params: tandem3dof-liu2006, params: {set: tandem3dof-liu2006, m_h: 1.60}}
   - {id: heli2, type: tandem3dof, design_params: tandem3dof-liu2006, params: {set: tandem3dof-liu2006, m_h: 1.65}}
