@@ -16,7 +16,7 @@ design:
   # closed-loop damping >= 0.3, 2 % settling inside the run, peak input within 80 % of +-5 V).
   # Serial and decentralized share Q and R, so J_dec <= J_ser is guaranteed and checked; the
   # centralized weights were tuned on their own, as the paper did for its final design (Table 10).
-  # X0 = identity: with X0 = step the decentralized optimum keeps a pair of damping 0.07.
+  # X0 = identity: with X0 = step (as its ridge was then, 1e-3) the decentralized optimum kept a pair of damping 0.07.
   Q: [0.00718, 209.0, 4.69, 11.9, 35.4, 0.00291, 9760.0, 5.32]
   R: [0.0105, 0.0105]
   X0: identity
