@@ -40,21 +40,35 @@ def l2(e: np.ndarray, t: np.ndarray) -> float:
 
 
 def step_metrics(t: np.ndarray, y: np.ndarray, c: np.ndarray, t_ref: float | None) -> dict | None:
-    """Rise (10-90 %), overshoot (%), 2 % settling time (from t_ref) of output y tracking command c."""
+    """Step response of output y tracking command c: rise (10-90 %), overshoot (%), 2 % settling
+    time (s from t_ref, null if y is outside the band at the end) and ``basis``.
+
+    ``basis = "step"``: the command's net change ``c[-1] - c[0]`` is at least half its range, so the
+    run is a step response and the band is 2 % of that step. ``basis = "range"``: a command that
+    returns (waypoints out and back) has no step worth the name; the band is 2 % of the command's
+    range (max - min), the settling time is when y last entered it around the final command, and
+    rise and overshoot are null (they would divide by a net change of a few hundredths).
+    """
     if t_ref is None or t.size < 2:
         return None
-    delta = c[-1] - c[0]
-    if abs(delta) < 1e-9:
+    delta = float(c[-1] - c[0])
+    span = float(np.ptp(c))
+    if span < 1e-9:
         return None
-    progress = (y - y[0]) / delta
-    above10 = np.nonzero(progress >= 0.1)[0]
-    above90 = np.nonzero(progress >= 0.9)[0]
-    rise = float(t[above90[0]] - t[above10[0]]) if above90.size and above10.size else None
-    overshoot = max(0.0, float(np.max((y - c[-1]) / delta)) * 100.0)
-    outside = np.nonzero(np.abs(y - c[-1]) > 0.02 * abs(delta))[0]
+    if abs(delta) >= 0.5 * span:
+        progress = (y - y[0]) / delta
+        above10 = np.nonzero(progress >= 0.1)[0]
+        above90 = np.nonzero(progress >= 0.9)[0]
+        rise = float(t[above90[0]] - t[above10[0]]) if above90.size and above10.size else None
+        overshoot = max(0.0, float(np.max((y - c[-1]) / delta)) * 100.0)
+        band, basis = 0.02 * abs(delta), "step"
+    else:
+        rise, overshoot, band, basis = None, None, 0.02 * span, "range"
+    outside = np.nonzero(np.abs(y - c[-1]) > band)[0]
     settled = outside.size == 0 or outside[-1] < t.shape[0] - 1
     settling = (float(t[outside[-1] + 1] - t_ref) if outside.size else 0.0) if settled else None
-    return {"rise_time": rise, "overshoot_percent": overshoot, "settling_time": settling, "step": float(delta)}
+    return {"rise_time": rise, "overshoot_percent": overshoot, "settling_time": settling, "step": delta,
+            "basis": basis}
 
 
 def tracking_report(exp: Experiment, strategy: str, log) -> dict:

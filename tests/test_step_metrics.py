@@ -50,3 +50,16 @@ def test_a_response_still_outside_the_band_at_the_end_has_no_settling_time():
 def test_l2_norm_of_a_known_signal():
     t = np.linspace(0, 2 * math.pi, 200_001)
     assert l2(np.sin(t), t) == pytest.approx(math.sqrt(math.pi), rel=1e-9)
+
+
+def test_a_command_that_returns_is_judged_on_its_range():
+    """Waypoints out and back (net change 0.02 of a 30 deg range): no step, a band of 2 % of the range."""
+    t = np.linspace(0.0, 60.0, 6001)
+    c = np.interp(t, [0, 5, 20, 25, 60], [0.0, 30.0, 30.0, 0.02, 0.02])
+    y = np.interp(t, [0, 7, 22, 29, 40, 60], [0.0, 30.0, 30.0, -1.0, 0.3, 0.02])
+    m = step_metrics(t, y, c, 0.0)
+    assert m["basis"] == "range" and m["rise_time"] is None and m["overshoot_percent"] is None
+    # band: |y - 0.02| <= 0.02 * 30 = 0.6 deg, last entered at y = -0.58 on the rise from -1.0 (t = 29) to 0.3 (t = 40)
+    enter = np.interp(-0.58, [-1.0, 0.3], [29.0, 40.0])
+    assert m["settling_time"] == pytest.approx(enter, abs=0.011)
+    assert step_metrics(t, y, np.where(t > 0, 30.0, 0.0), 0.0)["basis"] == "step"
