@@ -13,7 +13,7 @@ import pytest
 import yaml
 
 from fleet.bus import wire
-from fleet.bus.agent import AgentProcess
+from fleet.bus.agent import ControllerHost
 from fleet.bus.recorder import Recorder
 from fleet.bus.security import load_security
 from fleet.bus.session import free_tcp_port, open_client, open_session, tcp_endpoint
@@ -84,7 +84,7 @@ def agent(lab):
     """heli2's agent (the controller's identity), set up for run 1 and subscribed to its states."""
     exp, endpoint, sec, _ = lab
     prep = prepare(exp)
-    node = AgentProcess(exp.name, "heli2", [endpoint], connect_timeout=10, security=sec["controller"])
+    node = ControllerHost(exp.name, ["heli2"], [endpoint], connect_timeout=10, security=sec["controller"])
     node.setup({"run": 1, "mode": "lockstep", "strategy": "serial", "experiment": resolved_document(exp),
                 "vehicle": 1, "host_tuning": False, "K": gains(exp, prep, "serial")[0].tolist()})
     assert node.needed == {0, 1}  # heli2 needs its predecessor heli1's state
@@ -96,7 +96,7 @@ def agent(lab):
     finally:
         for sub in subs:
             sub.undeclare()
-        node.cmd_out.close()
+        node.close_run()
         node.close()
 
 

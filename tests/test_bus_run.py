@@ -54,12 +54,17 @@ def relative_difference(a: dict, b: dict) -> float:
     return worst
 
 
+@pytest.mark.parametrize("layout", ["hosts", "per-vehicle"])
 @pytest.mark.parametrize("strategy", ["serial", "decentralized", "centralized"])
-def test_lockstep_bus_run_equals_the_simulation(tmp_path, strategy):
+def test_lockstep_bus_run_equals_the_simulation(tmp_path, strategy, layout):
     exp = short_experiment(tmp_path)
     prep = prepare(exp)
     sim_log, sim_report = run_strategy(exp, prep, strategy, progress=False)
-    bus_log, bus_report = run_strategy(exp, prep, strategy, progress=False, backend=BusBackend(BusPlan(mode="lockstep"), tmp_path / "bus"))
+    plan = BusPlan(mode="lockstep", layout=layout)
+    bus_log, bus_report = run_strategy(exp, prep, strategy, progress=False, backend=BusBackend(plan, tmp_path / "bus"))
+    started = json.loads((tmp_path / "bus" / "pids.json").read_text())
+    assert set(started) == ({"host-rig", "host-agent"} if layout == "hosts" else
+                            {f"heli{i}-{role}" for i in (1, 2, 3) for role in ("rig", "agent")})
     assert bus_report["status"] == "completed", bus_report["message"]
     assert relative_difference(sim_report, bus_report) <= 1e-9
     np.testing.assert_array_equal(sim_log.x, bus_log.x)

@@ -1,13 +1,20 @@
-"""An agent process: the controller of one vehicle, on the bus.
+"""A controller host: the controllers of one, several or all vehicles of a fleet, on the bus.
 
 It runs the simulator's own controller kernel (:func:`fleet.sim.kernels.control_step`) on
-the measurements it receives. It subscribes to the ``state`` of exactly the vehicles its
-gain needs: its own and those whose states its K rows (or the errors it integrates) use,
-i.e. the predecessor in a serial chain with block-diagonal gains and every vehicle with a
-centralized gain. (A rig publishes one ``state`` per tick; its ``z`` goes out only while a
-monitor subscribes, so the predecessor's outputs come with its state.) Each agent
-integrates the errors of every vehicle its gain depends on, so no integral state has to
-travel.
+the measurements it receives, once per tick for every vehicle it serves, and publishes one
+``cmd`` per served vehicle on that vehicle's own key (so the router's ACL stays per vehicle).
+It subscribes to the ``state`` of exactly the vehicles its served vehicles' gains need: each
+one's own and those whose states its K rows (or the errors it integrates) use, i.e. the
+predecessor in a serial chain with block-diagonal gains and every vehicle with a centralized
+gain; one wildcard subscriber when that is the whole fleet. (A rig publishes one ``state`` per
+tick; its ``z`` goes out only while a monitor subscribes, so the predecessor's outputs come
+with its state.) The host integrates the errors of every vehicle its gains depend on, so no
+integral state has to travel; serving the whole fleet, it keeps exactly one integrator and one
+law state per vehicle, advanced with one ``dt`` for all (no replicas that drift apart when
+realtime ticks are skipped).
+
+Per-vehicle layout: one host per vehicle (``fleet agent --id heli2``). Hosts layout: one host
+for all (``fleet agent --all``).
 """
 
 from __future__ import annotations
@@ -66,12 +73,20 @@ def needed_vehicles(layout: Layout, K: np.ndarray, Ce: np.ndarray, index: int, p
     return states
 
 
-class AgentProcess(BusNode):
+class ControllerHost(BusNode):
+    """The controllers of ``vehicles`` (empty: every vehicle of the experiment armed), in one process."""
+
     role = Role.AGENT
+
+    def __init__(self, fleet: str, vehicles: list[str], connect: list[str], **node):
+        super().__init__(fleet, vehicles, connect, **node)
+        self.serve_all = not vehicles
+        self.cmd_out: dict[int, Outbox] = {}
 
     def run_once(self, run: int) -> int:
         try:
-            config = fetch_config(self.session, vehicle_key(self.fleet, self.vehicle, "gains"))
+            config = fetch_config(self.session, vehicle_key(self.fleet, "*" if self.serve_all else self.vehicles[0],
+                                                            "gains"))
             self.setup(config)
         except (ProtocolError, ExperimentError, ValueError, KeyError) as exc:
             self.status(Status.REFUSED, 0, str(exc))
@@ -86,40 +101,54 @@ class AgentProcess(BusNode):
                 return 4
             self.status(Status.RUNNING)
             gc.disable()  # no collector pauses while ticking
-            progress_at, before = time.monotonic(), self.k
-            with CpuWakeLatency(self.mode == "realtime" and self.host_tuning):
-                while self.k < self.ticks and not self.run_over.is_set() and not self.stopping.is_set():
-                    self.finished.wait(0.5)
-                    if self.k != before:
-                        progress_at, before = time.monotonic(), self.k
-                    elif time.monotonic() - progress_at > STALL_TIMEOUT:  # the bus or the rigs are gone
-                        self.report_drops()
-                        self.status(Status.ABORTED, self.k, f"no measurements for tick {self.k} within {STALL_TIMEOUT:g} s")
-                        return 7
-            self.report_drops()
-            if self.k >= self.ticks or (self.run_over.is_set() and not self.abort.is_set()):
-                self.status(Status.DONE, self.k - 1)  # realtime: late ticks may have been skipped
-                return 0
-            self.status(Status.ABORTED, self.k, "abort requested")
-            return 6
+            return self.follow()
         finally:
             gc.enable()
             for sub in subs:
                 sub.undeclare()
-            self.cmd_out.close()
+            self.close_run()
+
+    def follow(self) -> int:
+        """Wait while the callbacks control the ticks; the exit code of the run."""
+        progress_at, before = time.monotonic(), self.k
+        with CpuWakeLatency(self.mode == "realtime" and self.host_tuning):
+            while self.k < self.ticks and not self.run_over.is_set() and not self.stopping.is_set():
+                self.finished.wait(0.5)
+                if self.k != before:
+                    progress_at, before = time.monotonic(), self.k
+                elif time.monotonic() - progress_at > STALL_TIMEOUT:  # the bus or the rigs are gone
+                    self.report_drops()
+                    self.status(Status.ABORTED, self.k, f"no measurements for tick {self.k} within {STALL_TIMEOUT:g} s")
+                    return 7
+        self.report_drops()
+        if self.k >= self.ticks or (self.run_over.is_set() and not self.abort.is_set()):
+            self.status(Status.DONE, self.k - 1)  # realtime: late ticks may have been skipped
+            return 0
+        self.status(Status.ABORTED, self.k, "abort requested")
+        return 6
 
     def subscribe(self) -> list:
-        """Subscribe to the measured states of the vehicles this agent's gain needs."""
+        """Subscribe to the measured states the served vehicles' gains need: one wildcard
+        subscriber when that is every vehicle, else one per vehicle needed."""
         # zenoh-python runs the callbacks on a Python thread of its own, fed by a queue (measured:
         # running them on zenoh's receiving thread, Callback(indirect=False), was slower)
-        return [self.session.declare_subscriber(vehicle_key(self.fleet, self.exp.vehicles[j].id, "state"),
-                                                zenoh.handlers.Callback(self._on_sample, indirect=True))
-                for j in sorted(self.needed)]
+        everyone = len(self.needed) == self.exp.N
+        keys = [vehicle_key(self.fleet, "*", "state")] if everyone else \
+            [vehicle_key(self.fleet, self.exp.vehicles[j].id, "state") for j in sorted(self.needed)]
+        return [self.session.declare_subscriber(key, zenoh.handlers.Callback(self._on_sample, indirect=True))
+                for key in keys]
 
     def setup(self, config: dict) -> None:
         exp = resolve_experiment(config["experiment"], Path(f"<bus {self.fleet}>/experiment.yaml"))
+        ids = [v.id for v in exp.vehicles]
+        if self.serve_all:
+            self.serve_vehicles(ids)
+        foreign = [vid for vid in self.vehicles if vid not in ids]
+        if foreign:
+            raise ProtocolError(f"experiment {exp.name!r} has no vehicle {', '.join(foreign)} (its fleet: "
+                                f"{', '.join(ids)})")
         self.exp, self.mode = exp, config["mode"]
-        self.index = [v.id for v in exp.vehicles].index(self.vehicle)
+        self.served = [ids.index(vid) for vid in self.vehicles]
         prep = prepare(exp)
         K = np.asarray(config["K"], dtype=float)
         plant = build_plant(exp, prep.models)[0]
@@ -127,9 +156,10 @@ class AgentProcess(BusNode):
         self.ctrl = build_controller(exp, K, prep.aug.Ce, prep.aug.De, plant, prep.models, laws)
         layout = Layout.of(exp)
         self.layout, self.p = layout, layout.p
-        self.needed = needed_vehicles(layout, K, prep.aug.Ce, self.index, self.p,
-                                      frozenset(np.nonzero(self.ctrl.est_on)[0].tolist()))
-        self.origins = Origins(self.fleet, [v.id for v in exp.vehicles], "state")
+        estimated = frozenset(np.nonzero(self.ctrl.est_on)[0].tolist())
+        self.needed = set().union(*(needed_vehicles(layout, K, prep.aug.Ce, i, self.p, estimated)
+                                    for i in self.served))
+        self.origins = Origins(self.fleet, ids, "state")
         self.plausible = Plausibility([v.vtype for v in exp.vehicles])
         self.host_tuning = bool(config.get("host_tuning", True))
         self.Ts = exp.control_period
@@ -148,8 +178,15 @@ class AgentProcess(BusNode):
         self.lock = threading.Lock()
         self.finished = threading.Event()  # every tick controlled
         self._warm_up()
-        self.cmd_out = Outbox(self.session, vehicle_key(self.fleet, self.vehicle, "cmd"), Kind.CMD, self.index,
-                              self.vehicle, block=self.mode == "lockstep")  # realtime: drop, never stall
+        # one command publisher per served vehicle, on its own key; realtime: drop, never stall
+        self.cmd_out = {i: Outbox(self.session, vehicle_key(self.fleet, ids[i], "cmd"), Kind.CMD, i, ids[i],
+                                  block=self.mode == "lockstep") for i in self.served}
+
+    def close_run(self) -> None:
+        """Undeclare the command publishers of the run."""
+        for out in self.cmd_out.values():
+            out.close()
+        self.cmd_out = {}
 
     def _warm_up(self) -> None:
         """Load the compiled controller before the first tick is due (on copies of the state)."""
@@ -167,7 +204,7 @@ class AgentProcess(BusNode):
         bad = ("kind", f"unexpected {msg.kind.name}") if msg.kind != Kind.STATE else \
             self.origins.check(str(sample.key_expr), msg)  # the key (ACL-guarded) and the header: one vehicle
         if not bad and msg.vehicle not in self.needed:
-            bad = ("kind", f"state of vehicle {msg.vehicle}, which this agent does not need")
+            bad = ("kind", f"state of vehicle {msg.vehicle}, which this controller host does not need")
         bad = bad or self.plausible.check(msg.vehicle, msg.payload)  # never act on what no sensor can measure
         if bad:
             self.drops.drop(*bad)
@@ -191,17 +228,20 @@ class AgentProcess(BusNode):
                 self.finished.set()
 
     def _control(self, states: dict[int, np.ndarray]) -> None:
-        L = self.layout
+        """One ``control_step`` for the whole fleet controller, one command per served vehicle."""
+        L, p = self.layout, self.p
         for j, values in states.items():
             self.Y[L.xoff[j] : L.xoff[j + 1]] = values
-        own = slice(self.index * self.p, (self.index + 1) * self.p)
-        xi_before = self.xi[own].copy()
+        xi_before = self.xi.copy()
         # the integrators and adaptive laws advance by the time since the last tick controlled:
         # one period, or more after realtime ticks skipped because their samples came late (a state
         # estimator predicts one period per tick controlled: after skipped ticks its measurement
-        # update pulls the estimate back)
+        # update pulls the estimate back); one dt for every vehicle served
         dt = self.Ts * (self.k - self.last if self.last >= 0 else 1)
         self.last = self.k
         control_step(self.ctrl, self.Y, self.R[self.k], self.xi, dt, self.u, self.z, self.c, self.sat, self.work)
-        u = self.u[L.uoff[self.index] : L.uoff[self.index + 1]]
-        self.cmd_out.send(np.concatenate([u, self.c[own], xi_before]), tick=self.k, t_sim=self.k * self.Ts)
+        t_sim = self.k * self.Ts
+        for i, out in self.cmd_out.items():
+            own = slice(i * p, (i + 1) * p)
+            out.send(np.concatenate([self.u[L.uoff[i] : L.uoff[i + 1]], self.c[own], xi_before[own]]),
+                     tick=self.k, t_sim=t_sim)

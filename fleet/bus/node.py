@@ -1,4 +1,9 @@
-"""What rigs and agents share: joining the bus, following run control, reporting status."""
+"""What rigs and agents share: joining the bus, following run control, reporting status.
+
+A node serves one vehicle (the per-vehicle layout) or several (a *host*: a rig host flies the
+rigs of one computer, a controller host the controllers of several or all vehicles). Status,
+log lines and console text stay per vehicle, on each vehicle's own keys.
+"""
 
 from __future__ import annotations
 
@@ -26,20 +31,21 @@ STATUS_TEXT = {Status.IDLE: "waiting to be armed", Status.ARMED: "armed for run 
 
 
 class BusNode:
-    """A process on the bus serving one vehicle in one role (rig or agent).
+    """A process on the bus serving the vehicles ``vehicles`` in one role (rig or agent).
 
     Control messages are queued by the zenoh callback and consumed by the main thread
-    (:meth:`next_control`); SIGINT/SIGTERM set :attr:`stopping`.
+    (:meth:`next_control`); SIGINT/SIGTERM set :attr:`stopping`. ``vehicles`` may be empty
+    until the first run is armed (a controller host serving ``--all``: :meth:`serve_vehicles`).
     """
 
     role: Role
 
-    def __init__(self, fleet: str, vehicle: str, connect: list[str], connect_timeout: float = 60.0,
+    def __init__(self, fleet: str, vehicles: list[str], connect: list[str], connect_timeout: float = 60.0,
                  security: Security | None = None, lowlatency: bool = True,
                  console: Callable[[str], None] | None = None):
         """``console`` (e.g. ``print`` of ``fleet rig``) is told what the process does: connecting,
         connected, waiting to be armed, armed for run N, refused (why), finished."""
-        self.fleet, self.vehicle = fleet, vehicle
+        self.fleet, self.vehicles = fleet, list(vehicles)
         self.console, self.current_run = console, None
         reduce_timer_slack()  # before zenoh starts its threads, which inherit it
         self.say(f"connecting to {', '.join(connect)}")
@@ -48,13 +54,27 @@ class BusNode:
             on_wait=lambda waited: self.say(f"no router answers at {', '.join(connect)} within {waited:.0f} s; "
                                             "still trying (Ctrl-C to stop)"))
         self.say("connected")
-        self.drops = DropCounter(f"{self.role.name.lower()} {vehicle}")
+        self.drops = DropCounter(f"{self.role.name.lower()} {' '.join(vehicles) or 'host'}")
         self.controls: queue.Queue = queue.Queue()
         self.stopping = threading.Event()
         self.abort = threading.Event()
         self.run_over = threading.Event()  # STOP or ABORT seen
-        self.status_out = Outbox(self.session, vehicle_key(fleet, vehicle, "status"), Kind.STATUS, FLEET_WIDE, vehicle)
+        self.status_out: dict[str, Outbox] = {}
+        self.serve_vehicles(self.vehicles)
         self._control_sub = self.session.declare_subscriber(fleet_key(fleet, "control"), self._on_control)
+
+    @property
+    def name(self) -> str:
+        """How this process names itself in logs: ``rig heli1`` or ``agent heli1+heli2``."""
+        return f"{self.role.name.lower()} {'+'.join(self.vehicles) or 'host'}"
+
+    def serve_vehicles(self, vehicles: list[str]) -> None:
+        """From now on serve ``vehicles`` (each gets its status publisher)."""
+        self.vehicles = list(vehicles)
+        for vid in self.vehicles:
+            if vid not in self.status_out:
+                self.status_out[vid] = Outbox(self.session, vehicle_key(self.fleet, vid, "status"), Kind.STATUS,
+                                              FLEET_WIDE, vid)
 
     def serve(self, once: bool = False) -> int:
         """Serve runs until SIGINT/SIGTERM (or after one run with ``once``); returns an exit code."""
@@ -117,33 +137,40 @@ class BusNode:
                 return code, number, extra
         return None
 
-    def info(self, text: str) -> None:
-        """A message for the run's log that is not a fault (the supervisor never aborts on it)."""
-        self.session.put(vehicle_key(self.fleet, self.vehicle, "log"),
-                         f"{INFO}{self.role.name.lower()} {self.vehicle}: {text}")
+    def log(self, vehicle: str, text: str) -> None:
+        """A line on ``vehicle``'s log key, which the supervisor keeps (a fault unless it starts with INFO)."""
+        self.session.put(vehicle_key(self.fleet, vehicle, "log"), text)
+
+    def info(self, text: str, vehicle: str | None = None) -> None:
+        """A message for the run's log that is not a fault (the supervisor never aborts on it), on
+        ``vehicle``'s log key (default: the first vehicle served)."""
+        vid = vehicle or self.vehicles[0]
+        self.log(vid, f"{INFO}{self.role.name.lower()} {vid}: {text}")
 
     def report_drops(self) -> None:
         """Tell the run's log which samples this process dropped (by reason), if any."""
-        if self.drops.total:
-            self.info(f"dropped samples: {self.drops.counts}")
+        if self.drops.total and self.vehicles:
+            self.info(f"dropped samples ({self.name}): {self.drops.counts}")
 
-    def say(self, text: str) -> None:
+    def say(self, text: str, vehicle: str | None = None) -> None:
         """One line for the person watching this process (nothing without a ``console``)."""
         if self.console is not None:
-            self.console(f"{self.vehicle}: {text}")
+            self.console(f"{vehicle or '+'.join(self.vehicles) or 'host'}: {text}")
 
-    def status(self, code: Status, tick: int = 0, reason: str = "") -> None:
-        """Publish a status; a reason (refusal, abort, error) also goes to the vehicle's log key
-        (and every status to the console, see :meth:`say`)."""
-        self.say(STATUS_TEXT[code].format(run=self.current_run, reason=reason or "no reason given"))
-        if reason:
-            self.session.put(vehicle_key(self.fleet, self.vehicle, "log"),
-                             f"{self.role.name.lower()} {self.vehicle}: {code.name}: {reason}")
-        self.status_out.send([float(code), float(tick), float(self.role)], tick=tick)
+    def status(self, code: Status, tick: int = 0, reason: str = "", vehicles: list[str] | None = None) -> None:
+        """Publish a status for ``vehicles`` (default: every one served); a reason (refusal, abort,
+        error) also goes to each vehicle's log key (and every status to the console, see :meth:`say`)."""
+        for vid in self.vehicles if vehicles is None else vehicles:
+            self.say(STATUS_TEXT[code].format(run=self.current_run, reason=reason or "no reason given"), vid)
+            if reason:
+                self.log(vid, f"{self.role.name.lower()} {vid}: {code.name}: {reason}")
+            self.status_out[vid].send([float(code), float(tick), float(self.role)], tick=tick)
 
     def close(self) -> None:
         try:
             self._control_sub.undeclare()
+            for out in self.status_out.values():
+                out.close()
             self.session.close()
         except zenoh.ZError:
             pass

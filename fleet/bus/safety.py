@@ -83,51 +83,77 @@ class SafetySupervisor:
         return lo, hi
 
     def descend(self, driver, wall_clock: bool) -> dict:
-        """Fly the descent with the local regulator, then motors off; returns what happened.
-
-        The command ``u = u0 - K (y - x_ref)`` is clamped to :meth:`descent_limits`. The
-        outcome holds ``trajectory``: ``[t s, first output (display units), inputs...]`` every
-        :data:`TRAJECTORY_PERIOD` s of the descent, and the inputs written last before the
-        motors went off (``u_before_off``).
-        """
-        vt, model = self.vtype, self.model
-        k_out = vt.output_states[0]
-        factor = display_factor(vt.outputs[0].unit)[0]
-        y = driver.read_sensors()
-        start = y[k_out]
-        landing = self.cfg.landing / factor
-        rate = self.cfg.descent_rate / factor
-        hold = y.copy()
-        x_ref = model.x0.copy()
-        for k in vt.output_states[1:]:
-            x_ref[k] = hold[k]  # other outputs held where they were
-        ramp_time = abs(start - landing) / rate
+        """Fly the whole :class:`Descent` of ``driver``'s vehicle (one period per ``Ts`` of the wall
+        clock with ``wall_clock``), then motors off; returns what happened (:meth:`Descent.finish`)."""
+        descent = Descent(self, driver)
         t0 = time.monotonic()
-        steps = int(math.ceil((ramp_time + self.cfg.settle) / self.Ts))
-        landed_at = None
-        every = max(1, round(TRAJECTORY_PERIOD / self.Ts))
-        trajectory, u = [], None
-        for i in range(steps):
-            t = i * self.Ts
-            x_ref[k_out] = landing if t >= ramp_time else start + math.copysign(rate * t, landing - start)
-            y = driver.read_sensors()
-            u = np.clip(model.u0 - self.K @ (y - x_ref), self.u_lo, self.u_hi)
-            if i % every == 0:
-                trajectory.append([round(t, 6), float(factor * y[k_out]), *map(float, u)])
-            driver.write_actuators(u)
-            driver.step()
-            if t >= ramp_time and abs(y[k_out] - landing) < 0.01 * max(abs(start - landing), 1e-3) + 1e-3:
-                landed_at = t
-                break
+        while not descent.step():
             if wall_clock:
-                _sleep_until_mono(t0 + (i + 1) * self.Ts)
-        driver.write_actuators(np.asarray(self.cfg.off_inputs, dtype=float))
+                _sleep_until_mono(t0 + descent.i * self.Ts)
+        return descent.finish()
+
+
+class Descent:
+    """The safe-state descent of one vehicle, one control period per :meth:`step` (so that a rig
+    host can land one vehicle while its others fly on, or land all of them in one loop).
+
+    The local regulator flies the first performance output down a ramp at ``descent_rate`` to
+    ``landing``, holding the other outputs where they were; the command ``u = u0 - K (y - x_ref)``
+    is clamped to :meth:`SafetySupervisor.descent_limits`. :meth:`finish` writes ``off_inputs``,
+    de-energises and returns the outcome: ``trajectory`` ``[t s, first output (display units),
+    inputs...]`` every :data:`TRAJECTORY_PERIOD` s, and the inputs written last before the motors
+    went off (``u_before_off``). Driver errors (e.g. a board whose watchdog fired) propagate.
+    """
+
+    def __init__(self, supervisor: SafetySupervisor, driver):
+        self.sup, self.driver = supervisor, driver
+        vt, model, cfg = supervisor.vtype, supervisor.model, supervisor.cfg
+        self.k_out = vt.output_states[0]
+        self.factor = display_factor(vt.outputs[0].unit)[0]
+        y = driver.read_sensors()
+        self.start = y[self.k_out]
+        self.landing = cfg.landing / self.factor
+        self.rate = cfg.descent_rate / self.factor
+        self.x_ref = model.x0.copy()
+        for k in vt.output_states[1:]:
+            self.x_ref[k] = y[k]  # other outputs held where they were
+        self.ramp_time = abs(self.start - self.landing) / self.rate
+        self.steps = int(math.ceil((self.ramp_time + cfg.settle) / supervisor.Ts))
+        self.every = max(1, round(TRAJECTORY_PERIOD / supervisor.Ts))
+        self.i, self.landed_at, self.u = 0, None, None
+        self.trajectory: list[list[float]] = []
+
+    def step(self) -> bool:
+        """Fly one period of the descent; True once it is over (landed, or out of time)."""
+        if self.i >= self.steps:
+            return True
+        sup, k_out = self.sup, self.k_out
+        t = self.i * sup.Ts
+        self.x_ref[k_out] = self.landing if t >= self.ramp_time else \
+            self.start + math.copysign(self.rate * t, self.landing - self.start)
+        y = self.driver.read_sensors()
+        self.u = np.clip(sup.model.u0 - sup.K @ (y - self.x_ref), sup.u_lo, sup.u_hi)
+        if self.i % self.every == 0:
+            self.trajectory.append([round(t, 6), float(self.factor * y[k_out]), *map(float, self.u)])
+        self.driver.write_actuators(self.u)
+        self.driver.step()
+        self.i += 1
+        if t >= self.ramp_time and abs(y[k_out] - self.landing) < 0.01 * max(abs(self.start - self.landing), 1e-3) \
+                + 1e-3:
+            self.landed_at = t
+            return True
+        return self.i >= self.steps
+
+    def finish(self) -> dict:
+        """Motors off (``off_inputs``), actuators de-energised; what happened."""
+        driver = self.driver
+        driver.write_actuators(np.asarray(self.sup.cfg.off_inputs, dtype=float))
         driver.disable()
         y = driver.read_sensors()
-        return {"descent_s": (landed_at if landed_at is not None else steps * self.Ts),
-                "landed": landed_at is not None,
-                "output": float(factor * y[k_out]), "landing": float(self.cfg.landing),
-                "u_before_off": None if u is None else [float(v) for v in u], "trajectory": trajectory}
+        return {"descent_s": (self.landed_at if self.landed_at is not None else self.steps * self.sup.Ts),
+                "landed": self.landed_at is not None,
+                "output": float(self.factor * y[self.k_out]), "landing": float(self.sup.cfg.landing),
+                "u_before_off": None if self.u is None else [float(v) for v in self.u], "trajectory": self.trajectory}
 
 
 TRAJECTORY_PERIOD = 0.1  # s between the samples of a descent kept in its outcome

@@ -58,6 +58,7 @@ class BusPlan:
     host_tuning: bool = True  # realtime: every process asks for 0 us CPU wake-up latency (fleet.bus.hosttuning)
     lowlatency: bool = True  # zenoh's lowlatency transport on the links whose both ends ask for it
     recorder_sync: float = SYNC_PERIOD  # s between the recorder's fsyncs (its unsynced window)
+    layout: str = "hosts"  # hosts: one rig host + one controller host for what runs here; per-vehicle: one of each
 
 
 class BusRunError(RuntimeError):
@@ -86,15 +87,21 @@ class Supervisor:
         self.reasons = self.logbook.lines  # the log lines kept, in arrival order
         self.lock = threading.Lock()
         self.children: list[subprocess.Popen] = []
+        self.labels: dict[int, str] = {}  # PID -> what the process is: "agent heli2", "rig host heli1+heli2"
         self.pids: dict[str, int] = {}  # "heli2-agent": PID, also in workdir/pids.json
         self.interrupted: str | None = None  # name of the signal that ends the run
         self.following = False  # a signal while following ends the run (ABORT), before it ends the start-up
 
     # --------------------------------------------------------------- callbacks
     def _on_config(self, query: zenoh.Query) -> None:
+        ids = [v.id for v in self.exp.vehicles]
+        key = str(query.key_expr)
         try:
-            _, vehicle, topic = parse_vehicle_key(str(query.key_expr))
-            index = [v.id for v in self.exp.vehicles].index(vehicle)
+            if key == vehicle_key(self.fleet, "*", "gains"):  # a controller host serving every vehicle
+                vehicle, topic, index = ids[0], "gains", None
+            else:
+                _, vehicle, topic = parse_vehicle_key(key)
+                index = ids.index(vehicle)
         except (ValueError, KeyError):
             query.reply_err(f"no vehicle {query.key_expr} in experiment {self.fleet}")
             return
@@ -231,29 +238,50 @@ class Supervisor:
             session.close()
 
     def spawn(self, endpoint: str) -> None:
-        """Start the local simulated rigs and the agents as separate processes."""
+        """Start the local simulated rigs and the agents as separate processes: one rig host and one
+        controller host (``layout: hosts``), or one rig and one agent per vehicle (``per-vehicle``)."""
+        if self.plan.layout not in ("hosts", "per-vehicle"):
+            raise BusRunError(f"backend.layout {self.plan.layout!r}: expected hosts or per-vehicle")
         self.workdir.mkdir(parents=True, exist_ok=True)
         base = [sys.executable, "-m", "fleet.cli"]
         bus_options = ["--security", str(self.plan.security_file)] if self.plan.security_file else []
         bus_options += [] if self.plan.lowlatency else ["--no-lowlatency"]
-        rig_config = []
+        common = ["--fleet", self.fleet, "--connect", endpoint, "--once", *bus_options]
+        rig_config = None
         if self.plan.safety:
-            (self.workdir / "rig-config.yaml").write_text(yaml.safe_dump({"safety": self.plan.safety}))
-            rig_config = ["--rig-config", str(self.workdir / "rig-config.yaml")]
-        for v in self.exp.vehicles:
-            common = ["--fleet", self.fleet, "--id", v.id, "--connect", endpoint, "--once", *bus_options]
-            if v.id not in self.plan.remote_rigs:
-                params = self.workdir / f"{v.id}-params.yaml"
-                params.write_text(yaml.safe_dump({"vehicle": v.vtype.name, "params": dict(v.params)}))
-                self._start(base + ["rig", "--vehicle", v.vtype.name, "--params", str(params), "--driver", "sim",
-                                    "--connect-timeout", "60", *rig_config, *common], f"{v.id}-rig.log")
-            if v.id not in self.plan.remote_agents:
-                self._start(base + ["agent", *common], f"{v.id}-agent.log")
+            rig_config = self.workdir / "rig-config.yaml"
+            rig_config.write_text(yaml.safe_dump({"safety": self.plan.safety}))
+        rigs = [v for v in self.exp.vehicles if v.id not in self.plan.remote_rigs]
+        agents = [v.id for v in self.exp.vehicles if v.id not in self.plan.remote_agents]
+        for v in rigs:
+            (self.workdir / f"{v.id}-params.yaml").write_text(
+                yaml.safe_dump({"vehicle": v.vtype.name, "params": dict(v.params)}))
+        rig_start = ["rig", "--connect-timeout", "60", *common]
+        if self.plan.layout == "per-vehicle":
+            for v in rigs:
+                self._start(base + rig_start + ["--id", v.id, "--vehicle", v.vtype.name, "--params",
+                                                str(self.workdir / f"{v.id}-params.yaml"), "--driver", "sim",
+                                                *(["--rig-config", str(rig_config)] if rig_config else [])],
+                            f"{v.id}-rig", f"rig {v.id}")
+            for vid in agents:
+                self._start(base + ["agent", "--id", vid, *common], f"{vid}-agent", f"agent {vid}")
+            return
+        if rigs:
+            host = [{"id": v.id, "vehicle": v.vtype.name, "params": f"{v.id}-params.yaml", "driver": "sim",
+                     **({"rig_config": rig_config.name} if rig_config else {})} for v in rigs]
+            (self.workdir / "rig-host.yaml").write_text(yaml.safe_dump({"vehicles": host}, sort_keys=False))
+            self._start(base + rig_start + ["--host", str(self.workdir / "rig-host.yaml")], "host-rig",
+                        f"rig host {'+'.join(v.id for v in rigs)}")
+        if agents:
+            who = ["--all"] if len(agents) == self.exp.N else [a for vid in agents for a in ("--id", vid)]
+            self._start(base + ["agent", *who, *common], "host-agent", f"controller host {'+'.join(agents)}")
 
-    def _start(self, argv: list[str], logname: str) -> None:
-        with open(self.workdir / logname, "w") as log:
+    def _start(self, argv: list[str], name: str, label: str) -> None:
+        """Start ``argv`` with its output in ``workdir/NAME.log``; its PID goes to ``workdir/pids.json``."""
+        with open(self.workdir / f"{name}.log", "w") as log:
             self.children.append(subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL))
-        self.pids[Path(logname).stem] = self.children[-1].pid
+        self.pids[name] = self.children[-1].pid
+        self.labels[self.children[-1].pid] = label
         (self.workdir / "pids.json").write_text(json.dumps(self.pids, indent=2))
 
     def arm(self, control: Outbox, ids: list[str]) -> None:
@@ -326,8 +354,8 @@ class Supervisor:
 
     def _dead_children(self) -> list[str]:
         """What the processes started here that died say: 'process agent heli2 exited with code -9'."""
-        return [f"process {child.args[3]} {child.args[child.args.index('--id') + 1]} exited with code "
-                f"{child.returncode}" for child in self.children if child.poll() not in (None, 0)]
+        return [f"process {self.labels[child.pid]} exited with code {child.returncode}"
+                for child in self.children if child.poll() not in (None, 0)]
 
     def _check_children(self) -> None:
         dead = self._dead_children()

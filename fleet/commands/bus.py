@@ -24,25 +24,38 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_lowlatency(p)
     p.set_defaults(handler=router)
 
-    p = sub.add_parser("rig", help="run a rig: one vehicle's plant on the bus, waiting to be armed",
-                       description="Join the bus as the rig of one vehicle, announce it (liveliness token and "
-                       "metadata) and serve runs: arm for an experiment whose vehicle matches this rig's type and "
-                       "parameters, tick the plant, publish measurements, apply commands.")
-    p.add_argument("--vehicle", required=True, help=f"vehicle type: {', '.join(vehicles.type_names())}")
-    p.add_argument("--id", required=True, help="vehicle id in the experiment's fleet (e.g. heli2)")
-    p.add_argument("--params", metavar="FILE_OR_SET", help="parameter set of this rig (shipped name or YAML file)")
-    p.add_argument("--driver", choices=["sim", "quanser"], default="sim", help="plant driver (default sim)")
-    p.add_argument("--rig-config", metavar="FILE", help="hardware configuration (channels, gains) for real drivers")
+    p = sub.add_parser("rig", help="run the rigs of one computer: one or several vehicles' plants on the bus",
+                       description="Join the bus as the rig of one vehicle (--id once) or as a rig host of several "
+                       "(--id repeated, or --host FILE), announce each vehicle (liveliness token and metadata) and "
+                       "serve runs: arm for an experiment whose vehicles match these rigs' types and parameters, "
+                       "tick every plant in one loop, publish measurements, apply commands. --vehicle, --params, "
+                       "--driver and --rig-config are given once (for every --id) or once per --id, in order.")
+    p.add_argument("--id", action="append", metavar="ID",
+                   help="vehicle id in the experiment's fleet (e.g. heli2); repeat for a rig host")
+    p.add_argument("--host", metavar="FILE", type=Path,
+                   help="rig-host file listing the vehicles with their type, parameters, driver and rig configuration "
+                        "(instead of --id ...; see fleet.bus.righost)")
+    p.add_argument("--vehicle", action="append", metavar="TYPE",
+                   help=f"vehicle type: {', '.join(vehicles.type_names())}")
+    p.add_argument("--params", action="append", metavar="FILE_OR_SET",
+                   help="parameter set of the rig (shipped name or YAML file; default: the type's default set)")
+    p.add_argument("--driver", action="append", choices=["sim", "quanser"], help="plant driver (default sim)")
+    p.add_argument("--rig-config", action="append", metavar="FILE",
+                   help="rig configuration: safety settings, and the board (channels, gains) for real drivers")
     p.add_argument("--connect-timeout", type=float, default=math.inf, metavar="SECONDS",
                    help="give up when no router let this rig in within SECONDS (default: keep trying; it says so "
                         "after 3 s)")
     add_node_options(p)
     p.set_defaults(handler=rig)
 
-    p = sub.add_parser("agent", help="run the controller of one vehicle on the bus",
-                       description="Join the bus as the agent (controller) of one vehicle; the gain and the "
-                       "experiment come from the supervisor when the run is armed.")
-    p.add_argument("--id", required=True, help="vehicle id in the experiment's fleet")
+    p = sub.add_parser("agent", help="run the controllers of one, several or all vehicles on the bus",
+                       description="Join the bus as the controller of one vehicle (--id once), or as a controller "
+                       "host of several (--id repeated) or of every vehicle of the experiment armed (--all): one "
+                       "control step per tick for all of them, one command per vehicle on its own key. The gain "
+                       "and the experiment come from the supervisor when the run is armed.")
+    who = p.add_mutually_exclusive_group(required=True)
+    who.add_argument("--id", action="append", metavar="ID", help="vehicle id in the experiment's fleet (repeatable)")
+    who.add_argument("--all", action="store_true", help="every vehicle of the experiment")
     add_node_options(p)
     p.set_defaults(handler=agent)
 
@@ -101,16 +114,13 @@ def router(args: argparse.Namespace) -> int:
 def rig(args: argparse.Namespace) -> int:
     from ..bus.rig import RigProcess
 
-    vtype = vehicles.get_type(args.vehicle)
-    if args.driver not in vtype.drivers:
-        raise ValueError(f"--driver {args.driver}: cannot fly a {vtype.name} (its drivers: {', '.join(vtype.drivers)})")
-    params = vehicles.instance_params(vtype, [vehicles.load_param_set(args.params or vtype.default_param_set, vtype)],
-                                      None, ["--params"]).row(0)
-    check_rig_config(args, vtype)
-    print(f"fleet rig: {args.id} ({vtype.name}, driver {args.driver}) on fleet {args.fleet}", flush=True)
-    node = RigProcess(args.fleet, args.id, vtype.name, params, args.driver, args.connect or [DEFAULT_ENDPOINT],
-                      args.rig_config, security=security_of(args), lowlatency=args.lowlatency,
-                      connect_timeout=args.connect_timeout, console=lambda text: print(f"fleet rig: {text}", flush=True))
+    specs = rig_specs(args)
+    drivers = sorted({s.driver for s in specs})
+    print(f"fleet rig: {', '.join(f'{s.vehicle} ({s.vehicle_type})' for s in specs)}, driver {'/'.join(drivers)}, "
+          f"on fleet {args.fleet}", flush=True)
+    node = RigProcess(args.fleet, specs, args.connect or [DEFAULT_ENDPOINT], security=security_of(args),
+                      lowlatency=args.lowlatency, connect_timeout=args.connect_timeout,
+                      console=lambda text: print(f"fleet rig: {text}", flush=True))
     node.install_signal_handlers()
     try:
         return node.serve(once=args.once)
@@ -118,31 +128,87 @@ def rig(args: argparse.Namespace) -> int:
         node.close()
 
 
-def check_rig_config(args: argparse.Namespace, vtype) -> None:
+def per_id(args: argparse.Namespace, option: str, ids: list[str], default=None) -> list:
+    """The values of a repeatable option given once (for every id) or once per id, in order."""
+    values = getattr(args, option.replace("-", "_")) or []
+    if not values:
+        return [default] * len(ids)
+    if len(values) == 1:
+        return values * len(ids)
+    if len(values) != len(ids):
+        raise ValueError(f"--{option} given {len(values)} times for {len(ids)} --id ({', '.join(ids)}): give it once "
+                         "for every vehicle or once per --id, in the order of the --id options")
+    return values
+
+
+def rig_specs(args: argparse.Namespace) -> list:
+    """The vehicles of ``fleet rig`` (``--id`` options or ``--host FILE``), each checked before the
+    process joins the bus; errors name the vehicle (and the file and YAML path)."""
+    from ..bus.keys import check_vehicle
+    from ..bus.righost import load_rig_host
+    from ..bus.rig import RigSpec
+
+    if args.host is not None:
+        if args.id or args.vehicle or args.params or args.driver or args.rig_config:
+            raise ValueError("--host FILE lists the vehicles with their type, parameters, driver and rig "
+                             "configuration: give none of --id, --vehicle, --params, --driver, --rig-config with it")
+        rows = [(r.id, r.vehicle, r.params, r.driver, r.rig_config) for r in load_rig_host(args.host)]
+    elif not args.id:
+        raise ValueError("give the vehicles: --id ID (repeatable) with --vehicle TYPE, or --host FILE")
+    else:
+        ids = args.id
+        if not args.vehicle:
+            raise ValueError("--vehicle TYPE is required with --id")
+        if len(set(ids)) != len(ids):
+            raise ValueError(f"--id: each vehicle at most once (got {', '.join(ids)})")
+        rows = list(zip(ids, per_id(args, "vehicle", ids), per_id(args, "params", ids),
+                        per_id(args, "driver", ids, "sim"), per_id(args, "rig-config", ids)))
+    specs = []
+    for vid, type_name, param_set, driver, rig_config in rows:
+        check_vehicle(vid)
+        try:
+            vtype = vehicles.get_type(type_name)
+            if driver not in vtype.drivers:
+                raise ValueError(f"driver {driver}: cannot fly a {vtype.name} (its drivers: {', '.join(vtype.drivers)})")
+            params = vehicles.instance_params(vtype, [vehicles.load_param_set(param_set or vtype.default_param_set,
+                                                                               vtype)], None, ["--params"]).row(0)
+            check_rig_config(driver, rig_config, vtype)
+        except (ValueError, KeyError) as exc:
+            raise ValueError(f"rig {vid}: {exc}") from None
+        specs.append(RigSpec(vid, vtype.name, params, driver, rig_config))
+    return specs
+
+
+def check_rig_config(driver: str, rig_config: str | None, vtype) -> None:
     """Everything a rig will need is checked before it announces itself: its safety settings (merged
     onto the type's defaults) and, for a real driver, its hardware configuration and SDK."""
     from ..bus.drivers import DriverError, QuanserConfig, QuanserDriver
     from ..bus.safety import SafetyConfig
 
-    SafetyConfig.for_vehicle(vtype.name, args.rig_config)
-    if args.driver == "quanser":
-        if args.rig_config is None:
+    SafetyConfig.for_vehicle(vtype.name, rig_config)
+    if driver == "quanser":
+        if rig_config is None:
             raise ValueError("--driver quanser needs --rig-config FILE (encoder and DAC channels, gains; README "
                              "'The bus')")
         try:
-            QuanserConfig.load(args.rig_config, 1.0)
+            QuanserConfig.load(rig_config, 1.0)
             QuanserDriver.check_sdk()
         except DriverError as exc:
             raise ValueError(str(exc)) from None
 
 
 def agent(args: argparse.Namespace) -> int:
-    from ..bus.agent import AgentProcess
+    from ..bus.agent import ControllerHost
+    from ..bus.keys import check_vehicle
 
-    node = AgentProcess(args.fleet, args.id, args.connect or [DEFAULT_ENDPOINT], security=security_of(args),
-                        lowlatency=args.lowlatency)
+    ids = [] if args.all else [check_vehicle(i) for i in args.id]
+    if len(set(ids)) != len(ids):
+        raise ValueError(f"--id: each vehicle at most once (got {', '.join(ids)})")
+    node = ControllerHost(args.fleet, ids, args.connect or [DEFAULT_ENDPOINT], security=security_of(args),
+                          lowlatency=args.lowlatency)
     node.install_signal_handlers()
-    print(f"fleet agent: {args.id} on fleet {args.fleet}, waiting to be armed", flush=True)
+    print(f"fleet agent: {', '.join(ids) if ids else 'every vehicle'} on fleet {args.fleet}, waiting to be armed",
+          flush=True)
     try:
         return node.serve(once=args.once)
     finally:

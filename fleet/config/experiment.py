@@ -379,6 +379,9 @@ class BackendSpec(Spec):
     lowlatency: bool = Field(True, description="zenoh's lowlatency transport where both ends ask")
     recorder_sync: Annotated[float, Field(gt=0, le=10)] = Field(
         0.1, description="s between the recorder's fsyncs of DIR/bus/truth.chunks: the most a crash can lose")
+    layout: Literal["hosts", "per-vehicle"] = Field(
+        "hosts", description="processes fleet run starts: one rig host and one controller host for every vehicle it "
+        "simulates (hosts), or one rig and one agent process per vehicle (per-vehicle)")
 
     @field_validator("remote_rigs", "remote_agents")
     @classmethod

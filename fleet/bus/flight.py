@@ -1,0 +1,164 @@
+"""One vehicle's part of a run in a rig process: its driver, safety supervisor, tick state,
+publishers and, at every end of the run, its controlled descent.
+
+A rig process (:class:`fleet.bus.rig.RigProcess`) flies one :class:`Flight` per vehicle it
+serves in one tick loop; every method here is called by that loop (the ``*_tick`` ones with the
+rig's lock held, since the command callback touches :attr:`Flight.run` too).
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from .drivers import Driver, DriverError, SimDriver
+from .keys import vehicle_key
+from .protocol import Outbox, Status
+from .rigrun import RigRun, TruthBatcher, truth_batch
+from .safety import Descent, SafetySupervisor
+from .wire import Kind
+
+if TYPE_CHECKING:
+    from .rig import RigProcess
+
+
+class Flight:
+    """Vehicle ``vid`` (index ``index`` of experiment ``exp``) flown by rig process ``node``."""
+
+    def __init__(self, node: "RigProcess", vid: str, index: int, exp, driver: Driver, safety: SafetySupervisor,
+                 realtime: bool):
+        self.node, self.vid, self.index, self.driver, self.safety = node, vid, index, driver, safety
+        self.Ts, self.ticks, self.realtime = exp.control_period, exp.run.ticks, realtime
+        vt = exp.vehicles[index].vtype
+        self.outputs = list(vt.output_states)
+        x0 = driver.x0_design if isinstance(driver, SimDriver) else np.zeros(vt.n)
+        u0 = driver.plant.u0.copy() if isinstance(driver, SimDriver) else np.zeros(vt.m)
+        self.run = RigRun(index, vt, driver, safety, realtime, u0, x0, exp.run.divergence_limit)
+        self.rate = exp.run.control_rate
+        self.flying = False
+        self.descent: Descent | None = None
+        self.landing: tuple[str, int, int, Status, float] | None = None  # reason, tick, exit code, status, t_trigger
+        self.code: int | None = None  # the exit code, once landed
+
+    # --------------------------------------------------------------- the run
+    def begin(self) -> None:
+        """Publishers up, actuators energised: the vehicle flies from tick 0."""
+        key = lambda topic: vehicle_key(self.node.fleet, self.vid, topic)  # noqa: E731
+        session, block = self.node.session, not self.realtime
+        # lockstep must lose nothing (publishers block); in realtime a late sample is worthless and
+        # blocking would stall the rig behind a slow subscriber, so congested samples are dropped
+        self.state_out = Outbox(session, key("state"), Kind.STATE, self.index, self.vid, block=block)
+        self.z_out = Outbox(session, key("z"), Kind.Z, self.index, self.vid, block=block, only_if_matched=True)
+        self.truth_out = TruthBatcher(Outbox(session, key("truth"), Kind.STATE, self.index, self.vid),
+                                      truth_batch(self.rate), self.Ts)
+        self.driver.enable()
+        self.flying = True
+
+    def close_tick(self, k: int, abort: bool) -> None:
+        """(lock held) Tick k is due: the previous tick closes (an abort faults the run first)."""
+        run = self.run
+        if abort:
+            run.fail("emergency stop (abort from the bus or a signal)", 6)
+        if k > 0 and not run.fault:
+            run.close_tick()  # realtime: without a command the held input flies on (a miss)
+
+    def skip_ticks(self, k: int, skip: int, jitter: float) -> None:
+        """(lock held) The host overran ticks k .. k+skip-1: they fly on the held input without
+        publishing (misses); a real plant is not read in between (no back-to-back reads)."""
+        run = self.run
+        for s in range(skip):
+            if run.fault:
+                break
+            run.open_tick(k + s, jitter - s * self.Ts, read=self.driver.simulated)
+            if run.fault:
+                break
+            run.close_tick()
+        if skip:
+            self.driver.resync()
+
+    def open_tick(self, k: int, jitter: float, deadline: float | None) -> list:
+        """(lock held) Measure and publish tick k (unless the run faulted or is over); the rows of
+        the ticks closed before it, to publish outside the lock."""
+        run = self.run
+        if not run.fault and k < self.ticks:
+            self.y = run.open_tick(k, jitter, deadline=deadline)
+            if not run.fault:  # under the lock: the command may come back before send() returns
+                run.pub_ns[k] = self.state_out.send(self.y, tick=k, t_sim=k * self.Ts)
+        return run.final_rows(before=k - 1)
+
+    def after_tick(self, k: int, rows: list) -> None:
+        """Outside the lock: the closed rows out, the outputs to monitors; a fault or the end of
+        the run starts the landing."""
+        self.truth_out.emit(rows)
+        if self.run.fault:
+            self.start_landing(self.run.fault, k, self.run.fault_code, Status.ABORTED)
+        elif k == self.ticks:
+            self.start_landing("run completed", self.ticks - 1, 0, Status.DONE)
+        else:
+            self.z_out.send(self.y[self.outputs], tick=k, t_sim=k * self.Ts)
+
+    # --------------------------------------------------------------- landing
+    def start_landing(self, reason: str, k: int, code: int, status: Status) -> None:
+        """Every end of a run: commands no longer reach the driver, the closed ticks' rows go out, a
+        fault is told to the bus (ABORTED/ERROR) before the descent starts."""
+        t_trigger = time.time()
+        self.flying = False
+        self.node.detach(self)
+        try:
+            if hasattr(self, "truth_out"):  # begun
+                self.truth_out.emit(self.run.final_rows())
+                self.truth_out.flush()
+        finally:
+            self.landing = (reason, k, code, status, t_trigger)
+            if status != Status.DONE:
+                self.node.status(status, k, reason, [self.vid])
+            try:
+                self.descent = Descent(self.safety, self.driver)
+            except DriverError as exc:
+                self._landed(self._no_descent(exc))
+
+    def step_landing(self) -> None:
+        """Fly one period of the descent (landed: motors off, the outcome told)."""
+        if self.descent is None or self.code is not None:
+            return
+        try:
+            if self.descent.step():
+                self._landed(self.descent.finish())
+        except DriverError as exc:  # e.g. the board's watchdog already dropped the outputs to 0 V
+            self._landed(self._no_descent(exc))
+
+    @property
+    def landed(self) -> bool:
+        return self.code is not None
+
+    def _no_descent(self, exc: DriverError) -> dict:
+        self.driver.safe_state()
+        return {"landed": False, "descent_s": 0.0, "output": None, "trajectory": [], "driver": f"no descent: {exc}"}
+
+    def _landed(self, outcome: dict) -> None:
+        """The outcome printed (one JSON line per vehicle) and logged; a completed run is DONE now."""
+        reason, k, code, status, t_trigger = self.landing
+        event = {"event": "safe_state", "vehicle": self.vid, "reason": reason, "tick": k,
+                 "t_trigger": t_trigger, "t_safe": time.time(), **outcome}
+        try:
+            print(json.dumps(event), flush=True)
+        except OSError:  # the log's disk may be full: the bus log below still carries the event
+            pass
+        text = f"rig {self.vid}: safe state reached: {json.dumps({**event, 'trajectory': '...'})}"
+        if status == Status.DONE:
+            self.node.info(text, self.vid)
+            self.node.status(Status.DONE, self.ticks - 1, vehicles=[self.vid])
+        else:
+            self.node.log(self.vid, text)
+        self.code = code
+
+    def close(self) -> None:
+        """Publishers down, actuators off (whatever happened)."""
+        self.driver.disable()
+        for name in ("state_out", "z_out", "truth_out"):
+            out = getattr(self, name, None)
+            if out is not None:
+                out.close()
