@@ -150,7 +150,7 @@ def test_killed_local_agent_or_rig_aborts_the_run(tmp_path):
     """A process the supervisor started dies: every rig goes to its safe state at once."""
     for victim in ("heli2-agent", "heli3-rig"):
         out = tmp_path / victim
-        proc = start_run(write_experiment(tmp_path), out)
+        proc = start_run(write_experiment(tmp_path, layout="per-vehicle"), out)
         pids = {}
         try:
             pids = wait_running(out, ticks=60)
