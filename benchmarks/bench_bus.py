@@ -1,20 +1,26 @@
-"""State -> command latency of realtime bus runs against two floors, all measured in one run.
+"""Realtime bus runs in both process layouts against the floors of the same machine, one run.
 
-Realtime runs of the serial strategy on loopback (the supervisor hosts the router; every rig
-and agent is a separate process; lowlatency transport and host tuning as ``fleet run`` uses
-them): N = 3 at 1 kHz and N = 10 at 500 Hz. The latency is measured at each rig, from
-publishing state(k) to receiving cmd(k) (rig -> router -> agent -> router -> rig); a deadline
-miss is a command that had not arrived when the next tick was due. Lost commands (none within
-two periods) count as infinitely late, so a percentile that falls on them prints "lost".
+Realtime runs of the serial strategy on loopback (the supervisor hosts the router; lowlatency
+transport and host tuning as ``fleet run`` uses them), for N = 3 at 1 kHz, N = 10 at 500 Hz and
+N = 30 at 200 Hz, each in the ``hosts`` layout (one rig host + one controller host) and the
+``per-vehicle`` layout (one rig and one agent process per vehicle). Per run: deadline misses
+(a command that had not arrived when the next tick was due), state -> command latency at the
+rigs (rig -> router -> controller -> router -> rig; lost commands count as infinitely late, so a
+percentile that falls on them prints "lost"), and the CPU (user + system, every thread, from
+each process's own clock over its tick loop) of all helilab processes per tick.
 
-Floors, measured first with the same host tuning (0 us CPU wake-up latency held):
+Floors, measured in the same run with the same host tuning (0 us CPU wake-up latency held):
 
-* the machine: a bare 1 kHz loop that only sleeps to its next tick (no bus, no Python work):
-  the share of ticks it starts more than a period late is the miss rate no 1 kHz process on
-  this host can beat; a busy loop's gaps show how long the host takes the CPU away;
-* zenoh: a raw two-process ping-pong round trip on loopback.
+* the machine: a bare loop at the control rate that only sleeps to its next tick (no bus, no
+  Python work): the share of ticks it starts more than a period late is the miss rate no process
+  at that rate on this host can beat;
+* zenoh CPU: a bare exchange between two processes through a router process-local to the
+  bench (as ``fleet run`` hosts it), at the same rate, one sample each way per tick, no work:
+  CPU per tick of the three (the issue's "two-process floor");
+* zenoh latency: a raw two-process ping-pong round trip on loopback.
 
-Usage: ``python3 benchmarks/bench_bus.py [--seconds 5]``.
+Usage: ``python3 benchmarks/bench_bus.py [--seconds 5] [--cases 3@1000,10@500,30@200]
+[--layouts hosts,per-vehicle]``.
 """
 
 from __future__ import annotations
@@ -22,8 +28,11 @@ from __future__ import annotations
 import argparse
 import copy
 import os
+import signal
+import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -34,7 +43,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import bench_bus_pingpong  # noqa: E402
 
 from fleet.bus.hosttuning import CpuWakeLatency, reduce_timer_slack  # noqa: E402
-from fleet.bus.backend import BusBackend
+from fleet.bus.backend import BusBackend  # noqa: E402
 from fleet.bus.supervisor import BusPlan  # noqa: E402
 from fleet.experiment import resolve_experiment  # noqa: E402
 from fleet.pipeline import prepare, run_strategy  # noqa: E402
@@ -73,43 +82,136 @@ def machine_floor(seconds: float, period: float = 1e-3) -> dict:
             "stolen_percent": 100.0 * gaps.sum() / seconds, "longest_stall_ms": gaps.max() * 1e3}
 
 
+def _exchange_role(role: str, endpoint: str, rate: float, seconds: float) -> None:
+    """A child of :func:`exchange_floor`: ``rig`` publishes one sample per tick and waits for the
+    answer; ``echo`` answers every sample. Both print their CPU seconds over the exchange."""
+    import select
+
+    from fleet.bus.session import open_client
+
+    reduce_timer_slack()
+    with CpuWakeLatency(), open_client([endpoint], 30) as session:
+        if role == "echo":
+            pub = session.declare_publisher("bench/cmd", express=True)
+            cpu0 = time.process_time()
+            with session.declare_subscriber("bench/state", lambda sample: pub.put(sample.payload)):
+                print("ready", flush=True)
+                select.select([sys.stdin], [], [], seconds + 120)  # until the bench closes our stdin
+            print(f"cpu {time.process_time() - cpu0}", flush=True)
+            return
+        got = threading.Event()
+        pub = session.declare_publisher("bench/state", express=True)
+        sub = session.declare_subscriber("bench/cmd", lambda _: got.set())
+        deadline = time.monotonic() + 10
+        while not pub.matching_status.matching and time.monotonic() < deadline:
+            time.sleep(0.01)
+        time.sleep(0.3)
+        period, ticks, answered = 1.0 / rate, int(seconds * rate), 0
+        data = bytes(64)
+        cpu0, t0 = time.process_time(), time.time() + 0.01
+        for k in range(ticks):
+            left = t0 + k * period - time.time()
+            if left > 0:
+                time.sleep(left)
+            got.clear()
+            pub.put(data)
+            answered += got.wait(period)
+        print(f"cpu {time.process_time() - cpu0} ticks {ticks} answered {answered}", flush=True)
+        sub.undeclare()
+
+
+def exchange_floor(rate: float, seconds: float) -> dict:
+    """CPU per tick (us) of a bare two-process exchange through a router in this process."""
+    from fleet.bus.session import free_tcp_port, open_session, tcp_endpoint
+
+    endpoint = tcp_endpoint(free_tcp_port())
+    argv = [sys.executable, __file__, "--exchange-role"]
+    with open_session(listen=[endpoint], mode="router", lowlatency=True):
+        echo = subprocess.Popen(argv + ["echo", endpoint, str(rate), str(seconds)], stdin=subprocess.PIPE,
+                                stdout=subprocess.PIPE, text=True)
+        try:
+            assert echo.stdout.readline().startswith("ready"), "the echo process did not start"
+            cpu0 = time.process_time()
+            rig = subprocess.run(argv + ["rig", endpoint, str(rate), str(seconds)], capture_output=True, text=True,
+                                 timeout=seconds + 120)
+            router_cpu = time.process_time() - cpu0
+            echo.stdin.close()
+            echo_out = echo.stdout.read()
+            echo.wait(timeout=30)
+        finally:
+            if echo.poll() is None:
+                os.kill(echo.pid, signal.SIGKILL)
+                echo.wait()
+    fields = rig.stdout.split()
+    rig_cpu, ticks, answered = float(fields[1]), int(fields[3]), int(fields[5])
+    echo_cpu = float(echo_out.split()[1])
+    per = lambda cpu: cpu / ticks * 1e6  # noqa: E731
+    return {"rig": per(rig_cpu), "echo": per(echo_cpu), "router": per(router_cpu),
+            "total": per(rig_cpu + echo_cpu + router_cpu), "answered_percent": 100.0 * answered / ticks}
+
+
 def us(value) -> str:
     return "lost" if value is None else f"{value:.0f}"
 
 
+def bus_run(N: int, rate: float, seconds: float, layout: str) -> dict:
+    """One realtime serial run; its timing section and wall time."""
+    exp = experiment(N, rate, seconds)
+    with tempfile.TemporaryDirectory() as tmp:
+        t0 = time.perf_counter()
+        # measuring latency, not safety: neither the watchdog nor the envelope may end the run
+        plan = BusPlan(mode="realtime", layout=layout, safety={"watchdog_time": 30.0, "startup_grace": 30.0,
+                                                               "envelope": {}, "inputs": {}})
+        _, report = run_strategy(exp, prepare(exp), "serial", progress=False, backend=BusBackend(plan, Path(tmp)))
+        wall = time.perf_counter() - t0
+    return {"status": report["status"], "timing": report["timing"], "wall": wall}
+
+
 def main() -> None:
+    if len(sys.argv) > 1 and sys.argv[1] == "--exchange-role":
+        _exchange_role(sys.argv[2], sys.argv[3], float(sys.argv[4]), float(sys.argv[5]))
+        return
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seconds", type=float, default=5.0, help="simulated (= wall) seconds per realtime run")
+    ap.add_argument("--cases", default="3@1000,10@500,30@200", help="N@rate_hz, comma-separated")
+    ap.add_argument("--layouts", default="hosts,per-vehicle", help="comma-separated: hosts, per-vehicle")
     args = ap.parse_args()
+    cases = [(int(c.split("@")[0]), float(c.split("@")[1])) for c in args.cases.split(",")]
+    layouts = args.layouts.split(",")
     reduce_timer_slack()
+    print(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())}; {os.cpu_count()} CPUs", flush=True)
+    floors = {}
     with CpuWakeLatency() as wake:
-        floor = machine_floor(args.seconds)
+        for rate in sorted({r for _, r in cases}, reverse=True):
+            floors[rate] = {"loop": machine_floor(args.seconds, 1.0 / rate), "exchange": exchange_floor(rate, args.seconds)}
         floor_args = bench_bus_pingpong.parser().parse_args(["--sizes", "64", "-n", "2000"])
         rtt = bench_bus_pingpong.ping([], floor_args)[64]
-    print(f"host tuning: CPU wake-up latency request {wake.state}; {os.cpu_count()} CPUs")
-    print(f"machine floor, bare 1 kHz sleep loop: late p50 {floor['late_us'][0]:.0f} us, p99 {floor['late_us'][1]:.0f}"
-          f" us, max {floor['late_us'][2]:.0f} us; ticks more than a period late: {floor['late_percent']:.2f} %")
-    print(f"machine floor, busy loop: {floor['stolen_percent']:.2f} % of the time in gaps > 0.2 ms "
-          f"(longest {floor['longest_stall_ms']:.1f} ms)")
-    rows = [("raw zenoh ping-pong RTT (floor)", "-", *np.percentile(rtt, [50, 99]), rtt.max(), "-", "-", "-", "-")]
-    for N, rate in ((3, 1000.0), (10, 500.0)):
-        exp = experiment(N, rate, args.seconds)
-        with tempfile.TemporaryDirectory() as tmp:
-            t0 = time.perf_counter()
-            # measuring latency, not safety: neither the watchdog nor the envelope may end the run
-            plan = BusPlan(mode="realtime", safety={"watchdog_time": 30.0, "startup_grace": 30.0,
-                                                    "envelope": {}, "inputs": {}})
-            _, report = run_strategy(exp, prepare(exp), "serial", progress=False, backend=BusBackend(plan, Path(tmp)))
-            wall = time.perf_counter() - t0
-        t = report["timing"]
-        lat = t["latency_us"] or {"p50": None, "p99": None, "max": None}
-        rows.append((f"realtime N={N} at {rate:g} Hz ({wall:.0f} s wall)", report["status"][:60], lat["p50"],
-                     lat["p99"], lat["max"], f"{t['deadline_misses']} ({t['miss_percent']:.2f} %)", t["late"],
-                     t["lost"], t["overruns"]))
-    print("| run | status | p50 us | p99 us | max us | misses | late | lost | overruns |")
+    print(f"host tuning: CPU wake-up latency request {wake.state}")
+    print(f"raw zenoh ping-pong RTT (latency floor): p50 {np.percentile(rtt, 50):.0f} us, "
+          f"p99 {np.percentile(rtt, 99):.0f} us, max {rtt.max():.0f} us")
+    print("| floor at rate | bare loop late p50/p99 us | bare loop misses | exchange CPU us/tick (rig+echo+router) |")
+    print("|---|---|---|---|")
+    for rate, f in floors.items():
+        loop, ex = f["loop"], f["exchange"]
+        print(f"| {rate:g} Hz | {loop['late_us'][0]:.0f} / {loop['late_us'][1]:.0f} | {loop['late_percent']:.2f} % | "
+              f"{ex['total']:.0f} ({ex['rig']:.0f}+{ex['echo']:.0f}+{ex['router']:.0f}; "
+              f"{ex['answered_percent']:.1f} % answered within the period) |", flush=True)
+    print("| run | layout | status | misses | floor | p50 us | p99 us | CPU us/tick all (rigs+agents+supervisor) | "
+          "CPU / exchange floor |")
     print("|---|---|---|---|---|---|---|---|---|")
-    for name, status, p50, p99, mx, misses, late, lost, overruns in rows:
-        print(f"| {name} | {status} | {us(p50)} | {us(p99)} | {us(mx)} | {misses} | {late} | {lost} | {overruns} |")
+    for N, rate in cases:
+        for layout in layouts:
+            r = bus_run(N, rate, args.seconds, layout)
+            t = r["timing"]
+            lat = t["latency_us"] or {"p50": None, "p99": None}
+            cpu = t.get("cpu_us_per_tick", {})
+            f = floors[rate]
+            print(f"| N={N} at {rate:g} Hz ({r['wall']:.0f} s wall) | {layout} | {r['status'][:40]} | "
+                  f"{t['miss_percent']:.2f} % | {f['loop']['late_percent']:.2f} % | {us(lat['p50'])} | {us(lat['p99'])} | "
+                  f"{cpu.get('total', float('nan')):.0f} ({cpu.get('rigs', 0):.0f}+{cpu.get('agents', 0):.0f}+"
+                  f"{cpu.get('supervisor', 0):.0f}) | {cpu.get('total', float('nan')) / f['exchange']['total']:.2f}x |",
+                  flush=True)
+    print(f"load average after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
 
 
 if __name__ == "__main__":

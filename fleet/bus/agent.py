@@ -111,15 +111,18 @@ class ControllerHost(BusNode):
     def follow(self) -> int:
         """Wait while the callbacks control the ticks; the exit code of the run."""
         progress_at, before = time.monotonic(), self.k
+        cpu0 = time.process_time()
         with CpuWakeLatency(self.mode == "realtime" and self.host_tuning):
             while self.k < self.ticks and not self.run_over.is_set() and not self.stopping.is_set():
                 self.finished.wait(0.5)
+                self.run_cpu = time.process_time() - cpu0
                 if self.k != before:
                     progress_at, before = time.monotonic(), self.k
                 elif time.monotonic() - progress_at > STALL_TIMEOUT:  # the bus or the rigs are gone
                     self.report_drops()
                     self.status(Status.ABORTED, self.k, f"no measurements for tick {self.k} within {STALL_TIMEOUT:g} s")
                     return 7
+        self.run_cpu = time.process_time() - cpu0
         self.report_drops()
         if self.k >= self.ticks or (self.run_over.is_set() and not self.abort.is_set()):
             self.status(Status.DONE, self.k - 1)  # realtime: late ticks may have been skipped

@@ -60,6 +60,7 @@ class BusNode:
         self.abort = threading.Event()
         self.run_over = threading.Event()  # STOP or ABORT seen
         self.status_out: dict[str, Outbox] = {}
+        self.run_cpu = 0.0  # CPU seconds (every thread, user + system) of this process's last tick loop
         self.serve_vehicles(self.vehicles)
         self._control_sub = self.session.declare_subscriber(fleet_key(fleet, "control"), self._on_control)
 
@@ -85,6 +86,7 @@ class BusNode:
             if ctl is None or ctl[0] != Control.ARM or ctl[1] == last_run:
                 continue  # repeated ARMs of a run already served are ignored
             last_run = self.current_run = ctl[1]
+            self.run_cpu = 0.0
             self.abort.clear()
             self.run_over.clear()
             code = self.run_once(ctl[1])
@@ -164,7 +166,9 @@ class BusNode:
             self.say(STATUS_TEXT[code].format(run=self.current_run, reason=reason or "no reason given"), vid)
             if reason:
                 self.log(vid, f"{self.role.name.lower()} {vid}: {code.name}: {reason}")
-            self.status_out[vid].send([float(code), float(tick), float(self.role)], tick=tick)
+            # the 4th value: this vehicle's share of the process's CPU seconds in its last tick loop
+            self.status_out[vid].send([float(code), float(tick), float(self.role),
+                                       self.run_cpu / max(1, len(self.vehicles))], tick=tick)
 
     def close(self) -> None:
         try:

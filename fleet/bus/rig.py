@@ -200,6 +200,7 @@ class RigProcess(BusNode):
                 f.begin()
             with self._lock:
                 self._flights = dict(zip(keys, flights))
+            cpu0 = time.process_time()
             try:
                 self.tick_loop(flights, t_start, Ts, ticks, realtime)
                 self.report_drops()
@@ -207,6 +208,7 @@ class RigProcess(BusNode):
                 for f in flights:
                     if f.flying:
                         f.start_landing(f"internal error: {type(exc).__name__}: {exc}", f.run.k, 5, Status.ERROR)
+            self.run_cpu = time.process_time() - cpu0  # the tick loop's, told with each vehicle's DONE
             self.land_all(flights, Ts, wall_clock=realtime or not all(f.driver.simulated for f in flights))
             return next((f.code for f in flights if f.code), 0)
         finally:

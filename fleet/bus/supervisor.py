@@ -81,6 +81,7 @@ class Supervisor:
         self.run_number = random.randrange(1, 2**31)
         self.document = resolved_document(exp)
         self.status: dict[tuple[str, int], tuple[Status, int]] = {}
+        self.cpu: dict[tuple[str, int], float] = {}  # (vehicle, role) -> its share of its process's tick-loop CPU s
         self.left: list[tuple[str, float]] = []  # (rig, monotonic time) whose liveliness token disappeared
         self.drops = DropCounter("supervisor")
         self.logbook = LogBook(self.drops)
@@ -131,6 +132,8 @@ class Supervisor:
             return
         with self.lock:
             self.status[(vehicle, role)] = (code, int(tick))
+            if msg.payload.size >= 4 and np.isfinite(msg.payload[3]) and 0 <= msg.payload[3] < 1e6:
+                self.cpu[(vehicle, role)] = float(msg.payload[3])
 
     def _on_rig_token(self, sample: zenoh.Sample) -> None:
         if sample.kind == zenoh.SampleKind.DELETE:
@@ -214,12 +217,15 @@ class Supervisor:
                 if self.interrupted:  # a signal between arming and here
                     raise RunInterrupted(self.interrupted)
                 control.send([Control.START, self.run_number, t_start])
+                cpu0 = time.process_time()
                 status, message = self.follow(recorder, ids, progress)
+                supervisor_cpu = time.process_time() - cpu0
             control.send([Control.STOP if status == "completed" else Control.ABORT, self.run_number])
             ended = True
             time.sleep(0.2)  # let the last samples in flight arrive
             log = recorder.log(status, message, self.plan.mode)
             log.meta["timing"]["host_tuning"] = {"cpu_wake_latency_0us": wake.state, "supervisor_host": True}
+            log.meta["timing"]["cpu_us_per_tick"] = self.cpu_per_tick(supervisor_cpu, recorder.progress())
             with self.lock:
                 log.meta["bus_messages"] = list(self.reasons)
             ours = self.drops.counts  # bad status and log samples
@@ -351,6 +357,19 @@ class Supervisor:
                     last, last_change = done, time.monotonic()
                 elif time.monotonic() - last_change > STALL_TIMEOUT + 5:
                     return "aborted: no progress", f"no rig advanced for {STALL_TIMEOUT + 5:g} s (stuck at tick {done})"
+
+    def cpu_per_tick(self, supervisor_cpu: float, ticks: int) -> dict:
+        """CPU (user + system, every thread) per control tick, in us, over the tick loops: the
+        rigs' and the agents' processes (from their statuses; a host splits its CPU over its
+        vehicles), this process (supervisor, recorder and, without ``connect``, the router) and the sum."""
+        with self.lock:
+            cpu = dict(self.cpu)
+        per = lambda seconds: round(seconds / max(1, ticks) * 1e6, 1)  # noqa: E731
+        rigs = sum(v for (_, role), v in cpu.items() if role == Role.RIG)
+        agents = sum(v for (_, role), v in cpu.items() if role == Role.AGENT)
+        return {"layout": self.plan.layout, "rigs": per(rigs), "agents": per(agents),
+                "supervisor": per(supervisor_cpu), "total": per(rigs + agents + supervisor_cpu),
+                "reported_by": len(cpu)}
 
     def _dead_children(self) -> list[str]:
         """What the processes started here that died say: 'process agent heli2 exited with code -9'."""
