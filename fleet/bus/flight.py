@@ -80,14 +80,23 @@ class Flight:
             self.driver.resync()
 
     def open_tick(self, k: int, jitter: float, deadline: float | None) -> list:
-        """(lock held) Measure and publish tick k (unless the run faulted or is over); the rows of
+        """(lock held) Measure tick k (unless the run faulted or is over) and stamp its publication
+        time, so that its command may come back as soon as :meth:`publish` has sent it; the rows of
         the ticks closed before it, to publish outside the lock."""
         run = self.run
-        if not run.fault and k < self.ticks:
+        self.publishing = not run.fault and k < self.ticks
+        if self.publishing:
             self.y = run.open_tick(k, jitter, deadline=deadline)
-            if not run.fault:  # under the lock: the command may come back before send() returns
-                run.pub_ns[k] = self.state_out.send(self.y, tick=k, t_sim=k * self.Ts)
+            self.publishing = not run.fault
+            if self.publishing:
+                run.pub_ns[k] = time.time_ns()
         return run.final_rows(before=k - 1)
+
+    def publish(self, k: int) -> None:
+        """Outside the lock (the command callback must not wait for the other vehicles' sends): the
+        state of tick k opened by :meth:`open_tick`, stamped with its time."""
+        if self.publishing:
+            self.state_out.send(self.y, tick=k, t_sim=k * self.Ts, t_wall_ns=self.run.pub_ns[k])
 
     def after_tick(self, k: int, rows: list) -> None:
         """Outside the lock: the closed rows out, the outputs to monitors; a fault or the end of

@@ -244,6 +244,8 @@ class RigProcess(BusNode):
                 k, jitter = k + skip, jitter - skip * Ts
                 deadline = t_start + (k + 1) * Ts if realtime else None
                 rows = [f.open_tick(k, jitter, deadline) for f in flying]
+            for f in flying:  # every state of the tick first: the controllers wait for all of them
+                f.publish(k)
             for f, r in zip(flying, rows):
                 f.after_tick(k, r)
             for f in flights:
