@@ -27,7 +27,7 @@ ROOT = Path(__file__).resolve().parents[1]
 USERS = {"controller": "ctl-Secret-4711", "rig": "rig-Secret-0815", "intruder": "bad-Secret-666"}
 
 
-def lab(tmp_path: Path) -> dict[str, Path]:
+def lab(tmp_path: Path, rigs: dict[str, list[str]] | None = None) -> dict[str, Path]:
     secrets = tmp_path / "secrets"
     secrets.mkdir()
     for user, password in USERS.items():
@@ -36,7 +36,7 @@ def lab(tmp_path: Path) -> dict[str, Path]:
     (secrets / "users.txt").write_text("".join(f"{u}:{p}\n" for u, p in USERS.items()))
     os.chmod(secrets / "users.txt", 0o600)
     # heli1's rig has its own identity; the simulated heli2 and heli3 run under the controller's
-    rigs = {"heli1": ["rig"], "heli2": ["controller"], "heli3": ["controller"]}
+    rigs = rigs or {"heli1": ["rig"], "heli2": ["controller"], "heli3": ["controller"]}
     files = {"router": {"users_file": "secrets/users.txt",
                         "acl": {"controllers": ["controller"], "fleets": ["*"], "rigs": rigs}}}
     for user in USERS:
@@ -101,3 +101,50 @@ def test_only_the_experiments_controller_can_fly_the_rigs(tmp_path):
         if file.is_file() and file.suffix != ".chunks":
             text = file.read_bytes()
             assert not any(p.encode() in text for p in USERS.values()), file
+
+
+@pytest.mark.parametrize("claimed", [["heli1", "heli2"], ["heli1", "heli2", "heli3"]])
+def test_a_rig_host_flies_the_vehicles_its_identity_is_allowed_and_no_other(tmp_path, claimed):
+    """A rig host started by hand under the identity 'rig', which acl.rigs lists for heli1 and heli2
+    only: serving heli1 and heli2 it flies the simulated run exactly (heli3 from the supervisor's own
+    rig host); claiming heli3 too, the router refuses its heli3 metadata and the run does not start,
+    naming heli3."""
+    from fleet.experiment import load_experiment
+    from fleet.pipeline import prepare, run_strategy
+
+    sec = lab(tmp_path, {"heli1": ["rig"], "heli2": ["rig"], "heli3": ["controller"]})
+    endpoint = tcp_endpoint(free_tcp_port())
+    doc = copy.deepcopy(yaml.safe_load((ROOT / "experiments" / "liu2006_elevation_step.yaml").read_text()))
+    doc["name"] = f"secure-host-{os.getpid()}-{len(claimed)}"
+    doc["design"]["strategies"] = ["serial"]
+    doc["run"] = {"duration": 0.4, "control_rate": 500}
+    doc["backend"] = {"type": "bus", "mode": "lockstep", "connect": [endpoint], "remote_rigs": claimed,
+                      "security": str(sec["controller"]), "rig_timeout": 40 if len(claimed) == 2 else 15}
+    path = tmp_path / "secure.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    exp = load_experiment(path)
+    argv = []
+    for i, vid in enumerate(claimed):
+        params = tmp_path / f"{vid}.yaml"
+        params.write_text(yaml.safe_dump({"vehicle": "tandem3dof", "params": exp.vehicles[i].params}))
+        argv += ["--id", vid, "--params", str(params)]
+    router = fleet_process("router", "--listen", endpoint, "--security", str(sec["router"]), log=tmp_path / "router.log")
+    host = fleet_process("rig", *argv, "--vehicle", "tandem3dof", "--fleet", exp.name, "--connect", endpoint,
+                         "--security", str(sec["rig"]), log=tmp_path / "host-rig.log")
+    run = None
+    try:
+        run = fleet_process("run", str(path), "--out", str(tmp_path / "out"), "--quiet", log=tmp_path / "run.log")
+        code = run.wait(timeout=240)
+    finally:
+        for proc in (run, host, router):
+            if proc is not None:
+                stop(proc)
+    text = (tmp_path / "run.log").read_text()
+    if len(claimed) == 2:
+        assert code == 0, text
+        bus_report = json.loads((tmp_path / "out" / "report.json").read_text())
+        _, sim_report = run_strategy(exp, prepare(exp), "serial", progress=False)
+        for output in sim_report["errors"]:
+            np.testing.assert_allclose(bus_report["errors"][output], sim_report["errors"][output], rtol=1e-9, atol=0)
+    else:
+        assert code != 0 and "alive but not answering metadata: heli3" in text, text
