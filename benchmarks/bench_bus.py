@@ -44,7 +44,7 @@ import bench_bus_pingpong  # noqa: E402
 
 from fleet.bus.hosttuning import CpuWakeLatency, reduce_timer_slack  # noqa: E402
 from fleet.bus.backend import BusBackend  # noqa: E402
-from fleet.bus.supervisor import BusPlan  # noqa: E402
+from fleet.bus.supervisor import BusPlan, BusRunError  # noqa: E402
 from fleet.experiment import resolve_experiment  # noqa: E402
 from fleet.pipeline import prepare, run_strategy  # noqa: E402
 
@@ -160,9 +160,13 @@ def bus_run(N: int, rate: float, seconds: float, layout: str) -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
         # measuring latency, not safety: neither the watchdog nor the envelope may end the run
-        plan = BusPlan(mode="realtime", layout=layout, safety={"watchdog_time": 30.0, "startup_grace": 30.0,
-                                                               "envelope": {}, "inputs": {}})
-        _, report = run_strategy(exp, prepare(exp), "serial", progress=False, backend=BusBackend(plan, Path(tmp)))
+        # (rig_timeout: 61 processes of N = 30 per vehicle take minutes to start on 2 cores)
+        plan = BusPlan(mode="realtime", layout=layout, rig_timeout=600.0,
+                       safety={"watchdog_time": 30.0, "startup_grace": 30.0, "envelope": {}, "inputs": {}})
+        try:
+            _, report = run_strategy(exp, prepare(exp), "serial", progress=False, backend=BusBackend(plan, Path(tmp)))
+        except BusRunError as exc:
+            return {"status": f"failed: {exc}", "timing": None, "wall": time.perf_counter() - t0}
         wall = time.perf_counter() - t0
     return {"status": report["status"], "timing": report["timing"], "wall": wall}
 
@@ -203,6 +207,9 @@ def main() -> None:
         for layout in layouts:
             r = bus_run(N, rate, args.seconds, layout)
             t = r["timing"]
+            if t is None:
+                print(f"| N={N} at {rate:g} Hz ({r['wall']:.0f} s wall) | {layout} | {r['status'][:200]} |", flush=True)
+                continue
             lat = t["latency_us"] or {"p50": None, "p99": None}
             cpu = t.get("cpu_us_per_tick", {})
             f = floors[rate]
