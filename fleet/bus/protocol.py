@@ -19,7 +19,9 @@ Timing model (one control tick k of period Ts, at every rig):
 Control (``helilab/<fleet>/control``, kind CONTROL, payload ``[code, run number]``): ARM asks
 every rig and agent to fetch its configuration from the supervisor's ``config`` queryable;
 START begins ticking; STOP ends the run; ABORT ends it at once (safe state).
-Status (``<vehicle>/status``, kind STATUS, payload ``[code, tick, role]``) answers each step.
+Status (``<vehicle>/status``, kind STATUS, payload ``[code, tick, role, cpu]``) answers each step;
+``cpu``: the vehicle's share (a host serving n vehicles: 1/n) of its process's CPU seconds over
+its last tick loop (0 before the first), which the supervisor sums into ``timing.cpu_us_per_tick``.
 """
 
 from __future__ import annotations
