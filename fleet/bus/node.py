@@ -20,7 +20,7 @@ from .hosttuning import reduce_timer_slack
 from .keys import fleet_key, vehicle_key
 from .protocol import INFO, Control, Outbox, Role, Status
 from .security import Security
-from .session import open_client
+from .session import open_client, open_peer
 from .wire import FLEET_WIDE, DropCounter, Kind
 
 
@@ -42,14 +42,18 @@ class BusNode:
 
     def __init__(self, fleet: str, vehicles: list[str], connect: list[str], connect_timeout: float = 60.0,
                  security: Security | None = None, lowlatency: bool = True,
-                 console: Callable[[str], None] | None = None):
+                 console: Callable[[str], None] | None = None, direct: bool = False):
         """``console`` (e.g. ``print`` of ``fleet rig``) is told what the process does: connecting,
-        connected, waiting to be armed, armed for run N, refused (why), finished."""
+        connected, waiting to be armed, armed for run N, refused (why), finished. ``direct``: join
+        as a loopback peer linking directly to the other peers (:func:`fleet.bus.session.open_peer`;
+        no access control)."""
+        if direct and security is not None:
+            raise ValueError("direct peer links bypass the router's access control: not with a security file")
         self.fleet, self.vehicles = fleet, list(vehicles)
         self.console, self.current_run = console, None
         reduce_timer_slack()  # before zenoh starts its threads, which inherit it
         self.say(f"connecting to {', '.join(connect)}")
-        self.session: zenoh.Session = open_client(
+        self.session: zenoh.Session = open_peer(connect, lowlatency) if direct else open_client(
             connect, connect_timeout, security=security, lowlatency=lowlatency,
             on_wait=lambda waited: self.say(f"no router answers at {', '.join(connect)} within {waited:.0f} s; "
                                             "still trying (Ctrl-C to stop)"))

@@ -60,12 +60,12 @@ class RigProcess(BusNode):
 
     def __init__(self, fleet: str, rigs: list[RigSpec], connect: list[str], rate_hz: float = 0.0,
                  security: Security | None = None, lowlatency: bool = True, connect_timeout: float = 60.0,
-                 console: Callable[[str], None] | None = None):
+                 console: Callable[[str], None] | None = None, direct: bool = False):
         ids = [r.vehicle for r in rigs]
         if len(set(ids)) != len(ids):
             raise ValueError(f"a rig process serves each vehicle once (got {', '.join(ids)})")
         super().__init__(fleet, ids, connect, connect_timeout, security=security, lowlatency=lowlatency,
-                         console=console)
+                         console=console, direct=direct)
         self.rigs = {r.vehicle: r for r in rigs}
         self.presence = [announce_rig(self.session, fleet, r.vehicle, vehicle_type=r.vehicle_type,
                                       parameters=r.params, rate_hz=rate_hz, driver=r.driver) for r in rigs]

@@ -140,6 +140,18 @@ def open_client(connect: Sequence[str], timeout: float = 30.0, extra: Mapping[st
             time.sleep(0.2)
 
 
+#: a router that tells the peers connected to it about each other (zenoh's gossip; no multicast)
+GOSSIP = {"scouting/gossip/enabled": True, "scouting/multicast/enabled": False}
+
+
+def open_peer(connect: Sequence[str], lowlatency: bool = False) -> zenoh.Session:
+    """A peer session on loopback that joins the router at ``connect`` and, told by the router's
+    gossip (:data:`GOSSIP`) about the other peers, links to each of them directly: samples between
+    two peers skip the router hop. Only for a bus without access control: the links between peers
+    bypass the router's ACL (``fleet run`` uses it for the hosts it starts on its own loopback router)."""
+    return open_session(connect=connect, listen=["tcp/127.0.0.1:0"], mode="peer", extra=GOSSIP, lowlatency=lowlatency)
+
+
 def tcp_endpoint(port: int, host: str = "127.0.0.1") -> str:
     """``tcp/<host>:<port>``, bracketing IPv6 hosts."""
     return f"tcp/[{host}]:{port}" if ":" in host else f"tcp/{host}:{port}"

@@ -35,7 +35,7 @@ from .protocol import INFO, STALL_TIMEOUT, Control, Outbox, Role, Status, config
 from .recorder import SYNC_PERIOD, Recorder
 from .safety import SafetyConfig
 from .security import load_security
-from .session import free_tcp_port, open_client, open_session, tcp_endpoint
+from .session import GOSSIP, free_tcp_port, open_client, open_session, tcp_endpoint
 from .wire import DropCounter, Kind
 
 PROCESS_EXIT_TIMEOUT = 10.0  # s for a process started here to exit by itself, on top of a rig's descent bound
@@ -185,8 +185,9 @@ class Supervisor:
                               "give its endpoint (--connect or backend.connect)")
         listen = [] if self.plan.connect else [tcp_endpoint(free_tcp_port())]
         lowlatency = self.plan.lowlatency
+        # hosting the router: its gossip lets the hosts started here link to each other directly (spawn)
         session = open_client(self.plan.connect, self.plan.rig_timeout, security=security, lowlatency=lowlatency) \
-            if self.plan.connect else open_session(listen=listen, mode="router", lowlatency=lowlatency)
+            if self.plan.connect else open_session(listen=listen, mode="router", lowlatency=lowlatency, extra=GOSSIP)
         endpoint = self.plan.connect[0] if self.plan.connect else listen[0]
         subs = [session.declare_queryable(vehicle_key(self.fleet, "*", "config"), self._on_config),
                 session.declare_queryable(vehicle_key(self.fleet, "*", "gains"), self._on_config),
@@ -272,6 +273,9 @@ class Supervisor:
             for vid in agents:
                 self._start(base + ["agent", "--id", vid, *common], f"{vid}-agent", f"agent {vid}")
             return
+        if not self.plan.connect and not self.plan.security_file:  # our own loopback router, no ACL
+            common.append("--direct")  # the two hosts link directly: states and commands skip the router hop
+            rig_start.append("--direct")
         if rigs:
             host = [{"id": v.id, "vehicle": v.vtype.name, "params": f"{v.id}-params.yaml", "driver": "sim",
                      **({"rig_config": rig_config.name} if rig_config else {})} for v in rigs]

@@ -78,6 +78,10 @@ def add_node_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--once", action="store_true", help="exit after one run")
     add_security(p)
     add_lowlatency(p)
+    p.add_argument("--direct", action="store_true",
+                   help="join as a zenoh peer on loopback that links directly to the other peers the router tells it "
+                        "about (samples between two such hosts skip the router hop); only on a bus without access "
+                        "control, since those links bypass the router's ACL (fleet run uses it for the hosts it starts)")
 
 
 def add_connect(p: argparse.ArgumentParser) -> None:
@@ -120,7 +124,7 @@ def rig(args: argparse.Namespace) -> int:
           f"on fleet {args.fleet}", flush=True)
     node = RigProcess(args.fleet, specs, args.connect or [DEFAULT_ENDPOINT], security=security_of(args),
                       lowlatency=args.lowlatency, connect_timeout=args.connect_timeout,
-                      console=lambda text: print(f"fleet rig: {text}", flush=True))
+                      console=lambda text: print(f"fleet rig: {text}", flush=True), direct=args.direct)
     node.install_signal_handlers()
     try:
         return node.serve(once=args.once)
@@ -205,7 +209,7 @@ def agent(args: argparse.Namespace) -> int:
     if len(set(ids)) != len(ids):
         raise ValueError(f"--id: each vehicle at most once (got {', '.join(ids)})")
     node = ControllerHost(args.fleet, ids, args.connect or [DEFAULT_ENDPOINT], security=security_of(args),
-                          lowlatency=args.lowlatency)
+                          lowlatency=args.lowlatency, direct=args.direct)
     node.install_signal_handlers()
     print(f"fleet agent: {', '.join(ids) if ids else 'every vehicle'} on fleet {args.fleet}, waiting to be armed",
           flush=True)
