@@ -82,15 +82,16 @@ def machine_floor(seconds: float, period: float = 1e-3) -> dict:
             "stolen_percent": 100.0 * gaps.sum() / seconds, "longest_stall_ms": gaps.max() * 1e3}
 
 
-def _exchange_role(role: str, endpoint: str, rate: float, seconds: float) -> None:
+def _exchange_role(role: str, endpoint: str, rate: float, seconds: float, direct: bool) -> None:
     """A child of :func:`exchange_floor`: ``rig`` publishes one sample per tick and waits for the
     answer; ``echo`` answers every sample. Both print their CPU seconds over the exchange."""
     import select
 
-    from fleet.bus.session import open_client
+    from fleet.bus.session import open_client, open_peer
 
     reduce_timer_slack()
-    with CpuWakeLatency(), open_client([endpoint], 30) as session:
+    session = open_peer([endpoint], lowlatency=True) if direct else open_client([endpoint], 30, lowlatency=True)
+    with CpuWakeLatency(), session:
         if role == "echo":
             pub = session.declare_publisher("bench/cmd", express=True)
             cpu0 = time.process_time()
@@ -120,19 +121,21 @@ def _exchange_role(role: str, endpoint: str, rate: float, seconds: float) -> Non
         sub.undeclare()
 
 
-def exchange_floor(rate: float, seconds: float) -> dict:
-    """CPU per tick (us) of a bare two-process exchange through a router in this process."""
-    from fleet.bus.session import free_tcp_port, open_session, tcp_endpoint
+def exchange_floor(rate: float, seconds: float, direct: bool = False) -> dict:
+    """CPU per tick (us) of a bare two-process exchange through a router in this process (``direct``:
+    the two link directly as peers, as the hosts ``fleet run`` starts do; the router only introduces them)."""
+    from fleet.bus.session import GOSSIP, free_tcp_port, open_session, tcp_endpoint
 
     endpoint = tcp_endpoint(free_tcp_port())
     argv = [sys.executable, __file__, "--exchange-role"]
-    with open_session(listen=[endpoint], mode="router", lowlatency=True):
-        echo = subprocess.Popen(argv + ["echo", endpoint, str(rate), str(seconds)], stdin=subprocess.PIPE,
-                                stdout=subprocess.PIPE, text=True)
+    tail = [str(rate), str(seconds), "direct" if direct else "routed"]
+    with open_session(listen=[endpoint], mode="router", lowlatency=True, extra=GOSSIP):
+        echo = subprocess.Popen(argv + ["echo", endpoint, *tail], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                text=True)
         try:
             assert echo.stdout.readline().startswith("ready"), "the echo process did not start"
             cpu0 = time.process_time()
-            rig = subprocess.run(argv + ["rig", endpoint, str(rate), str(seconds)], capture_output=True, text=True,
+            rig = subprocess.run(argv + ["rig", endpoint, *tail], capture_output=True, text=True,
                                  timeout=seconds + 120)
             router_cpu = time.process_time() - cpu0
             echo.stdin.close()
@@ -173,7 +176,7 @@ def bus_run(N: int, rate: float, seconds: float, layout: str) -> dict:
 
 def main() -> None:
     if len(sys.argv) > 1 and sys.argv[1] == "--exchange-role":
-        _exchange_role(sys.argv[2], sys.argv[3], float(sys.argv[4]), float(sys.argv[5]))
+        _exchange_role(sys.argv[2], sys.argv[3], float(sys.argv[4]), float(sys.argv[5]), sys.argv[6] == "direct")
         return
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seconds", type=float, default=5.0, help="simulated (= wall) seconds per realtime run")
@@ -187,21 +190,24 @@ def main() -> None:
     floors = {}
     with CpuWakeLatency() as wake:
         for rate in sorted({r for _, r in cases}, reverse=True):
-            floors[rate] = {"loop": machine_floor(args.seconds, 1.0 / rate), "exchange": exchange_floor(rate, args.seconds)}
+            floors[rate] = {"loop": machine_floor(args.seconds, 1.0 / rate), "exchange": exchange_floor(rate, args.seconds),
+                            "direct": exchange_floor(rate, args.seconds, direct=True)}
         floor_args = bench_bus_pingpong.parser().parse_args(["--sizes", "64", "-n", "2000"])
         rtt = bench_bus_pingpong.ping([], floor_args)[64]
     print(f"host tuning: CPU wake-up latency request {wake.state}")
     print(f"raw zenoh ping-pong RTT (latency floor): p50 {np.percentile(rtt, 50):.0f} us, "
           f"p99 {np.percentile(rtt, 99):.0f} us, max {rtt.max():.0f} us")
-    print("| floor at rate | bare loop late p50/p99 us | bare loop misses | exchange CPU us/tick (rig+echo+router) |")
-    print("|---|---|---|---|")
+    print("| floor at rate | bare loop late p50/p99 us | bare loop misses | exchange CPU us/tick through the router "
+          "(rig+echo+router) | the same, direct peer link |")
+    print("|---|---|---|---|---|")
+    exchange = lambda ex: (f"{ex['total']:.0f} ({ex['rig']:.0f}+{ex['echo']:.0f}+{ex['router']:.0f}; "  # noqa: E731
+                           f"{ex['answered_percent']:.1f} % answered within the period)")
     for rate, f in floors.items():
-        loop, ex = f["loop"], f["exchange"]
+        loop = f["loop"]
         print(f"| {rate:g} Hz | {loop['late_us'][0]:.0f} / {loop['late_us'][1]:.0f} | {loop['late_percent']:.2f} % | "
-              f"{ex['total']:.0f} ({ex['rig']:.0f}+{ex['echo']:.0f}+{ex['router']:.0f}; "
-              f"{ex['answered_percent']:.1f} % answered within the period) |", flush=True)
+              f"{exchange(f['exchange'])} | {exchange(f['direct'])} |", flush=True)
     print("| run | layout | status | misses | floor | p50 us | p99 us | CPU us/tick all (rigs+agents+supervisor) | "
-          "CPU / exchange floor |")
+          "CPU / exchange floor (routed, direct) |")
     print("|---|---|---|---|---|---|---|---|---|")
     for N, rate in cases:
         for layout in layouts:
@@ -216,7 +222,8 @@ def main() -> None:
             print(f"| N={N} at {rate:g} Hz ({r['wall']:.0f} s wall) | {layout} | {r['status'][:40]} | "
                   f"{t['miss_percent']:.2f} % | {f['loop']['late_percent']:.2f} % | {us(lat['p50'])} | {us(lat['p99'])} | "
                   f"{cpu.get('total', float('nan')):.0f} ({cpu.get('rigs', 0):.0f}+{cpu.get('agents', 0):.0f}+"
-                  f"{cpu.get('supervisor', 0):.0f}) | {cpu.get('total', float('nan')) / f['exchange']['total']:.2f}x |",
+                  f"{cpu.get('supervisor', 0):.0f}) | {cpu.get('total', float('nan')) / f['exchange']['total']:.2f}x, "
+                  f"{cpu.get('total', float('nan')) / f['direct']['total']:.2f}x |",
                   flush=True)
     print(f"load average after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
 
