@@ -164,8 +164,12 @@ def bus_run(N: int, rate: float, seconds: float, layout: str) -> dict:
         t0 = time.perf_counter()
         # measuring latency, not safety: neither the watchdog nor the envelope may end the run
         # (rig_timeout: 61 processes of N = 30 per vehicle take minutes to start on 2 cores)
+        # (the envelope merges onto the type's defaults state by state: every state is widened)
+        limits = exp.vehicles[0].vtype.safety_defaults
         plan = BusPlan(mode="realtime", layout=layout, rig_timeout=600.0,
-                       safety={"watchdog_time": 30.0, "startup_grace": 30.0, "envelope": {}, "inputs": {}})
+                       safety={"watchdog_time": 30.0, "startup_grace": 30.0,
+                               "envelope": {k: [-1e6, 1e6] for k in limits.get("envelope", {})},
+                               "inputs": {k: [-1e6, 1e6] for k in limits.get("inputs", {})}})
         try:
             _, report = run_strategy(exp, prepare(exp), "serial", progress=False, backend=BusBackend(plan, Path(tmp)))
         except BusRunError as exc:

@@ -102,8 +102,8 @@ class RigRun:
         self.driver.step()
         self.applied = True
         state = self.driver.truth()
-        finite = np.isfinite(state).all()
-        if not finite or np.any(np.abs(state - self.x0) > self.limit):
+        if not (np.abs(state - self.x0) <= self.limit).all():  # also False for NaN: one check per tick
+            finite = np.isfinite(state).all()
             self.fail(f"{'runaway' if finite else 'non-finite'} state at tick {self.k}", 8)
 
     def final_rows(self, before: int | None = None) -> list[tuple[int, np.ndarray]]:
