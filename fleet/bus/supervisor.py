@@ -42,6 +42,7 @@ PROCESS_EXIT_TIMEOUT = 10.0  # s for a process started here to exit by itself, o
 STARTUP_TIMEOUT = 60.0  # s for the processes started here to join the bus
 START_LEAD = 1.0  # s from START to tick 0 of a realtime run (the message must reach every process)
 LEAVE_GRACE = 1.0  # s after a rig's token vanished before that counts as the rig being lost
+AGENTS_FINAL_TIMEOUT = 2.0  # s after STOP/ABORT for the agents' last statuses (with their CPU) to arrive
 
 
 @dataclass
@@ -224,6 +225,7 @@ class Supervisor:
             control.send([Control.STOP if status == "completed" else Control.ABORT, self.run_number])
             ended = True
             time.sleep(0.2)  # let the last samples in flight arrive
+            self.wait_agents_final(ids, AGENTS_FINAL_TIMEOUT)  # their last status carries their CPU
             log = recorder.log(status, message, self.plan.mode)
             log.meta["timing"]["host_tuning"] = {"cpu_wake_latency_0us": wake.state, "supervisor_host": True}
             log.meta["timing"]["cpu_us_per_tick"] = self.cpu_per_tick(supervisor_cpu, recorder.progress())
@@ -361,6 +363,17 @@ class Supervisor:
                     last, last_change = done, time.monotonic()
                 elif time.monotonic() - last_change > STALL_TIMEOUT + 5:
                     return "aborted: no progress", f"no rig advanced for {STALL_TIMEOUT + 5:g} s (stuck at tick {done})"
+
+    def wait_agents_final(self, ids: list[str], timeout: float) -> None:
+        """After STOP or ABORT: wait (at most ``timeout`` s) until every agent has said how it ended
+        (a realtime agent that skipped ticks ends only on STOP)."""
+        final = (Status.DONE, Status.ABORTED, Status.ERROR, Status.REFUSED)
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            with self.lock:
+                if all(self.status.get((i, Role.AGENT), (None,))[0] in final for i in ids):
+                    return
+            time.sleep(0.05)
 
     def cpu_per_tick(self, supervisor_cpu: float, ticks: int) -> dict:
         """CPU (user + system, every thread) per control tick, in us, over the tick loops: the
