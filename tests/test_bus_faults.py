@@ -188,7 +188,9 @@ def test_killed_recorder_leaves_a_readable_log_and_rigs_land(tmp_path):
     for event in events.values():
         print(f"MEASURED recorder killed: {event['vehicle']} safe after {event['t_safe'] - t_fault:.2f} s")
         # its own supervisor lands it: the watchdog, or the envelope first when the input it holds drives it out
-        assert event["reason"].startswith(("watchdog", "envelope")) and event["t_safe"] - t_fault < bound(500.0)
+        # (or, told by the supervisor's vanished liveliness token, at once)
+        assert event["reason"].startswith(("watchdog", "envelope", "emergency stop: the supervisor left")) \
+            and event["t_safe"] - t_fault < bound(500.0)
     rebuilt = subprocess.run([sys.executable, "-m", "fleet.cli", "report", str(out)], capture_output=True, text=True,
                              timeout=120)
     assert rebuilt.returncode == 0, rebuilt.stderr
@@ -371,7 +373,7 @@ def test_router_restart_lands_the_rigs_and_they_rejoin(tmp_path):
         assert set(events) == set(ids)
         for event in events.values():
             print(f"MEASURED router killed: {event['vehicle']} safe after {event['t_safe'] - t_fault:.2f} s")
-            assert event["reason"].startswith(("watchdog", "envelope")), event
+            assert event["reason"].startswith(("watchdog", "envelope", "emergency stop: the supervisor left")), event
             assert event["t_safe"] - t_fault < bound(500.0)
         finish(proc, {}, timeout=60)
         router = hand_started(["router", "--listen", endpoint], tmp_path / "router2.log")

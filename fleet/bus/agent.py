@@ -91,7 +91,7 @@ class ControllerHost(BusNode):
         except (ProtocolError, ExperimentError, ValueError, KeyError) as exc:
             self.status(Status.REFUSED, 0, str(exc))
             return 3
-        subs = self.subscribe()
+        subs = self.subscribe() + [self.watch_supervisor()]
         try:
             gc.collect()  # before ARMED: the first states may come soon after START
             self.status(Status.ARMED)
@@ -127,7 +127,7 @@ class ControllerHost(BusNode):
         if self.k >= self.ticks or (self.run_over.is_set() and not self.abort.is_set()):
             self.status(Status.DONE, self.k - 1)  # realtime: late ticks may have been skipped
             return 0
-        self.status(Status.ABORTED, self.k, "abort requested")
+        self.status(Status.ABORTED, self.k, self.abort_reason)
         return 6
 
     def subscribe(self) -> list:

@@ -57,11 +57,11 @@ class Flight:
         self.driver.enable()
         self.flying = True
 
-    def close_tick(self, k: int, abort: bool) -> None:
-        """(lock held) Tick k is due: the previous tick closes (an abort faults the run first)."""
+    def close_tick(self, k: int, abort: str | None) -> None:
+        """(lock held) Tick k is due: the previous tick closes (an abort, with its reason, faults the run first)."""
         run = self.run
         if abort:
-            run.fail("emergency stop (abort from the bus or a signal)", 6)
+            run.fail(abort, 6)
         if k > 0 and not run.fault:
             run.close_tick()  # realtime: without a command the held input flies on (a miss)
 

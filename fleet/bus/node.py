@@ -24,6 +24,9 @@ from .session import open_client, open_peer
 from .wire import FLEET_WIDE, DropCounter, Kind
 
 
+ABORTED_BY_BUS = "emergency stop (abort from the bus or a signal)"
+SUPERVISOR_LEFT = "emergency stop: the supervisor left the bus (its liveliness token disappeared)"
+
 #: console line of each status (``run``: the run number, ``reason``: why)
 STATUS_TEXT = {Status.IDLE: "waiting to be armed", Status.ARMED: "armed for run {run}", Status.RUNNING: "running run {run}",
                Status.DONE: "finished run {run}", Status.REFUSED: "refused run {run}: {reason}",
@@ -62,7 +65,8 @@ class BusNode:
         self.controls: queue.Queue = queue.Queue()
         self.stopping = threading.Event()
         self.abort = threading.Event()
-        self.run_over = threading.Event()  # STOP or ABORT seen
+        self.abort_reason = ABORTED_BY_BUS
+        self.run_over = threading.Event()  # STOP or ABORT seen (or the supervisor left)
         self.status_out: dict[str, Outbox] = {}
         self.run_cpu = 0.0  # CPU seconds (every thread, user + system) of this process's last tick loop
         self.serve_vehicles(self.vehicles)
@@ -91,6 +95,7 @@ class BusNode:
                 continue  # repeated ARMs of a run already served are ignored
             last_run = self.current_run = ctl[1]
             self.run_cpu = 0.0
+            self.abort_reason = ABORTED_BY_BUS
             self.abort.clear()
             self.run_over.clear()
             code = self.run_once(ctl[1])
@@ -103,6 +108,17 @@ class BusNode:
     def run_once(self, run: int) -> int:
         """Fetch the configuration of run ``run``, arm, run it; returns an exit code."""
         raise NotImplementedError
+
+    def watch_supervisor(self):
+        """While a run flies: the supervisor's liveliness token (on the fleet's control key, declared
+        before START) going away ends the run like an ABORT, whatever path the commands take (hosts
+        linked directly keep exchanging them without the router). Returns the subscriber to undeclare."""
+        def on_token(sample: zenoh.Sample) -> None:
+            if sample.kind == zenoh.SampleKind.DELETE:
+                self.abort_reason = SUPERVISOR_LEFT
+                self.abort.set()
+                self.run_over.set()
+        return self.session.liveliness().declare_subscriber(fleet_key(self.fleet, "control"), on_token, history=True)
 
     def install_signal_handlers(self) -> None:
         for sig in (signal.SIGINT, signal.SIGTERM):

@@ -192,7 +192,7 @@ class RigProcess(BusNode):
         Ts, ticks = self.exp.control_period, self.exp.run.ticks
         keys = [vehicle_key(self.fleet, f.vid, "cmd") for f in flights]
         subs = [self.session.declare_subscriber(key, zenoh.handlers.Callback(self._on_cmd, indirect=True))
-                for key in keys]
+                for key in keys] + [self.watch_supervisor()]
         try:
             gc.disable()  # no collector pauses inside the tick loop
             self.status(Status.RUNNING, vehicles=[f.vid for f in flights])
@@ -236,7 +236,7 @@ class RigProcess(BusNode):
                 # overrun (the host stalled this rig): the ticks that passed meanwhile fly on the held
                 # input without publishing (misses), so the fleet stays on one schedule, with no burst
                 skip = min(int(jitter // Ts), ticks - k) if jitter > Ts else 0
-            abort = self.abort.is_set()
+            abort = self.abort_reason if self.abort.is_set() else None
             with self._lock:
                 for f in flying:
                     f.close_tick(k, abort)

@@ -213,6 +213,8 @@ class Supervisor:
             self.arm(control, ids)
             watch = session.liveliness().declare_subscriber(rig_key(self.fleet, "*"), self._on_rig_token)
             subs.append(watch)
+            # while this token lives, rigs and agents know the supervisor (and its recorder) is there
+            subs.append(session.liveliness().declare_token(fleet_key(self.fleet, "control")))
             t_start = time.time() + (START_LEAD if self.plan.mode == "realtime" else 0.0)
             with CpuWakeLatency(self.plan.mode == "realtime" and self.plan.host_tuning) as wake:
                 self.following = True
