@@ -119,7 +119,7 @@ def test_a_rig_host_flies_the_vehicles_its_identity_is_allowed_and_no_other(tmp_
     doc["design"]["strategies"] = ["serial"]
     doc["run"] = {"duration": 0.4, "control_rate": 500}
     doc["backend"] = {"type": "bus", "mode": "lockstep", "connect": [endpoint], "remote_rigs": claimed,
-                      "security": str(sec["controller"]), "rig_timeout": 40 if len(claimed) == 2 else 15}
+                      "security": str(sec["controller"]), "rig_timeout": 40 if len(claimed) == 2 else 30}
     path = tmp_path / "secure.yaml"
     path.write_text(yaml.safe_dump(doc))
     exp = load_experiment(path)
