@@ -17,9 +17,15 @@ from pathlib import Path
 
 import pytest
 import yaml
-
 from procs import fleet_process, kill_pid, safe_events, stop, wait_safe
-from test_bus_faults import bound, finish, rig_config, start_run, wait_running, write_experiment
+from test_bus_faults import (
+    bound,
+    finish,
+    rig_config,
+    start_run,
+    wait_running,
+    write_experiment,
+)
 from test_bus_run import relative_difference, short_experiment
 
 from fleet.bus.backend import BusBackend
