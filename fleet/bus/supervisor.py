@@ -277,9 +277,6 @@ class Supervisor:
             for vid in agents:
                 self._start(base + ["agent", "--id", vid, *common], f"{vid}-agent", f"agent {vid}")
             return
-        if not self.plan.connect and not self.plan.security_file:  # our own loopback router, no ACL
-            common.append("--direct")  # the two hosts link directly: states and commands skip the router hop
-            rig_start.append("--direct")
         if rigs:
             host = [{"id": v.id, "vehicle": v.vtype.name, "params": f"{v.id}-params.yaml", "driver": "sim",
                      **({"rig_config": rig_config.name} if rig_config else {})} for v in rigs]
