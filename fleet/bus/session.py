@@ -148,7 +148,8 @@ def open_peer(connect: Sequence[str], lowlatency: bool = False) -> zenoh.Session
     """A peer session on loopback that joins the router at ``connect`` and, told by the router's
     gossip (:data:`GOSSIP`) about the other peers, links to each of them directly: samples between
     two peers skip the router hop. Only for a bus without access control: the links between peers
-    bypass the router's ACL (``fleet run`` uses it for the hosts it starts on its own loopback router)."""
+    bypass the router's ACL. Opt-in (``--direct``): in one benchmark run a controller host
+    so linked received no state at all (not understood yet), so ``fleet run`` does not use it."""
     return open_session(connect=connect, listen=["tcp/127.0.0.1:0"], mode="peer", extra=GOSSIP, lowlatency=lowlatency)
 
 

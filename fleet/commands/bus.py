@@ -81,7 +81,7 @@ def add_node_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--direct", action="store_true",
                    help="join as a zenoh peer on loopback that links directly to the other peers the router tells it "
                         "about (samples between two such hosts skip the router hop); only on a bus without access "
-                        "control, since those links bypass the router's ACL (fleet run uses it for the hosts it starts)")
+                        "control, since those links bypass the router's ACL (experimental: see fleet.bus.session.open_peer)")
 
 
 def add_connect(p: argparse.ArgumentParser) -> None:
