@@ -35,13 +35,14 @@ from .protocol import INFO, STALL_TIMEOUT, Control, Outbox, Role, Status, config
 from .recorder import SYNC_PERIOD, Recorder
 from .safety import SafetyConfig
 from .security import load_security
-from .session import free_tcp_port, open_client, open_session, tcp_endpoint
+from .session import GOSSIP, free_tcp_port, open_client, open_session, tcp_endpoint
 from .wire import DropCounter, Kind
 
 PROCESS_EXIT_TIMEOUT = 10.0  # s for a process started here to exit by itself, on top of a rig's descent bound
 STARTUP_TIMEOUT = 60.0  # s for the processes started here to join the bus
 START_LEAD = 1.0  # s from START to tick 0 of a realtime run (the message must reach every process)
 LEAVE_GRACE = 1.0  # s after a rig's token vanished before that counts as the rig being lost
+AGENTS_FINAL_TIMEOUT = 2.0  # s after STOP/ABORT for the agents' last statuses (with their CPU) to arrive
 
 
 @dataclass
@@ -58,6 +59,7 @@ class BusPlan:
     host_tuning: bool = True  # realtime: every process asks for 0 us CPU wake-up latency (fleet.bus.hosttuning)
     lowlatency: bool = True  # zenoh's lowlatency transport on the links whose both ends ask for it
     recorder_sync: float = SYNC_PERIOD  # s between the recorder's fsyncs (its unsynced window)
+    layout: str = "hosts"  # hosts: one rig host + one controller host for what runs here; per-vehicle: one of each
 
 
 class BusRunError(RuntimeError):
@@ -80,21 +82,28 @@ class Supervisor:
         self.run_number = random.randrange(1, 2**31)
         self.document = resolved_document(exp)
         self.status: dict[tuple[str, int], tuple[Status, int]] = {}
+        self.cpu: dict[tuple[str, int], float] = {}  # (vehicle, role) -> its share of its process's tick-loop CPU s
         self.left: list[tuple[str, float]] = []  # (rig, monotonic time) whose liveliness token disappeared
         self.drops = DropCounter("supervisor")
         self.logbook = LogBook(self.drops)
         self.reasons = self.logbook.lines  # the log lines kept, in arrival order
         self.lock = threading.Lock()
         self.children: list[subprocess.Popen] = []
+        self.labels: dict[int, str] = {}  # PID -> what the process is: "agent heli2", "rig host heli1+heli2"
         self.pids: dict[str, int] = {}  # "heli2-agent": PID, also in workdir/pids.json
         self.interrupted: str | None = None  # name of the signal that ends the run
         self.following = False  # a signal while following ends the run (ABORT), before it ends the start-up
 
     # --------------------------------------------------------------- callbacks
     def _on_config(self, query: zenoh.Query) -> None:
+        ids = [v.id for v in self.exp.vehicles]
+        key = str(query.key_expr)
         try:
-            _, vehicle, topic = parse_vehicle_key(str(query.key_expr))
-            index = [v.id for v in self.exp.vehicles].index(vehicle)
+            if key == vehicle_key(self.fleet, "*", "gains"):  # a controller host serving every vehicle
+                vehicle, topic, index = ids[0], "gains", None
+            else:
+                _, vehicle, topic = parse_vehicle_key(key)
+                index = ids.index(vehicle)
         except (ValueError, KeyError):
             query.reply_err(f"no vehicle {query.key_expr} in experiment {self.fleet}")
             return
@@ -124,6 +133,8 @@ class Supervisor:
             return
         with self.lock:
             self.status[(vehicle, role)] = (code, int(tick))
+            if msg.payload.size >= 4 and np.isfinite(msg.payload[3]) and 0 <= msg.payload[3] < 1e6:
+                self.cpu[(vehicle, role)] = float(msg.payload[3])
 
     def _on_rig_token(self, sample: zenoh.Sample) -> None:
         if sample.kind == zenoh.SampleKind.DELETE:
@@ -175,8 +186,9 @@ class Supervisor:
                               "give its endpoint (--connect or backend.connect)")
         listen = [] if self.plan.connect else [tcp_endpoint(free_tcp_port())]
         lowlatency = self.plan.lowlatency
+        # hosting the router: its gossip lets the hosts started here link to each other directly (spawn)
         session = open_client(self.plan.connect, self.plan.rig_timeout, security=security, lowlatency=lowlatency) \
-            if self.plan.connect else open_session(listen=listen, mode="router", lowlatency=lowlatency)
+            if self.plan.connect else open_session(listen=listen, mode="router", lowlatency=lowlatency, extra=GOSSIP)
         endpoint = self.plan.connect[0] if self.plan.connect else listen[0]
         subs = [session.declare_queryable(vehicle_key(self.fleet, "*", "config"), self._on_config),
                 session.declare_queryable(vehicle_key(self.fleet, "*", "gains"), self._on_config),
@@ -201,18 +213,24 @@ class Supervisor:
             self.arm(control, ids)
             watch = session.liveliness().declare_subscriber(rig_key(self.fleet, "*"), self._on_rig_token)
             subs.append(watch)
+            # while this token lives, rigs and agents know the supervisor (and its recorder) is there
+            subs.append(session.liveliness().declare_token(fleet_key(self.fleet, "control")))
             t_start = time.time() + (START_LEAD if self.plan.mode == "realtime" else 0.0)
             with CpuWakeLatency(self.plan.mode == "realtime" and self.plan.host_tuning) as wake:
                 self.following = True
                 if self.interrupted:  # a signal between arming and here
                     raise RunInterrupted(self.interrupted)
                 control.send([Control.START, self.run_number, t_start])
+                cpu0 = time.process_time()
                 status, message = self.follow(recorder, ids, progress)
+                supervisor_cpu = time.process_time() - cpu0
             control.send([Control.STOP if status == "completed" else Control.ABORT, self.run_number])
             ended = True
             time.sleep(0.2)  # let the last samples in flight arrive
+            self.wait_agents_final(ids, AGENTS_FINAL_TIMEOUT)  # their last status carries their CPU
             log = recorder.log(status, message, self.plan.mode)
             log.meta["timing"]["host_tuning"] = {"cpu_wake_latency_0us": wake.state, "supervisor_host": True}
+            log.meta["timing"]["cpu_us_per_tick"] = self.cpu_per_tick(supervisor_cpu, recorder.progress())
             with self.lock:
                 log.meta["bus_messages"] = list(self.reasons)
             ours = self.drops.counts  # bad status and log samples
@@ -231,29 +249,50 @@ class Supervisor:
             session.close()
 
     def spawn(self, endpoint: str) -> None:
-        """Start the local simulated rigs and the agents as separate processes."""
+        """Start the local simulated rigs and the agents as separate processes: one rig host and one
+        controller host (``layout: hosts``), or one rig and one agent per vehicle (``per-vehicle``)."""
+        if self.plan.layout not in ("hosts", "per-vehicle"):
+            raise BusRunError(f"backend.layout {self.plan.layout!r}: expected hosts or per-vehicle")
         self.workdir.mkdir(parents=True, exist_ok=True)
         base = [sys.executable, "-m", "fleet.cli"]
         bus_options = ["--security", str(self.plan.security_file)] if self.plan.security_file else []
         bus_options += [] if self.plan.lowlatency else ["--no-lowlatency"]
-        rig_config = []
+        common = ["--fleet", self.fleet, "--connect", endpoint, "--once", *bus_options]
+        rig_config = None
         if self.plan.safety:
-            (self.workdir / "rig-config.yaml").write_text(yaml.safe_dump({"safety": self.plan.safety}))
-            rig_config = ["--rig-config", str(self.workdir / "rig-config.yaml")]
-        for v in self.exp.vehicles:
-            common = ["--fleet", self.fleet, "--id", v.id, "--connect", endpoint, "--once", *bus_options]
-            if v.id not in self.plan.remote_rigs:
-                params = self.workdir / f"{v.id}-params.yaml"
-                params.write_text(yaml.safe_dump({"vehicle": v.vtype.name, "params": dict(v.params)}))
-                self._start(base + ["rig", "--vehicle", v.vtype.name, "--params", str(params), "--driver", "sim",
-                                    "--connect-timeout", "60", *rig_config, *common], f"{v.id}-rig.log")
-            if v.id not in self.plan.remote_agents:
-                self._start(base + ["agent", *common], f"{v.id}-agent.log")
+            rig_config = self.workdir / "rig-config.yaml"
+            rig_config.write_text(yaml.safe_dump({"safety": self.plan.safety}))
+        rigs = [v for v in self.exp.vehicles if v.id not in self.plan.remote_rigs]
+        agents = [v.id for v in self.exp.vehicles if v.id not in self.plan.remote_agents]
+        for v in rigs:
+            (self.workdir / f"{v.id}-params.yaml").write_text(
+                yaml.safe_dump({"vehicle": v.vtype.name, "params": dict(v.params)}))
+        rig_start = ["rig", "--connect-timeout", "60", *common]
+        if self.plan.layout == "per-vehicle":
+            for v in rigs:
+                self._start(base + rig_start + ["--id", v.id, "--vehicle", v.vtype.name, "--params",
+                                                str(self.workdir / f"{v.id}-params.yaml"), "--driver", "sim",
+                                                *(["--rig-config", str(rig_config)] if rig_config else [])],
+                            f"{v.id}-rig", f"rig {v.id}")
+            for vid in agents:
+                self._start(base + ["agent", "--id", vid, *common], f"{vid}-agent", f"agent {vid}")
+            return
+        if rigs:
+            host = [{"id": v.id, "vehicle": v.vtype.name, "params": f"{v.id}-params.yaml", "driver": "sim",
+                     **({"rig_config": rig_config.name} if rig_config else {})} for v in rigs]
+            (self.workdir / "rig-host.yaml").write_text(yaml.safe_dump({"vehicles": host}, sort_keys=False))
+            self._start(base + rig_start + ["--host", str(self.workdir / "rig-host.yaml")], "host-rig",
+                        f"rig host {'+'.join(v.id for v in rigs)}")
+        if agents:
+            who = ["--all"] if len(agents) == self.exp.N else [a for vid in agents for a in ("--id", vid)]
+            self._start(base + ["agent", *who, *common], "host-agent", f"controller host {'+'.join(agents)}")
 
-    def _start(self, argv: list[str], logname: str) -> None:
-        with open(self.workdir / logname, "w") as log:
+    def _start(self, argv: list[str], name: str, label: str) -> None:
+        """Start ``argv`` with its output in ``workdir/NAME.log``; its PID goes to ``workdir/pids.json``."""
+        with open(self.workdir / f"{name}.log", "w") as log:
             self.children.append(subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL))
-        self.pids[Path(logname).stem] = self.children[-1].pid
+        self.pids[name] = self.children[-1].pid
+        self.labels[self.children[-1].pid] = label
         (self.workdir / "pids.json").write_text(json.dumps(self.pids, indent=2))
 
     def arm(self, control: Outbox, ids: list[str]) -> None:
@@ -324,10 +363,34 @@ class Supervisor:
                 elif time.monotonic() - last_change > STALL_TIMEOUT + 5:
                     return "aborted: no progress", f"no rig advanced for {STALL_TIMEOUT + 5:g} s (stuck at tick {done})"
 
+    def wait_agents_final(self, ids: list[str], timeout: float) -> None:
+        """After STOP or ABORT: wait (at most ``timeout`` s) until every agent has said how it ended
+        (a realtime agent that skipped ticks ends only on STOP)."""
+        final = (Status.DONE, Status.ABORTED, Status.ERROR, Status.REFUSED)
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline:
+            with self.lock:
+                if all(self.status.get((i, Role.AGENT), (None,))[0] in final for i in ids):
+                    return
+            time.sleep(0.05)
+
+    def cpu_per_tick(self, supervisor_cpu: float, ticks: int) -> dict:
+        """CPU (user + system, every thread) per control tick, in us, over the tick loops: the
+        rigs' and the agents' processes (from their statuses; a host splits its CPU over its
+        vehicles), this process (supervisor, recorder and, without ``connect``, the router) and the sum."""
+        with self.lock:
+            cpu = dict(self.cpu)
+        per = lambda seconds: round(seconds / max(1, ticks) * 1e6, 1)  # noqa: E731
+        rigs = sum(v for (_, role), v in cpu.items() if role == Role.RIG)
+        agents = sum(v for (_, role), v in cpu.items() if role == Role.AGENT)
+        return {"layout": self.plan.layout, "rigs": per(rigs), "agents": per(agents),
+                "supervisor": per(supervisor_cpu), "total": per(rigs + agents + supervisor_cpu),
+                "reported_by": len(cpu)}
+
     def _dead_children(self) -> list[str]:
         """What the processes started here that died say: 'process agent heli2 exited with code -9'."""
-        return [f"process {child.args[3]} {child.args[child.args.index('--id') + 1]} exited with code "
-                f"{child.returncode}" for child in self.children if child.poll() not in (None, 0)]
+        return [f"process {self.labels[child.pid]} exited with code {child.returncode}"
+                for child in self.children if child.poll() not in (None, 0)]
 
     def _check_children(self) -> None:
         dead = self._dead_children()
