@@ -36,6 +36,7 @@ def vm_locked_kb() -> int:
 @pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="affinity: auto needs two CPUs")
 def test_settings_apply_to_every_thread_and_are_restored():
     cpus_before, policy_before = os.sched_getaffinity(0), policy()
+    locked_before = vm_locked_kb()  # earlier tests in this process (zenoh sessions) may hold locked pages
     stop = threading.Event()
     early = threading.Thread(target=stop.wait, args=(10,), daemon=True)  # exists before, as zenoh's threads do
     early.start()
@@ -45,7 +46,8 @@ def test_settings_apply_to_every_thread_and_are_restored():
         pinned = os.sched_getaffinity(0)
         assert len(pinned) == 1 and os.sched_getaffinity(early.native_id) == pinned
         assert pinned == {sorted(cpus_before)[1]}  # slot 1 of the allowed CPUs
-        assert vm_locked_kb() > 0
+        locked_inside = vm_locked_kb()
+        assert locked_inside > locked_before + 1024
         late = threading.Thread(target=stop.wait, args=(10,), daemon=True)  # inherits, is restored too
         late.start()
         assert policy(late.native_id) == os.SCHED_FIFO
@@ -55,7 +57,7 @@ def test_settings_apply_to_every_thread_and_are_restored():
         assert policy() == policy_before == os.SCHED_OTHER
         assert policy(early.native_id) == policy(late.native_id) == os.SCHED_OTHER
         assert os.sched_getaffinity(0) == os.sched_getaffinity(late.native_id) == cpus_before
-        assert vm_locked_kb() == 0
+        assert abs(vm_locked_kb() - locked_before) <= 256  # kB: what others lock meanwhile moves a little
     finally:
         stop.set()
         early.join(5)
@@ -144,15 +146,19 @@ def test_pages_locked_before_stay_locked_after_the_block():
     import ctypes
     import mmap
 
+    base = vm_locked_kb()  # earlier tests' zenoh sessions in this process may hold locked pages too
     page = mmap.mmap(-1, mmap.PAGESIZE)
     libc = ctypes.CDLL(None, use_errno=True)
     address = ctypes.addressof(ctypes.c_char.from_buffer(page))
     assert libc.mlock(ctypes.c_void_p(address), ctypes.c_size_t(mmap.PAGESIZE)) == 0
     try:
         with RealtimeHost({"wake_latency": False, "mlockall": True}) as host:
-            assert vm_locked_kb() > mmap.PAGESIZE // 1024
+            assert vm_locked_kb() > base + 1024
         assert host.states["mlockall"].startswith("locked")
-        assert vm_locked_kb() == mmap.PAGESIZE // 1024
+        page_kb = mmap.PAGESIZE // 1024
+        assert base + page_kb - 256 <= vm_locked_kb() <= base + page_kb + 256  # kB; others' locks move a little
+        if base == 0:
+            assert vm_locked_kb() == page_kb
     finally:
         libc.munlock(ctypes.c_void_p(address), ctypes.c_size_t(mmap.PAGESIZE))
         del address

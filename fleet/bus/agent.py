@@ -37,7 +37,7 @@ from .keys import vehicle_key
 from .node import BusNode
 from .origin import Origins
 from .plausibility import Plausibility
-from .hosttuning import CpuWakeLatency
+from .hosttuning import RealtimeHost, settings_line
 from .protocol import STALL_TIMEOUT, Control, Outbox, ProtocolError, Role, Status, fetch_config
 from .wire import Kind
 
@@ -112,7 +112,11 @@ class ControllerHost(BusNode):
         """Wait while the callbacks control the ticks; the exit code of the run."""
         progress_at, before = time.monotonic(), self.k
         cpu0 = time.process_time()
-        with CpuWakeLatency(self.mode == "realtime" and self.host_tuning):
+        # a controller host of several vehicles takes CPU slot 2, a single agent 2 i + 2 (fleet.bus.hosttuning)
+        slot = 2 if len(self.served) > 1 else 2 * self.served[0] + 2
+        with RealtimeHost(self.host_tuning, enabled=self.mode == "realtime", slot=slot) as host:
+            if host.enabled:
+                self.info(settings_line(host.states))
             while self.k < self.ticks and not self.run_over.is_set() and not self.stopping.is_set():
                 self.finished.wait(0.5)
                 self.run_cpu = time.process_time() - cpu0
@@ -164,7 +168,7 @@ class ControllerHost(BusNode):
                                     for i in self.served))
         self.origins = Origins(self.fleet, ids, "state")
         self.plausible = Plausibility([v.vtype for v in exp.vehicles])
-        self.host_tuning = bool(config.get("host_tuning", True))
+        self.host_tuning = config.get("host_tuning", True)  # fleet.bus.hosttuning.HostSettings, as JSON
         self.Ts = exp.control_period
         self.ticks = exp.run.ticks
         t = np.arange(self.ticks) * self.Ts

@@ -425,6 +425,36 @@ class RealtimeHost:
         return f"CPU {','.join(map(str, sorted(cpus)))} on {len(done)} threads"
 
 
+#: prefix of the run-log line in which a rig or controller process reports its :attr:`RealtimeHost.states`
+HOST_SETTINGS = "host settings: "
+
+
+def settings_line(states: dict[str, str]) -> str:
+    """The run-log text of a process's host settings (read back by :func:`settings_from_log`)."""
+    import json
+
+    return HOST_SETTINGS + json.dumps(states, sort_keys=True)
+
+
+def settings_from_log(lines: Sequence[str]) -> dict[str, dict[str, str]]:
+    """``{"rig heli1": states, "agent heli2": states, ...}`` from the run's log lines
+    (``info: <role> <vehicle>: host settings: {...}``); malformed lines are skipped."""
+    import json
+
+    out = {}
+    for line in lines:
+        head, sep, body = line.partition(": " + HOST_SETTINGS)
+        if not sep or not head.startswith("info: "):
+            continue
+        try:
+            states = json.loads(body)
+        except ValueError:
+            continue
+        if isinstance(states, dict):
+            out[head.removeprefix("info: ")] = {str(k): str(v) for k, v in states.items()}
+    return out
+
+
 def _not_applied(state: str) -> bool:
     return state.startswith(("refused", "not permitted", "unavailable", "skipped", "dropped"))
 

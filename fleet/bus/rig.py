@@ -29,7 +29,7 @@ from ..experiment import ExperimentError, resolve_experiment
 from ..pipeline import prepare
 from .drivers import Driver, DriverError, QuanserConfig, QuanserDriver, SimDriver
 from .flight import Flight
-from .hosttuning import CpuWakeLatency
+from .hosttuning import RealtimeHost, settings_line
 from .keys import vehicle_key
 from .node import BusNode
 from .presence import announce_rig
@@ -90,9 +90,11 @@ class RigProcess(BusNode):
                             [f.vid for f in flights])
                 return 4
             t_start = float(start[2][0]) if start[2].size else time.time()
-            with CpuWakeLatency(self.mode == "realtime" and self.host_tuning) as wake:
-                if wake.state not in ("held", "off"):
-                    self.info(f"CPU wake-up latency request {wake.state}")
+            # a host of several rigs takes CPU slot 1, a single rig 2 i + 1 (fleet.bus.hosttuning)
+            slot = 1 if len(flights) > 1 else 2 * flights[0].index + 1
+            with RealtimeHost(self.host_tuning, enabled=self.mode == "realtime", slot=slot) as host:
+                if host.enabled:
+                    self.info(settings_line(host.states))
                 return self.fly(flights, t_start)
         except Exception as exc:  # noqa: BLE001 - any internal error: safe state, report, stay up
             for f in flights:
@@ -115,7 +117,7 @@ class RigProcess(BusNode):
                     document = config["experiment"]
                     exp = resolve_experiment(document, Path(f"<bus {self.fleet}>/experiment.yaml"))
                     prep = prepare(exp)
-                    self.mode, self.host_tuning = config["mode"], bool(config.get("host_tuning", True))
+                    self.mode, self.host_tuning = config["mode"], config.get("host_tuning", True)
                 elif config["experiment"] != document or config["mode"] != self.mode:
                     raise ProtocolError(f"{vid}: the run configuration is not the one of the other vehicles "
                                         "of this rig host")

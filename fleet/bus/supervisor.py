@@ -27,7 +27,7 @@ from tqdm import tqdm
 from ..experiment import Experiment
 from ..output import resolved_document
 from ..runlog import RunLog
-from .hosttuning import CpuWakeLatency
+from .hosttuning import RealtimeHost, settings_from_log
 from .logbook import LogBook
 from .keys import fleet_key, parse_rig_key, parse_vehicle_key, rig_key, vehicle_key
 from .presence import wait_for_rigs
@@ -56,7 +56,8 @@ class BusPlan:
     rig_timeout: float = 30.0
     security_file: Path | None = None  # lab security file; needs an external router (connect)
     safety: dict | None = None  # safety section for the simulated rigs started here (see fleet.bus.safety)
-    host_tuning: bool = True  # realtime: every process asks for 0 us CPU wake-up latency (fleet.bus.hosttuning)
+    #: realtime: what every process asks of its host (fleet.bus.hosttuning.HostSettings: true, false or its JSON)
+    host_tuning: bool | dict = True
     lowlatency: bool = True  # zenoh's lowlatency transport on the links whose both ends ask for it
     recorder_sync: float = SYNC_PERIOD  # s between the recorder's fsyncs (its unsynced window)
     layout: str = "hosts"  # hosts: one rig host + one controller host for what runs here; per-vehicle: one of each
@@ -216,7 +217,7 @@ class Supervisor:
             # while this token lives, rigs and agents know the supervisor (and its recorder) is there
             subs.append(session.liveliness().declare_token(fleet_key(self.fleet, "control")))
             t_start = time.time() + (START_LEAD if self.plan.mode == "realtime" else 0.0)
-            with CpuWakeLatency(self.plan.mode == "realtime" and self.plan.host_tuning) as wake:
+            with RealtimeHost(self.plan.host_tuning, enabled=self.plan.mode == "realtime", slot=0) as host:
                 self.following = True
                 if self.interrupted:  # a signal between arming and here
                     raise RunInterrupted(self.interrupted)
@@ -229,7 +230,9 @@ class Supervisor:
             time.sleep(0.2)  # let the last samples in flight arrive
             self.wait_agents_final(ids, AGENTS_FINAL_TIMEOUT)  # their last status carries their CPU
             log = recorder.log(status, message, self.plan.mode)
-            log.meta["timing"]["host_tuning"] = {"cpu_wake_latency_0us": wake.state, "supervisor_host": True}
+            with self.lock:
+                processes = settings_from_log(self.reasons)
+            log.meta["timing"]["host_tuning"] = {"supervisor": dict(host.states), **processes}
             log.meta["timing"]["cpu_us_per_tick"] = self.cpu_per_tick(supervisor_cpu, recorder.progress())
             with self.lock:
                 log.meta["bus_messages"] = list(self.reasons)

@@ -39,12 +39,13 @@ def register(sub: argparse._SubParsersAction) -> None:
 def bus_plan(exp, args: argparse.Namespace):
     """The bus plan of the experiment's ``backend`` section (its defaults live there), with the
     command line's overrides."""
+    from ..bus.hosttuning import HostSettings
     from ..bus.supervisor import BusPlan
 
     b = exp.backend
     return BusPlan(mode=args.mode or b.mode, connect=args.connect or b.connect, remote_rigs=b.remote_rigs,
                    remote_agents=b.remote_agents, rig_timeout=b.rig_timeout,
-                   safety=b.safety.model_dump(exclude_none=True) if b.safety else None, host_tuning=b.host_tuning,
+                   safety=b.safety.model_dump(exclude_none=True) if b.safety else None, host_tuning=HostSettings.parse(b.host_tuning).to_config(),
                    lowlatency=b.lowlatency if args.lowlatency is None else args.lowlatency,
                    recorder_sync=b.recorder_sync if args.recorder_sync is None else args.recorder_sync,
                    layout=b.layout,
