@@ -3,7 +3,7 @@
 A vehicle with ``estimator: {type: kalman, ...}`` flies a steady-state Kalman filter designed on its
 design model (the linearisation the gains are designed on), discrete at the control period
 (:func:`designs.estimation.steady_state_kalman`): the controller kernel
-(:func:`fleet.sim.kernels.control_step`, the same in the simulator and the bus agents) feeds back
+(``control_step`` of :func:`fleet.sim.dispatch.plant_kernels`, the same in the simulator and the bus controllers) feeds back
 the filter's estimate ``x0 + xh[k|k]`` of the whole state, corrected by the measured states only
 (by default the encoder angles), so the rates come from the model instead of the measured (or,
 on a real rig, finite-difference) rates. Units: SI in :class:`EstimatorSettings` (the YAML file

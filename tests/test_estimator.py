@@ -223,4 +223,4 @@ def test_an_unobservable_filter_is_refused_with_the_yaml_path():
 def test_the_shipped_observer_experiment_flies_the_filter_on_every_vehicle():
     exp = resolve_experiment(copy.deepcopy(OBSERVER), ROOT / "experiments" / "liu2006_trajectory_observer.yaml")
     assert all(v.estimator is not None and v.estimator.measured == (0, 1, 2) for v in exp.vehicles)
-    assert exp.vehicles[0].plant.noise["travel_rate"] == pytest.approx(35.9)
+    assert exp.vehicles[0].plant.noise["travel_rate"] == pytest.approx(17.9)  # encoder differences at 500 Hz

@@ -1,6 +1,6 @@
 """A controller host: the controllers of one, several or all vehicles of a fleet, on the bus.
 
-It runs the simulator's own controller kernel (:func:`fleet.sim.kernels.control_step`) on
+It runs the simulator's own tick step (``control_tick`` of :func:`fleet.sim.dispatch.plant_kernels`) on
 the measurements it receives, once per tick for every vehicle it serves, and publishes one
 ``cmd`` per served vehicle on that vehicle's own key (so the router's ACL stays per vehicle).
 It subscribes to the ``state`` of exactly the vehicles its served vehicles' gains need: each
@@ -32,7 +32,8 @@ from ..experiment import OWN, ExperimentError, resolve_experiment
 from ..pipeline import prepare
 from ..reference import reference_signal
 from ..sim.build import Layout, build_controller, build_plant
-from ..sim.kernels import control_step, control_workspace
+from ..sim.dispatch import plant_kernels
+from ..sim.kernels import control_workspace
 from .keys import vehicle_key
 from .node import BusNode
 from .origin import Origins
@@ -161,7 +162,7 @@ class ControllerHost(BusNode):
         plant = build_plant(exp, prep.models)[0]
         laws = own_controllers(exp, prep.models)[1] if config["strategy"] == OWN else None
         self.ctrl = build_controller(exp, K, prep.aug.Ce, prep.aug.De, plant, prep.models, laws)
-        layout = Layout.of(exp)
+        layout = exp.layout
         self.layout, self.p = layout, layout.p
         estimated = frozenset(np.nonzero(self.ctrl.est_on)[0].tolist())
         self.needed = set().union(*(needed_vehicles(layout, K, prep.aug.Ce, i, self.p, estimated)
@@ -180,6 +181,8 @@ class ControllerHost(BusNode):
         self.u, self.z, self.c = np.empty(m_total), np.empty(exp.N * self.p), np.empty(exp.N * self.p)
         self.sat = np.zeros(exp.N, dtype=np.bool_)
         self.work = control_workspace(self.ctrl)
+        self.kernels = plant_kernels()
+        self.xi_before = np.empty_like(self.xi)
         self.k, self.last = 0, -1  # next tick to control, last tick controlled
         self.pending: dict[int, dict[int, np.ndarray]] = {}  # tick -> vehicle -> measured state
         self.lock = threading.Lock()
@@ -199,8 +202,8 @@ class ControllerHost(BusNode):
         """Load the compiled controller before the first tick is due (on copies of the state)."""
         law_state = self.ctrl.law_state.copy()  # the laws' and filters' own states must not move
         estimate = self.ctrl.est_x.copy()
-        control_step(self.ctrl, self.Y.copy(), self.R[0], self.xi.copy(), self.Ts, self.u, self.z, self.c,
-                     self.sat.copy(), self.work)
+        self.kernels.control_tick(self.ctrl, self.Y.copy(), self.R[0], self.xi.copy(), self.Ts, self.u, self.z, self.c,
+                                  self.sat.copy(), self.work, self.xi_before)
         self.ctrl.law_state[:] = law_state
         self.ctrl.est_x[:] = estimate
 
@@ -239,14 +242,16 @@ class ControllerHost(BusNode):
         L, p = self.layout, self.p
         for j, values in states.items():
             self.Y[L.xoff[j] : L.xoff[j + 1]] = values
-        xi_before = self.xi.copy()
         # the integrators and adaptive laws advance by the time since the last tick controlled:
         # one period, or more after realtime ticks skipped because their samples came late (a state
         # estimator predicts one period per tick controlled: after skipped ticks its measurement
         # update pulls the estimate back); one dt for every vehicle served
         dt = self.Ts * (self.k - self.last if self.last >= 0 else 1)
         self.last = self.k
-        control_step(self.ctrl, self.Y, self.R[self.k], self.xi, dt, self.u, self.z, self.c, self.sat, self.work)
+        # the simulator's own tick step (fleet.sim.tick): control_step with the integral states before the update
+        self.kernels.control_tick(self.ctrl, self.Y, self.R[self.k], self.xi, dt, self.u, self.z, self.c, self.sat,
+                                  self.work, self.xi_before)
+        xi_before = self.xi_before
         t_sim = self.k * self.Ts
         for i, out in self.cmd_out.items():
             own = slice(i * p, (i + 1) * p)

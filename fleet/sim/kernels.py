@@ -16,8 +16,7 @@ control laws with a kernel of their own (:mod:`fleet.laws`) are dispatched likew
 that run a dispatch (``fleet_deriv``, ``plant_advance``, ``control_step``, ``control_tick``,
 ``simulate_ticks``) are compiled in a module generated from the registries
 (:func:`fleet.sim.dispatch.plant_kernels`, source :mod:`fleet.sim.plant_template`); the rest is
-here. ``fleet.sim.kernels.control_step`` and ``control_tick`` still resolve (to the generated
-module's) for callers written before the law dispatch was generated.
+here.
 """
 
 from __future__ import annotations
@@ -218,12 +217,3 @@ def _predict(ctrl, u, prior):
 def control_workspace(ctrl: Controller) -> np.ndarray:
     """Scratch memory for :func:`control_step`."""
     return np.empty(3 * ctrl.aug_of_x.shape[0] + 3 * ctrl.zidx.shape[0])
-
-
-def __getattr__(name: str):
-    """``control_step`` / ``control_tick`` of the generated module (:func:`fleet.sim.dispatch.plant_kernels`)."""
-    if name in ("control_step", "control_tick"):
-        from .dispatch import plant_kernels
-
-        return getattr(plant_kernels(), name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
