@@ -42,6 +42,7 @@ import yaml
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import bench_bus_pingpong  # noqa: E402
 
+from floors import sleep_loop_lateness  # noqa: E402  (benchmarks/floors.py)
 from fleet.bus.hosttuning import CpuWakeLatency, reduce_timer_slack  # noqa: E402
 from fleet.bus.backend import BusBackend  # noqa: E402
 from fleet.bus.supervisor import BusPlan, BusRunError  # noqa: E402
@@ -62,15 +63,7 @@ def experiment(N: int, rate: float, seconds: float):
 
 def machine_floor(seconds: float, period: float = 1e-3) -> dict:
     """A bare realtime loop (sleep to the next tick, nothing else) and a busy loop's gaps."""
-    ticks = int(seconds / period)
-    late = np.empty(ticks)
-    t0 = time.time() + 0.01
-    for k in range(ticks):
-        due = t0 + k * period
-        left = due - time.time()
-        if left > 0:
-            time.sleep(left)
-        late[k] = time.time() - due
+    late = sleep_loop_lateness(int(seconds / period), period, time.time)
     gaps, last, end = [], time.perf_counter(), time.perf_counter() + seconds
     while (now := time.perf_counter()) < end:
         if now - last > 2e-4:

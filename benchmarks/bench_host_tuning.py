@@ -56,6 +56,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from fleet.bus.hosttuning import RealtimeHost, reduce_timer_slack  # noqa: E402
+from floors import sleep_loop_lateness  # noqa: E402  (benchmarks/floors.py)
 
 PERIOD = 1e-3  # s
 VARIANTS = {
@@ -93,16 +94,9 @@ def halts() -> int:
 def work_sleep(settings: dict, seconds: float) -> dict:
     reduce_timer_slack()
     ticks = int(seconds / PERIOD)
-    late = np.empty(ticks)
     with RealtimeHost(settings, slot=SLOTS["sleep"]) as host:
         cpu0, h0 = cpu_seconds(), halts()
-        t0 = time.monotonic() + 0.01
-        for k in range(ticks):
-            due = t0 + k * PERIOD
-            left = due - time.monotonic()
-            if left > 0:
-                time.sleep(left)
-            late[k] = time.monotonic() - due
+        late = sleep_loop_lateness(ticks, PERIOD)
         cpu, h = cpu_seconds() - cpu0, halts() - h0
     return {"late_us": (late * 1e6).tolist(), "cpu_us_per_tick": cpu / ticks * 1e6, "halts_per_s": h / seconds,
             "states": host.states}
