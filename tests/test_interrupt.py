@@ -27,7 +27,10 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def long_experiment(tmp_path: Path, strategies: list[str]) -> Path:
     doc = yaml.safe_load((ROOT / "experiments" / "liu2006_elevation_step.yaml").read_text())
-    doc["run"]["duration"] = 2000.0  # about a minute of simulation on a loaded two-core host
+    doc["run"]["duration"] = 2000.0
+    # RK4 at a quarter of the control period: about 8 s of simulation on this two-core host, so the
+    # interrupt (1 s after the progress bar shows, which it does after 2 s) falls inside the run
+    doc["run"]["integration_step"] = 0.00025
     doc["design"]["strategies"] = {name: doc["design"]["strategies"].get(name) for name in strategies}
     path = tmp_path / "long.yaml"
     path.write_text(yaml.safe_dump(doc))

@@ -53,7 +53,8 @@ def test_replay_republishes_every_tick_at_its_time(tmp_path, router):
             deadline = time.monotonic() + 60
             seen: list = []
             while time.monotonic() < deadline and proc.poll() is None:
-                if not seen:  # while it plays, the replay is listed as rigs with metadata (driver replay)
+                if len(seen) < len(meta["vehicles"]):  # while it plays, the replay is listed as rigs with
+                    # metadata (driver replay); it announces them one after the other: poll until all are there
                     seen = [r for r in list_rigs(session, fleet, timeout=0.5) if r.meta]
                 time.sleep(0.1)
             assert proc.wait(timeout=5) == 0, (tmp_path / "replay.log").read_text()
