@@ -63,7 +63,8 @@ def old_step_covariance(exp) -> list:
     from fleet.pipeline import prepare
 
     aug = prepare(exp).aug
-    VV = step_directions(aug) @ step_directions(aug).T
+    V = step_directions(aug)
+    VV = V @ V.T
     return (VV + 1e-3 * np.trace(VV) / aug.n * np.eye(aug.n)).tolist()
 
 

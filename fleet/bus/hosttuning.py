@@ -50,6 +50,7 @@ from __future__ import annotations
 
 import ctypes
 import errno
+import json
 import os
 import struct
 import sys
@@ -431,16 +432,12 @@ HOST_SETTINGS = "host settings: "
 
 def settings_line(states: dict[str, str]) -> str:
     """The run-log text of a process's host settings (read back by :func:`settings_from_log`)."""
-    import json
-
     return HOST_SETTINGS + json.dumps(states, sort_keys=True)
 
 
 def settings_from_log(lines: Sequence[str]) -> dict[str, dict[str, str]]:
     """``{"rig heli1": states, "agent heli2": states, ...}`` from the run's log lines
     (``info: <role> <vehicle>: host settings: {...}``); malformed lines are skipped."""
-    import json
-
     out = {}
     for line in lines:
         head, sep, body = line.partition(": " + HOST_SETTINGS)
