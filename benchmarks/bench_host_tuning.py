@@ -59,14 +59,16 @@ from fleet.bus.hosttuning import RealtimeHost, reduce_timer_slack  # noqa: E402
 from floors import sleep_loop_lateness  # noqa: E402  (benchmarks/floors.py)
 
 PERIOD = 1e-3  # s
+#: each variant as a list of settings (HostSettings.parse: the ones named on at their usual values,
+#: FIFO priority 20 and affinity "auto", every other one off; a mapping would keep the defaults)
 VARIANTS = {
-    "none": {"wake_latency": False},
-    "wake": {"wake_latency": True},
-    "wake+fifo": {"wake_latency": True, "fifo": 20},
-    "wake+mlockall": {"wake_latency": True, "mlockall": True},
-    "wake+affinity": {"wake_latency": True, "affinity": "auto"},
-    "wake+fifo+affinity": {"wake_latency": True, "fifo": 20, "affinity": "auto"},
-    "all": {"wake_latency": True, "fifo": 20, "mlockall": True, "affinity": "auto"},
+    "none": [],
+    "wake": ["wake_latency"],
+    "wake+fifo": ["wake_latency", "fifo"],
+    "wake+mlockall": ["wake_latency", "mlockall"],
+    "wake+affinity": ["wake_latency", "affinity"],
+    "wake+fifo+affinity": ["wake_latency", "fifo", "affinity"],
+    "all": ["wake_latency", "fifo", "mlockall", "affinity"],
 }
 SLOTS = {"sleep": 1, "router": 0, "ping": 1, "pong": 2}  # affinity "auto": CPU slot % n
 PING, PONG = "bench/tuning/ping", "bench/tuning/pong"
