@@ -85,6 +85,7 @@ def test_mixed_deployment_rig_host_hand_started_rig_and_controller_host_through_
         assert bus_report["status"] == "completed", bus_report["message"]
         _, sim_report = run_strategy(exp, prepare(exp), "serial", progress=False)
         assert relative_difference(sim_report, bus_report) <= 1e-9
+        assert bus_report["timing"]["bundles"] == {"heli1": ["heli1", "heli2"]}  # heli3 keeps its own keys
         assert all(proc.poll() is None for proc in procs)  # hand-started hosts serve further runs
         events = wait_safe(tmp_path, set(IDS), 30, [tmp_path / "host-rig.log", tmp_path / "heli3-rig.log"])
         assert set(events) == set(IDS) and all(e["reason"] == "run completed" for e in events.values())

@@ -70,6 +70,8 @@ def test_lockstep_bus_run_equals_the_simulation(tmp_path, strategy, layout):
     np.testing.assert_array_equal(sim_log.x, bus_log.x)
     np.testing.assert_array_equal(sim_log.u, bus_log.u)
     assert bus_report["timing"]["latency_us"]["p50"] > 0
+    # the rig host sends one state bundle per tick, the controller host one command bundle (fleet.bus.bundles)
+    assert bus_report["timing"]["bundles"] == ({"heli1": ["heli1", "heli2", "heli3"]} if layout == "hosts" else {})
     assert not bus_log.meta["bus_drops"]
 
 

@@ -81,8 +81,8 @@ def test_the_descent_command_is_clamped_to_the_actuator_limits(tmp_path):
     prep = prepare(exp)
     driver = SimDriver(exp, 0, prep.models[0])
     driver.open()
-    driver.S[1], driver.S[3] = np.radians(50.0), np.radians(100.0)
-    driver.ybuf[:] = driver.S[:6]
+    driver.x[1], driver.x[3] = np.radians(50.0), np.radians(100.0)
+    driver.ybuf[:] = driver.x
     safety = SafetySupervisor(SafetyConfig.for_vehicle("tandem3dof"), exp.vehicles[0].vtype, prep.models[0],
                               exp.control_period)
     y = driver.read_sensors()

@@ -34,12 +34,12 @@ from ..reference import reference_signal
 from ..sim.build import Layout, build_controller, build_plant
 from ..sim.dispatch import plant_kernels
 from ..sim.kernels import control_workspace
-from .keys import vehicle_key
+from .keys import host_key, vehicle_key
 from .node import BusNode
-from .origin import Origins
+from .origin import BundleOrigins, Origins
 from .plausibility import Plausibility
 from .hosttuning import RealtimeHost, settings_line
-from .protocol import STALL_TIMEOUT, Control, Outbox, ProtocolError, Role, Status, fetch_config
+from .protocol import STALL_TIMEOUT, BundleOutbox, Control, Outbox, ProtocolError, Role, Status, fetch_config
 from .wire import Kind
 
 
@@ -83,6 +83,7 @@ class ControllerHost(BusNode):
         super().__init__(fleet, vehicles, connect, **node)
         self.serve_all = not vehicles
         self.cmd_out: dict[int, Outbox] = {}
+        self.cmd_bundles: list[BundleOutbox] = []
 
     def run_once(self, run: int) -> int:
         try:
@@ -136,15 +137,20 @@ class ControllerHost(BusNode):
         return 6
 
     def subscribe(self) -> list:
-        """Subscribe to the measured states the served vehicles' gains need: one wildcard
-        subscriber when that is every vehicle, else one per vehicle needed."""
+        """Subscribe to the measured states the served vehicles' gains need: the bundle of every
+        rig host that flies one of them (:mod:`fleet.bus.bundles`), and the others' own keys (one
+        wildcard subscriber when that is every vehicle)."""
         # zenoh-python runs the callbacks on a Python thread of its own, fed by a queue (measured:
         # running them on zenoh's receiving thread, Callback(indirect=False), was slower)
-        everyone = len(self.needed) == self.exp.N
-        keys = [vehicle_key(self.fleet, "*", "state")] if everyone else \
-            [vehicle_key(self.fleet, self.exp.vehicles[j].id, "state") for j in sorted(self.needed)]
+        ids = [v.id for v in self.exp.vehicles]
+        hosts = [h for h, vids in self.bundles.items() if any(ids.index(v) in self.needed for v in vids)]
+        alone = sorted(self.needed - {ids.index(v) for h in hosts for v in self.bundles[h]})
+        keys = [vehicle_key(self.fleet, "*", "state")] if len(alone) == self.exp.N else \
+            [vehicle_key(self.fleet, ids[j], "state") for j in alone]
         return [self.session.declare_subscriber(key, zenoh.handlers.Callback(self._on_sample, indirect=True))
-                for key in keys]
+                for key in keys] + \
+            [self.session.declare_subscriber(host_key(self.fleet, h, "state"),
+                                             zenoh.handlers.Callback(self._on_bundle, indirect=True)) for h in hosts]
 
     def setup(self, config: dict) -> None:
         exp = resolve_experiment(config["experiment"], Path(f"<bus {self.fleet}>/experiment.yaml"))
@@ -168,6 +174,8 @@ class ControllerHost(BusNode):
         self.needed = set().union(*(needed_vehicles(layout, K, prep.aug.Ce, i, self.p, estimated)
                                     for i in self.served))
         self.origins = Origins(self.fleet, ids, "state")
+        self.bundles = {h: list(vids) for h, vids in config.get("bundles", {}).items()}
+        self.bundle_origins = BundleOrigins(self.fleet, ids, self.bundles, "state")
         self.plausible = Plausibility([v.vtype for v in exp.vehicles])
         self.host_tuning = config.get("host_tuning", True)  # fleet.bus.hosttuning.HostSettings, as JSON
         self.Ts = exp.control_period
@@ -188,15 +196,24 @@ class ControllerHost(BusNode):
         self.lock = threading.Lock()
         self.finished = threading.Event()  # every tick controlled
         self._warm_up()
-        # one command publisher per served vehicle, on its own key; realtime: drop, never stall
+        # one command bundle per rig host that bundles (fleet.bus.bundles), one command publisher on
+        # its own key per other served vehicle; realtime: drop, never stall
+        block = self.mode == "lockstep"
+        self.cmd_bundles = []
+        for host, vids in self.bundles.items():
+            mine = {ids.index(v): v for v in vids if ids.index(v) in self.served}
+            if mine:
+                self.cmd_bundles.append(BundleOutbox(self.session, host_key(self.fleet, host, "cmd"), Kind.CMD, mine,
+                                                     block=block))
+        bundled = {i for out in self.cmd_bundles for i in out.hash}
         self.cmd_out = {i: Outbox(self.session, vehicle_key(self.fleet, ids[i], "cmd"), Kind.CMD, i, ids[i],
-                                  block=self.mode == "lockstep") for i in self.served}
+                                  block=block) for i in self.served if i not in bundled}
 
     def close_run(self) -> None:
         """Undeclare the command publishers of the run."""
-        for out in self.cmd_out.values():
+        for out in [*self.cmd_out.values(), *self.cmd_bundles]:
             out.close()
-        self.cmd_out = {}
+        self.cmd_out, self.cmd_bundles = {}, []
 
     def _warm_up(self) -> None:
         """Load the compiled controller before the first tick is due (on copies of the state)."""
@@ -208,27 +225,46 @@ class ControllerHost(BusNode):
         self.ctrl.est_x[:] = estimate
 
     def _on_sample(self, sample: zenoh.Sample) -> None:
+        """One vehicle's state, on its own key."""
         msg = self.drops.decode(sample.payload.to_bytes())
-        if msg is None:
-            return
-        bad = ("kind", f"unexpected {msg.kind.name}") if msg.kind != Kind.STATE else \
-            self.origins.check(str(sample.key_expr), msg)  # the key (ACL-guarded) and the header: one vehicle
+        if msg is not None and self._accepted(msg, self.origins.check(str(sample.key_expr), msg)):
+            self._take([msg])
+
+    def _on_bundle(self, sample: zenoh.Sample) -> None:
+        """A rig host's bundle of states: each one checked on its own, then taken at once."""
+        key = str(sample.key_expr)
+        msgs = [m for m in self.drops.decode_bundle(sample.payload.to_bytes())
+                if self._accepted(m, self.bundle_origins.check(key, m))]  # only the vehicles that host flies
+        if msgs:
+            self._take(msgs)
+
+    def _accepted(self, msg, origin: tuple[str, str] | None) -> bool:
+        """Whether a decoded state may be used: ``origin`` is what the key (ACL-guarded) and the
+        header say of its vehicle; else the reason is counted."""
+        bad = ("kind", f"unexpected {msg.kind.name}") if msg.kind != Kind.STATE else origin
         if not bad and msg.vehicle not in self.needed:
             bad = ("kind", f"state of vehicle {msg.vehicle}, which this controller host does not need")
         bad = bad or self.plausible.check(msg.vehicle, msg.payload)  # never act on what no sensor can measure
         if bad:
             self.drops.drop(*bad)
-            return
+        return not bad
+
+    def _take(self, msgs: list) -> None:
+        """File accepted states under their tick; control every tick whose states are all in."""
         with self.lock:
-            if msg.tick < self.k or msg.tick >= self.ticks:
-                self.drops.drop("stale", f"tick {msg.tick} while at {self.k}")
-                return
-            got = self.pending.setdefault(msg.tick, {})
-            got[msg.vehicle] = msg.payload
-            if len(got) < len(self.needed):
+            newest = -1
+            for msg in msgs:
+                if msg.tick < self.k or msg.tick >= self.ticks:
+                    self.drops.drop("stale", f"tick {msg.tick} while at {self.k}")
+                    continue
+                got = self.pending.setdefault(msg.tick, {})
+                got[msg.vehicle] = msg.payload
+                if len(got) == len(self.needed):
+                    newest = max(newest, msg.tick)
+            if newest < 0:
                 return
             if self.mode == "realtime":  # the newest complete tick wins; ticks whose samples were late are skipped
-                self.k = msg.tick
+                self.k = newest
             while len(self.pending.get(self.k, ())) == len(self.needed):
                 self._control(self.pending.pop(self.k))
                 self.k += 1
@@ -253,7 +289,9 @@ class ControllerHost(BusNode):
                                   self.work, self.xi_before)
         xi_before = self.xi_before
         t_sim = self.k * self.Ts
+        command = lambda i: np.concatenate([self.u[L.uoff[i] : L.uoff[i + 1]], self.c[i * p : (i + 1) * p],  # noqa: E731
+                                            xi_before[i * p : (i + 1) * p]])
+        for out in self.cmd_bundles:
+            out.send({i: command(i) for i in out.hash}, tick=self.k, t_sim=t_sim)
         for i, out in self.cmd_out.items():
-            own = slice(i * p, (i + 1) * p)
-            out.send(np.concatenate([self.u[L.uoff[i] : L.uoff[i + 1]], self.c[own], xi_before[own]]),
-                     tick=self.k, t_sim=t_sim)
+            out.send(command(i), tick=self.k, t_sim=t_sim)

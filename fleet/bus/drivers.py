@@ -18,10 +18,10 @@ from pathlib import Path
 import numpy as np
 
 from ..experiment import Experiment
-from ..sim.build import build_plant_arrays, build_sensing
+from ..sim.build import build_sensing
 from ..sim.dispatch import plant_kernels
-from ..sim.kernels import plant_workspace
 from ..sim.tick import NoiseStream
+from .simgroup import SimGroup
 
 
 class DriverError(RuntimeError):
@@ -74,49 +74,56 @@ class Driver(ABC):
 
 
 class SimDriver(Driver):
-    """Vehicle ``index`` of an experiment's truth plant, integrated alone.
+    """Vehicle ``index`` of an experiment's truth plant, integrated alone or in its rig host's
+    :class:`fleet.bus.simgroup.SimGroup` (``group``: all of a host's simulated vehicles in one
+    compiled call per advance).
 
     Composed of the tick's pieces that the in-process simulator runs (:mod:`fleet.sim.tick`):
     ``read_sensors`` is the sense step (the vehicle's own noise stream ``default_rng([seed, index])``,
     quantisation, differenced rates, the delay ring), ``step`` actuates and integrates
-    (``plant_advance``) and shifts the sensor, so a lockstep bus run reproduces the simulation exactly.
+    (``plant_advance``, through the group) and shifts the sensor, so a lockstep bus run reproduces
+    the simulation exactly. Inside the group's ``together`` block, ``truth`` is the state before
+    the period: the advance comes at the end of the block.
     """
 
     name = "sim"
     simulated = True
 
-    def __init__(self, exp: Experiment, index: int, linear_model):
+    def __init__(self, exp: Experiment, index: int, linear_model, group: SimGroup | None = None):
         self.exp, self.index = exp, index
         self.x0_design = linear_model.x0.copy()  # the simulator's divergence check is relative to it
-        self.single = _single_vehicle(exp, index)
-        self.plant = build_plant_arrays(self.single, [linear_model])
-        self.sensing = build_sensing(self.single)
+        self.group = SimGroup(exp, [index], [linear_model]) if group is None else group
+        self.sensing = build_sensing(_single_vehicle(exp, index))
         self.n = exp.vehicles[index].vtype.n
         kernels = plant_kernels()
-        self.advance, self.sense, self.shift = kernels.plant_advance, kernels.sense, kernels.sensor_shift
+        self.sense, self.shift = kernels.sense, kernels.sensor_shift
+        self.x, self.ua, self.u = self.group.views(index)  # true state, actuator states, input: views
+        self.x_trim, self.u0 = self.group.trims(index)
 
     def open(self) -> None:
-        v = self.exp.vehicles[self.index]
-        self.S = np.concatenate([self.plant.x0 + v.initial, self.plant.u0])
-        self.work = plant_workspace(self.S, self.plant.u0)
-        self.u = self.plant.u0.copy()
-        self.sensor = self.sensing.sensor(self.S, self.exp.control_period)
+        self.x[:] = self.x_trim + self.exp.vehicles[self.index].initial
+        self.ua[:] = self.u0
+        self.u[:] = self.u0
+        self.sensor = self.sensing.sensor(self.x, self.exp.control_period)
         self.noise = NoiseStream(self.exp.plant_seed, self.index, self.sensing.sigma)
         self.noise_row = self.noise.next_row()  # this tick's noise (the stream runs on past the run: a descent)
 
     def read_sensors(self) -> np.ndarray:
-        return self.sense(self.sensor, self.S, self.noise_row).copy()
+        with self.group.lock:
+            return self.sense(self.sensor, self.x, self.noise_row).copy()
 
     def write_actuators(self, u: np.ndarray) -> None:
-        self.u[:] = u
+        with self.group.lock:
+            self.u[:] = u
 
     def step(self) -> None:
-        self.advance(self.plant, self.S, self.u, self.exp.run.integration_step, self.exp.run.substeps, self.work)
+        self.group.step(self.index)
         self.shift(self.sensor)
         self.noise_row = self.noise.next_row()
 
     def truth(self) -> np.ndarray:
-        return self.S[: self.n].copy()
+        with self.group.lock:
+            return self.x.copy()
 
     @property
     def ybuf(self) -> np.ndarray:
@@ -124,9 +131,8 @@ class SimDriver(Driver):
         return self.sensor.ybuf
 
     def warm_up(self) -> None:
-        S = self.S.copy()
-        self.advance(self.plant, S, self.u.copy(), self.exp.run.integration_step, 1, self.work)
-        self.sense(self.sensing.sensor(S, self.exp.control_period), S, self.noise_row)
+        self.group.warm_up()
+        self.sense(self.sensing.sensor(self.x.copy(), self.exp.control_period), self.x.copy(), self.noise_row)
 
 
 def _single_vehicle(exp: Experiment, index: int) -> Experiment:

@@ -35,7 +35,7 @@ class Flight:
         vt = exp.vehicles[index].vtype
         self.outputs = list(vt.output_states)
         x0 = driver.x0_design if isinstance(driver, SimDriver) else np.zeros(vt.n)
-        u0 = driver.plant.u0.copy() if isinstance(driver, SimDriver) else np.zeros(vt.m)
+        u0 = driver.u0.copy() if isinstance(driver, SimDriver) else np.zeros(vt.m)
         self.run = RigRun(index, vt, driver, safety, realtime, u0, x0, exp.run.divergence_limit)
         self.rate = exp.run.control_rate
         self.flying = False
@@ -44,13 +44,16 @@ class Flight:
         self.code: int | None = None  # the exit code, once landed
 
     # --------------------------------------------------------------- the run
-    def begin(self) -> None:
-        """Publishers up, actuators energised: the vehicle flies from tick 0."""
+    def begin(self, bundled: bool = False) -> None:
+        """Publishers up, actuators energised: the vehicle flies from tick 0. ``bundled``: its host
+        sends its state in a bundle (:mod:`fleet.bus.bundles`); its own ``state`` key then only
+        goes out while somebody subscribes to it (a monitor)."""
         key = lambda topic: vehicle_key(self.node.fleet, self.vid, topic)  # noqa: E731
         session, block = self.node.session, not self.realtime
         # lockstep must lose nothing (publishers block); in realtime a late sample is worthless and
         # blocking would stall the rig behind a slow subscriber, so congested samples are dropped
-        self.state_out = Outbox(session, key("state"), Kind.STATE, self.index, self.vid, block=block)
+        self.state_out = Outbox(session, key("state"), Kind.STATE, self.index, self.vid, block=block,
+                                only_if_matched=bundled)
         self.z_out = Outbox(session, key("z"), Kind.Z, self.index, self.vid, block=block, only_if_matched=True)
         self.truth_out = TruthBatcher(Outbox(session, key("truth"), Kind.STATE, self.index, self.vid),
                                       truth_batch(self.rate), self.Ts)
@@ -58,12 +61,18 @@ class Flight:
         self.flying = True
 
     def close_tick(self, k: int, abort: str | None) -> None:
-        """(lock held) Tick k is due: the previous tick closes (an abort, with its reason, faults the run first)."""
+        """(lock held) Tick k is due: the previous tick closes (an abort, with its reason, faults the
+        run first); its plant is checked by :meth:`check_plant`, after the rig host's group advanced."""
         run = self.run
         if abort:
             run.fail(abort, 6)
         if k > 0 and not run.fault:
-            run.close_tick()  # realtime: without a command the held input flies on (a miss)
+            run.close_tick(check=False)  # realtime: without a command the held input flies on (a miss)
+
+    def check_plant(self, k: int) -> None:
+        """(lock held) The state the tick closed by :meth:`close_tick` left the plant in."""
+        if k > 0 and not self.run.fault:
+            self.run.check_plant()
 
     def skip_ticks(self, k: int, skip: int, jitter: float) -> None:
         """(lock held) The host overran ticks k .. k+skip-1: they fly on the held input without
@@ -75,7 +84,7 @@ class Flight:
             run.open_tick(k + s, jitter - s * self.Ts, read=self.driver.simulated)
             if run.fault:
                 break
-            run.close_tick()
+            run.close_tick()  # (not deferred: the plant advanced and is checked)
         if skip:
             self.driver.resync()
 

@@ -15,7 +15,16 @@ key                                    use
 ``helilab/<fleet>/ref``                fleet reference trajectory
 ``helilab/<fleet>/control``            fleet-wide control (start, stop, mode)
 ``helilab/<fleet>/rigs/<vehicle>``     liveliness token of a live rig
+``helilab/<fleet>/@<host>/state``      rig host -> controllers: one bundle of its vehicles' states
+``helilab/<fleet>/@<host>/cmd``        controller host -> rig host: one bundle of their commands
 =====================================  ==================================================
+
+Host keys (:func:`host_key`) carry one *bundle* per tick (:func:`fleet.bus.wire.decode_bundle`)
+instead of one sample per vehicle. Their ``@`` chunk is a zenoh *verbatim* chunk: no wildcard
+matches it (``helilab/**`` and ``helilab/*/*/state`` do not), so a bundle reaches only who
+subscribes to that exact key, and a router's ACL allows it only by a rule naming it. The
+supervisor decides which rig hosts bundle and tells every process (``bundles`` in the run
+configuration); receivers accept in a bundle only the vehicles it lists for that host.
 
 Fleet and vehicle names are single key chunks: 1-64 characters from ``[A-Za-z0-9_-]``,
 starting with a letter or digit, so they can never form zenoh wildcards (``*``, ``**``,
@@ -31,6 +40,7 @@ import re
 ROOT = "helilab"
 VEHICLE_TOPICS = ("state", "truth", "cmd", "z", "status", "log", "meta", "config", "gains")
 FLEET_TOPICS = ("ref", "control")
+HOST_TOPICS = ("state", "cmd")
 RIGS = "rigs"
 RESERVED_VEHICLES = frozenset(FLEET_TOPICS + (RIGS,))
 MAX_NAME = 64
@@ -96,6 +106,19 @@ def rig_key(fleet: str, vehicle: str) -> str:
     """``helilab/<fleet>/rigs/<vehicle>``: the liveliness token of a rig."""
     fleet = check_name(fleet, "fleet name", wildcard=True)
     return f"{ROOT}/{fleet}/{RIGS}/{check_vehicle(vehicle, wildcard=True)}"
+
+
+def host_key(fleet: str, host: str, topic: str) -> str:
+    """``helilab/<fleet>/@<host>/<topic>``: a host's bundles, topic one of :data:`HOST_TOPICS`."""
+    if topic not in HOST_TOPICS:
+        raise KeyNameError(f"unknown host topic {topic!r}; expected one of {', '.join(HOST_TOPICS)}")
+    return f"{ROOT}/{check_name(fleet, 'fleet name')}/@{check_name(host, 'host name')}/{topic}"
+
+
+def host_name(vehicles: list[str]) -> str:
+    """The bundle name of a rig host serving ``vehicles``: its first vehicle's id (each vehicle has
+    one rig, so it is unique in a fleet; ``helilab/<fleet>/@heli1/state`` reads "heli1's host")."""
+    return check_vehicle(vehicles[0])
 
 
 def parse_vehicle_key(key: str) -> tuple[str, str, str]:

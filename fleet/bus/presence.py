@@ -5,7 +5,10 @@ on ``helilab/<fleet>/<vehicle>/meta`` with JSON metadata::
 
     {"fleet": "lab", "id": "heli1", "type": "tandem3dof", "parameters": {"m_h": 1.4},
      "rate_hz": 100.0, "driver": "sim",
-     "software": {"helilab": "0.1.0", "zenoh": "1.10.2", "wire": 1}}
+     "software": {"helilab": "0.1.0", "zenoh": "1.10.2", "wire": 1}, "host": "heli1"}
+
+``host``: the bundle name of the rig host the vehicle flies in (:func:`fleet.bus.keys.host_name`),
+null for a rig alone in its process.
 
 The token goes away when the rig closes or its process dies (the TCP link drops; a hung
 host is detected within the zenoh lease, 10 s by default).
@@ -57,6 +60,7 @@ def rig_metadata(
     parameters: Mapping[str, float],
     rate_hz: float,
     driver: str,
+    host: str | None = None,
 ) -> dict[str, Any]:
     """The metadata document a rig publishes (see the module docstring)."""
     return {
@@ -67,6 +71,7 @@ def rig_metadata(
         "rate_hz": float(rate_hz),
         "driver": driver,
         "software": {"helilab": _version("helilab"), "zenoh": _version("eclipse-zenoh"), "wire": wire.VERSION},
+        "host": None if host is None else check_name(host, "host name"),
     }
 
 
@@ -114,10 +119,11 @@ def announce_rig(
     parameters: Mapping[str, float],
     rate_hz: float,
     driver: str,
+    host: str | None = None,
 ) -> Rig:
     """Announce a rig: metadata queryable plus liveliness token. Raises ValueError on bad names or NaN."""
     meta = rig_metadata(fleet, vehicle, vehicle_type=vehicle_type, parameters=parameters,
-                        rate_hz=rate_hz, driver=driver)
+                        rate_hz=rate_hz, driver=driver, host=host)
     return Rig(session, meta)
 
 

@@ -156,3 +156,37 @@ class Outbox:
         if self._listener is not None:
             self._listener.undeclare()
         self._pub.undeclare()
+
+
+class BundleOutbox:
+    """The publisher of one host key (:func:`fleet.bus.keys.host_key`): one bundle per call, one
+    message per vehicle in it, each numbered on its own (thread-safe).
+
+    ``vehicles``: ``{fleet index: vehicle id}`` of the vehicles it may carry.
+    """
+
+    def __init__(self, session: zenoh.Session, key: str, kind: Kind, vehicles: dict[int, str], block: bool = True):
+        self.kind = kind
+        self.hash = {i: vehicle_hash(vid) for i, vid in vehicles.items()}
+        self._seq = dict.fromkeys(vehicles, 0)
+        cc = zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP
+        self._pub = session.declare_publisher(key, congestion_control=cc, express=True)
+        self._lock = threading.Lock()
+
+    def send(self, payloads: dict[int, np.ndarray], tick: int = 0, t_sim: float = 0.0,
+             stamps: dict[int, int] | None = None) -> None:
+        """Publish ``{fleet index: payload}`` as one bundle (nothing if empty); ``stamps``: each
+        message's wall-clock send time (ns), default now."""
+        if not payloads:
+            return
+        with self._lock:
+            now = time.time_ns()
+            parts = []
+            for i, payload in payloads.items():
+                self._seq[i] += 1
+                parts.append(encode_fields(self.kind, np.asarray(payload, dtype=float), i, self.hash[i], self._seq[i],
+                                           tick, t_sim, now if stamps is None else stamps[i]))
+            self._pub.put(b"".join(parts))
+
+    def close(self) -> None:
+        self._pub.undeclare()

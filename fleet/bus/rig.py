@@ -15,6 +15,7 @@ model) -> land -> DONE -> back to waiting (or exit with ``once``).
 
 from __future__ import annotations
 
+import contextlib
 import gc
 import math
 import threading
@@ -27,16 +28,18 @@ import zenoh
 
 from ..experiment import ExperimentError, resolve_experiment
 from ..pipeline import prepare
-from .drivers import Driver, DriverError, QuanserConfig, QuanserDriver, SimDriver
+from .drivers import DriverError, QuanserConfig, QuanserDriver, SimDriver
 from .flight import Flight
 from .hosttuning import RealtimeHost, settings_line
-from .keys import vehicle_key
+from .keys import host_key, host_name, vehicle_key
 from .node import BusNode
 from .presence import announce_rig
-from .protocol import Control, ProtocolError, Role, Status, fetch_config
+from .origin import BundleOrigins
+from .protocol import BundleOutbox, Control, ProtocolError, Role, Status, fetch_config
 from .rigrun import truth_batch  # noqa: F401  (fleet.replay batches like a rig)
 from .safety import SafetyConfig, SafetyConfigError, SafetySupervisor
 from .security import Security
+from .simgroup import SimGroup
 from .wire import Kind
 
 PARAM_RTOL = 1e-9
@@ -67,10 +70,16 @@ class RigProcess(BusNode):
         super().__init__(fleet, ids, connect, connect_timeout, security=security, lowlatency=lowlatency,
                          console=console, direct=direct)
         self.rigs = {r.vehicle: r for r in rigs}
+        # a host of several rigs may bundle their states and commands (fleet.bus.bundles)
+        self.host = host_name(ids) if len(ids) > 1 else None
         self.presence = [announce_rig(self.session, fleet, r.vehicle, vehicle_type=r.vehicle_type,
-                                      parameters=r.params, rate_hz=rate_hz, driver=r.driver) for r in rigs]
+                                      parameters=r.params, rate_hz=rate_hz, driver=r.driver, host=self.host)
+                         for r in rigs]
         self._lock = threading.Condition()  # guards the drivers and the tick states shared with _on_cmd
-        self._flights: dict[str, Flight] = {}  # cmd key -> the flight its commands go to, while it flies
+        self._flights: dict[int, Flight] = {}  # fleet index -> the flight its commands go to, while it flies
+        self._cmd_index: dict[str, int] = {}  # cmd key -> fleet index, of the vehicles served
+        self.bundled: list[str] = []  # the vehicles whose states and commands go in this host's bundles
+        self.group: SimGroup | None = None  # the simulated plants of the run, advanced together
 
     # ----------------------------------------------------------------- serving
     def run_once(self, run: int) -> int:
@@ -107,9 +116,10 @@ class RigProcess(BusNode):
 
     def arm(self) -> tuple[list[Flight], int]:
         """Fetch every served vehicle's run configuration and arm those that match it; a vehicle
-        that cannot fly this run is REFUSED (with why), the others arm. Returns the flights and,
-        when none arms, the exit code."""
-        flights, exp, prep, document = [], None, None, None
+        that cannot fly this run is REFUSED (with why), the others arm. The simulated ones share
+        one :class:`fleet.bus.simgroup.SimGroup` (one compiled plant call per advance). Returns the
+        flights and, when none arms, the exit code."""
+        accepted, exp, prep, document = [], None, None, None
         for vid, spec in self.rigs.items():
             try:
                 config = fetch_config(self.session, vehicle_key(self.fleet, vid, "config"))
@@ -118,6 +128,7 @@ class RigProcess(BusNode):
                     exp = resolve_experiment(document, Path(f"<bus {self.fleet}>/experiment.yaml"))
                     prep = prepare(exp)
                     self.mode, self.host_tuning = config["mode"], config.get("host_tuning", True)
+                    self.bundled = list(config.get("bundles", {}).get(self.host, [])) if self.host else []
                 elif config["experiment"] != document or config["mode"] != self.mode:
                     raise ProtocolError(f"{vid}: the run configuration is not the one of the other vehicles "
                                         "of this rig host")
@@ -125,13 +136,29 @@ class RigProcess(BusNode):
                 self.check_match(spec, exp, index)
                 safety = SafetySupervisor(SafetyConfig.for_vehicle(spec.vehicle_type, spec.rig_config),
                                           exp.vehicles[index].vtype, prep.models[index], exp.control_period)
-                driver = self.make_driver(spec, exp, index, prep.models[index])
-                driver.open()
+                if spec.driver == "quanser" and spec.rig_config is None:
+                    raise DriverError(f"{vid}: driver 'quanser' needs a rig configuration file (encoder and "
+                                      "DAC channels, gains)")
+                if spec.driver not in ("sim", "quanser"):
+                    raise DriverError(f"{vid}: unknown driver {spec.driver!r} (sim, quanser)")
             except (ProtocolError, ExperimentError, DriverError, SafetyConfigError, ValueError) as exc:
                 self.status(Status.REFUSED, 0, str(exc), [vid])
                 continue
-            flights.append(Flight(self, vid, index, exp, driver, safety, self.mode == "realtime"))
+            accepted.append((vid, spec, index, safety))
         self.exp = exp
+        simulated = [index for _, spec, index, _ in accepted if spec.driver == "sim"]
+        group = SimGroup(exp, simulated, [prep.models[i] for i in simulated]) if simulated else None
+        flights = []
+        for vid, spec, index, safety in accepted:
+            try:
+                driver = SimDriver(exp, index, prep.models[index], group) if spec.driver == "sim" else \
+                    QuanserDriver(QuanserConfig.load(spec.rig_config, exp.control_period))
+                driver.open()
+            except (DriverError, ValueError) as exc:
+                self.status(Status.REFUSED, 0, str(exc), [vid])
+                continue
+            flights.append(Flight(self, vid, index, exp, driver, safety, self.mode == "realtime"))
+        self.group = group if any(f.driver.simulated for f in flights) else None
         return flights, 0 if flights else 3
 
     def check_match(self, spec: RigSpec, exp, index: int) -> None:
@@ -146,17 +173,6 @@ class RigProcess(BusNode):
                 raise ProtocolError(f"experiment {exp.name!r}: parameter {name} of {spec.vehicle} is {value!r}, "
                                     f"this rig has {mine!r}")
 
-    @staticmethod
-    def make_driver(spec: RigSpec, exp, index: int, model) -> Driver:
-        if spec.driver == "sim":
-            return SimDriver(exp, index, model)
-        if spec.driver == "quanser":
-            if spec.rig_config is None:
-                raise DriverError(f"{spec.vehicle}: driver 'quanser' needs a rig configuration file (encoder and "
-                                  "DAC channels, gains)")
-            return QuanserDriver(QuanserConfig.load(spec.rig_config, exp.control_period))
-        raise DriverError(f"{spec.vehicle}: unknown driver {spec.driver!r} (sim, quanser)")
-
     # ----------------------------------------------------------------- ticking
     def _on_cmd(self, sample: zenoh.Sample) -> None:
         """A command for the tick in progress is applied at once (on zenoh-python's callback thread)."""
@@ -165,27 +181,51 @@ class RigProcess(BusNode):
         if msg is None:
             return
         with self._lock:
-            flight = self._flights.get(str(sample.key_expr))
-            run = None if flight is None else flight.run
-            if run is None:
-                self.drops.drop("idle", "command while not ticking")
-            elif msg.kind != Kind.CMD or msg.vehicle != run.index or msg.payload.size != run.m + 2 * run.p:
-                self.drops.drop("kind", "not a command for this rig")
-            else:
-                try:
-                    why = run.command(msg.tick, msg.payload, t_recv)
-                except Exception as exc:  # noqa: BLE001 - a driver error: the main thread lands the rig
-                    run.fail(f"internal error applying the command: {type(exc).__name__}: {exc}", 5)
-                    why = None
-                if why:
-                    self.drops.drop(why, f"command for tick {msg.tick} at tick {run.k}")
+            if self._apply(self._cmd_index.get(str(sample.key_expr), -1), msg, t_recv):
+                self._lock.notify_all()  # lockstep waits for it (nobody waits in realtime)
+
+    def _on_cmd_bundle(self, sample: zenoh.Sample) -> None:
+        """This host's bundle of commands (one per vehicle it flies), applied at once."""
+        t_recv = time.time_ns()
+        key = str(sample.key_expr)
+        applied = False
+        with self._lock, self.together():  # every simulated plant commanded advances in one call
+            for msg in self.drops.decode_bundle(sample.payload.to_bytes()):
+                bad = self._bundle_origins.check(key, msg)  # the bundle may only carry this host's vehicles
+                if bad:
+                    self.drops.drop(*bad)
                 else:
-                    self._lock.notify_all()  # lockstep waits for it (nobody waits in realtime)
+                    applied |= self._apply(msg.vehicle, msg, t_recv)
+            if applied:
+                self._lock.notify_all()
+
+    def _apply(self, index: int, msg, t_recv: int) -> bool:
+        """(lock held) Apply a command for vehicle ``index`` (-1: none); whether it was."""
+        flight = self._flights.get(index)
+        run = None if flight is None else flight.run
+        if run is None:
+            self.drops.drop("idle", "command while not ticking")
+        elif msg.kind != Kind.CMD or msg.vehicle != run.index or msg.payload.size != run.m + 2 * run.p:
+            self.drops.drop("kind", "not a command for this rig")
+        else:
+            try:
+                why = run.command(msg.tick, msg.payload, t_recv)
+            except Exception as exc:  # noqa: BLE001 - a driver error: the main thread lands the rig
+                run.fail(f"internal error applying the command: {type(exc).__name__}: {exc}", 5)
+                why = None
+            if why:
+                self.drops.drop(why, f"command for tick {msg.tick} at tick {run.k}")
+            return not why
+        return False
+
+    def together(self):
+        """The block in which the simulated plants that come due advance in one compiled call at its end."""
+        return self.group.together() if self.group is not None else contextlib.nullcontext()
 
     def detach(self, flight: Flight) -> None:
         """Commands no longer reach ``flight`` (it lands, or the run is over)."""
         with self._lock:
-            self._flights.pop(vehicle_key(self.fleet, flight.vid, "cmd"), None)
+            self._flights.pop(flight.index, None)
 
     def fly(self, flights: list[Flight], t_start: float) -> int:
         """Fly one run of every flight in one tick loop, then land them; an exit code (the first
@@ -195,13 +235,23 @@ class RigProcess(BusNode):
         keys = [vehicle_key(self.fleet, f.vid, "cmd") for f in flights]
         subs = [self.session.declare_subscriber(key, zenoh.handlers.Callback(self._on_cmd, indirect=True))
                 for key in keys] + [self.watch_supervisor()]
+        bundled = {f.index: f.vid for f in flights if f.vid in self.bundled}
+        self.state_bundle = None
+        if bundled:  # one state bundle out and one command bundle in per tick (fleet.bus.bundles)
+            ids = [v.id for v in self.exp.vehicles]
+            self._bundle_origins = BundleOrigins(self.fleet, ids, {self.host: self.bundled}, "cmd")
+            subs.append(self.session.declare_subscriber(host_key(self.fleet, self.host, "cmd"),
+                                                        zenoh.handlers.Callback(self._on_cmd_bundle, indirect=True)))
+            self.state_bundle = BundleOutbox(self.session, host_key(self.fleet, self.host, "state"), Kind.STATE,
+                                             bundled, block=not realtime)
         try:
             gc.disable()  # no collector pauses inside the tick loop
             self.status(Status.RUNNING, vehicles=[f.vid for f in flights])
             for f in flights:
-                f.begin()
+                f.begin(bundled=f.index in bundled)
             with self._lock:
-                self._flights = dict(zip(keys, flights))
+                self._flights = {f.index: f for f in flights}
+                self._cmd_index = {key: f.index for key, f in zip(keys, flights)}
             cpu0 = time.process_time()
             try:
                 self.tick_loop(flights, t_start, Ts, ticks, realtime)
@@ -219,6 +269,8 @@ class RigProcess(BusNode):
             gc.enable()
             for sub in subs:
                 sub.undeclare()
+            if self.state_bundle is not None:
+                self.state_bundle.close()
             for f in flights:
                 f.close()
 
@@ -240,13 +292,21 @@ class RigProcess(BusNode):
                 skip = min(int(jitter // Ts), ticks - k) if jitter > Ts else 0
             abort = self.abort_reason if self.abort.is_set() else None
             with self._lock:
+                with self.together():  # the held inputs of the tick's misses: one plant call
+                    for f in flying:
+                        f.close_tick(k, abort)
                 for f in flying:
-                    f.close_tick(k, abort)
+                    f.check_plant(k)
                     f.skip_ticks(k, skip, jitter)
                 k, jitter = k + skip, jitter - skip * Ts
                 deadline = t_start + (k + 1) * Ts if realtime else None
                 rows = [f.open_tick(k, jitter, deadline) for f in flying]
-            for f in flying:  # every state of the tick first: the controllers wait for all of them
+            # every state of the tick first: the controllers wait for all of them
+            if self.state_bundle is not None:
+                sending = [f for f in flying if f.publishing]
+                self.state_bundle.send({f.index: f.y for f in sending}, tick=k, t_sim=k * Ts,
+                                       stamps={f.index: f.run.pub_ns[k] for f in sending})
+            for f in flying:  # a bundled vehicle's own state key: only while somebody subscribes to it
                 f.publish(k)
             for f, r in zip(flying, rows):
                 f.after_tick(k, r)

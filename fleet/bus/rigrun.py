@@ -20,7 +20,8 @@ class RigRun:
 
     Tick k is *opened* when its measurement is taken and published, and *closed* when the next
     tick is due (realtime) or its command has been applied (lockstep). A command for the open
-    tick is applied on arrival: input written, simulated plant advanced one period. A command
+    tick is applied on arrival: input written, simulated plant advanced one period (checked for a
+    runaway when the tick closes). A command
     that arrives after its tick closed is a deadline miss; its latency is still recorded while
     its ``truth`` row waits one more period to be published (:meth:`final_rows`).
 
@@ -86,13 +87,24 @@ class RigRun:
         self._apply()
         return None
 
-    def close_tick(self) -> None:
-        """The next tick is due: without a command the held input flies one more period."""
+    def close_tick(self, check: bool = True) -> None:
+        """The next tick is due: without a command the held input flies one more period; then
+        (``check``) :meth:`check_plant`. A rig host whose simulated plants advance together (at the
+        end of :meth:`fleet.bus.simgroup.SimGroup.together`) checks after that, with ``check=False`` here."""
         if not self.applied:
             self._apply()
         reason = self.safety.command(self.rows[self.k][-1] == 0.0) if self.realtime else None
         if reason:
             self.fail(reason, 7)
+        if check:
+            self.check_plant()
+
+    def check_plant(self) -> None:
+        """The state the closed tick's period left the plant in: a runaway or non-finite one faults the run."""
+        state = self.driver.truth()
+        if not (np.abs(state - self.x0) <= self.limit).all():  # also False for NaN: one check per tick
+            finite = np.isfinite(state).all()
+            self.fail(f"{'runaway' if finite else 'non-finite'} state at tick {self.k}", 8)
 
     def _apply(self) -> None:
         row = self.rows[self.k]
@@ -101,10 +113,6 @@ class RigRun:
         self.driver.write_actuators(self.u)
         self.driver.step()
         self.applied = True
-        state = self.driver.truth()
-        if not (np.abs(state - self.x0) <= self.limit).all():  # also False for NaN: one check per tick
-            finite = np.isfinite(state).all()
-            self.fail(f"{'runaway' if finite else 'non-finite'} state at tick {self.k}", 8)
 
     def final_rows(self, before: int | None = None) -> list[tuple[int, np.ndarray]]:
         """Remove and return the rows of closed ticks older than ``before`` (all closed ones if None)."""

@@ -30,6 +30,7 @@ from ..runlog import RunLog
 from .hosttuning import RealtimeHost, settings_from_log
 from .logbook import LogBook
 from .keys import fleet_key, parse_rig_key, parse_vehicle_key, rig_key, vehicle_key
+from .bundles import host_bundles
 from .presence import wait_for_rigs
 from .protocol import INFO, STALL_TIMEOUT, Control, Outbox, Role, Status, config_parts
 from .recorder import SYNC_PERIOD, Recorder
@@ -94,6 +95,7 @@ class Supervisor:
         self.pids: dict[str, int] = {}  # "heli2-agent": PID, also in workdir/pids.json
         self.interrupted: str | None = None  # name of the signal that ends the run
         self.following = False  # a signal while following ends the run (ABORT), before it ends the start-up
+        self.bundles: dict[str, list[str]] = {}  # host -> its vehicles, for the hosts that bundle (fleet.bus.bundles)
 
     # --------------------------------------------------------------- callbacks
     def _on_config(self, query: zenoh.Query) -> None:
@@ -109,7 +111,8 @@ class Supervisor:
             query.reply_err(f"no vehicle {query.key_expr} in experiment {self.fleet}")
             return
         config = {"run": self.run_number, "mode": self.plan.mode, "strategy": self.strategy,
-                  "experiment": self.document, "vehicle": index, "host_tuning": self.plan.host_tuning}
+                  "experiment": self.document, "vehicle": index, "host_tuning": self.plan.host_tuning,
+                  "bundles": self.bundles}
         if topic == "gains":  # an agent's: its own key, so that the router's ACL keeps the gains from rigs
             config["K"] = self.K.tolist()
         for part in config_parts(config):
@@ -207,10 +210,11 @@ class Supervisor:
             try:
                 if local:  # processes started here get time to start up
                     wait_for_rigs(session, self.fleet, local, timeout=max(STARTUP_TIMEOUT, self.plan.rig_timeout))
-                wait_for_rigs(session, self.fleet, ids, timeout=self.plan.rig_timeout)
+                rigs = wait_for_rigs(session, self.fleet, ids, timeout=self.plan.rig_timeout)
             except TimeoutError as exc:
                 raise BusRunError(f"{exc} (started here: {', '.join(i for i in ids if i not in self.plan.remote_rigs)}"
                                   f"; expected to join: {', '.join(self.plan.remote_rigs) or 'none'})") from None
+            self.bundles = host_bundles(rigs, ids, secured=security is not None)
             self.arm(control, ids)
             watch = session.liveliness().declare_subscriber(rig_key(self.fleet, "*"), self._on_rig_token)
             subs.append(watch)
@@ -234,6 +238,7 @@ class Supervisor:
                 processes = settings_from_log(self.reasons)
             log.meta["timing"]["host_tuning"] = {"supervisor": dict(host.states), **processes}
             log.meta["timing"]["cpu_us_per_tick"] = self.cpu_per_tick(supervisor_cpu, recorder.progress())
+            log.meta["timing"]["bundles"] = dict(self.bundles)
             with self.lock:
                 log.meta["bus_messages"] = list(self.reasons)
             ours = self.drops.counts  # bad status and log samples

@@ -24,6 +24,11 @@ A buffer is valid only if its length is exactly ``48 + 8 n``. The payload must b
 except for the kinds in :data:`NONFINITE_OK` (status and meta may carry NaN for "unknown").
 :func:`decode` raises :class:`WireError` (and nothing else) for any bad buffer; receivers
 use a :class:`DropCounter` so that a bad sample is dropped and counted, never fatal.
+
+A *bundle* (one sample on a host key, :func:`fleet.bus.keys.host_key`) is 1 to
+:data:`MAX_BUNDLE` such messages back to back, each complete with its own header; it is valid
+only if every message in it is (:func:`decode_bundle`). A host sends one bundle per tick instead
+of one sample per vehicle.
 """
 
 from __future__ import annotations
@@ -47,6 +52,7 @@ HEADER_SIZE = HEADER.size
 MAX_PAYLOAD = 4096
 MAX_MESSAGE = HEADER_SIZE + 8 * MAX_PAYLOAD
 FLEET_WIDE = 0xFFFFFFFF
+MAX_BUNDLE = 256  # messages in one bundle
 
 _U32 = 0xFFFFFFFF
 _U64 = 0xFFFFFFFFFFFFFFFF
@@ -182,6 +188,31 @@ def decode(buf: bytes | bytearray | memoryview) -> Message:
     return Message(kind, payload, vehicle, vhash, seq, tick, t_sim, t_wall)
 
 
+def decode_bundle(buf: bytes | bytearray | memoryview) -> list[Message]:
+    """Parse a bundle (messages back to back); raises :class:`WireError` (only) if any part of it
+    is invalid: a bundle is taken whole or not at all."""
+    if type(buf) is not bytes:
+        if not isinstance(buf, (bytes, bytearray, memoryview)):
+            raise WireError("type", f"expected a bytes-like buffer, got {type(buf).__name__}")
+        buf = bytes(buf)
+    size, offset, messages = len(buf), 0, []
+    if size > MAX_BUNDLE * MAX_MESSAGE:
+        raise WireError("oversized", f"bundle of {size} bytes, at most {MAX_BUNDLE * MAX_MESSAGE}")
+    while offset < size:
+        if len(messages) == MAX_BUNDLE:
+            raise WireError("oversized", f"bundle of more than {MAX_BUNDLE} messages")
+        if size - offset < HEADER_SIZE:
+            raise WireError("truncated", f"bundle message {len(messages)}: {size - offset} bytes, header needs "
+                                         f"{HEADER_SIZE}")
+        n = HEADER.unpack_from(buf, offset)[3]
+        end = offset + HEADER_SIZE + 8 * min(n, MAX_PAYLOAD + 1)
+        messages.append(decode(buf[offset:end]))
+        offset = end
+    if not messages:
+        raise WireError("truncated", "empty bundle")
+    return messages
+
+
 class DropCounter:
     """Decodes samples and counts the ones it drops, by reason; thread-safe.
 
@@ -201,6 +232,14 @@ class DropCounter:
         except WireError as exc:
             self.drop(exc.reason, str(exc))
             return None
+
+    def decode_bundle(self, buf: bytes | bytearray | memoryview) -> list[Message]:
+        """The bundle's messages, or [] (counted once) if any part of it is invalid."""
+        try:
+            return decode_bundle(buf)
+        except WireError as exc:
+            self.drop(exc.reason, f"bundle: {exc}")
+            return []
 
     def drop(self, reason: str, detail: str = "") -> None:
         """Count one dropped sample."""
