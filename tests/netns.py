@@ -1,14 +1,18 @@
 """Test hosts in network namespaces this test suite creates itself (Linux, root).
 
 :class:`Lab` makes a hub namespace with a bridge and one namespace per host, each joined to
-the bridge by a veth pair, with addresses in 10.213.<k>.0/24 that exist only inside those
-namespaces. Everything is removed on exit; names carry the creating PID.
+the bridge by a veth pair, with addresses 10.213.0.<k>/24 (k = 1, 2, ...) that exist only inside
+those namespaces. Both ends of every veth pair are created directly inside the lab's namespaces, so the
+host's own network namespace is never touched. Everything is removed on exit (also when the set-up
+fails half-way); names carry the creating PID.
 """
 
 from __future__ import annotations
 
 import os
 import shutil
+import socket
+import struct
 import subprocess
 
 
@@ -27,7 +31,7 @@ def available() -> str | None:
         _ip("netns", "add", probe)
         _ip("netns", "del", probe)
     except (subprocess.CalledProcessError, subprocess.TimeoutExpired) as exc:
-        return f"'ip netns add' is not permitted here: {getattr(exc, 'stderr', b'').decode().strip()}"
+        return f"'ip netns add' is not permitted here: {(exc.stderr or b'').decode().strip()}"
     return None
 
 
@@ -40,6 +44,14 @@ class Lab:
         self.tag = tag
 
     def __enter__(self) -> "Lab":
+        try:
+            self._create()
+        except BaseException:
+            self.__exit__()
+            raise
+        return self
+
+    def _create(self) -> None:
         _ip("netns", "add", self.hub)
         _ip("-n", self.hub, "link", "add", "br0", "type", "bridge")
         _ip("-n", self.hub, "link", "set", "br0", "up")
@@ -52,11 +64,35 @@ class Lab:
             _ip("-n", self.hub, "link", "set", outer, "up")
             _ip("-n", ns, "addr", "add", f"{self.addr[host]}/24", "dev", inner)
             _ip("-n", ns, "link", "set", inner, "up")
-        return self
 
     def command(self, host: str, argv: list[str]) -> list[str]:
         return ["ip", "netns", "exec", self.ns[host], *argv]
 
+    def names(self) -> list[str]:
+        """Every namespace of this lab (the hub's too)."""
+        return [*self.ns.values(), self.hub]
+
+    def inode(self, host: str) -> int:
+        """The inode of ``host``'s namespace (what ``/proc/PID/ns/net`` of a process in it links to)."""
+        return os.stat(f"/run/netns/{self.ns[host]}").st_ino
+
     def __exit__(self, *exc) -> None:
-        for ns in [*self.ns.values(), self.hub]:
+        for ns in self.names():
             subprocess.run(["ip", "netns", "del", ns], capture_output=True, timeout=10)
+
+
+def namespace_inode(pid: int) -> int:
+    """The inode of the network namespace process ``pid`` lives in."""
+    return int(os.readlink(f"/proc/{pid}/ns/net").removeprefix("net:[").removesuffix("]"))
+
+
+def established_peers(pid: int, port: int) -> set[str]:
+    """The remote IPv4 addresses of the established TCP connections to local ``port`` in the network
+    namespace of process ``pid`` (``/proc/PID/net/tcp`` shows that process's namespace)."""
+    peers = set()
+    for line in open(f"/proc/{pid}/net/tcp").read().splitlines()[1:]:
+        local, remote, state = line.split()[1:4]
+        if state == "01" and int(local.split(":")[1], 16) == port:  # 01: TCP_ESTABLISHED
+            # the kernel prints the address's 32 bits as a native integer: packed natively they are in order
+            peers.add(socket.inet_ntoa(struct.pack("=I", int(remote.split(":")[0], 16))))
+    return peers
