@@ -2,8 +2,8 @@
 
 :func:`make_pki` writes PEM files into a directory: ``<ca>.pem``/``<ca>.key`` for the CA,
 and for each leaf ``<name>.pem``/``<name>.key`` (PKCS#8 EC P-256 keys, which zenoh's rustls
-reads). The router certificate carries the SANs ``DNS:localhost`` and ``IP:127.0.0.1``
-(rustls checks the SAN, never the CN, against the name in ``tls/<host>:<port>``);
+reads). The router certificate carries the SANs ``DNS:localhost`` and ``IP:127.0.0.1`` (or
+the addresses given as ``router_ips``; rustls checks the SAN, never the CN, against the name in ``tls/<host>:<port>``);
 client certificates carry their name as the subject common name, which zenoh's ACL matches
 as ``cert_common_names``. Uses the ``cryptography`` package when it is installed, else the
 ``openssl`` command line. Nothing touches the network.
@@ -39,8 +39,9 @@ class Pki:
 
 def make_pki(directory: str | Path, ca_name: str = "ca", router: str = "router",
              clients: tuple[str, ...] = ("controller", "intruder"), days: int = 2,
-             backend: str | None = None) -> Pki:
-    """Generate a CA ``ca_name``, a router certificate and client certificates in ``directory``.
+             backend: str | None = None, router_ips: tuple[str, ...] = ("127.0.0.1",)) -> Pki:
+    """Generate a CA ``ca_name``, a router certificate (SANs ``localhost`` and ``router_ips``) and
+    client certificates in ``directory``.
 
     ``backend`` is ``"cryptography"``, ``"openssl"`` or None (the first available).
     """
@@ -49,7 +50,7 @@ def make_pki(directory: str | Path, ca_name: str = "ca", router: str = "router",
     pki = Pki(directory, ca_name)
     backend = backend or ("cryptography" if _has_cryptography() else "openssl")
     make = {"cryptography": _make_with_cryptography, "openssl": _make_with_openssl}[backend]
-    make(pki, router, clients, days)
+    make(pki, router, clients, days, router_ips)
     return pki
 
 
@@ -61,7 +62,8 @@ def _has_cryptography() -> bool:
     return True
 
 
-def _make_with_cryptography(pki: Pki, router: str, clients: tuple[str, ...], days: int) -> None:
+def _make_with_cryptography(pki: Pki, router: str, clients: tuple[str, ...], days: int,
+                            router_ips: tuple[str, ...]) -> None:
     from cryptography import x509
     from cryptography.hazmat.primitives import hashes, serialization
     from cryptography.hazmat.primitives.asymmetric import ec
@@ -107,8 +109,8 @@ def _make_with_cryptography(pki: Pki, router: str, clients: tuple[str, ...], day
                                                          ExtendedKeyUsageOID.CLIENT_AUTH]), critical=False)
                    .add_extension(x509.AuthorityKeyIdentifier.from_issuer_public_key(ca_key.public_key()),
                                   critical=False))
-        sans = ([x509.DNSName("localhost"), x509.IPAddress(ipaddress.ip_address("127.0.0.1"))] if server
-                else [x509.DNSName(cn)])
+        sans = ([x509.DNSName("localhost"), *(x509.IPAddress(ipaddress.ip_address(ip)) for ip in router_ips)]
+                if server else [x509.DNSName(cn)])
         builder = builder.add_extension(x509.SubjectAlternativeName(sans), critical=False)
         cert = builder.sign(ca_key, hashes.SHA256())
         pki.cert(cn).write_bytes(cert.public_bytes(serialization.Encoding.PEM))
@@ -119,7 +121,8 @@ def _make_with_cryptography(pki: Pki, router: str, clients: tuple[str, ...], day
         leaf(client, server=False)
 
 
-def _make_with_openssl(pki: Pki, router: str, clients: tuple[str, ...], days: int) -> None:
+def _make_with_openssl(pki: Pki, router: str, clients: tuple[str, ...], days: int,
+                       router_ips: tuple[str, ...]) -> None:
     openssl = shutil.which("openssl")
     if openssl is None:
         raise RuntimeError("neither the 'cryptography' package nor the 'openssl' command is available")
@@ -144,7 +147,7 @@ def _make_with_openssl(pki: Pki, router: str, clients: tuple[str, ...], days: in
         key, csr, leaf_ext = pki.key(cn), pki.directory / f"{cn}.csr", pki.directory / f"{cn}.ext"
         new_key(key)
         run("req", "-new", "-key", str(key), "-subj", f"/O=helilab test/CN={cn}", "-out", str(csr))
-        san = "DNS:localhost,IP:127.0.0.1" if server else f"DNS:{cn}"
+        san = ",".join(["DNS:localhost", *(f"IP:{ip}" for ip in router_ips)]) if server else f"DNS:{cn}"
         leaf_ext.write_text("basicConstraints=critical,CA:FALSE\nkeyUsage=critical,digitalSignature\n"
                             f"extendedKeyUsage=serverAuth,clientAuth\nsubjectAltName={san}\n"
                             "authorityKeyIdentifier=keyid\n")

@@ -22,6 +22,7 @@ import netns
 import numpy as np
 import pytest
 import yaml
+from certs import make_pki
 from procs import safe_events, stop
 from test_bus_hosts import params_file
 from test_bus_run import relative_difference, short_experiment
@@ -92,20 +93,53 @@ def wait_safe_in(logs: dict[str, Path], timeout: float) -> dict[str, dict[str, d
         time.sleep(0.2)
 
 
+def fleet_rigs(lab: netns.Lab, host: str, endpoint: str, fleet: str, security: list[str]) -> subprocess.CompletedProcess:
+    """``fleet rigs --json`` from ``host``'s namespace (bounded)."""
+    return subprocess.run(lab.command(host, [sys.executable, "-m", "fleet.cli", "rigs", "--connect", endpoint, "--fleet",
+                                             fleet, "--timeout", "2", "--json", *security]),
+                          capture_output=True, text=True, timeout=60, stdin=subprocess.DEVNULL)
+
+
 def host_addresses() -> str:
     """The IPv4 addresses of the host's own network namespace (``ip -o -4 addr``, read only)."""
     return subprocess.run(["ip", "-o", "-4", "addr", "show"], capture_output=True, text=True, timeout=10).stdout
 
 
-def test_mixed_deployment_across_network_namespaces(tmp_path, lab):
+def security_files(tmp_path: Path, lab: netns.Lab) -> dict[str, list[str]]:
+    """A secured lab: mutual TLS (the router certificate names the lab namespace's address, not
+    127.0.0.1) and an ACL under which the rig host alone speaks for heli1 and heli2, the single rig
+    alone for heli3, and only 'controller' (the supervisor and the controller host) commands them.
+    Returns the ``--security FILE`` arguments of each process by its name in the test."""
+    make_pki(tmp_path / "certs", clients=("controller", "righost", "rig3"), router_ips=(lab.addr["lab"],))
+    tls = {"ca": "certs/ca.pem", "mutual": True}
+    docs = {"router": {"tls": {**tls, "cert": "certs/router.pem", "key": "certs/router.key"},
+                       "acl": {"controllers": ["controller"], "fleets": ["*"],
+                               "rigs": {"heli1": ["righost"], "heli2": ["righost"], "heli3": ["rig3"]}}}}
+    for name in ("controller", "righost", "rig3"):
+        docs[name] = {"tls": {**tls, "cert": f"certs/{name}.pem", "key": f"certs/{name}.key"}}
+    files = {}
+    for name, doc in docs.items():
+        files[name] = tmp_path / f"{name}-security.yaml"
+        files[name].write_text(yaml.safe_dump(doc))
+    return {process: ["--security", str(files[name])] for process, name in
+            (("router", "router"), ("host-rig", "righost"), ("heli3-rig", "rig3"), ("host-agent", "controller"),
+             ("run", "controller"))}
+
+
+@pytest.mark.parametrize("secured", [False, True], ids=["open", "mutual-tls-acl"])
+def test_mixed_deployment_across_network_namespaces(tmp_path, lab, secured):
     """The lockstep run through `fleet router` at the lab namespace's 10.213.0.1 completes and equals
     the simulation bit for bit; both hand-started rig processes flew their vehicles and landed them;
-    the router's links come from the other namespaces' addresses, which the host does not have."""
-    endpoint = f"tcp/{lab.addr['lab']}:{PORT}"
+    the router's links come from the other namespaces' addresses, which the host does not have.
+    Secured: the same over mutual TLS with the ACL of :func:`security_files`."""
+    endpoint = f"tcp/{lab.addr['lab']}:{PORT}"  # tls/... when the security file turns TLS on
+    sec = security_files(tmp_path, lab) if secured else {}
     exp = short_experiment(tmp_path, duration=0.3)
     doc = resolved_document(exp)
     doc["backend"] = {"type": "bus", "mode": "lockstep", "connect": [endpoint], "remote_rigs": IDS,
                       "remote_agents": IDS, "rig_timeout": 60}
+    if secured:
+        doc["backend"]["security"] = sec["run"][1]
     path = tmp_path / "mixed.yaml"
     path.write_text(yaml.safe_dump(doc))
     p = {vid: str(params_file(tmp_path, exp, vid)) for vid in IDS}
@@ -113,15 +147,18 @@ def test_mixed_deployment_across_network_namespaces(tmp_path, lab):
     where = {"router": "lab", "host-rig": "righost", "heli3-rig": "rig3", "host-agent": "ctrl", "run": "lab"}
     procs: dict[str, subprocess.Popen] = {}
     try:
-        procs["router"] = start(lab, "lab", ["router", "--listen", endpoint], tmp_path / "router.log")
+        procs["router"] = start(lab, "lab", ["router", "--listen", endpoint, *sec.get("router", [])], tmp_path / "router.log")
         wait_line(tmp_path / "router.log", "fleet router: listening on", procs["router"], 60)
         procs["host-rig"] = start(lab, "righost", ["rig", "--id", "heli1", "--id", "heli2", "--vehicle", "tandem3dof",
                                                    "--params", p["heli1"], "--params", p["heli2"], "--fleet", exp.name,
-                                                   "--connect", endpoint], logs["host-rig"])
+                                                   "--connect", endpoint, *sec.get("host-rig", [])],
+                                   logs["host-rig"])
         procs["heli3-rig"] = start(lab, "rig3", ["rig", "--id", "heli3", "--vehicle", "tandem3dof", "--params",
-                                                 p["heli3"], "--fleet", exp.name, "--connect", endpoint],
+                                                 p["heli3"], "--fleet", exp.name, "--connect", endpoint,
+                                                 *sec.get("heli3-rig", [])],
                                    logs["heli3-rig"])
-        procs["host-agent"] = start(lab, "ctrl", ["agent", "--all", "--fleet", exp.name, "--connect", endpoint],
+        procs["host-agent"] = start(lab, "ctrl", ["agent", "--all", "--fleet", exp.name, "--connect", endpoint,
+                                              *sec.get("host-agent", [])],
                                     tmp_path / "host-agent.log")
         procs["run"] = start(lab, "lab", ["run", str(path), "--backend", "bus", "--strategy", "serial", "--out",
                                           str(out), "--quiet"], tmp_path / "run.log")
@@ -132,12 +169,19 @@ def test_mixed_deployment_across_network_namespaces(tmp_path, lab):
         assert all(procs[name].poll() is None for name in ("router", "host-rig", "heli3-rig", "host-agent"))
         peers = netns.established_peers(procs["router"].pid, PORT)  # the hand-started hosts stay joined
         events = wait_safe_in(logs, 30)
+        listed = fleet_rigs(lab, "ctrl", endpoint, exp.name, sec.get("host-agent", []))
+        bare = fleet_rigs(lab, "ctrl", endpoint, exp.name, []) if secured else None
         print(f"router links in {lab.ns['lab']} come from {sorted(peers)}")
     finally:
         for proc in reversed(procs.values()):
             stop(proc)
 
     assert {lab.addr[h] for h in ("righost", "rig3", "ctrl")} <= peers, peers
+    assert listed.returncode == 0, listed.stderr
+    assert sorted(r["id"] for r in json.loads(listed.stdout)) == IDS  # every rig's metadata, across namespaces
+    if secured:  # the router speaks TLS only: a session without the lab's certificate is not let in
+        assert f"listening on tls/{lab.addr['lab']}:{PORT}" in (tmp_path / "router.log").read_text()
+        assert bare.returncode != 0 and "Unable to connect" in bare.stderr, bare.stderr
     assert netns.namespace_inode(os.getpid()) not in {lab.inode(h) for h in HOSTS}
     assert "10.213.0." not in host_addresses()
 

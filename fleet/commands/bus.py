@@ -107,11 +107,13 @@ def security_of(args: argparse.Namespace):
 
 
 def router(args: argparse.Namespace) -> int:
+    from ..bus.security import secure_endpoints
     from ..bus.session import run_router
 
-    listen = args.listen or [DEFAULT_ENDPOINT]
-    run_router(listen, args.config, security=security_of(args), lowlatency=args.lowlatency,
-               on_ready=lambda s: print(f"fleet router: listening on {', '.join(listen)}", flush=True))
+    listen, security = args.listen or [DEFAULT_ENDPOINT], security_of(args)
+    shown = ", ".join(secure_endpoints(listen, security))  # tls/... when the security file turns TLS on
+    run_router(listen, args.config, security=security, lowlatency=args.lowlatency,
+               on_ready=lambda s: print(f"fleet router: listening on {shown}", flush=True))
     return 0
 
 
