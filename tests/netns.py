@@ -14,6 +14,7 @@ import shutil
 import socket
 import struct
 import subprocess
+from pathlib import Path
 
 
 def _ip(*args: str) -> None:
@@ -78,7 +79,7 @@ class Lab:
 
     def __exit__(self, *exc) -> None:
         for ns in self.names():
-            subprocess.run(["ip", "netns", "del", ns], capture_output=True, timeout=10)
+            subprocess.run(["ip", "netns", "del", ns], capture_output=True, timeout=10, check=False)
 
 
 def namespace_inode(pid: int) -> int:
@@ -90,7 +91,7 @@ def established_peers(pid: int, port: int) -> set[str]:
     """The remote IPv4 addresses of the established TCP connections to local ``port`` in the network
     namespace of process ``pid`` (``/proc/PID/net/tcp`` shows that process's namespace)."""
     peers = set()
-    for line in open(f"/proc/{pid}/net/tcp").read().splitlines()[1:]:
+    for line in Path(f"/proc/{pid}/net/tcp").read_text().splitlines()[1:]:
         local, remote, state = line.split()[1:4]
         if state == "01" and int(local.split(":")[1], 16) == port:  # 01: TCP_ESTABLISHED
             # the kernel prints the address's 32 bits as a native integer: packed natively they are in order

@@ -4,6 +4,8 @@ A rig host of heli1 and heli2 (`fleet rig --id heli1 --id heli2`), heli3's rig s
 its own (`fleet rig --id heli3`), one controller host (`fleet agent --all`), and a lab namespace
 with `fleet router` and `fleet run --backend bus`; the four namespaces are joined by veth pairs to
 a bridge in a fifth, with addresses 10.213.0.k/24 that exist only inside them (tests/netns.py).
+Once on an open bus, once secured (mutual TLS with a router certificate for 10.213.0.1, an ACL
+naming which identity speaks for which vehicle), as a lab would deploy it.
 Real processes started with `ip netns exec` (which execs: each Popen PID is the process's own and
 ends it), every wait bounded, every namespace deleted in the fixture's teardown. Skipped, with the
 reason, where namespaces cannot be made (no `ip`, not root, `ip netns add` or veth refused).
@@ -54,7 +56,7 @@ def lab():
         yield lab
     finally:
         lab.__exit__()
-    listed = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True, timeout=10).stdout
+    listed = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True, timeout=10, check=False).stdout
     assert not {line.split()[0] for line in listed.splitlines() if line.strip()} & set(lab.names())
 
 
@@ -97,12 +99,12 @@ def fleet_rigs(lab: netns.Lab, host: str, endpoint: str, fleet: str, security: l
     """``fleet rigs --json`` from ``host``'s namespace (bounded)."""
     return subprocess.run(lab.command(host, [sys.executable, "-m", "fleet.cli", "rigs", "--connect", endpoint, "--fleet",
                                              fleet, "--timeout", "2", "--json", *security]),
-                          capture_output=True, text=True, timeout=60, stdin=subprocess.DEVNULL)
+                          capture_output=True, text=True, timeout=60, stdin=subprocess.DEVNULL, check=False)
 
 
 def host_addresses() -> str:
     """The IPv4 addresses of the host's own network namespace (``ip -o -4 addr``, read only)."""
-    return subprocess.run(["ip", "-o", "-4", "addr", "show"], capture_output=True, text=True, timeout=10).stdout
+    return subprocess.run(["ip", "-o", "-4", "addr", "show"], capture_output=True, text=True, timeout=10, check=False).stdout
 
 
 def security_files(tmp_path: Path, lab: netns.Lab) -> dict[str, list[str]]:
