@@ -15,10 +15,14 @@ import zenoh
 
 from fleet.bus import wire
 from fleet.bus.agent import ControllerHost
-from fleet.bus.bundles import host_bundles
+from fleet.bus.bundles import bundle_host, host_bundles
 from fleet.bus.keys import KeyNameError, host_key
 from fleet.bus.origin import FOREIGN_KEY, HEADER_CRC, HEADER_INDEX, BundleOrigins
 from fleet.bus.presence import RigInfo
+from fleet.bus.security import Security
+from fleet.bus.security.acl import Acl
+from fleet.bus.security.file import Identity
+from fleet.bus.security.redact import Secret
 from fleet.bus.session import free_tcp_port, open_client, open_session, tcp_endpoint
 from fleet.experiment import load_experiment
 from fleet.output import resolved_document
@@ -77,14 +81,30 @@ def test_host_keys_are_verbatim_chunks_no_wildcard_reaches():
         host_key("lab", "heli1", "truth")
 
 
-def test_the_supervisor_bundles_hosts_of_two_or_more_and_never_on_a_secured_bus():
+def test_the_supervisor_bundles_hosts_of_two_or_more_and_on_a_secured_bus_only_what_the_acl_allows():
     def info(vid, host):
         return RigInfo("lab", vid, {"id": vid, "host": host})
-    rigs = {"heli1": info("heli1", "heli1"), "heli2": info("heli2", "heli1"), "heli3": info("heli3", None),
-            "heli4": info("heli4", "bad/name"), "heli5": info("heli5", "heli5"), "heli6": RigInfo("lab", "heli6", None)}
+    rigs = {"heli1": info("heli1", "hostA"), "heli2": info("heli2", "hostA"), "heli3": info("heli3", None),
+            "heli4": info("heli4", "bad/name"), "heli5": info("heli5", "heli5"), "heli6": RigInfo("lab", "heli6", None),
+            "heli7": info("heli7", "hostB"), "heli8": info("heli8", "hostB")}
     ids = list(rigs)
-    assert host_bundles(rigs, ids, secured=False) == {"heli1": ["heli1", "heli2"]}
-    assert host_bundles(rigs, ids, secured=True) == {}
+    assert host_bundles(rigs, ids, None) == {"hostA": ["heli1", "heli2"], "hostB": ["heli7", "heli8"]}
+    secured = lambda **acl: Security(Path("lab.yaml"), acl=Acl(controllers=("ctl",), **acl))  # noqa: E731
+    assert host_bundles(rigs, ids, Security(Path("client.yaml"))) == {}  # the supervisor cannot see the ACL
+    assert host_bundles(rigs, ids, secured()) == {}  # acl without rigs: no identity is a host
+    rig_ids = (("heli1", ("hostA",)), ("heli2", ("hostA",)), ("heli7", ("hostB",)), ("heli8", ("other",)))
+    # hostB may not speak for heli8: no bundle for it (its vehicles keep their own keys)
+    assert host_bundles(rigs, ids, secured(rigs=rig_ids)) == {"hostA": ["heli1", "heli2"]}
+    # a rig identity that reads heli2 for a controller of its own reads heli2's own key: no bundle with heli2
+    assert host_bundles(rigs, ids, secured(rigs=rig_ids, needs=(("heli3", ("heli2",)),))) == {}
+
+
+def test_a_rig_host_bundles_under_its_first_vehicle_or_its_usrpwd_identity():
+    assert bundle_host(["heli2", "heli1"], None) == "heli2"
+    assert bundle_host(["heli1", "heli2"], Security(Path("tls.yaml"))) is None  # a certificate only: unnamed
+    ident = lambda user: Security(Path("id.yaml"), identity=Identity(user, Path("pw"), Secret("x")))  # noqa: E731
+    assert bundle_host(["heli1", "heli2"], ident("lab-pc-1")) == "lab-pc-1"
+    assert bundle_host(["heli1", "heli2"], ident("lab.pc")) is None  # not a key chunk
 
 
 @pytest.fixture

@@ -671,3 +671,33 @@ def test_refused_clients_are_told_why(lab):
         assert "router's certificate is not trusted" in why(distrust, endpoint)
         text = why(distrust, endpoint)
         assert not any(secret in text for secret in SECRETS)
+
+
+def test_acl_host_keys_are_their_rig_identity_s_and_the_controllers_alone(lab):
+    """Host bundles (fleet.bus.bundles) on a router with acl.rigs: the rig host's identity ("rig",
+    listed for heli1 and heli2) alone publishes @rig/state and receives @rig/cmd; the controllers
+    alone command it; another rig identity can neither forge its bundle nor read its commands."""
+    router_sec = security_file(lab, "router-hostkeys", {"users_file": "secrets/users.txt", "acl": {
+        "controllers": ["controller"], "fleets": ["lab"],
+        "rigs": {"heli1": ["rig"], "heli2": ["rig"], "heli3": ["intruder"]}}})
+    with router(router_sec) as port:
+        sessions = {user: client(security_file(lab, user, {"identity": identity(user)}), port)
+                    for user in ("controller", "rig", "intruder")}
+        ctl, host, other = sessions["controller"], sessions["rig"], sessions["intruder"]
+        try:
+            states = Inbox(ctl, "helilab/lab/@rig/state")
+            commands = Inbox(host, "helilab/lab/@rig/cmd")
+            spied = Inbox(other, "helilab/lab/@rig/cmd")
+            settle()
+            host.put("helilab/lab/@rig/state", b"bundle-from-rig")
+            other.put("helilab/lab/@rig/state", b"bundle-forged")
+            ctl.put("helilab/lab/@rig/cmd", b"commands-from-controller")
+            other.put("helilab/lab/@rig/cmd", b"commands-forged")
+            assert states.wait_for(b"bundle-from-rig") and commands.wait_for(b"commands-from-controller")
+            time.sleep(0.5)  # a bounded wait for what must not come
+            assert b"bundle-forged" not in states.payloads()
+            assert b"commands-forged" not in commands.payloads()
+            assert b"commands-from-controller" not in spied.payloads()  # (its own put it sees locally)
+        finally:
+            for s in sessions.values():
+                s.close()

@@ -31,7 +31,8 @@ from ..pipeline import prepare
 from .drivers import DriverError, QuanserConfig, QuanserDriver, SimDriver
 from .flight import Flight
 from .hosttuning import RealtimeHost, settings_line
-from .keys import host_key, host_name, vehicle_key
+from .bundles import bundle_host
+from .keys import host_key, vehicle_key
 from .node import BusNode
 from .presence import announce_rig
 from .origin import BundleOrigins
@@ -71,7 +72,7 @@ class RigProcess(BusNode):
                          console=console, direct=direct)
         self.rigs = {r.vehicle: r for r in rigs}
         # a host of several rigs may bundle their states and commands (fleet.bus.bundles)
-        self.host = host_name(ids) if len(ids) > 1 else None
+        self.host = bundle_host(ids, security) if len(ids) > 1 else None
         self.presence = [announce_rig(self.session, fleet, r.vehicle, vehicle_type=r.vehicle_type,
                                       parameters=r.params, rate_hz=rate_hz, driver=r.driver, host=self.host)
                          for r in rigs]

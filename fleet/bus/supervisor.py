@@ -214,7 +214,7 @@ class Supervisor:
             except TimeoutError as exc:
                 raise BusRunError(f"{exc} (started here: {', '.join(i for i in ids if i not in self.plan.remote_rigs)}"
                                   f"; expected to join: {', '.join(self.plan.remote_rigs) or 'none'})") from None
-            self.bundles = host_bundles(rigs, ids, secured=security is not None)
+            self.bundles = host_bundles(rigs, ids, security)
             self.arm(control, ids)
             watch = session.liveliness().declare_subscriber(rig_key(self.fleet, "*"), self._on_rig_token)
             subs.append(watch)

@@ -111,9 +111,10 @@ def router(args: argparse.Namespace) -> int:
     from ..bus.session import run_router
 
     listen, security = args.listen or [DEFAULT_ENDPOINT], security_of(args)
-    shown = ", ".join(secure_endpoints(listen, security))  # tls/... when the security file turns TLS on
+    # tls/... when the security file turns TLS on (once run_router has checked the endpoints)
     run_router(listen, args.config, security=security, lowlatency=args.lowlatency,
-               on_ready=lambda s: print(f"fleet router: listening on {shown}", flush=True))
+               on_ready=lambda s: print(f"fleet router: listening on {', '.join(secure_endpoints(listen, security))}",
+                                        flush=True))
     return 0
 
 

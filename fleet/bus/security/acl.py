@@ -28,6 +28,13 @@ rig, so every one may read what a rig reads):
   ``meta`` and the fleet's ``control`` and ``ref``, never ``config`` or ``gains``;
 * everybody: rig metadata and liveliness (``fleet rigs``), keys deeper than the scheme, ``acl.open``.
 
+Host keys (``helilab/<fleet>/@<host>/state`` and ``.../cmd``, :mod:`fleet.bus.bundles`), only with
+``acl.rigs``: a zenoh verbatim chunk that no wildcard rule covers, so each is named. The host is
+a rig identity: it alone publishes ``@<identity>/state`` and receives ``@<identity>/cmd``; the
+controllers publish every rig identity's ``cmd`` bundle and receive its ``state`` bundle. What a
+bundle may carry (only vehicles that list that identity in ``acl.rigs``) is the receivers'
+check, from the run configuration the supervisor validated against this section.
+
 Subscribing itself (``declare_subscriber``), queries and liveliness are allowed to everybody:
 what a subscriber may *receive* is filtered on egress, so a wildcard subscription gets the
 samples its identity may read and nothing else.
@@ -76,6 +83,9 @@ NEEDED_READ = ("helilab/{fleet}/{vehicle}/state", "helilab/{fleet}/{vehicle}/z")
 MONITOR_READ = tuple(f"helilab/{{fleet}}/*/{t}" for t in ("state", "z", "truth", "cmd", "status", "log", "meta")) \
     + ("helilab/{fleet}/control", "helilab/{fleet}/ref")
 MONITOR_PUT = ("helilab/{fleet}/control",)
+#: with ``acl.rigs``: the host keys of rig identity ``{vehicle}`` (its name), published by it (state) and
+#: the controllers (cmd)
+HOST_STATE, HOST_CMD = ("helilab/{fleet}/@{vehicle}/state",), ("helilab/{fleet}/@{vehicle}/cmd",)
 
 
 @dataclass(frozen=True)
@@ -97,6 +107,30 @@ class Acl:
     needs: tuple[tuple[str, tuple[str, ...]], ...] = ()
 
 
+def rig_vehicles(acl: Acl) -> dict[str, set[str]]:
+    """Rig identity -> the vehicles that list it in ``acl.rigs`` (those it may speak for)."""
+    out: dict[str, set[str]] = {}
+    for vehicle, names in acl.rigs:
+        for name in names:
+            out.setdefault(name, set()).add(vehicle)
+    return out
+
+
+def host_identities(acl: Acl) -> list[str]:
+    """The rig identities that may send host bundles: every one in ``acl.rigs`` whose name is a key
+    chunk (:func:`fleet.bus.keys.check_name`), sorted."""
+    from ..keys import KeyNameError, check_name
+
+    def valid(name: str) -> bool:
+        try:
+            check_name(name)
+        except KeyNameError:
+            return False
+        return True
+
+    return sorted(name for name in rig_vehicles(acl) if valid(name))
+
+
 def access_control(acl: Acl, by_user: bool, by_cert: bool) -> dict[str, Any]:
     """The zenoh ``access_control`` section for ``acl``; subjects match usrpwd user names
     (``by_user``) and/or certificate common names (``by_cert``; with both, both must match)."""
@@ -106,9 +140,11 @@ def access_control(acl: Acl, by_user: bool, by_cert: bool) -> dict[str, Any]:
     put, reply = ["put", "delete"], ["reply", "declare_queryable"]
     restricted = bool(acl.rigs)  # rigs listed: their keys are theirs, and reading is restricted
     open_keys = [DEEPER] if restricted else list(OPEN_KEYS)
+    hosts = host_identities(acl) if restricted else []
+    host_keys = [k for h in hosts for k in keyed(HOST_STATE + HOST_CMD, h)]  # "**" does not cover them
     rules: list[dict[str, Any]] = [
         {"id": "declare_and_query", "messages": others, "flows": ["ingress", "egress"],
-         "permission": "allow", "key_exprs": ["**"]},
+         "permission": "allow", "key_exprs": ["**"] + host_keys},
         {"id": "announce", "messages": ["declare_queryable"], "flows": ["egress"], "permission": "allow",
          "key_exprs": ["**"]},
         {"id": "deliver", "messages": list(DATA), "flows": ["egress"], "permission": "allow",
@@ -130,8 +166,12 @@ def access_control(acl: Acl, by_user: bool, by_cert: bool) -> dict[str, Any]:
     controller_rules = ["command", "configure"]
     if restricted:
         rules.append({"id": "read_all", "messages": list(DATA), "flows": ["egress"], "permission": "allow",
-                      "key_exprs": ["**"]})
+                      "key_exprs": ["**"] + [k for h in hosts for k in keyed(HOST_STATE, h)]})
         controller_rules.append("read_all")
+        if hosts:
+            rules.append({"id": "command_hosts", "messages": put, "flows": ["ingress"], "permission": "allow",
+                          "key_exprs": [k for h in hosts for k in keyed(HOST_CMD, h)]})
+            controller_rules.append("command_hosts")
     policies = [{"id": "everybody", "rules": ["declare_and_query", "announce", "deliver", "publish_open"],
                  "subjects": ["authenticated"]},
                 {"id": "controllers", "rules": controller_rules,
@@ -147,6 +187,13 @@ def access_control(acl: Acl, by_user: bool, by_cert: bool) -> dict[str, Any]:
                    "key_exprs": reads}]
         policies.append({"id": f"rig{i}", "rules": [f"rig{i}_publish", f"rig{i}_meta", f"rig{i}_read"],
                          "subjects": [subject(name) for name in names]})
+    for j, name in enumerate(hosts):  # a rig identity's own host keys
+        rules += [{"id": f"host{j}_publish", "messages": put, "flows": ["ingress"], "permission": "allow",
+                   "key_exprs": keyed(HOST_STATE, name)},
+                  {"id": f"host{j}_read", "messages": list(DATA), "flows": ["egress"], "permission": "allow",
+                   "key_exprs": keyed(HOST_CMD, name)}]
+        policies.append({"id": f"host{j}", "rules": [f"host{j}_publish", f"host{j}_read"],
+                         "subjects": [subject(name)]})
     if acl.monitors:
         rules += [{"id": "monitor_read", "messages": list(DATA), "flows": ["egress"], "permission": "allow",
                    "key_exprs": keyed(MONITOR_READ)},
