@@ -75,15 +75,24 @@ def machine_floor(seconds: float, period: float = 1e-3) -> dict:
             "stolen_percent": 100.0 * gaps.sum() / seconds, "longest_stall_ms": gaps.max() * 1e3}
 
 
-def _exchange_role(role: str, endpoint: str, rate: float, seconds: float, direct: bool) -> None:
+#: how the two processes of :func:`exchange_floor` reach each other: through the router (as clients),
+#: linked directly as peers (only the greater zenoh id dials: fleet.bus.session.DIRECT_PEER), or
+#: linked directly with zenoh's default of both dialling at once (the link race, for comparison)
+LINKS = ("routed", "direct", "direct-both-dial")
+BOTH_DIAL = {"scouting/gossip/autoconnect_strategy": {"to_router": "always", "to_peer": "always"}}
+
+
+def _exchange_role(role: str, endpoint: str, rate: float, seconds: float, link: str) -> None:
     """A child of :func:`exchange_floor`: ``rig`` publishes one sample per tick and waits for the
-    answer; ``echo`` answers every sample. Both print their CPU seconds over the exchange."""
+    answer; ``echo`` answers every sample. Both print their CPU seconds over the exchange; ``rig``
+    also whether it had a direct link when it started ticking and the first tick answered."""
     import select
 
     from fleet.bus.session import open_client, open_peer
 
     reduce_timer_slack()
-    session = open_peer([endpoint], lowlatency=True) if direct else open_client([endpoint], 30, lowlatency=True)
+    session = open_client([endpoint], 30, lowlatency=True) if link == "routed" else \
+        open_peer([endpoint], lowlatency=True, extra=BOTH_DIAL if link == "direct-both-dial" else None)
     with CpuWakeLatency(), session:
         if role == "echo":
             pub = session.declare_publisher("bench/cmd", express=True)
@@ -100,7 +109,8 @@ def _exchange_role(role: str, endpoint: str, rate: float, seconds: float, direct
         while not pub.matching_status.matching and time.monotonic() < deadline:
             time.sleep(0.01)
         time.sleep(0.3)
-        period, ticks, answered = 1.0 / rate, int(seconds * rate), 0
+        linked = int(bool(session.info.peers_zid()))
+        period, ticks, answered, first = 1.0 / rate, int(seconds * rate), 0, -1
         data = bytes(64)
         cpu0, t0 = time.process_time(), time.time() + 0.01
         for k in range(ticks):
@@ -109,19 +119,27 @@ def _exchange_role(role: str, endpoint: str, rate: float, seconds: float, direct
                 time.sleep(left)
             got.clear()
             pub.put(data)
-            answered += got.wait(period)
-        print(f"cpu {time.process_time() - cpu0} ticks {ticks} answered {answered}", flush=True)
+            if got.wait(period):
+                answered += 1
+                first = k if first < 0 else first
+        print(f"cpu {time.process_time() - cpu0} ticks {ticks} answered {answered} linked {linked} first {first}",
+              flush=True)
         sub.undeclare()
 
 
-def exchange_floor(rate: float, seconds: float, direct: bool = False) -> dict:
+def exchange_floor(rate: float, seconds: float, direct: bool = False, link: str | None = None) -> dict:
     """CPU per tick (us) of a bare two-process exchange through a router in this process (``direct``:
-    the two link directly as peers, as the hosts ``fleet run`` starts do; the router only introduces them)."""
+    the two link directly as peers, as ``--direct`` hosts do; the router only introduces them; ``link``
+    one of :data:`LINKS` overrides ``direct``). Also the share of exchanges answered within the
+    period, whether the rig had a direct link and the first tick answered (-1: none)."""
     from fleet.bus.session import GOSSIP, free_tcp_port, open_session, tcp_endpoint
 
+    link = link or ("direct" if direct else "routed")
+    if link not in LINKS:
+        raise ValueError(f"link {link!r}: expected one of {', '.join(LINKS)}")
     endpoint = tcp_endpoint(free_tcp_port())
     argv = [sys.executable, __file__, "--exchange-role"]
-    tail = [str(rate), str(seconds), "direct" if direct else "routed"]
+    tail = [str(rate), str(seconds), link]
     with open_session(listen=[endpoint], mode="router", lowlatency=True, extra=GOSSIP):
         echo = subprocess.Popen(argv + ["echo", endpoint, *tail], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                                 text=True)
@@ -139,11 +157,13 @@ def exchange_floor(rate: float, seconds: float, direct: bool = False) -> dict:
                 os.kill(echo.pid, signal.SIGKILL)
                 echo.wait()
     fields = rig.stdout.split()
-    rig_cpu, ticks, answered = float(fields[1]), int(fields[3]), int(fields[5])
+    rig_cpu, ticks, answered, linked, first = float(fields[1]), int(fields[3]), int(fields[5]), int(fields[7]), \
+        int(fields[9])
     echo_cpu = float(echo_out.split()[1])
     per = lambda cpu: cpu / ticks * 1e6  # noqa: E731
     return {"rig": per(rig_cpu), "echo": per(echo_cpu), "router": per(router_cpu),
-            "total": per(rig_cpu + echo_cpu + router_cpu), "answered_percent": 100.0 * answered / ticks}
+            "total": per(rig_cpu + echo_cpu + router_cpu), "answered_percent": 100.0 * answered / ticks,
+            "linked": bool(linked), "first_answered": first}
 
 
 def us(value) -> str:
@@ -173,7 +193,7 @@ def bus_run(N: int, rate: float, seconds: float, layout: str) -> dict:
 
 def main() -> None:
     if len(sys.argv) > 1 and sys.argv[1] == "--exchange-role":
-        _exchange_role(sys.argv[2], sys.argv[3], float(sys.argv[4]), float(sys.argv[5]), sys.argv[6] == "direct")
+        _exchange_role(sys.argv[2], sys.argv[3], float(sys.argv[4]), float(sys.argv[5]), sys.argv[6])
         return
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seconds", type=float, default=5.0, help="simulated (= wall) seconds per realtime run")

@@ -17,7 +17,7 @@ import numpy as np
 import zenoh
 
 from .hosttuning import reduce_timer_slack
-from .keys import fleet_key, vehicle_key
+from .keys import KeyNameError, fleet_key, parse_rig_key, rig_key, vehicle_key
 from .protocol import INFO, Control, Outbox, Role, Status
 from .security import Security
 from .session import open_client, open_peer
@@ -26,6 +26,8 @@ from .wire import FLEET_WIDE, DropCounter, Kind
 
 ABORTED_BY_BUS = "emergency stop (abort from the bus or a signal)"
 SUPERVISOR_LEFT = "emergency stop: the supervisor left the bus (its liveliness token disappeared)"
+#: s a direct controller host waits, before it arms, to reach the rigs whose states it needs
+DIRECT_LINK_TIMEOUT = 10.0
 
 #: console line of each status (``run``: the run number, ``reason``: why)
 STATUS_TEXT = {Status.IDLE: "waiting to be armed", Status.ARMED: "armed for run {run}", Status.RUNNING: "running run {run}",
@@ -52,7 +54,7 @@ class BusNode:
         no access control)."""
         if direct and security is not None:
             raise ValueError("direct peer links bypass the router's access control: not with a security file")
-        self.fleet, self.vehicles = fleet, list(vehicles)
+        self.fleet, self.vehicles, self.direct = fleet, list(vehicles), direct
         self.console, self.current_run = console, None
         reduce_timer_slack()  # before zenoh starts its threads, which inherit it
         self.say(f"connecting to {', '.join(connect)}")
@@ -120,6 +122,40 @@ class BusNode:
                 self.run_over.set()
         return self.session.liveliness().declare_subscriber(fleet_key(self.fleet, "control"), on_token, history=True)
 
+    def upstream_vehicles(self) -> list[str]:
+        """The vehicles whose rigs this node must reach before it arms: a controller host's served
+        vehicles (override to add the others whose states its gains need); none for a rig."""
+        return list(self.vehicles) if self.role == Role.AGENT else []
+
+    def unreachable_rigs(self, vehicles: list[str], timeout: float) -> list[str]:
+        """Those of ``vehicles`` whose rig's liveliness token this session does not see within
+        ``timeout`` s. Seeing it means the rig's declarations, and so its samples, reach this session
+        (a router answers only for what it forwards: not for a peer it left to link directly)."""
+        deadline = time.monotonic() + timeout
+        while True:
+            seen = set()
+            for reply in self.session.liveliness().get(rig_key(self.fleet, "*"), timeout=1.0):
+                try:
+                    seen.add(parse_rig_key(str(reply.ok.key_expr))[1])
+                except (AttributeError, KeyNameError):  # an error reply (ok is None) or a foreign key
+                    continue
+            missing = [v for v in vehicles if v not in seen]
+            if not missing or time.monotonic() >= deadline or self.stopping.is_set():
+                return missing
+            time.sleep(0.1)
+
+    def direct_link_problem(self, timeout: float = DIRECT_LINK_TIMEOUT) -> str:
+        """Why this direct peer cannot arm ('' if it can): the rigs of :meth:`upstream_vehicles` it
+        does not reach, i.e. no direct link to their host (the router that introduces peers needs
+        gossip; a router does not forward between peers) and no route through the router either."""
+        missing = self.unreachable_rigs(self.upstream_vehicles(), timeout)
+        if not missing:
+            return ""
+        linked = ", ".join(str(z) for z in self.session.info.peers_zid()) or "none"
+        return (f"direct peer link: the rig of {', '.join(missing)} is not reachable within {timeout:g} s (peers "
+                f"linked: {linked}); --direct needs a router whose gossip introduces the peers (the one "
+                f"'fleet run' hosts), not 'fleet router'; without --direct the hosts go through the router")
+
     def install_signal_handlers(self) -> None:
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, lambda *_: (self.stopping.set(), self.abort.set()))
@@ -181,7 +217,12 @@ class BusNode:
 
     def status(self, code: Status, tick: int = 0, reason: str = "", vehicles: list[str] | None = None) -> None:
         """Publish a status for ``vehicles`` (default: every one served); a reason (refusal, abort,
-        error) also goes to each vehicle's log key (and every status to the console, see :meth:`say`)."""
+        error) also goes to each vehicle's log key (and every status to the console, see :meth:`say`).
+        A direct node arms only once it reaches its rigs (:meth:`direct_link_problem`), else it refuses."""
+        if code == Status.ARMED and self.direct:
+            problem = self.direct_link_problem()
+            if problem:
+                code, reason = Status.REFUSED, problem
         for vid in self.vehicles if vehicles is None else vehicles:
             self.say(STATUS_TEXT[code].format(run=self.current_run, reason=reason or "no reason given"), vid)
             if reason:

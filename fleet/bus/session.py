@@ -142,15 +142,25 @@ def open_client(connect: Sequence[str], timeout: float = 30.0, extra: Mapping[st
 
 #: a router that tells the peers connected to it about each other (zenoh's gossip; no multicast)
 GOSSIP = {"scouting/gossip/enabled": True, "scouting/multicast/enabled": False}
+#: a direct peer: told by the router's gossip about another peer, only the peer with the greater
+#: zenoh id dials it. With zenoh's default ("always") both dial at once; on the lowlatency transport,
+#: which holds one link per peer, the second link is refused and its teardown kills the first one
+#: ("Batch len is invalid" in zenoh's debug log), in about one start in three on loopback. Nobody
+#: dials again, and a router does not forward between two peers it has told about each other: the
+#: samples between them went nowhere (benchmarks/bench_bus_direct.py reproduces it).
+DIRECT_PEER = {**GOSSIP, "scouting/gossip/autoconnect": ["router", "peer"],
+               "scouting/gossip/autoconnect_strategy": {"to_router": "always", "to_peer": "greater-zid"}}
 
 
-def open_peer(connect: Sequence[str], lowlatency: bool = False) -> zenoh.Session:
+def open_peer(connect: Sequence[str], lowlatency: bool = False, extra: Mapping[str, Any] | None = None) -> zenoh.Session:
     """A peer session on loopback that joins the router at ``connect`` and, told by the router's
-    gossip (:data:`GOSSIP`) about the other peers, links to each of them directly: samples between
-    two peers skip the router hop. Only for a bus without access control: the links between peers
-    bypass the router's ACL. Opt-in (``--direct``): in one benchmark run a controller host
-    so linked received no state at all (not understood yet), so ``fleet run`` does not use it."""
-    return open_session(connect=connect, listen=["tcp/127.0.0.1:0"], mode="peer", extra=GOSSIP, lowlatency=lowlatency)
+    gossip (:data:`GOSSIP`) about the other peers, links to each of them directly (:data:`DIRECT_PEER`):
+    samples between two peers skip the router hop. Only for a bus without access control: the links
+    between peers bypass the router's ACL. A router without gossip (``fleet router``) never introduces
+    the peers, and then nothing flows between them: a node checks its links before it arms
+    (:meth:`fleet.bus.node.BusNode.direct_link_problem`). ``extra`` overrides zenoh settings."""
+    return open_session(connect=connect, listen=["tcp/127.0.0.1:0"], mode="peer", extra={**DIRECT_PEER, **(extra or {})},
+                        lowlatency=lowlatency)
 
 
 def tcp_endpoint(port: int, host: str = "127.0.0.1") -> str:
