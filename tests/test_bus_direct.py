@@ -1,0 +1,196 @@
+"""Direct peer links (``--direct``): two peers the router's gossip introduces link to each other and
+exchange samples from the first one on; a direct controller host that cannot reach its rigs refuses
+to arm, so a run whose controller would receive nothing never reports ``completed``.
+
+Real zenoh sessions and ``fleet`` processes on loopback; every wait bounded, every process ended by
+its PID. (Zenoh's default, both peers dialling each other at once, broke the lowlatency link in about
+one start in three: benchmarks/bench_bus_direct.py measures it.)
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+from procs import fleet_process, stop
+from test_bus_hosts import IDS, params_file
+from test_bus_run import relative_difference, short_experiment
+
+from fleet.bus.backend import BusBackend
+from fleet.bus.session import GOSSIP, free_tcp_port, open_session, tcp_endpoint
+from fleet.bus.supervisor import BusPlan, BusRunError
+from fleet.pipeline import prepare, run_strategy
+
+pytestmark = pytest.mark.bus
+
+#: one side of the exchange: ``echo`` answers every sample; ``rig`` sends SAMPLES samples, one at a
+#: time, each waiting (at most 2 s) for its answer, and prints "linked <0|1> answered <n> first <k>"
+PEER = textwrap.dedent("""
+    import sys, threading, time
+    from fleet.bus.session import open_peer
+    role, endpoint, samples = sys.argv[1], sys.argv[2], int(sys.argv[3])
+    with open_peer([endpoint], lowlatency=True) as session:
+        if role == "echo":
+            pub = session.declare_publisher("direct/cmd")
+            with session.declare_subscriber("direct/state", lambda s: pub.put(s.payload)):
+                print("ready", flush=True)
+                sys.stdin.read()  # until the test closes our stdin
+            sys.exit(0)
+        got = threading.Semaphore(0)
+        pub = session.declare_publisher("direct/state")
+        sub = session.declare_subscriber("direct/cmd", lambda s: got.release())
+        deadline = time.monotonic() + 5.0
+        while not session.info.peers_zid() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        linked = int(bool(session.info.peers_zid()))
+        time.sleep(0.05)  # the link's declarations are exchanged right after it comes up
+        answered, first = 0, -1
+        for k in range(samples):
+            pub.put(k.to_bytes(4, "little"))
+            if got.acquire(timeout=2.0):
+                answered += 1
+                first = k if first < 0 else first
+            elif answered == 0 and k >= 2:
+                break  # nothing comes back: no need to wait 2 s per sample
+        print(f"linked {linked} answered {answered} first {first}", flush=True)
+""")
+STARTS = 6
+SAMPLES = 100
+#: a member of a mesh of direct peers: prints how many of the others it is linked to after 5 s at most
+MEMBER = textwrap.dedent("""
+    import sys, time
+    from fleet.bus.session import open_peer
+    endpoint, others = sys.argv[1], int(sys.argv[2])
+    with open_peer([endpoint], lowlatency=True) as session:
+        deadline = time.monotonic() + 5.0
+        while len(session.info.peers_zid()) < others and time.monotonic() < deadline:
+            time.sleep(0.01)
+        time.sleep(0.5)  # a link broken by a second one goes within milliseconds
+        print(len(session.info.peers_zid()), flush=True)
+        sys.stdin.read()  # stay in the mesh until the test closes our stdin
+""")
+MESH = 4  # six links per start: the old race (both ends dialling) broke some link in most starts
+
+
+def exchange(endpoint: str, env: dict) -> str:
+    """One echo and one rig process, both direct peers of the router at ``endpoint``; the rig's line."""
+    echo = subprocess.Popen([sys.executable, "-c", PEER, "echo", endpoint, "0"], stdin=subprocess.PIPE,
+                            stdout=subprocess.PIPE, text=True, env=env)
+    try:
+        assert echo.stdout.readline().strip() == "ready", "the echo peer did not start"
+        rig = subprocess.run([sys.executable, "-c", PEER, "rig", endpoint, str(SAMPLES)], capture_output=True,
+                             text=True, timeout=60, env=env)
+        assert rig.returncode == 0, rig.stderr[-2000:]
+        return rig.stdout.strip()
+    finally:
+        if echo.poll() is None:
+            echo.stdin.close()
+            try:
+                echo.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                os.kill(echo.pid, signal.SIGKILL)
+                echo.wait()
+
+
+@pytest.mark.zenoh
+def test_two_direct_peers_link_and_exchange_every_sample_from_the_first_on():
+    """Router with gossip (as ``fleet run`` hosts it) and two ``open_peer`` processes, started
+    :data:`STARTS` times: every time they link, and every sample is answered, from the first on."""
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(Path(__file__).resolve().parents[1]),
+                                                         os.environ.get("PYTHONPATH", "")])}
+    lines = []
+    for _ in range(STARTS):
+        endpoint = tcp_endpoint(free_tcp_port())
+        with open_session(listen=[endpoint], mode="router", lowlatency=True, extra=GOSSIP):
+            lines.append(exchange(endpoint, env))
+    assert lines == [f"linked 1 answered {SAMPLES} first 0"] * STARTS, lines
+
+
+@pytest.mark.zenoh
+def test_every_pair_of_a_mesh_of_direct_peers_links():
+    """:data:`MESH` direct peer processes join a router with gossip at once, three times: each one
+    ends up linked to every other (a link that never comes up carries nothing at all)."""
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(Path(__file__).resolve().parents[1]),
+                                                         os.environ.get("PYTHONPATH", "")])}
+    counts = []
+    for _ in range(3):
+        endpoint = tcp_endpoint(free_tcp_port())
+        with open_session(listen=[endpoint], mode="router", lowlatency=True, extra=GOSSIP):
+            members = [subprocess.Popen([sys.executable, "-c", MEMBER, endpoint, str(MESH - 1)], stdin=subprocess.PIPE,
+                                        stdout=subprocess.PIPE, text=True, env=env) for _ in range(MESH)]
+            try:
+                counts.append([m.stdout.readline().strip() for m in members])
+            finally:
+                for m in members:
+                    m.stdin.close()
+                for m in members:
+                    try:
+                        m.wait(timeout=10)
+                    except subprocess.TimeoutExpired:
+                        os.kill(m.pid, signal.SIGKILL)
+                        m.wait()
+    assert counts == [[str(MESH - 1)] * MESH] * 3, counts
+
+
+def hosts(tmp_path: Path, exp, endpoint: str, rig_config: Path | None = None) -> list[subprocess.Popen]:
+    """A rig host of every vehicle and a controller host of all, both started by hand with --direct."""
+    p = [a for vid in IDS for a in ("--params", str(params_file(tmp_path, exp, vid)))]
+    ids = [a for vid in IDS for a in ("--id", vid)]
+    extra = ["--rig-config", str(rig_config)] if rig_config else []
+    common = ["--fleet", exp.name, "--connect", endpoint, "--direct", "--once"]
+    return [fleet_process("rig", *ids, "--vehicle", "tandem3dof", *p, *extra, *common, log=tmp_path / "host-rig.log"),
+            fleet_process("agent", "--all", *common, log=tmp_path / "host-agent.log")]
+
+
+def test_direct_hosts_fly_a_lockstep_run_equal_to_the_simulation(tmp_path):
+    """Rig host and controller host as direct peers of a router with gossip: states and commands
+    only flow over their own link (a router does not forward between peers), and the lockstep run
+    equals the simulation."""
+    endpoint = tcp_endpoint(free_tcp_port())
+    exp = short_experiment(tmp_path, duration=0.3, remote_rigs=IDS, remote_agents=IDS, connect=[endpoint])
+    with open_session(listen=[endpoint], mode="router", lowlatency=True, extra=GOSSIP):
+        procs = hosts(tmp_path, exp, endpoint)
+        try:
+            plan = BusPlan(mode="lockstep", connect=[endpoint], remote_rigs=IDS, remote_agents=IDS, rig_timeout=60.0)
+            _, bus_report = run_strategy(exp, prepare(exp), "serial", progress=False,
+                                         backend=BusBackend(plan, tmp_path / "bus"))
+            assert bus_report["status"] == "completed", bus_report["message"]
+            _, sim_report = run_strategy(exp, prepare(exp), "serial", progress=False)
+            assert relative_difference(sim_report, bus_report) <= 1e-9
+        finally:
+            for proc in reversed(procs):
+                stop(proc)
+
+
+def test_a_direct_controller_host_that_cannot_reach_its_rigs_refuses_and_the_run_does_not_complete(tmp_path):
+    """Direct hosts on ``fleet router`` (no gossip: the peers are never introduced, and the router
+    does not forward between peers, so no state would reach the controller). Realtime, with the
+    rigs' watchdog relaxed so that nothing else ends the run: before the fix the controller armed,
+    received nothing, and the run reported ``completed``; now the controller host refuses to arm."""
+    endpoint = tcp_endpoint(free_tcp_port())
+    exp = short_experiment(tmp_path, duration=1.0, rate=200.0, remote_rigs=IDS, remote_agents=IDS,
+                           connect=[endpoint])
+    relaxed = tmp_path / "rig-config.yaml"
+    relaxed.write_text(yaml.safe_dump({"safety": {"watchdog_time": 30.0, "startup_grace": 30.0}}))
+    router = fleet_process("router", "--listen", endpoint, log=tmp_path / "router.log")
+    procs = [router]
+    try:
+        time.sleep(1.0)
+        procs += hosts(tmp_path, exp, endpoint, relaxed)
+        plan = BusPlan(mode="realtime", connect=[endpoint], remote_rigs=IDS, remote_agents=IDS, rig_timeout=60.0)
+        with pytest.raises(BusRunError) as err:
+            _, report = run_strategy(exp, prepare(exp), "serial", progress=False,
+                                     backend=BusBackend(plan, tmp_path / "bus"))
+            pytest.fail(f"the run ended {report['status']!r} although the controller reached no rig")
+        assert "refused to arm" in str(err.value) and "direct peer link" in str(err.value), str(err.value)
+        assert all(vid in str(err.value) for vid in IDS), str(err.value)
+    finally:
+        for proc in reversed(procs):
+            stop(proc)
