@@ -147,7 +147,7 @@ def exchange_floor(rate: float, seconds: float, direct: bool = False, link: str 
             assert echo.stdout.readline().startswith("ready"), "the echo process did not start"
             cpu0 = time.process_time()
             rig = subprocess.run(argv + ["rig", endpoint, *tail], capture_output=True, text=True,
-                                 timeout=seconds + 120)
+                                 timeout=seconds + 120, check=False)
             router_cpu = time.process_time() - cpu0
             echo.stdin.close()
             echo_out = echo.stdout.read()

@@ -69,9 +69,11 @@ def hosts_run(N: int, rate: float, seconds: float, direct: bool) -> dict:
             (work / f"{v.id}.yaml").write_text(yaml.safe_dump({"vehicle": v.vtype.name, "params": dict(v.params)}))
             rig += ["--id", v.id, "--params", str(work / f"{v.id}.yaml")]
         common = ["--fleet", exp.name, "--connect", endpoint, "--once"] + (["--direct"] if direct else [])
-        procs = [subprocess.Popen([sys.executable, "-m", "fleet.cli", *argv, *common], stdin=subprocess.DEVNULL,
-                                  stdout=open(work / f"{name}.log", "w"), stderr=subprocess.STDOUT)
-                 for name, argv in (("rig", rig), ("agent", ["agent", "--all"]))]
+        procs = []
+        for name, argv in (("rig", rig), ("agent", ["agent", "--all"])):
+            with open(work / f"{name}.log", "w") as log:
+                procs.append(subprocess.Popen([sys.executable, "-m", "fleet.cli", *argv, *common],
+                                              stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT))
         t0 = time.perf_counter()
         try:
             plan = BusPlan(mode="realtime", connect=[endpoint], remote_rigs=ids, remote_agents=ids, rig_timeout=120.0)

@@ -86,7 +86,7 @@ def exchange(endpoint: str, env: dict) -> str:
     try:
         assert echo.stdout.readline().strip() == "ready", "the echo peer did not start"
         rig = subprocess.run([sys.executable, "-c", PEER, "rig", endpoint, str(SAMPLES)], capture_output=True,
-                             text=True, timeout=60, env=env)
+                             text=True, timeout=60, env=env, check=False)
         assert rig.returncode == 0, rig.stderr[-2000:]
         return rig.stdout.strip()
     finally:

@@ -152,9 +152,10 @@ class BusNode:
         if not missing:
             return ""
         linked = ", ".join(str(z) for z in self.session.info.peers_zid()) or "none"
-        return (f"direct peer link: the rig of {', '.join(missing)} is not reachable within {timeout:g} s (peers "
-                f"linked: {linked}); --direct needs a router whose gossip introduces the peers (the one "
-                f"'fleet run' hosts), not 'fleet router'; without --direct the hosts go through the router")
+        rigs = f"the rigs of {', '.join(missing)} are" if len(missing) > 1 else f"the rig of {missing[0]} is"
+        return (f"direct peer link: {rigs} not reachable within {timeout:g} s (peers linked: {linked}); --direct "
+                "needs a router whose gossip introduces the peers (the one 'fleet run' hosts), not 'fleet router'; "
+                "without --direct the hosts go through the router")
 
     def install_signal_handlers(self) -> None:
         for sig in (signal.SIGINT, signal.SIGTERM):
