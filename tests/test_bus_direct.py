@@ -76,7 +76,8 @@ MEMBER = textwrap.dedent("""
         print(len(session.info.peers_zid()), flush=True)
         sys.stdin.read()  # stay in the mesh until the test closes our stdin
 """)
-MESH = 4  # six links per start: the old race (both ends dialling) broke some link in most starts
+MESH = 4  # six links per start: the old race (both ends dialling) broke some link in 3 of 4 tries of 3 starts
+MESH_STARTS = 5
 
 
 def exchange(endpoint: str, env: dict) -> str:
@@ -115,12 +116,12 @@ def test_two_direct_peers_link_and_exchange_every_sample_from_the_first_on():
 
 @pytest.mark.zenoh
 def test_every_pair_of_a_mesh_of_direct_peers_links():
-    """:data:`MESH` direct peer processes join a router with gossip at once, three times: each one
+    """:data:`MESH` direct peer processes join a router with gossip at once, :data:`MESH_STARTS` times: each one
     ends up linked to every other (a link that never comes up carries nothing at all)."""
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(Path(__file__).resolve().parents[1]),
                                                          os.environ.get("PYTHONPATH", "")])}
     counts = []
-    for _ in range(3):
+    for _ in range(MESH_STARTS):
         endpoint = tcp_endpoint(free_tcp_port())
         with open_session(listen=[endpoint], mode="router", lowlatency=True, extra=GOSSIP):
             members = [subprocess.Popen([sys.executable, "-c", MEMBER, endpoint, str(MESH - 1)], stdin=subprocess.PIPE,
@@ -136,7 +137,7 @@ def test_every_pair_of_a_mesh_of_direct_peers_links():
                     except subprocess.TimeoutExpired:
                         os.kill(m.pid, signal.SIGKILL)
                         m.wait()
-    assert counts == [[str(MESH - 1)] * MESH] * 3, counts
+    assert counts == [[str(MESH - 1)] * MESH] * MESH_STARTS, counts
 
 
 def hosts(tmp_path: Path, exp, endpoint: str, rig_config: Path | None = None) -> list[subprocess.Popen]:
