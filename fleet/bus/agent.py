@@ -130,11 +130,18 @@ class ControllerHost(BusNode):
                     return 7
         self.run_cpu = time.process_time() - cpu0
         self.report_drops()
+        if self.last < 0 and not self.abort.is_set():  # not one tick controlled: the run must not end as if it had flown under control
+            self.status(Status.ERROR, 0, "no measurements arrived during the run: no tick was controlled")
+            return 8
         if self.k >= self.ticks or (self.run_over.is_set() and not self.abort.is_set()):
             self.status(Status.DONE, self.k - 1)  # realtime: late ticks may have been skipped
             return 0
         self.status(Status.ABORTED, self.k, self.abort_reason)
         return 6
+
+    def upstream_vehicles(self) -> list[str]:
+        """Every vehicle whose state the served gains need (a direct peer reaches their rigs before arming)."""
+        return [self.exp.vehicles[j].id for j in sorted(self.needed)]
 
     def subscribe(self) -> list:
         """Subscribe to the measured states the served vehicles' gains need: the bundle of every

@@ -191,6 +191,12 @@ class TruthTable:
         with self.lock:
             return bool(self.have_truth[:, vehicle].all())
 
+    def uncommanded(self) -> list[int]:
+        """The vehicles to which no command came in time at any tick recorded (none recorded: not listed)."""
+        with self.lock:
+            lat = self.latency[self.have_truth.all(axis=1)]
+        return [i for i in range(lat.shape[1]) if lat.shape[0] and np.isinf(lat[:, i]).all()]
+
     def progress(self) -> int:
         """Number of leading ticks whose truth has arrived from every rig."""
         with self.lock:

@@ -62,6 +62,7 @@ class BusPlan:
     lowlatency: bool = True  # zenoh's lowlatency transport on the links whose both ends ask for it
     recorder_sync: float = SYNC_PERIOD  # s between the recorder's fsyncs (its unsynced window)
     layout: str = "hosts"  # hosts: one rig host + one controller host for what runs here; per-vehicle: one of each
+    direct: bool = True  # hosts layout, own router, no security file: the hosts link as peers (fleet.bus.session.open_peer)
 
 
 class BusRunError(RuntimeError):
@@ -285,6 +286,9 @@ class Supervisor:
             for vid in agents:
                 self._start(base + ["agent", "--id", vid, *common], f"{vid}-agent", f"agent {vid}")
             return
+        if self.plan.direct and not self.plan.connect and not self.plan.security_file:  # our own router, no ACL
+            common.append("--direct")  # the two hosts link directly: states and commands skip the router hop
+            rig_start.append("--direct")
         if rigs:
             host = [{"id": v.id, "vehicle": v.vtype.name, "params": f"{v.id}-params.yaml", "driver": "sim",
                      **({"rig_config": rig_config.name} if rig_config else {})} for v in rigs]
@@ -365,6 +369,10 @@ class Supervisor:
                     return "aborted: " + "; ".join(faults or [f"{i} {s[0].name}" for i, s in bad]), \
                         f"bus run aborted at tick {min(s[1] for _, s in bad)}; the log up to there is kept"
                 if all(s[0] == Status.DONE for s in rigs.values()) and done >= ticks:
+                    blind = [ids[i] for i in recorder.uncommanded()]  # flown on the trim input throughout
+                    if blind:
+                        return f"aborted: no command reached {', '.join(blind)} in the whole run", \
+                            "every tick of those vehicles flew on its held input: their controller received nothing"
                     return "completed", ""
                 if done != last:
                     last, last_change = done, time.monotonic()

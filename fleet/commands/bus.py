@@ -80,8 +80,9 @@ def add_node_options(p: argparse.ArgumentParser) -> None:
     add_lowlatency(p)
     p.add_argument("--direct", action="store_true",
                    help="join as a zenoh peer on loopback that links directly to the other peers the router tells it "
-                        "about (samples between two such hosts skip the router hop); only on a bus without access "
-                        "control, since those links bypass the router's ACL (experimental: see fleet.bus.session.open_peer)")
+                        "about (samples between two such hosts skip the router hop); needs a router with gossip (the "
+                        "one fleet run hosts; not 'fleet router') and a bus without access control, since those links "
+                        "bypass the router's ACL; a controller host arms only once it reaches its rigs")
 
 
 def add_connect(p: argparse.ArgumentParser) -> None:

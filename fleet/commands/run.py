@@ -48,7 +48,7 @@ def bus_plan(exp, args: argparse.Namespace):
                    safety=b.safety.model_dump(exclude_none=True) if b.safety else None, host_tuning=HostSettings.parse(b.host_tuning).to_config(),
                    lowlatency=b.lowlatency if args.lowlatency is None else args.lowlatency,
                    recorder_sync=b.recorder_sync if args.recorder_sync is None else args.recorder_sync,
-                   layout=b.layout,
+                   layout=b.layout, direct=b.direct,
                    security_file=args.security or (exp.path.parent / b.security if b.security else None))
 
 

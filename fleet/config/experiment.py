@@ -407,6 +407,10 @@ class BackendSpec(Spec):
     layout: Literal["hosts", "per-vehicle"] = Field(
         "hosts", description="processes fleet run starts: one rig host and one controller host for every vehicle it "
         "simulates (hosts), or one rig and one agent process per vehicle (per-vehicle)")
+    direct: bool = Field(
+        True, description="hosts layout on fleet run's own loopback router without a security file: the rig host and "
+        "the controller host link directly as zenoh peers (states and commands skip the router hop; the recorder "
+        "still gets its samples through the router)")
 
     @field_validator("remote_rigs", "remote_agents")
     @classmethod
