@@ -19,8 +19,12 @@ Floors, measured in the same run with the same host tuning (0 us CPU wake-up lat
   CPU per tick of the three (the issue's "two-process floor");
 * zenoh latency: a raw two-process ping-pong round trip on loopback.
 
+The hosts layout runs twice: as ``fleet run`` starts it (the two hosts linked directly as zenoh
+peers, bundles of states and commands) and routed (``backend.direct: false``: every sample through
+the router, as on a secured bus).
+
 Usage: ``python3 benchmarks/bench_bus.py [--seconds 5] [--cases 3@1000,10@500,30@200]
-[--layouts hosts,per-vehicle]``.
+[--layouts hosts,hosts-routed,per-vehicle]``.
 """
 
 from __future__ import annotations
@@ -171,7 +175,8 @@ def us(value) -> str:
 
 
 def bus_run(N: int, rate: float, seconds: float, layout: str) -> dict:
-    """One realtime serial run; its timing section and wall time."""
+    """One realtime serial run; its timing section and wall time. ``layout``: ``hosts`` (as fleet run
+    starts them: linked directly), ``hosts-routed`` (the same through the router) or ``per-vehicle``."""
     exp = experiment(N, rate, seconds)
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()
@@ -179,7 +184,8 @@ def bus_run(N: int, rate: float, seconds: float, layout: str) -> dict:
         # (rig_timeout: 61 processes of N = 30 per vehicle take minutes to start on 2 cores)
         # (the envelope merges onto the type's defaults state by state: every state is widened)
         limits = exp.vehicles[0].vtype.safety_defaults
-        plan = BusPlan(mode="realtime", layout=layout, rig_timeout=600.0,
+        plan = BusPlan(mode="realtime", layout=layout.removesuffix("-routed"), direct=layout == "hosts",
+                       rig_timeout=600.0,
                        safety={"watchdog_time": 30.0, "startup_grace": 30.0,
                                "envelope": {k: [-1e6, 1e6] for k in limits.get("envelope", {})},
                                "inputs": {k: [-1e6, 1e6] for k in limits.get("inputs", {})}})
@@ -198,7 +204,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--seconds", type=float, default=5.0, help="simulated (= wall) seconds per realtime run")
     ap.add_argument("--cases", default="3@1000,10@500,30@200", help="N@rate_hz, comma-separated")
-    ap.add_argument("--layouts", default="hosts,per-vehicle", help="comma-separated: hosts, per-vehicle")
+    ap.add_argument("--layouts", default="hosts,hosts-routed,per-vehicle",
+                    help="comma-separated: hosts (linked directly, as fleet run starts them), hosts-routed, per-vehicle")
     args = ap.parse_args()
     cases = [(int(c.split("@")[0]), float(c.split("@")[1])) for c in args.cases.split(",")]
     layouts = args.layouts.split(",")
@@ -223,9 +230,10 @@ def main() -> None:
         loop = f["loop"]
         print(f"| {rate:g} Hz | {loop['late_us'][0]:.0f} / {loop['late_us'][1]:.0f} | {loop['late_percent']:.2f} % | "
               f"{exchange(f['exchange'])} | {exchange(f['direct'])} |", flush=True)
-    print("| run | layout | status | misses | floor | p50 us | p99 us | CPU us/tick all (rigs+agents+supervisor) | "
-          "CPU / exchange floor (routed, direct) |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("| run | layout | status | misses | floor | p50 us | p99 us | latency / ping-pong (p50, p99) | "
+          "CPU us/tick all (rigs+agents+supervisor) | CPU / exchange floor (routed, direct) |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    ratio = lambda v, floor: "lost" if v is None else f"{v / floor:.1f}x"  # noqa: E731
     for N, rate in cases:
         for layout in layouts:
             r = bus_run(N, rate, args.seconds, layout)
@@ -238,6 +246,7 @@ def main() -> None:
             f = floors[rate]
             print(f"| N={N} at {rate:g} Hz ({r['wall']:.0f} s wall) | {layout} | {r['status'][:40]} | "
                   f"{t['miss_percent']:.2f} % | {f['loop']['late_percent']:.2f} % | {us(lat['p50'])} | {us(lat['p99'])} | "
+                  f"{ratio(lat['p50'], np.percentile(rtt, 50))}, {ratio(lat['p99'], np.percentile(rtt, 99))} | "
                   f"{cpu.get('total', float('nan')):.0f} ({cpu.get('rigs', 0):.0f}+{cpu.get('agents', 0):.0f}+"
                   f"{cpu.get('supervisor', 0):.0f}) | {cpu.get('total', float('nan')) / f['exchange']['total']:.2f}x, "
                   f"{cpu.get('total', float('nan')) / f['direct']['total']:.2f}x |",

@@ -19,7 +19,7 @@ import zenoh
 from .hosttuning import reduce_timer_slack
 from .keys import KeyNameError, fleet_key, parse_rig_key, rig_key, vehicle_key
 from .protocol import INFO, Control, Outbox, Role, Status
-from .security import Security
+from .security import Security, SecurityConfigError, secure_endpoints
 from .session import open_client, open_peer
 from .wire import FLEET_WIDE, DropCounter, Kind
 
@@ -57,7 +57,7 @@ class BusNode:
         self.fleet, self.vehicles, self.direct = fleet, list(vehicles), direct
         self.console, self.current_run = console, None
         reduce_timer_slack()  # before zenoh starts its threads, which inherit it
-        self.say(f"connecting to {', '.join(connect)}")
+        self.say(f"connecting to {', '.join(_as_dialled(connect, security))}")
         self.session: zenoh.Session = open_peer(connect, lowlatency) if direct else open_client(
             connect, connect_timeout, security=security, lowlatency=lowlatency,
             on_wait=lambda waited: self.say(f"no router answers at {', '.join(connect)} within {waited:.0f} s; "
@@ -240,3 +240,12 @@ class BusNode:
             self.session.close()
         except zenoh.ZError:
             pass
+
+
+def _as_dialled(connect: list[str], security: Security | None) -> list[str]:
+    """The endpoints as the session dials them (``tls/...`` when the security file turns TLS on);
+    as given if they are malformed (opening the session then says what is wrong with them)."""
+    try:
+        return secure_endpoints(connect, security)
+    except SecurityConfigError:
+        return list(connect)

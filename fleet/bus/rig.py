@@ -81,6 +81,8 @@ class RigProcess(BusNode):
         self._cmd_index: dict[str, int] = {}  # cmd key -> fleet index, of the vehicles served
         self.bundled: list[str] = []  # the vehicles whose states and commands go in this host's bundles
         self.group: SimGroup | None = None  # the simulated plants of the run, advanced together
+        self.state_bundle: BundleOutbox | None = None  # while a bundling run flies
+        self._bundle_origins: BundleOrigins | None = None  # the vehicles this host's command bundles may carry
 
     # ----------------------------------------------------------------- serving
     def run_once(self, run: int) -> int:
