@@ -17,13 +17,16 @@ import textwrap
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 from procs import fleet_process, stop
 from test_bus_hosts import IDS, params_file
 from test_bus_run import relative_difference, short_experiment
 
+from fleet.bus import wire
 from fleet.bus.backend import BusBackend
+from fleet.bus.recorder import TruthTable
 from fleet.bus.session import GOSSIP, free_tcp_port, open_session, tcp_endpoint
 from fleet.bus.supervisor import BusPlan, BusRunError
 from fleet.pipeline import prepare, run_strategy
@@ -195,3 +198,18 @@ def test_a_direct_controller_host_that_cannot_reach_its_rigs_refuses_and_the_run
     finally:
         for proc in reversed(procs):
             stop(proc)
+
+
+def test_the_recorder_names_a_vehicle_that_no_command_reached_in_any_tick():
+    """What makes the supervisor report such a run aborted rather than completed: latency -1 (no
+    command within two periods) in every recorded tick of that vehicle."""
+    exp = short_experiment(Path("."), duration=0.05, rate=100.0)
+    table = TruthTable(exp, [np.zeros(6)] * exp.N)
+    n, m, p = 6, 2, exp.vehicles[0].vtype.p
+    for i in range(exp.N):
+        rows = np.zeros((exp.run.ticks, n + m + 2 * p + 3))
+        rows[:, -3] = -1.0 if i == 1 else 2e-4  # heli2: never a command in time
+        if i == 2:
+            rows[3, -3] = -1.0  # heli3: one late command is a miss, not a vehicle out of control
+        assert table.ingest(wire.Message(wire.Kind.STATE, rows.ravel(), vehicle=i, tick=0))
+    assert table.uncommanded() == [1]

@@ -369,10 +369,10 @@ class Supervisor:
                     return "aborted: " + "; ".join(faults or [f"{i} {s[0].name}" for i, s in bad]), \
                         f"bus run aborted at tick {min(s[1] for _, s in bad)}; the log up to there is kept"
                 if all(s[0] == Status.DONE for s in rigs.values()) and done >= ticks:
-                    blind = [ids[i] for i in recorder.uncommanded()]  # flown on the trim input throughout
+                    blind = [ids[i] for i in recorder.uncommanded()]  # flown on the held input throughout
                     if blind:
-                        return f"aborted: no command reached {', '.join(blind)} in the whole run", \
-                            "every tick of those vehicles flew on its held input: their controller received nothing"
+                        return f"aborted: no command reached {', '.join(blind)} within two periods at any tick", \
+                            "every tick of those vehicles flew on its held input: they were never under control"
                     return "completed", ""
                 if done != last:
                     last, last_change = done, time.monotonic()
