@@ -1,8 +1,9 @@
 """Where the CPU goes in a realtime bus run, per process role: py-spy samples plus /proc thread times.
 
 Flies ``experiments/liu2006_elevation_step.yaml`` (N = 3 at 1 kHz, serial strategy) with
-``fleet run --backend bus --mode realtime`` in today's per-vehicle layout (one rig and one agent
-process per vehicle; the supervisor process hosts the router and the recorder) and, in a window
+``fleet run --backend bus --mode realtime`` in the hosts layout (``--layout hosts``, default: one rig
+host and one controller host, linked directly, with bundles) or the per-vehicle layout (one rig and
+one agent process per vehicle); the supervisor process hosts the router and the recorder. In a window
 of the steady flight, measures every process:
 
 * ``/proc/PID/task/*/stat``: utime and stime of every thread over the window. Threads named like
@@ -95,7 +96,7 @@ def classify(stack: str) -> str:
     return "other"
 
 
-def experiment_file(tmp: Path, seconds: float, hover: bool) -> Path:
+def experiment_file(tmp: Path, seconds: float, hover: bool, layout: str = "hosts") -> Path:
     doc = copy.deepcopy(yaml.safe_load(EXPERIMENT.read_text()))
     doc["name"] = "profile-bus"
     doc["design"]["strategies"] = {"serial": None}
@@ -105,7 +106,7 @@ def experiment_file(tmp: Path, seconds: float, hover: bool) -> Path:
     # profiling, not safety: neither the watchdog nor the envelope may end the run (a loaded host
     # that misses most deadlines makes the loop unstable; the work per tick stays the same)
     wide = {name: [-1e6, 1e6] for name in STATES}
-    doc["backend"] = {"type": "bus", "mode": "realtime",
+    doc["backend"] = {"type": "bus", "mode": "realtime", "layout": layout,
                       "safety": {"watchdog_time": 30.0, "startup_grace": 30.0, "envelope": wide}}
     path = tmp / "profile-bus.yaml"
     path.write_text(yaml.safe_dump(doc, sort_keys=False))
@@ -139,7 +140,8 @@ def role_of(pid: int) -> str | None:
     args = [a.decode() for a in argv]
     for role in ("rig", "agent"):
         if role in args:
-            vehicle = args[args.index("--id") + 1] if "--id" in args else "?"
+            vehicle = "host" if "--host" in args or "--all" in args else \
+                args[args.index("--id") + 1] if "--id" in args else "?"
             return f"{vehicle}-{role}"
     return None
 
@@ -266,24 +268,25 @@ def sample_window(procs: dict[int, str], window: float, fifo: int, pin: bool) ->
 
 
 def profile(seconds: float, window: float, rate: int, keep: Path | None, hover: bool,
-            fifo: int = 0, pin: bool = False) -> tuple[dict, dict]:
+            fifo: int = 0, pin: bool = False, layout: str = "hosts") -> tuple[dict, dict]:
     py_spy = shutil.which("py-spy")
     if py_spy is None:
         sys.exit("profile_bus: py-spy not found (pip install py-spy)")
     tmp = Path(tempfile.mkdtemp(prefix="profile-bus-"))
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
-    run = subprocess.Popen([sys.executable, "-m", "fleet.cli", "run", str(experiment_file(tmp, seconds, hover)),
+    run = subprocess.Popen([sys.executable, "-m", "fleet.cli", "run", str(experiment_file(tmp, seconds, hover, layout)),
                             "--out", str(tmp / "out"), "--quiet"], env=env, cwd=ROOT,
                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     spies: list[subprocess.Popen] = []
     procs: dict[int, str] = {}
     try:
         deadline = time.monotonic() + 120
-        while len(procs) < 6 and time.monotonic() < deadline and run.poll() is None:
+        expected = 2 if layout == "hosts" else 6
+        while len(procs) < expected and time.monotonic() < deadline and run.poll() is None:
             time.sleep(0.3)
             procs = {p: r for p in children(run.pid) if (r := role_of(p))}
-        if len(procs) < 6:
-            raise RuntimeError(f"found {len(procs)} of the 6 rig and agent processes of the run")
+        if len(procs) < expected:
+            raise RuntimeError(f"found {len(procs)} of the {expected} rig and agent processes of the run")
         procs[run.pid] = "supervisor"
         wait_ticking(tmp / "out" / "bus", 3)
         time.sleep(1.0)  # the first ticks: kernels warming up
@@ -378,15 +381,17 @@ def main() -> None:
     ap.add_argument("--affinity", action="store_true",
                     help="pin every process to one CPU for the window, by slot as affinity: auto would")
     ap.add_argument("--keep", type=Path, help="copy the raw py-spy stacks and the run's output here")
+    ap.add_argument("--layout", choices=("hosts", "per-vehicle"), default="hosts",
+                    help="process layout of the run (default: hosts, as fleet run starts it)")
     args = ap.parse_args()
     if args.window > args.seconds - 3:
         ap.error("--window must leave at least 3 s of the run for start-up and landing")
     load0 = os.getloadavg()
-    print(f"profiling {EXPERIMENT.name}: N = 3 at {TICK_HZ:g} Hz, realtime, per-vehicle layout, "
+    print(f"profiling {EXPERIMENT.name}: N = 3 at {TICK_HZ:g} Hz, realtime, {args.layout} layout, "
           f"{'SCHED_FIFO ' + str(args.fifo) + ' on every thread, ' if args.fifo else ''}"
           f"{args.window:g} s window, py-spy {args.rate} Hz per process; load average {load0}", flush=True)
     rows, report = profile(args.seconds, args.window, args.rate, args.keep, hover=not args.step, fifo=args.fifo,
-                           pin=args.affinity)
+                           pin=args.affinity, layout=args.layout)
     t = report.get("timing", {})
     lines = [f"load average before {tuple(round(x, 2) for x in load0)}, after "
              f"{tuple(round(x, 2) for x in os.getloadavg())}; {os.cpu_count()} CPUs",

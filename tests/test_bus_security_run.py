@@ -103,12 +103,14 @@ def test_only_the_experiments_controller_can_fly_the_rigs(tmp_path):
             assert not any(p.encode() in text for p in USERS.values()), file
 
 
-@pytest.mark.parametrize("claimed", [["heli1", "heli2"], ["heli1", "heli2", "heli3"]])
-def test_a_rig_host_flies_the_vehicles_its_identity_is_allowed_and_no_other(tmp_path, claimed):
+@pytest.mark.parametrize("claimed, lab_file", [(["heli1", "heli2"], False), (["heli1", "heli2"], True),
+                                               (["heli1", "heli2", "heli3"], False)])
+def test_a_rig_host_flies_the_vehicles_its_identity_is_allowed_and_no_other(tmp_path, claimed, lab_file):
     """A rig host started by hand under the identity 'rig', which acl.rigs lists for heli1 and heli2
     only: serving heli1 and heli2 it flies the simulated run exactly (heli3 from the supervisor's own
-    rig host); claiming heli3 too, the router refuses its heli3 metadata and the run does not start,
-    naming heli3."""
+    rig host), on the vehicles' own keys, or (``lab_file``: the supervisor's security file holds the
+    lab's acl) in bundles on its host keys @rig/state and @rig/cmd; claiming heli3 too, the router
+    refuses its heli3 metadata and the run does not start, naming heli3."""
     from fleet.experiment import load_experiment
     from fleet.pipeline import prepare, run_strategy
 
@@ -118,8 +120,13 @@ def test_a_rig_host_flies_the_vehicles_its_identity_is_allowed_and_no_other(tmp_
     doc["name"] = f"secure-host-{os.getpid()}-{len(claimed)}"
     doc["design"]["strategies"] = ["serial"]
     doc["run"] = {"duration": 0.4, "control_rate": 500}
+    supervisor = sec["controller"]
+    if lab_file:  # the controller's identity with the lab's users and acl (as the router has them)
+        supervisor = tmp_path / "controller-lab-security.yaml"
+        supervisor.write_text(yaml.safe_dump({**yaml.safe_load(sec["controller"].read_text()),
+                                              **yaml.safe_load(sec["router"].read_text())}))
     doc["backend"] = {"type": "bus", "mode": "lockstep", "connect": [endpoint], "remote_rigs": claimed,
-                      "security": str(sec["controller"]), "rig_timeout": 40 if len(claimed) == 2 else 30}
+                      "security": str(supervisor), "rig_timeout": 40 if len(claimed) == 2 else 30}
     path = tmp_path / "secure.yaml"
     path.write_text(yaml.safe_dump(doc))
     exp = load_experiment(path)
@@ -146,5 +153,6 @@ def test_a_rig_host_flies_the_vehicles_its_identity_is_allowed_and_no_other(tmp_
         _, sim_report = run_strategy(exp, prepare(exp), "serial", progress=False)
         for output in sim_report["errors"]:
             np.testing.assert_allclose(bus_report["errors"][output], sim_report["errors"][output], rtol=1e-9, atol=0)
+        assert bus_report["timing"]["bundles"] == ({"rig": ["heli1", "heli2"]} if lab_file else {})
     else:
         assert code != 0 and "alive but not answering metadata: heli3" in text, text
