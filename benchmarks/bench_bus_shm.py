@@ -47,7 +47,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-from fleet.bus.hosttuning import CpuWakeLatency, reduce_timer_slack  # noqa: E402
+from fleet.bus.hosttuning import CpuWakeLatency, reduce_timer_slack
 
 LINKS = ("routed", "direct")
 PAYLOADS = ("bytes", "shm")
@@ -68,7 +68,7 @@ class _Writer:
     def __init__(self, payload: str, size: int):
         self.size = size
         if payload == "shm":
-            import zenoh.shm as shm
+            from zenoh import shm
 
             self._provider = shm.ShmProvider.default_backend(PROVIDER_BYTES)
             self._policy = shm.BlockOn(shm.GarbageCollect())
@@ -213,7 +213,7 @@ def exchange(link: str, payload: str, size: int, rate: float, seconds: float) ->
             _end(proc)
     ticks = rig_out["ticks"]
     rtt = np.array(rig_out["rtt_us"])
-    per = lambda cpu: cpu / ticks * 1e6  # noqa: E731
+    per = lambda cpu: cpu / ticks * 1e6
     return {"link": link, "payload": payload, "size": size, "rig": per(rig_out["cpu"]), "echo": per(echo_out["cpu"]),
             "router": per(router_cpu), "total": per(rig_out["cpu"] + echo_out["cpu"] + router_cpu),
             "answered_percent": 100.0 * np.mean(rtt <= 1e6 / rate),
@@ -269,11 +269,10 @@ def main() -> None:
     sizes = [int(s) for s in args.sizes.split(",")]
     if min(sizes) < 8 or args.rounds < 1 or args.seconds <= 0 or args.rate <= 0:
         parser.error("--sizes must be >= 8 bytes, --rounds >= 1, --seconds and --rate > 0")
-    from tqdm import tqdm
-
     from importlib.metadata import version
 
     import zenoh
+    from tqdm import tqdm
 
     print(f"eclipse-zenoh {version('eclipse-zenoh')}; transport/shared_memory default: "
           f"{zenoh.Config().get_json('transport/shared_memory')}")
@@ -294,6 +293,13 @@ def main() -> None:
         print(f"\nround {rnd + 1}\n{HEADER}")
         for r in sorted(rows, key=lambda r: variants.index((r["link"], r["payload"], r["size"]))):
             print(_row(r))
+    print(f"\nmedian over {len(results)} rounds\n{HEADER}")
+    for link, payload, size in variants:
+        same = [r for rows in results for r in rows if (r["link"], r["payload"], r["size"]) == (link, payload, size)]
+        median = {key: float(np.median([r[key] for r in same])) for key in
+                  ("rig", "echo", "router", "total", "answered_percent", "rtt_p50", "rtt_p99")}
+        print(_row({**same[0], **median, "shm_ok": all(r["shm_ok"] for r in same),
+                    "linked": all(r["linked"] for r in same)}))
     print("\nratio shm / bytes per round (CPU total; RTT p50)")
     for link, size in [(link, size) for size in sizes for link in LINKS]:
         cells = []
