@@ -90,8 +90,9 @@ class Flight:
 
     def open_tick(self, k: int, jitter: float, deadline: float | None) -> list:
         """(lock held) Measure tick k (unless the run faulted or is over) and stamp its publication
-        time, so that its command may come back as soon as :meth:`publish` has sent it; the rows of
-        the ticks closed before it, to publish outside the lock."""
+        time, so that its command may come back as soon as :meth:`publish` has sent it (a bundling
+        rig host stamps again when it sends the bundle); the rows of the ticks closed before it, to
+        publish outside the lock."""
         run = self.run
         self.publishing = not run.fault and k < self.ticks
         if self.publishing:

@@ -44,6 +44,8 @@ class Plausibility:
         bound = self.bounds[vehicle]
         if y.shape != bound.shape:
             return "length", f"state of vehicle {vehicle}: {y.size} values, not {bound.size}"
+        if (np.abs(y) <= bound).all():  # the common case in one pass (False for NaN: named below)
+            return None
         if not np.isfinite(y).all():
             return "nonfinite", f"state of vehicle {vehicle} is not finite"
         far = np.abs(y) > bound

@@ -174,18 +174,18 @@ class BundleOutbox:
         self._lock = threading.Lock()
 
     def send(self, payloads: dict[int, np.ndarray], tick: int = 0, t_sim: float = 0.0,
-             stamps: dict[int, int] | None = None) -> None:
-        """Publish ``{fleet index: payload}`` as one bundle (nothing if empty); ``stamps``: each
-        message's wall-clock send time (ns), default now."""
+             t_wall_ns: int | None = None) -> None:
+        """Publish ``{fleet index: payload}`` as one bundle (nothing if empty), every message stamped
+        with the wall-clock send time ``t_wall_ns`` (ns; default now)."""
         if not payloads:
             return
         with self._lock:
-            now = time.time_ns()
+            t_wall = time.time_ns() if t_wall_ns is None else t_wall_ns
             parts = []
             for i, payload in payloads.items():
                 self._seq[i] += 1
                 parts.append(encode_fields(self.kind, np.asarray(payload, dtype=float), i, self.hash[i], self._seq[i],
-                                           tick, t_sim, now if stamps is None else stamps[i]))
+                                           tick, t_sim, t_wall))
             self._pub.put(b"".join(parts))
 
     def close(self) -> None:

@@ -307,8 +307,10 @@ class RigProcess(BusNode):
             # every state of the tick first: the controllers wait for all of them
             if self.state_bundle is not None:
                 sending = [f for f in flying if f.publishing]
-                self.state_bundle.send({f.index: f.y for f in sending}, tick=k, t_sim=k * Ts,
-                                       stamps={f.index: f.run.pub_ns[k] for f in sending})
+                now = time.time_ns()  # "published" (the latency's start) is now, for every state in the bundle
+                for f in sending:  # (a dict store: tick k's command cannot come back before this send)
+                    f.run.pub_ns[k] = now
+                self.state_bundle.send({f.index: f.y for f in sending}, tick=k, t_sim=k * Ts, t_wall_ns=now)
             for f in flying:  # a bundled vehicle's own state key: only while somebody subscribes to it
                 f.publish(k)
             for f, r in zip(flying, rows):

@@ -38,6 +38,11 @@ class SafetySupervisor:
         names = [s.name for s in vtype.states]
         self.state_limits = [(names.index(k), display_factor(vtype.states[names.index(k)].unit)[0], lo, hi, k)
                              for k, (lo, hi) in cfg.envelope.items() if k in names]
+        # the same as arrays, for one vectorised check per tick (the loop above only says which one failed)
+        lim = np.array([row[:4] for row in self.state_limits], dtype=float).reshape(-1, 4)
+        self._env_idx, self._env_factor, self._env_lo, self._env_hi = lim[:, 0].astype(np.int64), lim[:, 1], \
+            lim[:, 2], lim[:, 3]
+        self.watchdog_periods = cfg.periods(Ts)
         inputs = [s.name for s in vtype.inputs]
         self.input_limits = [(inputs.index(k), lo, hi, k) for k, (lo, hi) in cfg.inputs.items() if k in inputs]
         Q, R = cfg.descent_weights
@@ -48,6 +53,9 @@ class SafetySupervisor:
 
     # ------------------------------------------------------------------ checks
     def check_state(self, y: np.ndarray) -> str | None:
+        value = self._env_factor * y[self._env_idx]
+        if ((self._env_lo <= value) & (value <= self._env_hi)).all():  # False for NaN: the loop names it
+            return None
         for k, factor, lo, hi, name in self.state_limits:
             value = factor * y[k]
             if not (lo <= value <= hi) or not math.isfinite(value):
@@ -65,7 +73,7 @@ class SafetySupervisor:
         rig waits at most ``startup_grace`` seconds for one."""
         self.misses = 0 if got_fresh else self.misses + 1
         self.armed = self.armed or got_fresh
-        periods = self.cfg.periods(self.Ts)
+        periods = self.watchdog_periods
         limit = periods if self.armed else max(periods, int(self.cfg.startup_grace / self.Ts))
         if self.misses >= limit:
             what = "fresh command" if self.armed else "first command"
