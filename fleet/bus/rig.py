@@ -79,6 +79,7 @@ class RigProcess(BusNode):
         self._lock = threading.Condition()  # guards the drivers and the tick states shared with _on_cmd
         self._flights: dict[int, Flight] = {}  # fleet index -> the flight its commands go to, while it flies
         self._cmd_index: dict[str, int] = {}  # cmd key -> fleet index, of the vehicles served
+        self._served: frozenset[int] = frozenset()  # their fleet indices
         self.bundled: list[str] = []  # the vehicles whose states and commands go in this host's bundles
         self.group: SimGroup | None = None  # the simulated plants of the run, advanced together
         self.state_bundle: BundleOutbox | None = None  # while a bundling run flies
@@ -197,8 +198,9 @@ class RigProcess(BusNode):
                 bad = self._bundle_origins.check(key, msg)  # the bundle may only carry this host's vehicles
                 if bad:
                     self.drops.drop(*bad)
-                else:
+                elif msg.vehicle in self._served:
                     applied |= self._apply(msg.vehicle, msg, t_recv)
+                # else: a vehicle of another rig host under the same identity (one host key for both)
             if applied:
                 self._lock.notify_all()
 
@@ -255,6 +257,7 @@ class RigProcess(BusNode):
             with self._lock:
                 self._flights = {f.index: f for f in flights}
                 self._cmd_index = {key: f.index for key, f in zip(keys, flights)}
+                self._served = frozenset(f.index for f in flights)
             cpu0 = time.process_time()
             try:
                 self.tick_loop(flights, t_start, Ts, ticks, realtime)

@@ -236,10 +236,11 @@ def rigs(args: argparse.Namespace) -> int:
     if not found:
         print("no live rigs", file=sys.stderr)
         return 1
-    print(f"{'fleet':<24}{'id':<12}{'type':<14}{'driver':<9}{'rate Hz':>8}  software")
+    print(f"{'fleet':<24}{'id':<12}{'type':<14}{'driver':<9}{'rate Hz':>8}  {'host':<14}software")
     for r in found:
         meta = r.meta or {}
         sw = meta.get("software", {})
+        host = meta.get("host") or "-"  # the rig host it flies in (fleet.bus.bundles); "-": a rig on its own
         print(f"{r.fleet:<24}{r.vehicle:<12}{meta.get('type', '?'):<14}{meta.get('driver', '?'):<9}"
-              f"{meta.get('rate_hz', 0):>8g}  helilab {sw.get('helilab', '?')}")
+              f"{meta.get('rate_hz', 0):>8g}  {str(host):<14}helilab {sw.get('helilab', '?')}")
     return 0
