@@ -27,7 +27,13 @@ receives, futex wake-ups, timers). ``off-CPU`` is the share of the window no thr
 ran (as if on one core): the time it sleeps. Sampling costs CPU of its own (py-spy at ``--rate``
 per process, without pausing the targets), so the run's misses are higher than without it.
 
-Measured 2026-12-16 on the 2-vCPU Firecracker VM, load average 16-18 from other work, py-spy at 100 Hz
+Measured 2026-12-16 13:45 UTC, hosts layout (bundles, direct link, host settings), load average 0.1,
+py-spy at 100 Hz: rig host 346 us per tick (kernel 10 %, zenoh runtime threads 11 %, Python: sleep /
+wake-up 52 %, work 10 %, callback 7 %, dispatch 4 %, decode 3 %, publish 3 %), controller host 235
+(kernel 34 %, runtime 20 %, dispatch 46 %, publish 20 %, work 8 %), supervisor 44; all three 624 us
+per 1 ms tick, 0.6 % deadline misses.
+
+Earlier, per-vehicle layout, 2-vCPU Firecracker VM, load average 16-18 from other work, py-spy at 100 Hz
 (CPU us per tick per process; shares of that process's CPU): rig 209 (kernel 19 %, zenoh runtime
 threads 10 %, publish 28 %, sleep/wake-up 29 %, callback thread dispatch 13 %, plant work 10 %, tick
 lock 6 %), agent 160 (runtime 27 %, dispatch 45 %, publish 16 %, decode 4 %, law 4 %), supervisor 224
@@ -288,7 +294,7 @@ def profile(seconds: float, window: float, rate: int, keep: Path | None, hover: 
         if len(procs) < expected:
             raise RuntimeError(f"found {len(procs)} of the {expected} rig and agent processes of the run")
         procs[run.pid] = "supervisor"
-        wait_ticking(tmp / "out" / "bus", 3)
+        wait_ticking(tmp / "out" / "bus", 1 if layout == "hosts" else 3)  # one log per rig process
         time.sleep(1.0)  # the first ticks: kernels warming up
         for p, role in procs.items():
             spies.append(subprocess.Popen([py_spy, "record", "--pid", str(p), "--duration", f"{window:g}",
