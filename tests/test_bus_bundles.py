@@ -50,6 +50,7 @@ def test_a_bundle_is_its_messages_back_to_back():
     (message(0, "heli1") + message(1, "heli2").replace(b"\x00\x00\x00\x00\x00\x00\xf0?", b"\x00\x00\x00\x00\x00\x00\xf0\x7f"),
      "nonfinite"),  # 1.0 -> inf in the second message
     (message(0, "heli1") * (wire.MAX_BUNDLE + 1), "oversized"),
+    (message(0, "heli1") + message(1, "heli2") + message(0, "heli1", tick=1), "duplicate"),  # one vehicle twice
 ])
 def test_a_bundle_with_any_bad_part_is_refused_whole(buf, reason):
     with pytest.raises(wire.WireError) as err:
@@ -57,6 +58,13 @@ def test_a_bundle_with_any_bad_part_is_refused_whole(buf, reason):
     assert err.value.reason == reason
     drops = wire.DropCounter("t")
     assert drops.decode_bundle(buf) == [] and drops.counts == {reason: 1}
+
+
+def test_a_bundle_longer_than_its_host_may_send_is_refused_before_it_is_decoded():
+    three = message(0, "heli1") + message(1, "heli2") + message(2, "heli3")
+    assert len(wire.decode_bundle(three, max_messages=3)) == 3
+    with pytest.raises(wire.WireError, match="oversized"):
+        wire.decode_bundle(three, max_messages=2)
 
 
 def test_bundle_origins_accept_only_the_vehicles_listed_for_the_host():

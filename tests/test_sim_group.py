@@ -7,8 +7,11 @@ import threading
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from fleet.bus.drivers import SimDriver
+from fleet.bus.rigrun import RigRun
+from fleet.bus.safety import SafetyConfig, SafetySupervisor
 from fleet.bus.simgroup import SimGroup
 from fleet.experiment import load_experiment
 from fleet.pipeline import prepare
@@ -91,3 +94,44 @@ def test_a_descent_on_another_thread_waits_for_the_block():
     t.join(5)
     stepper.join(5)
     assert group.calls == 2 and not group.due.any()
+
+
+def test_a_vehicle_stepped_twice_before_its_plant_advanced_is_an_error():
+    exp = load_experiment(ROOT / "experiments" / "liu2006_elevation_step.yaml")
+    prep = prepare(exp)
+    group = SimGroup(exp, [0, 1], prep.models)
+    driver = SimDriver(exp, 0, prep.models[0], group)
+    driver.open()
+    with pytest.raises(RuntimeError, match="stepped twice"):
+        with group.together():
+            driver.step()
+            driver.step()
+
+
+def test_a_runaway_in_a_grouped_plant_faults_its_run_when_the_tick_closes():
+    """The runaway check of a rig host's plants (code 8) comes after the group's one call, at the
+    tick's close; the other vehicle of the group flies on."""
+    exp = load_experiment(ROOT / "experiments" / "liu2006_elevation_step.yaml")
+    prep = prepare(exp)
+    group = SimGroup(exp, [0, 1], prep.models)
+    drivers = [SimDriver(exp, i, prep.models[i], group) for i in range(2)]
+    runs = []
+    for i, d in enumerate(drivers):
+        d.open()
+        vt = exp.vehicles[i].vtype
+        safety = SafetySupervisor(SafetyConfig.for_vehicle(vt.name), vt, prep.models[i], exp.control_period)
+        limit = 1e-9 if i == 0 else 1e6  # heli1: any motion is a runaway
+        runs.append(RigRun(i, vt, d, safety, False, d.u0.copy(), prep.models[i].x0, limit))
+    for run in runs:
+        run.open_tick(0, jitter=0.0)
+        run.pub_ns[0] = 1
+    payload = np.concatenate([drivers[0].u0 * 1.5, np.zeros(2 * exp.vehicles[0].vtype.p)])
+    with group.together():
+        for run in runs:
+            assert run.command(0, payload, 2) is None
+            run.close_tick(check=False)
+        assert runs[0].fault is None  # nothing has advanced inside the block
+    for run in runs:
+        run.check_plant()
+    assert runs[0].fault_code == 8 and "runaway state at tick 0" in runs[0].fault
+    assert runs[1].fault is None and group.calls == 1

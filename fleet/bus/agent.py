@@ -240,10 +240,15 @@ class ControllerHost(BusNode):
     def _on_bundle(self, sample: zenoh.Sample) -> None:
         """A rig host's bundle of states: each one checked on its own, then taken at once."""
         key = str(sample.key_expr)
-        msgs = [m for m in self.drops.decode_bundle(sample.payload.to_bytes())
-                if self._accepted(m, self.bundle_origins.check(key, m))]  # only the vehicles that host flies
-        if msgs:
-            self._take(msgs)
+        taken = []
+        for m in self.drops.decode_bundle(sample.payload.to_bytes(), self.exp.N):
+            origin = self.bundle_origins.check(key, m)  # only the vehicles that host flies
+            if origin is None and m.vehicle not in self.needed:
+                continue  # a vehicle of that host another controller serves: not ours to count
+            if self._accepted(m, origin):
+                taken.append(m)
+        if taken:
+            self._take(taken)
 
     def _accepted(self, msg, origin: tuple[str, str] | None) -> bool:
         """Whether a decoded state may be used: ``origin`` is what the key (ACL-guarded) and the
@@ -282,7 +287,7 @@ class ControllerHost(BusNode):
 
     def _control(self, states: dict[int, np.ndarray]) -> None:
         """One ``control_step`` for the whole fleet controller, one command per served vehicle."""
-        L, p = self.layout, self.p
+        L = self.layout
         for j, values in states.items():
             self.Y[L.xoff[j] : L.xoff[j + 1]] = values
         # the integrators and adaptive laws advance by the time since the last tick controlled:
@@ -294,11 +299,14 @@ class ControllerHost(BusNode):
         # the simulator's own tick step (fleet.sim.tick): control_step with the integral states before the update
         self.kernels.control_tick(self.ctrl, self.Y, self.R[self.k], self.xi, dt, self.u, self.z, self.c, self.sat,
                                   self.work, self.xi_before)
-        xi_before = self.xi_before
         t_sim = self.k * self.Ts
-        command = lambda i: np.concatenate([self.u[L.uoff[i] : L.uoff[i + 1]], self.c[i * p : (i + 1) * p],  # noqa: E731
-                                            xi_before[i * p : (i + 1) * p]])
         for out in self.cmd_bundles:
-            out.send({i: command(i) for i in out.hash}, tick=self.k, t_sim=t_sim)
+            out.send({i: self._command(i) for i in out.hash}, tick=self.k, t_sim=t_sim)
         for i, out in self.cmd_out.items():
-            out.send(command(i), tick=self.k, t_sim=t_sim)
+            out.send(self._command(i), tick=self.k, t_sim=t_sim)
+
+    def _command(self, i: int) -> np.ndarray:
+        """Vehicle i's command payload of the tick just controlled: ``[u (m), c (p), xi before the update (p)]``."""
+        L, p = self.layout, self.p
+        return np.concatenate([self.u[L.uoff[i] : L.uoff[i + 1]], self.c[i * p : (i + 1) * p],
+                               self.xi_before[i * p : (i + 1) * p]])

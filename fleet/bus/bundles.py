@@ -22,7 +22,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 
-from .keys import KeyNameError, check_name, host_name
+from .keys import KeyNameError, check_name, host_name, is_name
 from .presence import RigInfo
 from .security import Security
 from .security.acl import rig_vehicles
@@ -32,12 +32,9 @@ def bundle_host(vehicles: Sequence[str], security: Security | None) -> str | Non
     """The name a rig host serving ``vehicles`` bundles under (see the module docstring); None: no bundles."""
     if security is None:
         return host_name(list(vehicles))
-    if security.identity is None:
+    if security.identity is None or not is_name(security.identity.user):
         return None
-    try:
-        return check_name(security.identity.user, "host name")
-    except KeyNameError:
-        return None
+    return security.identity.user
 
 
 def host_bundles(rigs: Mapping[str, RigInfo], ids: Sequence[str], security: Security | None) -> dict[str, list[str]]:

@@ -79,6 +79,15 @@ def check_name(name: str, what: str = "name", *, wildcard: bool = False) -> str:
     return name
 
 
+def is_name(name: str) -> bool:
+    """Whether ``name`` passes :func:`check_name` (a valid single key chunk)."""
+    try:
+        check_name(name)
+    except KeyNameError:
+        return False
+    return True
+
+
 def check_vehicle(name: str, *, wildcard: bool = False) -> str:
     """Like :func:`check_name`, also refusing the reserved vehicle names."""
     check_name(name, "vehicle name", wildcard=wildcard)

@@ -131,6 +131,8 @@ class BusNode:
         """Those of ``vehicles`` whose rig's liveliness token this session does not see within
         ``timeout`` s. Seeing it means the rig's declarations, and so its samples, reach this session
         (a router answers only for what it forwards: not for a peer it left to link directly)."""
+        if not vehicles:
+            return []
         deadline = time.monotonic() + timeout
         while True:
             seen = set()

@@ -29,9 +29,9 @@ import zenoh
 from ..experiment import ExperimentError, resolve_experiment
 from ..pipeline import prepare
 from .drivers import DriverError, QuanserConfig, QuanserDriver, SimDriver
+from .bundles import bundle_host
 from .flight import Flight
 from .hosttuning import RealtimeHost, settings_line
-from .bundles import bundle_host
 from .keys import host_key, vehicle_key
 from .node import BusNode
 from .presence import announce_rig
@@ -192,15 +192,21 @@ class RigProcess(BusNode):
         """This host's bundle of commands (one per vehicle it flies), applied at once."""
         t_recv = time.time_ns()
         key = str(sample.key_expr)
+        origins = self._bundle_origins  # decoded and checked before the locks: the tick loop never waits on it
+        mine = []
+        for msg in self.drops.decode_bundle(sample.payload.to_bytes(), len(self.bundled)):
+            bad = origins.check(key, msg)  # the bundle may only carry this host's vehicles
+            if bad:
+                self.drops.drop(*bad)
+            elif msg.vehicle in self._served:
+                mine.append(msg)
+            # else: a vehicle of another rig host under the same identity (one host key for both)
+        if not mine:
+            return
         applied = False
         with self._lock, self.together():  # every simulated plant commanded advances in one call
-            for msg in self.drops.decode_bundle(sample.payload.to_bytes()):
-                bad = self._bundle_origins.check(key, msg)  # the bundle may only carry this host's vehicles
-                if bad:
-                    self.drops.drop(*bad)
-                elif msg.vehicle in self._served:
-                    applied |= self._apply(msg.vehicle, msg, t_recv)
-                # else: a vehicle of another rig host under the same identity (one host key for both)
+            for msg in mine:
+                applied |= self._apply(msg.vehicle, msg, t_recv)
             if applied:
                 self._lock.notify_all()
 

@@ -21,9 +21,9 @@ class RigRun:
     Tick k is *opened* when its measurement is taken and published, and *closed* when the next
     tick is due (realtime) or its command has been applied (lockstep). A command for the open
     tick is applied on arrival: input written, simulated plant advanced one period (checked for a
-    runaway when the tick closes). A command
-    that arrives after its tick closed is a deadline miss; its latency is still recorded while
-    its ``truth`` row waits one more period to be published (:meth:`final_rows`).
+    runaway when the tick closes). A command that arrives after its tick closed is a deadline
+    miss; its latency is still recorded while its ``truth`` row waits one more period to be
+    published (:meth:`final_rows`).
 
     ``truth`` row of tick k: ``[true state (n), input applied (m), command c (p), integral
     state xi (p), latency s (-1 = no command within two periods), jitter s, miss 0/1]``.
@@ -100,7 +100,9 @@ class RigRun:
             self.check_plant()
 
     def check_plant(self) -> None:
-        """The state the closed tick's period left the plant in: a runaway or non-finite one faults the run."""
+        """The state the closed tick's period left the plant in: one farther than ``divergence_limit``
+        (the experiment's, in the state's SI units: rad, m, ...) from the design trim in any state, or
+        non-finite, faults the run (code 8)."""
         state = self.driver.truth()
         if not (np.abs(state - self.x0) <= self.limit).all():  # also False for NaN: one check per tick
             finite = np.isfinite(state).all()

@@ -35,7 +35,6 @@ class SimGroup:
     linear plant option), integrated as one plant."""
 
     def __init__(self, exp: Experiment, indices: list[int], models: list):
-        self.exp = exp
         sub = replace(exp, vehicles=[exp.vehicles[i] for i in indices], edges=[])
         self.plant = build_plant_arrays(sub, models)
         layout = sub.layout
@@ -68,9 +67,13 @@ class SimGroup:
                 self.plant.u0[self.uoff[j] : self.uoff[j + 1]].copy())
 
     def step(self, index: int) -> None:
-        """Vehicle ``index`` is due one control period: advanced now, or at the end of :meth:`together`."""
+        """Vehicle ``index`` is due one control period: advanced now, or at the end of :meth:`together`
+        (where it may come due once: its driver has already moved its sensor on by one period)."""
         with self.lock:
-            self.due[self.slot[index]] = True
+            j = self.slot[index]
+            if self.due[j]:
+                raise RuntimeError(f"vehicle {index} stepped twice before its plant advanced")
+            self.due[j] = True
             if not self._held:
                 self.flush()
 

@@ -80,7 +80,8 @@ NONFINITE_OK = frozenset({Kind.STATUS, Kind.META})
 class WireError(ValueError):
     """A buffer or message that is not valid on the wire; ``reason`` is a short tag."""
 
-    REASONS = ("type", "truncated", "oversized", "length", "magic", "version", "kind", "nonfinite", "range")
+    REASONS = ("type", "truncated", "oversized", "length", "magic", "version", "kind", "nonfinite", "range",
+               "duplicate")
 
     def __init__(self, reason: str, detail: str) -> None:
         super().__init__(f"{reason}: {detail}")
@@ -188,19 +189,19 @@ def decode(buf: bytes | bytearray | memoryview) -> Message:
     return Message(kind, payload, vehicle, vhash, seq, tick, t_sim, t_wall)
 
 
-def decode_bundle(buf: bytes | bytearray | memoryview) -> list[Message]:
-    """Parse a bundle (messages back to back); raises :class:`WireError` (only) if any part of it
-    is invalid: a bundle is taken whole or not at all."""
-    if type(buf) is not bytes:
-        if not isinstance(buf, (bytes, bytearray, memoryview)):
-            raise WireError("type", f"expected a bytes-like buffer, got {type(buf).__name__}")
-        buf = bytes(buf)
+def decode_bundle(buf: bytes | bytearray | memoryview, max_messages: int = MAX_BUNDLE) -> list[Message]:
+    """Parse a bundle (messages back to back, each for another vehicle, at most ``max_messages``);
+    raises :class:`WireError` (only) if any part of it is invalid: a bundle is taken whole or not at all."""
+    if not isinstance(buf, (bytes, bytearray, memoryview)):
+        raise WireError("type", f"expected a bytes-like buffer, got {type(buf).__name__}")
+    max_messages = min(max_messages, MAX_BUNDLE)
     size, offset, messages = len(buf), 0, []
-    if size > MAX_BUNDLE * MAX_MESSAGE:
-        raise WireError("oversized", f"bundle of {size} bytes, at most {MAX_BUNDLE * MAX_MESSAGE}")
+    if size > max_messages * MAX_MESSAGE:
+        raise WireError("oversized", f"bundle of {size} bytes, at most {max_messages * MAX_MESSAGE}")
+    buf = bytes(buf) if type(buf) is not bytes else buf
     while offset < size:
-        if len(messages) == MAX_BUNDLE:
-            raise WireError("oversized", f"bundle of more than {MAX_BUNDLE} messages")
+        if len(messages) == max_messages:
+            raise WireError("oversized", f"bundle of more than {max_messages} messages")
         if size - offset < HEADER_SIZE:
             raise WireError("truncated", f"bundle message {len(messages)}: {size - offset} bytes, header needs "
                                          f"{HEADER_SIZE}")
@@ -210,6 +211,8 @@ def decode_bundle(buf: bytes | bytearray | memoryview) -> list[Message]:
         offset = end
     if not messages:
         raise WireError("truncated", "empty bundle")
+    if len({m.vehicle for m in messages}) < len(messages):
+        raise WireError("duplicate", "a bundle names one vehicle twice")
     return messages
 
 
@@ -233,10 +236,10 @@ class DropCounter:
             self.drop(exc.reason, str(exc))
             return None
 
-    def decode_bundle(self, buf: bytes | bytearray | memoryview) -> list[Message]:
+    def decode_bundle(self, buf: bytes | bytearray | memoryview, max_messages: int = MAX_BUNDLE) -> list[Message]:
         """The bundle's messages, or [] (counted once) if any part of it is invalid."""
         try:
-            return decode_bundle(buf)
+            return decode_bundle(buf, max_messages)
         except WireError as exc:
             self.drop(exc.reason, f"bundle: {exc}")
             return []

@@ -83,8 +83,8 @@ NEEDED_READ = ("helilab/{fleet}/{vehicle}/state", "helilab/{fleet}/{vehicle}/z")
 MONITOR_READ = tuple(f"helilab/{{fleet}}/*/{t}" for t in ("state", "z", "truth", "cmd", "status", "log", "meta")) \
     + ("helilab/{fleet}/control", "helilab/{fleet}/ref")
 MONITOR_PUT = ("helilab/{fleet}/control",)
-#: with ``acl.rigs``: the host keys of rig identity ``{vehicle}`` (its name), published by it (state) and
-#: the controllers (cmd)
+#: with ``acl.rigs``: the host keys of a rig identity (its name formatted in as ``{vehicle}``), published
+#: by it (state) and the controllers (cmd)
 HOST_STATE, HOST_CMD = ("helilab/{fleet}/@{vehicle}/state",), ("helilab/{fleet}/@{vehicle}/cmd",)
 
 
@@ -119,16 +119,9 @@ def rig_vehicles(acl: Acl) -> dict[str, set[str]]:
 def host_identities(acl: Acl) -> list[str]:
     """The rig identities that may send host bundles: every one in ``acl.rigs`` whose name is a key
     chunk (:func:`fleet.bus.keys.check_name`), sorted."""
-    from ..keys import KeyNameError, check_name
+    from ..keys import is_name
 
-    def valid(name: str) -> bool:
-        try:
-            check_name(name)
-        except KeyNameError:
-            return False
-        return True
-
-    return sorted(name for name in rig_vehicles(acl) if valid(name))
+    return sorted(name for name in rig_vehicles(acl) if is_name(name))
 
 
 def access_control(acl: Acl, by_user: bool, by_cert: bool) -> dict[str, Any]:
