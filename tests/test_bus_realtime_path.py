@@ -144,6 +144,17 @@ def test_the_realtime_watchdog_counts_consecutive_misses():
     assert run.fault == "watchdog" and run.fault_code == 7
 
 
+def test_a_runaway_in_the_tick_the_watchdog_fires_is_told_as_the_runaway():
+    """The closed tick's checks, the graver first: the plant's state (code 8), then the watchdog (7)."""
+    vt = get_type("tandem3dof")
+    driver = CountingDriver(vt.n)  # its state counts the periods flown: 1 after the first
+    run = RigRun(0, vt, driver, Safety(limit=1), True, u0=np.array([1.0, 1.0]), x0=np.zeros(vt.n),
+                 divergence_limit=0.5)
+    opened(run, 0)
+    run.close_tick()  # no command (the watchdog's first miss) and a state 1.0 from the trim
+    assert run.fault_code == 8 and run.fault.startswith("runaway state at tick 0")
+
+
 def test_truth_batches_hold_consecutive_ticks_only():
     sent: list[tuple[int, int]] = []
 

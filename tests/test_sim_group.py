@@ -132,6 +132,6 @@ def test_a_runaway_in_a_grouped_plant_faults_its_run_when_the_tick_closes():
             run.close_tick(check=False)
         assert runs[0].fault is None  # nothing has advanced inside the block
     for run in runs:
-        run.check_plant()
+        run.check_tick()
     assert runs[0].fault_code == 8 and "runaway state at tick 0" in runs[0].fault
     assert runs[1].fault is None and group.calls == 1

@@ -62,17 +62,17 @@ class Flight:
 
     def close_tick(self, k: int, abort: str | None) -> None:
         """(lock held) Tick k is due: the previous tick closes (an abort, with its reason, faults the
-        run first); its plant is checked by :meth:`check_plant`, after the rig host's group advanced."""
+        run first); its checks follow in :meth:`check_tick`, after the rig host's group advanced."""
         run = self.run
         if abort:
             run.fail(abort, 6)
         if k > 0 and not run.fault:
             run.close_tick(check=False)  # realtime: without a command the held input flies on (a miss)
 
-    def check_plant(self, k: int) -> None:
-        """(lock held) The state the tick closed by :meth:`close_tick` left the plant in."""
+    def check_tick(self, k: int) -> None:
+        """(lock held) The checks of the tick closed by :meth:`close_tick` (its plant's state, the watchdog)."""
         if k > 0 and not self.run.fault:
-            self.run.check_plant()
+            self.run.check_tick()
 
     def skip_ticks(self, k: int, skip: int, jitter: float) -> None:
         """(lock held) The host overran ticks k .. k+skip-1: they fly on the held input without

@@ -308,7 +308,7 @@ class RigProcess(BusNode):
                     for f in flying:
                         f.close_tick(k, abort)
                 for f in flying:
-                    f.check_plant(k)
+                    f.check_tick(k)
                     f.skip_ticks(k, skip, jitter)
                 k, jitter = k + skip, jitter - skip * Ts
                 deadline = t_start + (k + 1) * Ts if realtime else None

@@ -89,24 +89,24 @@ class RigRun:
 
     def close_tick(self, check: bool = True) -> None:
         """The next tick is due: without a command the held input flies one more period; then
-        (``check``) :meth:`check_plant`. A rig host whose simulated plants advance together (at the
+        (``check``) :meth:`check_tick`. A rig host whose simulated plants advance together (at the
         end of :meth:`fleet.bus.simgroup.SimGroup.together`) checks after that, with ``check=False`` here."""
         if not self.applied:
             self._apply()
-        reason = self.safety.command(self.rows[self.k][-1] == 0.0) if self.realtime else None
-        if reason:
-            self.fail(reason, 7)
         if check:
-            self.check_plant()
+            self.check_tick()
 
-    def check_plant(self) -> None:
-        """The state the closed tick's period left the plant in: one farther than ``divergence_limit``
-        (the experiment's, in the state's SI units: rad, m, ...) from the design trim in any state, or
-        non-finite, faults the run (code 8)."""
+    def check_tick(self) -> None:
+        """The closed tick's checks, the graver first: the state its period left the plant in (one
+        farther than ``divergence_limit``, the experiment's, in the state's SI units: rad, m, ...,
+        from the design trim in any state, or non-finite: code 8), then the watchdog (realtime: code 7)."""
         state = self.driver.truth()
         if not (np.abs(state - self.x0) <= self.limit).all():  # also False for NaN: one check per tick
             finite = np.isfinite(state).all()
             self.fail(f"{'runaway' if finite else 'non-finite'} state at tick {self.k}", 8)
+        reason = self.safety.command(self.rows[self.k][-1] == 0.0) if self.realtime else None
+        if reason:
+            self.fail(reason, 7)
 
     def _apply(self) -> None:
         row = self.rows[self.k]
