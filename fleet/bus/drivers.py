@@ -21,7 +21,7 @@ from ..experiment import Experiment
 from ..sim.build import build_sensing
 from ..sim.dispatch import plant_kernels
 from ..sim.tick import NoiseStream
-from .simgroup import SimGroup
+from .simgroup import SimGroup, sub_fleet
 
 
 class DriverError(RuntimeError):
@@ -93,7 +93,7 @@ class SimDriver(Driver):
         self.exp, self.index = exp, index
         self.x0_design = linear_model.x0.copy()  # the simulator's divergence check is relative to it
         self.group = SimGroup(exp, [index], [linear_model]) if group is None else group
-        self.sensing = build_sensing(_single_vehicle(exp, index))
+        self.sensing = build_sensing(sub_fleet(exp, [index]))
         self.n = exp.vehicles[index].vtype.n
         kernels = plant_kernels()
         self.sense, self.shift = kernels.sense, kernels.sensor_shift
@@ -133,12 +133,6 @@ class SimDriver(Driver):
     def warm_up(self) -> None:
         self.group.warm_up()
         self.sense(self.sensing.sensor(self.x.copy(), self.exp.control_period), self.x.copy(), self.noise_row)
-
-
-def _single_vehicle(exp: Experiment, index: int) -> Experiment:
-    from dataclasses import replace
-
-    return replace(exp, vehicles=[exp.vehicles[index]], edges=[])
 
 
 # ---------------------------------------------------------------------------------- Quanser

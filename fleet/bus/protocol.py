@@ -116,6 +116,13 @@ def fetch_config(session: zenoh.Session, key: str, timeout: float = 5.0) -> dict
     raise ProtocolError(f"{key}: no configuration from the supervisor within {timeout:g} s")
 
 
+def declare_publisher(session: zenoh.Session, key: str, block: bool) -> zenoh.Publisher:
+    """An express publisher on ``key``: congestion blocks it (``block``, lockstep: lose nothing) or drops
+    the sample (realtime: a late sample is worthless)."""
+    cc = zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP
+    return session.declare_publisher(key, congestion_control=cc, express=True)
+
+
 class Outbox:
     """A publisher of wire messages for one vehicle and kind, numbering them (thread-safe).
 
@@ -128,8 +135,7 @@ class Outbox:
         self.kind = kind
         self.vehicle = vehicle
         self.hash = vehicle_hash(vehicle_id) if vehicle_id else 0
-        cc = zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP
-        self._pub = session.declare_publisher(key, congestion_control=cc, express=True)
+        self._pub = declare_publisher(session, key, block)
         self._seq = 0
         self._lock = threading.Lock()
         self._matched, self._listener = True, None
@@ -169,8 +175,7 @@ class BundleOutbox:
         self.kind = kind
         self.hash = {i: vehicle_hash(vid) for i, vid in vehicles.items()}
         self._seq = dict.fromkeys(vehicles, 0)
-        cc = zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP
-        self._pub = session.declare_publisher(key, congestion_control=cc, express=True)
+        self._pub = declare_publisher(session, key, block)
         self._lock = threading.Lock()
 
     def send(self, payloads: dict[int, np.ndarray], tick: int = 0, t_sim: float = 0.0,

@@ -30,12 +30,17 @@ from ..sim.dispatch import plant_kernels
 from ..sim.kernels import plant_workspace
 
 
+def sub_fleet(exp: Experiment, indices: list[int]) -> Experiment:
+    """Experiment ``exp`` with only vehicles ``indices`` (and no tracking edges: plants do not couple)."""
+    return replace(exp, vehicles=[exp.vehicles[i] for i in indices], edges=[])
+
+
 class SimGroup:
     """Vehicles ``indices`` of experiment ``exp`` (their linear models ``models``: trims and the
     linear plant option), integrated as one plant."""
 
     def __init__(self, exp: Experiment, indices: list[int], models: list):
-        sub = replace(exp, vehicles=[exp.vehicles[i] for i in indices], edges=[])
+        sub = sub_fleet(exp, indices)
         self.plant = build_plant_arrays(sub, models)
         layout = sub.layout
         self.xoff, self.uoff = layout.xoff, layout.uoff
