@@ -21,8 +21,8 @@ import numpy as np
 import pytest
 import yaml
 from procs import fleet_process, stop
-from test_bus_hosts import IDS, params_file
-from test_bus_run import relative_difference, short_experiment
+from test_bus_hosts import IDS, lockstep_equals_simulation, params_file
+from test_bus_run import short_experiment
 
 from fleet.bus import wire
 from fleet.bus.backend import BusBackend
@@ -103,12 +103,17 @@ def exchange(endpoint: str, env: dict) -> str:
                 echo.wait()
 
 
+def peer_env() -> dict[str, str]:
+    """The environment of a peer process: this checkout's fleet first on its path."""
+    return {**os.environ, "PYTHONPATH": os.pathsep.join([str(Path(__file__).resolve().parents[1]),
+                                                         os.environ.get("PYTHONPATH", "")])}
+
+
 @pytest.mark.zenoh
 def test_two_direct_peers_link_and_exchange_every_sample_from_the_first_on():
     """Router with gossip (as ``fleet run`` hosts it) and two ``open_peer`` processes, started
     :data:`STARTS` times: every time they link, and every sample is answered, from the first on."""
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(Path(__file__).resolve().parents[1]),
-                                                         os.environ.get("PYTHONPATH", "")])}
+    env = peer_env()
     lines = []
     for _ in range(STARTS):
         endpoint = tcp_endpoint(free_tcp_port())
@@ -121,8 +126,7 @@ def test_two_direct_peers_link_and_exchange_every_sample_from_the_first_on():
 def test_every_pair_of_a_mesh_of_direct_peers_links():
     """:data:`MESH` direct peer processes join a router with gossip at once, :data:`MESH_STARTS` times: each one
     ends up linked to every other (a link that never comes up carries nothing at all)."""
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(Path(__file__).resolve().parents[1]),
-                                                         os.environ.get("PYTHONPATH", "")])}
+    env = peer_env()
     counts = []
     for _ in range(MESH_STARTS):
         endpoint = tcp_endpoint(free_tcp_port())
@@ -162,12 +166,7 @@ def test_direct_hosts_fly_a_lockstep_run_equal_to_the_simulation(tmp_path):
     with open_session(listen=[endpoint], mode="router", lowlatency=True, extra=GOSSIP):
         procs = hosts(tmp_path, exp, endpoint)
         try:
-            plan = BusPlan(mode="lockstep", connect=[endpoint], remote_rigs=IDS, remote_agents=IDS, rig_timeout=60.0)
-            _, bus_report = run_strategy(exp, prepare(exp), "serial", progress=False,
-                                         backend=BusBackend(plan, tmp_path / "bus"))
-            assert bus_report["status"] == "completed", bus_report["message"]
-            _, sim_report = run_strategy(exp, prepare(exp), "serial", progress=False)
-            assert relative_difference(sim_report, bus_report) <= 1e-9
+            lockstep_equals_simulation(tmp_path, exp, endpoint)
         finally:
             for proc in reversed(procs):
                 stop(proc)

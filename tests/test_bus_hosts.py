@@ -46,6 +46,17 @@ def params_file(tmp_path: Path, exp, vid: str) -> Path:
     return path
 
 
+def lockstep_equals_simulation(tmp_path: Path, exp, endpoint: str) -> dict:
+    """Fly ``exp`` in lockstep through the router at ``endpoint``, every rig and controller joining
+    from elsewhere; check that it completes equal to the simulation and return its report."""
+    plan = BusPlan(mode="lockstep", connect=[endpoint], remote_rigs=IDS, remote_agents=IDS, rig_timeout=60.0)
+    _, bus_report = run_strategy(exp, prepare(exp), "serial", progress=False, backend=BusBackend(plan, tmp_path / "bus"))
+    assert bus_report["status"] == "completed", bus_report["message"]
+    _, sim_report = run_strategy(exp, prepare(exp), "serial", progress=False)
+    assert relative_difference(sim_report, bus_report) <= 1e-9
+    return bus_report
+
+
 def test_realtime_1khz_three_vehicles_in_the_hosts_layout_completes_with_timing(tmp_path):
     exp = short_experiment(tmp_path, duration=2.0, rate=1000.0)
     prep = prepare(exp)
@@ -79,12 +90,7 @@ def test_mixed_deployment_rig_host_hand_started_rig_and_controller_host_through_
                                    "--fleet", exp.name, "--connect", endpoint, log=tmp_path / "heli3-rig.log"))
         procs.append(fleet_process("agent", "--all", "--fleet", exp.name, "--connect", endpoint,
                                    log=tmp_path / "host-agent.log"))
-        plan = BusPlan(mode="lockstep", connect=[endpoint], remote_rigs=IDS, remote_agents=IDS, rig_timeout=60.0)
-        _, bus_report = run_strategy(exp, prepare(exp), "serial", progress=False,
-                                     backend=BusBackend(plan, tmp_path / "bus"))
-        assert bus_report["status"] == "completed", bus_report["message"]
-        _, sim_report = run_strategy(exp, prepare(exp), "serial", progress=False)
-        assert relative_difference(sim_report, bus_report) <= 1e-9
+        bus_report = lockstep_equals_simulation(tmp_path, exp, endpoint)
         assert bus_report["timing"]["bundles"] == {"heli1": ["heli1", "heli2"]}  # heli3 keeps its own keys
         assert all(proc.poll() is None for proc in procs)  # hand-started hosts serve further runs
         events = wait_safe(tmp_path, set(IDS), 30, [tmp_path / "host-rig.log", tmp_path / "heli3-rig.log"])

@@ -528,45 +528,52 @@ def test_acl_rigs_only_a_vehicles_rig_identity_speaks_for_it(lab):
                 s.close()
 
 
-def test_acl_a_rig_host_identity_speaks_for_the_vehicles_it_serves_and_no_other(lab):
-    """A rig host's identity listed for heli1 and heli2 (acl.rigs): its states of heli1 and heli2
-    reach the controller, its commands and configurations come to it; when it claims heli3 (another
-    identity's) its heli3 samples and metadata are refused and heli3's commands never reach it."""
-    router_sec = security_file(lab, "router-righost", {"users_file": "secrets/users.txt", "acl": {
+@contextmanager
+def rig_host_lab(lab: Path, name: str) -> Iterator[tuple[zenoh.Session, zenoh.Session, zenoh.Session]]:
+    """A router whose acl.rigs lists the identity "rig" for heli1 and heli2 and "intruder" for heli3
+    (controllers: "controller"), and a session of each: yields (controller, rig host, intruder)."""
+    router_sec = security_file(lab, name, {"users_file": "secrets/users.txt", "acl": {
         "controllers": ["controller"], "fleets": ["lab"],
         "rigs": {"heli1": ["rig"], "heli2": ["rig"], "heli3": ["intruder"]}}})
     with router(router_sec) as port:
         sessions = {user: client(security_file(lab, user, {"identity": identity(user)}), port)
                     for user in ("controller", "rig", "intruder")}
-        ctl, host, other = sessions["controller"], sessions["rig"], sessions["intruder"]
         try:
-            states = Inbox(ctl, "helilab/lab/*/state")  # one wildcard subscriber, as a controller host has
-            commands = Inbox(host, "helilab/lab/*/cmd")
-            configs = ctl.declare_queryable("helilab/lab/*/config", lambda q: [
-                q.reply(str(q.key_expr), part) for part in config_parts({"K": None})])
-            settle()
-            for vid in ("heli1", "heli2", "heli3"):
-                host.put(f"helilab/lab/{vid}/state", f"host-{vid}".encode())
-                ctl.put(f"helilab/lab/{vid}/cmd", f"cmd-{vid}".encode())
-            other.put("helilab/lab/heli3/state", b"rig3-heli3")
-            assert states.wait_for(b"host-heli1") and states.wait_for(b"host-heli2") and states.wait_for(b"rig3-heli3")
-            assert commands.wait_for(b"cmd-heli1") and commands.wait_for(b"cmd-heli2")
-            time.sleep(0.5)  # a bounded wait for what must not come
-            assert b"host-heli3" not in states.payloads()
-            assert b"cmd-heli3" not in commands.payloads()
-            for vid in ("heli1", "heli2"):
-                assert fetch_config(host, f"helilab/lab/{vid}/config", timeout=2.0)["K"] is None
-            with pytest.raises(ProtocolError, match="no configuration"):
-                fetch_config(host, "helilab/lab/heli3/config", timeout=1.0)
-            fake = host.declare_queryable("helilab/lab/heli3/meta",
-                                          lambda q: q.reply("helilab/lab/heli3/meta", b'{"type": "claimed"}'))
-            time.sleep(0.2)
-            assert [r.ok for r in ctl.get("helilab/lab/heli3/meta", timeout=1.0) if r.ok is not None] == []
-            fake.undeclare()
-            configs.undeclare()
+            yield sessions["controller"], sessions["rig"], sessions["intruder"]
         finally:
             for s in sessions.values():
                 s.close()
+
+
+def test_acl_a_rig_host_identity_speaks_for_the_vehicles_it_serves_and_no_other(lab):
+    """A rig host's identity listed for heli1 and heli2 (acl.rigs): its states of heli1 and heli2
+    reach the controller, its commands and configurations come to it; when it claims heli3 (another
+    identity's) its heli3 samples and metadata are refused and heli3's commands never reach it."""
+    with rig_host_lab(lab, "router-righost") as (ctl, host, other):
+        states = Inbox(ctl, "helilab/lab/*/state")  # one wildcard subscriber, as a controller host has
+        commands = Inbox(host, "helilab/lab/*/cmd")
+        configs = ctl.declare_queryable("helilab/lab/*/config", lambda q: [
+            q.reply(str(q.key_expr), part) for part in config_parts({"K": None})])
+        settle()
+        for vid in ("heli1", "heli2", "heli3"):
+            host.put(f"helilab/lab/{vid}/state", f"host-{vid}".encode())
+            ctl.put(f"helilab/lab/{vid}/cmd", f"cmd-{vid}".encode())
+        other.put("helilab/lab/heli3/state", b"rig3-heli3")
+        assert states.wait_for(b"host-heli1") and states.wait_for(b"host-heli2") and states.wait_for(b"rig3-heli3")
+        assert commands.wait_for(b"cmd-heli1") and commands.wait_for(b"cmd-heli2")
+        time.sleep(0.5)  # a bounded wait for what must not come
+        assert b"host-heli3" not in states.payloads()
+        assert b"cmd-heli3" not in commands.payloads()
+        for vid in ("heli1", "heli2"):
+            assert fetch_config(host, f"helilab/lab/{vid}/config", timeout=2.0)["K"] is None
+        with pytest.raises(ProtocolError, match="no configuration"):
+            fetch_config(host, "helilab/lab/heli3/config", timeout=1.0)
+        fake = host.declare_queryable("helilab/lab/heli3/meta",
+                                      lambda q: q.reply("helilab/lab/heli3/meta", b'{"type": "claimed"}'))
+        time.sleep(0.2)
+        assert [r.ok for r in ctl.get("helilab/lab/heli3/meta", timeout=1.0) if r.ok is not None] == []
+        fake.undeclare()
+        configs.undeclare()
 
 
 def test_acl_by_certificate_common_name_and_both_factors(lab):
@@ -677,27 +684,17 @@ def test_acl_host_keys_are_their_rig_identity_s_and_the_controllers_alone(lab):
     """Host bundles (fleet.bus.bundles) on a router with acl.rigs: the rig host's identity ("rig",
     listed for heli1 and heli2) alone publishes @rig/state and receives @rig/cmd; the controllers
     alone command it; another rig identity can neither forge its bundle nor read its commands."""
-    router_sec = security_file(lab, "router-hostkeys", {"users_file": "secrets/users.txt", "acl": {
-        "controllers": ["controller"], "fleets": ["lab"],
-        "rigs": {"heli1": ["rig"], "heli2": ["rig"], "heli3": ["intruder"]}}})
-    with router(router_sec) as port:
-        sessions = {user: client(security_file(lab, user, {"identity": identity(user)}), port)
-                    for user in ("controller", "rig", "intruder")}
-        ctl, host, other = sessions["controller"], sessions["rig"], sessions["intruder"]
-        try:
-            states = Inbox(ctl, "helilab/lab/@rig/state")
-            commands = Inbox(host, "helilab/lab/@rig/cmd")
-            spied = Inbox(other, "helilab/lab/@rig/cmd")
-            settle()
-            host.put("helilab/lab/@rig/state", b"bundle-from-rig")
-            other.put("helilab/lab/@rig/state", b"bundle-forged")
-            ctl.put("helilab/lab/@rig/cmd", b"commands-from-controller")
-            other.put("helilab/lab/@rig/cmd", b"commands-forged")
-            assert states.wait_for(b"bundle-from-rig") and commands.wait_for(b"commands-from-controller")
-            time.sleep(0.5)  # a bounded wait for what must not come
-            assert b"bundle-forged" not in states.payloads()
-            assert b"commands-forged" not in commands.payloads()
-            assert b"commands-from-controller" not in spied.payloads()  # (its own put it sees locally)
-        finally:
-            for s in sessions.values():
-                s.close()
+    with rig_host_lab(lab, "router-hostkeys") as (ctl, host, other):
+        states = Inbox(ctl, "helilab/lab/@rig/state")
+        commands = Inbox(host, "helilab/lab/@rig/cmd")
+        spied = Inbox(other, "helilab/lab/@rig/cmd")
+        settle()
+        host.put("helilab/lab/@rig/state", b"bundle-from-rig")
+        other.put("helilab/lab/@rig/state", b"bundle-forged")
+        ctl.put("helilab/lab/@rig/cmd", b"commands-from-controller")
+        other.put("helilab/lab/@rig/cmd", b"commands-forged")
+        assert states.wait_for(b"bundle-from-rig") and commands.wait_for(b"commands-from-controller")
+        time.sleep(0.5)  # a bounded wait for what must not come
+        assert b"bundle-forged" not in states.payloads()
+        assert b"commands-forged" not in commands.payloads()
+        assert b"commands-from-controller" not in spied.payloads()  # (its own put it sees locally)
