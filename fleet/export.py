@@ -3,7 +3,7 @@
 The values are those of ``log.npz`` unchanged (SI units, radians; ``r``, ``z``, ``c``, ``xi``
 deviations from trim, ``x``, ``u`` absolute); bus runs add the per-tick timing of
 ``bus/truth.chunks`` (latency state->cmd s, ``inf`` = no command within two periods; tick
-jitter s; deadline miss 0/1). The layouts are listed in the README ("Exporting logs").
+jitter s; deadline miss 0/1). The layouts are listed in docs/dashboard-export-replay.md ("Exporting logs").
 
 * **mcap** -- one channel per vehicle and array (``/heli1/z``, ``/heli1/x``, ..., ``/reference``,
   ``/heli1/timing``), JSON messages ``{"t", "tick", <label>: value, ...}`` (non-finite values

@@ -13,8 +13,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description="Write the log of a run folder (simulation or bus run: log.npz, report.json) "
                        "in a format other tools open: MCAP (Foxglove, PlotJuggler, rerun; a JSON schema per "
                        "channel), MATLAB .mat (variables as in log.npz, units in a struct), CSV or Parquet (one "
-                       "row per tick). Values are SI units and radians, as in log.npz; layouts: README, "
-                       "'Exporting logs'.")
+                       "row per tick). Values are SI units and radians, as in log.npz; layouts: "
+                       "docs/dashboard-export-replay.md, 'Exporting logs'.")
     p.add_argument("directory", type=Path, help="output directory of fleet run")
     p.add_argument("--format", required=True, choices=FORMATS, help="file format")
     p.add_argument("--out", type=Path, metavar="FILE", help="output file (default DIR/log.<format>)")
