@@ -159,10 +159,42 @@ def build_augmented(
 ) -> AugmentedSystem:
     """Stack the augmented tracking systems of ``models`` coupled by ``topology`` (paper eq 37).
 
-    ``names`` label the vehicles (default: each model's ``vehicle_id``); they prefix the
-    state and input labels, e.g. ``"heli1.elevation"``, ``"heli1.int_e_elevation"``,
-    ``"heli1.V_f"``. Refused: a topology of another size, vehicles with different numbers
-    of performance outputs, and a vehicle with more tracked outputs than inputs.
+    Each vehicle's deviation state is augmented with the integrals of its tracking errors,
+    ``x_aug = [x_1 - x0_1, xi_1, ..., x_N - x0_N, xi_N]``, and the fleet is
+    ``x_aug' = A x_aug + B u + E r`` with ``e = Ce x_aug + De r`` (paper eqs 11 and 36).
+
+    Parameters
+    ----------
+    models : sequence of LinearModel
+        Each vehicle's linearisation at its trim (:meth:`vehicles.VehicleType.linearise`), SI units.
+    topology : Topology
+        Who tracks whom (:meth:`Topology.serial_chain`, :meth:`Topology.leader_follower` or edges).
+    names : sequence of str, optional
+        Vehicle labels (default: each model's ``vehicle_id``); they prefix the state and input
+        labels, e.g. ``"heli1.elevation"``, ``"heli1.int_e_elevation"``, ``"heli1.V_f"``.
+
+    Returns
+    -------
+    AugmentedSystem
+        ``A`` (n_aug x n_aug), ``B`` (n_aug x m_total), ``E`` (n_aug x p), the error maps, the
+        labels and the layout of the stacked system; continuous time.
+
+    Raises
+    ------
+    DesignError
+        No models, a topology of another size, vehicles with different numbers of performance
+        outputs, or a vehicle with more tracked outputs than inputs.
+
+    Examples
+    --------
+    >>> import vehicles
+    >>> from designs import Topology, build_augmented
+    >>> vtype = vehicles.get_type("tandem3dof")
+    >>> aug = build_augmented(vtype.linearise(vehicles.default_params(vtype, 3)), Topology.serial_chain(3))
+    >>> aug.A.shape, aug.B.shape, aug.E.shape
+    ((24, 24), (24, 6), (24, 2))
+    >>> aug.state_labels[6:8]
+    ('tandem3dof1.int_e_elevation', 'tandem3dof1.int_e_travel')
     """
     models = tuple(models)
     if not models:

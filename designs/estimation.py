@@ -68,11 +68,54 @@ def steady_state_kalman(model: LinearModel, sample_period: float, input_sigma: S
                         measured: Sequence[int] | None = None, encoder_counts: int | None = None,
                         measurement_sigma: Sequence[float] | float = 0.0,
                         state_sigma: Sequence[float] | float = 0.0, angle_states: Sequence[int] = ()) -> KalmanFilter:
-    """Design the filter of ``model`` at ``sample_period`` s.
+    """Design the steady-state Kalman filter of one vehicle's design model at the control rate.
 
-    ``measured``: measured state indices (default ``angle_states``, the encoder angles);
-    ``encoder_counts``: quantisation of the measured states listed in ``angle_states``;
-    sigmas in SI units (input units for ``input_sigma``), one value for all or one per item.
+    The model is ZOH-discretised at ``sample_period``; the process noise is
+    ``Bd diag(input_sigma^2) Bd' + diag(state_sigma^2) Ts`` and the measurement noise
+    ``diag(measurement_sigma^2)`` plus the encoders' quantisation ``q^2 / 12``,
+    ``q = 2 pi / encoder_counts``; the gain comes from ``scipy.linalg.solve_discrete_are``.
+
+    Parameters
+    ----------
+    model : LinearModel
+        The vehicle's linearisation at its trim (SI units, deviation variables).
+    sample_period : float
+        Control period Ts in s.
+    input_sigma : float or sequence of float
+        Standard deviation of the input disturbance, in the inputs' units (V for ``tandem3dof``);
+        one value for all inputs or one per input.
+    measured : sequence of int, optional
+        Indices of the measured states (default ``angle_states``, the encoder angles).
+    encoder_counts : int, optional
+        Counts per revolution of the encoders on the ``angle_states`` (None: no quantisation).
+    measurement_sigma : float or sequence of float, optional
+        Standard deviation of the measurement noise, SI units (rad, rad/s, m), per measured state.
+    state_sigma : float or sequence of float, optional
+        Process noise on each state, SI units per sqrt(s).
+    angle_states : sequence of int, optional
+        Indices of the states read by encoders (``VehicleType.angle_states``).
+
+    Returns
+    -------
+    KalmanFilter
+        ``Ad``, ``Bd``, ``C``, the gain ``M`` of ``xh[k|k] = xh[k|k-1] + M (y - C xh[k|k-1])``,
+        the prior and posterior covariances, and the error dynamics (``eigenvalues``, z-plane).
+
+    Raises
+    ------
+    DesignError
+        A non-positive sample period, no measured state, a measured state with no noise, or a
+        Riccati equation without a stabilising solution.
+
+    Examples
+    --------
+    >>> import vehicles
+    >>> from designs.estimation import steady_state_kalman
+    >>> vt = vehicles.get_type("tandem3dof")
+    >>> (model,) = vt.linearise(vehicles.default_params(vt))
+    >>> kf = steady_state_kalman(model, 0.002, 0.05, encoder_counts=4096, angle_states=vt.angle_states)
+    >>> kf.M.shape, kf.measured, bool(abs(kf.eigenvalues).max() < 1)
+    ((6, 3), (0, 1, 2), True)
     """
     Ts = float(sample_period)
     if not Ts > 0:

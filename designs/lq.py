@@ -53,21 +53,70 @@ def design(
 ) -> Design:
     """Design one gain for ``aug`` (discretised first when ``sample_period`` is given).
 
+    The gain is that of ``u = u0 - K x_aug`` on deviation variables and minimises the LQ cost
+    ``J(K) = trace(P X0)`` of the closed loop under the strategy's structure (Liu & Nowotny,
+    sections III-IV).
+
     Parameters
     ----------
-    strategy : ``"serial"``, ``"decentralized"`` or ``"centralized"``.
-    Q, R : weights, see :mod:`designs.weights` (per-vehicle blocks, one block for all, or full).
-    X0 : ``"identity"``, ``"step"`` or a matrix, see :func:`designs.weights.initial_covariance`.
-    sample_period : Ts in s for a discrete design, None for continuous time.
-    mask : 0/1 pattern of K for ``decentralized`` (default :func:`designs.masks.block_diagonal`).
-    start : initial gain of ``decentralized``: ``"serial"`` (default; guarantees J_dec <= J_serial),
-        ``"lmi"`` (:func:`designs.lmi.lmi_gain`, certified stabilising), a Design or a matrix;
-        it must respect the mask.
-    tol : stop ``decentralized`` when ``||P_mask grad J||_F <= tol * J``.
-    riccati : ``"slycot"`` (default; scipy if slycot is missing) or ``"scipy"``.
-    structure : ``"auto"`` (block-triangular Lyapunov solves where possible) or ``"dense"``.
-    time_limit : s, bound on the ``decentralized`` optimisation (None: no bound).
-    progress : ``decentralized`` only: called as ``progress(iteration, J, relative gradient norm, seconds)``.
+    aug : AugmentedSystem
+        The fleet's augmented tracking system (:func:`designs.build_augmented`), continuous time.
+    strategy : str
+        ``"serial"`` (one single-vehicle LQR per distinct vehicle model, repeated),
+        ``"decentralized"`` (structured LQ under ``mask``) or ``"centralized"`` (full LQR).
+    Q, R : array_like
+        State and input weights in SI units: per-vehicle diagonals (states, then the integrals
+        of the tracking errors), one block for every vehicle, or full matrices
+        (:mod:`designs.weights`).
+    X0 : str or array_like, optional
+        ``"identity"`` (default), ``"step"`` or an n_aug x n_aug matrix: the initial-state
+        covariance of the cost (:func:`designs.weights.initial_covariance`).
+    sample_period : float, optional
+        Ts in s for a discrete design (ZOH plant, forward-Euler integrators, ``dlqr``); None
+        (default) for continuous time.
+    mask : ndarray, optional
+        0/1 pattern of K for ``decentralized`` (default :func:`designs.masks.block_diagonal`).
+    start : Design, ndarray or str, optional
+        Initial gain of ``decentralized``: ``"serial"`` (default; guarantees J_dec <= J_serial),
+        ``"lmi"`` (:func:`designs.lmi.lmi_gain`, certified stabilising), a Design or a matrix
+        respecting the mask.
+    tol : float, optional
+        Stop ``decentralized`` when ``||P_mask grad J||_F <= tol * J`` (default 1e-6).
+    max_iter : int, optional
+        Newton iterations of ``decentralized`` at most (default 100).
+    riccati : str, optional
+        ``"slycot"`` (default; SLICOT ``sb02md``/``sb02od``, scipy if slycot is missing) or ``"scipy"``.
+    structure : str, optional
+        ``"auto"`` (block-triangular Lyapunov solves where possible) or ``"dense"``.
+    time_limit : float, optional
+        Bound in s on the ``decentralized`` optimisation (None: no bound).
+    progress : callable, optional
+        ``decentralized`` only: called as ``progress(iteration, J, relative gradient norm, seconds)``.
+
+    Returns
+    -------
+    Design
+        The gain ``K`` (m_total x n_aug), ``cost`` = ``trace(P X0)``, closed-loop
+        ``eigenvalues``, the weights used, iterations, solver and time taken.
+
+    Raises
+    ------
+    DesignError
+        An unknown strategy, weights of the wrong shape, no stabilising gain, or a
+        ``decentralized`` optimisation that did not converge within its limits.
+
+    Examples
+    --------
+    >>> import vehicles
+    >>> from designs import Topology, build_augmented, design
+    >>> vtype = vehicles.get_type("tandem3dof")
+    >>> models = vtype.linearise(vehicles.default_params(vtype, 3), ids=["heli1", "heli2", "heli3"])
+    >>> aug = build_augmented(models, Topology.serial_chain(3))
+    >>> d = design(aug, "serial", Q=[100, 10, 100, 1, 1, 1, 50, 10], R=[1, 1])
+    >>> d.K.shape
+    (6, 24)
+    >>> bool(d.cost > 0 and (d.eigenvalues.real < 0).all())
+    True
     """
     t0 = time.perf_counter()
     if strategy not in STRATEGIES:
@@ -100,11 +149,44 @@ def design_all(
     mask=None,
     **options,
 ) -> dict[str, Design]:
-    """Serial, then decentralized (started from serial), then centralized; checks the cost ordering.
+    """Design several strategies on one system and check their cost ordering.
 
-    ``strategies``: a subset of :data:`STRATEGIES`; only those are returned. ``options``
-    (tol, max_iter, riccati, structure) go to :func:`design`.
-    Raises :class:`~designs.errors.CostOrderingError` if J_cen <= J_dec <= J_ser fails.
+    Serial first, then decentralized (started from the serial gain, so ``J_dec <= J_ser``),
+    then centralized; the ordering ``J_centralized <= J_decentralized <= J_serial`` is checked.
+
+    Parameters
+    ----------
+    aug : AugmentedSystem
+        The fleet's augmented tracking system (:func:`designs.build_augmented`).
+    strategies : sequence of str
+        A subset of :data:`STRATEGIES`; only those are designed and returned.
+    Q, R, X0, sample_period, mask
+        As for :func:`design` (SI units; Ts in s).
+    **options
+        ``tol``, ``max_iter``, ``riccati``, ``structure``, ``time_limit``, ``progress``:
+        passed to :func:`design`.
+
+    Returns
+    -------
+    dict of str to Design
+        One design per requested strategy, in the order serial, decentralized, centralized.
+
+    Raises
+    ------
+    DesignError
+        An unknown strategy name, or any failure of :func:`design`.
+    CostOrderingError
+        ``J_centralized <= J_decentralized <= J_serial`` does not hold.
+
+    Examples
+    --------
+    >>> import vehicles
+    >>> from designs import Topology, build_augmented, design_all
+    >>> vtype = vehicles.get_type("tandem3dof")
+    >>> aug = build_augmented(vtype.linearise(vehicles.default_params(vtype, 3)), Topology.serial_chain(3))
+    >>> ds = design_all(aug, ["serial", "decentralized", "centralized"], Q=[100, 10, 100, 1, 1, 1, 50, 10], R=[1, 1])
+    >>> bool(ds["centralized"].cost <= ds["decentralized"].cost <= ds["serial"].cost)
+    True
     """
     unknown = [s for s in strategies if s not in STRATEGIES]
     if unknown:

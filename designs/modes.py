@@ -18,8 +18,32 @@ DOMINANT_FACTOR = 10.0
 
 
 def dominant_modes(eigenvalues: np.ndarray, sample_period: float | None, floor: float = 0.0) -> tuple[float, float]:
-    """(minimum damping ratio of the dominant modes, slowest time constant in s); (nan, nan)
-    for an unstable or marginal closed loop."""
+    """Damping ratio and slowest time constant of a closed loop's dominant modes (module docstring).
+
+    Parameters
+    ----------
+    eigenvalues : array_like
+        Closed-loop eigenvalues: s-plane (1/s) for a continuous design, z-plane for a discrete one.
+    sample_period : float or None
+        Ts in s of a discrete design (its z are mapped by ``s = ln(z) / Ts``); None for continuous.
+    floor : float, optional
+        Decay rate in 1/s below which a mode is always dominant (default 0: none).
+
+    Returns
+    -------
+    zeta : float
+        The smallest damping ratio ``-Re(s) / |s|`` among the dominant modes (dimensionless).
+    tau : float
+        The slowest time constant ``1 / min(-Re(s))`` in s.
+        Both are nan for an unstable or marginal closed loop.
+
+    Examples
+    --------
+    >>> from designs.modes import dominant_modes
+    >>> zeta, tau = dominant_modes([-1 + 1j, -1 - 1j, -20.0], None)   # 1/s
+    >>> round(zeta, 4), tau
+    (0.7071, 1.0)
+    """
     lam = np.asarray(eigenvalues, dtype=complex)
     s = lam if sample_period is None else np.log(lam) / sample_period
     rate = -s.real

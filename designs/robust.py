@@ -182,8 +182,58 @@ def multi_model_cost(systems: Sequence[AugmentedSystem], K: np.ndarray, Q, R, X0
 def robust_design(systems: Sequence[AugmentedSystem], strategy: str, Q, R, X0="identity", *,
                   objective: str = "average", weights=None, mask=None, start: np.ndarray | None = None,
                   tol: float = 1e-6, max_iter: int = 200) -> RobustDesign:
-    """One gain for every model in ``systems``; see the module docstring. ``start`` overrides the
-    strategy's default start gain (it must stabilise every model and respect the mask)."""
+    """One gain for every model in ``systems`` (multi-model structured LQ, see the module docstring).
+
+    Parameters
+    ----------
+    systems : sequence of AugmentedSystem
+        M augmented systems of the same fleet (same vehicles, sizes, topology and time domain),
+        e.g. built from identified rigs or from samples of a parameter spread.
+    strategy : str
+        ``"serial"``, ``"decentralized"`` or ``"centralized"``, as in :func:`designs.design`.
+    Q, R, X0
+        Weights (SI units) and initial-state covariance, as in :func:`designs.design`.
+    objective : str, optional
+        ``"average"`` (default): minimise ``sum_k w_k trace(P_k X0)``; ``"worst_case"``: minimise
+        ``max_k trace(P_k X0)`` through a log-sum-exp smoothing of decreasing temperature.
+    weights : array_like, optional
+        M positive model weights (default 1/M each; normalised to sum 1).
+    mask : ndarray, optional
+        0/1 pattern of K for ``decentralized`` (default block-diagonal).
+    start : ndarray, optional
+        Overrides the strategy's default start gain; it must stabilise every model and respect
+        the mask.
+    tol : float, optional
+        Relative gradient tolerance of the Newton-CG (default 1e-6).
+    max_iter : int, optional
+        Newton iterations at most (default 200).
+
+    Returns
+    -------
+    RobustDesign
+        ``K`` of ``u = u0 - K x_a`` (deviations from the nominal trims), the objective value
+        ``cost``, each model's ``costs``, and per model its largest closed-loop real part
+        (``max_real_eigenvalue``; ``stability_margin`` in its JSON).
+
+    Raises
+    ------
+    DesignError
+        Models that do not form one set, an unknown strategy or objective, bad weights, or no
+        gain that stabilises every model.
+
+    Examples
+    --------
+    >>> import vehicles
+    >>> from designs import Topology, build_augmented
+    >>> from designs.robust import robust_design
+    >>> vt = vehicles.get_type("tandem3dof")
+    >>> book = vehicles.load_param_set("tandem3dof-liu2006", vt)
+    >>> fleets = [vehicles.instance_params(vt, [dict(book, m_h=m_h)] * 2) for m_h in (1.44, 1.6)]  # kg
+    >>> systems = [build_augmented(vt.linearise(p), Topology.serial_chain(2)) for p in fleets]
+    >>> rd = robust_design(systems, "decentralized", [100, 10, 100, 1, 1, 1, 50, 10], [1, 1])
+    >>> rd.K.shape, len(rd.costs), bool((rd.max_real_eigenvalue < 0).all())
+    ((4, 16), 2, True)
+    """
     t0 = time.perf_counter()
     _check_set(systems)
     if objective not in OBJECTIVES:

@@ -334,12 +334,67 @@ class VehicleType(ABC):
         return x, u
 
     def f(self, x: np.ndarray, u: np.ndarray, params: ParamArray) -> np.ndarray:
-        """Nonlinear dynamics x' = f(x, u) for N instances at once, shape (N, n)."""
+        """Nonlinear dynamics ``x' = f(x, u)`` of N instances at once (compiled ``rhs``).
+
+        Parameters
+        ----------
+        x : ndarray, shape (N, n)
+            Absolute states in SI units (rad, rad/s, m, ...), one row per instance.
+        u : ndarray, shape (N, m)
+            Absolute inputs in the inputs' units (V for ``tandem3dof``).
+        params : ParamArray
+            The N instances' parameters (:func:`vehicles.instance_params`).
+
+        Returns
+        -------
+        ndarray, shape (N, n)
+            The state derivatives, SI units per s.
+
+        Raises
+        ------
+        ModelError
+            Arrays of the wrong shape, or parameters of another type.
+
+        Examples
+        --------
+        >>> import numpy as np, vehicles
+        >>> vt = vehicles.get_type("tandem3dof")
+        >>> params = vehicles.default_params(vt, 2)
+        >>> x0, u0 = vt.trim(params)
+        >>> bool(np.abs(vt.f(x0, u0, params)).max() < 1e-12)   # the trim is an equilibrium
+        True
+        """
         x, u = self._check_shapes(x, u, params)
         return self._batch_kernels().batch_rhs(x, u, params.values)
 
     def jacobians(self, x: np.ndarray, u: np.ndarray, params: ParamArray) -> tuple[np.ndarray, np.ndarray]:
-        """Analytic Jacobians (df/dx, df/du), shapes (N, n, n) and (N, n, m)."""
+        """Analytic Jacobians of :meth:`f` at N points (compiled ``jac``).
+
+        Parameters
+        ----------
+        x : ndarray, shape (N, n)
+            Absolute states, SI units.
+        u : ndarray, shape (N, m)
+            Absolute inputs, the inputs' units.
+        params : ParamArray
+            The N instances' parameters.
+
+        Returns
+        -------
+        A : ndarray, shape (N, n, n)
+            df/dx, 1/s (or the states' units per s per state unit).
+        B : ndarray, shape (N, n, m)
+            df/du, the states' units per s per input unit.
+
+        Examples
+        --------
+        >>> import vehicles
+        >>> vt = vehicles.get_type("tandem3dof")
+        >>> params = vehicles.default_params(vt)
+        >>> A, B = vt.jacobians(*vt.trim(params), params)
+        >>> A.shape, B.shape
+        ((1, 6, 6), (1, 6, 2))
+        """
         x, u = self._check_shapes(x, u, params)
         return self._batch_kernels().batch_jac(x, u, params.values)
 
@@ -369,18 +424,82 @@ class VehicleType(ABC):
 
     @abstractmethod
     def trim(self, params: ParamArray) -> tuple[np.ndarray, np.ndarray]:
-        """Operating point (x0 (N, n), u0 (N, m)) with f(x0, u0) = 0."""
+        """Operating point of N instances with ``f(x0, u0) = 0``: the hover deviations are measured from.
+
+        Parameters
+        ----------
+        params : ParamArray
+            The N instances' parameters.
+
+        Returns
+        -------
+        x0 : ndarray, shape (N, n)
+            Trim states, SI units.
+        u0 : ndarray, shape (N, m)
+            Trim inputs, the inputs' units.
+
+        Examples
+        --------
+        >>> import vehicles
+        >>> vt = vehicles.get_type("tandem3dof")
+        >>> x0, u0 = vt.trim(vehicles.default_params(vt))
+        >>> u0.round(4).tolist()                  # V per motor at hover, Liu & Nowotny Table 1
+        [[0.6887, 0.6887]]
+        """
 
     @abstractmethod
     def input_limits(self, params: ParamArray) -> tuple[np.ndarray, np.ndarray]:
-        """Actuator limits (lower (N, m), upper (N, m)) in input units."""
+        """Actuator limits of N instances.
+
+        Parameters
+        ----------
+        params : ParamArray
+            The N instances' parameters.
+
+        Returns
+        -------
+        lower, upper : ndarray, shape (N, m)
+            The inputs' limits in the inputs' units (V for ``tandem3dof``).
+
+        Examples
+        --------
+        >>> import vehicles
+        >>> vt = vehicles.get_type("tandem3dof")
+        >>> lo, hi = vt.input_limits(vehicles.default_params(vt))
+        >>> lo.tolist(), hi.tolist()
+        ([[-5.0, -5.0]], [[5.0, 5.0]])
+        """
 
     def friction_inertia(self, params: ParamArray) -> np.ndarray:
         """Inertia about :attr:`friction_axis` (kg m^2 or kg), used to turn friction torques into accelerations."""
         raise ModelError(f"{self.name} has no friction axis")
 
     def linearise(self, params: ParamArray, ids: Sequence[str] | None = None) -> list[LinearModel]:
-        """Analytic linearisation at the trim of every instance."""
+        """Analytic linearisation at the trim of every instance (deviation variables).
+
+        ``dx' = A dx + B du``, ``dz = H dx`` with ``dx = x - x0``, ``du = u - u0``.
+
+        Parameters
+        ----------
+        params : ParamArray
+            The N instances' parameters.
+        ids : sequence of str, optional
+            The instances' vehicle ids (default ``<type>1``, ``<type>2``, ...).
+
+        Returns
+        -------
+        list of LinearModel
+            One per instance: ``A`` (n x n), ``B`` (n x m), ``H`` (p x n), the trim ``x0``, ``u0``
+            and the signals with their SI units.
+
+        Examples
+        --------
+        >>> import vehicles
+        >>> vt = vehicles.get_type("tandem3dof")
+        >>> (model,) = vt.linearise(vehicles.default_params(vt), ids=["heli1"])
+        >>> round(float(model.B[3, 0]), 3)       # elevation acceleration per volt, Table 2: 0.398
+        0.398
+        """
         x0, u0 = self.trim(params)
         A, B = self._jacobians_interpreted(x0, u0, params)
         A, B = A + 0.0, B + 0.0  # no negative zeros in printed matrices

@@ -31,7 +31,29 @@ def load_param_set(name_or_path: str | Path, vtype: VehicleType) -> dict[str, fl
     """Read a parameter set: a name of the type's inline ``param_sets``, a shipped name
     (``tandem3dof-liu2006``) or a YAML file path.
 
-    The file holds ``vehicle: TYPE`` and ``params: {name: value}``; the vehicle must match.
+    Parameters
+    ----------
+    name_or_path : str or Path
+        The set's name, or a YAML file holding ``vehicle: TYPE`` and ``params: {name: value}``.
+    vtype : VehicleType
+        The type the set is for; a file naming another type is refused.
+
+    Returns
+    -------
+    dict of str to float
+        Parameter name -> value in the parameter's SI unit (``VehicleType.parameters``).
+
+    Raises
+    ------
+    ModelError
+        No such set or file, invalid YAML, or a set for another vehicle type.
+
+    Examples
+    --------
+    >>> import vehicles
+    >>> vt = vehicles.get_type("tandem3dof")
+    >>> vehicles.load_param_set("tandem3dof-liu2006", vt)["m_h"]   # kg
+    1.44
     """
     text_name = str(name_or_path)
     if text_name in vtype.param_sets:
@@ -69,7 +91,39 @@ def instance_params(
     overrides: Sequence[Mapping[str, float]] | None = None,
     where: Sequence[str] | None = None,
 ) -> ParamArray:
-    """Validated parameters of N instances: base set i updated with override i."""
+    """Validated parameters of N instances: base set i updated with override i.
+
+    Parameters
+    ----------
+    vtype : VehicleType
+        The instances' type.
+    bases : sequence of mapping
+        One full parameter set per instance (name -> value, SI units), e.g. from
+        :func:`load_param_set`.
+    overrides : sequence of mapping, optional
+        Per-instance changes (name -> value), one mapping per instance.
+    where : sequence of str, optional
+        How error messages name each instance (e.g. ``fleet[2].params``).
+
+    Returns
+    -------
+    ParamArray
+        The N instances' parameters in the type's parameter order.
+
+    Raises
+    ------
+    ModelError
+        Unknown, missing, non-finite or physically impossible values, naming the instance.
+
+    Examples
+    --------
+    >>> import vehicles
+    >>> vt = vehicles.get_type("tandem3dof")
+    >>> book = vehicles.load_param_set("tandem3dof-liu2006", vt)
+    >>> params = vehicles.instance_params(vt, [book, book], [{}, {"m_h": 1.6}])
+    >>> params["m_h"].tolist()
+    [1.44, 1.6]
+    """
     overrides = overrides or [{}] * len(bases)
     if len(overrides) != len(bases):
         raise ModelError(f"{len(overrides)} override mappings for {len(bases)} instances")
@@ -111,6 +165,25 @@ def spread_params(
 
 
 def default_params(vtype: VehicleType, n: int = 1) -> ParamArray:
-    """N instances with the type's default parameter set."""
+    """N instances with the type's default parameter set (``VehicleType.default_param_set``).
+
+    Parameters
+    ----------
+    vtype : VehicleType
+        The instances' type.
+    n : int, optional
+        Number of instances (default 1).
+
+    Returns
+    -------
+    ParamArray
+        N identical rows of the default set, SI units.
+
+    Examples
+    --------
+    >>> import vehicles
+    >>> len(vehicles.default_params(vehicles.get_type("vstand_yaw"), 3))
+    3
+    """
     base = load_param_set(vtype.default_param_set, vtype)
     return instance_params(vtype, [base] * n)
