@@ -25,8 +25,25 @@ NORM = ("continuous L2 norm sqrt(integral_0^T e(t)^2 dt) of each vehicle's track
 
 
 def commands(exp: Experiment, r: np.ndarray, z: np.ndarray) -> np.ndarray:
-    """Commands c (T, N, p) each vehicle tracks, from reference r (T, p) and outputs z (T, N, p):
-    ``c = Gr r + Gz z`` with the topology's own command map (:meth:`designs.Topology.command_matrices`)."""
+    """The command each vehicle tracks, rebuilt from the reference and the outputs.
+
+    ``c = Gr r + Gz z`` with the topology's own command map
+    (:meth:`designs.Topology.command_matrices`): ``c_1 = r`` and ``c_i = z_{i-1}`` in a serial chain.
+
+    Parameters
+    ----------
+    exp : Experiment
+        The experiment (its topology's edges).
+    r : ndarray, shape (T, p)
+        The reference, deviations from trim, SI units.
+    z : ndarray, shape (T, N, p)
+        The vehicles' performance outputs, deviations from trim, SI units.
+
+    Returns
+    -------
+    ndarray, shape (T, N, p)
+        The commands, in the units of ``r`` and ``z``.
+    """
     from designs import Topology
 
     T, N, p = z.shape
@@ -35,7 +52,28 @@ def commands(exp: Experiment, r: np.ndarray, z: np.ndarray) -> np.ndarray:
 
 
 def l2(e: np.ndarray, t: np.ndarray) -> float:
-    """sqrt(integral e^2 dt) by the trapezoidal rule."""
+    """The continuous L2 norm ``sqrt(integral e(t)^2 dt)`` by the trapezoidal rule.
+
+    Parameters
+    ----------
+    e : ndarray, shape (T,)
+        The error at each tick, in its unit (reports use degrees for angles, metres for lengths).
+    t : ndarray, shape (T,)
+        The ticks' times in s.
+
+    Returns
+    -------
+    float
+        The norm in the error's unit times s^0.5 (deg·s^0.5 in reports); 0 for fewer than two ticks.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from fleet.report import l2
+    >>> t = np.linspace(0.0, 4.0, 4001)                # s
+    >>> l2(np.ones_like(t), t)                          # 1 deg held for 4 s
+    2.0
+    """
     return math.sqrt(float(np.trapezoid(e * e, t))) if t.shape[0] > 1 else 0.0
 
 
@@ -43,6 +81,26 @@ def step_metrics(t: np.ndarray, y: np.ndarray, c: np.ndarray, t_ref: float | Non
     """Step response of output y tracking command c: rise (10-90 %), overshoot (%), 2 % settling
     time (s from t_ref, null if y is outside the band at the end) and ``basis``.
 
+    Parameters
+    ----------
+    t : ndarray, shape (T,)
+        The ticks' times in s.
+    y : ndarray, shape (T,)
+        The output, display units (deg, m).
+    c : ndarray, shape (T,)
+        The command it tracks, same units.
+    t_ref : float or None
+        Time in s of the reference change the settling time counts from (None: no change).
+
+    Returns
+    -------
+    dict or None
+        ``rise_time`` (s), ``overshoot_percent`` (% of the step), ``settling_time`` (s after
+        ``t_ref``), ``step`` (the command's net change) and ``basis``; None when the command
+        does not move or there is no reference change.
+
+    Notes
+    -----
     ``basis = "step"``: the command's net change ``c[-1] - c[0]`` is at least half its range, so the
     run is a step response and the band is 2 % of that step. ``basis = "range"``: a command that
     returns (waypoints out and back) has no step worth the name; the band is 2 % of the command's
@@ -72,7 +130,26 @@ def step_metrics(t: np.ndarray, y: np.ndarray, c: np.ndarray, t_ref: float | Non
 
 
 def tracking_report(exp: Experiment, strategy: str, log) -> dict:
-    """The report.json content for one run (see README, "Output files")."""
+    """The ``report.json`` content for one run (the same code for every backend).
+
+    Parameters
+    ----------
+    exp : Experiment
+        The experiment flown.
+    strategy : str
+        The strategy's name.
+    log : RunLog
+        The run's log (SI units, deviation variables for ``r``, ``z``).
+
+    Returns
+    -------
+    dict
+        ``experiment``, ``strategy``, ``status``, ``message``, ``duration`` (s), ``norm`` (the
+        definition), ``units``, ``pairs`` (``r -> heli1``, ...), ``errors[output]`` (one L2
+        error per vehicle, deg·s^0.5 for angles, m·s^0.5 for lengths), ``totals[output]``,
+        ``vehicles`` (per output: final error and step response; peak inputs) and, for bus runs,
+        ``timing``. The layout is described in ``docs/getting-started.md`` ("What a run writes").
+    """
     t, r, z = log.t, log.r, log.z
     c = commands(exp, r, z)
     errors, totals, units = {}, {}, {}

@@ -15,6 +15,8 @@ of ``docs/``:
   line runs and exits 0 (python with this checkout first on ``sys.path``; sh under ``bash -e``
   in a temporary directory holding a link to ``experiments/``, with ``fleet`` meaning
   ``python3 -m fleet.cli`` of this checkout). Keep them to a few seconds each;
+* **the API reference's examples**: the ``Examples`` sections of the docstrings of every module the
+  pages of ``docs/api/`` render (``::: module``) run as doctests from the repository root;
 * the README's set-up: its test command is the one ``.ci/run`` runs, and the markers of its quick
   subset are declared in ``pyproject.toml``.
 
@@ -27,6 +29,7 @@ show that each one fails on a doc naming something that does not exist.
 from __future__ import annotations
 
 import argparse
+import doctest
 import importlib
 import os
 import re
@@ -325,6 +328,26 @@ def test_runnable_example_runs(where, block, compiled_kernels, tmp_path):
     proc = subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=180,
                           stdin=subprocess.DEVNULL)
     assert proc.returncode == 0, f"{where}: exit {proc.returncode}\n{proc.stdout[-2000:]}\n{proc.stderr[-4000:]}"
+
+
+def api_modules() -> list[str]:
+    """The modules the API reference renders (``::: module`` lines of docs/api/*.md)."""
+    return sorted({m.group(1) for page in sorted((ROOT / "docs" / "api").glob("*.md"))
+                   for m in re.finditer(r"^:::\s+([\w.]+)", page.read_text(), re.M)})
+
+
+@pytest.mark.parametrize("module", api_modules())
+def test_api_reference_examples_run(module, monkeypatch):
+    monkeypatch.chdir(ROOT)
+    result = doctest.testmod(importlib.import_module(module), optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE,
+                             verbose=False, report=True)
+    assert result.failed == 0, f"{module}: {result.failed} of {result.attempted} docstring examples failed (output above)"
+
+
+def test_the_api_reference_has_examples():
+    finder = doctest.DocTestFinder()
+    examples = sum(len(test.examples) for m in api_modules() for test in finder.find(importlib.import_module(m)))
+    assert examples >= 30
 
 
 def test_there_are_runnable_examples():

@@ -31,29 +31,7 @@ def load_param_set(name_or_path: str | Path, vtype: VehicleType) -> dict[str, fl
     """Read a parameter set: a name of the type's inline ``param_sets``, a shipped name
     (``tandem3dof-liu2006``) or a YAML file path.
 
-    Parameters
-    ----------
-    name_or_path : str or Path
-        The set's name, or a YAML file holding ``vehicle: TYPE`` and ``params: {name: value}``.
-    vtype : VehicleType
-        The type the set is for; a file naming another type is refused.
-
-    Returns
-    -------
-    dict of str to float
-        Parameter name -> value in the parameter's SI unit (``VehicleType.parameters``).
-
-    Raises
-    ------
-    ModelError
-        No such set or file, invalid YAML, or a set for another vehicle type.
-
-    Examples
-    --------
-    >>> import vehicles
-    >>> vt = vehicles.get_type("tandem3dof")
-    >>> vehicles.load_param_set("tandem3dof-liu2006", vt)["m_h"]   # kg
-    1.44
+    The file holds ``vehicle: TYPE`` and ``params: {name: value}``; the vehicle must match.
     """
     text_name = str(name_or_path)
     if text_name in vtype.param_sets:
