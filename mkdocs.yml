@@ -1,6 +1,8 @@
 site_name: helilab
 site_description: Coordinated tracking control of fleets of laboratory helicopters
 docs_dir: docs
+exclude_docs: |
+  hooks/
 strict: true
 theme:
   name: material
@@ -32,6 +34,7 @@ plugins:
         python:
           paths: [.]
           options:
+            extensions: [docs/hooks/sphinx_roles.py:SphinxRoles]
             docstring_style: numpy
             show_source: false
             show_root_heading: true

@@ -62,7 +62,7 @@ def initial_covariance(aug: AugmentedSystem, X0="identity") -> np.ndarray:
     curvature in 12 of 21 iterations, and the design took about 10x the time of X0 = identity
     (N = 10 and 30; 481 s at N = 50); its closed loop kept a mode of damping 0.06 that no step
     excites. With 0.3: condition number 1.3e2 (N = 10; 4e2 at N = 30), 1.2-2.0x the identity
-    CPU time at N = 10-50 (README, design benchmark), smallest damping 0.25; the step part
+    CPU time at N = 10-50 (docs/performance.md, "Designs"), smallest damping 0.25; the step part
     trace(P V V') of the optimum is 16 % above the 1e-3 design's (N = 10), the price of
     weighting every direction.
     """

@@ -1,7 +1,7 @@
 """Experiment files: load, validate (with YAML paths in every message) and resolve.
 
 An experiment names a fleet, a tracking topology, a design, a reference, a plant, a run,
-a backend and outputs; see README.md ("Experiment files") for a complete example. The structure,
+a backend and outputs; see docs/experiment-files.md for a complete example. The structure,
 types, defaults and ranges are the typed model :class:`fleet.config.experiment.ExperimentFile`;
 this module adds the checks that need the vehicle models (state and parameter names, physical
 parameter values, topology, the run's size) and resolves parameter sets and CSV waypoints.
@@ -33,7 +33,7 @@ from .units import display_factor
 
 #: strategy name of fleets whose vehicles fly their own controllers (no coordinated design)
 OWN = "own"
-#: documented limits (README "Limits"): memory a run may allocate for its log, reference and delay line,
+#: documented limits (docs/experiment-files.md, "Limits"): memory a run may allocate for its log, reference and delay line,
 #: and vehicle-ticks it may integrate (about a minute of compute for the shipped vehicle types)
 MAX_RUN_BYTES = 1024**3
 MAX_VEHICLE_TICKS = 50_000_000

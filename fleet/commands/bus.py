@@ -92,7 +92,7 @@ def add_connect(p: argparse.ArgumentParser) -> None:
 
 def add_security(p: argparse.ArgumentParser) -> None:
     p.add_argument("--security", metavar="FILE", type=Path,
-                   help="lab security file: credentials, TLS certificates, access control (README, 'Security')")
+                   help="lab security file: credentials, TLS certificates, access control (docs/security.md)")
 
 
 def add_lowlatency(p: argparse.ArgumentParser) -> None:

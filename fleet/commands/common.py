@@ -12,7 +12,7 @@ if TYPE_CHECKING:
 
 
 def add_experiment_args(p: argparse.ArgumentParser, out_required: bool = True) -> None:
-    p.add_argument("experiment", type=Path, help="experiment YAML file (see README, 'Experiment files')")
+    p.add_argument("experiment", type=Path, help="experiment YAML file (see docs/experiment-files.md)")
     p.add_argument("--out", type=Path, required=out_required, metavar="DIR", help="output directory (created)")
     p.add_argument("--quiet", action="store_true", help="no progress bar and no summary table")
 

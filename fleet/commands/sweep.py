@@ -14,7 +14,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "sweep", help="run an experiment over many scenarios (grid or seeded random), on Dask or in process",
         description="Run every scenario of SWEEP.yaml (parameters of chosen vehicles, plant options, references, "
-        "weights; see README 'Sweeps') with each strategy, batched, on a Dask LocalCluster (default), an existing "
+        "weights; see docs/sweeps-tuning.md) with each strategy, batched, on a Dask LocalCluster (default), an existing "
         "Dask cluster or in this process. Writes DIR/results.parquet and DIR/results.csv (one row per scenario and "
         "strategy: inputs, status, L2 errors, totals, peak inputs, step metrics, damping), DIR/summary.json (per "
         "strategy mean, median, 95th percentile, share of aborted runs) and figures. A killed sweep keeps its "

@@ -400,7 +400,7 @@ class BackendSpec(Spec):
     safety: SafetyOverrides | None = Field(None, description="safety section of the simulated rigs started here")
     host_tuning: bool | list[HostTuningName] | HostTuningSpec = Field(
         True, description="realtime: host settings (true: the measured defaults, false: none, a list of "
-        "settings, or a mapping); see README 'Realtime'")
+        "settings, or a mapping); see docs/bus.md, 'Real-time host settings'")
     lowlatency: bool = Field(True, description="zenoh's lowlatency transport where both ends ask")
     recorder_sync: Annotated[float, Field(gt=0, le=10)] = Field(
         0.1, description="s between the recorder's fsyncs of DIR/bus/truth.chunks: the most a crash can lose")

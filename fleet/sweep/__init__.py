@@ -1,4 +1,4 @@
-"""Sweeps (many scenarios of one experiment) and weight tuning; see README, "Sweeps and tuning"."""
+"""Sweeps (many scenarios of one experiment) and weight tuning; see docs/sweeps-tuning.md."""
 
 #: where sweep tasks run (fleet.sweep.engines)
 ENGINES = ("local", "dask", "serial")

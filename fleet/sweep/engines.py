@@ -5,7 +5,7 @@ A task is a batch of runs (:class:`fleet.sweep.evaluate.Unit`) of one experiment
 (``dask.distributed.as_completed``), so the caller can write them as they come (a sweep) or submit
 more work meanwhile (the tuner's batches of trials, :mod:`fleet.sweep.tune`). Dask is imported
 only when a Dask engine is used. Workers of an existing cluster need helilab importable
-(the same version; see README, "Sweeps on a cluster").
+(the same version; see docs/sweeps-tuning.md, "Joining a cluster").
 """
 
 from __future__ import annotations
