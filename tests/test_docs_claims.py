@@ -17,6 +17,9 @@ of ``docs/``:
   ``python3 -m fleet.cli`` of this checkout). Keep them to a few seconds each;
 * **the API reference's examples**: the ``Examples`` sections of the docstrings of every module the
   pages of ``docs/api/`` render (``::: module``) run as doctests from the repository root;
+* **pointers from the code**: every ``docs/PAGE.md`` that a help text, message or docstring of
+  ``fleet``, ``vehicles`` or ``designs`` names exists, and so does the section it quotes after it
+  (``docs/sweeps-tuning.md, "Joining a cluster"``);
 * the README's set-up: its test command is the one ``.ci/run`` runs, and the markers of its quick
   subset are declared in ``pyproject.toml``.
 
@@ -328,6 +331,37 @@ def test_runnable_example_runs(where, block, compiled_kernels, tmp_path):
     proc = subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=180,
                           stdin=subprocess.DEVNULL)
     assert proc.returncode == 0, f"{where}: exit {proc.returncode}\n{proc.stdout[-2000:]}\n{proc.stderr[-4000:]}"
+
+
+CODE_POINTER = re.compile(r"(docs/[\w/-]+\.md)(?:,? \(?[\"'](?P<section>[^\"']+)[\"'])?")
+
+
+def pointer_problems(source: str, where: str) -> list[str]:
+    """``docs/PAGE.md`` pointers (with an optional quoted section) in code that lead nowhere."""
+    found = []
+    for m in CODE_POINTER.finditer(source):
+        page = ROOT / m.group(1)
+        if not page.exists():
+            found.append(f"{where}: {m.group(1)} does not exist")
+        elif m["section"] and slug(m["section"]) not in anchors(page):
+            found.append(f"{where}: {m.group(1)} has no section {m['section']!r}")
+    return found
+
+
+def test_pointers_from_the_code_lead_to_pages_and_sections():
+    problems, pointers = [], 0
+    for top in PACKAGES:
+        for path in sorted((ROOT / top).rglob("*.py")):
+            text = path.read_text()
+            pointers += len(CODE_POINTER.findall(text))
+            problems += pointer_problems(text, rel(path))
+    assert problems == [] and pointers >= 5
+
+
+def test_a_pointer_to_a_missing_page_or_section_is_caught():
+    assert pointer_problems("layouts: docs/dashboard-export-replay.md, 'Exporting logs'; docs/gone.md; "
+                            'docs/bus.md, "No such section"', "code") == [
+        "code: docs/gone.md does not exist", "code: docs/bus.md has no section 'No such section'"]
 
 
 def api_modules() -> list[str]:
