@@ -52,6 +52,9 @@ validation:
     anchors: warn
     absolute_links: warn
     unrecognized_links: warn
+# Pages written in other branches: uncomment their nav lines below when they are merged
+# (a --strict build fails on a nav entry whose file is missing):
+#   dashboard-safety.md, bus-safety.md, drivers.md, first-flight.md, input-limits.md
 nav:
   - Home: index.md
   - Getting started: getting-started.md
@@ -65,16 +68,16 @@ nav:
       - Sweeps and tuning: sweeps-tuning.md
       - Identification: identification.md
       - Dashboard, export and replay: dashboard-export-replay.md
-      # - Dashboard safety: dashboard-safety.md      (helper dashguard; enable at merge)
+      # - Dashboard safety: dashboard-safety.md
   - The bus and real rigs:
       - The bus: bus.md
       - Safety: safety.md
-      # - Bus safety: bus-safety.md                  (helper busguard; enable at merge)
+      # - Bus safety: bus-safety.md
       - Security: security.md
       - Real rigs: real-rigs.md
-      # - Drivers: drivers.md                        (helper rigdriver; enable at merge)
-      # - First flight: first-flight.md              (helper takeoff; enable at merge)
-      # - Input limits: input-limits.md              (helper takeoff/inputguard; enable at merge)
+      # - Drivers: drivers.md
+      # - First flight: first-flight.md
+      # - Input limits: input-limits.md
   - Extending helilab: extending.md
   - Performance: performance.md
   - API reference:
