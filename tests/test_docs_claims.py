@@ -11,6 +11,9 @@ of ``docs/``:
   (``liu2006_trajectory.yaml``) exists; the README's relative links and their anchors resolve;
 * **modules and symbols**: every dotted name under ``vehicles``, ``designs`` or ``fleet``
   (``designs.weights.STEP_REGULARISATION``) imports or resolves;
+* **experiment keys**: every experiment-file key path (``run.control_rate``, ``backend.safety.watchdog_time``,
+  ``fleet[i].initial``, ``design.start: lmi``) is a path of the experiment file's JSON schema
+  (``fleet schema experiment``, generated from the typed models);
 * **runnable examples**: a fenced ``python`` or ``sh`` block right after a ``<!-- runnable -->``
   line runs and exits 0 (python with this checkout first on ``sys.path``; sh under ``bash -e``
   in a temporary directory holding a link to ``experiments/``, with ``fleet`` meaning
@@ -293,6 +296,66 @@ def symbol_problems(text: str, where: str) -> list[str]:
     return [f"{where}: `{n}` does not resolve" for n in sorted(names) if not resolve(n)]
 
 
+# ---------------------------------------------------------------------------------- experiment keys
+
+KEY_PATH = re.compile(r"^((?:design|plant|run|backend|outputs|reference|topology|fleet\[\w+\])(?:\.\w+|\[\w+\])+)(?::\s.*)?$")
+
+
+@lru_cache(maxsize=1)
+def experiment_schema() -> dict:
+    from fleet.commands.schema import schema
+
+    return schema("experiment")
+
+
+def _branches(node: dict, root: dict) -> list[dict]:
+    """``node`` with its ``$ref`` followed and its ``anyOf`` / ``oneOf`` / ``allOf`` spread out."""
+    if "$ref" in node:
+        node = root["$defs"][node["$ref"].rsplit("/", 1)[-1]]
+    out = [node]
+    for key in ("anyOf", "oneOf", "allOf"):
+        for sub in node.get(key, []):
+            out += _branches(sub, root)
+    return out
+
+
+CLOSED = ("type", "properties", "items", "additionalProperties", "enum", "const", "anyOf", "oneOf", "allOf", "$ref")
+
+
+def schema_has(parts: list[str], root: dict) -> bool:
+    """Whether the key path ``parts`` (names, or ``[index]`` for a list item) exists in the schema."""
+    nodes = [root]
+    for part in parts:
+        nxt = []
+        for node in (b for n in nodes for b in _branches(n, root)):
+            if not any(k in node for k in CLOSED):
+                return True  # a value of any shape (e.g. a weight: a number, a list or a matrix)
+            if part.startswith("["):
+                if "items" in node:
+                    nxt.append(node["items"])
+            elif part in node.get("properties", {}):
+                nxt.append(node["properties"][part])
+            elif isinstance(node.get("additionalProperties"), dict):
+                nxt.append(node["additionalProperties"])
+        if not nxt:
+            return False
+        nodes = nxt
+    return True
+
+
+def key_problems(text: str, where: str) -> list[str]:
+    """Experiment-file key paths a Markdown text names that the experiment schema does not have."""
+    inline, _ = code_of(text)
+    found = []
+    for code in inline:
+        m = KEY_PATH.match(code.strip())
+        if m:
+            parts = re.findall(r"\[\w+\]|\w+", m.group(1))
+            if not schema_has(parts, experiment_schema()):
+                found.append(f"{where}: `{m.group(1)}` is not a key of experiment files")
+    return found
+
+
 # --------------------------------------------------------------------------------------- the tests
 
 @pytest.fixture(params=DOCS, ids=rel)
@@ -306,6 +369,16 @@ def test_every_named_command_and_flag_exists(doc):
 
 def test_every_named_file_exists(doc):
     assert path_problems(doc.read_text(), rel(doc)) + link_problems(doc) == []
+
+
+def test_every_named_experiment_key_exists(doc):
+    assert key_problems(doc.read_text(), rel(doc)) == []
+
+
+def test_a_missing_experiment_key_is_caught():
+    doc = "`run.control_rate`, `run.speed`, `backend.safety.watchdog_time`, `plant.rates: difference`, `fleet[0].colour`"
+    assert key_problems(doc, "snippet") == ["snippet: `run.speed` is not a key of experiment files",
+                                            "snippet: `fleet[0].colour` is not a key of experiment files"]
 
 
 def test_every_named_module_and_symbol_resolves(doc):
