@@ -14,6 +14,8 @@ of ``docs/``:
 * **experiment keys**: every experiment-file key path (``run.control_rate``, ``backend.safety.watchdog_time``,
   ``fleet[i].initial``, ``design.start: lmi``) is a path of the experiment file's JSON schema
   (``fleet schema experiment``, generated from the typed models);
+* **example experiment files**: a fenced ``yaml`` block that starts with ``name:`` is a whole
+  experiment file and must validate against the typed model (``fleet.config.experiment.ExperimentFile``);
 * **runnable examples**: a fenced ``python`` or ``sh`` block right after a ``<!-- runnable -->``
   line runs and exits 0 (python with this checkout first on ``sys.path``; sh under ``bash -e``
   in a temporary directory holding a link to ``experiments/``, with ``fleet`` meaning
@@ -373,6 +375,37 @@ def test_every_named_file_exists(doc):
 
 def test_every_named_experiment_key_exists(doc):
     assert key_problems(doc.read_text(), rel(doc)) == []
+
+
+def experiment_examples() -> list[tuple[str, str]]:
+    return [(f"{rel(d)}:{b.line}", b.text) for d in DOCS for b in split_code(d.read_text())[0]
+            if b.lang == "yaml" and b.text.lstrip().startswith("name:")]
+
+
+def experiment_problems(text: str, where: str) -> list[str]:
+    """Why an experiment file shown in the docs is not a valid experiment file (empty when it is)."""
+    import pydantic
+    import yaml
+
+    from fleet.config.experiment import ExperimentFile
+
+    try:
+        ExperimentFile.model_validate(yaml.safe_load(text))
+    except pydantic.ValidationError as exc:
+        return [f"{where}: {err['loc']}: {err['msg']}" for err in exc.errors()]
+    return []
+
+
+@pytest.mark.parametrize("where,text", experiment_examples(), ids=[w for w, _ in experiment_examples()])
+def test_example_experiment_files_validate(where, text):
+    assert experiment_problems(text, where) == []
+
+
+def test_an_invalid_example_experiment_is_caught():
+    assert experiment_examples(), "the experiment-files page shows a complete experiment file"
+    where, text = experiment_examples()[0]
+    broken = text.replace("control_rate: 1000", "control_rate: 1000\n  speed: 3", 1)
+    assert broken != text and any("speed" in p for p in experiment_problems(broken, where))
 
 
 def test_a_missing_experiment_key_is_caught():
