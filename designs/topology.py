@@ -59,19 +59,82 @@ class Topology:
     # ----------------------------------------------------------- constructors
     @classmethod
     def serial_chain(cls, n_vehicles: int) -> "Topology":
-        """Paper eq 36: vehicle 0 tracks r, vehicle i tracks vehicle i - 1."""
+        """The serial chain of paper eq 36: vehicle 0 tracks r, vehicle i tracks vehicle i - 1.
+
+        Parameters
+        ----------
+        n_vehicles : int
+            Number of vehicles N.
+
+        Returns
+        -------
+        Topology
+            Tracking errors ``e_0 = r - z_0`` and ``e_i = z_{i-1} - z_i``.
+
+        Examples
+        --------
+        >>> from designs import Topology
+        >>> Topology.serial_chain(3)
+        Topology(e_0 = r - z_0; e_1 = z_0 - z_1; e_2 = z_1 - z_2)
+        """
         return cls(n_vehicles, [Edge(0, None)] + [Edge(i, i - 1) for i in range(1, n_vehicles)])
 
     @classmethod
     def leader_follower(cls, n_vehicles: int) -> "Topology":
-        """Vehicle 0 tracks r, every other vehicle tracks vehicle 0."""
+        """Leader and followers: vehicle 0 tracks r, every other vehicle tracks vehicle 0.
+
+        Parameters
+        ----------
+        n_vehicles : int
+            Number of vehicles N.
+
+        Returns
+        -------
+        Topology
+            Tracking errors ``e_0 = r - z_0`` and ``e_i = z_0 - z_i``.
+
+        Examples
+        --------
+        >>> from designs import Topology
+        >>> Topology.leader_follower(3)
+        Topology(e_0 = r - z_0; e_1 = z_0 - z_1; e_2 = z_0 - z_2)
+        """
         return cls(n_vehicles, [Edge(0, None)] + [Edge(i, 0) for i in range(1, n_vehicles)])
 
     @classmethod
     def from_edges(cls, n_vehicles: int, edges: Iterable[EdgeLike], unit_sum: bool = True,
                    names: Sequence[str] | None = None) -> "Topology":
-        """General directed graph; an edge is ``(follower, leader_or_None[, weight[, scale]])`` or an :class:`Edge`.
-        ``names`` (one per vehicle) are used in error messages."""
+        """A general directed tracking graph.
+
+        Parameters
+        ----------
+        n_vehicles : int
+            Number of vehicles N.
+        edges : iterable of Edge or tuple
+            ``(follower, leader_or_None[, weight[, scale]])`` or :class:`Edge`: the follower's
+            command gets ``weight * diag(scale) z_leader`` (or ``r`` for None); ``scale`` has one
+            factor per performance output (e.g. metres of altitude per radian of elevation).
+        unit_sum : bool, optional
+            Require each vehicle's weights to sum to 1 (default True).
+        names : sequence of str, optional
+            Vehicle names for error messages (default ``vehicle 0``, ...).
+
+        Returns
+        -------
+        Topology
+            The validated graph: every vehicle reached from the reference, no duplicate edge.
+
+        Raises
+        ------
+        DesignError
+            An invalid graph, naming the vehicle.
+
+        Examples
+        --------
+        >>> from designs import Topology
+        >>> Topology.from_edges(3, [(0, None), (1, 0, 0.5), (1, 2, 0.5), (2, 0)])
+        Topology(e_0 = r - z_0; e_1 = 0.5 z_0 + 0.5 z_2 - z_1; e_2 = z_0 - z_2)
+        """
         return cls(n_vehicles, edges, unit_sum, names)
 
     # ---------------------------------------------------------------- queries

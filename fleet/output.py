@@ -69,7 +69,31 @@ def atomic(path: Path) -> Iterator[Path]:
 
 
 def write_json(path: Path, data: dict) -> Path:
-    """Strict JSON (RFC 8259; a non-finite number is written as null), written atomically (:func:`atomic`)."""
+    """Write ``data`` as strict JSON (RFC 8259), atomically: to a temporary name, then renamed.
+
+    Parameters
+    ----------
+    path : Path
+        The file to write (e.g. ``DIR/report.json``); its folder must exist.
+    data : dict
+        JSON-able content; numpy values become Python values and a non-finite number becomes
+        ``null`` (:func:`strict_json`).
+
+    Returns
+    -------
+    Path
+        ``path``, complete: a crash leaves either the old file or the new one, never a part.
+
+    Examples
+    --------
+    >>> import json, tempfile
+    >>> from pathlib import Path
+    >>> import numpy as np
+    >>> from fleet.output import write_json
+    >>> path = write_json(Path(tempfile.mkdtemp()) / "report.json", {"l2": np.float64(2.0), "peak": float("inf")})
+    >>> json.loads(path.read_text())
+    {'l2': 2.0, 'peak': None}
+    """
     with atomic(path) as tmp:
         tmp.write_text(json.dumps(strict_json(data), indent=2, allow_nan=False) + "\n")
     return path
