@@ -8,7 +8,8 @@ of ``docs/``:
   a bare ``--flag`` span names an option of some subcommand;
 * **files**: every repository path (``fleet/...``, ``tests/...``, ``experiments/...``,
   ``benchmarks/...``, ``docs/...``, ...) and every shipped experiment named by its file name
-  (``liu2006_trajectory.yaml``) exists; the README's relative links and their anchors resolve;
+  (``liu2006_trajectory.yaml``) exists; relative links and their anchors resolve (the README's
+  too, which the site build does not see);
 * **modules and symbols**: every dotted name under ``vehicles``, ``designs`` or ``fleet``
   (``designs.weights.STEP_REGULARISATION``) imports or resolves;
 * **experiment keys**: every experiment-file key path (``run.control_rate``, ``backend.safety.watchdog_time``,
@@ -30,7 +31,7 @@ of ``docs/``:
 
 Placeholders are not claims: a path with ``<``, ``*`` or an upper-case word (``DIR/...``), and a
 ``FILE: message`` (an error message shown as an example) are skipped. The checks are functions
-(``command_problems``, ``path_problems``, ``symbol_problems``) so that the tests at the end can
+(``command_problems``, ``path_problems``, ``symbol_problems``, ...) so that the tests at the end can
 show that each one fails on a doc naming something that does not exist.
 """
 
