@@ -21,6 +21,8 @@ of ``docs/``:
   line runs and exits 0 (python with this checkout first on ``sys.path``; sh under ``bash -e``
   in a temporary directory holding a link to ``experiments/``, with ``fleet`` meaning
   ``python3 -m fleet.cli`` of this checkout). Keep them to a few seconds each;
+* **the API reference's members**: every member a ``::: module`` block lists exists (mkdocstrings
+  drops a missing one silently);
 * **the API reference's examples**: the ``Examples`` sections of the docstrings of every module the
   pages of ``docs/api/`` render (``::: module``) run as doctests from the repository root;
 * **pointers from the code**: every ``docs/PAGE.md`` that a help text, message or docstring of
@@ -483,6 +485,25 @@ def test_api_reference_examples_run(module, monkeypatch):
     result = doctest.testmod(importlib.import_module(module), optionflags=doctest.ELLIPSIS | doctest.NORMALIZE_WHITESPACE,
                              verbose=False, report=True)
     assert result.failed == 0, f"{module}: {result.failed} of {result.attempted} docstring examples failed (output above)"
+
+
+def api_members() -> list[str]:
+    """``module.member`` for every member a ``::: module`` block of docs/api/*.md lists (mkdocstrings
+    leaves out a listed member that does not exist without a word, so the reference would shrink)."""
+    out = []
+    for page in sorted((ROOT / "docs" / "api").glob("*.md")):
+        for block in re.split(r"^(?=:::)", page.read_text(), flags=re.M):
+            head = re.match(r":::\s+([\w.]+)", block)
+            members = re.search(r"^\s+members:\s*\[([^\]]*)\]", block, re.M)
+            if head and members:
+                out += [f"{head.group(1)}.{m.strip()}" for m in members.group(1).split(",") if m.strip()]
+    return out
+
+
+def test_every_member_the_api_reference_lists_exists():
+    members = api_members()
+    assert len(members) >= 30
+    assert [m for m in members if not resolve(m)] == []
 
 
 def test_the_api_reference_has_examples():
