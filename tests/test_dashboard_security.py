@@ -1,5 +1,6 @@
 """With the lab's ACL, a ``monitors`` identity (the dashboard) may publish ``control`` (the
-emergency stop) and nothing the controllers alone may publish; the router enforces it."""
+emergency stop) and nothing the controllers alone may publish; the router enforces it. It may not
+read the run configuration either, and still shows the run's progress (ticks and seconds flown)."""
 
 from __future__ import annotations
 
@@ -13,7 +14,8 @@ import yaml
 import zenoh
 
 from fleet.bus import wire
-from fleet.bus.protocol import Control
+from fleet.bus.presence import announce_rig
+from fleet.bus.protocol import Control, Outbox, config_parts
 from fleet.bus.security import load_security
 from fleet.bus.session import free_tcp_port, open_session, tcp_endpoint
 from fleet.dashboard.bus_tap import BusTap
@@ -53,7 +55,9 @@ class Inbox:
             return list(self.payloads)
 
 
-def test_the_dashboard_identity_may_stop_but_not_command(tmp_path):
+def lab(tmp_path: Path):
+    """A secured router (controllers: controller; monitors: dashboard; rig heli1: controller) and a
+    session per identity of :data:`PASSWORDS`."""
     for user, password in PASSWORDS.items():
         private(tmp_path / f"{user}.pass", password + "\n")
     private(tmp_path / "users.txt", "".join(f"{u}:{p}\n" for u, p in PASSWORDS.items()))
@@ -64,10 +68,15 @@ def test_the_dashboard_identity_may_stop_but_not_command(tmp_path):
     port = free_tcp_port()
     router = open_session(listen=[tcp_endpoint(port)], mode="router", security=router_sec)
     sessions = {}
+    for user in PASSWORDS:
+        sec = security(tmp_path, user, {"identity": {"user": user, "password_file": f"{user}.pass"}})
+        sessions[user] = open_session(connect=[tcp_endpoint(port)], mode="client", security=sec)
+    return router, sessions
+
+
+def test_the_dashboard_identity_may_stop_but_not_command(tmp_path):
+    router, sessions = lab(tmp_path)
     try:
-        for user in PASSWORDS:
-            sec = security(tmp_path, user, {"identity": {"user": user, "password_file": f"{user}.pass"}})
-            sessions[user] = open_session(connect=[tcp_endpoint(port)], mode="client", security=sec)
         rig = sessions["controller"]  # the rigs' side: whoever listens for control and commands
         control, cmd, ref = Inbox(rig, "helilab/lab/control"), Inbox(rig, "helilab/lab/heli1/cmd"), \
             Inbox(rig, "helilab/lab/ref")
@@ -75,7 +84,7 @@ def test_the_dashboard_identity_may_stop_but_not_command(tmp_path):
         time.sleep(0.3)
         tap = BusTap(sessions["dashboard"], "lab")
         try:
-            assert tap.stop() == [{"fleet": "lab", "run": 0}]
+            assert tap.stop() == {"sent": [{"fleet": "lab", "run": 0}], "failed": []}
             got = control.wait(1)
         finally:
             tap.close()
@@ -95,6 +104,49 @@ def test_the_dashboard_identity_may_stop_but_not_command(tmp_path):
         assert len(control.payloads) == 1 and other.payloads == []
         np.testing.assert_array_equal(msg.payload, [Control.ABORT, 0])
     finally:
+        for s in sessions.values():
+            s.close()
+        router.close()
+
+
+def test_a_monitor_dashboard_shows_the_progress_it_may_read(tmp_path):
+    """The run configuration (the run's length) is the controllers' and rigs' alone; a dashboard
+    under the monitor identity shows the ticks and seconds flown, from the rig's truth rows."""
+    router, sessions = lab(tmp_path)
+    rig = sessions["controller"]  # the supervisor and the simulated rig heli1
+    config = config_parts({"run": 5, "mode": "lockstep", "experiment": {
+        "run": {"duration": 2.0, "control_rate": 10.0}, "fleet": [{"id": "heli1"}]}})
+    queryable = rig.declare_queryable("helilab/lab/*/config", lambda q: [q.reply("helilab/lab/heli1/config", part)
+                                                                         for part in config])
+    truth = Outbox(rig, "helilab/lab/heli1/truth", wire.Kind.STATE, 0, "heli1")
+    taps = []
+    try:
+        with announce_rig(rig, "lab", "heli1", vehicle_type="tandem3dof", parameters={}, rate_hz=10.0, driver="sim"):
+            taps = {who: BusTap(sessions[who], "lab") for who in ("dashboard", "controller")}
+            for tap in taps.values():
+                tap.start()
+            deadline = time.monotonic() + 20
+            while time.monotonic() < deadline and not all(t.vehicles.get(("lab", "heli1")) and
+                                                          t.vehicles[("lab", "heli1")].info for t in taps.values()):
+                time.sleep(0.05)
+            width = 6 + 2 + 2 * 2 + 3
+            for tick in range(0, 20, 5):
+                truth.send(np.zeros(5 * width), tick=tick, t_sim=tick / 10.0)
+            deadline = time.monotonic() + 15
+            while time.monotonic() < deadline and not (
+                    all((t.state.get("fleets", {}).get("lab", {}).get("flown") or {}).get("ticks") == 20
+                        for t in taps.values()) and taps["controller"].state["fleets"]["lab"]["ticks"]):
+                time.sleep(0.1)
+            monitor, controller = (taps[w].state["fleets"]["lab"] for w in ("dashboard", "controller"))
+        assert controller["ticks"] == 21 and controller["duration"] == 2.0  # a controller reads the length
+        assert monitor["ticks"] == 0  # a monitor may not: the router keeps the configuration from it
+        assert monitor["flown"]["ticks"] == 20 and monitor["flown"]["t"] == pytest.approx(1.9)
+        assert controller["flown"] == monitor["flown"]
+    finally:
+        for tap in taps.values() if taps else ():
+            tap.close()
+        truth.close()
+        queryable.undeclare()
         for s in sessions.values():
             s.close()
         router.close()

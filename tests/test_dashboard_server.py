@@ -1,5 +1,6 @@
-"""The dashboard's server and tap on a real zenoh bus (no browser): the stop needs the token,
-frames keep every spike (min/max per interval), link health counts misses and lost commands."""
+"""The dashboard's server and tap on a real zenoh bus (no browser): the stop needs the token and
+cannot be broken by any fleet name or message, the tap drops and counts what it cannot use, frames
+keep every spike (min/max per interval), link health counts misses and lost commands."""
 
 from __future__ import annotations
 
@@ -15,8 +16,10 @@ from fleet.bus import wire
 from fleet.bus.presence import announce_rig
 from fleet.bus.protocol import Control, Outbox
 from fleet.bus.session import free_tcp_port, open_session, tcp_endpoint
-from fleet.dashboard.bus_tap import BusTap
-from fleet.dashboard.server import build_app
+from fleet.dashboard import bus_tap
+from fleet.dashboard.bus_tap import LOG_CHARS, BusTap
+from fleet.dashboard.guard import Guard, encode_token
+from fleet.dashboard.server import build_app, build_stop_app, encode
 
 N, M, P = 6, 2, 2  # tandem3dof: states, inputs, outputs
 pytestmark = pytest.mark.bus
@@ -35,6 +38,40 @@ def bus():
         for s in sessions:
             s.close()
         router.close()
+
+
+def guard(token: str) -> Guard:
+    """The checks of a server that Starlette's test client reaches (``Host: testserver``)."""
+    return Guard(token, {"testserver"}, 80, 80)
+
+
+class Controls:
+    """What arrives on ``helilab/<fleet>/control`` of every fleet, decoded, by fleet."""
+
+    def __init__(self, session):
+        self.lock = threading.Lock()
+        self.got: list[tuple[str, wire.Message]] = []
+        self.sub = session.declare_subscriber("helilab/*/control", self._on)
+
+    def _on(self, sample) -> None:
+        with self.lock:
+            self.got.append((str(sample.key_expr).split("/")[1], wire.decode(sample.payload.to_bytes())))
+
+    def aborts(self, count: int, timeout: float = 3.0) -> list[tuple[str, list[float]]]:
+        deadline = time.monotonic() + timeout
+        while True:
+            with self.lock:
+                found = [(f, list(m.payload)) for f, m in self.got if int(m.payload[0]) == Control.ABORT]
+            if len(found) >= count or time.monotonic() > deadline:
+                return found
+            time.sleep(0.02)
+
+
+def wait_until(predicate, timeout: float = 5.0) -> None:
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        assert time.monotonic() < deadline, "condition not met in time"
+        time.sleep(0.02)
 
 
 def rows(ticks: range, elevation: float = 0.1) -> np.ndarray:
@@ -62,13 +99,14 @@ def test_stop_needs_the_token_and_publishes_abort(bus):
         deadline = time.monotonic() + 3
         while tap.fleets["lab"].run != 4242 and time.monotonic() < deadline:
             time.sleep(0.02)
-        client = TestClient(build_app(token="s3cret", tap=tap))
-        assert client.post("/api/stop").status_code == 403
-        assert client.post("/api/stop", headers={"X-Helilab-Token": "wrong"}).status_code == 403
+        stopper = TestClient(build_stop_app(guard=guard("s3cret"), tap=tap))
+        assert stopper.post("/stop").status_code == 403
+        assert stopper.post("/stop", headers={"X-Helilab-Token": "wrong"}).status_code == 403
+        assert stopper.post("/stop", content="wrong").status_code == 403
         time.sleep(0.3)
         with lock:
             assert [int(m.payload[0]) for m in received] == [Control.START]  # nothing sent on a refusal
-        answer = client.post("/api/stop", headers={"X-Helilab-Token": "s3cret"})
+        answer = stopper.post("/stop", content="s3cret")  # what the page sends: the token as a text body
         assert answer.status_code == 200 and answer.json()["sent"] == [{"fleet": "lab", "run": 4242}]
         deadline = time.monotonic() + 3
         while len(received) < 2 and time.monotonic() < deadline:
@@ -76,7 +114,9 @@ def test_stop_needs_the_token_and_publishes_abort(bus):
         with lock:
             abort = received[-1]
         assert abort.kind == wire.Kind.CONTROL and list(abort.payload) == [Control.ABORT, 4242]
-        assert client.get("/api/info").json()["mode"] == "live"
+        client = TestClient(build_app(guard=guard("s3cret"), tap=tap))
+        assert client.get("/api/info").status_code == 403  # the page's data needs the token too
+        assert client.get("/api/info", headers={"X-Helilab-Token": "s3cret"}).json()["mode"] == "live"
         assert "uPlot" in client.get("/static/vendor/uPlot.iife.min.js").text
     finally:
         tap.close()
@@ -96,8 +136,8 @@ def test_frames_keep_spikes_and_link_health_counts_misses(bus):
                     tap.vehicles[("lab", "heli1")].info is None:
                 time.sleep(0.05)
             assert tap.vehicles[("lab", "heli1")].info.inputs == ["V_f", "V_b"]
-            client = TestClient(build_app(token="t", tap=tap))
-            with client.websocket_connect("/ws") as ws:
+            client = TestClient(build_app(guard=guard("t"), tap=tap))
+            with client.websocket_connect("/ws", subprotocols=["helilab", encode_token("t")]) as ws:
                 block = rows(range(10))
                 block[3, 0] = 0.5  # a one-tick spike of the elevation
                 block[7, N] = -4.0  # and of the front motor voltage
@@ -126,3 +166,92 @@ def test_frames_keep_spikes_and_link_health_counts_misses(bus):
         finally:
             tap.close()
             truth.close()
+
+
+def test_no_fleet_name_or_message_keeps_the_stop_from_the_real_fleet(bus):
+    """A CONTROL sample on ``helilab/x.y/control`` (not a key name) and garbage on the control keys
+    are dropped and counted; the stop still sends ABORT to the real fleet."""
+    dash, attacker = bus
+    controls = Controls(attacker)
+    tap = BusTap(dash, "*", rate=30.0)
+    tap.start()
+    outboxes = [Outbox(attacker, f"helilab/{name}/control", wire.Kind.CONTROL) for name in ("x.y", "lab")]
+    try:
+        time.sleep(0.3)
+        outboxes[0].send([Control.START, 7, 0.0])  # the fleet name "x.y" is one key chunk, not a fleet name
+        attacker.put("helilab/lab/control", b"not a wire message")
+        outboxes[1].send([Control.START, 4242, 0.0])
+        wait_until(lambda: "lab" in tap.fleets and tap.fleets["lab"].run == 4242)
+        wait_until(lambda: tap.drops.counts.get("fleet name", 0) >= 1)
+        assert "x.y" not in tap.fleets
+        answer = TestClient(build_stop_app(guard=guard("s3cret"), tap=tap)).post("/stop", content="s3cret")
+        assert answer.status_code == 200, answer.text
+        assert answer.json()["sent"] == [{"fleet": "lab", "run": 4242}] and answer.json()["failed"] == []
+        assert controls.aborts(1) == [("lab", [Control.ABORT, 4242])]
+    finally:
+        for out in outboxes:
+            out.close()
+        tap.close()
+        controls.sub.undeclare()
+
+
+def test_a_fleet_that_cannot_be_stopped_is_reported_and_the_others_are_stopped(bus, monkeypatch):
+    dash, supervisor = bus
+    controls = Controls(supervisor)
+    real = bus_tap.send_abort
+
+    def failing(session, fleet, run):
+        if fleet == "lab2":
+            raise ConnectionError("session closed")
+        real(session, fleet, run)
+
+    monkeypatch.setattr(bus_tap, "send_abort", failing)
+    tap = BusTap(dash, "*", rate=30.0)
+    tap.start()
+    outboxes = [Outbox(supervisor, f"helilab/{name}/control", wire.Kind.CONTROL) for name in ("lab2", "lab")]
+    try:
+        time.sleep(0.3)
+        for number, out in enumerate(outboxes, start=1):
+            out.send([Control.START, number, 0.0])
+        wait_until(lambda: {"lab", "lab2"} <= set(tap.fleets))
+        answer = TestClient(build_stop_app(guard=guard("s3cret"), tap=tap)).post("/stop", content="s3cret")
+        assert answer.status_code == 500 and answer.json()["ok"] is False
+        assert answer.json()["sent"] == [{"fleet": "lab", "run": 2}]
+        assert answer.json()["failed"] == [{"fleet": "lab2", "run": 1, "error": "ConnectionError: session closed"}]
+        assert controls.aborts(1) == [("lab", [Control.ABORT, 2])]
+        wait_until(lambda: (tap.state.get("stop") or {}).get("failed"))  # the page shows it
+        assert any("EMERGENCY STOP FAILED" in line for line in tap.state["fleets"]["lab2"]["log"])
+    finally:
+        for out in outboxes:
+            out.close()
+        tap.close()
+        controls.sub.undeclare()
+
+
+def test_non_finite_status_and_control_and_non_utf8_log_are_dropped_and_counted(bus):
+    dash, rig = bus
+    status = Outbox(rig, "helilab/lab/heli1/status", wire.Kind.STATUS, 0, "heli1")
+    control = Outbox(rig, "helilab/lab/control", wire.Kind.CONTROL)
+    tap = BusTap(dash, "lab", rate=30.0)
+    tap.start()
+    try:
+        time.sleep(0.3)
+        status.send([2, float("inf"), 1, 0.0])  # tick inf
+        status.send([float("nan"), 3, 1, 0.0])  # code NaN
+        status.send([2, 3, float("-inf"), 0.0])  # role -inf
+        rig.put("helilab/lab/heli1/log", b"rig heli1: \xff\xfe not UTF-8")
+        rig.put("helilab/lab/heli1/log", "x" * 60_000)  # a 60 KB line is kept, cut
+        control.send([Control.ABORT, 1e300])  # a run number no integer holds exactly
+        status.send([2, 5, 1, 0.0])  # and a good one afterwards is filed
+        wait_until(lambda: "rig" in getattr(tap.vehicles.get(("lab", "heli1")), "status", {}))
+        wait_until(lambda: tap.drops.counts.get("nonfinite", 0) >= 4 and tap.drops.counts.get("utf8", 0) >= 1)
+        assert tap.vehicles[("lab", "heli1")].status["rig"][:2] == ("RUNNING", 5)
+        assert tap.fleets["lab"].control == "" and tap.fleets["lab"].run == 0
+        wait_until(lambda: tap.state.get("fleets", {}).get("lab", {}).get("log"))
+        lines = tap.state["fleets"]["lab"]["log"]
+        assert len(lines) == 1 and len(lines[0]) < LOG_CHARS + 40 and "60000 characters" in lines[0]
+        assert len(encode([], tap.state)) < 20_000
+    finally:
+        tap.close()
+        status.close()
+        control.close()

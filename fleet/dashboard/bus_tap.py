@@ -14,10 +14,18 @@ the dashboard runs beside them. ``truth`` goes into a zenoh ring channel drained
 ``rate`` times per second; each interval becomes one *frame* per vehicle with the minimum,
 maximum and last value of every signal (so no spike disappears between frames).
 
-Emergency stop (:meth:`BusTap.stop`): ABORT on ``helilab/<fleet>/control`` with the run number
-last seen there, encoded by the supervisor's own :class:`~fleet.bus.protocol.Outbox` (kind
-CONTROL, payload ``[Control.ABORT, run]``); every rig's and agent's :class:`~fleet.bus.node.BusNode`
-sets its abort flag on any ABORT, and the rigs fly their descent to the safe state.
+Emergency stop (:meth:`BusTap.stop`): ABORT (:func:`fleet.dashboard.abort.send_abort`) on
+``helilab/<fleet>/control`` of every fleet known, with the run number last seen there, each fleet
+on its own: a fleet that fails is reported and does not keep the others from being stopped.
+
+Everything the bus says is untrusted: fleet names are checked as key chunks when they are learnt
+(at most :data:`MAX_FLEETS` fleets and :data:`MAX_VEHICLES` vehicles are kept), numbers must be
+finite integers, log text valid UTF-8 and is cut to :data:`LOG_CHARS` characters; anything else is
+dropped and counted (``drops`` of the state).
+
+Run progress: the run's length comes from the supervisor's ``config`` queryable, which only the
+controllers' and rigs' identities may read on a secured bus; every identity sees the ticks and
+seconds flown (``flown`` per fleet), from the ``truth`` rows.
 """
 
 from __future__ import annotations
@@ -35,10 +43,11 @@ import numpy as np
 import zenoh
 
 import vehicles
-from ..bus.keys import KeyNameError, fleet_key, parse_vehicle_key, vehicle_key
+from ..bus.keys import KeyNameError, check_name, fleet_key, parse_vehicle_key, vehicle_key
 from ..bus.presence import list_rigs
-from ..bus.protocol import Control, Outbox, ProtocolError, Role, Status, fetch_config
+from ..bus.protocol import Control, ProtocolError, Role, Status, fetch_config
 from ..bus.wire import DropCounter, Kind
+from .abort import send_abort
 
 log = logging.getLogger(__name__)
 
@@ -47,6 +56,10 @@ LINK_WINDOW = 5.0  # s of ticks the link health is computed over
 STATE_PERIOD = 0.25  # s between two state messages (status, link health, progress, rigs)
 RIGS_PERIOD = 3.0  # s between two listings of the rigs present
 LOG_LINES = 30  # log lines kept per fleet
+LOG_CHARS = 500  # characters kept of one log line (the rest is cut, its length said)
+MAX_FLEETS = 64  # fleets kept; beyond, the least recently heard one without data goes
+MAX_VEHICLES = 256  # vehicles kept over all fleets
+MAX_RUN = 2**53  # run numbers and ticks are integers a float64 holds exactly
 
 
 @dataclass
@@ -128,6 +141,7 @@ class Vehicle:
     x0: np.ndarray | None = None  # trim of the design parameters, from the run configuration
     period: float = 0.0  # control period s (from the run configuration, else from two truth messages)
     last_msg: tuple[int, float] | None = None  # (tick, t_sim) of the previous truth message
+    last_t: float = 0.0  # t_sim of the last row received (s)
     tick: int = -1
     samples: int = 0  # rows received
     sent: int = 0  # rows in the frames made so far
@@ -154,6 +168,7 @@ class FleetRun:
     rate_hz: float = 0.0  # control rate of the run (rigs announce 0 until a run configures them)
     config_for: int = -1  # run number the configuration was fetched for
     log: deque = field(default_factory=lambda: deque(maxlen=LOG_LINES))
+    heard: float = 0.0  # monotonic s of the last sample naming the fleet
 
 
 class BusTap:
@@ -168,14 +183,13 @@ class BusTap:
         self.drops = DropCounter("dashboard")
         self.lock = threading.Lock()
         self.vehicles: dict[tuple[str, str], Vehicle] = {}
-        self.fleets: dict[str, FleetRun] = {} if fleet == "*" else {fleet: FleetRun()}
+        self.fleets: dict[str, FleetRun] = {} if fleet == "*" else {check_name(fleet, "fleet name"): FleetRun()}
         self.rigs: list[dict] = []
         self.frames: deque[tuple[int, dict]] = deque(maxlen=int(rate * 10))  # 10 s for slow pages
         self.seq = 0
         self.state: dict = {"seq": 0}
+        self.last_stop: dict | None = None  # what the last emergency stop sent and what failed
         self._stop = threading.Event()
-        self._outboxes: dict[str, Outbox] = {}
-        self._out_lock = threading.Lock()
         self._truth = session.declare_subscriber(vehicle_key(fleet, "*", "truth"), zenoh.handlers.RingChannel(RING))
         self._subs = [session.declare_subscriber(vehicle_key(fleet, "*", "status"), self._on_status),
                       session.declare_subscriber(vehicle_key(fleet, "*", "log"), self._on_log),
@@ -195,86 +209,150 @@ class BusTap:
                 thread.join(timeout=5)
         for sub in [self._truth, *self._subs]:
             sub.undeclare()
-        with self._out_lock:
-            for out in self._outboxes.values():
-                out.close()
 
     # ------------------------------------------------------------ emergency
-    def stop(self) -> list[dict]:
-        """Publish ABORT on the control key of every fleet known (the one given, or all seen).
+    def stop(self) -> dict[str, list[dict]]:
+        """Publish ABORT on the control key of every fleet known (the one given, or all seen), each
+        in its own try: one that fails is reported and the others are still sent.
 
-        Returns ``[{"fleet", "run"}]`` of what was sent (empty: no fleet known yet).
+        Returns ``{"sent": [{"fleet", "run"}], "failed": [{"fleet", "run", "error"}]}`` (both empty:
+        no fleet known yet).
         """
         with self.lock:
             targets = [(name, run.run) for name, run in self.fleets.items()]
-        sent = []
+        sent, failed = [], []
         for name, run in targets:
-            with self._out_lock:
-                out = self._outboxes.get(name)
-                if out is None:
-                    out = self._outboxes[name] = Outbox(self.session, fleet_key(name, "control"), Kind.CONTROL)
-            out.send([Control.ABORT, run])
-            sent.append({"fleet": name, "run": run})
+            try:
+                send_abort(self.session, name, run)
+            except Exception as exc:  # noqa: BLE001 - one fleet's failure must not keep the others flying
+                failed.append({"fleet": name, "run": run, "error": f"{type(exc).__name__}: {exc}"[:LOG_CHARS]})
+            else:
+                sent.append({"fleet": name, "run": run})
         with self.lock:
-            for name, _ in targets:
-                self.fleets[name].log.append(f"dashboard: emergency stop sent (ABORT, run {self.fleets[name].run})")
-        return sent
+            self.last_stop = {"sent": sent, "failed": failed, "wall": time.time()}
+            for item in sent:
+                if item["fleet"] in self.fleets:
+                    self.fleets[item["fleet"]].log.append(f"dashboard: emergency stop sent (ABORT, run {item['run']})")
+            for item in failed:
+                if item["fleet"] in self.fleets:
+                    self.fleets[item["fleet"]].log.append(f"dashboard: EMERGENCY STOP FAILED: {item['error']}")
+        return {"sent": sent, "failed": failed}
 
     # -------------------------------------------------------- slow callbacks
+    def _fleet(self, name: str) -> FleetRun | None:
+        """The run state of fleet ``name`` (created on first sight), None if the name is not a key
+        chunk or no room is left (counted); call with the lock held."""
+        run = self.fleets.get(name)
+        if run is None:
+            try:
+                check_name(name, "fleet name")
+            except KeyNameError as exc:
+                self.drops.drop("fleet name", str(exc)[:LOG_CHARS])
+                return None
+            if len(self.fleets) >= MAX_FLEETS and not self._evict_fleet():
+                self.drops.drop("fleets", f"more than {MAX_FLEETS} fleets: {name!r} not kept")
+                return None
+            run = self.fleets[name] = FleetRun()
+        run.heard = time.monotonic()
+        return run
+
+    def _evict_fleet(self) -> bool:
+        """Forget the least recently heard fleet that has neither data nor rigs (lock held)."""
+        busy = {v.fleet for v in self.vehicles.values() if v.samples or v.info} | {self.fleet}
+        idle = [(run.heard, name) for name, run in self.fleets.items() if name not in busy]
+        if not idle:
+            return False
+        _, name = min(idle)
+        del self.fleets[name]
+        for key in [k for k in self.vehicles if k[0] == name]:
+            del self.vehicles[key]
+        return True
+
+    def _add_vehicle(self, fleet: str, vid: str) -> Vehicle | None:
+        """The vehicle ``vid`` of ``fleet`` (created on first sight, at most :data:`MAX_VEHICLES`;
+        names already checked); call with the lock held."""
+        if self._fleet(fleet) is None:
+            return None
+        vehicle = self.vehicles.get((fleet, vid))
+        if vehicle is None:
+            if len(self.vehicles) >= MAX_VEHICLES:
+                self.drops.drop("vehicles", f"more than {MAX_VEHICLES} vehicles: {fleet}/{vid} not kept")
+                return None
+            vehicle = self.vehicles[(fleet, vid)] = Vehicle(fleet, vid)
+        return vehicle
+
     def _vehicle(self, key_expr: object) -> Vehicle | None:
         """The vehicle a sample's key names (created on first sight); call with the lock held."""
         try:
             fleet, vid, _ = parse_vehicle_key(str(key_expr))
-        except KeyNameError:
+        except KeyNameError as exc:
+            self.drops.drop("key", str(exc)[:LOG_CHARS])
             return None
-        vehicle = self.vehicles.get((fleet, vid))
-        if vehicle is None:
-            vehicle = self.vehicles[(fleet, vid)] = Vehicle(fleet, vid)
-            self.fleets.setdefault(fleet, FleetRun())
-        return vehicle
+        return self._add_vehicle(fleet, vid)
 
     def _on_status(self, sample: zenoh.Sample) -> None:
         msg = self.drops.decode(sample.payload.to_bytes())
         if msg is None or msg.kind != Kind.STATUS or msg.payload.size < 3:
             return
+        code, tick, role = (whole(v) for v in msg.payload[:3])
+        if code is None or tick is None or role is None:
+            self.drops.drop("nonfinite", f"status {msg.payload[:3].tolist()}: not integers")
+            return
         try:
-            code, role = Status(int(msg.payload[0])), Role(int(msg.payload[2]))
+            code, role = Status(code), Role(role)
         except ValueError:
             self.drops.drop("range", "status code or role")
             return
         with self.lock:
             vehicle = self._vehicle(sample.key_expr)
             if vehicle is not None:
-                vehicle.status[role.name.lower()] = (code.name, int(msg.payload[1]), time.time())
+                vehicle.status[role.name.lower()] = (code.name, tick, time.time())
 
     def _on_log(self, sample: zenoh.Sample) -> None:
-        text = sample.payload.to_string()
+        try:
+            text = sample.payload.to_bytes().decode("utf-8")
+        except UnicodeDecodeError:
+            self.drops.drop("utf8", f"log on {sample.key_expr}: not UTF-8")
+            return
+        marker = "safe state reached: "
+        safe = None
+        if marker in text:
+            try:
+                safe = json.loads(text.split(marker, 1)[1])
+            except ValueError:
+                safe = {"reason": text[:LOG_CHARS]}
+            if not isinstance(safe, dict):
+                safe = {"reason": text[:LOG_CHARS]}
+            safe = bounded(safe)
+        line = cut(text)
         with self.lock:
             vehicle = self._vehicle(sample.key_expr)
             if vehicle is None:
                 return
-            self.fleets[vehicle.fleet].log.append(text)
-            marker = "safe state reached: "
-            if marker in text:
-                try:
-                    vehicle.safe = json.loads(text.split(marker, 1)[1])
-                except ValueError:
-                    vehicle.safe = {"reason": text}
+            self.fleets[vehicle.fleet].log.append(line)
+            if safe is not None:
+                vehicle.safe = safe
             elif not text.startswith("info: "):
-                vehicle.reason = text
+                vehicle.reason = line
 
     def _on_control(self, sample: zenoh.Sample) -> None:
         msg = self.drops.decode(sample.payload.to_bytes())
         if msg is None or msg.kind != Kind.CONTROL or msg.payload.size < 2:
             return
-        fleet = str(sample.key_expr).split("/")[1]
+        parts = str(sample.key_expr).split("/")
+        code, number = whole(msg.payload[0]), whole(msg.payload[1])
+        if number is None or code is None:
+            self.drops.drop("nonfinite", f"control {msg.payload[:2].tolist()}: not integers")
+            return
         try:
-            code = Control(int(msg.payload[0]))
+            code = Control(code)
         except ValueError:
+            self.drops.drop("range", f"unknown control code {code}")
             return
         with self.lock:
-            run = self.fleets.setdefault(fleet, FleetRun())
-            run.run, run.control = int(msg.payload[1]), code.name
+            run = self._fleet(parts[1]) if len(parts) == 3 else None
+            if run is not None:
+                run.run, run.control = number, code.name
 
     # ------------------------------------------------------------- the tap
     def _drain(self) -> None:
@@ -314,6 +392,7 @@ class BusTap:
         vehicle.c.add(rows[:, n + m : n + m + p])
         t_last = msg.t_sim + (rows.shape[0] - 1) * vehicle.period
         vehicle.t = [vehicle.t[0] if vehicle.t else msg.t_sim, t_last]
+        vehicle.last_t = max(vehicle.last_t, t_last)
         vehicle.tick = max(vehicle.tick, msg.tick + rows.shape[0] - 1)
         vehicle.samples += rows.shape[0]
         now = time.time()
@@ -349,9 +428,19 @@ class BusTap:
                                     or (run.rate_hz if run else 0.0)),
             }
         fleets = {name: {"run": r.run, "control": r.control, "mode": r.mode, "ticks": r.ticks,
-                         "duration": r.duration, "log": list(r.log)} for name, r in self.fleets.items()}
-        return {"vehicles": vehicles_out, "fleets": fleets, "rigs": list(self.rigs),
+                         "duration": r.duration, "flown": self._flown(name), "log": list(r.log)}
+                  for name, r in self.fleets.items()}
+        return {"vehicles": vehicles_out, "fleets": fleets, "rigs": list(self.rigs), "stop": self.last_stop,
                 "drops": self.drops.counts, "wall": time.time()}
+
+    def _flown(self, fleet: str) -> dict | None:
+        """Ticks and seconds (t_sim) flown by ``fleet``'s furthest vehicle, from its truth rows (what
+        every identity may read; None before the first); call with the lock held."""
+        flying = [v for v in self.vehicles.values() if v.fleet == fleet and v.tick >= 0]
+        if not flying:
+            return None
+        lead = max(flying, key=lambda v: v.tick)
+        return {"ticks": lead.tick + 1, "t": lead.last_t}
 
     def _frames_loop(self) -> None:
         period, next_state = 1.0 / self.rate, 0.0
@@ -370,11 +459,12 @@ class BusTap:
             except Exception:  # noqa: BLE001 - the tap must outlive any one bad sample
                 log.exception("dashboard tap")
 
-    def since(self, seq: int) -> tuple[list[dict], int]:
-        """Frames after ``seq`` (the oldest ones may have been dropped) and the newest seq."""
+    def since(self, seq: int, until: int | None = None) -> tuple[list[dict], int]:
+        """Frames after ``seq`` (the oldest ones may have been dropped), up to ``until`` (default:
+        the newest), and the seq of the last one returned."""
         with self.lock:
-            frames = [f for s, f in self.frames if s > seq]
-            return frames, self.seq
+            until = self.seq if until is None else min(until, self.seq)
+            return [f for s, f in self.frames if seq < s <= until], until
 
     # -------------------------------------------------------- rigs, configs
     def _rigs_loop(self) -> None:
@@ -395,15 +485,14 @@ class BusTap:
                 rows.append({"fleet": rig.fleet, "id": rig.vehicle, "type": meta.get("type"),
                              "driver": meta.get("driver"), "rate_hz": meta.get("rate_hz"),
                              "software": meta.get("software"), "parameters": meta.get("parameters")})
-                vehicle = self.vehicles.get((rig.fleet, rig.vehicle))
+                vehicle = self._add_vehicle(rig.fleet, rig.vehicle)
                 if vehicle is None:
-                    vehicle = self.vehicles[(rig.fleet, rig.vehicle)] = Vehicle(rig.fleet, rig.vehicle)
-                    self.fleets.setdefault(rig.fleet, FleetRun())
+                    continue
                 if rig.meta and vehicle.meta != rig.meta:
                     try:
                         vehicle.info, vehicle.meta = VehicleInfo.from_meta(rig.meta), rig.meta
-                    except (KeyError, ValueError) as exc:
-                        vehicle.reason = f"metadata not understood: {exc}"
+                    except (KeyError, ValueError, TypeError) as exc:
+                        vehicle.reason = cut(f"metadata not understood: {exc}")
             self.rigs = rows
 
     def _file_design(self, fleet: str, doc: dict, period: float) -> None:
@@ -417,9 +506,10 @@ class BusTap:
                 vehicle.x0 = trim_state(vehicle.info.type, _design_parameters(item))
 
     def _fetch_configs(self) -> None:
-        """The length of each fleet's current run, from the supervisor's configuration queryable."""
+        """The length of each fleet's current run, from the supervisor's configuration queryable
+        (asked of the fleets with a rig listed)."""
         with self.lock:
-            wanted = [(name, run.run, next((v.id for v in self.vehicles.values() if v.fleet == name), None))
+            wanted = [(name, run.run, next((v.id for v in self.vehicles.values() if v.fleet == name and v.info), None))
                       for name, run in self.fleets.items() if run.config_for != run.run or not run.ticks]
         for name, number, vid in wanted:
             if vid is None:
@@ -428,10 +518,12 @@ class BusTap:
                 config = fetch_config(self.session, vehicle_key(name, vid, "config") + "?role=rig", timeout=1.0)
                 run_doc = config["experiment"]["run"]
                 ticks = int(round(float(run_doc["duration"]) * float(run_doc["control_rate"]))) + 1
-            except (ProtocolError, KeyError, TypeError, ValueError):
-                continue  # no run armed yet: asked again next time
+            except (ProtocolError, KeyError, TypeError, ValueError, OverflowError):
+                continue  # no run armed yet, or this identity may not read it (monitors):: asked again next time
             with self.lock:
-                run = self.fleets[name]
+                run = self.fleets.get(name)
+                if run is None:  # forgotten meanwhile
+                    continue
                 run.ticks, run.duration, run.mode = ticks, float(run_doc["duration"]), str(config.get("mode", ""))
                 run.rate_hz = float(run_doc["control_rate"])
                 self._file_design(name, config["experiment"], 1.0 / run.rate_hz)
@@ -455,6 +547,29 @@ def statuses(vehicle: Vehicle, fresh: float = 1.0) -> dict[str, dict]:
         seen = vehicle.status.get(role)
         if now - last < fresh and (seen is None or (seen[0] != "RUNNING" and seen[2] < last - 0.5)):
             out[role] = {"code": "RUNNING", "tick": vehicle.tick, "inferred": True}
+    return out
+
+
+def whole(value: float) -> int | None:
+    """``value`` as an int if it is a finite integer of magnitude at most :data:`MAX_RUN`, else None."""
+    value = float(value)
+    return int(value) if math.isfinite(value) and value == int(value) and abs(value) <= MAX_RUN else None
+
+
+def cut(text: str, limit: int = LOG_CHARS) -> str:
+    """``text`` with at most ``limit`` characters, saying how long it was if it was cut."""
+    return text if len(text) <= limit else f"{text[:limit]}... ({len(text)} characters, cut)"
+
+
+def bounded(event: dict, limit: int = LOG_CHARS) -> dict:
+    """A safe-state event with at most 32 entries, its text values and keys cut to ``limit``."""
+    out = {}
+    for key, value in list(event.items())[:32]:
+        if isinstance(value, str):
+            value = cut(value, limit)
+        elif not isinstance(value, (int, float, bool)) and value is not None:
+            value = cut(json.dumps(value, allow_nan=True)[: limit + 1], limit)
+        out[cut(str(key), 64)] = value
     return out
 
 

@@ -1,16 +1,27 @@
-"""The dashboard's web server (Starlette on uvicorn): the page, its data, the emergency stop.
+"""The dashboard's web servers (Starlette on uvicorn): the page and its data, and the emergency stop.
 
-Routes:
+Two servers, each on its own port, thread and event loop, so that no chart traffic can delay a stop:
 
-* ``GET /`` the page; ``/static/...`` its files (uPlot is vendored in ``static/``, never a CDN);
-* ``GET /api/info`` ``{"mode": "live" | "log", "title"}``;
-* ``WS /ws`` (live) about ``rate`` messages per second ``{"frames": [...], "state": {...} | null}``:
-  frames as :class:`fleet.dashboard.bus_tap.BusTap` makes them (min / max / last of every signal
-  per interval, per vehicle), state (status, safety, link health, progress, rigs) every 0.25 s;
-* ``GET /api/log`` (log) every frame and the state of the run folder (:mod:`.log_view`);
-* ``POST /api/stop`` with header ``X-Helilab-Token: <token>``: publishes ABORT to every fleet the
-  tap knows; 403 without the right token, 409 when there is nothing to stop (log mode, no fleet).
+* the **page server** (``--listen``, default 127.0.0.1:8050):
 
+  - ``GET /`` the page; ``/static/...`` its files (uPlot is vendored in ``static/``, never a CDN);
+  - ``GET /api/info`` ``{"mode": "live" | "log", "title", "rate", "stop_port"}``;
+  - ``WS /ws`` (live) about ``rate`` messages per second ``{"frames": [...], "state": {...} | null}``:
+    frames as :class:`fleet.dashboard.bus_tap.BusTap` makes them (min / max / last of every signal
+    per interval, per vehicle), state (status, safety, link health, progress, rigs) every 0.25 s.
+    Each message is encoded once and queued for every client; a client's queue keeps the newest
+    :data:`QUEUE` messages (a slow page loses old frames, never delays the others), at most
+    ``max_clients`` pages at once;
+  - ``GET /api/log`` (log) every frame and the state of the run folder (:mod:`.log_view`);
+
+* the **stop server** (``stop_port``, default the page's port + 1; live only), one route:
+  ``POST /stop`` with the token as the body (``text/plain``, what the page sends: a CORS "simple"
+  request) or header ``X-Helilab-Token``: publishes ABORT to every fleet the tap knows
+  (:meth:`.bus_tap.BusTap.stop`), answers ``{"ok", "sent", "failed"}``: 200 if every fleet was
+  sent its ABORT, 500 if one failed (the others are still sent), 403 without the right token,
+  409 when no fleet is known.
+
+Every route but the page's own files checks Host, Origin and the token (:mod:`.guard`).
 The token is random and printed at start-up unless ``--password-file`` gives the lab password.
 """
 
@@ -18,12 +29,14 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import hmac
 import json
 import secrets
+import socket
 import stat
 import sys
+import threading
 import time
+from collections import deque
 from pathlib import Path
 
 from starlette.applications import Starlette
@@ -33,67 +46,182 @@ from starlette.routing import Mount, Route, WebSocketRoute
 from starlette.staticfiles import StaticFiles
 from starlette.websockets import WebSocket, WebSocketDisconnect
 
+from ..config.errors import ConfigError
+from .bus_tap import finite
+from .guard import SUBPROTOCOL, TOKEN_HEADER, Guard, local_names
+
 STATIC = Path(__file__).resolve().parent / "static"
-TOKEN_HEADER = "x-helilab-token"
+QUEUE = 8  # messages queued per page (about 0.25 s at 30 per second); older ones are dropped
+MAX_CLIENTS = 8  # pages at once
+SEND_TIMEOUT = 10.0  # s one message may take to leave; a page that reads nothing longer is closed
+STOP_BODY = 4096  # bytes of a stop request's body read at most
+WS_MAX_MESSAGE = 4096  # bytes a page may send in one WebSocket message (it sends none)
 
 
-def build_app(*, token: str, tap=None, view: dict | None = None, rate: float = 30.0) -> Starlette:
-    """The ASGI app: live from ``tap`` (a started :class:`~.bus_tap.BusTap`) or a log ``view``."""
+def _refused(status: int, error: str) -> JSONResponse:
+    return JSONResponse({"ok": False, "error": error}, status_code=status, headers={"Cache-Control": "no-store"})
+
+
+class Broadcast:
+    """One encoding of each message for every page, a bounded queue per page (event-loop side)."""
+
+    def __init__(self, tap, rate: float, max_clients: int):
+        self.tap, self.period, self.max_clients = tap, 1.0 / rate, max_clients
+        self.clients: dict[int, tuple[deque[str], asyncio.Event]] = {}
+        self.dropped = 0  # messages dropped from slow pages' queues
+        self._task: asyncio.Task | None = None
+        self._seq, self._state_seq = 0, -1
+
+    def join(self) -> tuple[int, deque[str], asyncio.Event] | None:
+        """A new page's queue, primed with the frames the tap still holds and the state; None if full."""
+        if len(self.clients) >= self.max_clients:
+            return None
+        if self._task is None or self._task.done():
+            self._seq = self.tap.seq
+            self._task = asyncio.get_running_loop().create_task(self._run())
+        frames, _ = self.tap.since(0, until=self._seq)  # the rest comes with the next broadcast
+        queue, event = deque([encode(frames, self.tap.state)], maxlen=QUEUE), asyncio.Event()
+        event.set()
+        ident = id(queue)
+        self.clients[ident] = (queue, event)
+        return ident, queue, event
+
+    def leave(self, ident: int) -> None:
+        self.clients.pop(ident, None)
+
+    async def _run(self) -> None:
+        while self.clients:
+            frames, self._seq = self.tap.since(self._seq)
+            state = self.tap.state
+            fresh = state if state["seq"] != self._state_seq else None
+            if frames or fresh is not None:
+                self._state_seq = state["seq"]
+                text = encode(frames, fresh)
+                for queue, event in list(self.clients.values()):
+                    if len(queue) == queue.maxlen:
+                        self.dropped += 1
+                    queue.append(text)
+                    event.set()
+            await asyncio.sleep(self.period)
+
+
+def encode(frames: list[dict], state: dict | None) -> str:
+    """The JSON text of one message (non-finite numbers become null)."""
+    return json.dumps(finite({"frames": frames, "state": state}), allow_nan=False, separators=(",", ":"))
+
+
+def build_app(*, guard: Guard, tap=None, view: dict | None = None, rate: float = 30.0, stop_port: int | None = None,
+              max_clients: int = MAX_CLIENTS) -> Starlette:
+    """The page server: live from ``tap`` (a started :class:`~.bus_tap.BusTap`) or a log ``view``."""
     live = tap is not None
-    if live:
-        title = "live bus" if tap.fleet == "*" else f"live bus (fleet {tap.fleet})"
-    else:
-        title = view["title"]
+    title = ("live bus" if tap.fleet == "*" else f"live bus (fleet {tap.fleet})") if live else view["title"]
+    broadcast = Broadcast(tap, rate, max_clients) if live else None
 
-    async def index(request: Request) -> FileResponse:
+    def checked(request: Request) -> JSONResponse | None:
+        why = guard.refusal(request.headers)
+        if why is None and not guard.token_ok(request.headers.get(TOKEN_HEADER, "")):
+            why = "wrong or missing token"
+        return None if why is None else _refused(403, why)
+
+    async def index(request: Request) -> Response:
+        why = guard.refusal(request.headers)
+        if why is not None:
+            return _refused(403, why)
         return FileResponse(STATIC / "index.html", headers={"Cache-Control": "no-store"})
 
     async def info(request: Request) -> JSONResponse:
-        return JSONResponse({"mode": "live" if live else "log", "title": title, "rate": rate})
+        return checked(request) or JSONResponse({"mode": "live" if live else "log", "title": title, "rate": rate,
+                                                 "stop_port": stop_port})
 
     async def log_data(request: Request) -> JSONResponse:
+        refused = checked(request)
+        if refused is not None:
+            return refused
         if live:
-            return JSONResponse({"error": "live dashboard: no log"}, status_code=404)
+            return _refused(404, "live dashboard: no log")
         return JSONResponse(view)
 
-    def stop(request: Request) -> JSONResponse:  # sync: Starlette runs it on a worker thread
-        given = request.headers.get(TOKEN_HEADER, "")
-        if not hmac.compare_digest(given.encode(), token.encode()):
-            print(f"fleet dashboard: stop refused (wrong or missing password) from {request.client.host}",
-                  file=sys.stderr, flush=True)
-            return JSONResponse({"ok": False, "error": "wrong or missing password"}, status_code=403)
-        if not live:
-            return JSONResponse({"ok": False, "error": "browsing a log: nothing to stop"}, status_code=409)
-        sent = tap.stop()
-        if not sent:
-            return JSONResponse({"ok": False, "error": "no fleet on the bus yet"}, status_code=409)
-        print(f"fleet dashboard: EMERGENCY STOP sent to {', '.join(s['fleet'] for s in sent)}", file=sys.stderr,
-              flush=True)
-        return JSONResponse({"ok": True, "sent": sent, "wall": time.time()})
-
     async def stream(ws: WebSocket) -> None:
-        await ws.accept()
-        seq, state_seq = 0, -1  # a new page first gets the frames the tap still holds (10 s)
-        try:
-            while True:
-                frames, seq = tap.since(seq)
-                state = tap.state
-                if frames or state["seq"] != state_seq:
-                    fresh = state if state["seq"] != state_seq else None
-                    state_seq = state["seq"]
-                    await ws.send_text(json.dumps({"frames": frames, "state": fresh}, allow_nan=False))
-                await asyncio.sleep(1.0 / rate)
-        except (WebSocketDisconnect, RuntimeError, ConnectionError):
+        why = guard.refusal(ws.headers)
+        if why is None and not guard.ws_token(ws.headers, ws.scope.get("subprotocols", [])):
+            why = "wrong or missing token"
+        joined = broadcast.join() if why is None else None
+        if joined is None:  # refused before the handshake completes: HTTP 403, nothing read
+            await ws.close(code=1008, reason=why or f"more than {max_clients} pages")
             return
+        ident, queue, event = joined
+        try:
+            protocols = ws.scope.get("subprotocols", [])
+            await ws.accept(subprotocol=SUBPROTOCOL if SUBPROTOCOL in protocols else None)
+            reader = asyncio.get_running_loop().create_task(_drain_client(ws))
+            while not reader.done():
+                await event.wait()
+                event.clear()
+                while queue:
+                    await asyncio.wait_for(ws.send_text(queue.popleft()), SEND_TIMEOUT)
+        except (WebSocketDisconnect, RuntimeError, ConnectionError, asyncio.TimeoutError):
+            pass
+        finally:
+            broadcast.leave(ident)
+            with contextlib.suppress(Exception):
+                await ws.close()
 
     async def no_icon(request: Request) -> Response:
         return Response(status_code=204)
 
     routes = [Route("/", index), Route("/favicon.ico", no_icon), Route("/api/info", info), Route("/api/log", log_data),
-              Route("/api/stop", stop, methods=["POST"]), Mount("/static", StaticFiles(directory=STATIC))]
+              Mount("/static", StaticFiles(directory=STATIC))]
     if live:
         routes.append(WebSocketRoute("/ws", stream))
     return Starlette(routes=routes)
+
+
+async def _drain_client(ws: WebSocket) -> None:
+    """Read (and ignore) what a page sends, until it goes away."""
+    with contextlib.suppress(WebSocketDisconnect, RuntimeError, ConnectionError):
+        while True:
+            message = await ws.receive()
+            if message["type"] == "websocket.disconnect":
+                return
+
+
+def build_stop_app(*, guard: Guard, tap) -> Starlette:
+    """The stop server: ``POST /stop`` (see the module docstring)."""
+
+    async def stop(request: Request) -> JSONResponse:
+        origin = guard.allowed_origin(request.headers)
+        cors = {"Access-Control-Allow-Origin": origin, "Vary": "Origin"} if origin else {"Vary": "Origin"}
+        cors["Cache-Control"] = "no-store"
+        why = guard.refusal(request.headers)
+        if why is None:
+            given = request.headers.get(TOKEN_HEADER)
+            if given is None:
+                body = b""
+                async for chunk in request.stream():
+                    body += chunk
+                    if len(body) > STOP_BODY:
+                        break
+                given = body[:STOP_BODY].decode("utf-8", "replace").strip()
+            if not guard.token_ok(given):
+                why = "wrong or missing password"
+        if why is not None:
+            print(f"fleet dashboard: stop refused ({why}) from {request.client.host if request.client else '?'}",
+                  file=sys.stderr, flush=True)
+            return JSONResponse({"ok": False, "error": why}, status_code=403, headers=cors)
+        result = tap.stop()
+        if not result["sent"] and not result["failed"]:
+            return JSONResponse({"ok": False, "error": "no fleet on the bus yet", **result}, status_code=409,
+                                headers=cors)
+        if result["sent"]:
+            print(f"fleet dashboard: EMERGENCY STOP sent to {', '.join(s['fleet'] for s in result['sent'])}",
+                  file=sys.stderr, flush=True)
+        for item in result["failed"]:
+            print(f"fleet dashboard: EMERGENCY STOP FAILED for fleet {item['fleet']!r}: {item['error']}",
+                  file=sys.stderr, flush=True)
+        ok = not result["failed"]
+        return JSONResponse({"ok": ok, **result, "wall": time.time()}, status_code=200 if ok else 500, headers=cors)
+
+    return Starlette(routes=[Route("/stop", stop, methods=["POST"])])
 
 
 def read_password(path: Path) -> str:
@@ -101,23 +229,51 @@ def read_password(path: Path) -> str:
     try:
         text = path.read_text().strip()
         mode = path.stat().st_mode
-    except OSError as exc:
-        raise ValueError(f"--password-file {path}: {exc.strerror or exc}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"--password-file {path}: {getattr(exc, 'strerror', None) or exc}") from None
     if not text:
-        raise ValueError(f"--password-file {path}: the file is empty")
+        raise ConfigError(f"--password-file {path}: the file is empty")
     if mode & (stat.S_IRWXG | stat.S_IRWXO):  # as fleet.bus.security does for its password files
         print(f"fleet dashboard: warning: {path} can be read by other users (mode {stat.S_IMODE(mode):o}); "
               "chmod 600 it", file=sys.stderr)
     return text.splitlines()[0]
 
 
-def serve(host: str, port: int, *, directory: Path | None = None, connect: list[str], fleet: str = "*",
-          security=None, lowlatency: bool = True, password_file: Path | None = None, rate: float = 30.0) -> None:
-    """Run the dashboard until SIGINT/SIGTERM: live from the bus at ``connect``, or a run ``directory``."""
+def bind(host: str, port: int, what: str) -> socket.socket:
+    """A listening TCP socket on ``host``:``port``, or a :class:`ConfigError` naming ``what``."""
+    try:
+        info = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)[0]
+        sock = socket.socket(info[0], socket.SOCK_STREAM)
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        sock.bind(info[4])
+        sock.listen(128)
+    except OSError as exc:
+        raise ConfigError(f"{what} {host}:{port}: {exc.strerror or exc}") from None
+    return sock
+
+
+def _uvicorn(app, **extra):
     import uvicorn
 
+    return uvicorn.Server(uvicorn.Config(app, log_level="warning", ws="auto", lifespan="off",
+                                         timeout_graceful_shutdown=2, ws_max_size=WS_MAX_MESSAGE, ws_max_queue=4,
+                                         **extra))
+
+
+def serve(host: str, port: int, *, directory: Path | None = None, connect: list[str], fleet: str = "*",
+          security=None, lowlatency: bool = True, password_file: Path | None = None, rate: float = 30.0,
+          stop_port: int | None = None, allow_origins: list[str] = (), max_clients: int = MAX_CLIENTS) -> None:
+    """Run the dashboard until SIGINT/SIGTERM: live from the bus at ``connect``, or a run ``directory``."""
     token = read_password(password_file) if password_file else secrets.token_urlsafe(12)
-    tap, session, view = None, None, None
+    names = local_names(host)
+    page_sock = bind(host, port, "--listen")
+    port = page_sock.getsockname()[1]
+    stop_sock = None
+    if directory is None:
+        stop_port = port + 1 if stop_port is None else stop_port
+        stop_sock = bind(host, stop_port, "--stop-port")
+        stop_port = stop_sock.getsockname()[1]
+    tap, session, view, stopper = None, None, None, None
     if directory is not None:
         from .log_view import log_view
 
@@ -131,20 +287,26 @@ def serve(host: str, port: int, *, directory: Path | None = None, connect: list[
         session = open_client(connect, timeout=30.0, security=security, lowlatency=lowlatency)
         tap = BusTap(session, fleet, rate)
         tap.start()
-    app = build_app(token=token, tap=tap, view=view, rate=rate)
+    page_guard = Guard(token, names, port, port, allow_origins)
+    app = build_app(guard=page_guard, tap=tap, view=view, rate=rate, stop_port=stop_port, max_clients=max_clients)
     shown = f"[{host}]" if ":" in host else host
     where = "on " + ", ".join(connect) if directory is None else f"of {directory}"
     print(f"fleet dashboard: http://{shown}:{port}/ ({'live bus ' + where if directory is None else 'log ' + where})",
           flush=True)
+    if tap is not None:
+        stopper = _uvicorn(build_stop_app(guard=Guard(token, names, stop_port, port, allow_origins), tap=tap))
+        threading.Thread(target=stopper.run, kwargs={"sockets": [stop_sock]}, name="dashboard-stop",
+                         daemon=True).start()
+        print(f"fleet dashboard: stop endpoint http://{shown}:{stop_port}/stop (POST the token)", flush=True)
     if password_file:
-        print(f"fleet dashboard: stop needs the password in {password_file}", flush=True)
+        print(f"fleet dashboard: the page and the stop need the password in {password_file}", flush=True)
     else:
         print(f"fleet dashboard: stop token {token}  (open http://{shown}:{port}/#token={token})", flush=True)
     try:
-        config = uvicorn.Config(app, host=host, port=port, log_level="warning", ws="auto",
-                                lifespan="off", timeout_graceful_shutdown=2)
-        uvicorn.Server(config).run()
+        _uvicorn(app).run(sockets=[page_sock])
     finally:
+        if stopper is not None:
+            stopper.should_exit = True
         if tap is not None:
             tap.close()
         if session is not None:

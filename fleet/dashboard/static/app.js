@@ -1,5 +1,7 @@
 // helilab dashboard page: draws the frames the server sends (min/max/last per interval and vehicle)
-// with uPlot, shows status, safety, link health, progress and rigs; STOP posts one small request.
+// with uPlot, shows status, safety, link health, progress and rigs; STOP posts one small request to the
+// dashboard's stop endpoint (its own port: no chart traffic in front of it). The page's data needs the token
+// too: header X-Helilab-Token on /api, a "helilab.token.<base64url>" subprotocol on /ws.
 // window.helilab holds the page's state (read by the browser tests).
 "use strict";
 
@@ -10,7 +12,7 @@ const DISPLAY = {               // SI -> display units (README: figures use degr
 };
 
 const state = window.helilab = {
-  mode: null, ws: "connecting", messages: 0, frames: 0, vehicles: {}, stop: null, lastState: null,
+  mode: null, ws: "connecting", messages: 0, frames: 0, vehicles: {}, stop: null, lastState: null, stopPort: null,
 };
 const cards = {};               // key -> {el, data, charts, info}
 let drawPending = false;
@@ -176,8 +178,10 @@ function showState(s) {
     const ticks = Math.max(0, ...Object.values(s.vehicles).filter(v => v.fleet === name).map(v => v.tick + 1));
     const p = f.ticks ? Math.min(1, ticks / f.ticks) : 0;
     const bar = el("div", {class: "progress"}); const fill = el("div"); fill.style.width = `${100 * p}%`; bar.append(fill);
+    const flown = f.flown ? `${f.flown.ticks} ticks, ${Number(f.flown.t).toFixed(1)} s flown` : "nothing flown yet";
     row.append(el("b", {}, name), el("span", {}, `run ${f.run || "?"} · ${f.control || "no control message since the page's server started"}` +
-      ` · ${f.mode || "?"}`), bar, el("span", {}, f.ticks ? `${ticks} / ${f.ticks} ticks (${f.duration} s)` : "length ?"));
+      ` · ${f.mode || "?"}`), bar, el("span", {class: "length"}, f.ticks ? `${ticks} / ${f.ticks} ticks (${f.duration} s)`
+      : `${flown} (run length not readable: monitors may not read the run configuration)`));
     fleets.append(row);
     document.getElementById("log").textContent = (f.log || []).join("\n");
   }
@@ -191,18 +195,26 @@ function showState(s) {
 }
 
 // ---------------------------------------------------------------------- stop
+function token() { return document.getElementById("password").value; }
+
+function stopText(r, body) {
+  const sent = (body.sent || []).map(s => s.fleet).join(", ");
+  const failed = (body.failed || []).map(f => `${f.fleet} (${f.error})`).join(", ");
+  if (failed) return `STOP FAILED for ${failed}` + (sent ? `; sent to ${sent}` : "");
+  return r.ok ? `STOP sent to ${sent}` : `refused: ${body.error}`;
+}
+
 async function emergencyStop() {
   const out = document.getElementById("stopresult");
-  const token = document.getElementById("password").value;
-  sessionStorage.setItem("helilab-token", token);
+  sessionStorage.setItem("helilab-token", token());
   out.textContent = "sending STOP...";
   state.stop = {status: "pending"};
-  try {
-    const r = await fetch("/api/stop", {method: "POST", headers: {"X-Helilab-Token": token}, keepalive: true,
-                                         cache: "no-store"});
+  try {  // a CORS "simple" request (text/plain body): no preflight round trip before the stop
+    const url = `${location.protocol}//${location.hostname}:${state.stopPort}/stop`;
+    const r = await fetch(url, {method: "POST", body: token(), keepalive: true, cache: "no-store"});
     const body = await r.json();
     state.stop = {status: r.status, body};
-    out.textContent = r.ok ? `STOP sent to ${body.sent.map(s => s.fleet).join(", ")}` : `refused: ${body.error}`;
+    out.textContent = stopText(r, body);
     out.className = r.ok ? "" : "bad";
   } catch (e) {
     state.stop = {status: "error", error: String(e)};
@@ -219,12 +231,21 @@ document.addEventListener("keydown", e => {
 });
 
 // -------------------------------------------------------------------- wiring
+function tokenProtocol(text) {   // base64url of the UTF-8 token, no padding (fleet/dashboard/guard.py)
+  const bytes = new TextEncoder().encode(text);
+  return "helilab.token." + btoa(String.fromCharCode(...bytes)).replace(/\+/g, "-").replace(/\//g, "_").replace(/=+$/, "");
+}
+
 function connect() {
-  const ws = new WebSocket(`${location.protocol === "https:" ? "wss" : "ws"}://${location.host}/ws`);
+  const ws = new WebSocket(`${location.protocol === "https:" ? "wss" : "ws"}://${location.host}/ws`,
+                           ["helilab", tokenProtocol(token())]);
   const linkEl = document.getElementById("link");
-  ws.onopen = () => { state.ws = "open"; linkEl.textContent = "live"; linkEl.className = "badge ok"; };
+  let opened = false;
+  ws.onopen = () => { opened = true; state.ws = "open"; linkEl.textContent = "live"; linkEl.className = "badge ok"; };
   ws.onclose = () => {
-    state.ws = "closed"; linkEl.textContent = "disconnected, retrying"; linkEl.className = "badge bad";
+    state.ws = "closed";
+    linkEl.textContent = opened ? "disconnected, retrying" : "refused (token? too many pages?), retrying";
+    linkEl.className = "badge bad";
     setTimeout(connect, 1000);
   };
   ws.onmessage = ev => {
@@ -242,14 +263,24 @@ function connect() {
 async function start() {
   const hash = new URLSearchParams(location.hash.slice(1));
   document.getElementById("password").value = hash.get("token") || sessionStorage.getItem("helilab-token") || "";
-  const info = await (await fetch("/api/info")).json();
+  const r = await fetch("/api/info", {headers: {"X-Helilab-Token": token()}, cache: "no-store"});
+  if (!r.ok) {               // no data without the token: ask for it, try again when it is typed
+    const linkEl = document.getElementById("link");
+    linkEl.textContent = "enter the token"; linkEl.className = "badge bad";
+    document.getElementById("password").addEventListener("change", () => {
+      sessionStorage.setItem("helilab-token", token()); location.reload(); }, {once: true});
+    return;
+  }
+  sessionStorage.setItem("helilab-token", token());
+  const info = await r.json();
   state.mode = info.mode;
+  state.stopPort = info.stop_port;
   document.getElementById("title").textContent = info.title;
   if (info.mode === "live") { connect(); return; }
   document.getElementById("stop").disabled = true;
   const linkEl = document.getElementById("link");
   linkEl.textContent = "log"; linkEl.className = "badge idle";
-  const log = await (await fetch("/api/log")).json();
+  const log = await (await fetch("/api/log", {headers: {"X-Helilab-Token": token()}})).json();
   showState(log.state);
   for (const frame of log.frames) { state.frames++; for (const [key, f] of Object.entries(frame)) addFrame(key, f); }
   state.loaded = true;
