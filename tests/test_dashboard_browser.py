@@ -5,13 +5,17 @@ every process real and ended by its PID) is watched by `fleet dashboard`; the te
 page's own state (``window.helilab``), not pixels. First the stop without the password is refused
 (403) and the run goes on; then the STOP button lands every rig and the run ends ``aborted``.
 A screenshot of the page during the run is written to $HELILAB_ARTIFACTS (or the test's tmp dir).
+Then pages of other origins (another port of 127.0.0.1; a name a rebinding DNS points at
+127.0.0.1) read nothing and stop nothing, even knowing the token.
 """
 
 from __future__ import annotations
 
+import http.server
 import json
 import os
 import re
+import threading
 import time
 from pathlib import Path
 
@@ -21,7 +25,9 @@ import yaml
 from procs import fleet_process, kill_pid, stop
 from test_bus_faults import finish, start_run, wait_running, wait_safe, write_experiment
 
-from fleet.bus.session import free_tcp_port, tcp_endpoint
+from fleet.bus import wire
+from fleet.bus.protocol import Control, Outbox
+from fleet.bus.session import free_tcp_port, open_client, tcp_endpoint
 
 CHROMIUM = "/usr/bin/chromium"
 VEHICLES = ["heli1", "heli2", "heli3"]
@@ -75,18 +81,25 @@ def live_run(tmp_path_factory):
         kill_pid(router.pid)
 
 
+CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+                  "--disable-component-update", "--disable-sync", "--disable-dev-shm-usage"]
+
+
 @pytest.fixture(scope="module")
-def browser():
+def playwright():
     from playwright.sync_api import sync_playwright
 
     with sync_playwright() as p:
-        chromium = p.chromium.launch(executable_path=CHROMIUM, args=[
-            "--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
-            "--disable-dev-shm-usage"])
-        try:
-            yield chromium
-        finally:
-            chromium.close()
+        yield p
+
+
+@pytest.fixture(scope="module")
+def browser(playwright):
+    chromium = playwright.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_FLAGS)
+    try:
+        yield chromium
+    finally:
+        chromium.close()
 
 
 def open_page(browser, url: str):
@@ -106,11 +119,18 @@ def vehicles_receiving(page, fleet: str, points: int = 10) -> bool:
 
 
 def test_stop_without_the_password_is_refused_and_the_run_goes_on(live_run, browser):
-    page, errors = open_page(browser, live_run["url"])  # no #token: the password field stays empty
+    page, errors = open_page(browser, live_run["url"])  # no #token: no data either
     try:
+        page.wait_for_function("() => document.getElementById('link').textContent === 'enter the token'",
+                               timeout=30_000)
+        assert page.evaluate("() => window.helilab.messages") == 0
+        page.close()
+        page, errors = open_page(browser, live_run["url"] + "#token=" + live_run["token"])
         page.wait_for_function("() => window.helilab.ws === 'open'", timeout=30_000)
         wait_for(lambda: vehicles_receiving(page, live_run["fleet"]), 60, "data for all three vehicles",
                  detail=lambda: page.evaluate("() => JSON.stringify(window.helilab.vehicles)"))
+        page.fill("#password", "")
+        page.evaluate("() => document.activeElement.blur()")  # Space in the field types a space
         page.keyboard.press("Space")  # the shortcut, with no password
         page.wait_for_function("() => window.helilab.stop && window.helilab.stop.status !== 'pending'",
                                timeout=10_000)
@@ -174,7 +194,8 @@ def test_log_browsing_shows_the_finished_run(live_run, browser, tmp_path):
     proc = fleet_process("dashboard", str(out), "--listen", f"127.0.0.1:{port}", log=tmp_path / "browse.log")
     try:
         wait_for(lambda: "stop token" in (tmp_path / "browse.log").read_text(), 60, "the log dashboard starting")
-        page, errors = open_page(browser, f"http://127.0.0.1:{port}/")
+        token = re.findall(r"stop token (\S+)", (tmp_path / "browse.log").read_text())[0]
+        page, errors = open_page(browser, f"http://127.0.0.1:{port}/#token={token}")
         try:
             page.wait_for_function("() => window.helilab.loaded === true", timeout=30_000)
             state = page.evaluate("() => window.helilab.vehicles")
@@ -186,3 +207,134 @@ def test_log_browsing_shows_the_finished_run(live_run, browser, tmp_path):
             page.close()
     finally:
         stop(proc)
+
+
+EVIL_PAGE = """<!doctype html><meta charset="utf-8"><title>not the dashboard</title><script>
+const D = "127.0.0.1:%(page)d", S = "127.0.0.1:%(stop)d", T = "%(token)s";
+const results = window.results = {ws: {opened: false, messages: 0}};
+function proto(t) { return "helilab.token." + btoa(t).replace(/\\+/g, "-").replace(/\\//g, "_").replace(/=+$/, ""); }
+async function attempt(what, f) { try { results[what] = await f(); } catch (e) { results[what] = "error: " + e; } }
+(async () => {
+  await new Promise(done => {   // the live state, the rigs, the log: with the (leaked) token
+    const ws = new WebSocket(`ws://${D}/ws`, ["helilab", proto(T)]);
+    ws.onopen = () => { results.ws.opened = true; };
+    ws.onmessage = () => { results.ws.messages++; };
+    ws.onclose = () => done();
+    setTimeout(done, 5000);
+  });
+  await attempt("info", async () => (await fetch(`http://${D}/api/info`, {headers: {"X-Helilab-Token": T}})).text());
+  await attempt("nocors", async () => { const r = await fetch(`http://${D}/api/info`, {mode: "no-cors"});
+                                        return r.type + ":" + await r.text(); });
+  await attempt("stop", async () => (await fetch(`http://${S}/stop`, {method: "POST", body: T})).text());
+  results.done = true;
+})();
+</script>"""
+
+
+@pytest.fixture(scope="module")
+def idle_dashboard(tmp_path_factory):
+    """A router, ``fleet dashboard`` on it, and a supervisor session that started fleet ``origin-lab``
+    and counts the ABORTs on its control key."""
+    tmp = tmp_path_factory.mktemp("origin")
+    endpoint = tcp_endpoint(free_tcp_port())
+    router = fleet_process("router", "--listen", endpoint, log=tmp / "router.log")
+    port = free_tcp_port()
+    log = tmp / "dashboard.log"
+    dash = fleet_process("dashboard", "--connect", endpoint, "--listen", f"127.0.0.1:{port}", log=log)
+    session = None
+    try:
+        token = wait_for(lambda: re.findall(r"stop token (\S+)", log.read_text()), 60, "the dashboard's token")[0]
+        stop_port = int(re.findall(r"stop endpoint http://[^:]+:(\d+)/", log.read_text())[0])
+        session = open_client([endpoint], timeout=30.0)
+        aborts = []
+        sub = session.declare_subscriber("helilab/origin-lab/control", lambda s: aborts.append(
+            int(wire.decode(s.payload.to_bytes()).payload[0])))
+        control = Outbox(session, "helilab/origin-lab/control", wire.Kind.CONTROL)
+        control.send([Control.START, 5, 0.0])
+        yield {"port": port, "stop_port": stop_port, "token": token, "aborts": aborts, "control": control}
+        control.close()
+        sub.undeclare()
+    finally:
+        stop(dash)
+        if session is not None:
+            session.close()
+        kill_pid(router.pid)
+
+
+class EvilSite:
+    """Another origin: an HTTP server on another port of 127.0.0.1 serving one page."""
+
+    def __init__(self, html: str):
+        body = html.encode()
+
+        class Handler(http.server.BaseHTTPRequestHandler):
+            def do_GET(self):  # noqa: N802 - http.server's name
+                self.send_response(200)
+                self.send_header("Content-Type", "text/html; charset=utf-8")
+                self.send_header("Content-Length", str(len(body)))
+                self.end_headers()
+                self.wfile.write(body)
+
+            def log_message(self, *args):
+                pass
+
+        self.server = http.server.ThreadingHTTPServer(("127.0.0.1", 0), Handler)
+        self.url = f"http://127.0.0.1:{self.server.server_address[1]}/"
+        self.thread = threading.Thread(target=self.server.serve_forever, daemon=True)
+        self.thread.start()
+
+    def close(self) -> None:
+        self.server.shutdown()
+        self.server.server_close()
+        self.thread.join(timeout=5)
+
+
+def test_a_page_of_another_origin_reads_nothing_and_stops_nothing(idle_dashboard, browser):
+    """Even with the token (leaked), a page on another port of 127.0.0.1 gets no WebSocket message,
+    no /api answer and no stop; the dashboard's own page, with the same token, reads the state."""
+    d = idle_dashboard
+    own, errors = open_page(browser, f"http://127.0.0.1:{d['port']}/#token={d['token']}")
+    try:  # the control: the same token from the dashboard's own origin reads the fleet
+        page_state = lambda: own.evaluate("() => JSON.stringify(window.helilab.lastState || {})")  # noqa: E731
+        wait_for(lambda: d["control"].send([Control.START, 5, 0.0]) and "origin-lab" in page_state(), 30,
+                 "the dashboard's own page reading the fleet")
+        assert not errors
+    finally:
+        own.close()
+    site = EvilSite(EVIL_PAGE % {"page": d["port"], "stop": d["stop_port"], "token": d["token"]})
+    page, _ = open_page(browser, site.url)
+    try:
+        page.wait_for_function("() => window.results && window.results.done === true", timeout=60_000)
+        results = page.evaluate("() => window.results")
+    finally:
+        page.close()
+        site.close()
+    assert results["ws"] == {"opened": False, "messages": 0}, results
+    assert results["info"].startswith("error"), results  # CORS: no answer readable
+    assert results["nocors"] == "opaque:", results
+    assert results["stop"].startswith("error"), results
+    time.sleep(0.5)
+    assert Control.ABORT not in d["aborts"], "a page of another origin stopped the fleet"
+
+
+def test_a_rebinding_dns_name_reads_nothing(idle_dashboard, playwright):
+    """``evil.test`` resolved to 127.0.0.1 (Chromium's resolver rule): the browser deems the page
+    same-origin with the dashboard, the dashboard sees ``Host: evil.test:PORT`` and refuses."""
+    d = idle_dashboard
+    chromium = playwright.chromium.launch(executable_path=CHROMIUM, args=[
+        *CHROMIUM_FLAGS, "--host-resolver-rules=MAP evil.test 127.0.0.1"])
+    try:
+        page = chromium.new_page()
+        answer = page.goto(f"http://evil.test:{d['port']}/#token={d['token']}")
+        assert answer.status == 403
+        status = page.evaluate("""async ([t]) => (await fetch('/api/info', {headers: {'X-Helilab-Token': t}})).status""",
+                               [d["token"]])
+        assert status == 403
+        opened = page.evaluate("""([port, t]) => new Promise(done => {
+            const p = "helilab.token." + btoa(t).replace(/\\+/g, "-").replace(/\\//g, "_").replace(/=+$/, "");
+            const ws = new WebSocket(`ws://evil.test:${port}/ws`, ["helilab", p]);
+            ws.onmessage = () => done("message"); ws.onclose = () => done("closed");
+            setTimeout(() => done("timeout"), 5000); })""", [d["port"], d["token"]])
+        assert opened == "closed"
+    finally:
+        chromium.close()

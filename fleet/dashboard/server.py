@@ -153,7 +153,7 @@ def build_app(*, guard: Guard, tap=None, view: dict | None = None, rate: float =
         try:
             protocols = ws.scope.get("subprotocols", [])
             await ws.accept(subprotocol=SUBPROTOCOL if SUBPROTOCOL in protocols else None)
-            reader = asyncio.get_running_loop().create_task(_drain_client(ws))
+            reader = asyncio.get_running_loop().create_task(_drain_client(ws, event))
             while not reader.done():
                 await event.wait()
                 event.clear()
@@ -176,13 +176,16 @@ def build_app(*, guard: Guard, tap=None, view: dict | None = None, rate: float =
     return Starlette(routes=routes)
 
 
-async def _drain_client(ws: WebSocket) -> None:
-    """Read (and ignore) what a page sends, until it goes away."""
-    with contextlib.suppress(WebSocketDisconnect, RuntimeError, ConnectionError):
-        while True:
-            message = await ws.receive()
-            if message["type"] == "websocket.disconnect":
-                return
+async def _drain_client(ws: WebSocket, gone: asyncio.Event) -> None:
+    """Read (and ignore) what a page sends until it goes away; then wake its sender (``gone``)."""
+    try:
+        with contextlib.suppress(WebSocketDisconnect, RuntimeError, ConnectionError):
+            while True:
+                message = await ws.receive()
+                if message["type"] == "websocket.disconnect":
+                    return
+    finally:
+        gone.set()
 
 
 def build_stop_app(*, guard: Guard, tap) -> Starlette:
