@@ -181,7 +181,7 @@ def open_pages(port: int, token: str, count: int) -> list | None:
     try:
         for _ in range(count):
             pages.append(ws_client.connect(f"ws://127.0.0.1:{port}/ws", subprotocols=["helilab", encode_token(token)],
-                                           open_timeout=10))
+                                           open_timeout=10, legacy=True))
     except InvalidStatus:
         for page in pages:
             page.close()

@@ -15,9 +15,10 @@ import numpy as np
 
 import vehicles
 from ..runfolder import RunFolder, read_run
-from .bus_tap import finite, link_health
+from .bus_tap import cut, finite, link_health
 
 BUCKETS = 1500
+LOG_LINES = 500  # the last bus messages of a report shown (each cut like the live log's lines)
 
 
 def log_view(directory: str | Path) -> dict:
@@ -61,7 +62,9 @@ def state(run: RunFolder) -> dict:
     status = report.get("status", run.meta.get("status", "?"))
     doc_run = _experiment_run(run.path)
     ticks = int(round(doc_run["duration"] * doc_run["control_rate"])) + 1 if doc_run else run.ticks
-    safe = _safe_events(report.get("bus_messages", []))
+    messages = report.get("bus_messages")
+    messages = messages if isinstance(messages, list) else []
+    safe = _safe_events(messages)
     timing = report.get("timing") or {}
     vehicles_out = {}
     for i, vid in enumerate(run.vehicles):
@@ -86,7 +89,8 @@ def state(run: RunFolder) -> dict:
     return {"vehicles": vehicles_out, "rigs": [],
             "fleets": {fleet: {"run": 0, "control": status.split(":")[0], "mode": timing.get("mode", "simulation"), "ticks": ticks,
                                "duration": doc_run["duration"] if doc_run else None,
-                               "log": [report.get("message", "")] + list(report.get("bus_messages", []))}},
+                               "log": [cut(str(m)) for m in [report.get("message", ""),
+                                                             *messages[-LOG_LINES:]]]}},
             "report": {"status": status, "message": report.get("message", ""), "timing": timing or None},
             "drops": report.get("bus_drops", {})}
 

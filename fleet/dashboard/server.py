@@ -68,7 +68,6 @@ class Broadcast:
     def __init__(self, tap, rate: float, max_clients: int):
         self.tap, self.period, self.max_clients = tap, 1.0 / rate, max_clients
         self.clients: dict[int, tuple[deque[str], asyncio.Event]] = {}
-        self.dropped = 0  # messages dropped from slow pages' queues
         self._task: asyncio.Task | None = None
         self._seq, self._state_seq = 0, -1
 
@@ -98,9 +97,7 @@ class Broadcast:
                 self._state_seq = state["seq"]
                 text = encode(frames, fresh)
                 for queue, event in list(self.clients.values()):
-                    if len(queue) == queue.maxlen:
-                        self.dropped += 1
-                    queue.append(text)
+                    queue.append(text)  # a full queue drops its oldest message
                     event.set()
             await asyncio.sleep(self.period)
 
