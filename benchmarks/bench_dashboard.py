@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import copy
 import os
+import re
 import resource
 import signal
 import subprocess
@@ -72,7 +73,7 @@ class Dashboard:
         port = free_tcp_port()
         self.log = workdir / "dashboard.log"
         self.proc = fleet_process(["dashboard", "--connect", endpoint, "--fleet", fleet, "--listen",
-                                   f"127.0.0.1:{port}"], self.log)
+                                   f"127.0.0.1:{port}", "--stop-port", str(free_tcp_port())], self.log)
         deadline = time.monotonic() + 60
         while "stop token" not in self.log.read_text():
             if time.monotonic() > deadline or self.proc.poll() is not None:
@@ -86,7 +87,8 @@ class Dashboard:
             self.browser = self.playwright.chromium.launch(executable_path="/usr/bin/chromium", args=[
                 "--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking"])
             self.page = self.browser.new_page(viewport={"width": 1300, "height": 1100})
-            self.page.goto(f"http://127.0.0.1:{port}/")
+            token = re.findall(r"stop token (\S+)", self.log.read_text())[0]  # the page's data needs it
+            self.page.goto(f"http://127.0.0.1:{port}/#token={token}")
 
     def frames(self) -> int | None:
         return self.page.evaluate("() => window.helilab.frames") if self.browser else None

@@ -168,7 +168,8 @@ def main() -> None:
         endpoint = tcp_endpoint(free_tcp_port())
         router = fleet_process(["router", "--listen", endpoint], tmp / "router.log")
         page_port = free_tcp_port()
-        dash = fleet_process(["dashboard", "--connect", endpoint, "--listen", f"127.0.0.1:{page_port}"],
+        dash = fleet_process(["dashboard", "--connect", endpoint, "--listen", f"127.0.0.1:{page_port}",
+                              "--stop-port", str(free_tcp_port())],
                              tmp / "dashboard.log")
         session = open_client([endpoint], timeout=30.0)
         results = []

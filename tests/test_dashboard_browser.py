@@ -67,7 +67,7 @@ def live_run(tmp_path_factory):
     try:
         pids.update(wait_running(out, ticks=20, timeout=240))
         dashboard = fleet_process("dashboard", "--connect", endpoint, "--fleet", fleet, "--listen", f"127.0.0.1:{port}",
-                                  log=tmp / "dashboard.log")
+                                  "--stop-port", str(free_tcp_port()), log=tmp / "dashboard.log")
         token = wait_for(lambda: re.findall(r"stop token (\S+)", (tmp / "dashboard.log").read_text()), 60,
                          "the dashboard printing its token")[0]
         yield {"url": f"http://127.0.0.1:{port}/", "token": token, "out": out, "proc": proc, "tmp": tmp,
@@ -240,7 +240,8 @@ def idle_dashboard(tmp_path_factory):
     router = fleet_process("router", "--listen", endpoint, log=tmp / "router.log")
     port = free_tcp_port()
     log = tmp / "dashboard.log"
-    dash = fleet_process("dashboard", "--connect", endpoint, "--listen", f"127.0.0.1:{port}", log=log)
+    dash = fleet_process("dashboard", "--connect", endpoint, "--listen", f"127.0.0.1:{port}",
+                         "--stop-port", str(free_tcp_port()), log=log)
     session = None
     try:
         token = wait_for(lambda: re.findall(r"stop token (\S+)", log.read_text()), 60, "the dashboard's token")[0]

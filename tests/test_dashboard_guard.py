@@ -72,6 +72,7 @@ def dashboard(tmp_path_factory):
     port = free_tcp_port()
     log = tmp / "dashboard.log"
     dash = fleet_process("dashboard", "--connect", endpoint, "--listen", f"127.0.0.1:{port}", "--max-clients", "4",
+                         "--stop-port", str(free_tcp_port()),
                          log=log)
     session = None
     try:

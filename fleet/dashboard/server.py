@@ -30,6 +30,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
+import resource
 import secrets
 import socket
 import stat
@@ -56,6 +57,8 @@ MAX_CLIENTS = 8  # pages at once
 SEND_TIMEOUT = 10.0  # s one message may take to leave; a page that reads nothing longer is closed
 STOP_BODY = 4096  # bytes of a stop request's body read at most
 WS_MAX_MESSAGE = 4096  # bytes a page may send in one WebSocket message (it sends none)
+PAGE_CONNECTIONS = 256  # connections the page server holds at once; more are answered 503 and closed
+STOP_SWITCH = 0.001  # s: the interpreter's thread switch interval in a live dashboard (Python's default: 0.005)
 
 
 def _refused(status: int, error: str) -> JSONResponse:
@@ -253,6 +256,7 @@ def bind(host: str, port: int, what: str) -> socket.socket:
 
 
 def _uvicorn(app, **extra):
+    """A uvicorn server of ``app`` that bounds what a WebSocket client may send."""
     import uvicorn
 
     return uvicorn.Server(uvicorn.Config(app, log_level="warning", ws="auto", lifespan="off",
@@ -266,6 +270,8 @@ def serve(host: str, port: int, *, directory: Path | None = None, connect: list[
     """Run the dashboard until SIGINT/SIGTERM: live from the bus at ``connect``, or a run ``directory``."""
     token = read_password(password_file) if password_file else secrets.token_urlsafe(12)
     names = local_names(host)
+    soft, hard = resource.getrlimit(resource.RLIMIT_NOFILE)  # room for the stop beside a page flood
+    resource.setrlimit(resource.RLIMIT_NOFILE, (hard if hard != resource.RLIM_INFINITY else max(soft, 65536), hard))
     page_sock = bind(host, port, "--listen")
     port = page_sock.getsockname()[1]
     stop_sock = None
@@ -294,6 +300,7 @@ def serve(host: str, port: int, *, directory: Path | None = None, connect: list[
     print(f"fleet dashboard: http://{shown}:{port}/ ({'live bus ' + where if directory is None else 'log ' + where})",
           flush=True)
     if tap is not None:
+        sys.setswitchinterval(STOP_SWITCH)  # a busy page thread hands the GIL to the stop's thread sooner
         stopper = _uvicorn(build_stop_app(guard=Guard(token, names, stop_port, port, allow_origins), tap=tap))
         threading.Thread(target=stopper.run, kwargs={"sockets": [stop_sock]}, name="dashboard-stop",
                          daemon=True).start()
@@ -303,7 +310,7 @@ def serve(host: str, port: int, *, directory: Path | None = None, connect: list[
     else:
         print(f"fleet dashboard: stop token {token}  (open http://{shown}:{port}/#token={token})", flush=True)
     try:
-        _uvicorn(app).run(sockets=[page_sock])
+        _uvicorn(app, limit_concurrency=PAGE_CONNECTIONS).run(sockets=[page_sock])
     finally:
         if stopper is not None:
             stopper.should_exit = True
