@@ -57,7 +57,6 @@ MAX_CLIENTS = 8  # pages at once
 SEND_TIMEOUT = 10.0  # s one message may take to leave; a page that reads nothing longer is closed
 STOP_BODY = 4096  # bytes of a stop request's body read at most
 WS_MAX_MESSAGE = 4096  # bytes a page may send in one WebSocket message (it sends none)
-PAGE_CONNECTIONS = 256  # connections the page server holds at once; more are answered 503 and closed
 STOP_SWITCH = 0.001  # s: the interpreter's thread switch interval in a live dashboard (Python's default: 0.005)
 
 
@@ -310,7 +309,7 @@ def serve(host: str, port: int, *, directory: Path | None = None, connect: list[
     else:
         print(f"fleet dashboard: stop token {token}  (open http://{shown}:{port}/#token={token})", flush=True)
     try:
-        _uvicorn(app, limit_concurrency=PAGE_CONNECTIONS).run(sockets=[page_sock])
+        _uvicorn(app).run(sockets=[page_sock])
     finally:
         if stopper is not None:
             stopper.should_exit = True
