@@ -255,3 +255,32 @@ def test_non_finite_status_and_control_and_non_utf8_log_are_dropped_and_counted(
         tap.close()
         status.close()
         control.close()
+
+
+def test_host_origin_and_token_rules():
+    """Same origin only (any loopback name), plus what --allow-origin names; the token in a header
+    or in the WebSocket subprotocol."""
+    from fleet.dashboard.guard import local_names
+
+    rules = Guard("tök€n", local_names("127.0.0.1"), 8051, 8050, ["https://lab.example:8443"])
+    for host in ("127.0.0.1:8051", "localhost:8051", "[::1]:8051", "lab.example:8443"):
+        assert rules.refusal({"host": host}) is None, host
+    for host in ("evil.test:8051", "127.0.0.1:8050", "127.0.0.1", ""):
+        assert "Host" in rules.refusal({"host": host}), host
+    for origin in ("http://127.0.0.1:8050", "http://localhost:8050", "https://lab.example:8443"):
+        assert rules.refusal({"host": "127.0.0.1:8051", "origin": origin}) is None, origin
+    for origin in ("http://127.0.0.1:8051", "https://127.0.0.1:8050", "http://evil.test", "null"):
+        assert "Origin" in rules.refusal({"host": "127.0.0.1:8051", "origin": origin}), origin
+    assert rules.ws_token({}, ["helilab", encode_token("tök€n")])
+    assert rules.ws_token({"x-helilab-token": "tök€n"}, [])
+    assert not rules.ws_token({}, ["helilab", encode_token("token")])
+    assert not rules.ws_token({}, ["helilab", "helilab.token.%%%"]) and not rules.ws_token({}, ["helilab"])
+
+
+def test_a_log_dashboard_serves_its_data_with_the_token_only():
+    view = {"title": "a run", "frames": [], "state": {"vehicles": {}, "fleets": {}, "rigs": []}}
+    client = TestClient(build_app(guard=guard("t"), view=view))
+    assert client.get("/api/log").status_code == 403
+    assert client.get("/api/log", headers={"X-Helilab-Token": "t"}).json()["title"] == "a run"
+    assert client.get("/api/info", headers={"X-Helilab-Token": "t", "Origin": "http://evil.test"}).status_code == 403
+    assert client.get("/", headers={"Host": "evil.test"}).status_code == 403

@@ -235,6 +235,8 @@ def read_password(path: Path) -> str:
         raise ConfigError(f"--password-file {path}: {getattr(exc, 'strerror', None) or exc}") from None
     if not text:
         raise ConfigError(f"--password-file {path}: the file is empty")
+    if not text.splitlines()[0].isascii() or not text.splitlines()[0].isprintable():
+        raise ConfigError(f"--password-file {path}: the password must be printable ASCII (browsers send it in a header)")
     if mode & (stat.S_IRWXG | stat.S_IRWXO):  # as fleet.bus.security does for its password files
         print(f"fleet dashboard: warning: {path} can be read by other users (mode {stat.S_IMODE(mode):o}); "
               "chmod 600 it", file=sys.stderr)
