@@ -27,44 +27,23 @@ import argparse
 import http.client
 import os
 import re
-import signal
 import subprocess
 import sys
 import tempfile
-import threading
 import time
 from pathlib import Path
 
 import numpy as np
+from bench_dashboard import end, fleet_process, proc_cpu
 
 from fleet.bus import wire
 from fleet.bus.protocol import Control, Outbox
 from fleet.bus.session import free_tcp_port, open_client, tcp_endpoint
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "tests"))
+from ws_flood import Aborts  # noqa: E402  the supervisor's view of the ABORTs, as the test measures it
 FLEET = "benchstop"
-
-
-def fleet_process(args: list[str], log: Path) -> subprocess.Popen:
-    with open(log, "w") as out:
-        return subprocess.Popen([sys.executable, "-m", "fleet.cli", *args], stdout=out, stderr=subprocess.STDOUT,
-                                stdin=subprocess.DEVNULL)
-
-
-def end(proc: subprocess.Popen) -> None:
-    if proc.poll() is None:
-        os.kill(proc.pid, signal.SIGTERM)
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            os.kill(proc.pid, signal.SIGKILL)
-            proc.wait(timeout=5)
-
-
-def proc_cpu(pid: int) -> float:
-    """CPU seconds (user + system) a live process has used so far, from /proc."""
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
 def wait_log(path: Path, pattern: str, proc: subprocess.Popen, timeout: float = 60.0) -> re.Match:
@@ -77,30 +56,6 @@ def wait_log(path: Path, pattern: str, proc: subprocess.Popen, timeout: float = 
             break
         time.sleep(0.1)
     raise RuntimeError(f"{pattern!r} not in {path} within {timeout:g} s: {path.read_text()[-2000:]}")
-
-
-class Aborts:
-    """The supervisor's side: the ABORTs arriving on the fleet's control key, with their arrival times."""
-
-    def __init__(self, session):
-        self.cond = threading.Condition()
-        self.times: list[float] = []
-        self.sub = session.declare_subscriber(f"helilab/{FLEET}/control", self._on)
-
-    def _on(self, sample) -> None:
-        now = time.perf_counter()
-        msg = wire.decode(sample.payload.to_bytes())
-        if int(msg.payload[0]) == Control.ABORT:
-            with self.cond:
-                self.times.append(now)
-                self.cond.notify_all()
-
-    def wait(self, count: int, timeout: float = 60.0) -> float:
-        """Arrival time of the ``count``-th ABORT."""
-        with self.cond:
-            if not self.cond.wait_for(lambda: len(self.times) >= count, timeout):
-                raise RuntimeError(f"ABORT number {count} not seen within {timeout:g} s")
-            return self.times[count - 1]
 
 
 def request(port: int, method: str, path: str, body: str | None = None, headers: dict | None = None,
@@ -132,7 +87,10 @@ def scenario(name: str, presses: int, aborts: Aborts, dash_pid: int, flood_pid: 
             if status != 200:
                 raise RuntimeError(f"{name}: the stop answered {status}")
             answers.append(seconds)
-        latencies.append(aborts.wait(count) - t0)
+        arrived = aborts.wait(count, timeout=60)
+        if arrived is None:
+            raise RuntimeError(f"{name}: no ABORT within 60 s of the press")
+        latencies.append(arrived - t0)
         if control is None:
             status, seconds = request(page_port, "GET", "/api/info", headers={"X-Helilab-Token": token})
             infos.append(seconds if status == 200 else float("nan"))
@@ -176,7 +134,7 @@ def main() -> None:
         try:
             token = wait_log(tmp / "dashboard.log", r"stop token (\S+)", dash).group(1)
             stop_port = int(wait_log(tmp / "dashboard.log", r"stop endpoint http://[^:]+:(\d+)/", dash).group(1))
-            aborts = Aborts(session)
+            aborts = Aborts(session, FLEET)
             control = Outbox(session, f"helilab/{FLEET}/control", wire.Kind.CONTROL)
             deadline = time.monotonic() + 30
             while request(stop_port, "POST", "/stop", body=token)[0] != 200:  # until the tap knows the fleet
@@ -184,7 +142,7 @@ def main() -> None:
                 if time.monotonic() > deadline:
                     raise RuntimeError("the dashboard never learnt the fleet")
                 time.sleep(0.2)
-            aborts.wait(1)
+            aborts.wait(1, timeout=10)
             ports = (page_port, stop_port)
             results.append(scenario("floor (bus only)", args.presses, aborts, dash.pid, None, ports, token, control))
             results.append(scenario("baseline (no other client)", args.presses, aborts, dash.pid, None, ports, token))

@@ -11,7 +11,6 @@ import signal
 import socket
 import subprocess
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -21,6 +20,7 @@ import websockets.sync.client as ws_client
 from websockets.exceptions import InvalidStatus
 
 from procs import fleet_process, kill_pid, stop
+from ws_flood import Aborts
 
 from fleet.bus import wire
 from fleet.bus.protocol import Control, Outbox
@@ -30,27 +30,6 @@ from fleet.dashboard.guard import encode_token
 pytestmark = pytest.mark.bus
 FLEET = "guarded"
 ROOT = Path(__file__).resolve().parents[1]
-
-
-class Aborts:
-    """ABORTs arriving on the fleet's control key (the supervisor's view), with arrival times."""
-
-    def __init__(self, session):
-        self.cond = threading.Condition()
-        self.times: list[float] = []
-        self.sub = session.declare_subscriber(f"helilab/{FLEET}/control", self._on)
-
-    def _on(self, sample) -> None:
-        now = time.perf_counter()
-        if int(wire.decode(sample.payload.to_bytes()).payload[0]) == Control.ABORT:
-            with self.cond:
-                self.times.append(now)
-                self.cond.notify_all()
-
-    def wait(self, count: int, timeout: float) -> float | None:
-        with self.cond:
-            self.cond.wait_for(lambda: len(self.times) >= count, timeout)
-            return self.times[count - 1] if len(self.times) >= count else None
 
 
 def wait_for(predicate, timeout: float, what: str):
@@ -79,7 +58,7 @@ def dashboard(tmp_path_factory):
         token = wait_for(lambda: re.findall(r"stop token (\S+)", log.read_text()), 60, "the dashboard's token")[0]
         stop_port = int(re.findall(r"stop endpoint http://[^:]+:(\d+)/", log.read_text())[0])
         session = open_client([endpoint], timeout=30.0)
-        aborts = Aborts(session)
+        aborts = Aborts(session, FLEET)
         control = Outbox(session, f"helilab/{FLEET}/control", wire.Kind.CONTROL)
         wait_for(lambda: control.send([Control.START, 77, 0.0]) and FLEET in ws_state(port, token), 30,
                  "the dashboard learning the fleet")

@@ -11,6 +11,9 @@ SIGTERM, each in one of three ways, in turn:
 
 It prints ``READY <n>`` once every client has made its first attempt, and on SIGTERM one line
 ``DONE {json counts}`` (handshakes answered, refused, accepted, errors).
+
+:class:`Aborts` is the other side of the measurement: the supervisor's view of the ABORTs the
+dashboard's stop publishes, with their arrival times.
 """
 
 from __future__ import annotations
@@ -21,10 +24,37 @@ import contextlib
 import json
 import resource
 import signal
+import threading
+import time
 
 import websockets
 
+from fleet.bus import wire
+from fleet.bus.protocol import Control
 from fleet.dashboard.guard import encode_token
+
+
+class Aborts:
+    """ABORTs arriving on ``helilab/<fleet>/control`` of ``session``, with their arrival times
+    (``time.perf_counter``)."""
+
+    def __init__(self, session, fleet: str):
+        self.cond = threading.Condition()
+        self.times: list[float] = []
+        self.sub = session.declare_subscriber(f"helilab/{fleet}/control", self._on)
+
+    def _on(self, sample) -> None:
+        now = time.perf_counter()
+        if int(wire.decode(sample.payload.to_bytes()).payload[0]) == Control.ABORT:
+            with self.cond:
+                self.times.append(now)
+                self.cond.notify_all()
+
+    def wait(self, count: int, timeout: float) -> float | None:
+        """Arrival time of the ``count``-th ABORT, None if it did not come within ``timeout`` s."""
+        with self.cond:
+            self.cond.wait_for(lambda: len(self.times) >= count, timeout)
+            return self.times[count - 1] if len(self.times) >= count else None
 
 
 async def handshake(url: str, protocols: list[str], counts: dict, started: asyncio.Event, stop: asyncio.Event) -> None:
