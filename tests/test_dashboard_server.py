@@ -4,6 +4,7 @@ keep every spike (min/max per interval), link health counts misses and lost comm
 
 from __future__ import annotations
 
+import asyncio
 import json
 import threading
 import time
@@ -19,7 +20,7 @@ from fleet.bus.session import free_tcp_port, open_session, tcp_endpoint
 from fleet.dashboard import bus_tap
 from fleet.dashboard.bus_tap import LOG_CHARS, BusTap
 from fleet.dashboard.guard import Guard, encode_token
-from fleet.dashboard.server import build_app, build_stop_app, encode
+from fleet.dashboard.server import QUEUE, QUEUE_BYTES, Broadcast, Outgoing, build_app, build_stop_app, encode
 
 N, M, P = 6, 2, 2  # tandem3dof: states, inputs, outputs
 pytestmark = pytest.mark.bus
@@ -284,3 +285,32 @@ def test_a_log_dashboard_serves_its_data_with_the_token_only():
     assert client.get("/api/log", headers={"X-Helilab-Token": "t"}).json()["title"] == "a run"
     assert client.get("/api/info", headers={"X-Helilab-Token": "t", "Origin": "http://evil.test"}).status_code == 403
     assert client.get("/", headers={"Host": "evil.test"}).status_code == 403
+
+
+def test_a_page_that_reads_nothing_keeps_only_the_newest_messages(bus):
+    """Each message is queued for every page; a page that never reads keeps the newest QUEUE ones
+    (the first, primed one is gone), and a page beyond the limit is not let in."""
+    dash, rig = bus
+    tap = BusTap(dash, "lab", rate=30.0)
+    tap.start()
+
+    async def pages():
+        broadcast = Broadcast(tap, 30.0, max_clients=2)
+        _, slow, _ = broadcast.join()
+        first = slow[0]
+        assert broadcast.join() is not None and broadcast.join() is None  # the third page: refused
+        deadline = time.monotonic() + 10
+        while first in slow and time.monotonic() < deadline:  # new states come every 0.25 s
+            await asyncio.sleep(0.1)
+        return first, list(slow)
+
+    try:
+        first, queued = asyncio.run(pages())
+    finally:
+        tap.close()
+    assert first not in queued and len(queued) == QUEUE
+    assert [json.loads(m)["state"]["seq"] for m in queued] == sorted({json.loads(m)["state"]["seq"] for m in queued})
+    big = Outgoing("x" * (QUEUE_BYTES // 2))
+    for _ in range(3):
+        big.push("y" * (QUEUE_BYTES // 2))
+    assert len(big) == 2 and big[0][0] == "y"  # bounded in characters too

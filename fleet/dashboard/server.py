@@ -53,6 +53,7 @@ from .guard import SUBPROTOCOL, TOKEN_HEADER, Guard, local_names
 
 STATIC = Path(__file__).resolve().parent / "static"
 QUEUE = 8  # messages queued per page (about 0.25 s at 30 per second); older ones are dropped
+QUEUE_BYTES = 4 * 2**20  # characters queued per page at most (the newest message is always kept)
 MAX_CLIENTS = 8  # pages at once
 SEND_TIMEOUT = 10.0  # s one message may take to leave; a page that reads nothing longer is closed
 STOP_BODY = 4096  # bytes of a stop request's body read at most
@@ -64,16 +65,29 @@ def _refused(status: int, error: str) -> JSONResponse:
     return JSONResponse({"ok": False, "error": error}, status_code=status, headers={"Cache-Control": "no-store"})
 
 
+class Outgoing(deque):
+    """A page's queue of encoded messages: at most :data:`QUEUE` of them and :data:`QUEUE_BYTES`
+    characters; a new message pushes the oldest out."""
+
+    def __init__(self, first: str):
+        super().__init__([first], maxlen=QUEUE)
+
+    def push(self, text: str) -> None:
+        self.append(text)
+        while len(self) > 1 and sum(map(len, self)) > QUEUE_BYTES:
+            self.popleft()
+
+
 class Broadcast:
     """One encoding of each message for every page, a bounded queue per page (event-loop side)."""
 
     def __init__(self, tap, rate: float, max_clients: int):
         self.tap, self.period, self.max_clients = tap, 1.0 / rate, max_clients
-        self.clients: dict[int, tuple[deque[str], asyncio.Event]] = {}
+        self.clients: dict[int, tuple[Outgoing, asyncio.Event]] = {}
         self._task: asyncio.Task | None = None
         self._seq, self._state_seq = 0, -1
 
-    def join(self) -> tuple[int, deque[str], asyncio.Event] | None:
+    def join(self) -> tuple[int, Outgoing, asyncio.Event] | None:
         """A new page's queue, primed with the frames the tap still holds and the state; None if full."""
         if len(self.clients) >= self.max_clients:
             return None
@@ -81,7 +95,7 @@ class Broadcast:
             self._seq = self.tap.seq
             self._task = asyncio.get_running_loop().create_task(self._run())
         frames, _ = self.tap.since(0, until=self._seq)  # the rest comes with the next broadcast
-        queue, event = deque([encode(frames, self.tap.state)], maxlen=QUEUE), asyncio.Event()
+        queue, event = Outgoing(encode(frames, self.tap.state)), asyncio.Event()
         event.set()
         ident = id(queue)
         self.clients[ident] = (queue, event)
@@ -99,7 +113,7 @@ class Broadcast:
                 self._state_seq = state["seq"]
                 text = encode(frames, fresh)
                 for queue, event in list(self.clients.values()):
-                    queue.append(text)  # a full queue drops its oldest message
+                    queue.push(text)
                     event.set()
             await asyncio.sleep(self.period)
 
