@@ -211,17 +211,22 @@ def test_log_browsing_shows_the_finished_run(live_run, browser, tmp_path):
 
 EVIL_PAGE = """<!doctype html><meta charset="utf-8"><title>not the dashboard</title><script>
 const D = "127.0.0.1:%(page)d", S = "127.0.0.1:%(stop)d", T = "%(token)s";
-const results = window.results = {ws: {opened: false, messages: 0}};
+const results = window.results = {ws: {opened: false, messages: 0}, plain: {opened: false, messages: 0}};
 function proto(t) { return "helilab.token." + btoa(t).replace(/\\+/g, "-").replace(/\\//g, "_").replace(/=+$/, ""); }
 async function attempt(what, f) { try { results[what] = await f(); } catch (e) { results[what] = "error: " + e; } }
-(async () => {
-  await new Promise(done => {   // the live state, the rigs, the log: with the (leaked) token
-    const ws = new WebSocket(`ws://${D}/ws`, ["helilab", proto(T)]);
-    ws.onopen = () => { results.ws.opened = true; };
-    ws.onmessage = () => { results.ws.messages++; };
+function socket(what, protocols) {   // the live state, the rigs, the log
+  return new Promise(done => {
+    const ws = new WebSocket(`ws://${D}/ws`, protocols);
+    ws.onopen = () => { results[what].opened = true; };
+    ws.onmessage = () => { results[what].messages++; };
     ws.onclose = () => done();
     setTimeout(done, 5000);
   });
+}
+(async () => {
+  await socket("ws", ["helilab", proto(T)]);   // with the (leaked) token
+  await socket("plain", []);                   // as any page would
+
   await attempt("info", async () => (await fetch(`http://${D}/api/info`, {headers: {"X-Helilab-Token": T}})).text());
   await attempt("nocors", async () => { const r = await fetch(`http://${D}/api/info`, {mode: "no-cors"});
                                         return r.type + ":" + await r.text(); });
@@ -310,7 +315,7 @@ def test_a_page_of_another_origin_reads_nothing_and_stops_nothing(idle_dashboard
     finally:
         page.close()
         site.close()
-    assert results["ws"] == {"opened": False, "messages": 0}, results
+    assert results["ws"] == results["plain"] == {"opened": False, "messages": 0}, results
     assert results["info"].startswith("error"), results  # CORS: no answer readable
     assert results["nocors"] == "opaque:", results
     assert results["stop"].startswith("error"), results

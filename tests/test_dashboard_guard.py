@@ -184,7 +184,6 @@ def press(dashboard, count: int) -> list[float]:
     return latencies
 
 
-@pytest.mark.slow
 def test_the_stop_stays_fast_with_1000_hostile_websocket_clients(dashboard, tmp_path):
     """1000 clients of one process (re-handshaking without the token, connected and never reading,
     half a request and silence): STOP -> ABORT on the bus stays under 200 ms (median of 10 presses)."""
