@@ -68,7 +68,7 @@ nav:
       - Sweeps and tuning: sweeps-tuning.md
       - Identification: identification.md
       - Dashboard, export and replay: dashboard-export-replay.md
-      # - Dashboard safety: dashboard-safety.md
+      - Dashboard safety: dashboard-safety.md
   - The bus and real rigs:
       - The bus: bus.md
       - Safety: safety.md
