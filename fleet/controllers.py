@@ -8,7 +8,7 @@
   paper's throttle gain, or LQ with Q = 500 I, R = 0.25 I, continuous unless ``discrete``), see
   :mod:`designs.regulators` and the paper's data in :mod:`vehicles.vstand_rotor_regulators`;
 * ``dzul``: Dzul, Lozano & Castillo's altitude law (adaptive or not) with yaw pole placement
-  after cancelling the coupling (:func:`fleet.sim.kernels._dzul_law`).
+  after cancelling the coupling (:func:`fleet.laws.dzul_kernel.dzul_law`).
 
 Each law lives in its own module of :mod:`fleet.laws` (configuration model, defaults, builder).
 

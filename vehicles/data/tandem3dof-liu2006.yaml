@@ -1,5 +1,8 @@
-# Liu & Nowotny, Table 1 (digits recovered in shared/docs/reference-models.md).
-# l_h = 0.178 m (7 in) is the value that reproduces Table 2 (the extraction printed ".36").
+# Liu & Nowotny, "Coordinated Tracking Control of Multiple Laboratory Helicopters: Centralized and
+# De-Centralized Design Approaches", Table 1. Its text drops the digit before the decimal point
+# (".87", ".44", ".65", ".36", ".47", ".625"); m_w = 1.87, m_h = 1.44 and K_f = 0.625 reproduce its
+# Table 2 (eqs 5-7: 0.398, 2.44, -0.526; these values give -0.524), and so does l_h = 0.178 m
+# (7 in, Quanser's value), not the printed ".36".
 vehicle: tandem3dof
 description: 3-DOF helicopter model of Liu & Nowotny (UTIAS), Table 1
 params:
