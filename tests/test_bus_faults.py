@@ -426,7 +426,7 @@ def test_an_exception_while_following_the_run_aborts_and_lands_every_rig(tmp_pat
     its follow loop once the run is going): ABORT goes out before anything else, every rig lands
     by emergency stop (not by a watchdog, not by flying the run out unsupervised)."""
     from fleet.bus.supervisor import Supervisor
-    from fleet.commands.run import bus_plan
+    from fleet.bus.backend import bus_plan
     from fleet.experiment import load_experiment
     from fleet.pipeline import prepare, run_strategy
 

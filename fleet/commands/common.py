@@ -23,6 +23,22 @@ def add_strict_arg(p: argparse.ArgumentParser) -> None:
                         "vehicle's safety envelope or a reference segment starts after the end of the run")
 
 
+def fly(exp: "Experiment", prep, strategy: str, kind, backend, progress: bool):
+    """``(log, report)`` of one strategy flown by ``backend`` (of :class:`fleet.backend.BackendKind` ``kind``),
+    or the exit code after a one-line message when the backend could not fly it (its ``failures``: 1)
+    or was interrupted before the run started (its ``interruptions``: 130)."""
+    from ..pipeline import run_strategy
+    from .run import INTERRUPTED
+
+    try:
+        return run_strategy(exp, prep, strategy, progress=progress, backend=backend)
+    except kind.interruptions as exc:
+        fail(f"{exp.path}: {kind.name} run: {exc}; the processes started here were ended")
+        return INTERRUPTED
+    except kind.failures as exc:
+        return fail(f"{exp.path}: {kind.name} run: {exc}")
+
+
 def out_dir(path: Path) -> Path:
     path.mkdir(parents=True, exist_ok=True)
     return path

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from .common import add_experiment_args, add_strict_arg, error_table, fail, out_dir, say
+from .common import add_experiment_args, add_strict_arg, error_table, fail, fly, out_dir, say
 from .run import INTERRUPTED, write_outputs
 
 
@@ -14,7 +14,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="Design and run every strategy in design.strategies on the same scenario (same seed). "
         "Writes DIR/compare.json ({strategy: report}), DIR/design-<strategy>.json, one overlay figure per "
         "performance output, per-strategy logs and figures under DIR/<strategy>/, and prints a table like "
-        "Liu & Nowotny's Table 10 with the change of each total against serial.",
+        "Liu & Nowotny's Table 10 with the change of each total against serial. Every strategy flies on the "
+        "experiment's backend (bus runs write their processes' files to DIR/<strategy>/bus).",
     )
     add_experiment_args(p)
     add_strict_arg(p)
@@ -39,22 +40,28 @@ def run(args: argparse.Namespace) -> int:
     from ..experiment import load_experiment
     from ..sanity import check
     from ..output import atomic, write_json, write_resolved_experiment
-    from ..pipeline import design_strategies, prepare, run_strategy
+    from ..backend import get_backend
+    from ..pipeline import design_strategies, prepare
     from ..plots import compare_figure, excited_channels
 
     exp = load_experiment(args.experiment)
     check(exp, args.strict, "compare")
+    kind = get_backend(exp.backend.type)
     out = out_dir(args.out)
     write_resolved_experiment(out / "experiment.yaml", exp)
-    prep = prepare(exp)
     names = [s.name for s in exp.strategies]
+    backends = {name: kind.open(exp, args, out_dir(out / name)) for name in names}  # before the design
+    prep = prepare(exp)
     designed = design_strategies(exp, prep, names, progress=not args.quiet)
     for name, design in designed.items():
         write_json(out / f"design-{name}.json", design.to_json())
     reports, logs, failed = {}, {}, []
     for name in names:
-        log, report = run_strategy(exp, prep, name, progress=not args.quiet)
-        unwritten = write_outputs(out_dir(out / name), exp, name, log, report)
+        flown = fly(exp, prep, name, kind, backends[name], progress=not args.quiet)
+        if isinstance(flown, int):  # the backend could not fly it (the message is printed): no comparison
+            return flown
+        log, report = flown
+        unwritten = write_outputs(out / name, exp, name, log, report)
         if unwritten:
             failed.append(f"{name}: cannot write {', '.join(unwritten)}")
         reports[name], logs[name] = report, log

@@ -5,7 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from .common import add_experiment_args, add_strict_arg, error_table, fail, out_dir, say
+from ..backend import backend_names
+from .common import add_experiment_args, add_strict_arg, error_table, fail, fly, out_dir, say
 
 INTERRUPTED = 130  # exit code after SIGINT/SIGTERM (128 + SIGINT), as shells report it
 
@@ -21,7 +22,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_strict_arg(p)
     p.add_argument("--strategy", choices=["serial", "decentralized", "centralized"],
                    help="strategy to run (default: the first in design.strategies)")
-    p.add_argument("--backend", choices=["sim", "bus"], help="override the experiment's backend")
+    p.add_argument("--backend", metavar="NAME", help="override the experiment's backend: " + ", ".join(backend_names()))
     p.add_argument("--mode", choices=["lockstep", "realtime"],
                    help="bus timing: lockstep (deterministic, equals the simulation) or realtime (wall clock)")
     p.add_argument("--connect", action="append", metavar="ENDPOINT",
@@ -34,22 +35,6 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="bus: seconds between the recorder's fsyncs of DIR/bus/truth.chunks, i.e. the most a "
                         "crash of fleet run can lose (default 0.1)")
     p.set_defaults(handler=run)
-
-
-def bus_plan(exp, args: argparse.Namespace):
-    """The bus plan of the experiment's ``backend`` section (its defaults live there), with the
-    command line's overrides."""
-    from ..bus.hosttuning import HostSettings
-    from ..bus.supervisor import BusPlan
-
-    b = exp.backend
-    return BusPlan(mode=args.mode or b.mode, connect=args.connect or b.connect, remote_rigs=b.remote_rigs,
-                   remote_agents=b.remote_agents, rig_timeout=b.rig_timeout,
-                   safety=b.safety.model_dump(exclude_none=True) if b.safety else None, host_tuning=HostSettings.parse(b.host_tuning).to_config(),
-                   lowlatency=b.lowlatency if args.lowlatency is None else args.lowlatency,
-                   recorder_sync=b.recorder_sync if args.recorder_sync is None else args.recorder_sync,
-                   layout=b.layout, direct=b.direct,
-                   security_file=args.security or (exp.path.parent / b.security if b.security else None))
 
 
 def timing_text(t: dict) -> str:
@@ -70,35 +55,22 @@ def run(args: argparse.Namespace) -> int:
     from ..experiment import load_experiment
     from ..sanity import check
     from ..output import write_resolved_experiment
-    from ..pipeline import prepare, run_strategy
+    from ..pipeline import prepare
 
     exp = load_experiment(args.experiment)
     check(exp, args.strict, "run")
-    backend = args.backend or exp.backend.type
+    from ..backend import get_backend
+
+    kind = get_backend(args.backend or exp.backend.type)
     strategy = args.strategy or exp.strategies[0].name
     out = out_dir(args.out)
     write_resolved_experiment(out / "experiment.yaml", exp)
-    plan = bus_plan(exp, args) if backend == "bus" else None
-    if plan is not None and plan.security_file:  # validated before the design (the supervisor loads it to use it)
-        from ..bus.security import load_security
-
-        load_security(plan.security_file)
+    backend = kind.open(exp, args, out)  # refuses a bad backend section before the design
     prep = prepare(exp)
-    backend_obj = None
-    if backend == "bus":  # the bus is imported only when a run flies on it
-        from ..bus.backend import BusBackend
-        from ..bus.supervisor import BusRunError, RunInterrupted
-
-        backend_obj = BusBackend(plan, out / "bus")
-        try:
-            log, report = run_strategy(exp, prep, strategy, progress=not args.quiet, backend=backend_obj)
-        except RunInterrupted as exc:
-            fail(f"{exp.path}: bus run: {exc}; the processes started here were ended")
-            return INTERRUPTED
-        except (BusRunError, ConnectionError) as exc:
-            return fail(f"{exp.path}: bus run: {exc}")
-    else:
-        log, report = run_strategy(exp, prep, strategy, progress=not args.quiet)
+    flown = fly(exp, prep, strategy, kind, backend, progress=not args.quiet)
+    if isinstance(flown, int):
+        return flown
+    log, report = flown
     unwritten = write_outputs(out, exp, strategy, log, report)
     say(args, error_table(exp, {strategy: report}))
     if "closed_loop" in report:
@@ -112,7 +84,7 @@ def run(args: argparse.Namespace) -> int:
     problems = [] if log.completed else [f"{log.status}: {log.message}"]
     if unwritten:
         kept = f"; the recording stays readable in {out}/bus/truth.chunks ('fleet report {out}' rebuilds the " \
-               "rest once there is room)" if backend_obj is not None and (out / "bus" / "truth.chunks").is_file() else ""
+               "rest once there is room)" if (out / "bus" / "truth.chunks").is_file() else ""
         problems.append(f"cannot write {', '.join(unwritten)} in {out}{kept}")
     if problems:
         fail(f"{exp.path}: {strategy}: " + "; ".join(problems))

@@ -13,11 +13,13 @@ from typing import Annotated, Any, Literal, Union
 
 import math
 
-from pydantic import (AfterValidator, BeforeValidator, Discriminator, Field, Tag, ValidationInfo, create_model,
-                      field_validator, model_validator)
+from pydantic import (AfterValidator, BeforeValidator, Discriminator, Field, GetCoreSchemaHandler,
+                      GetJsonSchemaHandler, Tag, TypeAdapter, ValidationInfo, create_model, field_validator,
+                      model_validator)
+from pydantic_core import core_schema
 
 from ..excitation import SEGMENTS as EXCITATION_SEGMENTS
-from ..laws import check_entry, laws, tag_of
+from ..laws import LAWS, check_entry, laws, tag_of
 from .base import Matrix, Name, NonNegative, Positive, Spec, Vector
 from .rig import SafetyOverrides
 
@@ -144,11 +146,36 @@ def _controller_union():
     def tag(value: Any) -> str | None:
         return f"law:{tag_of(value)}" if isinstance(value, dict) else tags.get(type(value))
 
-    union = Annotated[Union[tuple(Annotated[model, Tag(t)] for model, t in tags.items())], Discriminator(tag)]
-    return Annotated[union, BeforeValidator(check_entry)]
+    return Annotated[Union[tuple(Annotated[model, Tag(t)] for model, t in tags.items())], Discriminator(tag)]
 
 
-ControllerSpec = _controller_union()
+_controller_adapter: tuple[int, TypeAdapter] | None = None  # (law registry generation, adapter of the union)
+
+
+def controller_adapter() -> TypeAdapter:
+    """The validator of a controller section for the laws registered now (rebuilt after a registration)."""
+    global _controller_adapter
+    laws()  # every law's module imported: their registrations count
+    if _controller_adapter is None or _controller_adapter[0] != LAWS.generation:
+        _controller_adapter = (LAWS.generation, TypeAdapter(_controller_union()))
+    return _controller_adapter[1]
+
+
+class ControllerSpec:
+    """``fleet[i].controller``: one of the laws registered when the file is validated (:mod:`fleet.laws`).
+
+    Validated through :func:`controller_adapter` at validation time, not frozen into the schema when
+    this module is imported, so a law registered later (a plug-in, any import order) is accepted.
+    """
+
+    @classmethod
+    def __get_pydantic_core_schema__(cls, source: Any, handler: GetCoreSchemaHandler) -> core_schema.CoreSchema:
+        return core_schema.no_info_plain_validator_function(
+            lambda value: controller_adapter().validate_python(check_entry(value)))
+
+    @classmethod
+    def __get_pydantic_json_schema__(cls, schema: core_schema.CoreSchema, handler: GetJsonSchemaHandler):
+        return handler(controller_adapter().core_schema)
 
 
 class EstimatorSpec(Spec):
@@ -387,10 +414,21 @@ class HostTuningSpec(Spec):
 HostTuningName = Literal["wake_latency", "fifo", "mlockall", "affinity"]
 
 
-class BackendSpec(Spec):
-    """Where the run flies: ``sim`` (in process) or ``bus`` (Zenoh; see README 'The bus')."""
+def _known_backend(name: str) -> str:
+    """A backend of the registry (:mod:`fleet.backend`), read when the file is validated."""
+    from ..backend import backend_names
 
-    type: Literal["sim", "bus"] = "sim"
+    if name not in backend_names():
+        raise ValueError(f"unknown backend {name!r}; known: {', '.join(sorted(backend_names()))}")
+    return name
+
+
+class BackendSpec(Spec):
+    """Where the run flies: ``sim`` (in process), ``bus`` (Zenoh; see README 'The bus') or a registered
+    backend (:mod:`fleet.backend`); the other keys are the bus's."""
+
+    type: Annotated[str, AfterValidator(_known_backend)] = Field(
+        "sim", description="a registered backend: sim, bus or one a package adds (entry points helilab.backends)")
     mode: Literal["lockstep", "realtime"] = "lockstep"
     connect: list[str] = Field(default_factory=list, description="routers to join; empty: host one on loopback")
     remote_rigs: list[Name] = Field(default_factory=list, description="rigs that join from elsewhere")

@@ -11,17 +11,23 @@ kernel, ``kernel(ctrl, i, Y, c, Ts, u)`` (see :mod:`fleet.laws.dzul_kernel`), as
 the controller kernel's dispatch over the laws is generated from this registry
 (:mod:`fleet.sim.dispatch`), each such law with a code of :func:`law_codes`.
 
-Adding a law: a new module here with ``SPEC`` (its model), ``build`` and a :func:`register` call
-at its end (and its kernel module, if it has one), plus its name in :data:`BUILTIN`.
+Adding a law: a module with its configuration model, ``build`` and a :func:`register` call at its
+end (and its kernel module, if it has one). A law shipped with helilab lives here and is named in
+:data:`BUILTIN`; another package names its module in an entry point of the group ``helilab.laws``
+(``name = "module"``) or in ``HELILAB_PLUGINS`` (:mod:`vehicles.plugins`). The registry is read when
+an experiment is validated, so a law registered after any helilab module was imported is known.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from importlib import import_module
 from typing import Any, Callable
 
 import numpy as np
+
+from vehicles.plugins import Registry
+
+from ..config.errors import ConfigError
 
 #: the laws shipped with helilab: name -> module
 BUILTIN = {"tracker": "fleet.laws.tracker", "state_feedback": "fleet.laws.state_feedback", "dzul": "fleet.laws.dzul"}
@@ -41,20 +47,20 @@ class Law:
     kernel_params: int = 0  # columns of Controller.law_par its kernel reads
 
 
-_LAWS: dict[str, Law] = {}
+#: entry-point group through which other packages add control laws
+ENTRY_POINT_GROUP = "helilab.laws"
+
+LAWS: Registry[Law] = Registry("controller type", ENTRY_POINT_GROUP, BUILTIN, error=ConfigError)
 
 
 def register(law: Law) -> Law:
-    _LAWS[law.name] = law
-    return law
+    """Add (or replace) a control law; returns it."""
+    return LAWS.register(law.name, law, next(iter(law.specs.values())).__module__)
 
 
 def laws() -> dict[str, Law]:
-    """Every law, the built-in ones imported on first use."""
-    for name, module in BUILTIN.items():
-        if name not in _LAWS:
-            import_module(module)
-    return dict(_LAWS)
+    """Every law by name, its module imported on first use."""
+    return LAWS.items()
 
 
 def law_codes() -> dict[str, int]:
@@ -68,17 +74,16 @@ def law_params_width() -> int:
 
 
 def get_law(name: str) -> Law:
-    known = laws()
-    if name not in known:
-        raise ValueError(f"unknown controller type {name!r}; known: {', '.join(sorted(known))}")
-    return known[name]
+    """The law called ``name``; an unknown name raises :class:`ConfigError` naming the known ones."""
+    return LAWS.get(name)
 
 
 def tag_of(value: Any) -> str | None:
     """The union tag of a controller entry: its type, and its variant where the law has several."""
     if not isinstance(value, dict):
         return None
-    law = _LAWS.get(value.get("type"))
+    name = value.get("type")
+    law = LAWS.registered(name) if isinstance(name, str) else None
     if law is not None and law.variant_key:
         return f"{law.name}/{value.get(law.variant_key)}"
     return value.get("type")
