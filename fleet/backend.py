@@ -46,7 +46,8 @@ class BackendKind:
     ``open(exp, options, out)`` returns the :class:`Backend` that flies into the folder ``out``;
     ``options`` is the command line's namespace (``fleet run``'s overrides such as ``mode``; a command
     without them lacks the attribute, read it with ``getattr(options, name, None)``). It is called
-    before the design, so it is the place to refuse a bad ``backend`` section. ``failures``: exceptions
+    before the design, so it is the place to refuse a bad ``backend`` section; it creates nothing
+    (``out`` may not exist yet: the backend makes it when it flies). ``failures``: exceptions
     of :meth:`Backend.fly` that mean the run could not start or finish (one line, exit 1);
     ``interruptions``: SIGINT or SIGTERM before the run started (exit 130).
     """

@@ -50,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
     out = out_dir(args.out)
     write_resolved_experiment(out / "experiment.yaml", exp)
     names = [s.name for s in exp.strategies]
-    backends = {name: kind.open(exp, args, out_dir(out / name)) for name in names}  # before the design
+    backends = {name: kind.open(exp, args, out / name) for name in names}  # before the design; no folder yet
     prep = prepare(exp)
     designed = design_strategies(exp, prep, names, progress=not args.quiet)
     for name, design in designed.items():
@@ -61,7 +61,7 @@ def run(args: argparse.Namespace) -> int:
         if isinstance(flown, int):  # the backend could not fly it (the message is printed): no comparison
             return flown
         log, report = flown
-        unwritten = write_outputs(out / name, exp, name, log, report)
+        unwritten = write_outputs(out_dir(out / name), exp, name, log, report)
         if unwritten:
             failed.append(f"{name}: cannot write {', '.join(unwritten)}")
         reports[name], logs[name] = report, log

@@ -13,6 +13,7 @@ class MarkedBackend(SimBackend):
         self.out = Path(out)
 
     def fly(self, exp, strategy, K, laws, prep, progress):
+        self.out.mkdir(parents=True, exist_ok=True)
         with open(self.out / "flown-by-marked.txt", "a") as f:
             f.write(strategy + "\n")
         return super().fly(exp, strategy, K, laws, prep, progress)
