@@ -2,8 +2,10 @@
 
 from __future__ import annotations
 
+from vehicles.errors import UserError
 
-class DesignError(ValueError):
+
+class DesignError(UserError, ValueError):
     """Bad input to a design, or a design that cannot be computed: the message names the item."""
 
 

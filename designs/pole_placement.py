@@ -20,15 +20,17 @@ import scipy.signal
 import vehicles
 from vehicles.base import LinearModel
 
+from .errors import DesignError
+
 
 def _check_poles(poles, n: int) -> np.ndarray:
     p = np.asarray(poles, dtype=complex).ravel()
     if p.size != n:
-        raise ValueError(f"need {n} closed-loop poles (one per state), got {p.size}")
+        raise DesignError(f"need {n} closed-loop poles (one per state), got {p.size}")
     if not np.all(np.isfinite(p)):
-        raise ValueError(f"poles must be finite, got {p}")
+        raise DesignError(f"poles must be finite, got {p}")
     if not np.allclose(np.sort_complex(p), np.sort_complex(p.conj()), rtol=1e-9, atol=1e-12):
-        raise ValueError(f"complex poles must come in conjugate pairs, got {p}")
+        raise DesignError(f"complex poles must come in conjugate pairs, got {p}")
     return p
 
 
@@ -103,23 +105,23 @@ def pole_placement_gain(
     p = _check_poles(poles, n)
     if throttle_states is None:
         if throttle_gains is not None:
-            raise ValueError("throttle_gains needs throttle_states (the states the throttle feeds back)")
+            raise DesignError("throttle_gains needs throttle_states (the states the throttle feeds back)")
         return _unconstrained(A, B, p, rtol)
 
     names = [s.name for s in model.inputs]
     if throttle_input is None:
         throttle_input = vehicles.get_type(model.vehicle).throttle_input
     if throttle_input not in names:
-        raise ValueError(f"model {model.vehicle!r} has no throttle input {throttle_input!r} for throttle_states; "
+        raise DesignError(f"model {model.vehicle!r} has no throttle input {throttle_input!r} for throttle_states; "
                          f"inputs: {', '.join(names)}")
     thr = names.index(throttle_input)
     state_names = [s.name for s in model.states]
     unknown = [s for s in throttle_states if s not in state_names]
     if unknown:
-        raise ValueError(f"unknown state {unknown[0]!r} in throttle_states; states: {', '.join(state_names)}")
+        raise DesignError(f"unknown state {unknown[0]!r} in throttle_states; states: {', '.join(state_names)}")
     cols = [state_names.index(s) for s in throttle_states]
     if len(set(cols)) != len(cols):
-        raise ValueError(f"throttle_states lists a state twice: {list(throttle_states)}")
+        raise DesignError(f"throttle_states lists a state twice: {list(throttle_states)}")
     rest = [j for j in range(m) if j != thr]
     mask = np.zeros((m, n), dtype=bool)
     mask[thr, cols] = True
@@ -141,7 +143,7 @@ def pole_placement_gain(
     if throttle_gains is not None:
         g = np.asarray(throttle_gains, dtype=float).ravel()
         if g.size != len(cols) or not np.all(np.isfinite(g)):
-            raise ValueError(f"throttle_gains must be {len(cols)} finite numbers (one per throttle state), got {throttle_gains!r}")
+            raise DesignError(f"throttle_gains must be {len(cols)} finite numbers (one per throttle state), got {throttle_gains!r}")
         try:
             K = complete(g)
         except (np.linalg.LinAlgError, ValueError):
@@ -249,7 +251,7 @@ def _verified(A, B, K, p, rtol, what: str) -> np.ndarray:
     achieved = np.linalg.eigvals(A - B @ K)
     err = _pole_error(achieved, p)
     if not (np.all(np.isfinite(K)) and err <= rtol):
-        raise ValueError(
+        raise DesignError(
             f"poles {_fmt(p)} are not achievable with {what}: best achieved poles {_fmt(achieved)} "
             f"(relative error {err:.3g} > rtol {rtol:g})")
     return K + 0.0  # no negative zeros

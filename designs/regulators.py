@@ -31,13 +31,14 @@ import numpy as np
 from vehicles.base import LinearModel
 
 from .discrete import zoh
+from .errors import DesignError
 
 
 # ------------------------------------------------------------------ helpers
 def discretise(model: LinearModel, sample_period: float) -> tuple[np.ndarray, np.ndarray]:
     """ZOH discretisation ``(Ad, Bd)`` of the linearisation at ``sample_period`` (s)."""
     if not (np.isfinite(sample_period) and sample_period > 0.0):
-        raise ValueError(f"sample_period must be a positive number of seconds, got {sample_period!r}")
+        raise DesignError(f"sample_period must be a positive number of seconds, got {sample_period!r}")
     return zoh(model.A, model.B, sample_period)
 
 
@@ -53,9 +54,9 @@ def closed_loop_poles(model: LinearModel, K: np.ndarray, sample_period: float | 
 def _check_gain(model: LinearModel, K) -> np.ndarray:
     K = np.asarray(K, dtype=float)
     if K.shape != (model.m, model.n):
-        raise ValueError(f"K must have shape (m, n) = ({model.m}, {model.n}), got {K.shape}")
+        raise DesignError(f"K must have shape (m, n) = ({model.m}, {model.n}), got {K.shape}")
     if not np.all(np.isfinite(K)):
-        raise ValueError("K must be finite")
+        raise DesignError("K must be finite")
     return K
 
 
@@ -75,9 +76,9 @@ def lq_regulator_gain(model: LinearModel, Q, R, sample_period: float | None = No
     n, m = model.n, model.m
     Qm, Rm = _weight(Q, n, "Q"), _weight(R, m, "R")
     if np.linalg.eigvalsh(Qm).min() < -1e-12 * max(1.0, np.abs(Qm).max()):
-        raise ValueError("Q must be positive semi-definite")
+        raise DesignError("Q must be positive semi-definite")
     if np.linalg.eigvalsh(Rm).min() <= 0.0:
-        raise ValueError("R must be positive definite")
+        raise DesignError("R must be positive definite")
     if sample_period is None:
         K, _, _ = lqr(np.asarray(model.A, float), np.asarray(model.B, float), Qm, Rm, discrete=False)
         stable = np.all(closed_loop_poles(model, K).real < 0.0)
@@ -86,7 +87,7 @@ def lq_regulator_gain(model: LinearModel, Q, R, sample_period: float | None = No
         K, _, _ = lqr(Ad, Bd, Qm, Rm, discrete=True)
         stable = np.all(np.abs(closed_loop_poles(model, K, sample_period)) < 1.0)
     if not (np.all(np.isfinite(K)) and stable):
-        raise ValueError("LQR did not give a stabilising gain (is (Q, A) detectable?)")
+        raise DesignError("LQR did not give a stabilising gain (is (Q, A) detectable?)")
     return K
 
 
@@ -95,9 +96,9 @@ def _weight(W, k: int, name: str) -> np.ndarray:
     if W.ndim == 0:
         W = float(W) * np.eye(k)
     if W.shape != (k, k):
-        raise ValueError(f"{name} must be a scalar or a {k} x {k} matrix, got shape {W.shape}")
+        raise DesignError(f"{name} must be a scalar or a {k} x {k} matrix, got shape {W.shape}")
     if not np.all(np.isfinite(W)) or not np.allclose(W, W.T, rtol=1e-12, atol=0.0):
-        raise ValueError(f"{name} must be finite and symmetric")
+        raise DesignError(f"{name} must be finite and symmetric")
     return 0.5 * (W + W.T)
 
 
@@ -124,14 +125,14 @@ def setpoint_feedforward(model: LinearModel, K: np.ndarray,
     cols = []
     for i in idx:
         if not 0 <= i < model.p:
-            raise ValueError(f"output_index {i} out of range for {model.p} output(s)")
+            raise DesignError(f"output_index {i} out of range for {model.p} output(s)")
         row = H[i]
         nz = np.flatnonzero(row)
         if nz.size != 1 or row[nz[0]] != 1.0:
-            raise ValueError(f"output {model.outputs[i].name!r} is not a single state (H row {row})")
+            raise DesignError(f"output {model.outputs[i].name!r} is not a single state (H row {row})")
         c = int(nz[0])
         if np.any(model.A[:, c] != 0.0):
-            raise ValueError(f"output state {model.states[c].name!r} enters the dynamics: a set point there needs "
+            raise DesignError(f"output state {model.states[c].name!r} enters the dynamics: a set point there needs "
                              "a new trim, not a feedforward of K")
         cols.append(c)
     return K[:, cols].copy()

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from .config.errors import ConfigError, UserError
 from .experiment import Experiment
 from .laws import LawTarget, get_law
 from .sim.build import ControlLaws
@@ -35,7 +36,7 @@ def own_controllers(exp: Experiment, models: list) -> tuple[np.ndarray, ControlL
     for i, (v, model) in enumerate(zip(exp.vehicles, models)):
         law = get_law(v.controller.type)
         if law.build is None:
-            raise ValueError(f"{exp.path}: fleet[{i}].controller: a fleet flying its own controllers cannot mix in "
+            raise ConfigError(f"{exp.path}: fleet[{i}].controller: a fleet flying its own controllers cannot mix in "
                              f"{v.controller.type!r}")
         target = LawTarget(i, v.controller, v, model, exp.control_period, K, laws,
                            rows=slice(int(layout.uoff[i]), int(layout.uoff[i + 1])),
@@ -43,8 +44,8 @@ def own_controllers(exp: Experiment, models: list) -> tuple[np.ndarray, ControlL
                            fcols=slice(i * p, (i + 1) * p))
         try:
             law.build(target)
-        except ValueError as exc:
-            raise ValueError(f"{exp.path}: fleet[{i}].controller: {exc}") from None
+        except UserError as exc:  # e.g. designs.DesignError: weights or poles that cannot be used
+            raise ConfigError(f"{exp.path}: fleet[{i}].controller: {exc}") from None
     if not np.all(np.isfinite(K)) or not np.all(np.isfinite(laws.F)):
-        raise ValueError(f"{exp.path}: a regulator gain is not finite")
+        raise ConfigError(f"{exp.path}: a regulator gain is not finite")
     return K, laws

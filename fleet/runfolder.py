@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 import vehicles
+from vehicles.errors import UserError
 
 #: the arrays of log.npz, in file order
 ARRAYS = ("t", "r", "z", "c", "x", "u", "xi")
@@ -23,7 +24,7 @@ ARRAYS = ("t", "r", "z", "c", "x", "u", "xi")
 TIMING = ("latency", "jitter", "miss")
 
 
-class RunFolderError(ValueError):
+class RunFolderError(UserError, ValueError):
     """A folder that is not a readable run folder; the message names the file."""
 
 

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..config.errors import UserError
 from ..experiment import Experiment
 from ..sim.build import build_sensing
 from ..sim.dispatch import plant_kernels
@@ -24,7 +25,7 @@ from ..sim.tick import NoiseStream
 from .simgroup import SimGroup, sub_fleet
 
 
-class DriverError(RuntimeError):
+class DriverError(UserError, RuntimeError):
     """A driver that cannot open or run; the text names the driver and the cause."""
 
 

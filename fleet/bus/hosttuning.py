@@ -60,6 +60,8 @@ from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, replace
 from typing import Any
 
+from vehicles.errors import UserError
+
 PM_QOS_DEVICE = "/dev/cpu_dma_latency"
 PR_SET_TIMERSLACK = 29  # <linux/prctl.h>
 PR_GET_TIMERSLACK = 30
@@ -122,7 +124,7 @@ class CpuWakeLatency:
             self._fd = None
 
 
-class HostTuningError(ValueError):
+class HostTuningError(UserError, ValueError):
     """A host tuning selection that cannot be understood; the message names the key."""
 
 

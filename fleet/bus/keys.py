@@ -37,6 +37,8 @@ from __future__ import annotations
 
 import re
 
+from vehicles.errors import UserError
+
 ROOT = "helilab"
 VEHICLE_TOPICS = ("state", "truth", "cmd", "z", "status", "log", "meta", "config", "gains")
 FLEET_TOPICS = ("ref", "control")
@@ -49,7 +51,7 @@ WILDCARD = "*"
 _NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]*")
 
 
-class KeyNameError(ValueError):
+class KeyNameError(UserError, ValueError):
     """A fleet/vehicle name or key that does not fit the bus key scheme."""
 
 

@@ -24,6 +24,8 @@ from typing import Any
 
 import zenoh
 
+from vehicles.errors import UserError
+
 from .security import Secret, Security, init_zenoh_log, secure_endpoints
 
 MODES = ("peer", "client", "router")
@@ -41,7 +43,7 @@ ENDPOINT = re.compile(r"^[A-Za-z][A-Za-z0-9+.-]*/[^?#\s][^\s]*$")
 LOWLATENCY = {"transport/unicast/lowlatency": True, "transport/unicast/qos/enabled": False}
 
 
-class BusConfigError(ValueError):
+class BusConfigError(UserError, ValueError):
     """A zenoh configuration that zenoh (or this module) refuses; names the setting."""
 
 

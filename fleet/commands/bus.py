@@ -10,6 +10,8 @@ from pathlib import Path
 
 import vehicles
 
+from ..config.errors import UsageError, UserError
+
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 
 
@@ -144,7 +146,7 @@ def per_id(args: argparse.Namespace, option: str, ids: list[str], default=None) 
     if len(values) == 1:
         return values * len(ids)
     if len(values) != len(ids):
-        raise ValueError(f"--{option} given {len(values)} times for {len(ids)} --id ({', '.join(ids)}): give it once "
+        raise UsageError(f"--{option} given {len(values)} times for {len(ids)} --id ({', '.join(ids)}): give it once "
                          "for every vehicle or once per --id, in the order of the --id options")
     return values
 
@@ -158,17 +160,17 @@ def rig_specs(args: argparse.Namespace) -> list:
 
     if args.host is not None:
         if args.id or args.vehicle or args.params or args.driver or args.rig_config:
-            raise ValueError("--host FILE lists the vehicles with their type, parameters, driver and rig "
+            raise UsageError("--host FILE lists the vehicles with their type, parameters, driver and rig "
                              "configuration: give none of --id, --vehicle, --params, --driver, --rig-config with it")
         rows = [(r.id, r.vehicle, r.params, r.driver, r.rig_config) for r in load_rig_host(args.host)]
     elif not args.id:
-        raise ValueError("give the vehicles: --id ID (repeatable) with --vehicle TYPE, or --host FILE")
+        raise UsageError("give the vehicles: --id ID (repeatable) with --vehicle TYPE, or --host FILE")
     else:
         ids = args.id
         if not args.vehicle:
-            raise ValueError("--vehicle TYPE is required with --id")
+            raise UsageError("--vehicle TYPE is required with --id")
         if len(set(ids)) != len(ids):
-            raise ValueError(f"--id: each vehicle at most once (got {', '.join(ids)})")
+            raise UsageError(f"--id: each vehicle at most once (got {', '.join(ids)})")
         rows = list(zip(ids, per_id(args, "vehicle", ids), per_id(args, "params", ids),
                         per_id(args, "driver", ids, "sim"), per_id(args, "rig-config", ids)))
     specs = []
@@ -177,12 +179,12 @@ def rig_specs(args: argparse.Namespace) -> list:
         try:
             vtype = vehicles.get_type(type_name)
             if driver not in vtype.drivers:
-                raise ValueError(f"driver {driver}: cannot fly a {vtype.name} (its drivers: {', '.join(vtype.drivers)})")
+                raise UsageError(f"driver {driver}: cannot fly a {vtype.name} (its drivers: {', '.join(vtype.drivers)})")
             params = vehicles.instance_params(vtype, [vehicles.load_param_set(param_set or vtype.default_param_set,
                                                                                vtype)], None, ["--params"]).row(0)
             check_rig_config(driver, rig_config, vtype)
-        except (ValueError, KeyError) as exc:
-            raise ValueError(f"rig {vid}: {exc}") from None
+        except UserError as exc:
+            raise UsageError(f"rig {vid}: {exc}") from None
         specs.append(RigSpec(vid, vtype.name, params, driver, rig_config))
     return specs
 
@@ -196,13 +198,13 @@ def check_rig_config(driver: str, rig_config: str | None, vtype) -> None:
     SafetyConfig.for_vehicle(vtype.name, rig_config)
     if driver == "quanser":
         if rig_config is None:
-            raise ValueError("--driver quanser needs --rig-config FILE (encoder and DAC channels, gains; README "
+            raise UsageError("--driver quanser needs --rig-config FILE (encoder and DAC channels, gains; README "
                              "'The bus')")
         try:
             QuanserConfig.load(rig_config, 1.0)
             QuanserDriver.check_sdk()
         except DriverError as exc:
-            raise ValueError(str(exc)) from None
+            raise UsageError(str(exc)) from None
 
 
 def agent(args: argparse.Namespace) -> int:
@@ -211,7 +213,7 @@ def agent(args: argparse.Namespace) -> int:
 
     ids = [] if args.all else [check_vehicle(i) for i in args.id]
     if len(set(ids)) != len(ids):
-        raise ValueError(f"--id: each vehicle at most once (got {', '.join(ids)})")
+        raise UsageError(f"--id: each vehicle at most once (got {', '.join(ids)})")
     node = ControllerHost(args.fleet, ids, args.connect or [DEFAULT_ENDPOINT], security=security_of(args),
                           lowlatency=args.lowlatency, direct=args.direct)
     node.install_signal_handlers()

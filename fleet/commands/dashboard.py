@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from ..config.errors import UsageError
 from .bus import add_connect, add_lowlatency, add_security
 
 
@@ -35,9 +36,9 @@ def run(args: argparse.Namespace) -> int:
 
     host, _, port = args.listen.rpartition(":")
     if not host or not port.isdigit():
-        raise ValueError(f"--listen {args.listen!r}: expected HOST:PORT, e.g. 127.0.0.1:8050")
+        raise UsageError(f"--listen {args.listen!r}: expected HOST:PORT, e.g. 127.0.0.1:8050")
     if not 1 <= args.rate <= 120:
-        raise ValueError(f"--rate {args.rate:g}: expected 1 to 120 updates per second")
+        raise UsageError(f"--rate {args.rate:g}: expected 1 to 120 updates per second")
     serve(host.strip("[]"), int(port), directory=args.directory, connect=args.connect or [DEFAULT_ENDPOINT],
           fleet=args.fleet, security=None if args.directory else security_of(args), lowlatency=args.lowlatency,
           password_file=args.password_file, rate=args.rate)

@@ -7,6 +7,8 @@ import json
 
 import vehicles
 
+from ..config.errors import UsageError
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -30,11 +32,11 @@ def parse_overrides(items: list[str]) -> dict[str, float]:
     for item in items:
         key, sep, value = item.partition("=")
         if not sep or not key:
-            raise ValueError(f"--set {item!r}: expected KEY=VALUE")
+            raise UsageError(f"--set {item!r}: expected KEY=VALUE")
         try:
             out[key.strip()] = float(yaml.safe_load(value))
         except (TypeError, ValueError, yaml.YAMLError):
-            raise ValueError(f"--set {item!r}: value must be a number") from None
+            raise UsageError(f"--set {item!r}: value must be a number") from None
     return out
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from ..config.errors import UsageError
 from .bus import add_connect, add_lowlatency, add_security
 
 
@@ -32,7 +33,7 @@ def run(args: argparse.Namespace) -> int:
     from .common import fail
 
     if not args.speed > 0:
-        raise ValueError(f"--speed must be > 0, got {args.speed}")
+        raise UsageError(f"--speed must be > 0, got {args.speed}")
     try:
         replay(args.directory, connect=args.connect or [DEFAULT_ENDPOINT], speed=args.speed, fleet=args.fleet,
                security=security_of(args), lowlatency=args.lowlatency, loop=args.loop, progress=not args.quiet)

@@ -8,6 +8,7 @@ import sys
 import time
 from pathlib import Path
 
+from ..config.errors import UsageError
 from ..sweep import ENGINES
 from .common import fail, out_dir, say
 
@@ -81,7 +82,7 @@ def groups_of(args: argparse.Namespace, names: list[str]):
     chosen = args.strategy or names
     unknown = [s for s in chosen if s not in names]
     if unknown:
-        raise ValueError(f"--strategy {unknown[0]}: not in the experiment's design.strategies ({', '.join(names)})")
+        raise UsageError(f"--strategy {unknown[0]}: not in the experiment's design.strategies ({', '.join(names)})")
     if args.sharing == "shared":
         return [Group(list(chosen))]
     groups, taken = [], set()
@@ -89,7 +90,7 @@ def groups_of(args: argparse.Namespace, names: list[str]):
         members = [s.strip() for s in text.split(",") if s.strip()]
         bad = [s for s in members if s not in chosen or s in taken]
         if bad or not members:
-            raise ValueError(f"--group {text}: {bad[0] if bad else 'empty'} is not a tuned strategy or is "
+            raise UsageError(f"--group {text}: {bad[0] if bad else 'empty'} is not a tuned strategy or is "
                              f"already in a group")
         taken.update(members)
         groups.append(Group(members))
@@ -111,9 +112,9 @@ def run(args: argparse.Namespace) -> int:
     if args.trials < 1:
         return fail("--trials must be at least 1")
     if args.batch < 1:
-        raise ValueError("--batch must be at least 1")
+        raise UsageError("--batch must be at least 1")
     if args.engine == "dask" and not args.scheduler:
-        raise ValueError("--engine dask needs --scheduler tcp://HOST:PORT")
+        raise UsageError("--engine dask needs --scheduler tcp://HOST:PORT")
     if args.scheduler:
         args.engine = "dask"
     groups = groups_of(args, names)

@@ -11,9 +11,15 @@ from typing import Any, Sequence
 
 from pydantic import ValidationError
 
+from vehicles.errors import UserError
 
-class ConfigError(ValueError):
+
+class ConfigError(UserError, ValueError):
     """A configuration file that cannot be used; the message starts with the file and the YAML path."""
+
+
+class UsageError(UserError, ValueError):
+    """A command-line option that cannot be used; the message starts with the option."""
 
 
 def yaml_path(parts: Sequence[Any]) -> str:

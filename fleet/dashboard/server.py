@@ -33,6 +33,8 @@ from starlette.routing import Mount, Route, WebSocketRoute
 from starlette.staticfiles import StaticFiles
 from starlette.websockets import WebSocket, WebSocketDisconnect
 
+from ..config.errors import UsageError
+
 STATIC = Path(__file__).resolve().parent / "static"
 TOKEN_HEADER = "x-helilab-token"
 
@@ -102,9 +104,9 @@ def read_password(path: Path) -> str:
         text = path.read_text().strip()
         mode = path.stat().st_mode
     except OSError as exc:
-        raise ValueError(f"--password-file {path}: {exc.strerror or exc}") from None
+        raise UsageError(f"--password-file {path}: {exc.strerror or exc}") from None
     if not text:
-        raise ValueError(f"--password-file {path}: the file is empty")
+        raise UsageError(f"--password-file {path}: the file is empty")
     if mode & (stat.S_IRWXG | stat.S_IRWXO):  # as fleet.bus.security does for its password files
         print(f"fleet dashboard: warning: {path} can be read by other users (mode {stat.S_IMODE(mode):o}); "
               "chmod 600 it", file=sys.stderr)

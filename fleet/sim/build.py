@@ -10,6 +10,7 @@ import scipy.sparse as sp
 
 from designs.augment import Layout  # noqa: F401 - the one layout (designs.augment), re-exported
 
+from ..config.errors import ConfigError
 from ..estimator import estimator_arrays
 from ..experiment import Experiment
 from ..laws import law_params_width
@@ -57,7 +58,7 @@ def build_sensing(exp: Experiment) -> Sensing:
                 rate_of[a + rate] = a + angle
         delays.add(int(round(opts.delay * exp.run.control_rate)))
     if len(delays) > 1:
-        raise ValueError("plant.delay: all vehicles must share one transport delay (per-vehicle delays "
+        raise ConfigError(f"{exp.path}: plant.delay: all vehicles must share one transport delay (per-vehicle delays "
                          "are not supported by the simulator yet)")
     return Sensing(qstep, sigma, rate_of, delays.pop())
 

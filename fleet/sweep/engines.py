@@ -15,6 +15,7 @@ import os
 from collections.abc import Iterator
 from dataclasses import dataclass
 
+from ..config.errors import UsageError
 from . import ENGINES
 from .evaluate import Unit, evaluate
 
@@ -42,9 +43,9 @@ class Pool:
     def __init__(self, base: dict, path: str, engine: str = "local", scheduler: str | None = None,
                  workers: int | None = None, dominant_floor: float = 0.0, client=None):
         if engine not in ENGINES:
-            raise ValueError(f"unknown engine {engine!r}; known: {', '.join(ENGINES)}")
+            raise UsageError(f"unknown engine {engine!r}; known: {', '.join(ENGINES)}")
         if engine == "dask" and client is None and not scheduler:
-            raise ValueError("--engine dask needs --scheduler tcp://HOST:PORT (the address `dask scheduler` prints)")
+            raise UsageError("--engine dask needs --scheduler tcp://HOST:PORT (the address `dask scheduler` prints)")
         self.base, self.path, self.engine, self.dominant_floor = base, path, engine, dominant_floor
         self.scheduler, self.workers = scheduler, workers
         self.client, self._own, self._cluster = client, client is None, None

@@ -37,6 +37,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from ..config import yaml_path
+from ..config.errors import UserError
 
 #: plant options a sweep can set (SI units as in experiment files)
 PLANT_KEYS = ("delay", "motor_lag", "seed", "encoder_counts", "input_resolution")
@@ -44,7 +45,7 @@ FLEET_WIDE_PLANT_KEYS = ("delay", "seed")
 FRICTION_KEYS = ("static", "coulomb", "viscous")
 
 
-class SweepError(ValueError):
+class SweepError(UserError, ValueError):
     """A sweep file that cannot be run; the message starts with file and YAML path."""
 
 

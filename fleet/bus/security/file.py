@@ -16,7 +16,7 @@ from typing import Any
 import zenoh
 from pydantic import ValidationError
 
-from ...config.errors import ConfigError, describe
+from ...config.errors import ConfigError, UserError, describe
 from ...config.yamlfile import parse_yaml
 from .acl import PROTECTED_PUT, PROTECTED_REPLY, REPORT_PUT, RIG_PUT, RIG_REPLY, Acl, access_control
 from .redact import Secret
@@ -30,7 +30,7 @@ _TLS = "transport/link/tls/"
 _USRPWD = "transport/auth/usrpwd/"
 
 
-class SecurityConfigError(ValueError):
+class SecurityConfigError(UserError, ValueError):
     """A security file zenoh could not use; names the file and the YAML path, never a secret."""
 
 
