@@ -186,10 +186,10 @@ class TruthTable:
             self.have_truth[ticks, i] = True
         return True
 
-    def finished(self, vehicle: int) -> bool:
-        """Whether every tick of one vehicle has been recorded."""
+    def finished(self, vehicle: int, through: int | None = None) -> bool:
+        """Whether ticks 0 .. ``through`` - 1 (default: every tick) of one vehicle have been recorded."""
         with self.lock:
-            return bool(self.have_truth[:, vehicle].all())
+            return bool(self.have_truth[:through, vehicle].all())
 
     def uncommanded(self) -> list[int]:
         """The vehicles to which no command came in time at any tick recorded (none recorded: not listed)."""

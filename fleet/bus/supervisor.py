@@ -44,6 +44,8 @@ STARTUP_TIMEOUT = 60.0  # s for the processes started here to join the bus
 START_LEAD = 1.0  # s from START to tick 0 of a realtime run (the message must reach every process)
 LEAVE_GRACE = 1.0  # s after a rig's token vanished before that counts as the rig being lost
 AGENTS_FINAL_TIMEOUT = 2.0  # s after STOP/ABORT for the agents' last statuses (with their CPU) to arrive
+RIG_FINAL = (Status.DONE, Status.ABORTED, Status.ERROR, Status.REFUSED)  # how a rig's run ends
+FINAL_SAMPLES_TIMEOUT = 5.0  # s after STOP/ABORT for every rig's final status and the truth rows it marks
 
 
 @dataclass
@@ -232,7 +234,7 @@ class Supervisor:
                 supervisor_cpu = time.process_time() - cpu0
             control.send([Control.STOP if status == "completed" else Control.ABORT, self.run_number])
             ended = True
-            time.sleep(0.2)  # let the last samples in flight arrive
+            self.wait_final_samples(recorder, ids, FINAL_SAMPLES_TIMEOUT)
             self.wait_agents_final(ids, AGENTS_FINAL_TIMEOUT)  # their last status carries their CPU
             log = recorder.log(status, message, self.plan.mode)
             with self.lock:
@@ -378,6 +380,29 @@ class Supervisor:
                     last, last_change = done, time.monotonic()
                 elif time.monotonic() - last_change > STALL_TIMEOUT + 5:
                     return "aborted: no progress", f"no rig advanced for {STALL_TIMEOUT + 5:g} s (stuck at tick {done})"
+
+    def wait_final_samples(self, recorder: Recorder, ids: list[str], timeout: float) -> bool:
+        """After STOP or ABORT: wait (at most ``timeout`` s) for every rig's end-of-run marker and the
+        rows it marks. A rig's final status is the marker: DONE (tick = the last tick) follows every row;
+        ABORTED, ERROR or REFUSED at tick k follows the rows of ticks before k (a rig flushes them first).
+        A rig that left the bus has sent all it will. Returns whether everything marked arrived."""
+        deadline = time.monotonic() + timeout
+        while True:
+            with self.lock:
+                final = {i: self.status.get((i, Role.RIG), (None, 0)) for i in ids}
+                left = {i for i, _ in self.left}
+            waiting = [i for i in ids if i not in left and not (
+                final[i][0] in RIG_FINAL and recorder.finished(ids.index(i), through=self._marked(final[i])))]
+            if not waiting:
+                return True
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(0.01)
+
+    def _marked(self, final: tuple) -> int:
+        """Number of leading ticks a rig's final status says it has sent."""
+        code, tick = final
+        return self.exp.run.ticks if code == Status.DONE else min(int(tick), self.exp.run.ticks)
 
     def wait_agents_final(self, ids: list[str], timeout: float) -> None:
         """After STOP or ABORT: wait (at most ``timeout`` s) until every agent has said how it ended
