@@ -133,6 +133,20 @@ class AugmentedSystem:
         one = build_augmented([self.models[i]], Topology.serial_chain(1), names=[self.names[i]])
         return one if self.sample_period is None else one.discretise(self.sample_period)
 
+    def to_statespace(self):
+        """This system as a python-control ``StateSpace``: inputs ``[u; r]``, outputs ``[z; e]``
+        (:func:`designs.statespace.augmented_statespace`)."""
+        from .statespace import augmented_statespace
+
+        return augmented_statespace(self)
+
+    def closed_loop(self, K: np.ndarray):
+        """The closed loop ``u = -K x_a`` as a python-control ``StateSpace``: inputs ``r``, outputs
+        ``[z; e]`` (:func:`designs.statespace.closed_loop_statespace`)."""
+        from .statespace import closed_loop_statespace
+
+        return closed_loop_statespace(self, K)
+
     def discretise(self, sample_period: float) -> "AugmentedSystem":
         """ZOH plants, forward-Euler integrators: ``xi[k+1] = xi[k] + Ts e[k]``."""
         Ts = float(sample_period)

@@ -53,6 +53,11 @@ class Design:
     def sample_period(self) -> float | None:
         return self.system.sample_period
 
+    def closed_loop(self):
+        """The closed loop of this design's system under its gain as a python-control ``StateSpace``
+        (inputs ``r``, outputs ``[z; e]``; :func:`designs.statespace.closed_loop_statespace`)."""
+        return self.system.closed_loop(self.K)
+
     def to_json(self) -> dict:
         """JSON-ready dict (nested lists); keys documented in :data:`CONVENTIONS`."""
         eig = sorted(self.eigenvalues, key=lambda z: (z.real, z.imag))

@@ -27,7 +27,6 @@ cost                        the design's LQ cost trace(P X0)
 from __future__ import annotations
 
 import json
-import math
 from collections import OrderedDict
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -174,7 +173,3 @@ def input_use(exp: Experiment, log) -> tuple[float, float]:
     hit = ((u >= hi - tol) | (u <= lo + tol)).any(axis=(1, 2))
     share = np.nanmax(np.abs(u - (hi + lo) / 2) / ((hi - lo) / 2))
     return float(hit.mean()), float(share)
-
-
-def is_number(value: Any) -> bool:
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
