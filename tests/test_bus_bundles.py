@@ -27,6 +27,7 @@ from fleet.bus.session import free_tcp_port, open_client, open_session, tcp_endp
 from fleet.experiment import load_experiment
 from fleet.output import resolved_document
 from fleet.pipeline import gains, prepare
+from waits import wait_subscribed
 
 ROOT = Path(__file__).resolve().parents[1]
 IDS = ["heli1", "heli2", "heli3"]
@@ -144,7 +145,7 @@ def test_a_host_cannot_speak_for_a_vehicle_outside_its_bundle(tmp_path, router):
                     "bundles": {"heli1": ["heli1"]}})
         assert node.needed == {0, 1}
         subs = node.subscribe()
-        time.sleep(0.3)  # the subscriptions reach the router
+        wait_subscribed(publisher, host_key(exp.name, "heli1", "state"), f"helilab/{exp.name}/heli2/state")
         x0 = [m.x0 for m in prep.models]
         state = lambda i, vid: wire.encode(wire.Message(wire.Kind.STATE, x0[i], vehicle=i,  # noqa: E731
                                                         vehicle_hash=wire.vehicle_hash(vid), seq=1, tick=0))

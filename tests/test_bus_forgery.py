@@ -20,6 +20,7 @@ from fleet.bus.session import free_tcp_port, open_client, open_session, tcp_endp
 from fleet.experiment import load_experiment
 from fleet.output import resolved_document
 from fleet.pipeline import gains, prepare
+from waits import wait_subscribed
 
 pytestmark = pytest.mark.bus
 
@@ -82,7 +83,7 @@ def wait(condition, timeout: float = 5.0) -> bool:
 @pytest.fixture
 def agent(lab):
     """heli2's agent (the controller's identity), set up for run 1 and subscribed to its states."""
-    exp, endpoint, sec, _ = lab
+    exp, endpoint, sec, sessions = lab
     prep = prepare(exp)
     node = ControllerHost(exp.name, ["heli2"], [endpoint], connect_timeout=10, security=sec["controller"])
     node.setup({"run": 1, "mode": "lockstep", "strategy": "serial", "experiment": resolved_document(exp),
@@ -90,7 +91,8 @@ def agent(lab):
     assert node.needed == {0, 1}  # heli2 needs its predecessor heli1's state
     subs = [node.session.declare_subscriber(f"helilab/{exp.name}/{vid}/state", node._on_sample)
             for vid in ("heli1", "heli2")]
-    time.sleep(0.3)  # the subscriptions reach the router
+    wait_subscribed(sessions["rig"], f"helilab/{exp.name}/heli1/state")  # the keys each identity may publish
+    wait_subscribed(sessions["controller"], f"helilab/{exp.name}/heli2/state")
     try:
         yield node, prep
     finally:
@@ -145,7 +147,7 @@ def test_truth_forged_through_the_header_never_reaches_the_recorder(lab, tmp_pat
     recorder = Recorder(sessions["controller"], exp.name, exp, [m.x0 for m in prep.models], tmp_path / "rec",
                         {"fleet": exp.name})
     try:
-        time.sleep(0.3)
+        wait_subscribed(sessions["rig"], f"helilab/{exp.name}/heli1/truth")
         width = recorder.n[0] + recorder.m[0] + 2 * recorder.c.shape[2] + 3
         rows = np.full(5 * width, 0.5)
         truth = lambda vehicle, index=None: wire.encode(wire.Message(  # noqa: E731

@@ -18,6 +18,7 @@ from fleet.bus.rigrun import RigRun, TruthBatcher
 from fleet.bus.session import free_tcp_port, open_session, tcp_endpoint
 from fleet.bus.wire import Kind, decode
 from vehicles import get_type
+from waits import wait_queryable, wait_subscribed, wait_until
 
 
 pytestmark = pytest.mark.bus
@@ -191,7 +192,7 @@ def test_a_large_configuration_travels_in_parts_over_the_lowlatency_transport(lo
             query.reply("helilab/lab/heli1/config", part)
 
     queryable = supervisor.declare_queryable("helilab/lab/*/config", answer)
-    time.sleep(0.3)
+    wait_queryable(rig, "helilab/lab/heli1/config")
     try:
         assert fetch_config(rig, "helilab/lab/heli1/config", timeout=5.0)["K"] == big["K"]
     finally:
@@ -208,7 +209,7 @@ def test_parts_of_two_configurations_are_not_mixed(lowlatency_bus):
             query.reply("helilab/lab/heli1/config", part)
 
     queryable = supervisor.declare_queryable("helilab/lab/*/config", answer)
-    time.sleep(0.3)
+    wait_queryable(rig, "helilab/lab/heli1/config")
     try:
         assert fetch_config(rig, "helilab/lab/heli1/config", timeout=3.0)["K"] == [2.0] * 9000
     finally:
@@ -218,7 +219,7 @@ def test_parts_of_two_configurations_are_not_mixed(lowlatency_bus):
         query.reply("helilab/lab/heli1/config", b'{"schema": 1}')
 
     queryable = supervisor.declare_queryable("helilab/lab/*/config", headerless)
-    time.sleep(0.3)
+    wait_queryable(rig, "helilab/lab/heli1/config")
     try:
         with pytest.raises(ProtocolError, match="part header"):
             fetch_config(rig, "helilab/lab/heli1/config", timeout=3.0)
@@ -287,12 +288,11 @@ def test_a_link_uses_the_lowlatency_transport_only_when_both_ends_ask():
                 open_session(connect=[endpoint], mode="client", lowlatency=True) as b:
             got: list[int] = []
             sub = b.declare_subscriber("helilab/x", lambda s: got.append(len(s.payload.to_bytes())))
-            time.sleep(0.3)
+            wait_subscribed(a, "helilab/x")
             a.put("helilab/x", b"1" * 100)
             a.put("helilab/x", b"2" * 100_000)
-            deadline = time.monotonic() + 2
-            while len(got) < len(expected) and time.monotonic() < deadline:
-                time.sleep(0.02)
-            time.sleep(0.2)
-            assert got == expected
+            # a small marker after both on the same link (resent: the lowlatency link drops the batch with the
+            # oversized sample): once one is here, anything sent before it that travels has arrived
+            wait_until(lambda: a.put("helilab/x", b"3" * 101) or 101 in got, 5.0, "a marker sent after both", 0.05)
+            assert [n for n in got if n != 101] == expected
             sub.undeclare()

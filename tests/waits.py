@@ -1,0 +1,59 @@
+"""Waits on conditions, each with a deadline, for the tests that start real sessions and processes:
+a subscriber or queryable known to a session (zenoh's matching status), a router that accepts
+sessions, a line in a log. Never a fixed pause: on a loaded machine a pause is either too short
+(the message is not there yet) or proves nothing (an absence seen too early)."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any, Callable
+
+import zenoh
+
+
+def wait_until(condition: Callable[[], Any], timeout: float = 10.0, what: str = "the condition",
+               period: float = 0.005) -> Any:
+    """``condition()``'s first truthy value, polled every ``period`` s; AssertionError after ``timeout`` s."""
+    deadline = time.monotonic() + timeout
+    while True:
+        value = condition()
+        if value:
+            return value
+        if time.monotonic() >= deadline:
+            raise AssertionError(f"{what}: not within {timeout:g} s")
+        time.sleep(period)
+
+
+def wait_subscribed(session: zenoh.Session, *keys: str, timeout: float = 10.0) -> None:
+    """Until ``session`` knows a subscriber for each of ``keys`` (a publisher's matching status):
+    a put from ``session`` on such a key now reaches it."""
+    for key in keys:
+        publisher = session.declare_publisher(key)
+        try:
+            wait_until(lambda: publisher.matching_status.matching, timeout, f"a subscriber of {key} seen from the session")
+        finally:
+            publisher.undeclare()
+
+
+def wait_queryable(session: zenoh.Session, *keys: str, timeout: float = 10.0) -> None:
+    """Until ``session`` knows a queryable for each of ``keys`` (a querier's matching status)."""
+    for key in keys:
+        querier = session.declare_querier(key)
+        try:
+            wait_until(lambda: querier.matching_status.matching, timeout, f"a queryable of {key} seen from the session")
+        finally:
+            querier.undeclare()
+
+
+def wait_router(endpoint: str, timeout: float = 30.0) -> None:
+    """Until a router listening on ``endpoint`` accepts a client session."""
+    from fleet.bus.session import open_client
+
+    open_client([endpoint], timeout=timeout).close()
+
+
+def wait_log(log: Path, text: str, timeout: float = 30.0) -> str:
+    """The contents of ``log`` once it holds ``text``."""
+    return wait_until(lambda: log.is_file() and text in (content := log.read_text()) and content, timeout,
+                      f"{text!r} in {log}", period=0.05)
