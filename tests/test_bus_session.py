@@ -211,5 +211,7 @@ def test_router_process_forwards_between_clients_and_stops_on_sigterm():
 
 def test_free_tcp_port_is_bindable():
     port = free_tcp_port()
+    assert 1024 <= port < 65536  # a concrete unprivileged port, not 0 ("any")
     with socket.socket() as sock:
         sock.bind(("127.0.0.1", port))
+        assert sock.getsockname() == ("127.0.0.1", port)

@@ -101,10 +101,12 @@ def test_arbitrary_bytes_raise_only_wire_error(buf: bytes):
 @settings(deadline=None)
 @given(st.binary(max_size=256))
 def test_arbitrary_bytes_after_a_valid_header_raise_only_wire_error(tail: bytes):
-    try:
-        decode(sample(0) + tail)
-    except WireError:
-        pass
+    """The header says how long the message is: any byte after it is a length error, none is a message."""
+    if tail:
+        assert reason(sample(0) + tail) == "length"
+    else:
+        msg = decode(sample(0))
+        assert msg.kind == Kind.STATE and msg.payload.size == 0 and (msg.vehicle, msg.seq, msg.tick) == (2, 7, 8)
 
 
 @settings(deadline=None)
@@ -122,9 +124,11 @@ def test_bit_flips_raise_only_wire_error(msg: Message, data: st.DataObject):
     for bit in data.draw(st.lists(st.integers(0, 8 * len(buf) - 1), min_size=1, max_size=4)):
         buf[bit // 8] ^= 1 << (bit % 8)
     try:
-        decode(bytes(buf))
-    except WireError:
-        pass
+        decoded = decode(bytes(buf))
+    except WireError as exc:
+        assert exc.reason in WireError.REASONS
+    else:  # flips the format cannot see (payload, sequence, times): what was read is exactly what was sent
+        assert encode(decoded) == bytes(buf)
 
 
 @pytest.mark.parametrize("mutate, expected", [

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 
 import numpy as np
 import optuna
@@ -79,7 +80,8 @@ def test_the_damping_constraint_rejects_the_old_decentralized_gains_and_passes_t
     doc["design"]["strategies"]["centralized"] = {"Q": [0.214, 0.337, 38.5, 7.84, 0.0144, 8.3, 1600.0, 2.74],
                                                   "R": [2.06, 2.06]}
     dec, cen = evaluate(doc, str(exp.path), units, dominant_floor=2.0)
-    assert dec["damping_min"] == pytest.approx(0.068, abs=0.002)  # the -0.125 +- 1.83j pair of issue 16
+    # the old decentralized gain's least damped dominant pair is -0.125 +- 1.83j: zeta = -Re(s) / |s|
+    assert dec["damping_min"] == pytest.approx(0.125 / math.hypot(0.125, 1.83), abs=0.002)  # 0.0681
     assert violation(dec, Constraints(min_damping=0.3, require_settling=False)) > 0.7
     assert cen["damping_min"] > 0.3
     assert violation(cen, Constraints(min_damping=0.3, require_settling=False)) == 0.0
