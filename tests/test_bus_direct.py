@@ -21,6 +21,7 @@ import numpy as np
 import pytest
 import yaml
 from procs import fleet_process, stop
+from waits import wait_router
 from test_bus_hosts import IDS, lockstep_equals_simulation, params_file
 from test_bus_run import short_experiment
 
@@ -53,7 +54,8 @@ PEER = textwrap.dedent("""
         while not session.info.peers_zid() and time.monotonic() < deadline:
             time.sleep(0.01)
         linked = int(bool(session.info.peers_zid()))
-        time.sleep(0.05)  # the link's declarations are exchanged right after it comes up
+        while not pub.matching_status.matching and time.monotonic() < deadline:  # the echo's subscriber is known
+            time.sleep(0.01)
         answered, first = 0, -1
         for k in range(samples):
             pub.put(k.to_bytes(4, "little"))
@@ -185,7 +187,7 @@ def test_a_direct_controller_host_that_cannot_reach_its_rigs_refuses_and_the_run
     router = fleet_process("router", "--listen", endpoint, log=tmp_path / "router.log")
     procs = [router]
     try:
-        time.sleep(1.0)
+        wait_router(endpoint)
         procs += hosts(tmp_path, exp, endpoint, relaxed)
         plan = BusPlan(mode="realtime", connect=[endpoint], remote_rigs=IDS, remote_agents=IDS, rig_timeout=60.0)
         with pytest.raises(BusRunError) as err:

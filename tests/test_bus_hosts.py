@@ -18,6 +18,7 @@ from pathlib import Path
 import pytest
 import yaml
 from procs import fleet_process, kill_pid, safe_events, stop, wait_safe
+from waits import wait_router
 from test_bus_faults import (
     bound,
     finish,
@@ -82,7 +83,7 @@ def test_mixed_deployment_rig_host_hand_started_rig_and_controller_host_through_
     router = fleet_process("router", "--listen", endpoint, log=tmp_path / "router.log")
     procs = [router]
     try:
-        time.sleep(1.0)
+        wait_router(endpoint)
         procs.append(fleet_process("rig", "--id", "heli1", "--id", "heli2", "--vehicle", "tandem3dof",
                                    "--params", p["heli1"], "--params", p["heli2"], "--fleet", exp.name,
                                    "--connect", endpoint, log=tmp_path / "host-rig.log"))

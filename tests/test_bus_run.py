@@ -18,6 +18,7 @@ import pytest
 import yaml
 
 from procs import fleet_process, stop
+from waits import wait_router
 
 from fleet.bus.backend import BusBackend
 from fleet.bus.session import free_tcp_port, tcp_endpoint
@@ -108,7 +109,7 @@ def test_rig_started_by_hand_joins_a_run_through_a_router(tmp_path):
     router = fleet_process("router", "--listen", endpoint, log=tmp_path / "router.log")
     rig = None
     try:
-        time.sleep(1.0)
+        wait_router(endpoint)
         rig = fleet_process("rig", "--vehicle", "tandem3dof", "--id", "heli2", "--params", str(params),
                             "--fleet", exp.name, "--connect", endpoint, log=tmp_path / "rig.log")
         listed = subprocess.run([sys.executable, "-m", "fleet.cli", "rigs", "--connect", endpoint, "--json",

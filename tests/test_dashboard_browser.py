@@ -120,7 +120,8 @@ def test_stop_without_the_password_is_refused_and_the_run_goes_on(live_run, brow
         page.click("#stop")
         page.wait_for_function("() => window.helilab.stop.status === 403", timeout=10_000)
         ticks = page.evaluate("() => window.helilab.vehicles")
-        time.sleep(2.0)
+        page.wait_for_function("(before) => Object.entries(window.helilab.vehicles).every(([k, v]) => v.tick > before[k].tick)",
+                               arg=ticks, timeout=30_000)  # every vehicle moved on after the refusals
         later = page.evaluate("() => window.helilab.vehicles")
         assert live_run["proc"].poll() is None, "the run must go on"
         for key, v in later.items():  # still flying: every vehicle moved on

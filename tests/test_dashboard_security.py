@@ -17,6 +17,7 @@ from fleet.bus.protocol import Control
 from fleet.bus.security import load_security
 from fleet.bus.session import free_tcp_port, open_session, tcp_endpoint
 from fleet.dashboard.bus_tap import BusTap
+from waits import wait_subscribed
 
 pytestmark = pytest.mark.bus
 
@@ -72,7 +73,7 @@ def test_the_dashboard_identity_may_stop_but_not_command(tmp_path):
         control, cmd, ref = Inbox(rig, "helilab/lab/control"), Inbox(rig, "helilab/lab/heli1/cmd"), \
             Inbox(rig, "helilab/lab/ref")
         state, other = Inbox(rig, "helilab/lab/heli1/state"), Inbox(rig, "helilab/other/control")
-        time.sleep(0.3)
+        wait_subscribed(sessions["dashboard"], "helilab/lab/control")  # the rigs' control subscriber is known
         tap = BusTap(sessions["dashboard"], "lab")
         try:
             assert tap.stop() == [{"fleet": "lab", "run": 0}]

@@ -17,6 +17,7 @@ from fleet.bus.protocol import Control, Outbox
 from fleet.bus.session import free_tcp_port, open_session, tcp_endpoint
 from fleet.dashboard.bus_tap import BusTap
 from fleet.dashboard.server import build_app
+from waits import wait_subscribed
 
 N, M, P = 6, 2, 2  # tandem3dof: states, inputs, outputs
 pytestmark = pytest.mark.bus
@@ -51,13 +52,16 @@ def test_stop_needs_the_token_and_publishes_abort(bus):
     dash, rig = bus
     received = []
     lock = threading.Lock()
-    sub = rig.declare_subscriber("helilab/lab/control", lambda s: (lock.acquire(), received.append(
-        wire.decode(s.payload.to_bytes())), lock.release()))
-    run_control = Outbox(rig, "helilab/lab/control", wire.Kind.CONTROL)
     tap = BusTap(dash, "lab", rate=30.0)
     tap.start()
+    wait_subscribed(rig, "helilab/lab/control")  # the tap's subscriber (before the rig's own, which would match)
+    sub = rig.declare_subscriber("helilab/lab/control", lambda s: (lock.acquire(), received.append(
+        wire.decode(s.payload.to_bytes())), lock.release()))
+    after = threading.Event()
+    probe = rig.declare_subscriber("helilab/lab/probe", lambda s: after.set())
+    wait_subscribed(dash, "helilab/lab/probe")  # declared after the rig's control subscriber: both are known
+    run_control = Outbox(rig, "helilab/lab/control", wire.Kind.CONTROL)
     try:
-        time.sleep(0.3)
         run_control.send([Control.START, 4242, 0.0])  # the supervisor's start: the tap learns the run number
         deadline = time.monotonic() + 3
         while tap.fleets["lab"].run != 4242 and time.monotonic() < deadline:
@@ -65,7 +69,8 @@ def test_stop_needs_the_token_and_publishes_abort(bus):
         client = TestClient(build_app(token="s3cret", tap=tap))
         assert client.post("/api/stop").status_code == 403
         assert client.post("/api/stop", headers={"X-Helilab-Token": "wrong"}).status_code == 403
-        time.sleep(0.3)
+        dash.put("helilab/lab/probe", b"after the refusals")  # on the tap's session and link, after any stop
+        assert after.wait(5)
         with lock:
             assert [int(m.payload[0]) for m in received] == [Control.START]  # nothing sent on a refusal
         answer = client.post("/api/stop", headers={"X-Helilab-Token": "s3cret"})
@@ -82,6 +87,7 @@ def test_stop_needs_the_token_and_publishes_abort(bus):
         tap.close()
         run_control.close()
         sub.undeclare()
+        probe.undeclare()
 
 
 def test_frames_keep_spikes_and_link_health_counts_misses(bus):

@@ -11,6 +11,7 @@ import pytest
 import zenoh
 
 from procs import fleet_process, stop
+from waits import wait_until
 from test_export import run_folder
 
 from fleet.bus import wire
@@ -60,7 +61,13 @@ def test_replay_republishes_every_tick_at_its_time(tmp_path, router):
             assert proc.wait(timeout=5) == 0, (tmp_path / "replay.log").read_text()
         finally:
             stop(proc)
-        time.sleep(0.3)
+
+        def ended() -> bool:  # each vehicle's DONE status (its end-of-run marker) and its last z
+            with lock:
+                return all(len(got.get(f"{vid}/z", [])) == log["t"].size
+                           and any(int(m.payload[0]) == 3 for m, _ in got.get(f"{vid}/status", []))
+                           for vid in meta["vehicles"])
+        wait_until(ended, 10.0, "every vehicle's last tick and DONE status")
         sub.undeclare()
     assert sorted(r.vehicle for r in seen) == ["heli1", "heli2", "heli3"]
     assert {r.meta["driver"] for r in seen} == {"replay"} and seen[0].meta["type"] == "tandem3dof"
