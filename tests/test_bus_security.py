@@ -27,6 +27,7 @@ import pytest
 import yaml
 import zenoh
 from certs import make_pki
+from waits import send_until_marked, wait_subscribed, wait_until
 
 from fleet.bus.presence import announce_rig, list_rigs
 from fleet.bus.protocol import ProtocolError, config_parts, fetch_config
@@ -124,6 +125,7 @@ class Inbox:
     """Collects samples of a subscriber; ``wait_for`` polls with a deadline."""
 
     def __init__(self, session: zenoh.Session, key: str) -> None:
+        self.key = key
         self.samples: list[tuple[str, bytes]] = []
         self._lock = threading.Lock()
         self._sub = session.declare_subscriber(key, self._on)
@@ -157,9 +159,10 @@ def assert_rig_listed(rig: zenoh.Session, observers: list[zenoh.Session]) -> Non
             assert [(r.vehicle, r.meta["type"]) for r in found] == [("heli1", "tandem3dof")]
 
 
-def settle() -> None:
-    """Let subscriber declarations reach the router and the publishers (bounded)."""
-    time.sleep(0.3)
+def settle(publisher: zenoh.Session, *keys: str) -> None:
+    """Until ``publisher`` knows a subscriber of each of ``keys`` (matching status, bounded): pass keys
+    only other sessions subscribe, declared last, so that the declarations before them are known too."""
+    wait_subscribed(publisher, *keys)
 
 
 # ----------------------------------------------------------------------------- the security file
@@ -371,7 +374,7 @@ def test_usrpwd_router_refuses_missing_and_wrong_credentials(lab):
         rig = client(security_file(lab, "rig", {"identity": identity("rig")}), port)
         try:
             inbox = Inbox(rig, STATE)
-            settle()
+            settle(ctl, STATE)
             ctl.put(STATE, b"hello")
             assert inbox.wait_for(b"hello")
         finally:
@@ -396,7 +399,8 @@ def test_mutual_tls_refuses_clients_without_a_certificate_of_the_lab_ca(lab):
         rig = client(rig_sec, port, "localhost")
         try:
             inbox = Inbox(rig, STATE)
-            settle()
+            settle(ctl, STATE)
+            settle(by_ip, STATE)
             ctl.put(STATE, b"over-tls")
             by_ip.put(STATE, b"by-ip")
             assert inbox.wait_for(b"over-tls") and inbox.wait_for(b"by-ip")
@@ -428,7 +432,8 @@ def test_tls_without_mutual_lets_clients_in_without_a_certificate(lab):
 def assert_only_controller_commands(ctl: zenoh.Session, intruder: zenoh.Session, rig: zenoh.Session) -> None:
     """The intruder's puts on command keys (also through wildcards) never reach the rig."""
     cmd, control, state, snoop = Inbox(rig, CMD), Inbox(rig, CONTROL), Inbox(rig, STATE), Inbox(intruder, CMD)
-    settle()
+    settle(ctl, CONTROL)  # the rig's last command-side subscriber (the intruder's snoop matches CMD too)
+    settle(intruder, STATE)
     for key in (CMD, CONTROL, "helilab/lab/ref", "helilab/lab/*/cmd", "helilab/**", "**", "helilab/lab/heli1/*"):
         intruder.put(key, b"forged")
         intruder.delete(key)
@@ -438,7 +443,7 @@ def assert_only_controller_commands(ctl: zenoh.Session, intruder: zenoh.Session,
     # the controller's samples arrive, the intruder's own state arrives (open key) ...
     assert cmd.wait_for(b"real-cmd") and control.wait_for(b"real-control") and state.wait_for(b"intruder-state")
     assert snoop.wait_for(b"real-cmd"), "every authenticated session may subscribe to commands"
-    time.sleep(0.3)  # ... and within a further bounded wait nothing forged (no put, no delete)
+    # ... and nothing forged: every forged put and delete left the intruder before its own state, which arrived
     assert cmd.samples == [(CMD, b"real-cmd")] and control.samples == [(CONTROL, b"real-control")]
     assert b"forged" not in state.payloads()
 
@@ -456,10 +461,9 @@ def test_acl_only_the_controller_user_may_command_rigs(lab):
 
             # the controller may only command its fleets
             other = Inbox(rig, "helilab/other/heli1/cmd")
-            settle()
-            ctl.put("helilab/other/heli1/cmd", b"not-my-fleet")
-            ctl.put(STATE, b"marker")
-            time.sleep(0.3)
+            marker = Inbox(rig, STATE)
+            send_until_marked(lambda: (ctl.put("helilab/other/heli1/cmd", b"not-my-fleet"), ctl.put(STATE, b"marker")),
+                              lambda: b"marker" in marker.payloads())
             assert other.samples == []
 
             # run configurations: only the controller's queryable answers reach the rig, and a
@@ -501,7 +505,8 @@ def test_acl_rigs_only_a_vehicles_rig_identity_speaks_for_it(lab):
         try:
             inbox = {t: Inbox(ctl, f"helilab/lab/heli1/{t}") for t in topics}
             heli2 = Inbox(ctl, "helilab/lab/heli2/state")
-            settle()
+            Inbox(ctl, "helilab/lab/heli3/state")  # declared last: once the intruder sees it, all of them
+            settle(intruder, "helilab/lab/heli3/state")
             for t in topics:
                 intruder.put(f"helilab/lab/heli1/{t}", b"forged")
             intruder.put("helilab/**", b"forged")
@@ -512,6 +517,8 @@ def test_acl_rigs_only_a_vehicles_rig_identity_speaks_for_it(lab):
             for t in topics:
                 assert inbox[t].wait_for(f"real-{t}".encode()), t
             assert inbox["status"].wait_for(b"agent-status")
+            # the rig's forged heli2 state went before its real ones, which arrived; the intruder may publish
+            # nothing here, so no marker can follow its samples: a bounded wait
             time.sleep(0.3)
             assert all(b"forged" not in inbox[t].payloads() for t in topics)
             assert heli2.payloads() == []
@@ -554,14 +561,21 @@ def test_acl_a_rig_host_identity_speaks_for_the_vehicles_it_serves_and_no_other(
         commands = Inbox(host, "helilab/lab/*/cmd")
         configs = ctl.declare_queryable("helilab/lab/*/config", lambda q: [
             q.reply(str(q.key_expr), part) for part in config_parts({"K": None})])
-        settle()
+        settle(host, "helilab/lab/heli1/state")
+        settle(ctl, "helilab/lab/heli1/cmd")
         for vid in ("heli1", "heli2", "heli3"):
             host.put(f"helilab/lab/{vid}/state", f"host-{vid}".encode())
             ctl.put(f"helilab/lab/{vid}/cmd", f"cmd-{vid}".encode())
         other.put("helilab/lab/heli3/state", b"rig3-heli3")
         assert states.wait_for(b"host-heli1") and states.wait_for(b"host-heli2") and states.wait_for(b"rig3-heli3")
         assert commands.wait_for(b"cmd-heli1") and commands.wait_for(b"cmd-heli2")
-        time.sleep(0.5)  # a bounded wait for what must not come
+        # markers after the heli3 samples on the same sessions: once they are in, a heli3 sample let through would be
+        send_until_marked(lambda: (host.put("helilab/lab/heli3/state", b"host-heli3"),
+                                   host.put("helilab/lab/heli1/state", b"host-marker")),
+                          lambda: b"host-marker" in states.payloads())
+        send_until_marked(lambda: (ctl.put("helilab/lab/heli3/cmd", b"cmd-heli3"),
+                                   ctl.put("helilab/lab/heli1/cmd", b"cmd-marker")),
+                          lambda: b"cmd-marker" in commands.payloads())
         assert b"host-heli3" not in states.payloads()
         assert b"cmd-heli3" not in commands.payloads()
         for vid in ("heli1", "heli2"):
@@ -619,7 +633,10 @@ def test_acl_readers_each_identity_receives_only_what_it_may_read(lab):
             configs = [ctl.declare_queryable(f"helilab/lab/*/{topic}", lambda q, body=body: [
                 q.reply(str(q.key_expr), part) for part in config_parts(body)])
                 for topic, body in (("config", {"K": None}), ("gains", {"K": "gains"}))]
-            settle()
+            status = "helilab/lab/heli1/status"  # every "**" matches locally: readiness is the rig and the
+            # dashboard receiving the controller's status (the same payload as below: invisible in the sets)
+            send_until_marked(lambda: ctl.put(status, status.encode()),
+                              lambda: all(status.encode() in seen[u].payloads() for u in ("rig", "dashboard")))
             published = {"helilab/lab/heli1/cmd": ctl, "helilab/lab/heli2/cmd": ctl, CONTROL: ctl,
                          "helilab/lab/heli1/state": rig, "helilab/lab/heli2/state": ctl,
                          "helilab/lab/heli3/state": intruder, "helilab/lab/heli1/status": ctl}
@@ -629,7 +646,10 @@ def test_acl_readers_each_identity_receives_only_what_it_may_read(lab):
             intruder.put(CONTROL, b"forged-abort")
             assert seen["controller"].wait_for(b"helilab/lab/heli1/status") and seen["controller"].wait_for(b"dashboard-abort")
             assert seen["rig"].wait_for(b"dashboard-abort") and seen["dashboard"].wait_for(b"helilab/lab/heli1/state")
-            time.sleep(0.5)  # a bounded wait for anything that should not come
+            before = {u: len(seen[u].samples) for u in ("rig", "dashboard")}
+            ctl.put(status, status.encode())  # after every controller sample: once in, they all are
+            wait_until(lambda: all(len(seen[u].samples) > before[u] for u in before), 10.0, "the controller's marker")
+            time.sleep(0.5)  # the intruder reaches nobody, so no marker can follow its samples: a bounded wait
             got = {user: {p.decode() for p in inbox.payloads()} for user, inbox in seen.items()}
             assert got["intruder"] == {"helilab/lab/heli3/state", "forged-abort"}, got["intruder"]  # its own, locally
             assert got["rig"] == {"helilab/lab/heli1/cmd", CONTROL, "helilab/lab/heli1/state", "helilab/lab/heli2/state",
@@ -688,13 +708,23 @@ def test_acl_host_keys_are_their_rig_identity_s_and_the_controllers_alone(lab):
         states = Inbox(ctl, "helilab/lab/@rig/state")
         commands = Inbox(host, "helilab/lab/@rig/cmd")
         spied = Inbox(other, "helilab/lab/@rig/cmd")
-        settle()
+        marks = Inbox(ctl, "helilab/lab/heli3/state"), Inbox(other, "helilab/lab/heli3/cmd")
+        settle(host, "helilab/lab/@rig/state")
+        settle(ctl, "helilab/lab/@rig/cmd")
         host.put("helilab/lab/@rig/state", b"bundle-from-rig")
         other.put("helilab/lab/@rig/state", b"bundle-forged")
         ctl.put("helilab/lab/@rig/cmd", b"commands-from-controller")
         other.put("helilab/lab/@rig/cmd", b"commands-forged")
         assert states.wait_for(b"bundle-from-rig") and commands.wait_for(b"commands-from-controller")
-        time.sleep(0.5)  # a bounded wait for what must not come
+        # markers on the same sessions and to the same receivers after the forged bundle (other's heli3 state,
+        # to the controller) and after the real commands (heli3's, to other)
+        send_until_marked(lambda: (other.put("helilab/lab/@rig/state", b"bundle-forged"),
+                                   other.put("helilab/lab/heli3/state", b"other-marker")),
+                          lambda: b"other-marker" in marks[0].payloads())
+        send_until_marked(lambda: (ctl.put("helilab/lab/@rig/cmd", b"commands-from-controller"),
+                                   ctl.put("helilab/lab/heli3/cmd", b"ctl-marker")),
+                          lambda: b"ctl-marker" in marks[1].payloads())
+        time.sleep(0.3)  # nothing of other's may reach the host, so no marker can follow its forged commands
         assert b"bundle-forged" not in states.payloads()
         assert b"commands-forged" not in commands.payloads()
         assert b"commands-from-controller" not in spied.payloads()  # (its own put it sees locally)

@@ -57,3 +57,15 @@ def wait_log(log: Path, text: str, timeout: float = 30.0) -> str:
     """The contents of ``log`` once it holds ``text``."""
     return wait_until(lambda: log.is_file() and text in (content := log.read_text()) and content, timeout,
                       f"{text!r} in {log}", period=0.05)
+
+
+def send_until_marked(send: Callable[[], Any], marked: Callable[[], bool], timeout: float = 10.0,
+                      period: float = 0.05) -> None:
+    """For a check that something must NOT arrive: ``send()`` puts the samples under test and then a
+    marker on the same session, again every ``period`` s until ``marked()`` says a marker arrived. A
+    session's samples travel its link in order, and the marker's subscriber was declared after the
+    others, so once a marker is in, any sample of that round that the router lets through is in too."""
+    def round_trip() -> bool:
+        send()
+        return marked()
+    wait_until(round_trip, timeout, "a marker sent after the samples under test", period)
