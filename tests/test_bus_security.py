@@ -27,7 +27,7 @@ import pytest
 import yaml
 import zenoh
 from certs import make_pki
-from waits import send_until_marked, wait_subscribed, wait_until
+from waits import send_until_marked, wait_declared, wait_subscribed, wait_until
 
 from fleet.bus.presence import announce_rig, list_rigs
 from fleet.bus.protocol import ProtocolError, config_parts, fetch_config
@@ -475,11 +475,11 @@ def test_acl_only_the_controller_user_may_command_rigs(lab):
                 return session.declare_queryable(key, answer, complete=complete)
             forged = [serve(intruder, "helilab/lab/heli1/config", {"K": "forged"}),
                       serve(intruder, "helilab/**", {"K": "forged"}, complete=True)]
-            time.sleep(0.2)
+            wait_declared(intruder, rig, "helilab/lab/heli9/state")
             with pytest.raises(ProtocolError, match="no configuration"):
                 fetch_config(rig, "helilab/lab/heli1/config", timeout=1.0)
             real = serve(ctl, "helilab/lab/*/config", {"K": "real"})
-            time.sleep(0.2)
+            wait_declared(ctl, rig, "helilab/lab/heli9/state")
             for _ in range(3):
                 assert fetch_config(rig, "helilab/lab/heli1/config", timeout=2.0)["K"] == "real"
             real.undeclare()
@@ -526,7 +526,7 @@ def test_acl_rigs_only_a_vehicles_rig_identity_speaks_for_it(lab):
             # metadata: the intruder's queryable on heli1/meta is refused, the rig's answers
             fake = intruder.declare_queryable("helilab/lab/heli1/meta",
                                               lambda q: q.reply("helilab/lab/heli1/meta", b'{"type": "forged"}'))
-            time.sleep(0.2)
+            wait_declared(intruder, ctl, "helilab/lab/heli9/z")
             assert [r.ok for r in ctl.get("helilab/lab/heli1/meta", timeout=1.0) if r.ok is not None] == []
             fake.undeclare()
             assert_rig_listed(rig, [ctl])
@@ -584,7 +584,7 @@ def test_acl_a_rig_host_identity_speaks_for_the_vehicles_it_serves_and_no_other(
             fetch_config(host, "helilab/lab/heli3/config", timeout=1.0)
         fake = host.declare_queryable("helilab/lab/heli3/meta",
                                       lambda q: q.reply("helilab/lab/heli3/meta", b'{"type": "claimed"}'))
-        time.sleep(0.2)
+        wait_declared(host, ctl, "helilab/lab/heli9/z")
         assert [r.ok for r in ctl.get("helilab/lab/heli3/meta", timeout=1.0) if r.ok is not None] == []
         fake.undeclare()
         configs.undeclare()

@@ -69,3 +69,14 @@ def send_until_marked(send: Callable[[], Any], marked: Callable[[], bool], timeo
         send()
         return marked()
     wait_until(round_trip, timeout, "a marker sent after the samples under test", period)
+
+
+def wait_declared(declarer: zenoh.Session, observer: zenoh.Session, key: str, timeout: float = 10.0) -> None:
+    """Until what ``declarer`` declared so far (queryables, subscribers) has reached the router: a session's
+    declarations travel in order, so a subscriber it declares now on ``key`` (one ``observer`` does not
+    subscribe itself) seen from ``observer`` means the earlier ones are known (or were refused)."""
+    probe = declarer.declare_subscriber(key, lambda sample: None)
+    try:
+        wait_subscribed(observer, key, timeout=timeout)
+    finally:
+        probe.undeclare()
