@@ -5,7 +5,8 @@ and the registry of backends ``fleet run`` and ``fleet compare`` choose from by 
 * ``bus`` (:class:`fleet.bus.backend.BusBackend`): rigs and controllers as processes on a Zenoh bus.
 
 Another package adds a backend with an entry point of the group ``helilab.backends``
-(``name = "module"``, the module calls :func:`register` with a :class:`BackendKind`) or through
+(``name = "module:OBJECT"`` naming a :class:`BackendKind`, or ``name = "module"`` whose module calls
+:func:`register` with one) or through
 ``HELILAB_PLUGINS`` (:mod:`vehicles.plugins`). The core of ``fleet`` knows only this interface and the
 backends' names; the bus sits on top of it and is imported only when a run flies on it.
 """

@@ -5,15 +5,18 @@ A :class:`Registry` knows a name before importing the module that provides it, a
 module the first time :meth:`Registry.get` asks for the name. Where the names come from, in this
 order (the order of :meth:`Registry.names`):
 
-1. the built-ins given to the registry (name -> module);
+1. the built-ins given to the registry (name -> target);
 2. other packages: entry points of the registry's group (e.g. ``helilab.vehicles``), sorted by
-   name, each ``name = "module"``: importing the module registers ``name`` (its
-   ``register(...)`` call at the module's top level);
+   name, each ``name = target``;
 3. the modules listed in the environment variable ``HELILAB_PLUGINS=mod1,mod2``, imported once
    per process on the first use of any registry (so subprocesses started with the same
    environment, such as bus rigs and agents, know the same names; one module may register a
    vehicle type, a law and a backend);
 4. any later :meth:`Registry.register` call.
+
+A target is ``"module"`` (importing the module registers ``name``: its ``register(...)`` call at
+the module's top level) or ``"module:attribute"`` (the attribute is the item, registered under
+``name`` when first asked for: a driver class, a backend object; the module calls nothing).
 
 Whoever reads a registry asks it at the moment of use (:meth:`Registry.get`, :meth:`Registry.items`)
 and may cache what it derives under :attr:`Registry.generation`, which changes with every
@@ -61,7 +64,7 @@ class Registry(Generic[T]):
     def __init__(self, kind: str, group: str, builtin: Mapping[str, str], error: type[Exception] = ModelError):
         self.kind, self.group, self.error = kind, group, error
         self._builtin = dict(builtin)
-        self._modules: dict[str, str] = {}  # name -> module that registers it: built-ins, then entry points
+        self._modules: dict[str, str] = {}  # name -> target ("module" or "module:attribute"): built-ins, entry points
         self._later: dict[str, str] = {}  # names registered by a register() call, in call order
         self._items: dict[str, T] = {}
         self._loaded = False
@@ -91,10 +94,15 @@ class Registry(Generic[T]):
         self._load()
         if name in self._items:
             return self._items[name]
-        module = self._modules.get(name)
-        if module is None:
+        target = self._modules.get(name)
+        if target is None:
             raise self.error(f"unknown {self.kind} {name!r}; known: {', '.join(sorted(self.names()))}")
-        importlib.import_module(module)
+        module, _, attribute = target.partition(":")
+        imported = importlib.import_module(module)
+        if attribute:
+            if not hasattr(imported, attribute):
+                raise self.error(f"{self.kind} {name!r}: module {module} has no {attribute!r}")
+            return self.register(name, getattr(imported, attribute), module)
         if name not in self._items:
             raise self.error(f"module {module} did not register the {self.kind} {name!r} (its register() call "
                              "belongs at the module's top level)")
@@ -113,5 +121,5 @@ class Registry(Generic[T]):
         from importlib.metadata import entry_points
 
         for ep in sorted(entry_points(group=self.group), key=lambda e: e.name):
-            self._modules.setdefault(ep.name, ep.module)
+            self._modules.setdefault(ep.name, ep.value.replace(" ", ""))
         load_environment_plugins()

@@ -14,7 +14,7 @@ the controller kernel's dispatch over the laws is generated from this registry
 Adding a law: a module with its configuration model, ``build`` and a :func:`register` call at its
 end (and its kernel module, if it has one). A law shipped with helilab lives here and is named in
 :data:`BUILTIN`; another package names its module in an entry point of the group ``helilab.laws``
-(``name = "module"``) or in ``HELILAB_PLUGINS`` (:mod:`vehicles.plugins`). The registry is read when
+(``name = "module"``, or ``"module:LAW"`` naming a :class:`Law`) or in ``HELILAB_PLUGINS`` (:mod:`vehicles.plugins`). The registry is read when
 an experiment is validated, so a law registered after any helilab module was imported is known.
 """
 

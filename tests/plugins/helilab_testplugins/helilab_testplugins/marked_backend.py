@@ -1,9 +1,10 @@
 """A backend from outside helilab: the in-process simulation, leaving a mark of every strategy it flew
-(``OUT/flown-by-marked.txt``, one line per strategy) so that a test sees which backend a command used."""
+(``OUT/flown-by-marked.txt``, one line per strategy) so that a test sees which backend a command used.
+Its entry point names the object (``module:MARKED``): the module registers nothing itself."""
 
 from pathlib import Path
 
-from fleet.backend import BackendKind, SimBackend, register
+from fleet.backend import BackendKind, SimBackend
 
 
 class MarkedBackend(SimBackend):
@@ -19,4 +20,4 @@ class MarkedBackend(SimBackend):
         return super().fly(exp, strategy, K, laws, prep, progress)
 
 
-register(BackendKind("marked", lambda exp, options, out: MarkedBackend(out)))
+MARKED = BackendKind("marked", lambda exp, options, out: MarkedBackend(out))
