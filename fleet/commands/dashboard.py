@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from ..config.errors import UsageError
 from .bus import add_connect, add_lowlatency, add_security
 
 
@@ -38,20 +39,19 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..config.errors import ConfigError
     from ..dashboard.guard import check_origin
     from ..dashboard.server import serve
     from .bus import DEFAULT_ENDPOINT, security_of
 
     host, _, port = args.listen.rpartition(":")
     if not host or not port.isdigit() or not 0 < int(port) < 65536:
-        raise ConfigError(f"--listen {args.listen!r}: expected HOST:PORT, e.g. 127.0.0.1:8050")
+        raise UsageError(f"--listen {args.listen!r}: expected HOST:PORT, e.g. 127.0.0.1:8050")
     if not 1 <= args.rate <= 120:
-        raise ConfigError(f"--rate {args.rate:g}: expected 1 to 120 updates per second")
+        raise UsageError(f"--rate {args.rate:g}: expected 1 to 120 updates per second")
     if args.stop_port is not None and not 0 < args.stop_port < 65536:
-        raise ConfigError(f"--stop-port {args.stop_port}: expected a port, 1 to 65535")
+        raise UsageError(f"--stop-port {args.stop_port}: expected a port, 1 to 65535")
     if not 1 <= args.max_clients <= 64:
-        raise ConfigError(f"--max-clients {args.max_clients}: expected 1 to 64 pages")
+        raise UsageError(f"--max-clients {args.max_clients}: expected 1 to 64 pages")
     serve(host.strip("[]"), int(port), directory=args.directory, connect=args.connect or [DEFAULT_ENDPOINT],
           fleet=args.fleet, security=None if args.directory else security_of(args), lowlatency=args.lowlatency,
           password_file=args.password_file, rate=args.rate, stop_port=args.stop_port,

@@ -47,7 +47,7 @@ from starlette.routing import Mount, Route, WebSocketRoute
 from starlette.staticfiles import StaticFiles
 from starlette.websockets import WebSocket, WebSocketDisconnect
 
-from ..config.errors import ConfigError
+from ..config.errors import UsageError
 from .bus_tap import finite
 from .guard import SUBPROTOCOL, TOKEN_HEADER, Guard, local_names
 
@@ -246,11 +246,11 @@ def read_password(path: Path) -> str:
         text = path.read_text().strip()
         mode = path.stat().st_mode
     except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"--password-file {path}: {getattr(exc, 'strerror', None) or exc}") from None
+        raise UsageError(f"--password-file {path}: {getattr(exc, 'strerror', None) or exc}") from None
     if not text:
-        raise ConfigError(f"--password-file {path}: the file is empty")
+        raise UsageError(f"--password-file {path}: the file is empty")
     if not text.splitlines()[0].isascii() or not text.splitlines()[0].isprintable():
-        raise ConfigError(f"--password-file {path}: the password must be printable ASCII (browsers send it in a header)")
+        raise UsageError(f"--password-file {path}: the password must be printable ASCII (browsers send it in a header)")
     if mode & (stat.S_IRWXG | stat.S_IRWXO):  # as fleet.bus.security does for its password files
         print(f"fleet dashboard: warning: {path} can be read by other users (mode {stat.S_IMODE(mode):o}); "
               "chmod 600 it", file=sys.stderr)
@@ -258,7 +258,7 @@ def read_password(path: Path) -> str:
 
 
 def bind(host: str, port: int, what: str) -> socket.socket:
-    """A listening TCP socket on ``host``:``port``, or a :class:`ConfigError` naming ``what``."""
+    """A listening TCP socket on ``host``:``port``, or a :class:`UsageError` naming ``what``."""
     try:
         info = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)[0]
         sock = socket.socket(info[0], socket.SOCK_STREAM)
@@ -266,7 +266,7 @@ def bind(host: str, port: int, what: str) -> socket.socket:
         sock.bind(info[4])
         sock.listen(128)
     except OSError as exc:
-        raise ConfigError(f"{what} {host}:{port}: {exc.strerror or exc}") from None
+        raise UsageError(f"{what} {host}:{port}: {exc.strerror or exc}") from None
     return sock
 
 
