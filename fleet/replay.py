@@ -5,12 +5,16 @@ the rigs and agents sent it: ``state`` (the logged true state x, n values), ``z`
 outputs, deviation from trim, p), ``cmd`` (u (m), c (p), xi (p)), and ``truth`` (one row per tick,
 batched as the rigs do: x, u, c, xi and the timing, for bus runs the recorded latency, jitter and
 miss flag of ``bus/truth.chunks``, for simulations 0, 0, 0: a simulation has no transport); ``status`` RUNNING at the start and DONE (or ABORTED, as the run ended)
-at the end. Each vehicle also holds a liveliness token and answers ``meta`` (driver ``replay``),
-and ``config`` is answered with the recorded experiment, so ``fleet dashboard`` and ``fleet rigs``
-see the replay as a run. Wire messages carry the recorded tick and simulated time.
+at the end. Each vehicle also holds a liveliness token and answers ``meta`` (driver ``replay``,
+``replay: true``), and ``config`` is answered with the recorded experiment. Wire messages carry the
+recorded tick and simulated time.
 
-A replay never publishes ``control``, and refuses a fleet on which real rigs are live (commands
-of a replay must never reach a rig): replay under another name with ``--fleet``.
+A replay can never reach a rig: every key it publishes, answers or announces lies in the replay key
+space ``helilab/@replay/<fleet>/...`` (:data:`fleet.bus.keys.REPLAY`), whose verbatim ``@replay``
+chunk no wildcard matches, while every rig, agent and supervisor builds its keys under ``helilab/``
+(a monitor shows replays by subscribing there by name). A replay never publishes ``control``, and
+refuses a fleet name in use (live rigs or a supervisor on it) all the same: replay under another name
+with ``--fleet``.
 """
 
 from __future__ import annotations
@@ -27,7 +31,7 @@ import zenoh
 import yaml
 from tqdm import tqdm
 
-from .bus.keys import check_name, parse_vehicle_key, vehicle_key
+from .bus.keys import REPLAY, check_name, fleet_key, parse_vehicle_key, vehicle_key
 from .bus.presence import announce_rig, list_rigs
 from .bus.protocol import Outbox, Role, Status, config_parts
 from .bus.rig import truth_batch
@@ -51,18 +55,18 @@ class Replay:
         self.out: list[dict[str, Outbox]] = []
         self.rigs = []
         for i, vid in enumerate(run.vehicles):
-            self.out.append({topic: Outbox(session, vehicle_key(fleet, vid, topic), kind, i, vid) for topic, kind in
+            self.out.append({topic: Outbox(session, vehicle_key(fleet, vid, topic, REPLAY), kind, i, vid) for topic, kind in
                              (("state", Kind.STATE), ("z", Kind.Z), ("cmd", Kind.CMD), ("status", Kind.STATUS),
                               ("truth", Kind.STATE))})
             params = ((self.doc.get("fleet") or [{}] * len(run.vehicles))[i] or {}).get("params") or {}
             self.rigs.append(announce_rig(session, fleet, vid, vehicle_type=run.meta["types"][i],
                                           parameters=params if isinstance(params, dict) else {},
-                                          rate_hz=self.rate, driver="replay"))
-        self.config = session.declare_queryable(vehicle_key(fleet, "*", "config"), self._on_config)
+                                          rate_hz=self.rate, driver="replay", replay=True))
+        self.config = session.declare_queryable(vehicle_key(fleet, "*", "config", REPLAY), self._on_config)
 
     def _on_config(self, query: zenoh.Query) -> None:
         try:
-            _, vehicle, _ = parse_vehicle_key(str(query.key_expr))
+            _, vehicle, _ = parse_vehicle_key(str(query.key_expr), REPLAY)
             index = self.run.vehicles.index(vehicle)
         except ValueError:
             query.reply_err(f"no vehicle {query.key_expr} in the replay of {self.fleet}")
@@ -70,7 +74,7 @@ class Replay:
         config = {"run": self.number, "mode": "replay", "strategy": self.run.meta.get("strategy"),
                   "experiment": self.doc, "vehicle": index}
         for part in config_parts(config):
-            query.reply(vehicle_key(self.fleet, vehicle, "config"), part)
+            query.reply(vehicle_key(self.fleet, vehicle, "config", REPLAY), part)
 
     def status(self, code: Status, tick: int) -> None:
         for out in self.out:
@@ -150,10 +154,13 @@ def replay(directory: str | Path, connect: Sequence[str], speed: float = 1.0, fl
     previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
     session = open_client(list(connect), timeout=30.0, security=security, lowlatency=lowlatency)
     try:
-        live = [r.vehicle for r in list_rigs(session, fleet, timeout=1.0) if (r.meta or {}).get("driver") != "replay"]
+        live = sorted({r.vehicle for r in list_rigs(session, fleet, timeout=1.0)})
         if live:
-            raise ReplayError(f"fleet {fleet!r} has live rigs ({', '.join(sorted(set(live)))}): a replay must not "
+            raise ReplayError(f"fleet {fleet!r} has live rigs ({', '.join(live)}): a replay must not "
                               "send them commands; replay under another name with --fleet")
+        if any(r.ok is not None for r in session.liveliness().get(fleet_key(fleet, "control"), timeout=1.0)):
+            raise ReplayError(f"fleet {fleet!r} has a run in progress (its supervisor is on the bus); replay under "
+                              "another name with --fleet")
         player = Replay(session, run, fleet)
         try:
             print(f"fleet replay: {run.path} on fleet {fleet} ({run.ticks} ticks at {player.rate:g} Hz, "

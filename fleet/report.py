@@ -118,6 +118,7 @@ def tracking_report(exp: Experiment, strategy: str, log) -> dict:
         "conventions": "reference and outputs are deviations from each vehicle's trim; u = u0 - K x_aug",
         **({"timing": log.meta["timing"]} if "timing" in log.meta else {}),
         **({"bus_messages": log.meta["bus_messages"]} if log.meta.get("bus_messages") else {}),
+        **({"safety_events": log.meta["safety_events"]} if log.meta.get("safety_events") else {}),
         **({"bus_drops": log.meta["bus_drops"]} if log.meta.get("bus_drops") else {}),
     }
 

@@ -10,7 +10,7 @@ from hypothesis import strategies as st
 from fleet.bus.keys import (KeyNameError, check_name, check_vehicle, fleet_key, parse_rig_key, parse_vehicle_key,
                             rig_key, vehicle_key)
 
-names = st.from_regex(r"[A-Za-z0-9][A-Za-z0-9_-]{0,63}", fullmatch=True).filter(lambda n: n not in {"ref", "control", "rigs"})
+names = st.from_regex(r"[A-Za-z0-9][A-Za-z0-9_-]{0,63}", fullmatch=True).filter(lambda n: n not in {"ref", "control", "abort", "rigs"})
 
 
 def test_key_scheme():
@@ -63,7 +63,7 @@ def test_bad_names_have_clear_errors(name: str, message: str):
         check_name(name, "fleet name")
 
 
-@pytest.mark.parametrize("name", ["ref", "control", "rigs"])
+@pytest.mark.parametrize("name", ["ref", "control", "abort", "rigs"])
 def test_reserved_vehicle_names(name: str):
     with pytest.raises(KeyNameError, match="reserved"):
         check_vehicle(name)

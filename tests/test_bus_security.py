@@ -53,6 +53,7 @@ PASSWORDS = {"controller": "c0ntroller-Pw-91", "intruder": "intrud3r-Pw-27", "ri
              "dashboard": "d4shboard-Pw-13"}
 SECRETS = tuple(PASSWORDS.values())
 CMD, CONTROL, STATE = "helilab/lab/heli1/cmd", "helilab/lab/control", "helilab/lab/heli1/state"
+ABORT = "helilab/lab/abort"
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -607,7 +608,8 @@ def test_acl_readers_each_identity_receives_only_what_it_may_read(lab):
     """With acl.rigs the router filters what it delivers: an identity that is neither controller,
     rig nor monitor gets no command, state, control or configuration, even subscribed to
     ``**``; heli1's rig gets its own vehicle's commands and configuration, not heli2's; the
-    dashboard (a monitor) reads everything but configurations and may publish control."""
+    dashboard (a monitor) reads everything but configurations and may publish on the fleet's
+    ``abort`` key and nowhere else (not ``control``: a monitor's START could wedge every rig)."""
     router_sec = security_file(lab, "router-readers", {"users_file": "secrets/users.txt", "acl": {
         "controllers": ["controller"], "fleets": ["lab"], "rigs": {"heli1": ["rig"], "heli2": ["controller"]},
         "readers": {"monitors": ["dashboard"], "needs": {"heli1": ["heli2"]}}}})
@@ -625,17 +627,21 @@ def test_acl_readers_each_identity_receives_only_what_it_may_read(lab):
                          "helilab/lab/heli3/state": intruder, "helilab/lab/heli1/status": ctl}
             for key, session in published.items():
                 session.put(key, key.encode())
-            dash.put(CONTROL, b"dashboard-abort")
+            dash.put(CONTROL, b"dashboard-start")  # a monitor's control message: refused by the router
+            dash.put(ABORT, b"dashboard-abort")
             intruder.put(CONTROL, b"forged-abort")
+            intruder.put(ABORT, b"forged-abort-key")
             assert seen["controller"].wait_for(b"helilab/lab/heli1/status") and seen["controller"].wait_for(b"dashboard-abort")
             assert seen["rig"].wait_for(b"dashboard-abort") and seen["dashboard"].wait_for(b"helilab/lab/heli1/state")
             time.sleep(0.5)  # a bounded wait for anything that should not come
             got = {user: {p.decode() for p in inbox.payloads()} for user, inbox in seen.items()}
-            assert got["intruder"] == {"helilab/lab/heli3/state", "forged-abort"}, got["intruder"]  # its own, locally
+            assert got["intruder"] == {"helilab/lab/heli3/state", "forged-abort", "forged-abort-key"}, got["intruder"]  # its own, locally
             assert got["rig"] == {"helilab/lab/heli1/cmd", CONTROL, "helilab/lab/heli1/state", "helilab/lab/heli2/state",
                                   "helilab/lab/heli1/status", "dashboard-abort"}, got["rig"]
-            assert got["dashboard"] == (set(published) - {"helilab/lab/heli3/state"}) | {"dashboard-abort"}, got["dashboard"]
-            assert all("forged-abort" not in got[u] and "helilab/lab/heli3/state" not in got[u] for u in got if u != "intruder")
+            assert got["dashboard"] == (set(published) - {"helilab/lab/heli3/state"}) | {"dashboard-abort", "dashboard-start"}, \
+                got["dashboard"]  # (its own control sample, locally)
+            assert all(not {"forged-abort", "forged-abort-key", "helilab/lab/heli3/state"} & got[u] for u in got if u != "intruder")
+            assert all("dashboard-start" not in got[u] for u in got if u != "dashboard")
             # run configurations: the controller gets every one, heli1's rig its own without the gains
             assert fetch_config(ctl, "helilab/lab/heli2/gains", timeout=2.0)["K"] == "gains"
             assert fetch_config(rig, "helilab/lab/heli1/config", timeout=2.0)["K"] is None
@@ -698,3 +704,37 @@ def test_acl_host_keys_are_their_rig_identity_s_and_the_controllers_alone(lab):
         assert b"bundle-forged" not in states.payloads()
         assert b"commands-forged" not in commands.payloads()
         assert b"commands-from-controller" not in spied.payloads()  # (its own put it sees locally)
+
+
+def test_acl_replay_key_space_reaches_monitors_and_controllers_never_rigs(lab):
+    """A replay (any identity that is neither controller, rig nor monitor) publishes in the replay key
+    space ``helilab/@replay/...`` alone: the dashboard (a monitor) and the controller receive it and see
+    its tokens, a rig identity receives nothing of it, even subscribed to that space by name."""
+    from fleet.bus.keys import REPLAY
+
+    router_sec = security_file(lab, "router-replays", {"users_file": "secrets/users.txt", "acl": {
+        "controllers": ["controller"], "fleets": ["lab"], "rigs": {"heli1": ["rig"]},
+        "readers": {"monitors": ["dashboard"]}}})
+    with router(router_sec) as port:
+        sessions = {user: client(security_file(lab, user, {"identity": identity(user)}), port) for user in PASSWORDS}
+        ctl, replay, rig, dash = (sessions[u] for u in ("controller", "intruder", "rig", "dashboard"))
+        try:
+            inboxes = {who: [Inbox(sessions[who], "**"), Inbox(sessions[who], f"{REPLAY}/**")]
+                       for who in ("controller", "rig", "dashboard")}
+            settle()
+            key = f"{REPLAY}/lab/heli1/cmd"
+            replay.put(key, b"replayed-cmd")
+            assert inboxes["dashboard"][1].wait_for(b"replayed-cmd") and inboxes["controller"][1].wait_for(b"replayed-cmd")
+            with announce_rig(replay, "lab", "heli1", vehicle_type="tandem3dof", parameters={}, rate_hz=100.0,
+                              driver="replay", replay=True):
+                deadline = time.monotonic() + 3.0
+                found = list_rigs(dash, "lab", timeout=0.5, space=REPLAY)
+                while not (found and found[0].meta) and time.monotonic() < deadline:
+                    found = list_rigs(dash, "lab", timeout=0.5, space=REPLAY)
+                assert [(r.vehicle, r.meta["replay"]) for r in found] == [("heli1", True)]
+                assert list_rigs(dash, "lab", timeout=0.5) == []  # never among the rigs
+            time.sleep(0.5)  # a bounded wait for anything that should not come
+            assert all(not inbox.payloads() for inbox in inboxes["rig"]), [i.payloads() for i in inboxes["rig"]]
+        finally:
+            for s in sessions.values():
+                s.close()

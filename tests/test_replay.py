@@ -14,6 +14,7 @@ from procs import fleet_process, stop
 from test_export import run_folder
 
 from fleet.bus import wire
+from fleet.bus.keys import REPLAY
 from fleet.bus.presence import announce_rig, list_rigs
 from fleet.bus.session import free_tcp_port, open_client, tcp_endpoint
 
@@ -46,7 +47,7 @@ def test_replay_republishes_every_tick_at_its_time(tmp_path, router):
             got.setdefault(str(sample.key_expr).split("/", 2)[2], []).append((msg, time.time()))
 
     with open_client([router], timeout=30) as session:
-        sub = session.declare_subscriber(f"helilab/{fleet}/**", on_sample)
+        sub = session.declare_subscriber(f"{REPLAY}/{fleet}/**", on_sample)  # a replay's own key space
         proc = fleet_process("replay", str(out), "--connect", router, "--fleet", fleet, "--speed", "2", "--quiet",
                              log=tmp_path / "replay.log")
         try:
@@ -55,7 +56,7 @@ def test_replay_republishes_every_tick_at_its_time(tmp_path, router):
             while time.monotonic() < deadline and proc.poll() is None:
                 if len(seen) < len(meta["vehicles"]):  # while it plays, the replay is listed as rigs with
                     # metadata (driver replay); it announces them one after the other: poll until all are there
-                    seen = [r for r in list_rigs(session, fleet, timeout=0.5) if r.meta]
+                    seen = [r for r in list_rigs(session, fleet, timeout=0.5, space=REPLAY) if r.meta]
                 time.sleep(0.1)
             assert proc.wait(timeout=5) == 0, (tmp_path / "replay.log").read_text()
         finally:
@@ -64,6 +65,7 @@ def test_replay_republishes_every_tick_at_its_time(tmp_path, router):
         sub.undeclare()
     assert sorted(r.vehicle for r in seen) == ["heli1", "heli2", "heli3"]
     assert {r.meta["driver"] for r in seen} == {"replay"} and seen[0].meta["type"] == "tandem3dof"
+    assert all(r.meta["replay"] for r in seen)
     T = log["t"].size
     for i, vid in enumerate(meta["vehicles"]):
         z, cmd, state = got[f"{vid}/z"], got[f"{vid}/cmd"], got[f"{vid}/state"]

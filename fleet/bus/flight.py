@@ -9,12 +9,14 @@ rig's lock held, since the command callback touches :attr:`Flight.run` too).
 from __future__ import annotations
 
 import json
+import math
 import time
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .drivers import Driver, DriverError, SimDriver
+from .events import SafetyEvent, event_payload
 from .keys import vehicle_key
 from .protocol import Outbox, Status
 from .rigrun import RigRun, TruthBatcher, truth_batch
@@ -42,6 +44,8 @@ class Flight:
         self.descent: Descent | None = None
         self.landing: tuple[str, int, int, Status, float] | None = None  # reason, tick, exit code, status, t_trigger
         self.code: int | None = None  # the exit code, once landed
+        # the typed safety events (fleet.bus.events), from arming on: a flight may land before it begins
+        self.event_out = Outbox(node.session, vehicle_key(node.fleet, vid, "event"), Kind.EVENT, index, vid)
 
     # --------------------------------------------------------------- the run
     def begin(self, bundled: bool = False) -> None:
@@ -134,6 +138,7 @@ class Flight:
             self.landing = (reason, k, code, status, t_trigger)
             if status != Status.DONE:
                 self.node.status(status, k, reason, [self.vid])
+            self._tell(self._event("landing"))
             try:
                 self.descent = Descent(self.safety, self.driver)
             except DriverError as exc:
@@ -157,16 +162,43 @@ class Flight:
         self.driver.safe_state()
         return {"landed": False, "descent_s": 0.0, "output": None, "trajectory": [], "driver": f"no descent: {exc}"}
 
-    def _landed(self, outcome: dict) -> None:
-        """The outcome printed (one JSON line per vehicle) and logged; a completed run is DONE now."""
+    def _event(self, kind: str, outcome: dict | None = None, t_safe: float | None = None) -> SafetyEvent:
+        """The typed event (:class:`fleet.bus.events.SafetyEvent`) of the landing begun, or (``outcome``
+        of the descent) of the safe state reached."""
         reason, k, code, status, t_trigger = self.landing
-        event = {"event": "safe_state", "vehicle": self.vid, "reason": reason, "tick": k,
-                 "t_trigger": t_trigger, "t_safe": time.time(), **outcome}
+        out = outcome or {}
+        finite = lambda v: float(v) if isinstance(v, (int, float)) and math.isfinite(v) else None  # noqa: E731
+        u = out.get("u_before_off")
+        return SafetyEvent(
+            kind=kind, vehicle=self.vid, reason=reason[:500], status=status.name, tick=max(k, 0), code=code,
+            t_trigger=t_trigger, t_safe=t_safe, landed=out.get("landed") if outcome else None,
+            descent_s=finite(out.get("descent_s")), output=finite(out.get("output")), landing=finite(out.get("landing")),
+            u_before_off=[finite(v) or 0.0 for v in u][:16] if isinstance(u, list) else None,
+            driver=str(out["driver"])[:500] if out.get("driver") else None)
+
+    def _tell(self, event: SafetyEvent) -> None:
+        """``event`` on the vehicle's ``event`` key (a bus error must not stop the landing)."""
         try:
-            print(json.dumps(event), flush=True)
-        except OSError:  # the log's disk may be full: the bus log below still carries the event
+            if self.event_out is not None:
+                self.event_out.send(event_payload(event), tick=event.tick, t_sim=event.tick * self.Ts)
+        except Exception as exc:  # noqa: BLE001 - the descent goes on whatever the bus does
+            self.node.say(f"safety event not sent: {type(exc).__name__}: {exc}", self.vid)
+
+    def _landed(self, outcome: dict) -> None:
+        """The outcome printed (one JSON line per vehicle) and sent as a typed ``safe_state`` event; a
+        completed run is DONE now."""
+        reason, k, code, status, t_trigger = self.landing
+        t_safe = time.time()
+        line = {"event": "safe_state", "vehicle": self.vid, "reason": reason, "tick": k,
+                "t_trigger": t_trigger, "t_safe": t_safe, **outcome}
+        try:
+            print(json.dumps(line), flush=True)
+        except OSError:  # the log's disk may be full: the bus event below still carries it
             pass
-        text = f"rig {self.vid}: safe state reached: {json.dumps({**event, 'trajectory': '...'})}"
+        event = self._event("safe_state", outcome, t_safe)
+        self._tell(event)
+        text = f"rig {self.vid}: landed ({reason}), descent {event.descent_s or 0.0:.2f} s" + \
+            ("" if event.landed else ", not down: " + (event.driver or "descent ended before the landing height"))
         if status == Status.DONE:
             self.node.info(text, self.vid)
             self.node.status(Status.DONE, self.ticks - 1, vehicles=[self.vid])
@@ -181,3 +213,9 @@ class Flight:
             out = getattr(self, name, None)
             if out is not None:
                 out.close()
+
+    def release(self) -> None:
+        """The event publisher down, once the flight is over (landed, or never begun)."""
+        if self.event_out is not None:
+            self.event_out.close()
+            self.event_out = None

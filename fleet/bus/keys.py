@@ -9,15 +9,24 @@ key                                    use
 ``helilab/<fleet>/<vehicle>/z``        performance output ``z = H x``
 ``helilab/<fleet>/<vehicle>/status``   health/diagnostics of a vehicle
 ``helilab/<fleet>/<vehicle>/log``      UTF-8 text: reasons for refusals, aborts, errors
+``helilab/<fleet>/<vehicle>/event``    typed safety events: landing, safe state (:mod:`fleet.bus.events`)
 ``helilab/<fleet>/<vehicle>/meta``     queryable: JSON metadata of a rig
 ``helilab/<fleet>/<vehicle>/config``   queryable (supervisor): JSON run configuration of the rig
 ``helilab/<fleet>/<vehicle>/gains``    queryable (supervisor): the agent's, with the gain K
 ``helilab/<fleet>/ref``                fleet reference trajectory
-``helilab/<fleet>/control``            fleet-wide control (start, stop, mode)
+``helilab/<fleet>/control``            fleet-wide control (arm, start, stop, abort): the supervisor
+``helilab/<fleet>/abort``              ABORT only: monitors (a dashboard's stop) and the supervisor
 ``helilab/<fleet>/rigs/<vehicle>``     liveliness token of a live rig
 ``helilab/<fleet>/@<host>/state``      rig host -> controllers: one bundle of its vehicles' states
 ``helilab/<fleet>/@<host>/cmd``        controller host -> rig host: one bundle of their commands
+``helilab/@replay/<fleet>/...``        a replay (``fleet replay``): the same scheme under :data:`REPLAY`
 =====================================  ==================================================
+
+Replays live in a key space of their own, :data:`REPLAY` (``helilab/@replay``), whose ``@replay``
+chunk is verbatim: no wildcard matches it, so no rig, agent or supervisor (whose keys are all
+built under :data:`ROOT`) can ever receive a replay's samples, answers or tokens, whatever it
+subscribes to; a monitor that wants to show replays subscribes there by name. Every builder
+and parser takes ``space`` (:data:`ROOT` or :data:`REPLAY`).
 
 Host keys (:func:`host_key`) carry one *bundle* per tick (:func:`fleet.bus.wire.decode_bundle`)
 instead of one sample per vehicle. Their ``@`` chunk is a zenoh *verbatim* chunk: no wildcard
@@ -29,7 +38,7 @@ configuration); receivers accept in a bundle only the vehicles it lists for that
 Fleet and vehicle names are single key chunks: 1-64 characters from ``[A-Za-z0-9_-]``,
 starting with a letter or digit, so they can never form zenoh wildcards (``*``, ``**``,
 ``$*``) or forbidden characters (``?``, ``#``), nor empty chunks. The vehicle names
-``ref``, ``control`` and ``rigs`` are reserved. Builders accept ``"*"`` for the fleet or
+``ref``, ``control``, ``abort`` and ``rigs`` are reserved. Builders accept ``"*"`` for the fleet or
 vehicle to make a pattern for subscribing or querying; publish only on concrete keys.
 """
 
@@ -38,8 +47,10 @@ from __future__ import annotations
 import re
 
 ROOT = "helilab"
-VEHICLE_TOPICS = ("state", "truth", "cmd", "z", "status", "log", "meta", "config", "gains")
-FLEET_TOPICS = ("ref", "control")
+REPLAY = f"{ROOT}/@replay"  # the key space of replays: a verbatim chunk, matched by no wildcard
+SPACES = (ROOT, REPLAY)
+VEHICLE_TOPICS = ("state", "truth", "cmd", "z", "status", "log", "event", "meta", "config", "gains")
+FLEET_TOPICS = ("ref", "control", "abort")
 HOST_TOPICS = ("state", "cmd")
 RIGS = "rigs"
 RESERVED_VEHICLES = frozenset(FLEET_TOPICS + (RIGS,))
@@ -96,25 +107,31 @@ def check_vehicle(name: str, *, wildcard: bool = False) -> str:
     return name
 
 
-def vehicle_key(fleet: str, vehicle: str, topic: str) -> str:
-    """``helilab/<fleet>/<vehicle>/<topic>``, topic one of :data:`VEHICLE_TOPICS`."""
+def _space(space: str) -> str:
+    if space not in SPACES:
+        raise KeyNameError(f"unknown key space {space!r}; expected one of {', '.join(SPACES)}")
+    return space
+
+
+def vehicle_key(fleet: str, vehicle: str, topic: str, space: str = ROOT) -> str:
+    """``helilab/<fleet>/<vehicle>/<topic>`` (under ``space``), topic one of :data:`VEHICLE_TOPICS`."""
     if topic not in VEHICLE_TOPICS:
         raise KeyNameError(f"unknown vehicle topic {topic!r}; expected one of {', '.join(VEHICLE_TOPICS)}")
     fleet = check_name(fleet, "fleet name", wildcard=True)
-    return f"{ROOT}/{fleet}/{check_vehicle(vehicle, wildcard=True)}/{topic}"
+    return f"{_space(space)}/{fleet}/{check_vehicle(vehicle, wildcard=True)}/{topic}"
 
 
-def fleet_key(fleet: str, topic: str) -> str:
-    """``helilab/<fleet>/<topic>``, topic one of :data:`FLEET_TOPICS`."""
+def fleet_key(fleet: str, topic: str, space: str = ROOT) -> str:
+    """``helilab/<fleet>/<topic>`` (under ``space``), topic one of :data:`FLEET_TOPICS`."""
     if topic not in FLEET_TOPICS:
         raise KeyNameError(f"unknown fleet topic {topic!r}; expected one of {', '.join(FLEET_TOPICS)}")
-    return f"{ROOT}/{check_name(fleet, 'fleet name', wildcard=True)}/{topic}"
+    return f"{_space(space)}/{check_name(fleet, 'fleet name', wildcard=True)}/{topic}"
 
 
-def rig_key(fleet: str, vehicle: str) -> str:
-    """``helilab/<fleet>/rigs/<vehicle>``: the liveliness token of a rig."""
+def rig_key(fleet: str, vehicle: str, space: str = ROOT) -> str:
+    """``helilab/<fleet>/rigs/<vehicle>`` (under ``space``): the liveliness token of a rig."""
     fleet = check_name(fleet, "fleet name", wildcard=True)
-    return f"{ROOT}/{fleet}/{RIGS}/{check_vehicle(vehicle, wildcard=True)}"
+    return f"{_space(space)}/{fleet}/{RIGS}/{check_vehicle(vehicle, wildcard=True)}"
 
 
 def host_key(fleet: str, host: str, topic: str) -> str:
@@ -130,17 +147,23 @@ def host_name(vehicles: list[str]) -> str:
     return check_vehicle(vehicles[0])
 
 
-def parse_vehicle_key(key: str) -> tuple[str, str, str]:
-    """``(fleet, vehicle, topic)`` of a concrete vehicle key."""
-    parts = str(key).split("/")
-    if len(parts) != 4 or parts[0] != ROOT or parts[3] not in VEHICLE_TOPICS:
-        raise KeyNameError(f"{key!r} is not a helilab/<fleet>/<vehicle>/<topic> key")
-    return check_name(parts[1], "fleet name"), check_vehicle(parts[2]), parts[3]
+def _chunks(key: str, space: str) -> list[str]:
+    """The chunks of ``key`` after ``space`` (none if it lies outside it)."""
+    prefix = _space(space) + "/"
+    return str(key)[len(prefix):].split("/") if str(key).startswith(prefix) else []
 
 
-def parse_rig_key(key: str) -> tuple[str, str]:
-    """``(fleet, vehicle)`` of a concrete rig liveliness key."""
-    parts = str(key).split("/")
-    if len(parts) != 4 or parts[0] != ROOT or parts[2] != RIGS:
-        raise KeyNameError(f"{key!r} is not a helilab/<fleet>/rigs/<vehicle> key")
-    return check_name(parts[1], "fleet name"), check_vehicle(parts[3])
+def parse_vehicle_key(key: str, space: str = ROOT) -> tuple[str, str, str]:
+    """``(fleet, vehicle, topic)`` of a concrete vehicle key of ``space``."""
+    parts = _chunks(key, space)
+    if len(parts) != 3 or parts[2] not in VEHICLE_TOPICS:
+        raise KeyNameError(f"{key!r} is not a {space}/<fleet>/<vehicle>/<topic> key")
+    return check_name(parts[0], "fleet name"), check_vehicle(parts[1]), parts[2]
+
+
+def parse_rig_key(key: str, space: str = ROOT) -> tuple[str, str]:
+    """``(fleet, vehicle)`` of a concrete rig liveliness key of ``space``."""
+    parts = _chunks(key, space)
+    if len(parts) != 3 or parts[1] != RIGS:
+        raise KeyNameError(f"{key!r} is not a {space}/<fleet>/rigs/<vehicle> key")
+    return check_name(parts[0], "fleet name"), check_vehicle(parts[2])

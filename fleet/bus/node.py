@@ -72,7 +72,8 @@ class BusNode:
         self.status_out: dict[str, Outbox] = {}
         self.run_cpu = 0.0  # CPU seconds (every thread, user + system) of this process's last tick loop
         self.serve_vehicles(self.vehicles)
-        self._control_sub = self.session.declare_subscriber(fleet_key(fleet, "control"), self._on_control)
+        self._control_subs = [self.session.declare_subscriber(fleet_key(fleet, "control"), self._on_control),
+                              self.session.declare_subscriber(fleet_key(fleet, "abort"), self._on_abort)]
 
     @property
     def name(self) -> str:
@@ -163,7 +164,9 @@ class BusNode:
         for sig in (signal.SIGINT, signal.SIGTERM):
             signal.signal(sig, lambda *_: (self.stopping.set(), self.abort.set()))
 
-    def _on_control(self, sample: zenoh.Sample) -> None:
+    def _on_control(self, sample: zenoh.Sample, only: Control | None = None) -> None:
+        """A control message (``only``: the one code this key may carry, else dropped and counted)."""
+        t_recv = time.time()
         msg = self.drops.decode(sample.payload.to_bytes())
         if msg is None:
             return
@@ -175,27 +178,44 @@ class BusNode:
         except ValueError:
             self.drops.drop("range", f"unknown control code {msg.payload[0]}")
             return
+        if only is not None and code != only:
+            self.drops.drop("role", f"{code.name} on the {only.name.lower()} key")
+            return
         if code == Control.ABORT:
             self.abort.set()
         if code in (Control.STOP, Control.ABORT):
             self.run_over.set()
-        self.controls.put((code, int(msg.payload[1]), msg.payload[2:].copy()))
+        self.controls.put((code, int(msg.payload[1]), msg.payload[2:].copy(), t_recv))
 
-    def next_control(self, wanted: set[Control], run: int | None, timeout: float) -> tuple[Control, int, np.ndarray] | None:
-        """The next control message of ``wanted`` codes (and run number, if given), or None."""
+    def _on_abort(self, sample: zenoh.Sample) -> None:
+        """The fleet's ``abort`` key (monitors, e.g. a dashboard's stop): ABORT and nothing else."""
+        self._on_control(sample, only=Control.ABORT)
+
+    def next_control(self, wanted: set[Control], run: int | None, timeout: float,
+                     check: Callable[[Control, np.ndarray, float], str] | None = None,
+                     ) -> tuple[Control, int, np.ndarray] | None:
+        """The next control message of ``wanted`` codes (and run number, if given; while a run is
+        armed, an ABORT of any run number too), or None;
+        ``check(code, extra, t_received)`` says why a wanted message cannot be obeyed (it is then
+        dropped, counted and told to the run's log) or ''."""
         deadline = time.monotonic() + timeout
         while not self.stopping.is_set():
             left = deadline - time.monotonic()
             if left <= 0:
                 return None
             try:
-                code, number, extra = self.controls.get(timeout=min(left, 0.2))
+                code, number, extra, t_recv = self.controls.get(timeout=min(left, 0.2))
             except queue.Empty:
                 continue
+            if code == Control.ABORT and (run is not None or Control.ABORT in wanted):
+                return code, number, extra  # armed: any ABORT ends the run (the abort flag is set already)
             if code in wanted and (run is None or number == run):
-                return code, number, extra
-            if code == Control.ABORT and (run is None or number == run):
-                return code, number, extra
+                why = check(code, extra, t_recv) if check is not None else ""
+                if not why:
+                    return code, number, extra
+                self.drops.drop("control", why)
+                if self.vehicles:
+                    self.info(f"ignored {code.name}: {why}")
         return None
 
     def log(self, vehicle: str, text: str) -> None:
@@ -236,7 +256,8 @@ class BusNode:
 
     def close(self) -> None:
         try:
-            self._control_sub.undeclare()
+            for sub in self._control_subs:
+                sub.undeclare()
             for out in self.status_out.values():
                 out.close()
             self.session.close()

@@ -8,7 +8,8 @@ on ``helilab/<fleet>/<vehicle>/meta`` with JSON metadata::
      "software": {"helilab": "0.1.0", "zenoh": "1.10.2", "wire": 1}, "host": "heli1"}
 
 ``host``: the bundle name of the rig host the vehicle flies in (:func:`fleet.bus.keys.host_name`),
-null for a rig alone in its process.
+null for a rig alone in its process. ``replay``: true for the vehicles of a ``fleet replay``, which
+announce themselves in the replay key space (:data:`fleet.bus.keys.REPLAY`), never among rigs.
 
 The token goes away when the rig closes or its process dies (the TCP link drops; a hung
 host is detected within the zenoh lease, 10 s by default).
@@ -27,7 +28,8 @@ from typing import Any
 import zenoh
 
 from fleet.bus import wire
-from fleet.bus.keys import KeyNameError, check_name, check_vehicle, parse_rig_key, parse_vehicle_key, rig_key, vehicle_key
+from fleet.bus.keys import REPLAY, ROOT, KeyNameError, check_name, check_vehicle, parse_rig_key, parse_vehicle_key, \
+    rig_key, vehicle_key
 
 log = logging.getLogger(__name__)
 
@@ -61,6 +63,7 @@ def rig_metadata(
     rate_hz: float,
     driver: str,
     host: str | None = None,
+    replay: bool = False,
 ) -> dict[str, Any]:
     """The metadata document a rig publishes (see the module docstring)."""
     return {
@@ -72,6 +75,7 @@ def rig_metadata(
         "driver": driver,
         "software": {"helilab": _version("helilab"), "zenoh": _version("eclipse-zenoh"), "wire": wire.VERSION},
         "host": None if host is None else check_name(host, "host name"),
+        "replay": bool(replay),
     }
 
 
@@ -89,11 +93,12 @@ class Rig:
         self.fleet = check_name(meta["fleet"], "fleet name")
         self.vehicle = check_vehicle(meta["id"])
         self.meta = meta
+        space = REPLAY if meta.get("replay") else ROOT  # a replay is never announced among rigs
         self._reply = json.dumps(meta, allow_nan=False).encode()
-        self._key = vehicle_key(self.fleet, self.vehicle, "meta")
+        self._key = vehicle_key(self.fleet, self.vehicle, "meta", space)
         # queryable first: whoever sees the token can already query the metadata
         self._queryable = session.declare_queryable(self._key, self._on_query, complete=True)
-        self._token = session.liveliness().declare_token(rig_key(self.fleet, self.vehicle))
+        self._token = session.liveliness().declare_token(rig_key(self.fleet, self.vehicle, space))
 
     def _on_query(self, query: zenoh.Query) -> None:
         # reply on our own key: query.key_expr may be a pattern such as helilab/*/*/meta
@@ -120,30 +125,33 @@ def announce_rig(
     rate_hz: float,
     driver: str,
     host: str | None = None,
+    replay: bool = False,
 ) -> Rig:
-    """Announce a rig: metadata queryable plus liveliness token. Raises ValueError on bad names or NaN."""
+    """Announce a rig (``replay``: a replay's vehicle, in the replay key space): metadata queryable
+    plus liveliness token. Raises ValueError on bad names or NaN."""
     meta = rig_metadata(fleet, vehicle, vehicle_type=vehicle_type, parameters=parameters,
-                        rate_hz=rate_hz, driver=driver, host=host)
+                        rate_hz=rate_hz, driver=driver, host=host, replay=replay)
     return Rig(session, meta)
 
 
-def list_rigs(session: zenoh.Session, fleet: str = "*", timeout: float = 1.0) -> list[RigInfo]:
-    """Live rigs of ``fleet`` (``"*"``: all fleets) with their metadata, sorted by (fleet, vehicle).
+def list_rigs(session: zenoh.Session, fleet: str = "*", timeout: float = 1.0, space: str = ROOT) -> list[RigInfo]:
+    """Live rigs of ``fleet`` (``"*"``: all fleets) with their metadata, sorted by (fleet, vehicle);
+    ``space``: :data:`~fleet.bus.keys.REPLAY` lists the vehicles of replays instead.
 
     A vehicle id announced by two processes appears twice. Returns within about ``timeout``.
     """
     deadline = time.monotonic() + timeout
     live: set[tuple[str, str]] = set()
-    for reply in session.liveliness().get(rig_key(fleet, "*"), timeout=timeout):
+    for reply in session.liveliness().get(rig_key(fleet, "*", space), timeout=timeout):
         if reply.ok is not None:
             try:
-                live.add(parse_rig_key(str(reply.ok.key_expr)))
+                live.add(parse_rig_key(str(reply.ok.key_expr), space))
             except KeyNameError as exc:
                 log.debug("ignoring liveliness token: %s", exc)
     if not live:
         return []
     metas: dict[tuple[str, str], list[Mapping[str, Any]]] = {}
-    replies = session.get(vehicle_key(fleet, "*", "meta"), target=zenoh.QueryTarget.ALL,
+    replies = session.get(vehicle_key(fleet, "*", "meta", space), target=zenoh.QueryTarget.ALL,
                           consolidation=zenoh.ConsolidationMode.NONE,
                           timeout=max(deadline - time.monotonic(), 0.05))
     for reply in replies:
@@ -151,7 +159,7 @@ def list_rigs(session: zenoh.Session, fleet: str = "*", timeout: float = 1.0) ->
             log.warning("rig metadata query: error reply %r", reply.err.payload.to_string())
             continue
         try:
-            fleet_name, vehicle, _ = parse_vehicle_key(str(reply.ok.key_expr))
+            fleet_name, vehicle, _ = parse_vehicle_key(str(reply.ok.key_expr), space)
             meta = json.loads(reply.ok.payload.to_bytes())
         except (KeyNameError, ValueError) as exc:
             log.warning("rig metadata from %s dropped: %s", reply.ok.key_expr, exc)

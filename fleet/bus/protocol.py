@@ -18,7 +18,17 @@ Timing model (one control tick k of period Ts, at every rig):
 
 Control (``helilab/<fleet>/control``, kind CONTROL, payload ``[code, run number]``): ARM asks
 every rig and agent to fetch its configuration from the supervisor's ``config`` queryable;
-START begins ticking; STOP ends the run; ABORT ends it at once (safe state).
+START (``[START, run, t_start]``) begins ticking, tick 0 at wall time ``t_start``; STOP ends the
+run; ABORT ends it at once (safe state). Monitors (a dashboard's stop) send ABORT on the fleet's
+``abort`` key (``helilab/<fleet>/abort``, the same encoding), which carries ABORT and nothing else:
+rigs and agents drop any other code there, and a secured router lets monitors publish there only.
+Once armed, a rig or agent obeys an ABORT of any run number.
+
+Control messages are checked against physics: a rig obeys a START only if its ``t_start`` lies
+within :func:`start_window` of the moment the START arrived (the supervisor sends ``now`` in
+lockstep, ``now + START_LEAD`` in realtime); any other START is dropped, counted and told to the
+run's log, and the rig keeps waiting for a valid one (or ABORT, SIGINT/SIGTERM, the 60 s timeout).
+Every wait of a rig before and between ticks returns at once on ABORT, SIGINT or SIGTERM.
 Status (``<vehicle>/status``, kind STATUS, payload ``[code, tick, role, cpu]``) answers each step;
 ``cpu``: the vehicle's share (a host serving n vehicles: 1/n) of its process's CPU seconds over
 its last tick loop (0 before the first), which the supervisor sums into ``timing.cpu_us_per_tick``.
@@ -41,6 +51,8 @@ from .wire import FLEET_WIDE, Kind, encode_fields, vehicle_hash
 
 SCHEMA = 1
 STALL_TIMEOUT = 10.0  # s without progress in lockstep before a process gives up
+START_LEAD = 1.0  # s from START to tick 0 of a realtime run (the message must reach every process)
+START_SLACK = 0.5  # s (at least; 5 control periods if longer) a START's time may lie outside [now, now + START_LEAD]
 INFO = "info: "  # prefix of log messages that report, rather than explain a fault
 
 
@@ -64,6 +76,27 @@ class Status(IntEnum):
 class Role(IntEnum):
     RIG = 1
     AGENT = 2
+
+
+def start_window(period: float) -> tuple[float, float]:
+    """(earliest, latest) ``t_start - t_received`` (s) a rig obeys: ``[-slack, START_LEAD + slack]``,
+    slack the larger of :data:`START_SLACK` and 5 control periods ``period`` (s); clock offsets
+    between the hosts of a lab (NTP: milliseconds) and the START's transit fit in it."""
+    slack = max(START_SLACK, 5.0 * period)
+    return -slack, START_LEAD + slack
+
+
+def start_problem(extra: np.ndarray, t_received: float, period: float) -> str:
+    """Why a START whose payload after ``[code, run]`` is ``extra`` (``[t_start]``, wall time s),
+    received at ``t_received`` (wall time s), must not be obeyed; '' if it may."""
+    if extra.size < 1 or not np.isfinite(extra[0]):
+        return "a START without a finite start time"
+    lo, hi = start_window(period)
+    ahead = float(extra[0]) - t_received
+    if not lo <= ahead <= hi:
+        return (f"a START whose start time lies {ahead:+.3f} s from its arrival, outside [{lo:+.3f}, {hi:+.3f}] s "
+                "(a start time must lie near now)")
+    return ""
 
 
 class ProtocolError(RuntimeError):

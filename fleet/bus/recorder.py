@@ -33,6 +33,7 @@ import zenoh
 from ..experiment import Experiment
 from ..reference import reference_signal
 from ..runlog import RunLog
+from .events import EventError, read_event
 from .keys import vehicle_key
 from .origin import Origins
 from .wire import DropCounter, Kind, Message
@@ -260,7 +261,10 @@ def _stats(values: np.ndarray) -> dict | None:
 
 
 class Recorder(TruthTable):
-    """A :class:`TruthTable` fed by the bus, mirrored into ``workdir/truth.chunks``."""
+    """A :class:`TruthTable` fed by the bus, mirrored into ``workdir/truth.chunks``; it also keeps
+    each vehicle's last typed safety event of each kind (:mod:`fleet.bus.events`, checked for
+    origin like ``truth``), which its log carries as ``meta["safety_events"]``:
+    ``{vehicle: {"landing": {...}, "safe_state": {...}}}``."""
 
     def __init__(self, session: zenoh.Session, fleet: str, exp: Experiment, x0_design: list[np.ndarray],
                  workdir: Path, run_info: dict, sync_period: float = SYNC_PERIOD):
@@ -269,7 +273,10 @@ class Recorder(TruthTable):
         (workdir / "run.json").write_text(json.dumps(run_info, indent=2))
         self.chunks = ChunkWriter(workdir / "truth.chunks", sync_period)
         self.origins = Origins(fleet, [v.id for v in exp.vehicles], "truth")
-        self.subs = [session.declare_subscriber(vehicle_key(fleet, "*", "truth"), self._on_truth)]
+        self.event_origins = Origins(fleet, [v.id for v in exp.vehicles], "event")
+        self.events: dict[str, dict[str, dict]] = {}
+        self.subs = [session.declare_subscriber(vehicle_key(fleet, "*", "truth"), self._on_truth),
+                     session.declare_subscriber(vehicle_key(fleet, "*", "event"), self._on_event)]
 
     def _on_truth(self, sample: zenoh.Sample) -> None:
         raw = sample.payload.to_bytes()
@@ -279,6 +286,22 @@ class Recorder(TruthTable):
             self.drops.drop(*forged)
         elif self.ingest(msg):
             self.chunks.append(raw)
+
+    def _on_event(self, sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
+        try:
+            event = read_event(key, self.drops.decode(sample.payload.to_bytes()), self.event_origins)
+        except EventError as exc:
+            self.drops.drop(exc.reason, str(exc))
+            return
+        with self.lock:
+            self.events.setdefault(event.vehicle, {})[event.kind] = event.model_dump(exclude_none=True)
+
+    def log(self, status: str, message: str, mode: str) -> RunLog:
+        log = super().log(status, message, mode)
+        with self.lock:
+            log.meta["safety_events"] = {vid: dict(kinds) for vid, kinds in self.events.items()}
+        return log
 
     def close(self) -> None:
         for sub in self.subs:

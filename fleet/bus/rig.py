@@ -36,7 +36,7 @@ from .keys import host_key, vehicle_key
 from .node import BusNode
 from .presence import announce_rig
 from .origin import BundleOrigins
-from .protocol import BundleOutbox, Control, ProtocolError, Role, Status, fetch_config
+from .protocol import BundleOutbox, Control, ProtocolError, Role, Status, fetch_config, start_problem
 from .rigrun import truth_batch  # noqa: F401  (fleet.replay batches like a rig)
 from .safety import SafetyConfig, SafetyConfigError, SafetySupervisor
 from .security import Security
@@ -95,14 +95,16 @@ class RigProcess(BusNode):
                 f.driver.warm_up()
             gc.collect()  # the one-off work before ARMED: tick 0 may be due soon after START
             self.status(Status.ARMED, vehicles=[f.vid for f in flights])
-            start = self.next_control({Control.START}, run, timeout=60.0)
+            period = self.exp.control_period
+            start = self.next_control({Control.START}, run, timeout=60.0,
+                                      check=lambda _, extra, t_recv: start_problem(extra, t_recv, period))
             if start is None or start[0] != Control.START:
                 for f in flights:
                     f.driver.safe_state()
                 self.status(Status.ABORTED, 0, "no START within 60 s of arming" if start is None else "aborted",
                             [f.vid for f in flights])
                 return 4
-            t_start = float(start[2][0]) if start[2].size else time.time()
+            t_start = float(start[2][0])
             # a host of several rigs takes CPU slot 1, a single rig 2 i + 1 (fleet.bus.hosttuning)
             slot = 1 if len(flights) > 1 else 2 * flights[0].index + 1
             with RealtimeHost(self.host_tuning, enabled=self.mode == "realtime", slot=slot) as host:
@@ -117,6 +119,7 @@ class RigProcess(BusNode):
         finally:
             for f in flights:
                 f.driver.close()
+                f.release()
 
     def arm(self) -> tuple[list[Flight], int]:
         """Fetch every served vehicle's run configuration and arm those that match it; a vehicle
@@ -297,7 +300,7 @@ class RigProcess(BusNode):
             jitter, skip = 0.0, 0
             if realtime:  # tick k is due at t_start + k Ts on every rig of the fleet
                 due = t_start + k * Ts
-                _sleep_until(due)
+                self.wait_until(due)
                 jitter = time.time() - due
                 # overrun (the host stalled this rig): the ticks that passed meanwhile fly on the held
                 # input without publishing (misses), so the fleet stays on one schedule, with no burst
@@ -329,6 +332,13 @@ class RigProcess(BusNode):
             if not realtime:
                 self._wait_applied([f for f in flights if f.flying], k)
             k += 1
+
+    def wait_until(self, wall: float) -> None:
+        """Until wall time ``wall`` (s), or at once on ABORT, SIGINT or SIGTERM (which set :attr:`abort`):
+        a rig never sleeps through them."""
+        left = wall - time.time()
+        if left > 0:
+            self.abort.wait(left)
 
     def land_all(self, flights: list[Flight], Ts: float, wall_clock: bool) -> None:
         """Every vehicle not yet down descends, all in one loop (one period per pass; paced by the
@@ -371,8 +381,3 @@ def _sleep_until_mono(when: float) -> None:
     if left > 0:
         time.sleep(left)
 
-
-def _sleep_until(wall: float) -> None:
-    left = wall - time.time()
-    if left > 0:
-        time.sleep(left)

@@ -29,10 +29,10 @@ from ..output import resolved_document
 from ..runlog import RunLog
 from .hosttuning import RealtimeHost, settings_from_log
 from .logbook import LogBook
-from .keys import fleet_key, parse_rig_key, parse_vehicle_key, rig_key, vehicle_key
+from .keys import REPLAY, fleet_key, parse_rig_key, parse_vehicle_key, rig_key, vehicle_key
 from .bundles import host_bundles
-from .presence import wait_for_rigs
-from .protocol import INFO, STALL_TIMEOUT, Control, Outbox, Role, Status, config_parts
+from .presence import list_rigs, wait_for_rigs
+from .protocol import INFO, STALL_TIMEOUT, START_LEAD, Control, Outbox, Role, Status, config_parts
 from .recorder import SYNC_PERIOD, Recorder
 from .safety import SafetyConfig
 from .security import load_security
@@ -41,7 +41,6 @@ from .wire import DropCounter, Kind
 
 PROCESS_EXIT_TIMEOUT = 10.0  # s for a process started here to exit by itself, on top of a rig's descent bound
 STARTUP_TIMEOUT = 60.0  # s for the processes started here to join the bus
-START_LEAD = 1.0  # s from START to tick 0 of a realtime run (the message must reach every process)
 LEAVE_GRACE = 1.0  # s after a rig's token vanished before that counts as the rig being lost
 AGENTS_FINAL_TIMEOUT = 2.0  # s after STOP/ABORT for the agents' last statuses (with their CPU) to arrive
 
@@ -215,17 +214,19 @@ class Supervisor:
             except TimeoutError as exc:
                 raise BusRunError(f"{exc} (started here: {', '.join(i for i in ids if i not in self.plan.remote_rigs)}"
                                   f"; expected to join: {', '.join(self.plan.remote_rigs) or 'none'})") from None
+            self.refuse_replays(session, rigs)
             self.bundles = host_bundles(rigs, ids, security)
             self.arm(control, ids)
             watch = session.liveliness().declare_subscriber(rig_key(self.fleet, "*"), self._on_rig_token)
             subs.append(watch)
             # while this token lives, rigs and agents know the supervisor (and its recorder) is there
             subs.append(session.liveliness().declare_token(fleet_key(self.fleet, "control")))
-            t_start = time.time() + (START_LEAD if self.plan.mode == "realtime" else 0.0)
             with RealtimeHost(self.plan.host_tuning, enabled=self.plan.mode == "realtime", slot=0) as host:
                 self.following = True
                 if self.interrupted:  # a signal between arming and here
                     raise RunInterrupted(self.interrupted)
+                # a rig obeys a START whose time lies near now (protocol.start_window)
+                t_start = time.time() + (START_LEAD if self.plan.mode == "realtime" else 0.0)
                 control.send([Control.START, self.run_number, t_start])
                 cpu0 = time.process_time()
                 status, message = self.follow(recorder, ids, progress)
@@ -306,6 +307,18 @@ class Supervisor:
         self.pids[name] = self.children[-1].pid
         self.labels[self.children[-1].pid] = label
         (self.workdir / "pids.json").write_text(json.dumps(self.pids, indent=2))
+
+    def refuse_replays(self, session: zenoh.Session, rigs: dict) -> None:
+        """A run never flies with a replay: not when a rig announces itself as one (its metadata:
+        ``replay`` or driver ``replay``), nor while a replay of this fleet is on the bus."""
+        fake = sorted(vid for vid, rig in rigs.items()
+                      if (rig.meta or {}).get("replay") or (rig.meta or {}).get("driver") == "replay")
+        replays = sorted({r.vehicle for r in list_rigs(session, self.fleet, timeout=1.0, space=REPLAY)})
+        if fake or replays:
+            who = f"rigs {', '.join(fake)} announce themselves as a replay" if fake else \
+                f"a replay of fleet {self.fleet!r} is on the bus (vehicles {', '.join(replays)})"
+            raise BusRunError(f"{who}: a run never flies with a replay; stop the replay ('fleet replay') or "
+                              "replay under another name with --fleet")
 
     def arm(self, control: Outbox, ids: list[str]) -> None:
         wanted = [(i, Role.RIG) for i in ids] + [(i, Role.AGENT) for i in ids]

@@ -21,7 +21,9 @@ offset  size  type     meaning
 ======  ====  =======  ==============================================================
 
 A buffer is valid only if its length is exactly ``48 + 8 n``. The payload must be finite
-except for the kinds in :data:`NONFINITE_OK` (status and meta may carry NaN for "unknown").
+except for the kinds in :data:`NONFINITE_OK` (status and meta may carry NaN for "unknown"; an
+EVENT's payload is not numbers but a UTF-8 JSON document in whole 8-byte words, see
+:mod:`fleet.bus.events`).
 :func:`decode` raises :class:`WireError` (and nothing else) for any bad buffer; receivers
 use a :class:`DropCounter` so that a bad sample is dropped and counted, never fatal.
 
@@ -72,9 +74,10 @@ class Kind(IntEnum):
     CONTROL = 5
     STATUS = 6
     META = 7
+    EVENT = 8
 
 
-NONFINITE_OK = frozenset({Kind.STATUS, Kind.META})
+NONFINITE_OK = frozenset({Kind.STATUS, Kind.META, Kind.EVENT})
 
 
 class WireError(ValueError):

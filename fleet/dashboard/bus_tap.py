@@ -22,7 +22,6 @@ sets its abort flag on any ABORT, and the rigs fly their descent to the safe sta
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 import threading
@@ -35,6 +34,7 @@ import numpy as np
 import zenoh
 
 import vehicles
+from ..bus.events import EventError, decode_event
 from ..bus.keys import KeyNameError, fleet_key, parse_vehicle_key, vehicle_key
 from ..bus.presence import list_rigs
 from ..bus.protocol import Control, Outbox, ProtocolError, Role, Status, fetch_config
@@ -179,6 +179,7 @@ class BusTap:
         self._truth = session.declare_subscriber(vehicle_key(fleet, "*", "truth"), zenoh.handlers.RingChannel(RING))
         self._subs = [session.declare_subscriber(vehicle_key(fleet, "*", "status"), self._on_status),
                       session.declare_subscriber(vehicle_key(fleet, "*", "log"), self._on_log),
+                      session.declare_subscriber(vehicle_key(fleet, "*", "event"), self._on_event),
                       session.declare_subscriber(fleet_key(fleet, "control"), self._on_control)]
         self._threads = [threading.Thread(target=self._frames_loop, name="dashboard-tap", daemon=True),
                          threading.Thread(target=self._rigs_loop, name="dashboard-rigs", daemon=True)]
@@ -254,14 +255,23 @@ class BusTap:
             if vehicle is None:
                 return
             self.fleets[vehicle.fleet].log.append(text)
-            marker = "safe state reached: "
-            if marker in text:
-                try:
-                    vehicle.safe = json.loads(text.split(marker, 1)[1])
-                except ValueError:
-                    vehicle.safe = {"reason": text}
-            elif not text.startswith("info: "):
+            if not text.startswith("info: "):
                 vehicle.reason = text
+
+    def _on_event(self, sample: zenoh.Sample) -> None:
+        """A rig's typed safety event (:mod:`fleet.bus.events`): the vehicle is safe once it is down."""
+        msg = self.drops.decode(sample.payload.to_bytes())
+        with self.lock:
+            vehicle = self._vehicle(sample.key_expr)
+            if vehicle is None:
+                return
+            try:
+                event = decode_event(msg, vehicle.id, vehicle.index)
+            except EventError as exc:
+                self.drops.drop(exc.reason, str(exc))
+                return
+            if event.kind == "safe_state":
+                vehicle.safe = event.model_dump(exclude_none=True)
 
     def _on_control(self, sample: zenoh.Sample) -> None:
         msg = self.drops.decode(sample.payload.to_bytes())

@@ -3,12 +3,11 @@
 The log is cut into :data:`BUCKETS` intervals of equal length; each becomes one frame with the
 min / max / last of every signal per vehicle, exactly as the live tap sends them, so the page
 draws a log with the same code as a live run. The state message comes from ``report.json``
-(status, the rigs' safe_state events in ``bus_messages``) and the per-tick timing of bus runs.
+(status, the rigs' typed ``safety_events``) and the per-tick timing of bus runs.
 """
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
@@ -61,7 +60,7 @@ def state(run: RunFolder) -> dict:
     status = report.get("status", run.meta.get("status", "?"))
     doc_run = _experiment_run(run.path)
     ticks = int(round(doc_run["duration"] * doc_run["control_rate"])) + 1 if doc_run else run.ticks
-    safe = _safe_events(report.get("bus_messages", []))
+    safe = _safe_events(report)
     timing = report.get("timing") or {}
     vehicles_out = {}
     for i, vid in enumerate(run.vehicles):
@@ -101,14 +100,10 @@ def _experiment_run(path: Path) -> dict | None:
         return None
 
 
-def _safe_events(messages: list[str]) -> dict[str, dict]:
-    """The rigs' safe_state events, by vehicle, from a report's ``bus_messages``."""
-    events = {}
-    for text in messages:
-        if "safe state reached: " in text:
-            try:
-                event = json.loads(text.split("safe state reached: ", 1)[1])
-                events[event["vehicle"]] = event
-            except (ValueError, KeyError):
-                continue
-    return events
+def _safe_events(report: dict) -> dict[str, dict]:
+    """The rigs' typed ``safe_state`` events, by vehicle, from a report's ``safety_events``."""
+    events = report.get("safety_events")
+    if not isinstance(events, dict):
+        return {}
+    return {str(vid): kinds["safe_state"] for vid, kinds in events.items()
+            if isinstance(kinds, dict) and isinstance(kinds.get("safe_state"), dict)}

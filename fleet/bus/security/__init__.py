@@ -12,7 +12,7 @@ to the file::
       open: []                           # extra key expressions everybody may publish on
       rigs: {heli1: [rig1]}              # optional: who alone may speak for each vehicle's rig
       readers:                           # optional, needs rigs (reading is restricted with rigs)
-        monitors: [dashboard]            # read everything but run configurations; may publish control
+        monitors: [dashboard]            # read everything but run configurations; may publish abort only
         needs: {heli2: [heli1]}          # heli2's rig identities may also read heli1's state and z
 
 Modules, one job each: :mod:`.spec` (the typed model of the document, pydantic like every

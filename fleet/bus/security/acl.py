@@ -8,24 +8,29 @@ generates an allow list (a deny rule on ``helilab/*/*/cmd`` would not stop a put
 
 Publishing (ingress put/delete, reply and queryable declarations):
 
-* controllers: ``helilab/<fleet>/*/cmd``, ``helilab/<fleet>/control``, ``helilab/<fleet>/ref``
-  and the ``config`` and ``gains`` queryables and replies (the run configurations; an agent's,
+* controllers: ``helilab/<fleet>/*/cmd``, ``helilab/<fleet>/control``, ``helilab/<fleet>/abort``,
+  ``helilab/<fleet>/ref`` and the ``config`` and ``gains`` queryables and replies (the run configurations; an agent's,
   on ``gains``, carries the gain), for the fleets of ``acl.fleets``;
 * without ``acl.rigs``: everybody authenticated publishes the rigs' topics (:data:`OPEN_KEYS`);
-  with it, a vehicle's ``state``, ``z``, ``truth`` and ``meta`` belong to its rig identities,
-  its ``status`` and ``log`` to them and the controllers (agents report there);
-* monitors (``acl.readers.monitors``): ``helilab/<fleet>/control`` (e.g. a dashboard's abort);
-* everybody: keys deeper than the scheme and ``acl.open``.
+  with it, a vehicle's ``state``, ``z``, ``truth``, ``event`` and ``meta`` belong to its rig
+  identities, its ``status`` and ``log`` to them and the controllers (agents report there);
+* monitors (``acl.readers.monitors``): ``helilab/<fleet>/abort`` and nothing else (a dashboard's
+  emergency stop; the rigs obey an ABORT there and nothing else, see :mod:`fleet.bus.protocol`);
+* everybody: keys deeper than the scheme, ``acl.open`` and the replay key space
+  ``helilab/@replay/**`` (:data:`fleet.bus.keys.REPLAY`), which no rig, agent or supervisor reads.
+  With ``acl.rigs``, an identity that is neither controller, rig nor monitor (e.g. the one a
+  ``fleet replay`` runs under) can therefore publish nothing that a rig or an agent reads.
 
 Reading (egress put/delete/reply), only with ``acl.rigs`` (without it any identity may be a
 rig, so every one may read what a rig reads):
 
 * controllers: everything;
 * the rig identities of vehicle v: v's topics (its commands and its run configuration
-  included, not its agent's ``gains``), the fleet's ``control`` and ``ref``, and ``state`` / ``z`` of the vehicles that
+  included, not its agent's ``gains``), the fleet's ``control``, ``abort`` and ``ref``, and ``state`` / ``z`` of the vehicles that
   ``acl.readers.needs`` lists for v (those its controller needs, when it runs there);
-* monitors: every vehicle's ``state``, ``z``, ``truth``, ``cmd``, ``status``, ``log``,
-  ``meta`` and the fleet's ``control`` and ``ref``, never ``config`` or ``gains``;
+* monitors: every vehicle's ``state``, ``z``, ``truth``, ``cmd``, ``status``, ``log``, ``event``,
+  ``meta`` and the fleet's ``control``, ``abort`` and ``ref``, never ``config`` or ``gains``; and the
+  replay key space (controllers too; rigs never: they read nothing a replay sends);
 * everybody: rig metadata and liveliness (``fleet rigs``), keys deeper than the scheme, ``acl.open``.
 
 Host keys (``helilab/<fleet>/@<host>/state`` and ``.../cmd``, :mod:`fleet.bus.bundles`), only with
@@ -56,16 +61,19 @@ ALLOW_LISTED = ("put", "delete", "reply", "declare_queryable")
 DATA = ("put", "delete", "reply")
 
 #: controller-only put/delete keys, ``{fleet}`` replaced by each fleet of ``acl.fleets``.
-PROTECTED_PUT = ("helilab/{fleet}/*/cmd", "helilab/{fleet}/control", "helilab/{fleet}/ref")
+PROTECTED_PUT = ("helilab/{fleet}/*/cmd", "helilab/{fleet}/control", "helilab/{fleet}/abort", "helilab/{fleet}/ref")
 #: controller-only reply and queryable keys (queryables served by the supervisor).
 PROTECTED_REPLY = ("helilab/{fleet}/*/config", "helilab/{fleet}/*/gains")
 #: keys on which every authenticated session may put, delete, reply and declare queryables.
 #: They do not intersect the protected keys; the last one covers keys deeper than the scheme.
 OPEN_KEYS = ("helilab/*/*/state", "helilab/*/*/z", "helilab/*/*/truth", "helilab/*/*/status",
-             "helilab/*/*/log", "helilab/*/*/meta", "helilab/*/*/*/*/**")
+             "helilab/*/*/log", "helilab/*/*/event", "helilab/*/*/meta", "helilab/*/*/*/*/**")
 DEEPER = "helilab/*/*/*/*/**"
+#: the replay key space: its ``@replay`` chunk is verbatim, so no ``**`` rule covers it and it is named
+REPLAYS = "helilab/@replay/**"
 #: with ``acl.rigs``: what only the rig identities of ``{vehicle}`` may put/delete ...
-RIG_PUT = ("helilab/{fleet}/{vehicle}/state", "helilab/{fleet}/{vehicle}/z", "helilab/{fleet}/{vehicle}/truth")
+RIG_PUT = ("helilab/{fleet}/{vehicle}/state", "helilab/{fleet}/{vehicle}/z", "helilab/{fleet}/{vehicle}/truth",
+           "helilab/{fleet}/{vehicle}/event")
 #: ... and reply on / declare queryables on (its metadata);
 RIG_REPLY = ("helilab/{fleet}/{vehicle}/meta",)
 #: ... and, with the controllers (agents report there too), put/delete on.
@@ -76,13 +84,15 @@ PUBLIC_READ = ("helilab/*/*/meta", "helilab/*/rigs/*", DEEPER)
 #: ... what the rig identities of ``{vehicle}`` may receive ...
 RIG_READ = tuple(f"helilab/{{fleet}}/{{vehicle}}/{t}" for t in ("state", "z", "truth", "cmd", "status", "log", "meta",
                                                                   "config")) \
-    + ("helilab/{fleet}/control", "helilab/{fleet}/ref")
+    + ("helilab/{fleet}/control", "helilab/{fleet}/abort", "helilab/{fleet}/ref")
 #: ... of each vehicle their controller needs (``acl.readers.needs``) ...
 NEEDED_READ = ("helilab/{fleet}/{vehicle}/state", "helilab/{fleet}/{vehicle}/z")
 #: ... and what monitors may receive (no ``config``: it carries the gains).
-MONITOR_READ = tuple(f"helilab/{{fleet}}/*/{t}" for t in ("state", "z", "truth", "cmd", "status", "log", "meta")) \
-    + ("helilab/{fleet}/control", "helilab/{fleet}/ref")
-MONITOR_PUT = ("helilab/{fleet}/control",)
+MONITOR_READ = tuple(f"helilab/{{fleet}}/*/{t}" for t in ("state", "z", "truth", "cmd", "status", "log", "event",
+                                                             "meta")) \
+    + ("helilab/{fleet}/control", "helilab/{fleet}/abort", "helilab/{fleet}/ref")
+#: ... and publish: ABORT only, on its own key (the ACL cannot look into payloads)
+MONITOR_PUT = ("helilab/{fleet}/abort",)
 #: with ``acl.rigs``: the host keys of a rig identity (its name formatted in as ``{vehicle}``), published
 #: by it (state) and the controllers (cmd)
 HOST_STATE, HOST_CMD = ("helilab/{fleet}/@{vehicle}/state",), ("helilab/{fleet}/@{vehicle}/cmd",)
@@ -96,7 +106,7 @@ class Acl:
     ``rigs``: vehicle id -> the identities that alone may speak for that vehicle's rig (when
     given, a vehicle not listed has no rig that may publish, and reading is restricted);
     ``monitors``: identities that read everything but the run configurations and may publish
-    ``control``; ``needs``: vehicle id -> the vehicles whose state its rig identities may read.
+    ``abort``; ``needs``: vehicle id -> the vehicles whose state its rig identities may read.
     """
 
     controllers: tuple[str, ...]
@@ -137,13 +147,13 @@ def access_control(acl: Acl, by_user: bool, by_cert: bool) -> dict[str, Any]:
     host_keys = [k for h in hosts for k in keyed(HOST_STATE + HOST_CMD, h)]  # "**" does not cover them
     rules: list[dict[str, Any]] = [
         {"id": "declare_and_query", "messages": others, "flows": ["ingress", "egress"],
-         "permission": "allow", "key_exprs": ["**"] + host_keys},
+         "permission": "allow", "key_exprs": ["**", REPLAYS] + host_keys},
         {"id": "announce", "messages": ["declare_queryable"], "flows": ["egress"], "permission": "allow",
-         "key_exprs": ["**"]},
+         "key_exprs": ["**", REPLAYS]},
         {"id": "deliver", "messages": list(DATA), "flows": ["egress"], "permission": "allow",
-         "key_exprs": list(PUBLIC_READ) + list(acl.open) if restricted else ["**"]},
+         "key_exprs": list(PUBLIC_READ) + list(acl.open) if restricted else ["**", REPLAYS]},
         {"id": "publish_open", "messages": list(ALLOW_LISTED), "flows": ["ingress"],
-         "permission": "allow", "key_exprs": open_keys + list(acl.open)},
+         "permission": "allow", "key_exprs": open_keys + list(acl.open) + [REPLAYS]},
         {"id": "command", "messages": put, "flows": ["ingress"], "permission": "allow",
          "key_exprs": keyed(PROTECTED_PUT) + (keyed(REPORT_PUT) if restricted else [])},
         {"id": "configure", "messages": reply, "flows": ["ingress"],
@@ -159,7 +169,7 @@ def access_control(acl: Acl, by_user: bool, by_cert: bool) -> dict[str, Any]:
     controller_rules = ["command", "configure"]
     if restricted:
         rules.append({"id": "read_all", "messages": list(DATA), "flows": ["egress"], "permission": "allow",
-                      "key_exprs": ["**"] + [k for h in hosts for k in keyed(HOST_STATE, h)]})
+                      "key_exprs": ["**", REPLAYS] + [k for h in hosts for k in keyed(HOST_STATE, h)]})
         controller_rules.append("read_all")
         if hosts:
             rules.append({"id": "command_hosts", "messages": put, "flows": ["ingress"], "permission": "allow",
@@ -189,10 +199,10 @@ def access_control(acl: Acl, by_user: bool, by_cert: bool) -> dict[str, Any]:
                          "subjects": [subject(name)]})
     if acl.monitors:
         rules += [{"id": "monitor_read", "messages": list(DATA), "flows": ["egress"], "permission": "allow",
-                   "key_exprs": keyed(MONITOR_READ)},
-                  {"id": "monitor_control", "messages": put, "flows": ["ingress"], "permission": "allow",
+                   "key_exprs": keyed(MONITOR_READ) + [REPLAYS]},
+                  {"id": "monitor_abort", "messages": put, "flows": ["ingress"], "permission": "allow",
                    "key_exprs": keyed(MONITOR_PUT)}]
-        policies.append({"id": "monitors", "rules": ["monitor_read", "monitor_control"],
+        policies.append({"id": "monitors", "rules": ["monitor_read", "monitor_abort"],
                          "subjects": [subject(name) for name in acl.monitors]})
     subjects: list[dict[str, Any]] = [{"id": "authenticated"}]
     for name, sid in subject_of.items():
