@@ -205,6 +205,7 @@ class Supervisor:
         ids = [v.id for v in self.exp.vehicles]
         ended = False  # STOP or ABORT published
         try:
+            self.refuse_replays(session, {})  # before anything starts, and again once the rigs are there
             self.spawn(endpoint)
             local = [i for i in ids if i not in self.plan.remote_rigs]
             try:
