@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from ..interrupts import Flown, Interrupts
 from .common import add_experiment_args, add_strict_arg, error_table, fail, out_dir, say
 
 INTERRUPTED = 130  # exit code after SIGINT/SIGTERM (128 + SIGINT), as shells report it
@@ -70,7 +71,7 @@ def run(args: argparse.Namespace) -> int:
     from ..experiment import load_experiment
     from ..sanity import check
     from ..output import write_resolved_experiment
-    from ..pipeline import prepare, run_strategy
+    from ..pipeline import prepare
 
     exp = load_experiment(args.experiment)
     check(exp, args.strict, "run")
@@ -84,6 +85,18 @@ def run(args: argparse.Namespace) -> int:
 
         load_security(plan.security_file)
     prep = prepare(exp)
+    with Interrupts() as guard:  # a second Ctrl-C while the results are written is only counted
+        code = fly_and_write(args, exp, prep, strategy, backend, plan, out, guard)
+    return INTERRUPTED if guard.count and code == 0 else code
+
+
+def fly_and_write(args: argparse.Namespace, exp, prep, strategy: str, backend: str, plan, out: Path,
+                  guard: Interrupts) -> int:
+    """Fly the strategy on ``backend`` (signals counted by ``guard`` from its end on), write the outputs;
+    the exit code."""
+    from ..backend import SimBackend
+    from ..pipeline import run_strategy
+
     backend_obj = None
     if backend == "bus":  # the bus is imported only when a run flies on it
         from ..bus.backend import BusBackend
@@ -91,14 +104,14 @@ def run(args: argparse.Namespace) -> int:
 
         backend_obj = BusBackend(plan, out / "bus")
         try:
-            log, report = run_strategy(exp, prep, strategy, progress=not args.quiet, backend=backend_obj)
+            log, report = run_strategy(exp, prep, strategy, progress=not args.quiet, backend=Flown(backend_obj, guard))
         except RunInterrupted as exc:
             fail(f"{exp.path}: bus run: {exc}; the processes started here were ended")
             return INTERRUPTED
         except (BusRunError, ConnectionError) as exc:
             return fail(f"{exp.path}: bus run: {exc}")
     else:
-        log, report = run_strategy(exp, prep, strategy, progress=not args.quiet)
+        log, report = run_strategy(exp, prep, strategy, progress=not args.quiet, backend=Flown(SimBackend(), guard))
     unwritten = write_outputs(out, exp, strategy, log, report)
     say(args, error_table(exp, {strategy: report}))
     if "closed_loop" in report:

@@ -1,0 +1,72 @@
+"""Ctrl-C (SIGINT) and SIGTERM while a command flies a run and then writes what it recorded.
+
+The first SIGINT raises KeyboardInterrupt, as Python's default handler does (the simulation then
+keeps the chunks it flew; a bus run installs its own handlers while it flies and publishes ABORT);
+from that moment on, and once the run is over (:meth:`Interrupts.writing`, entered by
+:class:`Flown` the moment its backend returns), every further SIGINT and SIGTERM is only counted.
+So a second Ctrl-C never cuts the clean-up or the writing short: ``report.json`` (marked
+``interrupted`` when the first one ended the run) and ``log.npz`` are written whole, each to a
+temporary name and renamed (:func:`fleet.output.atomic`), and the command exits 130. The handlers
+are re-entrant: they only count (and the first raises).
+"""
+
+from __future__ import annotations
+
+import signal
+import threading
+
+SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+
+class Interrupts:
+    """``with Interrupts() as guard:`` ... ``guard.writing()`` ...: see the module docstring."""
+
+    def __init__(self) -> None:
+        self.count = 0  # signals received
+        self._previous: dict[int, object] = {}
+        self._counting = False
+
+    def __enter__(self) -> "Interrupts":
+        if threading.current_thread() is threading.main_thread():
+            self._previous[signal.SIGINT] = signal.signal(signal.SIGINT, self._first)
+        return self
+
+    def writing(self) -> None:
+        """From now on SIGINT and SIGTERM are counted, never raised (idempotent)."""
+        if self._counting or threading.current_thread() is not threading.main_thread():
+            return
+        self._counting = True
+        for sig in SIGNALS:
+            previous = signal.signal(sig, self._count)
+            self._previous.setdefault(sig, previous)
+
+    def _first(self, signum: int, frame: object) -> None:
+        self.count += 1
+        if not self._counting:
+            self.writing()
+            raise KeyboardInterrupt
+
+    def _count(self, signum: int, frame: object) -> None:
+        self.count += 1
+
+    def __exit__(self, *exc: object) -> None:
+        """The previous handlers back, unless a signal came: the command then exits 130, and one more
+        Ctrl-C on its way out (the interpreter's shutdown resets Python handlers to the default, death
+        by SIGINT: status -2) must not change that, so SIGINT and SIGTERM are ignored from here on."""
+        for sig, handler in self._previous.items():
+            signal.signal(sig, signal.SIG_IGN if self.count else handler)
+        self._previous = {}
+
+
+class Flown:
+    """A backend (:class:`fleet.backend.Backend`) whose :meth:`fly` enters ``guard``'s writing phase
+    as soon as the wrapped backend returns (or raises)."""
+
+    def __init__(self, backend, guard: Interrupts) -> None:
+        self.backend, self.guard, self.name = backend, guard, backend.name
+
+    def fly(self, *args, **kwargs):
+        try:
+            return self.backend.fly(*args, **kwargs)
+        finally:
+            self.guard.writing()
