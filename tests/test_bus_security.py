@@ -212,6 +212,16 @@ def test_endpoints_become_tls_when_tls_is_on(lab):
         secure_endpoint("127.0.0.1:7447", tls)
 
 
+def test_a_controller_carries_the_lab_acl_without_the_users_file_a_router_does_not(lab):
+    """The supervisor reads acl.rigs to bundle: identity names, no passwords; a router needs authentication."""
+    acl = {"controllers": ["controller"], "rigs": {"heli1": ["rig"], "heli2": ["rig"]}}
+    ctl = security_file(lab, "ctl-acl", {"identity": identity("controller"), "acl": acl})
+    assert ctl.users_file is None and dict(ctl.acl.rigs) == {"heli1": ("rig",), "heli2": ("rig",)}
+    assert "transport/auth/usrpwd/dictionary_file" not in ctl.zenoh_settings("client")
+    with pytest.raises(SecurityConfigError, match="a router's access control needs authenticated identities"):
+        ctl.zenoh_settings("router")
+
+
 @pytest.mark.parametrize("doc, where, message", [
     ({"identity": {"user": "controller", "password": "c0ntroller-Pw-91"}}, "identity.password", "never write"),
     ({"identity": {"user": "controller", "password_file": "secrets/none.pass"}}, "identity.password_file",

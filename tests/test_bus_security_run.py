@@ -110,7 +110,8 @@ def test_a_rig_host_flies_the_vehicles_its_identity_is_allowed_and_no_other(tmp_
     only: serving heli1 and heli2 it flies the simulated run exactly (heli3 from the supervisor's own
     rig host), on the vehicles' own keys, or (``lab_file``: the supervisor's security file holds the
     lab's acl) in bundles on its host keys @rig/state and @rig/cmd; claiming heli3 too, the router
-    refuses its heli3 metadata and the run does not start, naming heli3."""
+    refuses its heli3 metadata and the run does not start, naming heli3. The lab file carries the acl
+    without ``users_file``: bundling needs the identity names of ``acl.rigs``, never their passwords."""
     from fleet.experiment import load_experiment
     from fleet.pipeline import prepare, run_strategy
 
@@ -121,10 +122,10 @@ def test_a_rig_host_flies_the_vehicles_its_identity_is_allowed_and_no_other(tmp_
     doc["design"]["strategies"] = ["serial"]
     doc["run"] = {"duration": 0.4, "control_rate": 500}
     supervisor = sec["controller"]
-    if lab_file:  # the controller's identity with the lab's users and acl (as the router has them)
+    if lab_file:  # the controller's identity with the lab's acl, not its users_file: no other password here
         supervisor = tmp_path / "controller-lab-security.yaml"
         supervisor.write_text(yaml.safe_dump({**yaml.safe_load(sec["controller"].read_text()),
-                                              **yaml.safe_load(sec["router"].read_text())}))
+                                              "acl": yaml.safe_load(sec["router"].read_text())["acl"]}))
     doc["backend"] = {"type": "bus", "mode": "lockstep", "connect": [endpoint], "remote_rigs": claimed,
                       "security": str(supervisor), "rig_timeout": 40 if len(claimed) == 2 else 30}
     path = tmp_path / "secure.yaml"

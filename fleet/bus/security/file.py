@@ -53,6 +53,10 @@ class Tls:
     mutual: bool
 
 
+AUTHENTICATED = "access control needs authenticated identities: give users_file (user names) and/or tls with " \
+    "mutual: true (certificate common names)"
+
+
 @dataclass(frozen=True)
 class Security:
     """A validated security file; :meth:`zenoh_settings` turns it into zenoh config entries."""
@@ -104,6 +108,8 @@ class Security:
                 raise SecurityConfigError(f"security file {self.source}: tls: mutual TLS needs this {role}'s "
                                           "certificate and private key (cert, key)")
         if accepts and self.acl is not None:
+            if self.users_file is None and not (self.tls is not None and self.tls.mutual):
+                raise SecurityConfigError(f"security file {self.source}: acl: a {role}'s {AUTHENTICATED}")
             for key, value in self.access_control().items():
                 out[f"access_control/{key}"] = value
         return out
@@ -175,9 +181,11 @@ def security_from_mapping(doc: Any, source: str | Path) -> Security:
     acl = None
     if spec.acl is not None:
         a = spec.acl
-        if users_file is None and not (tls is not None and tls.mutual):
-            raise check.error("acl", "access control needs authenticated identities: give users_file "
-                              "(user names) and/or tls with mutual: true (certificate common names)")
+        # a router's acl needs authenticated identities (checked again when a router uses it); a
+        # process with an identity may carry the lab's acl without them: the supervisor reads acl.rigs
+        # to bundle (fleet.bus.bundles), which needs the identity names alone, never their passwords
+        if users_file is None and not (tls is not None and tls.mutual) and identity is None:
+            raise check.error("acl", AUTHENTICATED)
         fleets = ("*",) if "*" in a.fleets else tuple(dict.fromkeys(a.fleets))
         open_keys = check.open_keys(a.open, "acl.open")
         rigs = tuple((vehicle, tuple(names)) for vehicle, names in a.rigs.items())
