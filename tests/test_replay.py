@@ -105,3 +105,22 @@ def test_replay_refuses_a_fleet_with_live_rigs(tmp_path, router):
             stop(proc)
     text = (tmp_path / "replay.log").read_text()
     assert code == 1 and "live rigs (heli2)" in text and "--fleet" in text and "Traceback" not in text
+
+
+@pytest.mark.slow
+def test_replay_refuses_a_fleet_with_a_run_in_progress(tmp_path, router):
+    """A supervisor's token on the fleet's control key (a run armed or flying, its rigs maybe still
+    joining): the replay refuses, naming the way out."""
+    out = run_folder(tmp_path, duration=0.1)
+    fleet = "running-fleet"
+    with open_client([router], timeout=30) as session:
+        token = session.liveliness().declare_token(f"helilab/{fleet}/control")
+        proc = fleet_process("replay", str(out), "--connect", router, "--fleet", fleet, "--quiet",
+                             log=tmp_path / "replay.log")
+        try:
+            code = proc.wait(timeout=60)
+        finally:
+            stop(proc)
+            token.undeclare()
+    text = (tmp_path / "replay.log").read_text()
+    assert code == 1 and "run in progress" in text and "--fleet" in text and "Traceback" not in text, text
