@@ -44,7 +44,7 @@ def test_replay_republishes_every_tick_at_its_time(tmp_path, router):
     def on_sample(sample: zenoh.Sample) -> None:
         msg = wire.decode(sample.payload.to_bytes())
         with lock:
-            got.setdefault(str(sample.key_expr).split("/", 2)[2], []).append((msg, time.time()))
+            got.setdefault(str(sample.key_expr).split("/", 3)[3], []).append((msg, time.time()))  # vehicle/topic
 
     with open_client([router], timeout=30) as session:
         sub = session.declare_subscriber(f"{REPLAY}/{fleet}/**", on_sample)  # a replay's own key space
