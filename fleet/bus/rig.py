@@ -44,6 +44,7 @@ from .simgroup import SimGroup
 from .wire import Kind
 
 PARAM_RTOL = 1e-9
+ABORT_POLL = 0.05  # s: the longest a rig's wait for a tick goes without looking at its abort flag
 
 
 @dataclass(frozen=True)
@@ -334,11 +335,14 @@ class RigProcess(BusNode):
             k += 1
 
     def wait_until(self, wall: float) -> None:
-        """Until wall time ``wall`` (s), or at once on ABORT, SIGINT or SIGTERM (which set :attr:`abort`):
-        a rig never sleeps through them."""
-        left = wall - time.time()
-        if left > 0:
-            self.abort.wait(left)
+        """Until wall time ``wall`` (s), or within :data:`ABORT_POLL` of ABORT, SIGINT or SIGTERM (which
+        set :attr:`abort`): a rig never sleeps through them. A wait shorter than that (every tick's at
+        20 Hz and faster) is one plain sleep, as precise as before."""
+        while not self.abort.is_set():
+            left = wall - time.time()
+            if left <= 0:
+                return
+            time.sleep(min(left, ABORT_POLL))
 
     def land_all(self, flights: list[Flight], Ts: float, wall_clock: bool) -> None:
         """Every vehicle not yet down descends, all in one loop (one period per pass; paced by the
