@@ -12,9 +12,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("replay", help="republish a recorded run on the bus (for the dashboard, demos, tests)",
                        description="Publish a run folder's log (log.npz) on the bus as its rigs and agents did: "
                        "per vehicle state, z, cmd and status at the recorded times (scaled by --speed), with a "
-                       "liveliness token and metadata per vehicle (driver 'replay') and the run configuration, so "
-                       "'fleet dashboard' and any subscriber can be shown a run without rigs. Refuses a fleet "
-                       "whose rigs are live: a replay must never command real rigs.")
+                       "liveliness token and metadata per vehicle (driver 'replay') and the run configuration, all "
+                       "in the replay key space helilab/@replay/<fleet>/..., which no rig, agent or supervisor "
+                       "reads: a subscriber there is shown a run without rigs. Refuses a fleet name in use (live "
+                       "rigs or a run in progress), and 'fleet run' refuses a fleet with a replay on it.")
     p.add_argument("directory", type=Path, help="output directory of fleet run")
     p.add_argument("--speed", type=float, default=1.0, help="playback speed (default 1.0: recorded times)")
     p.add_argument("--fleet", help="fleet name to publish on (default: the experiment's name)")
