@@ -1,5 +1,5 @@
-"""With the lab's ACL, a ``monitors`` identity (the dashboard) may publish ``control`` (the
-emergency stop) and nothing the controllers alone may publish; the router enforces it."""
+"""With the lab's ACL, a ``monitors`` identity (the dashboard) may publish ABORT on ``abort`` (the
+emergency stop) and nothing else, not ``control`` either; the router enforces it."""
 
 from __future__ import annotations
 
@@ -69,9 +69,10 @@ def test_the_dashboard_identity_may_stop_but_not_command(tmp_path):
             sec = security(tmp_path, user, {"identity": {"user": user, "password_file": f"{user}.pass"}})
             sessions[user] = open_session(connect=[tcp_endpoint(port)], mode="client", security=sec)
         rig = sessions["controller"]  # the rigs' side: whoever listens for control and commands
-        control, cmd, ref = Inbox(rig, "helilab/lab/control"), Inbox(rig, "helilab/lab/heli1/cmd"), \
+        control, cmd, ref = Inbox(rig, "helilab/lab/abort"), Inbox(rig, "helilab/lab/heli1/cmd"), \
             Inbox(rig, "helilab/lab/ref")
-        state, other = Inbox(rig, "helilab/lab/heli1/state"), Inbox(rig, "helilab/other/control")
+        state, other = Inbox(rig, "helilab/lab/heli1/state"), Inbox(rig, "helilab/other/abort")
+        start = Inbox(rig, "helilab/lab/control")
         time.sleep(0.3)
         tap = BusTap(sessions["dashboard"], "lab")
         try:
@@ -86,13 +87,14 @@ def test_the_dashboard_identity_may_stop_but_not_command(tmp_path):
             s.put("helilab/lab/heli1/cmd", b"forged")
             s.put("helilab/lab/ref", b"forged")
             s.put("helilab/lab/heli1/state", b"forged")
-        sessions["student"].put("helilab/lab/control", b"forged")
-        sessions["dashboard"].put("helilab/other/control", b"forged")  # only the fleets of acl.fleets
+        sessions["student"].put("helilab/lab/abort", b"forged")
+        sessions["dashboard"].put("helilab/lab/control", b"forged-start")  # a monitor may not send START
+        sessions["dashboard"].put("helilab/other/abort", b"forged")  # only the fleets of acl.fleets
         rig.put("helilab/lab/heli1/cmd", b"real")
         assert cmd.wait(1) == [b"real"]
         time.sleep(0.3)
         assert cmd.payloads == [b"real"] and ref.payloads == [] and state.payloads == []
-        assert len(control.payloads) == 1 and other.payloads == []
+        assert len(control.payloads) == 1 and other.payloads == [] and start.payloads == []
         np.testing.assert_array_equal(msg.payload, [Control.ABORT, 0])
     finally:
         for s in sessions.values():

@@ -14,7 +14,8 @@ the dashboard runs beside them. ``truth`` goes into a zenoh ring channel drained
 ``rate`` times per second; each interval becomes one *frame* per vehicle with the minimum,
 maximum and last value of every signal (so no spike disappears between frames).
 
-Emergency stop (:meth:`BusTap.stop`): ABORT on ``helilab/<fleet>/control`` with the run number
+Emergency stop (:meth:`BusTap.stop`): ABORT on ``helilab/<fleet>/abort`` (the key monitors may
+publish on, which carries ABORT and nothing else) with the run number
 last seen there, encoded by the supervisor's own :class:`~fleet.bus.protocol.Outbox` (kind
 CONTROL, payload ``[Control.ABORT, run]``); every rig's and agent's :class:`~fleet.bus.node.BusNode`
 sets its abort flag on any ABORT, and the rigs fly their descent to the safe state.
@@ -213,7 +214,7 @@ class BusTap:
             with self._out_lock:
                 out = self._outboxes.get(name)
                 if out is None:
-                    out = self._outboxes[name] = Outbox(self.session, fleet_key(name, "control"), Kind.CONTROL)
+                    out = self._outboxes[name] = Outbox(self.session, fleet_key(name, "abort"), Kind.CONTROL)
             out.send([Control.ABORT, run])
             sent.append({"fleet": name, "run": run})
         with self.lock:
