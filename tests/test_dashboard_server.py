@@ -51,8 +51,8 @@ def test_stop_needs_the_token_and_publishes_abort(bus):
     dash, rig = bus
     received = []
     lock = threading.Lock()
-    sub = rig.declare_subscriber("helilab/lab/control", lambda s: (lock.acquire(), received.append(
-        wire.decode(s.payload.to_bytes())), lock.release()))
+    subs = [rig.declare_subscriber(f"helilab/lab/{key}", lambda s: (lock.acquire(), received.append(
+        wire.decode(s.payload.to_bytes())), lock.release())) for key in ("control", "abort")]  # the stop: abort
     run_control = Outbox(rig, "helilab/lab/control", wire.Kind.CONTROL)
     tap = BusTap(dash, "lab", rate=30.0)
     tap.start()
@@ -81,7 +81,8 @@ def test_stop_needs_the_token_and_publishes_abort(bus):
     finally:
         tap.close()
         run_control.close()
-        sub.undeclare()
+        for sub in subs:
+            sub.undeclare()
 
 
 def test_frames_keep_spikes_and_link_health_counts_misses(bus):
