@@ -58,9 +58,16 @@ def test_a_completed_run_lands_every_simulated_rig(tmp_path):
     run = subprocess.run([sys.executable, "-m", "fleet.cli", "run", str(path), "--out", str(out), "--quiet"],
                          capture_output=True, text=True, timeout=240)
     assert run.returncode == 0, run.stderr
-    assert json.loads((out / "report.json").read_text())["status"] == "completed"
+    report = json.loads((out / "report.json").read_text())
+    assert report["status"] == "completed"
     events = safe_events(out)
     assert set(events) == {"heli1", "heli2", "heli3"}, events
+    typed = report["safety_events"]  # the same, typed, from the rigs' event keys
+    assert set(typed) == {"heli1", "heli2", "heli3"}, typed
+    for vid, kinds in typed.items():
+        assert kinds["landing"]["reason"] == kinds["safe_state"]["reason"] == "run completed"
+        assert kinds["safe_state"]["landed"] and kinds["safe_state"]["output"] == pytest.approx(events[vid]["output"])
+    assert not any("safe state reached" in line for line in report.get("bus_messages", []))
     with np.load(out / "log.npz") as log:
         final = np.degrees(log["x"][-1, :, 0])
     for i, vid in enumerate(("heli1", "heli2", "heli3")):
