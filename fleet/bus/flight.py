@@ -44,8 +44,10 @@ class Flight:
         self.descent: Descent | None = None
         self.landing: tuple[str, int, int, Status, float] | None = None  # reason, tick, exit code, status, t_trigger
         self.code: int | None = None  # the exit code, once landed
-        # the typed safety events (fleet.bus.events), from arming on: a flight may land before it begins
-        self.event_out = Outbox(node.session, vehicle_key(node.fleet, vid, "event"), Kind.EVENT, index, vid)
+        # the typed safety events (fleet.bus.events), from arming on: a flight may land before it begins;
+        # a congested link drops one rather than hold up a descent (the rig's stdout line keeps it)
+        self.event_out = Outbox(node.session, vehicle_key(node.fleet, vid, "event"), Kind.EVENT, index, vid,
+                                block=False)
 
     # --------------------------------------------------------------- the run
     def begin(self, bundled: bool = False) -> None:
