@@ -12,6 +12,8 @@ import json
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from test_bus_forgery import lab, wait  # noqa: F401  (the secured router fixture)
 from test_export import run_folder
 
@@ -106,3 +108,17 @@ def test_a_report_s_log_text_never_becomes_a_safety_event(tmp_path):
     by_id = {v["id"]: v for v in vehicles.values()}
     assert by_id["heli2"]["safe"] is None
     assert by_id["heli1"]["safe"]["vehicle"] == "heli1"
+
+
+@settings(deadline=None, max_examples=300)
+@given(st.one_of(st.binary(max_size=600), st.text(max_size=300).map(str.encode),
+                 st.dictionaries(st.text(max_size=12), st.one_of(st.none(), st.integers(), st.floats(), st.text(max_size=20)),
+                                 max_size=8).map(lambda d: json.dumps(d).encode())))
+def test_any_payload_on_an_event_key_is_an_event_or_an_event_error(raw):
+    words = np.frombuffer(raw + bytes(-len(raw) % 8), "<f8")
+    msg = wire.decode(wire.encode_fields(wire.Kind.EVENT, words, 0, wire.vehicle_hash("heli1"), 1, 0, 0.0, 0))
+    try:
+        ev = decode_event(msg, "heli1", 0)
+    except EventError:
+        return
+    assert ev.vehicle == "heli1"
