@@ -72,7 +72,7 @@ nav:
   - The bus and real rigs:
       - The bus: bus.md
       - Safety: safety.md
-      # - Bus safety: bus-safety.md
+      - Bus safety: bus-safety.md
       - Security: security.md
       - Real rigs: real-rigs.md
       # - Drivers: drivers.md

@@ -1,6 +1,6 @@
-"""With the lab's ACL, a ``monitors`` identity (the dashboard) may publish ``control`` (the
-emergency stop) and nothing the controllers alone may publish; the router enforces it. It may not
-read the run configuration either, and still shows the run's progress (ticks and seconds flown)."""
+"""With the lab's ACL, a ``monitors`` identity (the dashboard) may publish ABORT on ``abort`` (the
+emergency stop) and nothing else, not ``control`` either; the router enforces it. It may not read the
+run configuration either, and still shows the run's progress (ticks and seconds flown)."""
 
 from __future__ import annotations
 
@@ -79,10 +79,11 @@ def test_the_dashboard_identity_may_stop_but_not_command(tmp_path):
     router, sessions = lab(tmp_path)
     try:
         rig = sessions["controller"]  # the rigs' side: whoever listens for control and commands
-        control, cmd, ref = Inbox(rig, "helilab/lab/control"), Inbox(rig, "helilab/lab/heli1/cmd"), \
+        control, cmd, ref = Inbox(rig, "helilab/lab/abort"), Inbox(rig, "helilab/lab/heli1/cmd"), \
             Inbox(rig, "helilab/lab/ref")
-        state, other = Inbox(rig, "helilab/lab/heli1/state"), Inbox(rig, "helilab/other/control")
-        wait_subscribed(sessions["dashboard"], "helilab/lab/control")  # the rigs' control subscriber is known
+        state, other = Inbox(rig, "helilab/lab/heli1/state"), Inbox(rig, "helilab/other/abort")
+        start = Inbox(rig, "helilab/lab/control")
+        wait_subscribed(sessions["dashboard"], "helilab/lab/abort")  # the rigs' abort subscriber is known
         tap = BusTap(sessions["dashboard"], "lab")
         try:
             assert tap.stop() == {"sent": [{"fleet": "lab", "run": 0}], "failed": []}
@@ -96,13 +97,14 @@ def test_the_dashboard_identity_may_stop_but_not_command(tmp_path):
             s.put("helilab/lab/heli1/cmd", b"forged")
             s.put("helilab/lab/ref", b"forged")
             s.put("helilab/lab/heli1/state", b"forged")
-        sessions["student"].put("helilab/lab/control", b"forged")
-        sessions["dashboard"].put("helilab/other/control", b"forged")  # only the fleets of acl.fleets
+        sessions["student"].put("helilab/lab/abort", b"forged")
+        sessions["dashboard"].put("helilab/lab/control", b"forged-start")  # a monitor may not send START
+        sessions["dashboard"].put("helilab/other/abort", b"forged")  # only the fleets of acl.fleets
         rig.put("helilab/lab/heli1/cmd", b"real")
         assert cmd.wait(1) == [b"real"]
         time.sleep(0.3)
         assert cmd.payloads == [b"real"] and ref.payloads == [] and state.payloads == []
-        assert len(control.payloads) == 1 and other.payloads == []
+        assert len(control.payloads) == 1 and other.payloads == [] and start.payloads == []
         np.testing.assert_array_equal(msg.payload, [Control.ABORT, 0])
     finally:
         for s in sessions.values():

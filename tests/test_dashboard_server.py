@@ -93,8 +93,8 @@ def test_stop_needs_the_token_and_publishes_abort(bus):
     tap = BusTap(dash, "lab", rate=30.0)
     tap.start()
     wait_subscribed(rig, "helilab/lab/control")  # the tap's subscriber (before the rig's own, which would match)
-    sub = rig.declare_subscriber("helilab/lab/control", lambda s: (lock.acquire(), received.append(
-        wire.decode(s.payload.to_bytes())), lock.release()))
+    subs = [rig.declare_subscriber(f"helilab/lab/{key}", lambda s: (lock.acquire(), received.append(
+        wire.decode(s.payload.to_bytes())), lock.release())) for key in ("control", "abort")]  # the stop: abort
     after = threading.Event()
     probe = rig.declare_subscriber("helilab/lab/probe", lambda s: after.set())
     wait_subscribed(dash, "helilab/lab/probe")  # declared after the rig's control subscriber: both are known
@@ -127,7 +127,8 @@ def test_stop_needs_the_token_and_publishes_abort(bus):
     finally:
         tap.close()
         run_control.close()
-        sub.undeclare()
+        for sub in subs:
+            sub.undeclare()
         probe.undeclare()
 
 

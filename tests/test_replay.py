@@ -15,6 +15,7 @@ from waits import wait_until
 from test_export import run_folder
 
 from fleet.bus import wire
+from fleet.bus.keys import REPLAY
 from fleet.bus.presence import announce_rig, list_rigs
 from fleet.bus.session import free_tcp_port, open_client, tcp_endpoint
 
@@ -44,10 +45,10 @@ def test_replay_republishes_every_tick_at_its_time(tmp_path, router):
     def on_sample(sample: zenoh.Sample) -> None:
         msg = wire.decode(sample.payload.to_bytes())
         with lock:
-            got.setdefault(str(sample.key_expr).split("/", 2)[2], []).append((msg, time.time()))
+            got.setdefault(str(sample.key_expr).split("/", 3)[3], []).append((msg, time.time()))  # vehicle/topic
 
     with open_client([router], timeout=30) as session:
-        sub = session.declare_subscriber(f"helilab/{fleet}/**", on_sample)
+        sub = session.declare_subscriber(f"{REPLAY}/{fleet}/**", on_sample)  # a replay's own key space
         proc = fleet_process("replay", str(out), "--connect", router, "--fleet", fleet, "--speed", "2", "--quiet",
                              log=tmp_path / "replay.log")
         try:
@@ -56,7 +57,7 @@ def test_replay_republishes_every_tick_at_its_time(tmp_path, router):
             while time.monotonic() < deadline and proc.poll() is None:
                 if len(seen) < len(meta["vehicles"]):  # while it plays, the replay is listed as rigs with
                     # metadata (driver replay); it announces them one after the other: poll until all are there
-                    seen = [r for r in list_rigs(session, fleet, timeout=0.5) if r.meta]
+                    seen = [r for r in list_rigs(session, fleet, timeout=0.5, space=REPLAY) if r.meta]
                 time.sleep(0.1)
             assert proc.wait(timeout=5) == 0, (tmp_path / "replay.log").read_text()
         finally:
@@ -71,6 +72,7 @@ def test_replay_republishes_every_tick_at_its_time(tmp_path, router):
         sub.undeclare()
     assert sorted(r.vehicle for r in seen) == ["heli1", "heli2", "heli3"]
     assert {r.meta["driver"] for r in seen} == {"replay"} and seen[0].meta["type"] == "tandem3dof"
+    assert all(r.meta["replay"] for r in seen)
     T = log["t"].size
     for i, vid in enumerate(meta["vehicles"]):
         z, cmd, state = got[f"{vid}/z"], got[f"{vid}/cmd"], got[f"{vid}/state"]
@@ -110,3 +112,22 @@ def test_replay_refuses_a_fleet_with_live_rigs(tmp_path, router):
             stop(proc)
     text = (tmp_path / "replay.log").read_text()
     assert code == 1 and "live rigs (heli2)" in text and "--fleet" in text and "Traceback" not in text
+
+
+@pytest.mark.slow
+def test_replay_refuses_a_fleet_with_a_run_in_progress(tmp_path, router):
+    """A supervisor's token on the fleet's control key (a run armed or flying, its rigs maybe still
+    joining): the replay refuses, naming the way out."""
+    out = run_folder(tmp_path, duration=0.1)
+    fleet = "running-fleet"
+    with open_client([router], timeout=30) as session:
+        token = session.liveliness().declare_token(f"helilab/{fleet}/control")
+        proc = fleet_process("replay", str(out), "--connect", router, "--fleet", fleet, "--quiet",
+                             log=tmp_path / "replay.log")
+        try:
+            code = proc.wait(timeout=60)
+        finally:
+            stop(proc)
+            token.undeclare()
+    text = (tmp_path / "replay.log").read_text()
+    assert code == 1 and "run in progress" in text and "--fleet" in text and "Traceback" not in text, text

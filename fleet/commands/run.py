@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from ..backend import backend_names
+from ..interrupts import Flown, Interrupts
 from .common import add_experiment_args, add_strict_arg, error_table, fail, fly, out_dir, say
 
 INTERRUPTED = 130  # exit code after SIGINT/SIGTERM (128 + SIGINT), as shells report it
@@ -67,7 +68,16 @@ def run(args: argparse.Namespace) -> int:
     write_resolved_experiment(out / "experiment.yaml", exp)
     backend = kind.open(exp, args, out)  # refuses a bad backend section before the design
     prep = prepare(exp)
-    flown = fly(exp, prep, strategy, kind, backend, progress=not args.quiet)
+    with Interrupts() as guard:  # a second Ctrl-C while the results are written is only counted
+        code = fly_and_write(args, exp, prep, strategy, kind, backend, out, guard)
+    return INTERRUPTED if guard.count and code == 0 else code
+
+
+def fly_and_write(args: argparse.Namespace, exp, prep, strategy: str, kind, backend, out: Path,
+                  guard: Interrupts) -> int:
+    """Fly the strategy on ``backend`` (of :class:`fleet.backend.BackendKind` ``kind``; signals counted by
+    ``guard`` from its end on), write the outputs; the exit code."""
+    flown = fly(exp, prep, strategy, kind, Flown(backend, guard), progress=not args.quiet)
     if isinstance(flown, int):
         return flown
     log, report = flown

@@ -15,7 +15,8 @@ the dashboard runs beside them. ``truth`` goes into a zenoh ring channel drained
 maximum and last value of every signal (so no spike disappears between frames).
 
 Emergency stop (:meth:`BusTap.stop`): ABORT (:func:`fleet.dashboard.abort.send_abort`) on
-``helilab/<fleet>/control`` of every fleet known, with the run number last seen there, each fleet
+``helilab/<fleet>/abort`` (the key monitors may publish on, which carries ABORT and nothing else) of
+every fleet known, with the run number last seen there, each fleet
 on its own: a fleet that fails is reported and does not keep the others from being stopped.
 
 Everything the bus says is untrusted: fleet names are checked as key chunks when they are learnt
@@ -43,6 +44,7 @@ import numpy as np
 import zenoh
 
 import vehicles
+from ..bus.events import EventError, decode_event
 from ..bus.keys import KeyNameError, check_name, fleet_key, parse_vehicle_key, vehicle_key
 from ..bus.presence import list_rigs
 from ..bus.protocol import Control, ProtocolError, Role, Status, fetch_config
@@ -193,6 +195,7 @@ class BusTap:
         self._truth = session.declare_subscriber(vehicle_key(fleet, "*", "truth"), zenoh.handlers.RingChannel(RING))
         self._subs = [session.declare_subscriber(vehicle_key(fleet, "*", "status"), self._on_status),
                       session.declare_subscriber(vehicle_key(fleet, "*", "log"), self._on_log),
+                      session.declare_subscriber(vehicle_key(fleet, "*", "event"), self._on_event),
                       session.declare_subscriber(fleet_key(fleet, "control"), self._on_control)]
         self._threads = [threading.Thread(target=self._frames_loop, name="dashboard-tap", daemon=True),
                          threading.Thread(target=self._rigs_loop, name="dashboard-rigs", daemon=True)]
@@ -314,26 +317,29 @@ class BusTap:
         except UnicodeDecodeError:
             self.drops.drop("utf8", f"log on {sample.key_expr}: not UTF-8")
             return
-        marker = "safe state reached: "
-        safe = None
-        if marker in text:
-            try:
-                safe = json.loads(text.split(marker, 1)[1])
-            except ValueError:
-                safe = {"reason": text[:LOG_CHARS]}
-            if not isinstance(safe, dict):
-                safe = {"reason": text[:LOG_CHARS]}
-            safe = bounded(safe)
         line = cut(text)
         with self.lock:
             vehicle = self._vehicle(sample.key_expr)
             if vehicle is None:
                 return
             self.fleets[vehicle.fleet].log.append(line)
-            if safe is not None:
-                vehicle.safe = safe
-            elif not text.startswith("info: "):
+            if not text.startswith("info: "):
                 vehicle.reason = line
+
+    def _on_event(self, sample: zenoh.Sample) -> None:
+        """A rig's typed safety event (:mod:`fleet.bus.events`): the vehicle is safe once it is down."""
+        msg = self.drops.decode(sample.payload.to_bytes())
+        with self.lock:
+            vehicle = self._vehicle(sample.key_expr)
+            if vehicle is None:
+                return
+            try:
+                event = decode_event(msg, vehicle.id, vehicle.index)
+            except EventError as exc:
+                self.drops.drop(exc.reason, str(exc))
+                return
+            if event.kind == "safe_state":
+                vehicle.safe = event.model_dump(exclude_none=True)
 
     def _on_control(self, sample: zenoh.Sample) -> None:
         msg = self.drops.decode(sample.payload.to_bytes())

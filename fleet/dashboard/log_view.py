@@ -3,19 +3,18 @@
 The log is cut into :data:`BUCKETS` intervals of equal length; each becomes one frame with the
 min / max / last of every signal per vehicle, exactly as the live tap sends them, so the page
 draws a log with the same code as a live run. The state message comes from ``report.json``
-(status, the rigs' safe_state events in ``bus_messages``) and the per-tick timing of bus runs.
+(status, the rigs' typed ``safety_events``) and the per-tick timing of bus runs.
 """
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import numpy as np
 
 import vehicles
 from ..runfolder import RunFolder, read_run
-from .bus_tap import cut, finite, link_health
+from .bus_tap import bounded, cut, finite, link_health
 
 BUCKETS = 1500
 LOG_LINES = 500  # the last bus messages of a report shown (each cut like the live log's lines)
@@ -64,7 +63,7 @@ def state(run: RunFolder) -> dict:
     ticks = int(round(doc_run["duration"] * doc_run["control_rate"])) + 1 if doc_run else run.ticks
     messages = report.get("bus_messages")
     messages = messages if isinstance(messages, list) else []
-    safe = _safe_events(messages)
+    safe = _safe_events(report)
     timing = report.get("timing") or {}
     vehicles_out = {}
     for i, vid in enumerate(run.vehicles):
@@ -105,14 +104,10 @@ def _experiment_run(path: Path) -> dict | None:
         return None
 
 
-def _safe_events(messages: list[str]) -> dict[str, dict]:
-    """The rigs' safe_state events, by vehicle, from a report's ``bus_messages``."""
-    events = {}
-    for text in messages:
-        if "safe state reached: " in text:
-            try:
-                event = json.loads(text.split("safe state reached: ", 1)[1])
-                events[event["vehicle"]] = event
-            except (ValueError, KeyError):
-                continue
-    return events
+def _safe_events(report: dict) -> dict[str, dict]:
+    """The rigs' typed ``safe_state`` events, by vehicle, from a report's ``safety_events``."""
+    events = report.get("safety_events")
+    if not isinstance(events, dict):
+        return {}
+    return {str(vid): bounded(kinds["safe_state"]) for vid, kinds in events.items()
+            if isinstance(kinds, dict) and isinstance(kinds.get("safe_state"), dict)}
