@@ -254,7 +254,7 @@ def idle_dashboard(tmp_path_factory):
         stop_port = int(re.findall(r"stop endpoint http://[^:]+:(\d+)/", log.read_text())[0])
         session = open_client([endpoint], timeout=30.0)
         aborts = []
-        sub = session.declare_subscriber("helilab/origin-lab/control", lambda s: aborts.append(
+        sub = session.declare_subscriber("helilab/origin-lab/abort", lambda s: aborts.append(
             int(wire.decode(s.payload.to_bytes()).payload[0])))
         control = Outbox(session, "helilab/origin-lab/control", wire.Kind.CONTROL)
         control.send([Control.START, 5, 0.0])

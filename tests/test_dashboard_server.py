@@ -48,12 +48,12 @@ def guard(token: str) -> Guard:
 
 
 class Controls:
-    """What arrives on ``helilab/<fleet>/control`` of every fleet, decoded, by fleet."""
+    """What arrives on ``helilab/<fleet>/abort`` (the dashboard's stop) of every fleet, decoded, by fleet."""
 
     def __init__(self, session):
         self.lock = threading.Lock()
         self.got: list[tuple[str, wire.Message]] = []
-        self.sub = session.declare_subscriber("helilab/*/control", self._on)
+        self.sub = session.declare_subscriber("helilab/*/abort", self._on)
 
     def _on(self, sample) -> None:
         with self.lock:

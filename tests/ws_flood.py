@@ -35,13 +35,13 @@ from fleet.dashboard.guard import encode_token
 
 
 class Aborts:
-    """ABORTs arriving on ``helilab/<fleet>/control`` of ``session``, with their arrival times
+    """ABORTs arriving on ``helilab/<fleet>/abort`` (the dashboard's stop) of ``session``, with their arrival times
     (``time.perf_counter``)."""
 
     def __init__(self, session, fleet: str):
         self.cond = threading.Condition()
         self.times: list[float] = []
-        self.sub = session.declare_subscriber(f"helilab/{fleet}/control", self._on)
+        self.sub = session.declare_subscriber(f"helilab/{fleet}/abort", self._on)
 
     def _on(self, sample) -> None:
         now = time.perf_counter()
