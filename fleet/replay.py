@@ -126,7 +126,7 @@ def _rate(t: np.ndarray) -> float:
 
 
 def _truth_rows(run: RunFolder, widths: list[tuple[int, int]]) -> list[np.ndarray]:
-    """Per vehicle, the ``truth`` rows (T, n+m+2p+3) of the run (see fleet.bus.rig.RigRun): the recorded
+    """Per vehicle, the ``truth`` rows (T, n+m+2p+4) of the run (see fleet.bus.rig.RigRun): the recorded
     timing of a bus run, zeros (no transport) for a simulation."""
     a, tm = run.arrays, run.timing
     rows = []
@@ -136,6 +136,7 @@ def _truth_rows(run: RunFolder, widths: list[tuple[int, int]]) -> list[np.ndarra
             timing = np.stack([latency, np.nan_to_num(tm["jitter"][:, i]), tm["miss"][:, i]], axis=1)
         else:
             timing = np.zeros((run.ticks, 3))
+        timing = np.concatenate([np.full((run.ticks, 1), -1.0), timing], axis=1)  # board sample: none
         rows.append(np.concatenate([a["x"][:, i, :n], a["u"][:, i, :m], a["c"][:, i], a["xi"][:, i], timing], axis=1))
     return rows
 

@@ -15,6 +15,7 @@ from test_export import run_folder
 
 from fleet.bus import wire
 from fleet.bus.presence import announce_rig, list_rigs
+from fleet.bus.rigrun import truth_width
 from fleet.bus.session import free_tcp_port, open_client, tcp_endpoint
 
 
@@ -81,10 +82,11 @@ def test_replay_republishes_every_tick_at_its_time(tmp_path, router):
         assert np.all(np.diff(sent) >= 0)
         assert abs((sent[-1] - sent[0]) - log["t"][-1] / 2) < 0.2
         assert np.percentile(sent - schedule, 50) < 0.02
-        truth = np.concatenate([m.payload.reshape(-1, 6 + 2 + 2 + 2 + 3) for m, _ in got[f"{vid}/truth"]])
+        truth = np.concatenate([m.payload.reshape(-1, truth_width(6, 2, 2)) for m, _ in got[f"{vid}/truth"]])
         assert got[f"{vid}/truth"][0][0].tick == 0 and truth.shape[0] == T
         np.testing.assert_array_equal(truth[:, :6], log["x"][:, i])
         np.testing.assert_array_equal(truth[:, -3:], 0.0)  # a simulation: no transport, no latency
+        np.testing.assert_array_equal(truth[:, -4], -1.0)  # nor a board clock
         codes = [int(m.payload[0]) for m, _ in got[f"{vid}/status"]]
         assert codes[0] == 2 and codes[-1] == 3  # RUNNING, then DONE
 

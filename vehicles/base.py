@@ -13,8 +13,8 @@ Conventions (all vehicle types):
   100 vehicles is one call.
 * The performance output is linear in the state, ``z = H x``.
 * A type registers itself in its own module with :func:`vehicles.registry.register`; besides its
-  model it declares the rig's safety defaults, its display units and the bus drivers that can
-  fly it (class attributes below).
+  model it declares the rig's safety defaults and its display units (class attributes below);
+  which rig drivers can fly it, each driver decides (``fleet.bus.drivers``).
 """
 
 from __future__ import annotations
@@ -253,8 +253,6 @@ class VehicleType(ABC):
     #: outputs whose figures show absolute values (the trim state added back to the deviation), as
     #: the type's paper plots them (e.g. Pallett & Ahmad's stand altitude 0.75 -> 1.20 m)
     absolute_outputs: ClassVar[tuple[str, ...]] = ()
-    #: bus rig drivers (``fleet rig --driver``) that can fly this type
-    drivers: ClassVar[tuple[str, ...]] = ("sim",)
     #: the input whose feedback a structured pole placement restricts to chosen states
     #: (``throttle_states`` of :func:`designs.pole_placement.pole_placement_gain`), or None
     throttle_input: ClassVar[str | None] = None

@@ -111,7 +111,6 @@ class Tandem3DOF(VehicleType):
         "inputs": {"V_f": [-5.0, 5.0], "V_b": [-5.0, 5.0]},
         "landing": -25.0, "descent_rate": 15.0, "off_inputs": [0.0, 0.0], "descent_weights": [[100, 50, 10, 10, 1, 10], 1.0],
     }
-    drivers = ("sim", "quanser")
     rhs = staticmethod(rhs)
     jac = staticmethod(jac)
 

@@ -164,7 +164,6 @@ class VStandRotor(VehicleType):
         "landing": 0.55, "descent_rate": 0.1, "off_inputs": [1100.0, 1319.0], "descent_weights": [500.0, 0.25],
         "settle": 5.0,
     }
-    drivers = ("sim",)
     #: the input a structured pole placement restricts (designs.pole_placement.pole_placement_gain)
     throttle_input = "u_th"
     rhs = staticmethod(rhs)

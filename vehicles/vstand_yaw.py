@@ -99,7 +99,6 @@ class VStandYaw(VehicleType):
         "inputs": {"u1": [0.0, 10.0], "u2": [0.0, 10.0]},
         "landing": 1.8, "descent_rate": 0.1, "off_inputs": [0.0, 0.0], "descent_weights": [[100, 10, 10, 1], 1.0],
     }
-    drivers = ("sim",)
     rhs = staticmethod(rhs)
     jac = staticmethod(jac)
 

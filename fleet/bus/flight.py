@@ -14,7 +14,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .drivers import Driver, DriverError, SimDriver
+from .drivers import Driver, DriverError
 from .keys import vehicle_key
 from .protocol import Outbox, Status
 from .rigrun import RigRun, TruthBatcher, truth_batch
@@ -34,9 +34,10 @@ class Flight:
         self.Ts, self.ticks, self.realtime = exp.control_period, exp.run.ticks, realtime
         vt = exp.vehicles[index].vtype
         self.outputs = list(vt.output_states)
-        x0 = driver.x0_design if isinstance(driver, SimDriver) else np.zeros(vt.n)
-        u0 = driver.u0.copy() if isinstance(driver, SimDriver) else np.zeros(vt.m)
-        self.run = RigRun(index, vt, driver, safety, realtime, u0, x0, exp.run.divergence_limit)
+        # the divergence check is relative to the driver's trim; before its first command the vehicle
+        # holds the driver's initial input (motors off on hardware)
+        self.run = RigRun(index, vt, driver, safety, realtime, driver.initial_input(), driver.trim[0],
+                          exp.run.divergence_limit)
         self.rate = exp.run.control_rate
         self.flying = False
         self.descent: Descent | None = None

@@ -286,6 +286,13 @@ class RealtimeHost:
         if not self.enabled:
             return self
         s = self.settings
+        if not sys.platform.startswith("linux"):  # Windows, macOS: the run flies without them
+            selected = {"wake_latency": s.wake_latency, "mlockall": s.mlockall, "affinity": s.affinity is not None,
+                        "fifo": bool(s.fifo)}
+            why = f"unavailable: Linux-only (this is {sys.platform})"
+            self.states.update({k: why for k, on in selected.items() if on})
+            self.states["timer_slack_ns"] = "unavailable"
+            return self
         self._wake.__enter__()
         self.states["wake_latency"] = self._wake.state
         if s.mlockall:

@@ -4,7 +4,7 @@ A live rig holds a liveliness token ``helilab/<fleet>/rigs/<vehicle>`` and answe
 on ``helilab/<fleet>/<vehicle>/meta`` with JSON metadata::
 
     {"fleet": "lab", "id": "heli1", "type": "tandem3dof", "parameters": {"m_h": 1.4},
-     "rate_hz": 100.0, "driver": "sim",
+     "rate_hz": 100.0, "driver": <the rig's driver name>,
      "software": {"helilab": "0.1.0", "zenoh": "1.10.2", "wire": 1}, "host": "heli1"}
 
 ``host``: the bundle name of the rig host the vehicle flies in (:func:`fleet.bus.keys.host_name`),

@@ -34,6 +34,7 @@ from ..experiment import Experiment
 from ..reference import reference_signal
 from ..runlog import RunLog
 from .keys import vehicle_key
+from .rigrun import TRUTH_TAIL, TRUTH_TAIL_BEFORE_BOARD, truth_width
 from .origin import Origins
 from .wire import DropCounter, Kind, Message
 
@@ -153,6 +154,7 @@ class TruthTable:
         self.latency = np.full((T, N), np.nan)
         self.jitter = np.full((T, N), np.nan)
         self.miss = np.zeros((T, N), dtype=bool)
+        self.board_sample = np.full((T, N), -1.0)  # -1: no board clock (fleet.bus.rigrun.RigRun)
         self.have_truth = np.zeros((T, N), dtype=bool)
         self.drops = DropCounter("recorder")
         self.lock = threading.Lock()
@@ -167,7 +169,9 @@ class TruthTable:
             self.drops.drop("kind", f"{msg.kind.name} of vehicle {i} on a truth key")
             return False
         n, m = self.n[i], self.m[i]
-        width = n + m + 2 * p + 3
+        width = truth_width(n, m, p)
+        if msg.payload.size % width:  # a run recorded before rows had the board sample column
+            width -= TRUTH_TAIL - TRUTH_TAIL_BEFORE_BOARD
         rows = msg.payload.size // width
         if rows == 0 or msg.payload.size != rows * width or msg.tick + rows > self.ticks:
             self.drops.drop("length", f"truth of vehicle {i}: {msg.payload.size} values at tick {msg.tick}")
@@ -179,6 +183,8 @@ class TruthTable:
             self.u[ticks, i, :m] = values[:, n : n + m]
             self.c[ticks, i] = values[:, n + m : n + m + p]
             self.xi[ticks, i] = values[:, n + m + p : n + m + 2 * p]
+            if width == truth_width(n, m, p):
+                self.board_sample[ticks, i] = values[:, -4]
             latency, jitter, miss = values[:, -3], values[:, -2], values[:, -1]
             self.latency[ticks, i] = np.where(latency != -1.0, latency, np.inf)  # inf: no command within 2 periods
             self.jitter[ticks, i] = jitter
@@ -245,7 +251,20 @@ class TruthTable:
             "overruns": int(np.sum(jit > self.exp.control_period * 1e6)) if mode == "realtime" else 0,
             "lost": int(np.sum(~np.isfinite(lat))),
             "samples": int(np.isfinite(lat).sum()),
+            "board_staleness_periods": self.staleness(kept),
         }
+
+    def staleness(self, kept: int) -> dict[str, int]:
+        """Per vehicle on a board-paced driver: the largest age, in periods, of a tick's measurement (tick
+        index minus the board sample it came from, relative to tick 0; 0 = every reading fresh)."""
+        out = {}
+        for i, v in enumerate(self.exp.vehicles):
+            b = self.board_sample[:kept, i]
+            have = np.nonzero(self.have_truth[:kept, i] & (b >= 0))[0]
+            if have.size:
+                age = (have - b[have]) - (have[0] - b[have[0]])
+                out[v.id] = int(age.max())
+        return out
 
 
 def _stats(values: np.ndarray) -> dict | None:

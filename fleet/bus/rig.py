@@ -28,7 +28,8 @@ import zenoh
 
 from ..experiment import ExperimentError, resolve_experiment
 from ..pipeline import prepare
-from .drivers import DriverError, QuanserConfig, QuanserDriver, SimDriver
+from .drivers import DriverContext, DriverError
+from .drivers.registry import SIMULATION, get_driver
 from .bundles import bundle_host
 from .flight import Flight
 from .hosttuning import RealtimeHost, settings_line
@@ -53,7 +54,7 @@ class RigSpec:
     vehicle: str
     vehicle_type: str
     params: dict[str, float] = field(default_factory=dict)
-    driver: str = "sim"
+    driver: str = SIMULATION
     rig_config: str | None = None
 
 
@@ -140,27 +141,45 @@ class RigProcess(BusNode):
                 self.check_match(spec, exp, index)
                 safety = SafetySupervisor(SafetyConfig.for_vehicle(spec.vehicle_type, spec.rig_config),
                                           exp.vehicles[index].vtype, prep.models[index], exp.control_period)
-                if spec.driver == "quanser" and spec.rig_config is None:
-                    raise DriverError(f"{vid}: driver 'quanser' needs a rig configuration file (encoder and "
-                                      "DAC channels, gains)")
-                if spec.driver not in ("sim", "quanser"):
-                    raise DriverError(f"{vid}: unknown driver {spec.driver!r} (sim, quanser)")
+                cls = get_driver(spec.driver)
+                if cls.capabilities.needs_rig_config and spec.rig_config is None:
+                    raise DriverError(f"{vid}: driver {spec.driver!r} needs a rig configuration file (its "
+                                      "channels and gains)")
+                if self.mode != "realtime" and not cls.capabilities.lockstep:
+                    raise DriverError(f"{vid}: driver {spec.driver!r} drives real hardware: lockstep is refused (a "
+                                      "board's watchdog does not wait for a command); run with --mode realtime")
             except (ProtocolError, ExperimentError, DriverError, SafetyConfigError, ValueError) as exc:
                 self.status(Status.REFUSED, 0, str(exc), [vid])
                 continue
             accepted.append((vid, spec, index, safety))
         self.exp = exp
-        simulated = [index for _, spec, index, _ in accepted if spec.driver == "sim"]
+        classes = {vid: get_driver(spec.driver) for vid, spec, _, _ in accepted}
+        simulated = [index for vid, _, index, _ in accepted if classes[vid].capabilities.truth_plant]
         group = SimGroup(exp, simulated, [prep.models[i] for i in simulated]) if simulated else None
-        flights = []
+        flights, pacer = [], None
         for vid, spec, index, safety in accepted:
+            cls = classes[vid]
             try:
-                driver = SimDriver(exp, index, prep.models[index], group) if spec.driver == "sim" else \
-                    QuanserDriver(QuanserConfig.load(spec.rig_config, exp.control_period))
+                if cls.capabilities.board_paced and pacer is not None:
+                    raise DriverError(f"{vid}: this rig host is paced by the board of {pacer}; fly a second board's "
+                                      "vehicle in a rig process of its own")
+                driver = cls.build(DriverContext(exp, index, prep.models[index], spec.rig_config, group))
                 driver.open()
             except (DriverError, ValueError) as exc:
                 self.status(Status.REFUSED, 0, str(exc), [vid])
                 continue
+            for note in getattr(driver, "notes", ()):
+                self.info(f"{vid}: {note}", vid)
+            try:  # it rests with its motors off: the counters are set to the configured resting angles
+                rest = driver.configured_rest()
+                if rest is not None:
+                    driver.zero_at_rest(rest)
+            except DriverError as exc:
+                driver.close()
+                self.status(Status.REFUSED, 0, f"{vid}: {exc}", [vid])
+                continue
+            if cls.capabilities.board_paced:
+                pacer = vid
             flights.append(Flight(self, vid, index, exp, driver, safety, self.mode == "realtime"))
         self.group = group if any(f.driver.simulated for f in flights) else None
         return flights, 0 if flights else 3
@@ -289,13 +308,28 @@ class RigProcess(BusNode):
     def tick_loop(self, flights: list[Flight], t_start: float, Ts: float, ticks: int, realtime: bool) -> None:
         """Ticks 0 .. ticks (the pass at ``ticks`` only closes the last tick) while any vehicle flies;
         vehicles that faulted descend meanwhile, one period per pass."""
-        k = 0
+        k, first_sample = 0, None
         while k <= ticks:
             flying = [f for f in flights if f.flying]
             if not flying:
                 return
             jitter, skip = 0.0, 0
-            if realtime:  # tick k is due at t_start + k Ts on every rig of the fleet
+            pacer = next((f for f in flying if f.driver.capabilities.board_paced), None) if realtime else None
+            if pacer is not None and k < ticks:  # the board is the clock: its sample j is tick j
+                if k == 0:
+                    _sleep_until(t_start)  # its task starts at the run's start
+                try:
+                    j = pacer.driver.next_sample()  # blocks on the board's next sample, the newest of those due
+                except DriverError as exc:
+                    pacer.run.fail(str(exc), 5)
+                    j = None
+                if j is not None:
+                    first_sample = j - k if first_sample is None else first_sample
+                    jitter = time.time() - (t_start + k * Ts)
+                    # after a stall every sample due was read and the newest kept: the ticks of the others
+                    # fly on the held input without publishing (misses), as an overrun of the OS timer
+                    skip = min(max(0, j - first_sample - k), ticks - k)
+            elif realtime:  # tick k is due at t_start + k Ts on every rig of the fleet
                 due = t_start + k * Ts
                 _sleep_until(due)
                 jitter = time.time() - due

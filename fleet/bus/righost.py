@@ -6,7 +6,7 @@ Example::
       - id: heli1
         vehicle: tandem3dof          # vehicle type
         params: liu2006              # shipped parameter set or YAML file (default: the type's default set)
-        driver: sim                  # sim or quanser (default sim)
+        driver: sim                  # fleet rig --driver NAME (default: the simulated truth plant)
       - id: heli2
         vehicle: tandem3dof
         params: heli2-params.yaml    # relative paths are relative to this file
@@ -20,12 +20,13 @@ names the file and the YAML path (``vehicles[1].driver``) or the vehicle id.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated
 
 from pydantic import Field, field_validator
 
 from ..config import ConfigError, load
 from ..config.base import Spec
+from .drivers.registry import SIMULATION, driver_names
 from .keys import KeyNameError, check_vehicle
 
 
@@ -35,8 +36,15 @@ class HostedRig(Spec):
     id: str = Field(description="vehicle id in the experiment's fleet (e.g. heli2)")
     vehicle: str = Field(description="vehicle type (fleet model --list)")
     params: str | None = Field(None, description="parameter set: shipped name or YAML file")
-    driver: Literal["sim", "quanser"] = "sim"
+    driver: str = Field(SIMULATION, description="rig driver (fleet.bus.drivers.registry)")
     rig_config: str | None = Field(None, description="rig configuration file (safety; board settings for quanser)")
+
+    @field_validator("driver")
+    @classmethod
+    def _known_driver(cls, v: str) -> str:
+        if v not in driver_names():
+            raise ValueError(f"unknown driver {v!r}; known: {', '.join(driver_names())}")
+        return v
 
     @field_validator("id")
     @classmethod

@@ -9,6 +9,17 @@ from .protocol import Outbox
 from .safety import SafetySupervisor
 
 
+#: values after the integral state in a ``truth`` row: board sample, latency, jitter, miss
+TRUTH_TAIL = 4
+#: the same before the board sample column (runs recorded by earlier versions)
+TRUTH_TAIL_BEFORE_BOARD = 3
+
+
+def truth_width(n: int, m: int, p: int) -> int:
+    """Values per ``truth`` row of a vehicle with n states, m inputs, p outputs (:class:`RigRun`)."""
+    return n + m + 2 * p + TRUTH_TAIL
+
+
 def truth_batch(rate_hz: float) -> int:
     """Ticks per ``truth`` message: about 100 messages per second per rig, at least one tick."""
     return max(1, int(rate_hz // 100))
@@ -26,7 +37,10 @@ class RigRun:
     published (:meth:`final_rows`).
 
     ``truth`` row of tick k: ``[true state (n), input applied (m), command c (p), integral
-    state xi (p), latency s (-1 = no command within two periods), jitter s, miss 0/1]``.
+    state xi (p), board sample (the index of the board sample the tick's measurement came from, 0 =
+    the run's first; -1 = a driver without a board clock), latency s (-1 = no command within two
+    periods), jitter s, miss 0/1]``. Staleness of tick k's measurement: ``k - board sample`` minus its
+    value at tick 0, in periods.
     """
 
     def __init__(self, index: int, vtype, driver: Driver, safety: SafetySupervisor, realtime: bool,
@@ -51,9 +65,9 @@ class RigRun:
         (a violation faults the run) and start its row; ``deadline``: wall time (s) after which
         its command is late (realtime)."""
         y = self.driver.read_sensors() if read else self.driver.truth()
-        row = np.empty(self.n + self.m + 2 * self.p + 3)
+        row = np.empty(truth_width(self.n, self.m, self.p))
         row[: self.n] = self.driver.truth()
-        row[-3:] = (-1.0, jitter, 1.0)
+        row[-4:] = (self.driver.sample_index, -1.0, jitter, 1.0)
         self.rows[k] = row
         self.k, self.applied = k, False
         self.deadline_ns = None if deadline is None else int(deadline * 1e9)
@@ -111,7 +125,7 @@ class RigRun:
     def _apply(self) -> None:
         row = self.rows[self.k]
         row[self.n : self.n + self.m] = self.u
-        row[self.n + self.m : -3] = self.tracked
+        row[self.n + self.m : -TRUTH_TAIL] = self.tracked
         self.driver.write_actuators(self.u)
         self.driver.step()
         self.applied = True

@@ -27,6 +27,7 @@ from tqdm import tqdm
 from ..experiment import Experiment
 from ..output import resolved_document
 from ..runlog import RunLog
+from .drivers.registry import SIMULATION
 from .hosttuning import RealtimeHost, settings_from_log
 from .logbook import LogBook
 from .keys import fleet_key, parse_rig_key, parse_vehicle_key, rig_key, vehicle_key
@@ -280,7 +281,7 @@ class Supervisor:
         if self.plan.layout == "per-vehicle":
             for v in rigs:
                 self._start(base + rig_start + ["--id", v.id, "--vehicle", v.vtype.name, "--params",
-                                                str(self.workdir / f"{v.id}-params.yaml"), "--driver", "sim",
+                                                str(self.workdir / f"{v.id}-params.yaml"), "--driver", SIMULATION,
                                                 *(["--rig-config", str(rig_config)] if rig_config else [])],
                             f"{v.id}-rig", f"rig {v.id}")
             for vid in agents:
@@ -290,7 +291,7 @@ class Supervisor:
             common.append("--direct")  # the two hosts link directly: states and commands skip the router hop
             rig_start.append("--direct")
         if rigs:
-            host = [{"id": v.id, "vehicle": v.vtype.name, "params": f"{v.id}-params.yaml", "driver": "sim",
+            host = [{"id": v.id, "vehicle": v.vtype.name, "params": f"{v.id}-params.yaml", "driver": SIMULATION,
                      **({"rig_config": rig_config.name} if rig_config else {})} for v in rigs]
             (self.workdir / "rig-host.yaml").write_text(yaml.safe_dump({"vehicles": host}, sort_keys=False))
             self._start(base + rig_start + ["--host", str(self.workdir / "rig-host.yaml")], "host-rig",

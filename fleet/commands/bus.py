@@ -39,7 +39,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help=f"vehicle type: {', '.join(vehicles.type_names())}")
     p.add_argument("--params", action="append", metavar="FILE_OR_SET",
                    help="parameter set of the rig (shipped name or YAML file; default: the type's default set)")
-    p.add_argument("--driver", action="append", choices=["sim", "quanser"], help="plant driver (default sim)")
+    p.add_argument("--driver", action="append", metavar="NAME",
+                   help="plant driver, by its name in the driver registry (default: the simulated truth plant; "
+                        "built-in and plug-in drivers: docs/drivers.md)")
     p.add_argument("--rig-config", action="append", metavar="FILE",
                    help="rig configuration: safety settings, and the board (channels, gains) for real drivers")
     p.add_argument("--connect-timeout", type=float, default=math.inf, metavar="SECONDS",
@@ -152,6 +154,7 @@ def per_id(args: argparse.Namespace, option: str, ids: list[str], default=None) 
 def rig_specs(args: argparse.Namespace) -> list:
     """The vehicles of ``fleet rig`` (``--id`` options or ``--host FILE``), each checked before the
     process joins the bus; errors name the vehicle (and the file and YAML path)."""
+    from ..bus.drivers.registry import SIMULATION
     from ..bus.keys import check_vehicle
     from ..bus.righost import load_rig_host
     from ..bus.rig import RigSpec
@@ -170,14 +173,12 @@ def rig_specs(args: argparse.Namespace) -> list:
         if len(set(ids)) != len(ids):
             raise ValueError(f"--id: each vehicle at most once (got {', '.join(ids)})")
         rows = list(zip(ids, per_id(args, "vehicle", ids), per_id(args, "params", ids),
-                        per_id(args, "driver", ids, "sim"), per_id(args, "rig-config", ids)))
+                        per_id(args, "driver", ids, SIMULATION), per_id(args, "rig-config", ids)))
     specs = []
     for vid, type_name, param_set, driver, rig_config in rows:
         check_vehicle(vid)
         try:
             vtype = vehicles.get_type(type_name)
-            if driver not in vtype.drivers:
-                raise ValueError(f"driver {driver}: cannot fly a {vtype.name} (its drivers: {', '.join(vtype.drivers)})")
             params = vehicles.instance_params(vtype, [vehicles.load_param_set(param_set or vtype.default_param_set,
                                                                                vtype)], None, ["--params"]).row(0)
             check_rig_config(driver, rig_config, vtype)
@@ -189,20 +190,16 @@ def rig_specs(args: argparse.Namespace) -> list:
 
 def check_rig_config(driver: str, rig_config: str | None, vtype) -> None:
     """Everything a rig will need is checked before it announces itself: its safety settings (merged
-    onto the type's defaults) and, for a real driver, its hardware configuration and SDK."""
-    from ..bus.drivers import DriverError, QuanserConfig, QuanserDriver
+    onto the type's defaults) and its driver's configuration (a real driver's hardware keys and SDK)."""
+    from ..bus.drivers import DriverError
+    from ..bus.drivers.registry import get_driver
     from ..bus.safety import SafetyConfig
 
     SafetyConfig.for_vehicle(vtype.name, rig_config)
-    if driver == "quanser":
-        if rig_config is None:
-            raise ValueError("--driver quanser needs --rig-config FILE (encoder and DAC channels, gains; README "
-                             "'The bus')")
-        try:
-            QuanserConfig.load(rig_config, 1.0)
-            QuanserDriver.check_sdk()
-        except DriverError as exc:
-            raise ValueError(str(exc)) from None
+    try:
+        get_driver(driver).check_config(rig_config, vtype)
+    except DriverError as exc:
+        raise ValueError(str(exc)) from None
 
 
 def agent(args: argparse.Namespace) -> int:

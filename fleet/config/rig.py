@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from typing import Annotated, Literal
 
-from pydantic import Field, field_validator
+from pydantic import Field, field_validator, model_validator
 
 from .base import NonNegative, Positive, Spec
 
@@ -43,32 +43,47 @@ class SafetyOverrides(Spec):
     _check_envelope = field_validator("envelope", "inputs")(classmethod(lambda cls, v: _ordered(v)))
 
 
-class QuanserSpec(Spec):
-    """A Quanser 3-DOF helicopter on a HIL board (``tandem3dof`` conventions).
+Channels = Annotated[list[Annotated[int, Field(ge=0)]], Field(min_length=1, max_length=16)]
+PerChannel = Annotated[list[float], Field(min_length=1, max_length=16)]
 
-    ``encoder_channels`` in state order of the angles (elevation, pitch, travel), ``counts_per_rev`` and
-    ``encoder_sign`` per channel, ``encoder_offset`` (rad, the angle at the resting position),
-    ``analog_channels`` (front, back motor), ``amplifier_gain`` (motor volts per DAC volt), ``dac_limits``
-    (V at the DAC), ``rate_filter`` (time constant of the first-order filter on the finite-difference
-    rates, s; 0 = raw differences).
+
+class QuanserSpec(Spec):
+    """A vehicle on a Quanser HIL board.
+
+    ``encoder_channels`` in the order of the vehicle type's angle states (``tandem3dof``: elevation,
+    pitch, travel; one per angle state), ``counts_per_rev``, ``encoder_sign`` and ``encoder_offset``
+    (rad, the angle at the resting position: the counters are set there at arm time) per encoder
+    channel, ``analog_channels`` in the order of the inputs (``tandem3dof``: front, back motor),
+    ``amplifier_gain`` (input units per DAC volt), ``dac_limits`` (V at the DAC), ``rate_filter``
+    (time constant of the first-order filter on the finite-difference rates, s; 0 = raw differences).
     """
 
     board_type: str
     board_id: str = "0"
-    encoder_channels: Annotated[list[Annotated[int, Field(ge=0)]], Field(min_length=3, max_length=3)]
-    counts_per_rev: Annotated[list[Positive], Field(min_length=3, max_length=3)]
-    encoder_sign: Annotated[list[Literal[-1, 1]], Field(min_length=3, max_length=3)] = [1, 1, 1]
-    encoder_offset: Annotated[list[float], Field(min_length=3, max_length=3)] = [0.0, 0.0, 0.0]
-    analog_channels: Annotated[list[Annotated[int, Field(ge=0)]], Field(min_length=2, max_length=2)]
+    encoder_channels: Channels
+    counts_per_rev: Annotated[list[Positive], Field(min_length=1, max_length=16)]
+    encoder_sign: Annotated[list[Literal[-1, 1]], Field(min_length=1, max_length=16)] | None = None
+    encoder_offset: PerChannel | None = None
+    analog_channels: Channels
     amplifier_gain: Positive
     dac_limits: Interval = [-5.0, 5.0]
     rate_filter: NonNegative = 0.0
     clock: int = Field(0, description="the board clock that paces the encoder reads (Quanser Clock: 0 = "
                        "HARDWARE_CLOCK_0, negative = system clocks)")
     task_buffer: Annotated[float, Field(gt=0, le=10)] = Field(
-        0.05, description="s of samples the board buffers; a rig further behind faults (buffer overflow)")
+        0.05, description="s of samples the board buffers; a rig further behind restarts its task (buffer overflow)")
     watchdog: Annotated[float, Field(gt=0, le=10)] = Field(
         0.1, description="s: the board's own watchdog drops the amplifiers to 0 V when the rig stops reloading it")
+
+    @model_validator(mode="after")
+    def _per_channel(self):
+        n = len(self.encoder_channels)
+        self.encoder_sign = self.encoder_sign or [1] * n
+        self.encoder_offset = self.encoder_offset or [0.0] * n
+        for key in ("counts_per_rev", "encoder_sign", "encoder_offset"):
+            if len(getattr(self, key)) != n:
+                raise ValueError(f"{key}: one value per encoder channel ({n}), got {len(getattr(self, key))}")
+        return self
 
     @field_validator("board_id", mode="before")
     @classmethod

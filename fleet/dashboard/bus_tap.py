@@ -38,6 +38,7 @@ import vehicles
 from ..bus.keys import KeyNameError, fleet_key, parse_vehicle_key, vehicle_key
 from ..bus.presence import list_rigs
 from ..bus.protocol import Control, Outbox, ProtocolError, Role, Status, fetch_config
+from ..bus.rigrun import truth_width
 from ..bus.wire import DropCounter, Kind
 
 log = logging.getLogger(__name__)
@@ -298,7 +299,7 @@ class BusTap:
         """One truth message: z, u, c, link health of its rows (see :class:`fleet.bus.rig.RigRun`)."""
         info = vehicle.info
         n, m, p = info.n, info.m, info.p
-        width = n + m + 2 * p + 3
+        width = truth_width(n, m, p)
         if msg.kind != Kind.STATE or msg.payload.size == 0 or msg.payload.size % width:
             self.drops.drop("length", f"truth of {vehicle.key}: {msg.payload.size} values, rows of {width}")
             return
