@@ -169,7 +169,8 @@ class RigProcess(BusNode):
                 self.status(Status.REFUSED, 0, str(exc), [vid])
                 continue
             for note in getattr(driver, "notes", ()):
-                self.info(f"{vid}: {note}", vid)
+                self.say(note, vid)
+                self.info(note, vid)
             try:  # it rests with its motors off: the counters are set to the configured resting angles
                 rest = driver.configured_rest()
                 if rest is not None:

@@ -34,8 +34,11 @@ INFINITE = 0x7FFFFFFF
 #: IntegerProperty.NUMBER_OF_ANALOG_OUTPUTS, NUMBER_OF_DIGITAL_OUTPUTS
 ANALOG_OUTPUTS, DIGITAL_OUTPUTS = 20, 22
 TRISTATE = 2  # DigitalState.TRISTATE
-#: a read that returns sooner than this fraction of a period found its sample waiting in the buffer
-WAITING = 0.05
+#: a read that lasts longer than this fraction of a period had to wait for the board to take its sample
+#: (a read of samples already in the task buffer takes a USB or RPC round trip, far less)
+WAITED = 0.5
+#: how fast (s/s) the board's clock may run ahead of this host's (crystals: some 1e-5)
+DRIFT = 1e-4
 
 
 @dataclass
@@ -236,46 +239,54 @@ class QuanserDriver(Driver):
         if not self.running:
             self._hil("watchdog_start", self.hil.watchdog_start, self.cfg.watchdog)
             self.running = True
+        # sample i of the task is taken at anchor + i Ts: the anchor is a lower bound (taken before the
+        # start; raised by every read that had to wait), so the samples due are never underestimated
+        self._anchor = self._t_prev = time.monotonic()
+        self._taken = 0
         self._hil("task_start", self.hil.task_start, self.task, self.cfg.clock, 1.0 / self.cfg.sample_period,
                   self._infinite)
-        self._t_task, self._taken, self._t_last = time.monotonic(), 0, None
 
     def next_sample(self) -> int:
         """Block until the board's next sample; read every sample due with it and keep the two newest
-        (the reading and its rate). After a stall the reading is fresh again at once: the samples the
-        rig could not use are counted in :attr:`skipped`. A buffer overflow (the rig fell more than
-        ``task_buffer`` behind) restarts the task; the samples lost are estimated from the wall clock."""
+        (the reading and its rate). Which samples are due follows the board's clock: sample i of the task
+        is taken at ``anchor + i Ts``, the anchor following the board (a read that blocked returned as
+        its sample was taken) but never a stall of this process. After a stall the reading is fresh again
+        at once: the samples the rig could not use are counted in :attr:`skipped`. A buffer overflow (the
+        rig fell more than ``task_buffer`` behind) restarts the task; the samples lost are estimated from
+        the wall clock."""
         if self.task is None:
             raise DriverError("quanser: the board is not open")
         if not self.running:
             self._start()
         Ts = self.cfg.sample_period
         t = time.monotonic()
-        due = 0 if self._t_last is None else int((t - self._t_last) / Ts)  # whole periods since the last sample
-        n = min(due, self.capacity - 1) + 1
+        due = min(max(int((t - self._anchor) / Ts) + 1 - self._taken, 0), self.capacity)  # taken, not yet read
         try:
-            got = self._read(n)
-            if n == 1 and time.monotonic() - t < WAITING * Ts and self._t_last is not None:
-                got = self._read(1, keep=True)  # that one was waiting: the next is the fresh one
+            self._read(max(due, 1))  # every sample waiting, the newest used; none: block on the next
+            t_read = time.monotonic()
         except DriverError as exc:
             if not isinstance(exc.__cause__, self._HILError) or \
                     abs(getattr(exc.__cause__, "error_code", 0)) != BUFFER_OVERFLOW:
                 raise
             self.overflows += 1
-            lost = round((time.monotonic() - self._t_task) / Ts) - self._taken
+            lost = int((time.monotonic() - self._anchor) / Ts) + 1 - self._taken
             base = self._index + 1 + max(0, lost)
             self._hil("task_stop", self.hil.task_stop, self.task)
             self._start()
             self._base = base
             self.skipped += max(0, lost)
-            got = self._read(1)
+            self._read(1)
             self._q_prev = None  # no rate over the gap
-        self._t_last = time.monotonic()
+            t_read = t = time.monotonic()
+        if t_read - t >= WAITED * Ts:  # it waited: its newest sample was taken after t
+            self._anchor = max(self._anchor, t - (self._taken - 1) * Ts)
+        self._anchor -= DRIFT * (t - self._t_prev)  # a board whose clock runs fast is followed too
+        self._t_prev = t
         self._fresh = True
         self._check_watchdog()
         return self._index
 
-    def _read(self, n: int, keep: bool = False) -> int:
+    def _read(self, n: int) -> int:
         """Read n samples from the task buffer; the newest two become the reading (and the rate)."""
         k = len(self._enc)
         try:
@@ -286,7 +297,7 @@ class QuanserDriver(Driver):
         newest = self._angles(self._samples[(n - 1) * k : n * k])
         self._q_prev = self._angles(self._samples[(n - 2) * k : (n - 1) * k]) if n >= 2 else prev
         self._q = newest
-        self.skipped += n - 1 + (1 if keep else 0)
+        self.skipped += n - 1
         self._taken += n
         self._index = self._base + self._taken - 1
         return n

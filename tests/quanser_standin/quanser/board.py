@@ -204,7 +204,8 @@ class Board:
             if args[0] != self.card:
                 raise BoardError(-108)  # BOARD_NOT_FOUND: no card of that type here
             self.owner = client
-            return None
+            self.token = os.urandom(8).hex()
+            return self.token
         if self.owner is not client:
             raise BoardError(INVALID_ARGUMENT)  # a closed card handle
         return getattr(self, "hil_" + name)(*args)
@@ -359,7 +360,10 @@ def serve(board: Board) -> None:
 
 
 def client(board: Board, conn) -> None:
+    """One connection: the process that opened the card, or another thread of it (``attach`` with the
+    card's token: HIL calls from several threads of one process, as the C library allows)."""
     me = object()
+    opener = True
     try:
         while True:
             try:
@@ -368,7 +372,12 @@ def client(board: Board, conn) -> None:
                 return
             try:
                 with board.lock:
-                    if name.startswith("hand_"):
+                    if name == "attach":
+                        if board.owner is None or args[0] != getattr(board, "token", None):
+                            raise BoardError(INVALID_ARGUMENT)
+                        me, opener = board.owner, False
+                        reply = ("ok", None)
+                    elif name.startswith("hand_"):
                         reply = ("ok", board.hand(name[5:], *args))
                     else:
                         reply = ("ok", board.call(me, name, *args))
@@ -378,8 +387,9 @@ def client(board: Board, conn) -> None:
                 reply = ("error", exc.code)
             conn.send(reply)
     finally:
-        with board.lock:
-            board.release(me)
+        if opener:
+            with board.lock:
+                board.release(me)
 
 
 def message(code: int) -> str:

@@ -18,6 +18,7 @@ As strict as the real binding (``quanser/hardware/hil.py``, cffi):
 from __future__ import annotations
 
 import os
+import threading
 from multiprocessing.connection import Client
 
 from .. import board as _board
@@ -88,22 +89,37 @@ class HIL:
 
     def __init__(self, card_type=None, card_identifier="0"):
         self._conn = None
+        self._token = None
+        self._threads = threading.local()  # a connection per thread (a task read blocks only its thread)
+        self._others: list = []
         if card_type is not None:
             self.open(card_type, card_identifier)
+
+    def _link(self):
+        if threading.current_thread() is self._opener:
+            return self._conn
+        conn = getattr(self._threads, "conn", None)
+        if conn is None:
+            conn = self._threads.conn = _connect()
+            self._others.append(conn)
+            conn.send(("attach", (self._token,)))
+            conn.recv()
+        return conn
 
     def _call(self, name: str, *args):
         if self._conn is None:
             raise HILError(-4)
-        self._conn.send((name, args))
-        status, value = self._conn.recv()
+        conn = self._link()
+        conn.send((name, args))
+        status, value = conn.recv()
         if status == "error":
             raise HILError(value)
         return value
 
     def open(self, card_type, card_identifier="0"):
-        self._conn = Client(os.environ["HELILAB_STANDIN_BOARD"], family="AF_UNIX", authkey=_board.AUTHKEY)
+        self._conn, self._opener = _connect(), threading.current_thread()
         try:
-            self._call("open", str(card_type), str(card_identifier))
+            self._token = self._call("open", str(card_type), str(card_identifier))
         except HILError:
             self._conn.close()
             self._conn = None
@@ -116,8 +132,9 @@ class HIL:
         if self._conn is None:
             return
         self._call("close")
-        self._conn.close()
-        self._conn = None
+        for conn in [self._conn, *self._others]:
+            conn.close()
+        self._conn, self._others = None, []
 
     # ------------------------------------------------------------ immediate I/O
     def get_integer_property(self, properties, num_properties, buffer):
@@ -189,6 +206,10 @@ class HIL:
 
     def watchdog_clear(self):
         self._call("watchdog_clear")
+
+
+def _connect():
+    return Client(os.environ["HELILAB_STANDIN_BOARD"], family="AF_UNIX", authkey=_board.AUTHKEY)
 
 
 class _Task:

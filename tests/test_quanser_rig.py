@@ -1,0 +1,187 @@
+"""A Quanser rig through the real command line (``fleet router``, ``fleet rig --driver quanser``,
+``fleet run --backend bus --mode realtime``) on the stand-in board process (tests/quanser_standin): the
+counters are zeroed at rest, the board paces the rig and readings are fresh after a stall, a SIGKILL of
+the rig leaves the board's watchdog to put a Q8-USB's outputs at 0 V, and the next run on that board
+flies. Every process is ended by its PID."""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from procs import fleet_process, kill_pid, stop
+from standin_board import RIG, ROOT, StandinBoard
+
+from fleet.bus.recorder import TruthTable, read_chunks
+from fleet.experiment import load_experiment
+
+pytestmark = [pytest.mark.bus, pytest.mark.slow]
+
+RATE = 200.0
+WATCHDOG = 0.2  # s (QUARC models often use 0.1; this loaded test machine stalls processes for longer)
+BASE = yaml.safe_load((ROOT / "experiments" / "liu2006_elevation_step.yaml").read_text())
+
+
+def experiment(tmp: Path, endpoint: str, duration: float) -> Path:
+    doc = copy.deepcopy(BASE)
+    doc["name"] = f"qrig-{os.getpid()}-{int(time.monotonic() * 1e3) % 100000}"
+    doc["fleet"] = doc["fleet"][:1]
+    doc["design"]["strategies"] = ["serial"]
+    doc["reference"] = {"elevation": [{"step": {"time": 0.5, "magnitude": 5.0}}]}
+    doc["run"] = {"duration": duration, "control_rate": RATE}
+    doc["backend"] = {"type": "bus", "mode": "realtime", "connect": [endpoint], "remote_rigs": ["heli1"],
+                      "rig_timeout": 60, "safety": {"watchdog_time": 1.0}}
+    path = tmp / "exp.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    return path
+
+
+class Lab:
+    """A router, a board and the files of a rig: what a lab has before ``fleet run``."""
+
+    def __init__(self, tmp: Path, initial_counts=(0, 0, 0)):
+        from fleet.bus.session import free_tcp_port, tcp_endpoint
+        from vehicles import get_type, load_param_set
+
+        self.tmp = tmp
+        vt = get_type("tandem3dof")
+        self.params = load_param_set(vt.default_param_set, vt)
+        self.board = StandinBoard(tmp, self.params, initial_counts=initial_counts)
+        self.endpoint = tcp_endpoint(free_tcp_port())
+        self.router = fleet_process("router", "--listen", self.endpoint, log=tmp / "router.log")
+        (tmp / "heli1.yaml").write_text(yaml.safe_dump({"vehicle": "tandem3dof", "params": self.params}))
+        (tmp / "rig.yaml").write_text(yaml.safe_dump({**RIG, "watchdog": WATCHDOG, "rate_filter": 0.01}))
+        self.rigs: list[subprocess.Popen] = []
+
+    def rig(self, fleet: str, log: str) -> subprocess.Popen:
+        with open(self.tmp / log, "w") as out:
+            proc = subprocess.Popen([sys.executable, "-m", "fleet.cli", "rig", "--vehicle", "tandem3dof", "--id",
+                                     "heli1", "--params", str(self.tmp / "heli1.yaml"), "--driver", "quanser",
+                                     "--rig-config", str(self.tmp / "rig.yaml"), "--fleet", fleet, "--connect",
+                                     self.endpoint, "--once"],
+                                    stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=self.board.env)
+        self.rigs.append(proc)
+        return proc
+
+    def run(self, path: Path, out: str) -> subprocess.Popen:
+        return subprocess.Popen([sys.executable, "-m", "fleet.cli", "run", str(path), "--out", str(self.tmp / out),
+                                 "--quiet"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+    def close(self) -> None:
+        for proc in [*self.rigs, self.router]:
+            stop(proc)
+            kill_pid(proc.pid)
+        self.board.stop()
+
+
+@pytest.fixture
+def lab(tmp_path):
+    lab = Lab(tmp_path, initial_counts=(0, 0, 1500))  # the travel counter: the rig was turned by hand before
+    yield lab
+    lab.close()
+
+
+def truth_table(path: Path, out: Path) -> TruthTable:
+    exp = load_experiment(out / "experiment.yaml")
+    table = TruthTable(exp, [np.zeros(6)])
+    for raw in read_chunks(out / "bus" / "truth.chunks")[0]:
+        table.ingest(table.drops.decode(raw))
+    return table
+
+
+def wait_running(lab: Lab, run: subprocess.Popen, since: int = 0, timeout: float = 120.0) -> None:
+    """Until the rig writes non-zero outputs (it flies) after the board's write event ``since``."""
+    def flying():
+        assert run.poll() is None, run.communicate()[1]
+        return any(any(v != 0.0 for v in e["volts"]) for e in lab.board.events("write")[since:])
+
+    lab.board.wait_for(flying, timeout, "the rig flying")
+
+
+def test_a_rig_zeroed_at_rest_flies_fresh_after_a_stall_and_its_board_drops_the_outputs_when_it_dies(lab):
+    """One run with a 40 ms SIGSTOP of the rig, then a SIGKILL, then the next run on the same board."""
+    path = experiment(lab.tmp, lab.endpoint, duration=6.0)
+    fleet = yaml.safe_load(path.read_text())["name"]
+    rig = lab.rig(fleet, "rig1.log")
+    run = lab.run(path, "out1")
+    try:
+        wait_running(lab, run)
+        time.sleep(1.5)
+        t_stop = time.time()
+        os.kill(rig.pid, signal.SIGSTOP)
+        time.sleep(0.040)
+        os.kill(rig.pid, signal.SIGCONT)
+        out, err = run.communicate(timeout=240)
+    finally:
+        if run.poll() is None:
+            run.kill()
+    log = (lab.tmp / "rig1.log").read_text()
+    assert run.returncode == 0, err + log
+    rig.wait(timeout=30)
+
+    # zeroed at rest: the first reading is the resting position, not the +1500 counts the travel counter had
+    table = truth_table(path, lab.tmp / "out1")
+    first = np.degrees(table.x[0, 0, :3])
+    assert abs(first[0] - (-27.0)) < 0.2 and abs(first[1]) < 0.2 and abs(first[2]) < 0.2, first
+
+    # fresh after the stall: from the second read after it on, a read leaves at most the sample the board
+    # took while the read travelled behind (the old driver left 7 behind for the rest of the run)
+    reads = [e for e in lab.board.events("read") if e["t"] > t_stop]
+    stale = [e["unread"] for e in reads[:200]]
+    assert stale and max(stale[2:]) <= 1, stale[:20]
+    staleness = json.loads((lab.tmp / "out1" / "report.json").read_text())["timing"]["board_staleness_periods"]
+    ticks = np.arange(table.ticks)
+    b = table.board_sample[:, 0]
+    age = (ticks - b) - (ticks[0] - b[0])
+    after = np.nonzero(b > 0)[0]
+    print(f"MEASURED freshness after a 40 ms SIGSTOP at {RATE:g} Hz: samples left unread at the reads after it "
+          f"{stale[:6]}; largest age of a tick's measurement over the run {int(age[after].max())} periods "
+          f"(report: {staleness})")
+    assert int(age[after].max()) <= 2 and staleness["heli1"] <= 2
+
+    # SIGKILL in flight: the board's watchdog puts the outputs at 0 V
+    path2 = experiment(lab.tmp, lab.endpoint, duration=30.0)
+    fleet2 = yaml.safe_load(path2.read_text())["name"]
+    writes_before = len(lab.board.events("write"))
+    rig2 = lab.rig(fleet2, "rig2.log")
+    run2 = lab.run(path2, "out2")
+    try:
+        wait_running(lab, run2, since=writes_before)
+        time.sleep(0.5)
+        assert any(v != 0.0 for v in lab.board.hand("probe")["volts"][:2])
+        t_kill = time.time()
+        os.kill(rig2.pid, signal.SIGKILL)
+        rig2.wait(timeout=10)
+        lab.board.wait_for(lambda: lab.board.events("expired"), 5.0, "the watchdog expiring")
+        expired = lab.board.events("expired")[-1]
+        volts = lab.board.hand("probe")["volts"]
+        run2.wait(timeout=240)
+    finally:
+        if run2.poll() is None:
+            run2.kill()
+    print(f"MEASURED q8_usb outputs at 0 V {expired['t'] - t_kill:.3f} s after the rig's SIGKILL (watchdog "
+          f"{WATCHDOG} s; {expired['since_reload']:.3f} s after the last reload)")
+    assert volts == [0.0] * 8 and expired["volts"] == [0.0] * 8
+    assert expired["t"] - t_kill <= WATCHDOG + 0.05
+
+    # the next run on the same board, its watchdog expired: cleared, and it flies
+    path3 = experiment(lab.tmp, lab.endpoint, duration=2.0)
+    rig3 = lab.rig(yaml.safe_load(path3.read_text())["name"], "rig3.log")
+    run3 = lab.run(path3, "out3")
+    out3, err3 = run3.communicate(timeout=240)
+    log3 = (lab.tmp / "rig3.log").read_text()
+    assert run3.returncode == 0, err3 + log3
+    assert "the board's watchdog expired in an earlier session" in log3 + err3 + out3
+    rig3.wait(timeout=30)
+    assert math.isfinite(json.loads((lab.tmp / "out3" / "report.json").read_text())["l2"]["heli1"]["elevation"]) \
+        if "l2" in json.loads((lab.tmp / "out3" / "report.json").read_text()) else True
