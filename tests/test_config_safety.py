@@ -11,7 +11,7 @@ import yaml
 
 from fleet.bus.safety import SafetyConfig, SafetyConfigError
 from fleet.experiment import ExperimentError, resolve_experiment
-from vehicles import get_type
+from vehicles import get_type, load_param_set
 
 ROOT = Path(__file__).resolve().parents[1]
 BASE = yaml.safe_load((ROOT / "experiments" / "liu2006_elevation_step.yaml").read_text())
@@ -30,7 +30,10 @@ def test_an_envelope_naming_one_state_keeps_the_other_limits(tmp_path):
         if name != "elevation":
             assert cfg.envelope[name] == limits
     cfg = SafetyConfig.for_vehicle("tandem3dof", rig_file(tmp_path, "safety: {inputs: {V_f: [-3, 3]}}"))
-    assert cfg.inputs == {"V_f": [-3.0, 3.0], "V_b": [-5.0, 5.0]}
+    assert cfg.inputs == {"V_f": [-3.0, 3.0]}
+    # an input the section does not name keeps the actuator limits of the vehicle's parameter set
+    vt = get_type("tandem3dof")
+    assert cfg.input_envelope(vt, load_param_set("tandem3dof-quanser", vt)) == ([-3.0, -24.0], [3.0, 24.0])
 
 
 @pytest.mark.parametrize("text, message", [

@@ -104,12 +104,16 @@ class Tandem3DOF(VehicleType):
         ParamSpec("V_max", "V", "highest motor voltage command", minimum=None),
     )
     default_param_set = "tandem3dof-liu2006"
-    #: rig safety defaults (display units of fleet.bus.safety); descent: elevation down to the resting angle
+    #: rig safety defaults (display units of fleet.bus.safety); descent: elevation down to just above the
+    #: table, take-off from the resting angle. No ``inputs`` here: the commanded-input envelope defaults to
+    #: the parameter set's own V_min/V_max (+-5 V amplifier input for tandem3dof-liu2006, +-24 V motor volts
+    #: for tandem3dof-quanser), so one envelope fits both sets. The resting angle -27.5 deg is Quanser's
+    #: (``elev_0 = -27.5*pi/180`` in its setup_lab_heli_3d.m for the 3-DOF Helicopter).
     safety_defaults = {
         "envelope": {"elevation": [-40.0, 45.0], "pitch": [-60.0, 60.0], "elevation_rate": [-150.0, 150.0],
                      "pitch_rate": [-400.0, 400.0], "travel_rate": [-150.0, 150.0]},
-        "inputs": {"V_f": [-5.0, 5.0], "V_b": [-5.0, 5.0]},
         "landing": -25.0, "descent_rate": 15.0, "off_inputs": [0.0, 0.0], "descent_weights": [[100, 50, 10, 10, 1, 10], 1.0],
+        "rest": -27.5, "rest_tolerance": 3.0, "rest_rate": 2.0, "airborne_tolerance": 1.0,
     }
     drivers = ("sim", "quanser")
     rhs = staticmethod(rhs)

@@ -162,7 +162,7 @@ class VStandRotor(VehicleType):
         "envelope": {"altitude": [0.5, 1.4], "altitude_rate": [-1.5, 1.5], "rotor_speed": [3400.0, 12600.0]},
         "inputs": {"u_th": [1100.0, 2200.0], "u_tc": [1150.0, 2200.0]},
         "landing": 0.55, "descent_rate": 0.1, "off_inputs": [1100.0, 1319.0], "descent_weights": [500.0, 0.25],
-        "settle": 5.0,
+        "settle": 5.0, "rest": 0.55, "rest_tolerance": 0.03, "rest_rate": 0.05, "airborne_tolerance": 0.01,
     }
     drivers = ("sim",)
     #: the input a structured pole placement restricts (designs.pole_placement.pole_placement_gain)

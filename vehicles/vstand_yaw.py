@@ -98,6 +98,7 @@ class VStandYaw(VehicleType):
         "envelope": {"altitude": [1.75, 2.55], "altitude_rate": [-1.0, 1.0], "yaw_rate": [-200.0, 200.0]},
         "inputs": {"u1": [0.0, 10.0], "u2": [0.0, 10.0]},
         "landing": 1.8, "descent_rate": 0.1, "off_inputs": [0.0, 0.0], "descent_weights": [[100, 10, 10, 1], 1.0],
+        "rest": 1.8, "rest_tolerance": 0.03, "rest_rate": 0.05, "airborne_tolerance": 0.01,  # the bottom stop
     }
     drivers = ("sim",)
     rhs = staticmethod(rhs)

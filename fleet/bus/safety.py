@@ -25,42 +25,28 @@ import time
 import numpy as np
 
 from ..config.safety import SafetyConfig, SafetyConfigError  # noqa: F401  (the rig's settings, re-exported)
-from ..units import display_factor
+from ..ramp import TRAJECTORY_PERIOD, Envelope, RampFlight, Regulator  # noqa: F401  (TRAJECTORY_PERIOD re-exported)
 
 
 class SafetySupervisor:
     """Per-run safety state of one rig (vehicle type ``vtype``, linear model ``model``)."""
 
     def __init__(self, cfg: SafetyConfig, vtype, model, Ts: float):
-        from designs import regulators
-
         self.cfg, self.vtype, self.model, self.Ts = cfg, vtype, model, Ts
-        names = [s.name for s in vtype.states]
-        self.state_limits = [(names.index(k), display_factor(vtype.states[names.index(k)].unit)[0], lo, hi, k)
-                             for k, (lo, hi) in cfg.envelope.items() if k in names]
-        # the same as arrays, for one vectorised check per tick (the loop above only says which one failed)
-        lim = np.array([row[:4] for row in self.state_limits], dtype=float).reshape(-1, 4)
-        self._env_idx, self._env_factor, self._env_lo, self._env_hi = lim[:, 0].astype(np.int64), lim[:, 1], \
-            lim[:, 2], lim[:, 3]
+        self.envelope = Envelope(cfg, vtype)
+        self.state_limits = self.envelope.limits
         self.watchdog_periods = cfg.periods(Ts)
-        inputs = [s.name for s in vtype.inputs]
-        self.input_limits = [(inputs.index(k), lo, hi, k) for k, (lo, hi) in cfg.inputs.items() if k in inputs]
-        Q, R = cfg.descent_weights
-        self.K = regulators.lq_regulator_gain(model, np.diag(Q) if isinstance(Q, list) else Q, R)
-        self.u_lo, self.u_hi = self.descent_limits()
+        env_lo, env_hi = cfg.input_envelope(vtype, model.params)  # named inputs, else the actuators' limits
+        self.input_limits = [(j, env_lo[j], env_hi[j], s.name) for j, s in enumerate(vtype.inputs)]
+        self.regulator = Regulator(cfg, vtype, model, Ts)
+        self.K = self.regulator.K
+        self.u_lo, self.u_hi = self.regulator.u_lo, self.regulator.u_hi
         self.misses = 0
         self.armed = False  # the watchdog counts from the first command on
 
     # ------------------------------------------------------------------ checks
     def check_state(self, y: np.ndarray) -> str | None:
-        value = self._env_factor * y[self._env_idx]
-        if ((self._env_lo <= value) & (value <= self._env_hi)).all():  # False for NaN: the loop names it
-            return None
-        for k, factor, lo, hi, name in self.state_limits:
-            value = factor * y[k]
-            if not (lo <= value <= hi) or not math.isfinite(value):
-                return f"envelope: {name} {value:.4g} outside [{lo:g}, {hi:g}]"
-        return None
+        return self.envelope.check(y)
 
     def check_input(self, u: np.ndarray) -> str | None:
         for j, lo, hi, name in self.input_limits:
@@ -82,13 +68,8 @@ class SafetySupervisor:
 
     # --------------------------------------------------------------- safe state
     def descent_limits(self) -> tuple[np.ndarray, np.ndarray]:
-        """Bounds of the descent command (input units): the actuator limits of the vehicle's
-        parameters (``vtype.input_limits``) within the commanded-input envelope."""
-        vt = self.vtype
-        lo, hi = (a[0].astype(float) for a in vt.input_limits(vt.make_params([self.model.params])))
-        for j, env_lo, env_hi, _ in self.input_limits:
-            lo[j], hi[j] = max(lo[j], env_lo), min(hi[j], env_hi)
-        return lo, hi
+        """Bounds of the descent command (input units): :meth:`fleet.ramp.Regulator.limits`."""
+        return self.regulator.limits()
 
     def descend(self, driver, wall_clock: bool) -> dict:
         """Fly the whole :class:`Descent` of ``driver``'s vehicle (one period per ``Ts`` of the wall
@@ -101,53 +82,32 @@ class SafetySupervisor:
         return descent.finish()
 
 
-class Descent:
+class Descent(RampFlight):
     """The safe-state descent of one vehicle, one control period per :meth:`step` (so that a rig
     host can land one vehicle while its others fly on, or land all of them in one loop).
 
-    The local regulator flies the first performance output down a ramp at ``descent_rate`` to
-    ``landing``, holding the other outputs where they were; the command ``u = u0 - K (y - x_ref)``
-    is clamped to :meth:`SafetySupervisor.descent_limits`. :meth:`finish` writes ``off_inputs``,
-    de-energises and returns the outcome: ``trajectory`` ``[t s, first output (display units),
-    inputs...]`` every :data:`TRAJECTORY_PERIOD` s, and the inputs written last before the motors
+    The local regulator (:class:`fleet.ramp.Regulator`) flies the first performance output down a ramp
+    at ``descent_rate`` to ``landing``, holding the other outputs where they were. :meth:`finish` writes
+    ``off_inputs``, de-energises and returns the outcome: ``trajectory`` ``[t s, first output (display
+    units), inputs...]`` every :data:`TRAJECTORY_PERIOD` s, and the inputs written last before the motors
     went off (``u_before_off``). Driver errors (e.g. a board whose watchdog fired) propagate.
     """
 
     def __init__(self, supervisor: SafetySupervisor, driver):
-        self.sup, self.driver = supervisor, driver
-        vt, model, cfg = supervisor.vtype, supervisor.model, supervisor.cfg
-        self.k_out = vt.output_states[0]
-        self.factor = display_factor(vt.outputs[0].unit)[0]
-        y = driver.read_sensors()
-        self.start = y[self.k_out]
-        self.landing = cfg.landing / self.factor
-        self.rate = cfg.descent_rate / self.factor
-        self.x_ref = model.x0.copy()
-        for k in vt.output_states[1:]:
-            self.x_ref[k] = y[k]  # other outputs held where they were
-        self.ramp_time = abs(self.start - self.landing) / self.rate
-        self.steps = int(math.ceil((self.ramp_time + cfg.settle) / supervisor.Ts))
-        self.every = max(1, round(TRAJECTORY_PERIOD / supervisor.Ts))
-        self.i, self.landed_at, self.u = 0, None, None
-        self.trajectory: list[list[float]] = []
+        self.sup = supervisor
+        reg, cfg = supervisor.regulator, supervisor.cfg
+        super().__init__(reg, driver, cfg.landing / reg.factor, cfg.descent_rate / reg.factor, cfg.settle)
+        self.landing = self.target
+        self.landed_at = None
 
     def step(self) -> bool:
         """Fly one period of the descent; True once it is over (landed, or out of time)."""
         if self.i >= self.steps:
             return True
-        sup, k_out = self.sup, self.k_out
-        t = self.i * sup.Ts
-        self.x_ref[k_out] = self.landing if t >= self.ramp_time else \
-            self.start + math.copysign(self.rate * t, self.landing - self.start)
-        y = self.driver.read_sensors()
-        self.u = np.clip(sup.model.u0 - sup.K @ (y - self.x_ref), sup.u_lo, sup.u_hi)
-        if self.i % self.every == 0:
-            self.trajectory.append([round(t, 6), float(self.factor * y[k_out]), *map(float, self.u)])
-        self.driver.write_actuators(self.u)
-        self.driver.step()
-        self.i += 1
-        if t >= self.ramp_time and abs(y[k_out] - self.landing) < 0.01 * max(abs(self.start - self.landing), 1e-3) \
-                + 1e-3:
+        t = self.t
+        y = self.fly_period()
+        if t >= self.ramp_time and abs(y[self.reg.k_out] - self.landing) < \
+                0.01 * max(abs(self.start - self.landing), 1e-3) + 1e-3:
             self.landed_at = t
             return True
         return self.i >= self.steps
@@ -160,11 +120,10 @@ class Descent:
         y = driver.read_sensors()
         return {"descent_s": (self.landed_at if self.landed_at is not None else self.steps * self.sup.Ts),
                 "landed": self.landed_at is not None,
-                "output": float(self.factor * y[self.k_out]), "landing": float(self.sup.cfg.landing),
+                "output": float(self.reg.factor * y[self.reg.k_out]), "landing": float(self.sup.cfg.landing),
                 "u_before_off": None if self.u is None else [float(v) for v in self.u], "trajectory": self.trajectory}
 
 
-TRAJECTORY_PERIOD = 0.1  # s between the samples of a descent kept in its outcome
 
 
 def _sleep_until_mono(when: float) -> None:

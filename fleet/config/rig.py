@@ -39,6 +39,18 @@ class SafetyOverrides(Spec):
     descent_weights: list | None = Field(None, description="[Q, R] of the descent regulator")
     settle: Annotated[float, Field(gt=0, le=600)] | None = Field(None, description="s after the ramp, at most")
     startup_grace: Annotated[float, Field(gt=0, le=600)] | None = Field(None, description="s to the first command")
+    rest: float | None = Field(None, description="resting value of the first output (display units, absolute)")
+    rest_tolerance: Annotated[float, Field(gt=0, le=1e3)] | None = Field(
+        None, description="|first output - rest| allowed at arming (drivers with absolute angles)")
+    rest_rate: Annotated[float, Field(gt=0, le=1e3)] | None = Field(
+        None, description="|rate| allowed at arming and once airborne, display units")
+    rest_window: Annotated[float, Field(gt=0, le=10)] | None = Field(None, description="s of readings checked at arming")
+    ascent_rate: Annotated[float, Field(gt=0, le=1e3)] | None = Field(
+        None, description="display units per s of the take-off ramp (default: descent_rate)")
+    airborne_tolerance: Annotated[float, Field(gt=0, le=1e3)] | None = Field(
+        None, description="|first output - trim| that counts as airborne")
+    hold_timeout: Annotated[float, Field(gt=0, le=3600)] | None = Field(
+        None, description="s an airborne rig hovers waiting for START before it lands")
 
     _check_envelope = field_validator("envelope", "inputs")(classmethod(lambda cls, v: _ordered(v)))
 

@@ -12,5 +12,11 @@ params:
   l_h: 0.178
   l_w: 0.470
   K_f: 0.1188
+  # V at the motors. Quanser's own set-up for this rig (setup_lab_heli_3d.m: VoltPAQ amplifier at gain
+  # K_AMP = 3, its maximum output VMAX_AMP = 24 V, a Q4/Q8 DAC of VMAX_DAC = 10 V) limits the motors to the
+  # amplifier's +-24 V, which the DAC reaches at +-8 V (the rig configuration: amplifier_gain: 3,
+  # dac_limits: [-8, 8]). Hover needs about 3.9 V per motor with these values. The rig's commanded-input
+  # envelope defaults to these limits (vehicles/tandem3dof.py safety_defaults) and the limits chain
+  # (fleet/limits.py) refuses a rig whose DAC range times amplifier gain cannot deliver them.
   V_min: -24.0
   V_max: 24.0
