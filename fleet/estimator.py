@@ -155,5 +155,5 @@ def estimator_arrays(exp, linear_models: list, xoff: np.ndarray, uoff: np.ndarra
         arrays.est_on[i] = True
         arrays.est_Ad[i, :n, :n], arrays.est_Bd[i, :n, :m], arrays.est_M[i, :n, :ny] = f.Ad, f.Bd, f.M
         arrays.est_meas[i, :ny], arrays.est_ny[i] = f.measured, ny
-        arrays.est_x[xoff[i] : xoff[i + 1]] = v.initial
+        arrays.est_x[xoff[i] : xoff[i + 1]] = 0.0 if v.at_rest else v.initial  # a take-off ends at trim
     return arrays

@@ -53,10 +53,11 @@ class VehicleSpec:
     vtype: VehicleType
     params: dict[str, float]  # truth-plant parameters
     design_params: dict[str, float]  # parameters of the design model (default: the truth's)
-    initial: np.ndarray  # deviation from trim, SI units, shape (n,)
+    initial: np.ndarray  # deviation from trim, SI units, shape (n,): where the plant starts (at_rest: the rest)
     plant: PlantSpec  # truth-plant options (experiment-wide merged with per-vehicle)
     controller: Any  # the configuration model of its control law (fleet.laws)
     estimator: Any = None  # fleet.estimator.EstimatorSettings, or None: the measured state is fed back
+    at_rest: bool = False  # starts resting at ``initial`` and takes off to trim before tick 0 (fleet.ramp.Ascent)
 
 
 @dataclass
@@ -193,7 +194,10 @@ class _Resolver:
             if item.design_params is not None else params
         initial = np.zeros(vtype.n)
         names = [s.name for s in vtype.states]
-        for key, value in item.initial.items():
+        at_rest = item.initial == "rest" or (item.initial is None and self.spec.initial == "rest")
+        if at_rest:
+            initial = self.rest_state(vtype, params, f"{where}.initial" if item.initial else "initial")
+        for key, value in (item.initial if isinstance(item.initial, dict) else {}).items():
             if key not in names:
                 self.fail(f"{where}.initial.{key}", f"unknown state of {vtype.name}; known: {', '.join(names)}")
             k = names.index(key)
@@ -232,7 +236,24 @@ class _Resolver:
             estimator = resolve_estimator(item.estimator, vtype, plant, f"{where}.estimator")
         except EstimatorConfigError as exc:
             self.fail(exc.where, exc.message)
-        return VehicleSpec(item.id, vtype, params, design_params, initial, plant, controller, estimator)
+        return VehicleSpec(item.id, vtype, params, design_params, initial, plant, controller, estimator, at_rest)
+
+    def rest_state(self, vtype: VehicleType, params: dict[str, float], where: str) -> np.ndarray:
+        """The resting state as a deviation from the truth trim: the first output at the safety settings'
+        ``rest`` (the vehicle type's, or ``backend.safety``'s), every other state at trim."""
+        from .config.safety import SafetyConfig
+
+        try:
+            cfg = SafetyConfig.resolve(vtype, self.spec.backend.safety, f"{self.path}: backend.safety")
+        except ConfigError as exc:
+            raise ExperimentError(str(exc)) from None
+        if cfg.rest is None:
+            self.fail(where, f"rest: {vtype.name} has no resting value (safety.rest in backend.safety)")
+        k = vtype.output_states[0]
+        x0 = vtype.trim(vtype.make_params([params]))[0][0]
+        state = np.zeros(vtype.n)
+        state[k] = cfg.rest / display_factor(vtype.states[k].unit)[0] - x0[k]
+        return state
 
     def params(self, spec, vtype: VehicleType, where: str) -> dict[str, float]:
         """A shipped set or file (relative to the experiment) updated with inline values."""

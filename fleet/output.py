@@ -14,6 +14,21 @@ u          (T, N, mmax)     applied (saturated) inputs, absolute
 xi         (T, N, p)        controller integral states (before the tick's update)
 meta       ()               JSON text: labels, units, vehicle ids, status, message, strategy
 =========  ===============  =====================================================================
+
+A run whose vehicles take off from rest (``initial: rest``) adds the take-off before tick 0, which
+``t`` and the norms do not cover (A rows, one per control period, each vehicle's ending at the
+period before tick 0, NaN before a shorter take-off; :class:`fleet.runlog.AscentLog`):
+
+=============  ===============  =================================================================
+ascent_t       (A,)             time, s, negative (the experiment's clock starts at 0)
+ascent_z       (A, N, p)        true performance outputs, deviation from trim
+ascent_x       (A, N, nmax)     true states, absolute
+ascent_u       (A, N, mmax)     inputs the take-off regulator commanded, absolute
+ascent_s       (N,)             each vehicle's take-off, s (0: started at trim)
+=============  ===============  =================================================================
+
+Bus runs keep the rigs' take-off outcomes in ``meta["ascent"]`` (per vehicle: ``ascent_s``,
+``airborne``, resting and trim values; the trajectory every 0.1 s is in the rig's own log).
 """
 
 from __future__ import annotations
@@ -109,7 +124,10 @@ def write_log(path: Path, exp: Experiment, strategy: str, log) -> Path:
         **log.meta,
     }
     with atomic(path) as tmp, open(tmp, "wb") as file:  # a file object: numpy adds no second .npz
-        np.savez_compressed(file, t=log.t, r=log.r, z=log.z, c=log.c, x=log.x, u=log.u, xi=log.xi,
+        ascent = getattr(log, "ascent", None)
+        extra = {} if ascent is None else {"ascent_t": ascent.t, "ascent_z": ascent.z, "ascent_x": ascent.x,
+                                           "ascent_u": ascent.u, "ascent_s": ascent.seconds}
+        np.savez_compressed(file, t=log.t, r=log.r, z=log.z, c=log.c, x=log.x, u=log.u, xi=log.xi, **extra,
                             meta=np.array(json.dumps(strict_json(meta), allow_nan=False)))
     return path
 

@@ -13,7 +13,8 @@ has another unit than the leader's (or is absolute where the leader's is not) ge
 (right), and so do their tracking errors when the unit differs (degrees left, metres right, with
 the zeros of both axes at one height). Inputs get one panel per unit; a panel whose inputs sit at very different levels (one input's excursion below :data:`FLAT` of the
 panel's range, e.g. a stand's collective 1.6 next to its tail rotor 7.5) shows deviations from
-the trim inputs, labelled ``- trim``."""
+the trim inputs, labelled ``- trim``. A take-off from rest (``initial: rest``) is drawn dotted before
+t = 0 on a grey band, the experiment's clock starting at the line at t = 0."""
 
 from __future__ import annotations
 
@@ -170,6 +171,8 @@ def build_run_figure(exp: Experiment, strategy: str, log):
     c = commands(exp, log.r, log.z)
     offset = output_offsets(exp)
     serial = exp.topology_name == "serial"
+    ascent = getattr(log, "ascent", None)
+    ascent = ascent if ascent is not None and ascent.t.size else None
     twins = {}
     for row, k in enumerate(shown):
         factor, lead_unit = display_factor(leader.outputs[k].unit)
@@ -193,6 +196,9 @@ def build_run_figure(exp: Experiment, strategy: str, log):
                     twins[ax_e].set_ylabel(f"error: {v.vtype.outputs[k].name} [{_unit(unit_i)}]")
                 target_e = twins[ax_e]
             target_e.plot(log.t, f_i * (c[:, i, k] - log.z[:, i, k]), color=_color(i, exp.N), lw=1.2, label=pair)
+            if ascent is not None and ascent.seconds[i] > 0:  # the take-off, before the clock started
+                target.plot(ascent.t, f_i * (ascent.z[:, i, k] + offset[i, k]), color=_color(i, exp.N), lw=1.2,
+                            ls=":", label=f"{v.id} take-off")
         ax.set_ylabel(_output_label(leader, k, lead_unit))
         ax_e.set_ylabel(f"error: {leader.outputs[k].name} [{_unit(lead_unit)}]")
         ax_e.axhline(0, color="0.6", lw=0.8, label="_zero")
@@ -205,6 +211,9 @@ def build_run_figure(exp: Experiment, strategy: str, log):
             u = log.u[:, i, j] - (trims[i, j] if trims is not None else 0.0)
             ax_u.plot(log.t, u, color=_color(i, exp.N), lw=1.0, ls="-" if j == 0 else "--",
                       label=f"{v.id} {v.vtype.inputs[j].name}")
+            if ascent is not None and ascent.seconds[i] > 0:
+                ax_u.plot(ascent.t, ascent.u[:, i, j] - (trims[i, j] if trims is not None else 0.0),
+                          color=_color(i, exp.N), lw=0.8, ls=":", label="_take-off")
         ax_u.set_ylabel(f"inputs - trim [{unit}]" if trims is not None else f"inputs [{unit}]")
         if trims is not None:
             ax_u.axhline(0, color="0.6", lw=0.8)
@@ -223,6 +232,10 @@ def build_run_figure(exp: Experiment, strategy: str, log):
         ax.set_visible(False)
     visible = [ax for ax in axes.flat if ax.get_visible()]
     _mark_stop(visible, log)
+    if ascent is not None:  # the take-off shaded, the experiment's clock from the line at t = 0 on
+        for n, ax in enumerate(visible):
+            ax.axvspan(float(ascent.t[0]), 0.0, color="0.92", zorder=0, label="_take-off")
+            ax.axvline(0.0, color="0.3", lw=0.9, ls="-.", label="clock starts (airborne)" if n == 0 else "_clock")
     for column in range(2):  # a time axis under the lowest visible panel of each column
         bottom = [ax for ax in axes[:, column] if ax.get_visible()][-1]
         bottom.set_xlabel("time [s]")

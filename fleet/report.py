@@ -5,7 +5,9 @@ Definition (Liu & Nowotny eq 40): for every performance output and every vehicle
 true outputs and the topology (``c_1 = r``, ``c_i = z_{i-1}`` in the serial chain, so the list
 is ``[e_1, e_12, e_23, ...]``), and ``E = sum_i e_i``. The norm is the continuous L2 norm
 ``sqrt(integral_0^T e(t)^2 dt)`` over the logged run, trapezoidal rule on the logged ticks,
-with e in degrees for angles and metres for lengths (values in deg s^0.5 or m s^0.5).
+with e in degrees for angles and metres for lengths (values in deg s^0.5 or m s^0.5). The logged run
+is the experiment's window from tick 0 on: a take-off from rest before it (``initial: rest``) is
+reported in its own section (``ascent``) and not counted.
 """
 
 from __future__ import annotations
@@ -21,7 +23,11 @@ NORM = ("continuous L2 norm sqrt(integral_0^T e(t)^2 dt) of each vehicle's track
         "over the logged run (trapezoidal rule on the control ticks); c_1 = r for the leader and c_i = the "
         "output of the vehicle it tracks (z_{i-1} in the serial chain), so errors = [e_1, e_12, e_23, ...] "
         "(Liu & Nowotny eq 40); e in degrees for angles and metres for lengths, so values are in "
-        "deg*s^0.5 or m*s^0.5 (each vehicle in its own output's unit); totals = sum over vehicles")
+        "deg*s^0.5 or m*s^0.5 (each vehicle in its own output's unit); totals = sum over vehicles; the run is "
+        "the experiment's window from tick 0 on (a take-off from rest before it is not counted)")
+ASCENT = ("take-off from rest before tick 0 (initial: rest): a local LQ regulator ramps the first output from "
+          "the resting value to trim at the safety settings' ascent_rate inside the envelope, the experiment's "
+          "controller and its integrators idle; the clock starts once every vehicle is airborne; seconds per vehicle")
 
 
 def commands(exp: Experiment, r: np.ndarray, z: np.ndarray) -> np.ndarray:
@@ -116,10 +122,23 @@ def tracking_report(exp: Experiment, strategy: str, log) -> dict:
         "totals": totals,
         "vehicles": per_vehicle,
         "conventions": "reference and outputs are deviations from each vehicle's trim; u = u0 - K x_aug",
+        **({"ascent": ascent} if (ascent := ascent_section(exp, log)) else {}),
         **({"timing": log.meta["timing"]} if "timing" in log.meta else {}),
         **({"bus_messages": log.meta["bus_messages"]} if log.meta.get("bus_messages") else {}),
         **({"bus_drops": log.meta["bus_drops"]} if log.meta.get("bus_drops") else {}),
     }
+
+
+def ascent_section(exp: Experiment, log) -> dict | None:
+    """The take-off's section of the report: its definition and each vehicle's duration (s), from the
+    simulator's :class:`fleet.runlog.AscentLog` or the rigs' outcomes (``meta["ascent"]``); None without one."""
+    if getattr(log, "ascent", None) is not None:
+        seconds = {v.id: float(s) for v, s in zip(exp.vehicles, log.ascent.seconds)}
+    elif log.meta.get("ascent"):
+        seconds = {vid: outcome.get("ascent_s") for vid, outcome in log.meta["ascent"].items()}
+    else:
+        return None
+    return {"definition": ASCENT, "seconds": seconds}
 
 
 def _pair_name(exp: Experiment, i: int) -> str:

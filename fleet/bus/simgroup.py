@@ -20,19 +20,12 @@ from __future__ import annotations
 import threading
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import replace
-
 import numpy as np
 
 from ..experiment import Experiment
-from ..sim.build import build_plant_arrays
+from ..sim.build import build_plant_arrays, sub_fleet
 from ..sim.dispatch import plant_kernels
 from ..sim.kernels import plant_workspace
-
-
-def sub_fleet(exp: Experiment, indices: list[int]) -> Experiment:
-    """Experiment ``exp`` with only vehicles ``indices`` (and no tracking edges: plants do not couple)."""
-    return replace(exp, vehicles=[exp.vehicles[i] for i in indices], edges=[])
 
 
 class SimGroup:

@@ -178,7 +178,9 @@ class VehicleEntry(Spec):
     type: str
     params: ParamsSpec | None = Field(None, description="shipped set, YAML file relative to the experiment, or inline")
     design_params: ParamsSpec | None = Field(None, description="the model the gains are designed on (default: params)")
-    initial: dict[str, float] = Field(default_factory=dict, description="initial deviation from trim, display units")
+    initial: dict[str, float] | Literal["rest"] | None = Field(
+        None, description="initial deviation from trim, display units; or rest: resting (on the table, at the "
+        "bottom stop), the run starts with the take-off to trim (the experiment's clock starts once airborne)")
     plant: PlantOverrides = Field(default_factory=PlantOverrides)
     controller: ControllerSpec = Field(default_factory=lambda: laws()["tracker"].specs["tracker"]())
     estimator: EstimatorSpec | None = Field(None, description="state estimator in the controller (none: the "
@@ -435,6 +437,9 @@ class ExperimentFile(Spec):
     name: Name
     description: str = ""
     fleet: Annotated[list[VehicleEntry], Field(min_length=1, max_length=MAX_VEHICLES)]
+    initial: Literal["trim", "rest"] = Field(
+        "trim", description="fleet-wide start: at trim (plus each vehicle's initial deviation), or rest: every "
+        "vehicle without an initial of its own takes off from rest first")
     topology: TopologySpec = "serial"
     design: DesignSpec | None = None
     reference: Annotated[dict[str, list[Segment]], Field(min_length=1)]

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.sparse as sp
@@ -25,6 +25,11 @@ def _csr_fields(prefix: str, M: np.ndarray) -> dict[str, np.ndarray]:
     A.eliminate_zeros()
     return {f"{prefix}_ptr": A.indptr.astype(np.int64), f"{prefix}_idx": A.indices.astype(np.int64),
             f"{prefix}_val": A.data.astype(float)}
+
+
+def sub_fleet(exp: Experiment, indices: list[int]) -> Experiment:
+    """Experiment ``exp`` with only vehicles ``indices`` (and no tracking edges: plants do not couple)."""
+    return replace(exp, vehicles=[exp.vehicles[i] for i in indices], edges=[])
 
 
 def build_plant(exp: Experiment, linear_models: list) -> tuple[Plant, np.ndarray, np.ndarray, int]:

@@ -4,7 +4,9 @@ RK4 at ``run.integration_step``, the controller at ``run.control_rate`` with zer
 hold, input saturation with clamping anti-windup, seeded measurement noise (one stream per
 vehicle: :class:`fleet.sim.tick.NoiseStream`), encoder quantisation, rates measured or
 differenced from the measured angles, and a measurement transport delay rounded to whole
-control ticks (the tick's pieces: :mod:`fleet.sim.tick`). The time loop runs in compiled
+control ticks (the tick's pieces: :mod:`fleet.sim.tick`). Vehicles that start at rest
+(``initial: rest``) first take off to trim (:mod:`fleet.sim.ascent`); tick 0 follows once all are
+airborne, and the take-off is kept apart from the run's log (``RunLog.ascent``). The time loop runs in compiled
 chunks of ticks (``simulate_ticks``); between chunks Python draws the noise, updates the
 progress bar and checks for divergence; the results do not depend on the chunk size. A Ctrl-C (KeyboardInterrupt) ends the run after the last whole chunk:
 the log up to there is returned with status ``interrupted at t = ... s``.
@@ -19,6 +21,7 @@ from tqdm import tqdm
 from ..experiment import Experiment
 from ..reference import reference_signal
 from ..runlog import RunLog
+from .ascent import AscentFailed, fly_ascents
 from .build import build_controller, build_plant_arrays, build_sensing
 from .dispatch import plant_kernels
 from .tick import FleetNoise
@@ -58,6 +61,18 @@ def simulate(exp: Experiment, K: np.ndarray, Ce: np.ndarray, De: np.ndarray, lin
     xi = np.zeros(N * p)
     sensor = sensing.sensor(S, Ts)
     noise = FleetNoise(exp.plant_seed, sensing.sigma, layout.xoff)
+    ascent = None
+    if any(v.at_rest for v in exp.vehicles):  # initial: rest: the take-off first, the clock starts once airborne
+        try:
+            ascent = fly_ascents(exp, linear_models, plant, S, sensor, noise)
+        except AscentFailed as exc:
+            log = RunLog(t=np.zeros(0), r=np.zeros((0, p)), z=np.zeros((0, N, p)), c=np.zeros((0, N, p)),
+                         x=np.zeros((0, N, max(v.vtype.n for v in exp.vehicles))),
+                         u=np.zeros((0, N, max(v.vtype.m for v in exp.vehicles))), xi=np.zeros((0, N, p)),
+                         status=f"aborted: take-off: {exc}", ascent=exc.log)
+            log.message = (f"the take-off from rest failed ({exc}) before the experiment's clock started; a rig "
+                           "would land by its controlled descent")
+            raise SimulationDiverged(log.message, log) from None
 
     log_t = np.full(rows, np.nan)
     log_r = np.full((rows, p), np.nan)
@@ -93,7 +108,7 @@ def simulate(exp: Experiment, K: np.ndarray, Ce: np.ndarray, De: np.ndarray, lin
         t=log_t[:kept], r=log_r[:kept],
         z=log_z[:kept].reshape(kept, N, p), c=log_c[:kept].reshape(kept, N, p),
         x=_per_vehicle(log_x[:kept], layout.xoff), u=_per_vehicle(log_u[:kept], layout.uoff),
-        xi=log_xi[:kept].reshape(kept, N, p), status=STATUS[status],
+        xi=log_xi[:kept].reshape(kept, N, p), status=STATUS[status], ascent=ascent,
     )
     if interrupted and not status:
         log.status = f"interrupted at t = {done * Ts:.3f} s"

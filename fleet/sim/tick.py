@@ -91,6 +91,10 @@ class NoiseStream:
             return kept.copy()
         return np.concatenate([kept, self._draw(rows - kept.shape[0])])
 
+    def unread(self) -> None:
+        """Give back the row the last :meth:`next_row` returned: the next read returns it again."""
+        self._pos -= 1
+
     def next_row(self) -> np.ndarray:
         """Noise of the next tick, shape (n,) (drawn :data:`NOISE_BLOCK` ticks at a time)."""
         if self._pos == self._block.shape[0]:
