@@ -18,6 +18,7 @@ from .drivers import Driver, DriverError, SimDriver
 from .keys import vehicle_key
 from .protocol import Outbox, Status
 from .rigrun import RigRun, TruthBatcher, truth_batch
+from ..ramp import Ascent
 from .safety import Descent, SafetySupervisor
 from .wire import Kind
 
@@ -40,6 +41,7 @@ class Flight:
         self.rate = exp.run.control_rate
         self.flying = False
         self.descent: Descent | None = None
+        self.ascent: Ascent | None = None  # the take-off from rest, before tick 0 (fleet.bus.takeoff)
         self.landing: tuple[str, int, int, Status, float] | None = None  # reason, tick, exit code, status, t_trigger
         self.code: int | None = None  # the exit code, once landed
 

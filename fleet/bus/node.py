@@ -32,7 +32,8 @@ DIRECT_LINK_TIMEOUT = 10.0
 #: console line of each status (``run``: the run number, ``reason``: why)
 STATUS_TEXT = {Status.IDLE: "waiting to be armed", Status.ARMED: "armed for run {run}", Status.RUNNING: "running run {run}",
                Status.DONE: "finished run {run}", Status.REFUSED: "refused run {run}: {reason}",
-               Status.ABORTED: "run {run} aborted: {reason}", Status.ERROR: "run {run} failed: {reason}"}
+               Status.ABORTED: "run {run} aborted: {reason}", Status.ERROR: "run {run} failed: {reason}",
+               Status.AIRBORNE: "airborne for run {run}, hovering until START"}
 
 
 class BusNode:

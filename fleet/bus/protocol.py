@@ -18,7 +18,10 @@ Timing model (one control tick k of period Ts, at every rig):
 
 Control (``helilab/<fleet>/control``, kind CONTROL, payload ``[code, run number]``): ARM asks
 every rig and agent to fetch its configuration from the supervisor's ``config`` queryable;
-START begins ticking; STOP ends the run; ABORT ends it at once (safe state).
+TAKEOFF (only for an experiment with vehicles at rest, ``initial: rest``) has every rig fly its
+take-off to trim (:mod:`fleet.bus.takeoff`); each answers AIRBORNE (tick: the take-off's periods) and
+hovers; START (sent once every rig is airborne, with a start time a moment ahead) begins ticking;
+STOP ends the run; ABORT ends it at once (safe state).
 Status (``<vehicle>/status``, kind STATUS, payload ``[code, tick, role, cpu]``) answers each step;
 ``cpu``: the vehicle's share (a host serving n vehicles: 1/n) of its process's CPU seconds over
 its last tick loop (0 before the first), which the supervisor sums into ``timing.cpu_us_per_tick``.
@@ -49,6 +52,7 @@ class Control(IntEnum):
     START = 2
     STOP = 3
     ABORT = 4
+    TAKEOFF = 5
 
 
 class Status(IntEnum):
@@ -59,6 +63,7 @@ class Status(IntEnum):
     REFUSED = 4
     ABORTED = 5
     ERROR = 6
+    AIRBORNE = 7
 
 
 class Role(IntEnum):

@@ -41,6 +41,7 @@ from .rigrun import truth_batch  # noqa: F401  (fleet.replay batches like a rig)
 from .safety import SafetyConfig, SafetyConfigError, SafetySupervisor
 from .security import Security
 from .simgroup import SimGroup
+from .takeoff import check_rest, take_off
 from .wire import Kind
 
 PARAM_RTOL = 1e-9
@@ -95,7 +96,15 @@ class RigProcess(BusNode):
                 f.driver.warm_up()
             gc.collect()  # the one-off work before ARMED: tick 0 may be due soon after START
             self.status(Status.ARMED, vehicles=[f.vid for f in flights])
-            start = self.next_control({Control.START}, run, timeout=60.0)
+            start = self.next_control({Control.START, Control.TAKEOFF}, run, timeout=60.0)
+            if start is not None and start[0] == Control.TAKEOFF:  # initial: rest (fleet.bus.takeoff)
+                realtime_clock = self.mode == "realtime" or not all(f.driver.simulated for f in flights)
+                start, failure = take_off(self, flights, run, realtime_clock)
+                if failure:
+                    for f in flights:
+                        f.start_landing(f"take-off: {failure}", 0, 6, Status.ABORTED)
+                    self.land_all(flights, self.exp.control_period, wall_clock=realtime_clock)
+                    return 6
             if start is None or start[0] != Control.START:
                 for f in flights:
                     f.driver.safe_state()
@@ -110,6 +119,11 @@ class RigProcess(BusNode):
                     self.info(settings_line(host.states))
                 return self.fly(flights, t_start)
         except Exception as exc:  # noqa: BLE001 - any internal error: safe state, report, stay up
+            if any(f.ascent is not None and f.landing is None for f in flights):  # in the air: land first
+                for f in flights:
+                    f.start_landing(f"internal error: {type(exc).__name__}: {exc}", 0, 5, Status.ERROR)
+                self.land_all(flights, self.exp.control_period, wall_clock=True)
+                return 5
             for f in flights:
                 f.driver.safe_state()
             self.status(Status.ERROR, 0, f"{type(exc).__name__}: {exc}", [f.vid for f in flights])
@@ -161,7 +175,14 @@ class RigProcess(BusNode):
             except (DriverError, ValueError) as exc:
                 self.status(Status.REFUSED, 0, str(exc), [vid])
                 continue
-            flights.append(Flight(self, vid, index, exp, driver, safety, self.mode == "realtime"))
+            flight = Flight(self, vid, index, exp, driver, safety, self.mode == "realtime")
+            problem = check_rest(flight) if exp.vehicles[index].at_rest else None
+            if problem:  # a vehicle that moves (or does not rest where it should) does not take off
+                driver.safe_state()
+                driver.close()
+                self.status(Status.REFUSED, 0, problem, [vid])
+                continue
+            flights.append(flight)
         self.group = group if any(f.driver.simulated for f in flights) else None
         return flights, 0 if flights else 3
 

@@ -221,11 +221,13 @@ class Supervisor:
             subs.append(watch)
             # while this token lives, rigs and agents know the supervisor (and its recorder) is there
             subs.append(session.liveliness().declare_token(fleet_key(self.fleet, "control")))
+            ascent = self.take_off(control, ids)  # initial: rest: START once every rig is airborne
             t_start = time.time() + (START_LEAD if self.plan.mode == "realtime" else 0.0)
             with RealtimeHost(self.plan.host_tuning, enabled=self.plan.mode == "realtime", slot=0) as host:
                 self.following = True
                 if self.interrupted:  # a signal between arming and here
                     raise RunInterrupted(self.interrupted)
+                t_start = max(t_start, time.time() + (START_LEAD if self.plan.mode == "realtime" else 0.0))
                 control.send([Control.START, self.run_number, t_start])
                 cpu0 = time.process_time()
                 status, message = self.follow(recorder, ids, progress)
@@ -240,6 +242,8 @@ class Supervisor:
             log.meta["timing"]["host_tuning"] = {"supervisor": dict(host.states), **processes}
             log.meta["timing"]["cpu_us_per_tick"] = self.cpu_per_tick(supervisor_cpu, recorder.progress())
             log.meta["timing"]["bundles"] = dict(self.bundles)
+            if ascent:
+                log.meta["ascent"] = ascent
             with self.lock:
                 log.meta["bus_messages"] = list(self.reasons)
             ours = self.drops.counts  # bad status and log samples
@@ -325,6 +329,31 @@ class Supervisor:
             self._check_children()
         missing = [f"{v} ({r.name.lower()})" for v, r in wanted if self.status.get((v, r), (None,))[0] != Status.ARMED]
         raise BusRunError(f"not armed after {patience:g} s: {', '.join(missing)}")
+
+    def take_off(self, control: Outbox, ids: list[str]) -> dict:
+        """An experiment with vehicles at rest (``initial: rest``): TAKEOFF, then wait until every rig is
+        AIRBORNE (:mod:`fleet.bus.takeoff`); returns each vehicle's take-off (``ascent_s``, from the
+        periods its AIRBORNE status counts), or {} when nothing rests. A rig that fails, refuses or
+        errs (or the take-off bound passing) ends the run: the caller's ABORT lands every rig."""
+        if not any(v.at_rest for v in self.exp.vehicles):
+            return {}
+        bound = self.descent_bound() * 2 + STARTUP_TIMEOUT / 4  # the longest ramp up, settled, and a margin
+        deadline = time.monotonic() + bound
+        control.send([Control.TAKEOFF, self.run_number])
+        while time.monotonic() < deadline:
+            time.sleep(0.02)
+            with self.lock:
+                rigs = {i: self.status.get((i, Role.RIG), (None, 0)) for i in ids}
+                reasons = [r for r in self.reasons if not r.startswith(INFO)]
+            bad = [i for i, (code, _) in rigs.items() if code in (Status.ABORTED, Status.ERROR, Status.REFUSED)]
+            if bad:
+                raise BusRunError("take-off failed: " + ("; ".join(reasons) or ", ".join(bad)) + "; every rig lands")
+            if all(code == Status.AIRBORNE for code, _ in rigs.values()):
+                Ts = self.exp.control_period
+                return {i: {"ascent_s": round(tick * Ts, 9), "airborne": True} for i, (_, tick) in rigs.items()}
+            self._check_children()
+        waiting = [i for i in ids if self.status.get((i, Role.RIG), (None,))[0] != Status.AIRBORNE]
+        raise BusRunError(f"take-off: not airborne within {bound:g} s: {', '.join(waiting)}; every rig lands")
 
     def follow(self, recorder: Recorder, ids: list[str], progress: bool) -> tuple[str, str]:
         """Wait for every rig to finish; returns (status, message) like the simulator's."""

@@ -1,0 +1,135 @@
+"""A rig's take-off from rest, between ARMED and the experiment's tick 0 (``initial: rest``).
+
+Protocol (:mod:`fleet.bus.protocol`): once every rig and agent is ARMED the supervisor sends TAKEOFF.
+Every vehicle of the rig that rests flies :class:`fleet.ramp.Ascent` (its own local regulator, the
+descent's mirror: the first output ramped from the resting value to trim at ``ascent_rate``, the
+command inside the input envelope, the state checked against the envelope every period; the
+experiment's controller is not running, so its integrators stay at zero). A vehicle that starts at
+trim has nothing to fly. The rig then reports AIRBORNE for each vehicle (``tick``: the periods its
+take-off took) and, paced by the wall clock (realtime, or a real plant), hovers at trim with the same
+regulator until the START's tick 0 is due; a lockstep simulated rig waits with its plant frozen (no
+time passes), which is what the in-process simulator does (:mod:`fleet.sim.ascent`). A take-off that
+fails (envelope, not airborne in time), an ABORT, a signal, or no START within ``hold_timeout`` of
+being airborne: :func:`take_off` returns why, and the rig lands every vehicle by its descent.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from typing import TYPE_CHECKING
+
+from ..ramp import Ascent, rest_problem
+from .protocol import Control, Status
+
+if TYPE_CHECKING:
+    from .flight import Flight
+    from .rig import RigProcess
+
+
+def check_rest(flight: "Flight") -> str | None:
+    """At arming: does the vehicle of ``flight`` rest (:func:`fleet.ramp.rest_problem`)? If it does, its
+    driver zeroes its counters there (``zero_at_rest``), the resting state as the offset."""
+    driver, safety = flight.driver, flight.safety
+    vt, cfg = safety.vtype, safety.cfg
+    problem = rest_problem(driver, cfg, vt, safety.Ts, absolute=getattr(driver, "absolute_angles", True))
+    if problem:
+        return f"{flight.vid}: {problem}"
+    zero = getattr(driver, "zero_at_rest", None)
+    if zero is not None:
+        zero(rest_state(flight))
+    return None
+
+
+def rest_state(flight: "Flight"):
+    """The resting state (SI, absolute): the design trim with the first output at the resting value."""
+    reg = flight.safety.regulator
+    x = reg.model.x0.copy()
+    x[reg.k_out] = flight.safety.cfg.rest / reg.factor
+    return x
+
+
+def take_off(node: "RigProcess", flights: list["Flight"], run: int, wall_clock: bool):
+    """Fly the take-off of every resting vehicle of ``flights`` and hover until START (see the module text).
+    Returns ``(start, None)`` with the START control, or ``(None, reason)``: the rig must land them all."""
+    Ts = flights[0].Ts
+    climbing = []
+    for f in flights:
+        if node.exp.vehicles[f.index].at_rest:
+            f.driver.enable()
+            f.ascent = Ascent(f.safety.regulator, f.driver, f.safety.check_state)
+            climbing.append(f)
+    t0, passes = time.monotonic(), 0
+    while climbing:
+        if node.abort.is_set():
+            return None, f"{node.abort_reason} during the take-off"
+        with node.together():  # the simulated plants climbing advance in one call
+            for f in climbing:
+                f.ascent.step()
+            if wall_clock:  # a real plant cannot wait: the vehicles already airborne hover meanwhile
+                reason = _hover(flights, [f for f in flights if f.ascent is not None and f.ascent.airborne])
+                if reason:
+                    return None, reason
+        failed = [f for f in climbing if f.ascent.failure]
+        if failed:
+            return None, "; ".join(f"{f.vid}: {f.ascent.failure}" for f in failed)
+        climbing = [f for f in climbing if not f.ascent.airborne]
+        passes += 1
+        if wall_clock:
+            _sleep_until_mono(t0 + passes * Ts)
+    for f in flights:
+        periods = f.ascent.i if f.ascent is not None else 0
+        if f.ascent is not None:
+            event = {"event": "airborne", "vehicle": f.vid, **f.ascent.outcome()}
+            print(json.dumps(event), flush=True)  # the trajectory in the rig's log, as the descent's
+            node.info(f"airborne: {json.dumps({**event, 'trajectory': '...'})}", f.vid)
+        node.status(Status.AIRBORNE, periods, vehicles=[f.vid])
+    return _wait_for_start(node, flights, run, wall_clock, Ts)
+
+
+def _hover(flights: list["Flight"], airborne: list["Flight"]) -> str | None:
+    """One period of hover for every airborne vehicle; an envelope violation's reason."""
+    for f in airborne:
+        reason = f.ascent.hold()
+        if reason:
+            return f"{f.vid}: {reason}"
+    return None
+
+
+def _wait_for_start(node: "RigProcess", flights: list["Flight"], run: int, wall_clock: bool, Ts: float):
+    """Hover (``wall_clock``) or wait until START, then until its tick 0 is one period away."""
+    hold = min(f.safety.cfg.hold_timeout for f in flights)
+    hovering = [f for f in flights if f.ascent is not None]
+    if not wall_clock or not hovering:
+        start = node.next_control({Control.START}, run, timeout=hold)
+        if start is None or start[0] != Control.START:
+            return None, f"no START within {hold:g} s of being airborne" if start is None else "aborted"
+        return start, None
+    t0, passes, start = time.monotonic(), 0, None
+    while True:
+        with node.together():
+            reason = _hover(flights, hovering)
+        if reason:
+            return None, reason
+        passes += 1
+        due = t0 + passes * Ts
+        if start is None:
+            start = node.next_control({Control.START}, run, timeout=max(1e-4, due - time.monotonic()))
+            if start is not None and start[0] != Control.START:
+                return None, "aborted"
+            if start is None and time.monotonic() - t0 > hold:
+                return None, f"no START within {hold:g} s of being airborne"
+        if node.abort.is_set():
+            return None, node.abort_reason
+        if start is not None:
+            t_start = float(start[2][0]) if start[2].size else time.time()
+            if time.time() + Ts >= t_start or not math.isfinite(t_start):
+                return start, None  # the next period is the experiment's tick 0
+        _sleep_until_mono(due)
+
+
+def _sleep_until_mono(when: float) -> None:
+    left = when - time.monotonic()
+    if left > 0:
+        time.sleep(left)

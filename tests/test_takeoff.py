@@ -1,0 +1,194 @@
+"""Take-off from rest (``initial: rest``): the in-process simulator and simulated rigs on the bus start at
+the resting angle, climb to trim by the rig's own rate-limited regulator inside the envelope with the
+experiment's integrators idle, and only then start the experiment's clock; the norms cover the
+experiment's window only; a vehicle that moves at arming is refused; every run lands."""
+
+from __future__ import annotations
+
+import copy
+import json
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from procs import safe_events
+
+from fleet.bus.drivers import SimDriver
+from fleet.bus.safety import SafetyConfig, SafetySupervisor
+from fleet.experiment import ExperimentError, resolve_experiment
+from fleet.pipeline import prepare, run_strategy
+from fleet.plots import build_run_figure
+from fleet.ramp import rest_problem
+from fleet.report import l2
+from vehicles import get_type
+
+ROOT = Path(__file__).resolve().parents[1]
+BASE = yaml.safe_load((ROOT / "experiments" / "liu2006_elevation_step.yaml").read_text())
+TANDEM = get_type("tandem3dof").safety_defaults
+REST, RATE = TANDEM["rest"], TANDEM["descent_rate"]  # deg, deg/s (the ascent's default rate is the descent's)
+
+
+def document(initial="rest", duration: float = 3.0, rate: float = 200.0, **extra) -> dict:
+    doc = copy.deepcopy(BASE)
+    doc["name"] = f"takeoff-{os.getpid()}-{int(time.monotonic() * 1e3) % 100000}"
+    doc["design"]["strategies"] = ["serial"]
+    doc["reference"] = {"elevation": [{"step": {"time": 0.5, "magnitude": 10.0}}]}
+    doc["plant"] = {"noise": {"elevation": 0.01}, "seed": 5}
+    doc["run"] = {"duration": duration, "control_rate": rate}
+    if initial is not None:
+        doc["initial"] = initial
+    doc.update(extra)
+    return doc
+
+
+def test_the_simulation_takes_off_from_rest_before_the_clock_starts(tmp_path):
+    exp = resolve_experiment(document(), tmp_path / "x.yaml")
+    prep = prepare(exp)
+    log, report = run_strategy(exp, prep, "serial", progress=False)
+    assert report["status"] == "completed", report["message"]
+    a = log.ascent
+    assert a is not None and a.t.size and np.all(a.t < 0)  # before the experiment's clock
+    Ts = exp.control_period
+    for i in range(exp.N):
+        rows = ~np.isnan(a.x[:, i, 0])
+        elevation = np.degrees(a.x[rows, i, 0])
+        assert elevation[0] == pytest.approx(REST, abs=1e-9)  # starts resting on the table
+        # rate-limited: never faster than the ramp (plus the regulator's lag), inside the envelope
+        assert np.max(np.abs(np.diff(elevation))) / Ts <= RATE * 1.25
+        lo, hi = TANDEM["envelope"]["elevation"]
+        assert lo <= elevation.min() and elevation.max() <= hi
+        assert abs(np.degrees(log.x[0, i, 0])) <= TANDEM["airborne_tolerance"]  # airborne at tick 0
+        # at least the ramp's time (27.5 deg at 15 deg/s) plus the airborne window
+        assert a.seconds[i] >= abs(REST) / RATE
+        print(f"MEASURED ascent (sim) {exp.vehicles[i].id}: {a.seconds[i]:.3f} s")
+    np.testing.assert_array_equal(log.xi[0], 0.0)  # the integrators held until airborne
+    assert log.t[0] == 0.0
+    # the norms cover the experiment's window only: recomputed from the run's own rows
+    e1 = l2(np.degrees(log.r[:, 0] - log.z[:, 0, 0]), log.t)
+    assert report["errors"]["elevation"][0] == pytest.approx(e1, rel=1e-12)
+    assert report["ascent"]["seconds"] == {v.id: pytest.approx(s) for v, s in zip(exp.vehicles, a.seconds)}
+    # the figure shows the take-off (dotted, before t = 0)
+    fig = build_run_figure(exp, "serial", log)
+    labels = [ln.get_label() for ax in fig.axes for ln in ax.get_lines()]
+    assert "heli1 take-off" in labels and "clock starts (airborne)" in labels
+    assert min(ln.get_xdata()[0] for ax in fig.axes for ln in ax.get_lines() if ln.get_label() == "heli1 take-off") < 0
+
+
+def test_the_take_off_is_per_vehicle_and_leaves_the_others_at_trim(tmp_path):
+    doc = document(initial=None)
+    doc["fleet"][1]["initial"] = "rest"
+    exp = resolve_experiment(doc, tmp_path / "x.yaml")
+    assert [v.at_rest for v in exp.vehicles] == [False, True, False]
+    log, report = run_strategy(exp, prepare(exp), "serial", progress=False)
+    assert report["status"] == "completed"
+    assert log.ascent.seconds[0] == 0.0 and log.ascent.seconds[1] > 0
+    assert np.isnan(log.ascent.x[:, 0, 0]).all()
+
+
+def test_an_ascent_that_leaves_the_envelope_aborts_the_run(tmp_path):
+    # an envelope the climb at 15 deg/s crosses: the elevation rate limited to 5 deg/s
+    doc = document(backend={"type": "sim", "safety": {"envelope": {"elevation_rate": [-5, 5]}}})
+    exp = resolve_experiment(doc, tmp_path / "x.yaml")
+    log, report = run_strategy(exp, prepare(exp), "serial", progress=False)
+    assert report["status"].startswith("aborted: take-off: heli1: ascent: envelope: elevation_rate"), report["status"]
+    assert log.t.size == 0 and log.ascent.t.size > 0
+
+
+def test_a_resting_angle_outside_the_envelope_is_refused_at_load(tmp_path):
+    doc = document(backend={"type": "sim", "safety": {"rest": -45.0}})
+    with pytest.raises(ExperimentError, match=r"backend\.safety\.rest: -45 is outside the elevation envelope"):
+        resolve_experiment(doc, tmp_path / "x.yaml")
+
+
+class Moving:
+    """A driver whose vehicle still swings (elevation rate 10 deg/s), as a rig nudged by hand."""
+
+    simulated = False
+    absolute_angles = True
+
+    def __init__(self, rate_deg: float, elevation_deg: float = REST):
+        self.y = np.zeros(6)
+        self.y[0], self.y[3] = np.radians(elevation_deg), np.radians(rate_deg)
+
+    def read_sensors(self):
+        return self.y.copy()
+
+
+def test_a_moving_vehicle_is_not_armed(tmp_path):
+    vt = get_type("tandem3dof")
+    cfg = SafetyConfig.for_vehicle("tandem3dof")
+    assert rest_problem(Moving(0.0), cfg, vt, 0.005, absolute=True) is None
+    why = rest_problem(Moving(10.0), cfg, vt, 0.005, absolute=True)
+    assert why and "not at rest: elevation_rate 10 deg/s" in why and "the vehicle moves" in why
+    why = rest_problem(Moving(0.0, elevation_deg=5.0), cfg, vt, 0.005, absolute=True)
+    assert why and "not at rest: elevation 5, the resting value is -27.5" in why
+    # counters not yet zeroed (relative angles): only the rates are checked
+    assert rest_problem(Moving(0.0, elevation_deg=5.0), cfg, vt, 0.005, absolute=False) is None
+
+
+def test_a_rig_refuses_to_arm_a_vehicle_that_moves(tmp_path):
+    """Through the rig's own arming step: the simulated vehicle starts swinging at 20 deg/s."""
+    from fleet.bus.flight import Flight
+    from fleet.bus.takeoff import check_rest
+
+    doc = document()
+    doc["fleet"][0]["initial"] = "rest"
+    exp = resolve_experiment(doc, tmp_path / "x.yaml")
+    prep = prepare(exp)
+    driver = SimDriver(exp, 0, prep.models[0])
+    driver.open()
+    safety = SafetySupervisor(SafetyConfig.for_vehicle("tandem3dof"), exp.vehicles[0].vtype, prep.models[0],
+                              exp.control_period)
+
+    class Node:
+        fleet = "f"
+
+    flight = Flight(Node(), "heli1", 0, exp, driver, safety, realtime=False)
+    assert check_rest(flight) is None  # resting on the table
+    driver.x[3] = np.radians(20.0)
+    driver.sensor = driver.sensing.sensor(driver.x, exp.control_period)
+    assert "heli1: not at rest: elevation_rate 20 deg/s" in check_rest(flight)
+
+
+@pytest.mark.bus
+def test_a_lockstep_bus_run_takes_off_from_rest_completes_and_lands(tmp_path):
+    """Simulated rigs resting at start (real processes on loopback): TAKEOFF, every rig AIRBORNE, START,
+    the run completes exactly as the in-process simulation (take-off included), then every rig lands
+    before its motors go off."""
+    doc = document(duration=1.5, rate=200.0, backend={"type": "bus", "mode": "lockstep"})
+    path = tmp_path / "rest.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    out = tmp_path / "out"
+    run = subprocess.run([sys.executable, "-m", "fleet.cli", "run", str(path), "--out", str(out), "--quiet"],
+                         capture_output=True, text=True, timeout=240)
+    assert run.returncode == 0, run.stderr
+    report = json.loads((out / "report.json").read_text())
+    assert report["status"] == "completed", report["message"]
+    sim = dict(doc, backend="sim")
+    exp = resolve_experiment(sim, tmp_path / "sim.yaml")
+    sim_log, sim_report = run_strategy(exp, prepare(exp), "serial", progress=False)
+    for k, errs in sim_report["errors"].items():
+        np.testing.assert_allclose(report["errors"][k], errs, rtol=1e-9, atol=1e-12)
+    assert report["ascent"]["seconds"] == {v.id: pytest.approx(s) for v, s in zip(exp.vehicles, sim_log.ascent.seconds)}
+    with np.load(out / "log.npz") as log:
+        np.testing.assert_array_equal(log["x"], sim_log.x)  # tick 0 on: the same flight, bit for bit
+    airborne = {}
+    for rig_log in (out / "bus").glob("*-rig.log"):
+        for line in rig_log.read_text().splitlines():
+            if line.startswith("{") and '"airborne"' in line:
+                event = json.loads(line)
+                airborne[event["vehicle"]] = event
+    assert set(airborne) == {"heli1", "heli2", "heli3"}
+    for vid, event in airborne.items():
+        assert event["airborne"] and event["rest"] == pytest.approx(REST, abs=0.1)
+        assert event["trajectory"][0][1] == pytest.approx(REST, abs=0.1)
+    events = safe_events(out)
+    assert set(events) == {"heli1", "heli2", "heli3"}
+    for vid, event in events.items():  # motors off only once landed
+        assert event["reason"] == "run completed" and event["landed"], event
+        assert event["output"] == pytest.approx(TANDEM["landing"], abs=1.0)
