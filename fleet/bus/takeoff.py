@@ -64,13 +64,14 @@ def take_off(node: "RigProcess", flights: list["Flight"], run: int, wall_clock: 
     while climbing:
         if node.abort.is_set():
             return None, f"{node.abort_reason} during the take-off"
-        with node.together():  # the simulated plants climbing advance in one call
+        # a real plant cannot wait: the vehicles already airborne hover while the others climb
+        hovering = [f for f in flights if f.ascent is not None and f.ascent.airborne] if wall_clock else []
+        with node.together():  # the simulated plants of the pass advance in one call
             for f in climbing:
                 f.ascent.step()
-            if wall_clock:  # a real plant cannot wait: the vehicles already airborne hover meanwhile
-                reason = _hover(flights, [f for f in flights if f.ascent is not None and f.ascent.airborne])
-                if reason:
-                    return None, reason
+            reason = _hover(flights, hovering)
+        if reason:
+            return None, reason
         failed = [f for f in climbing if f.ascent.failure]
         if failed:
             return None, "; ".join(f"{f.vid}: {f.ascent.failure}" for f in failed)
@@ -79,7 +80,7 @@ def take_off(node: "RigProcess", flights: list["Flight"], run: int, wall_clock: 
         if wall_clock:
             _sleep_until_mono(t0 + passes * Ts)
     for f in flights:
-        periods = f.ascent.i if f.ascent is not None else 0
+        periods = round(f.ascent.airborne_at / Ts) if f.ascent is not None else 0  # (not the hover after it)
         if f.ascent is not None:
             event = {"event": "airborne", "vehicle": f.vid, **f.ascent.outcome()}
             print(json.dumps(event), flush=True)  # the trajectory in the rig's log, as the descent's
