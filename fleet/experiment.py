@@ -29,6 +29,7 @@ from .config.experiment import (STRATEGY_NAMES, BackendSpec, DesignSpec, Experim
 from .config.rig import SafetyOverrides
 from .estimator import EstimatorConfigError, resolve_estimator
 from .excitation import check_excitation, envelope_problem, is_excitation
+from .limits import check_experiment
 from .units import display_factor
 
 #: strategy name of fleets whose vehicles fly their own controllers (no coordinated design)
@@ -178,9 +179,14 @@ class _Resolver:
         if spec.backend.safety is not None:
             self.safety(spec.backend.safety, fleet)
         self.budget(fleet, run, spec.outputs)
-        return Experiment(self.path, spec.name, spec.description, fleet, edges, topo_name, strategies,
-                          spec.design.sample_period if spec.design else None, reference, channels, spec.plant.seed,
-                          run, spec.backend, spec.outputs, spec.design, copy.deepcopy(self.doc))
+        exp = Experiment(self.path, spec.name, spec.description, fleet, edges, topo_name, strategies,
+                         spec.design.sample_period if spec.design else None, reference, channels, spec.plant.seed,
+                         run, spec.backend, spec.outputs, spec.design, copy.deepcopy(self.doc))
+        try:  # vehicle, controller and envelope limits against each other (fleet.limits)
+            check_experiment(exp, [item.design_params is not None for item in spec.fleet])
+        except ConfigError as exc:
+            raise ExperimentError(f"{self.path}: {exc}") from None
+        return exp
 
     # ---------------------------------------------------------------- fleet
     def vehicle(self, i: int, item: VehicleEntry) -> VehicleSpec:

@@ -13,6 +13,7 @@ from designs.augment import Layout  # noqa: F401 - the one layout (designs.augme
 from ..estimator import estimator_arrays
 from ..experiment import Experiment
 from ..laws import law_params_width
+from ..limits import input_limits
 from ..units import display_factor
 from .dispatch import kernel_codes
 from .kernels import Controller, Plant
@@ -118,10 +119,11 @@ def build_controller(exp: Experiment, K: np.ndarray, Ce: np.ndarray, De: np.ndar
                      linear_models: list, laws: "ControlLaws | None" = None) -> Controller:
     """Controller arrays for gain K (u = -K x_aug) and error map e = Ce x_aug + De r.
 
-    The controller's trim (x0, u0) and input limits are the design model's: with ``design_params``
+    The controller's trim (x0, u0) is the design model's, its input limits the narrowest of the chain
+    (:func:`design_input_limits`): with ``design_params``
     differing from the truth parameters the feedforward is the nominal one and the integrators absorb
-    the rest; it clamps its commands to the limits it knows and freezes the integrators of a vehicle
-    whose command it clamped (anti-windup), whatever ``plant.saturation`` says about the truth plant.
+    the rest; it clamps its commands to those limits and freezes the integrators of a vehicle whose
+    command it clamped (anti-windup), so no narrower limit downstream winds them up.
     """
     layout = exp.layout
     p = layout.p
@@ -153,13 +155,10 @@ def build_controller(exp: Experiment, K: np.ndarray, Ce: np.ndarray, De: np.ndar
 
 
 def design_input_limits(exp: Experiment) -> tuple[np.ndarray, np.ndarray]:
-    """(lo, hi), each (m_total,): every vehicle's input limits under its design parameters."""
-    lo, hi = [], []
-    for i, v in enumerate(exp.vehicles):
-        l, h = v.vtype.input_limits(v.vtype.make_params([v.design_params], [f"fleet[{i}].design_params"]))
-        lo.append(l[0])
-        hi.append(h[0])
-    return np.concatenate(lo).astype(float), np.concatenate(hi).astype(float)
+    """(lo, hi), each (m_total,): every vehicle's controller clamp, the narrowest limit of its chain
+    (:func:`fleet.limits.input_limits`: its design limits within the actuators' when the truth plant
+    saturates, within ``backend.safety``'s input envelope when given)."""
+    return input_limits(exp)
 
 
 @dataclass
