@@ -15,8 +15,8 @@ hardware   the DAC range times the amplifier gain (rig configuration ``dac_limit
 
 Contradictions, refused naming both sides (file and YAML path):
 
-* two links that leave no input that hovers: their intersection misses the trim input of the truth
-  plant (or of the design model);
+* a link that leaves no input that hovers: it misses the trim input of the truth plant (or of the
+  design model);
 * a vehicle whose limits reach beyond the hardware's (the parameter set would simulate another rig);
 * motors-off inputs (``safety.off_inputs``) outside the vehicle's or the hardware's limits;
 * a controller that may command what the rig's own envelope or hardware does not take (the rig would
@@ -98,21 +98,14 @@ def controller_limits(links: list[Link]) -> tuple[np.ndarray, np.ndarray]:
 
 
 def check_hover(vtype, links: list[Link], hovers: list[tuple[np.ndarray, str]]) -> None:
-    """Every link, and every pair of links, leaves the hover inputs ``hovers`` ((u0, whose)) room."""
+    """Every link leaves room for the hover inputs ``hovers`` ((u0, whose)): otherwise the vehicle cannot
+    hover within it (links that each contain a hover input also share it)."""
     for j, sig in enumerate(vtype.inputs):
         for u0, whose in hovers:
-            for a in range(len(links)):
-                for b in range(a, len(links)):
-                    A, B = links[a], links[b]
-                    lo, hi = max(A.lo[j], B.lo[j]), min(A.hi[j], B.hi[j])
-                    if lo <= u0[j] <= hi:
-                        continue
-                    if a == b:
-                        raise LimitsError(f"{sig.name}: {A.side(j, sig.unit)} does not contain the hover input "
-                                          f"{u0[j]:.4g} {sig.unit} of {whose}: the vehicle cannot hover")
-                    raise LimitsError(f"{sig.name}: {A.side(j, sig.unit)} contradicts {B.side(j, sig.unit)}: "
-                                      f"together they leave no room for the hover input {u0[j]:.4g} {sig.unit} "
-                                      f"of {whose}")
+            for link in links:
+                if not link.lo[j] <= u0[j] <= link.hi[j]:
+                    raise LimitsError(f"{sig.name}: {link.side(j, sig.unit)} does not contain the hover input "
+                                      f"{u0[j]:.4g} {sig.unit} of {whose}: the vehicle cannot hover within it")
 
 
 def check_within(vtype, inner: Link, outer: Link, consequence: str) -> None:
@@ -190,6 +183,21 @@ def check_experiment(exp, has_design: list[bool]) -> None:
                 check_off_inputs(vt, cfg.off_inputs, off, [vehicle_link(vt, v.params, truth)])
         except LimitsError as exc:
             raise LimitsError(f"fleet[{i}] ({v.id}): {exc}") from None
+
+
+def rig_hardware(vtype, rig_config) -> Link | None:
+    """The hardware link of a rig configuration that gives an ``amplifier_gain`` (``dac_limits`` default as
+    :class:`fleet.config.rig.QuanserSpec`'s), else None."""
+    from .config import load
+    from .config.rig import QuanserSpec, RigConfigFile
+
+    if rig_config is None:
+        return None
+    rig, _ = load(RigConfigFile, rig_config, "rig configuration")
+    if rig.amplifier_gain is None:
+        return None
+    dac = rig.dac_limits if rig.dac_limits is not None else QuanserSpec.model_fields["dac_limits"].default
+    return hardware_link(vtype, dac, rig.amplifier_gain, str(rig_config))
 
 
 def check_rig(vtype, params: dict[str, float], cfg, rig_config, hardware: Link | None, exp=None,

@@ -27,6 +27,7 @@ from pathlib import Path
 import zenoh
 
 from ..experiment import ExperimentError, resolve_experiment
+from ..limits import check_rig, rig_hardware
 from ..pipeline import prepare
 from .drivers import DriverError, QuanserConfig, QuanserDriver, SimDriver
 from .bundles import bundle_host
@@ -154,6 +155,9 @@ class RigProcess(BusNode):
                 self.check_match(spec, exp, index)
                 safety = SafetySupervisor(SafetyConfig.for_vehicle(spec.vehicle_type, spec.rig_config),
                                           exp.vehicles[index].vtype, prep.models[index], exp.control_period)
+                vtype = exp.vehicles[index].vtype  # the rig's limits chain, and the experiment's controller in it
+                check_rig(vtype, exp.vehicles[index].params, safety.cfg, spec.rig_config,
+                          rig_hardware(vtype, spec.rig_config), exp, index)
                 if spec.driver == "quanser" and spec.rig_config is None:
                     raise DriverError(f"{vid}: driver 'quanser' needs a rig configuration file (encoder and "
                                       "DAC channels, gains)")
