@@ -27,6 +27,7 @@ from pathlib import Path
 import zenoh
 
 from ..experiment import ExperimentError, resolve_experiment
+from ..limits import check_rig, rig_hardware
 from ..pipeline import prepare
 from .drivers import DriverContext, DriverError
 from .drivers.registry import SIMULATION, get_driver
@@ -42,6 +43,7 @@ from .rigrun import truth_batch  # noqa: F401  (fleet.replay batches like a rig)
 from .safety import SafetyConfig, SafetyConfigError, SafetySupervisor
 from .security import Security
 from .simgroup import SimGroup
+from .takeoff import check_rest, take_off
 from .wire import Kind
 
 PARAM_RTOL = 1e-9
@@ -96,7 +98,15 @@ class RigProcess(BusNode):
                 f.driver.warm_up()
             gc.collect()  # the one-off work before ARMED: tick 0 may be due soon after START
             self.status(Status.ARMED, vehicles=[f.vid for f in flights])
-            start = self.next_control({Control.START}, run, timeout=60.0)
+            start = self.next_control({Control.START, Control.TAKEOFF}, run, timeout=60.0)
+            if start is not None and start[0] == Control.TAKEOFF:  # initial: rest (fleet.bus.takeoff)
+                realtime_clock = self.mode == "realtime" or not all(f.driver.simulated for f in flights)
+                start, failure = take_off(self, flights, run, realtime_clock)
+                if failure:
+                    for f in flights:
+                        f.start_landing(f"take-off: {failure}", 0, 6, Status.ABORTED)
+                    self.land_all(flights, self.exp.control_period, wall_clock=realtime_clock)
+                    return 6
             if start is None or start[0] != Control.START:
                 for f in flights:
                     f.driver.safe_state()
@@ -111,6 +121,11 @@ class RigProcess(BusNode):
                     self.info(settings_line(host.states))
                 return self.fly(flights, t_start)
         except Exception as exc:  # noqa: BLE001 - any internal error: safe state, report, stay up
+            if any(f.ascent is not None and f.landing is None for f in flights):  # in the air: land first
+                for f in flights:
+                    f.start_landing(f"internal error: {type(exc).__name__}: {exc}", 0, 5, Status.ERROR)
+                self.land_all(flights, self.exp.control_period, wall_clock=True)
+                return 5
             for f in flights:
                 f.driver.safe_state()
             self.status(Status.ERROR, 0, f"{type(exc).__name__}: {exc}", [f.vid for f in flights])
@@ -141,6 +156,9 @@ class RigProcess(BusNode):
                 self.check_match(spec, exp, index)
                 safety = SafetySupervisor(SafetyConfig.for_vehicle(spec.vehicle_type, spec.rig_config),
                                           exp.vehicles[index].vtype, prep.models[index], exp.control_period)
+                vtype = exp.vehicles[index].vtype  # the rig's limits chain, and the experiment's controller in it
+                check_rig(vtype, exp.vehicles[index].params, safety.cfg, spec.rig_config,
+                          rig_hardware(vtype, spec.rig_config), exp, index)
                 cls = get_driver(spec.driver)
                 if cls.capabilities.needs_rig_config and spec.rig_config is None:
                     raise DriverError(f"{vid}: driver {spec.driver!r} needs a rig configuration file (its "
@@ -171,17 +189,24 @@ class RigProcess(BusNode):
             for note in getattr(driver, "notes", ()):
                 self.say(note, vid)
                 self.info(note, vid)
-            try:  # it rests with its motors off: the counters are set to the configured resting angles
-                rest = driver.configured_rest()
-                if rest is not None:
-                    driver.zero_at_rest(rest)
+            flight = Flight(self, vid, index, exp, driver, safety, self.mode == "realtime")
+            try:
+                if exp.vehicles[index].at_rest:  # it must rest; its counters are set there (fleet.bus.takeoff)
+                    problem = check_rest(flight)
+                else:  # it rests with its motors off: the counters are set to the configured resting angles
+                    problem, rest = None, driver.configured_rest()
+                    if rest is not None:
+                        driver.zero_at_rest(rest)
             except DriverError as exc:
+                problem = f"{vid}: {exc}"
+            if problem:  # a vehicle that moves (or does not rest where it should) does not take off
+                driver.safe_state()
                 driver.close()
-                self.status(Status.REFUSED, 0, f"{vid}: {exc}", [vid])
+                self.status(Status.REFUSED, 0, problem, [vid])
                 continue
             if cls.capabilities.board_paced:
                 pacer = vid
-            flights.append(Flight(self, vid, index, exp, driver, safety, self.mode == "realtime"))
+            flights.append(flight)
         self.group = group if any(f.driver.simulated for f in flights) else None
         return flights, 0 if flights else 3
 

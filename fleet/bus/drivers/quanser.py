@@ -203,7 +203,8 @@ class QuanserDriver(Driver):
         self._taken = 0  # samples read since the task (re)started
         self._q = self._q_prev = None
         self._rates = np.zeros(len(self._enc))
-        self._fresh = False
+        self._fresh = self._flying = False
+        self._t_idle = None
         self.skipped = 0  # board samples read but not used (after a stall), over the run
         self.overflows = 0
 
@@ -215,12 +216,18 @@ class QuanserDriver(Driver):
         return int(counts[0]), int(counts[1])
 
     def zero_at_rest(self, x_rest: np.ndarray) -> None:
-        """Set the counters so that the next angles read are ``x_rest``'s (the vehicle rests there)."""
+        """Set the counters so that the next angles read are ``x_rest``'s (the vehicle rests there). A running
+        task is restarted: the samples in its buffer carry the counts from before."""
         cfg = self.cfg
         q = np.asarray(x_rest, dtype=float)[self.angle_idx]
         counts = np.round((q - np.asarray(cfg.encoder_offset)) / (2 * math.pi * np.asarray(cfg.encoder_sign))
                           * np.asarray(cfg.counts_per_rev)).astype(np.int32)
+        if self.running:
+            self._hil("task_stop", self.hil.task_stop, self.task)
         self._hil("set_encoder_counts", self.hil.set_encoder_counts, self._enc, len(self._enc), counts)
+        if self.running:
+            self._base = self._index + 1
+            self._start()
         self._q = self._q_prev = None
 
     def configured_rest(self) -> np.ndarray:
@@ -320,8 +327,23 @@ class QuanserDriver(Driver):
         """Angles (rad) of encoder counts, in the order of ``encoder_channels``."""
         return self._angles(np.asarray(counts))
 
+    def enable(self) -> None:
+        """The vehicle flies from the next read: the board's clock and its watchdog run from then on."""
+        self._flying = True
+
+    def _read_idle(self) -> None:
+        """Before :meth:`enable` (an at-rest check): immediate reads one period apart, no watchdog."""
+        Ts = self.cfg.sample_period
+        if self._t_idle is not None:
+            time.sleep(max(0.0, self._t_idle + Ts - time.monotonic()))
+        self._t_idle = time.monotonic()
+        self._hil("read_encoder", self.hil.read_encoder, self._enc, len(self._enc), self._buf)
+        self._q_prev, self._q = self._q, self._angles(self._buf)
+
     def read_sensors(self) -> np.ndarray:
-        if not self._fresh:
+        if not self._flying:
+            self._read_idle()
+        elif not self._fresh:
             self.next_sample()
         self._fresh = False
         if self._q_prev is not None:
