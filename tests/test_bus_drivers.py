@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import math
 import sys
-import types
 
 import numpy as np
 import pytest
@@ -14,58 +13,8 @@ from fleet.bus.drivers import DriverError, QuanserConfig, QuanserDriver
 
 RIG = {"board_type": "q8_usb", "board_id": "0", "encoder_channels": [0, 1, 2],
        "counts_per_rev": [4096, 4096, 8192], "encoder_sign": [1, -1, 1],
-       "encoder_offset": [-0.4712, 0.0, 0.0], "analog_channels": [0, 1], "amplifier_gain": 3.0,
+       "encoder_offset": [-0.4712, 0.0, 0.0], "analog_channels": [0, 1], "amplifier_gain": 3.0, "watchdog": 0.1,
        "dac_limits": [-5.0, 5.0], "rate_filter": 0.0}
-
-
-class FakeHIL:
-    """Stands in for Quanser's SDK object (quanser.hardware.HIL): records calls, serves counts."""
-
-    def __init__(self, board_type, board_id):
-        self.opened = (board_type, board_id)
-        self.counts = np.zeros(3, dtype=np.int32)
-        self.writes = []
-        self.reads = 0
-        self.closed = False
-
-    def read_encoder(self, channels, n, buffer):
-        self.reads += 1
-        buffer[:n] = self.counts[:n]
-
-    def task_create_encoder_reader(self, samples_in_buffer, channels, n):
-        self.task_channels = list(channels)[:n]
-        return "task"
-
-    def task_start(self, task, clock, frequency, samples):
-        self.task_started = (clock, frequency, samples)
-
-    def task_read_encoder(self, task, samples, buffer):
-        self.read_encoder(self.task_channels, len(self.task_channels), buffer)
-
-    def task_stop(self, task):
-        self.task_started = None
-
-    def task_delete(self, task):
-        self.task_deleted = True
-
-    def watchdog_set_analog_expiration_state(self, channels, n, volts):
-        self.expiration = list(volts[:n])
-
-    def watchdog_start(self, timeout):
-        self.watchdog = timeout
-
-    def watchdog_reload(self):
-        self.reloads = getattr(self, "reloads", 0) + 1
-        return True
-
-    def watchdog_stop(self):
-        self.watchdog = None
-
-    def write_analog(self, channels, n, buffer):
-        self.writes.append((list(channels), np.array(buffer[:n], dtype=float)))
-
-    def close(self):
-        self.closed = True
 
 
 @pytest.fixture
@@ -82,39 +31,111 @@ def test_quanser_driver_without_the_sdk_gives_a_clear_error(rig_file, monkeypatc
         driver.open()
 
 
-def test_quanser_driver_maps_counts_and_volts(rig_file, monkeypatch):
-    hardware = types.ModuleType("quanser.hardware")
-    hardware.HIL = FakeHIL
-    package = types.ModuleType("quanser")
-    package.hardware = hardware
-    monkeypatch.setitem(sys.modules, "quanser", package)
-    monkeypatch.setitem(sys.modules, "quanser.hardware", hardware)
-    driver = QuanserDriver(QuanserConfig.load(rig_file, 0.001))
+@pytest.fixture
+def board(tmp_path, monkeypatch):
+    from standin_board import StandinBoard
+    from vehicles import get_type, load_param_set
+
+    vt = get_type("tandem3dof")
+    b = StandinBoard(tmp_path, load_param_set(vt.default_param_set, vt), counts_per_rev=RIG["counts_per_rev"],
+                     encoder_sign=RIG["encoder_sign"], initial_counts=(0, 0, 1500))
+    monkeypatch.setenv("HELILAB_STANDIN_BOARD", b.socket)
+    yield b
+    b.stop()
+
+
+def test_quanser_driver_zeroes_at_rest_and_maps_counts_and_volts(rig_file, board):
+    """On the stand-in board: counters set at rest despite a travel counter at +1500, angles from counts
+    (signs, counts per revolution), rates from consecutive board samples, volts clipped at the DAC."""
+    from vehicles import get_type
+
+    driver = QuanserDriver(QuanserConfig.load(rig_file, 0.005), get_type("tandem3dof"))
     driver.open()
-    hil = driver.hil
-    assert hil.opened == ("q8_usb", "0")
-    np.testing.assert_array_equal(hil.writes[-1][1], [0.0, 0.0])  # opened in the safe state
-    hil.counts[:] = [0, 0, 0]
-    driver.read_sensors()
-    hil.counts[:] = [1024, 512, 2048]  # quarter turn, eighth turn (sign -1), quarter turn
-    y = driver.read_sensors()
-    np.testing.assert_allclose(y[:3], [math.pi / 2 - 0.4712, -math.pi / 4, math.pi / 2])
-    np.testing.assert_allclose(y[3:], [(math.pi / 2) / 0.001, (-math.pi / 4) / 0.001, (math.pi / 2) / 0.001])
-    reads = hil.reads
-    np.testing.assert_array_equal(driver.truth(), y)  # the last measurement: no second read per tick
-    assert hil.reads == reads
-    driver.resync()  # after a stall: no rate from a difference over the gap, the rates hold
-    hil.counts[:] = [4096, 4096, 4096]
-    np.testing.assert_allclose(driver.read_sensors()[3:], y[3:])
-    assert hil.reads == reads + 1
-    driver.write_actuators(np.array([6.0, 30.0]))  # motor volts -> DAC volts, clipped at 5 V
-    np.testing.assert_allclose(hil.writes[-1][1], [2.0, 5.0])
+    try:
+        assert board.hand("probe")["volts"] == [0.0] * 8  # opened in the safe state
+        driver.zero_at_rest(driver.configured_rest())
+        np.testing.assert_allclose(driver.read_sensors()[:3], [-0.4712, 0.0, 0.0], atol=2 * math.pi / 4096)
+        board.hand("place", [0.2, 0.3, -0.5])  # the hand holds it there
+        driver.enable()
+        y = driver.read_sensors()
+        np.testing.assert_allclose(y[:3], [0.2, 0.3, -0.5], atol=2 * math.pi / 4096)
+        driver.write_actuators(np.array([6.0, 30.0]))  # motor volts -> DAC volts, clipped at 5 V
+        assert board.hand("probe")["volts"][:2] == [2.0, 5.0]
+        assert driver.sample_index >= 0 and driver.channel_counts() == {"encoders": 3, "analog": 2}
+    finally:
+        driver.close()
+    assert board.hand("probe")["volts"][:2] == [0.0, 0.0] and not board.hand("probe")["owner"]
+
+
+def test_the_standin_board_is_as_strict_as_the_cffi_binding(board):
+    """Buffers through the buffer protocol, reinterpreted byte for byte; t_uint32 range; HIL.INFINITE."""
+    from quanser.hardware import HIL, HILError
+
+    hil = HIL("q8_usb", "0")
+    try:
+        channels = np.array([0, 1, 2], dtype=np.uint32)
+        with pytest.raises(TypeError, match="buffer protocol"):
+            hil.read_encoder([0, 1, 2], 3, np.zeros(3, dtype=np.int32))
+        wrong = np.zeros(3, dtype=np.float64)  # counts need int32: the bytes land in the doubles' halves
+        hil.read_encoder(channels, 3, wrong)
+        assert wrong[1] != 1500.0
+        counts = np.zeros(3, dtype=np.int32)
+        hil.read_encoder(channels, 3, counts)
+        assert counts[2] == 1500  # kept since power-on
+        with pytest.raises(OverflowError):
+            hil.task_create_encoder_reader(-1, channels, 3)
+        assert HIL.INFINITE == 0x7FFFFFFF
+        with pytest.raises(HILError) as err:
+            HIL("q8_usb", "0")  # one process at a time
+        assert err.value.error_code == -109 and "in use" in err.value.get_error_message()
+    finally:
+        hil.close()
+
+
+def test_a_board_that_cannot_open_is_a_driver_error_with_the_sdk_code(rig_file, board):
+    from quanser.hardware import HIL
+
+    other = HIL("q8_usb", "0")
+    try:
+        driver = QuanserDriver(QuanserConfig.load(rig_file, 0.005))
+        with pytest.raises(DriverError, match=r"cannot open the board: HIL error -109: The board is in use"):
+            driver.open()
+    finally:
+        other.close()
+
+
+def test_fresh_readings_after_a_stall_and_a_watchdog_that_outlives_the_session(rig_file, board):
+    """After 40 ms without reads the next reading is the newest sample; an expired watchdog (q8: 0 V
+    with the digital tristate state) is cleared, and said, by the next open."""
+    import time
+
+    driver = QuanserDriver(QuanserConfig.load(rig_file, 0.005))
+    driver.open()
+    driver.enable()
+    for _ in range(10):
+        driver.next_sample()
+    time.sleep(0.04)
+    before = driver.sample_index
+    after = driver.next_sample()
+    assert after - before >= 8 and board.events("read")[-1]["unread"] <= 1
+    driver.write_actuators(np.array([3.0, 3.0]))
+    time.sleep(0.3)  # no reload for longer than the watchdog (0.1 s)
+    probe = board.hand("probe")
+    assert probe["expired"] and probe["volts"] == [0.0] * 8
     driver.close()
-    assert hil.closed and np.all(hil.writes[-1][1] == 0.0)
+    again = QuanserDriver(QuanserConfig.load(rig_file, 0.005))
+    again.open()
+    try:
+        assert again.notes == ["the board's watchdog expired in an earlier session: cleared"]
+        again.write_actuators(np.array([3.0, 3.0]))
+        assert board.hand("probe")["volts"][:2] == [1.0, 1.0]
+    finally:
+        again.close()
 
 
 @pytest.mark.parametrize("change, message", [
-    ({"encoder_channels": [0, 1]}, r"rig\.yaml \(driver quanser\): encoder_channels: needs at least 3 items, got 2$"),
+    ({"encoder_channels": [0, 1]}, r"rig\.yaml \(driver quanser\): \(top level\): counts_per_rev: one value per encoder "
+                                   r"channel \(2\), got 3$"),
     ({"amplifier_gain": 0}, r"amplifier_gain: must be > 0, got 0$"),
     ({"counts_per_rev": None}, r"\(top level\): required key 'counts_per_rev' is missing$"),
     ({"dac_limits": [5, -5]}, r"dac_limits: the lower limit must be below the upper one, got \[5, -5\]$"),

@@ -60,7 +60,8 @@ class Lab:
         self.endpoint = tcp_endpoint(free_tcp_port())
         self.router = fleet_process("router", "--listen", self.endpoint, log=tmp / "router.log")
         (tmp / "heli1.yaml").write_text(yaml.safe_dump({"vehicle": "tandem3dof", "params": self.params}))
-        (tmp / "rig.yaml").write_text(yaml.safe_dump({**RIG, "watchdog": WATCHDOG, "rate_filter": 0.01}))
+        (tmp / "rig.yaml").write_text(yaml.safe_dump({**RIG, "watchdog": WATCHDOG, "rate_filter": 0.01,
+                                                      "safety": {"watchdog_time": 1.0}}))
         self.rigs: list[subprocess.Popen] = []
 
     def rig(self, fleet: str, log: str) -> subprocess.Popen:
