@@ -20,7 +20,7 @@ if str(STANDIN) not in sys.path:  # the stand-in's quanser.hardware, for drivers
 #: the rig configuration a Quanser 3-DOF helicopter on this board has (elevation, pitch, travel; front, back)
 RIG = {"board_type": "q8_usb", "encoder_channels": [0, 1, 2], "analog_channels": [0, 1],
        "counts_per_rev": [4096.0, 4096.0, 8192.0], "encoder_sign": [1, 1, 1],
-       "encoder_offset": [math.radians(-27.0), 0.0, 0.0], "amplifier_gain": 3.0, "dac_limits": [-5.0, 5.0]}
+       "encoder_offset": [math.radians(-27.5), 0.0, 0.0], "amplifier_gain": 3.0, "dac_limits": [-5.0, 5.0]}
 
 
 class StandinBoard:

@@ -133,7 +133,7 @@ def test_a_rig_zeroed_at_rest_flies_fresh_after_a_stall_and_its_board_drops_the_
     # zeroed at rest: the first reading is the resting position, not the +1500 counts the travel counter had
     table = truth_table(path, lab.tmp / "out1")
     first = np.degrees(table.x[0, 0, :3])
-    assert abs(first[0] - (-27.0)) < 0.2 and abs(first[1]) < 0.2 and abs(first[2]) < 0.2, first
+    assert abs(first[0] - (-27.5)) < 0.2 and abs(first[1]) < 0.2 and abs(first[2]) < 0.2, first
 
     # fresh after the stall: from the second read after it on, a read leaves at most the sample the board
     # took while the read travelled behind (the old driver left 7 behind for the rest of the run)
@@ -186,3 +186,37 @@ def test_a_rig_zeroed_at_rest_flies_fresh_after_a_stall_and_its_board_drops_the_
     rig3.wait(timeout=30)
     assert math.isfinite(json.loads((lab.tmp / "out3" / "report.json").read_text())["l2"]["heli1"]["elevation"]) \
         if "l2" in json.loads((lab.tmp / "out3" / "report.json").read_text()) else True
+
+
+def test_a_quanser_rig_takes_off_from_the_table_completes_and_switches_off_only_once_landed(tmp_path):
+    """``initial: rest`` on the stand-in board: the helicopter rests on the table (motors off), takes off
+    by the controlled ascent, flies the run, lands by its descent; the DAC goes to 0 V only once landed."""
+    lab = Lab(tmp_path)
+    try:
+        path = experiment(lab.tmp, lab.endpoint, duration=2.0)
+        doc = yaml.safe_load(path.read_text())
+        doc["initial"] = "rest"
+        path.write_text(yaml.safe_dump(doc))
+        rig = lab.rig(doc["name"], "rig.log")
+        run = lab.run(path, "out")
+        out, err = run.communicate(timeout=300)
+        log = (lab.tmp / "rig.log").read_text()
+        assert run.returncode == 0, err + log
+        rig.wait(timeout=30)
+    finally:
+        lab.close()
+    events = [json.loads(line) for line in log.splitlines() if line.startswith("{")]
+    airborne = next(e for e in events if e["event"] == "airborne")
+    landed = next(e for e in events if e["event"] == "safe_state")
+    assert airborne["airborne"] and landed["reason"] == "run completed"
+    writes = lab.board.events("write")
+    volts = np.array([w["volts"] for w in writes])
+    elevation = np.degrees([w["elevation"] for w in writes])
+    on = np.nonzero(np.any(volts != 0.0, axis=1))[0]
+    assert elevation[on[0]] < -26.0  # the motors came on with the helicopter on the table
+    off = on[-1] + 1  # the write that switched them off
+    assert np.all(volts[off:] == 0.0) and abs(elevation[off] - landed["landing"]) < 1.5, elevation[off]
+    assert abs(landed["output"] - landed["landing"]) < 1.0, landed  # (read from the counters set at rest)
+    print(f"MEASURED take-off on the Quanser stand-in: ascent {airborne['ascent_s']:.2f} s from "
+          f"{airborne['rest']:.1f} deg to {airborne['trim']:.1f} deg; motors off at {elevation[off]:.2f} deg "
+          f"(landing {landed['landing']:g} deg) after a {landed['descent_s']:.2f} s descent")
