@@ -30,6 +30,12 @@ def register(sub: argparse._SubParsersAction) -> None:
                        "serve runs: arm for an experiment whose vehicles match these rigs' types and parameters, "
                        "tick every plant in one loop, publish measurements, apply commands. --vehicle, --params, "
                        "--driver and --rig-config are given once (for every --id) or once per --id, in order.")
+    p.add_argument("action", nargs="?", choices=["check"],
+                   help="check: the bring-up of a real rig before its first flight (with --vehicle and --rig-config: "
+                        "live angles, encoder signs and counts per revolution by hand, the resting angle, an optional "
+                        "motor pulse; corrects the rig configuration; docs/drivers.md)")
+    p.add_argument("--pulse", type=float, default=0.0, metavar="VOLTS",
+                   help="check: pulse each motor at VOLTS at the DAC (after you confirm); default: no pulse")
     p.add_argument("--id", action="append", metavar="ID",
                    help="vehicle id in the experiment's fleet (e.g. heli2); repeat for a rig host")
     p.add_argument("--host", metavar="FILE", type=Path,
@@ -47,7 +53,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--connect-timeout", type=float, default=math.inf, metavar="SECONDS",
                    help="give up when no router let this rig in within SECONDS (default: keep trying; it says so "
                         "after 3 s)")
-    add_node_options(p)
+    add_node_options(p, fleet_required=False)  # (not for check)
     p.set_defaults(handler=rig)
 
     p = sub.add_parser("agent", help="run the controllers of one, several or all vehicles on the bus",
@@ -73,9 +79,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(handler=rigs)
 
 
-def add_node_options(p: argparse.ArgumentParser) -> None:
+def add_node_options(p: argparse.ArgumentParser, fleet_required: bool = True) -> None:
     """The options a rig and an agent share: fleet, router, one run or many, security, transport."""
-    p.add_argument("--fleet", required=True, help="fleet name on the bus (the experiment's name)")
+    p.add_argument("--fleet", required=fleet_required, help="fleet name on the bus (the experiment's name)")
     add_connect(p)
     p.add_argument("--once", action="store_true", help="exit after one run")
     add_security(p)
@@ -122,7 +128,13 @@ def router(args: argparse.Namespace) -> int:
 
 
 def rig(args: argparse.Namespace) -> int:
+    if args.action == "check":
+        return rig_check(args)
     from ..bus.rig import RigProcess
+    from ..config.errors import ConfigError
+
+    if not args.fleet:
+        raise ConfigError("fleet rig: --fleet FLEET is required (the experiment's name)")
 
     specs = rig_specs(args)
     drivers = sorted({s.driver for s in specs})
@@ -136,6 +148,33 @@ def rig(args: argparse.Namespace) -> int:
         return node.serve(once=args.once)
     finally:
         node.close()
+
+
+def rig_check(args: argparse.Namespace) -> int:
+    """``fleet rig check --vehicle TYPE --rig-config FILE [--pulse VOLTS]``: the bring-up, on the console."""
+    from ..bus.drivers import DriverError
+    from ..bus.drivers.rigcheck import rig_check as bring_up
+    from ..config.errors import ConfigError
+
+    if not args.rig_config or len(args.rig_config) != 1 or not args.vehicle or len(args.vehicle) != 1:
+        raise ConfigError("fleet rig check needs one --vehicle TYPE and one --rig-config FILE")
+    vtype = vehicles.get_type(args.vehicle[0])
+    if not 0.0 <= args.pulse <= 2.0:
+        raise ConfigError(f"--pulse {args.pulse:g}: a bring-up pulse is between 0 and 2 V at the DAC")
+
+    def ask(prompt: str) -> str:
+        print(f"fleet rig check: {prompt} ", end="", flush=True)
+        line = sys.stdin.readline()
+        if not line:
+            raise ConfigError("fleet rig check: the console closed before the bring-up ended")
+        return line
+
+    try:
+        bring_up(args.rig_config[0], vtype, ask, lambda text: print(f"fleet rig check: {text}", flush=True),
+                 pulse=args.pulse)
+    except DriverError as exc:
+        raise ConfigError(f"fleet rig check: {exc}") from None
+    return 0
 
 
 def per_id(args: argparse.Namespace, option: str, ids: list[str], default=None) -> list:
