@@ -13,7 +13,7 @@ from fleet.bus.drivers import DriverError, QuanserConfig, QuanserDriver
 
 RIG = {"board_type": "q8_usb", "board_id": "0", "encoder_channels": [0, 1, 2],
        "counts_per_rev": [4096, 4096, 8192], "encoder_sign": [1, -1, 1],
-       "encoder_offset": [-0.4712, 0.0, 0.0], "analog_channels": [0, 1], "amplifier_gain": 3.0, "watchdog": 0.1,
+       "encoder_offset": [math.radians(-27.5), 0.0, 0.0], "analog_channels": [0, 1], "amplifier_gain": 3.0, "watchdog": 0.1,
        "dac_limits": [-5.0, 5.0], "rate_filter": 0.0}
 
 
@@ -54,7 +54,7 @@ def test_quanser_driver_zeroes_at_rest_and_maps_counts_and_volts(rig_file, board
     try:
         assert board.hand("probe")["volts"] == [0.0] * 8  # opened in the safe state
         driver.zero_at_rest(driver.configured_rest())
-        np.testing.assert_allclose(driver.read_sensors()[:3], [-0.4712, 0.0, 0.0], atol=2 * math.pi / 4096)
+        np.testing.assert_allclose(driver.read_sensors()[:3], [math.radians(-27.5), 0.0, 0.0], atol=2 * math.pi / 4096)
         board.hand("place", [0.2, 0.3, -0.5])  # the hand holds it there
         driver.enable()
         y = driver.read_sensors()
@@ -147,3 +147,51 @@ def test_quanser_config_is_validated(tmp_path, change, message):
     path.write_text(yaml.safe_dump({k: v for k, v in doc.items() if v is not None}))
     with pytest.raises(DriverError, match=message):
         QuanserConfig.load(path, 0.001)
+
+
+def test_disable_writes_zero_and_never_reloads_the_watchdog(rig_file, board, monkeypatch):
+    from quanser.hardware import HILError
+
+    driver = QuanserDriver(QuanserConfig.load(rig_file, 0.005))
+    driver.open()
+    try:
+        driver.enable()
+        driver.next_sample()
+        driver.write_actuators(np.array([3.0, 3.0]))
+        monkeypatch.setattr(driver.hil, "watchdog_reload", lambda: pytest.fail("disable() reloaded the watchdog"))
+        driver.disable()
+        assert board.hand("probe")["volts"][:2] == [0.0, 0.0]
+
+        def broken(*args):
+            raise HILError(-4)
+
+        monkeypatch.setattr(driver.hil, "write_analog", broken)
+        with pytest.raises(DriverError, match=r"writing 0 V: HIL error -4: One of the arguments is invalid"):
+            driver.disable()  # not expired: a failed write is an error, not a reason to keep the outputs alive
+    finally:
+        monkeypatch.undo()
+        driver.close()
+
+
+def test_the_q8_watchdog_needs_the_digital_tristate_state_too(board):
+    """What the driver works around: on a Q8 the analog 0 V expiration state alone is refused."""
+    from quanser.hardware import HIL, HILError
+
+    hil = HIL("q8_usb", "0")
+    try:
+        hil.watchdog_set_analog_expiration_state(np.arange(8, dtype=np.uint32), 8, np.zeros(8))
+        with pytest.raises(HILError) as err:
+            hil.watchdog_start(0.1)
+        assert err.value.error_code == -614
+    finally:
+        hil.close()
+
+
+def test_a_realtime_host_flies_without_the_linux_only_settings(monkeypatch):
+    from fleet.bus import hosttuning
+
+    monkeypatch.setattr(hosttuning.sys, "platform", "win32")
+    with hosttuning.RealtimeHost({"fifo": 20, "affinity": "auto", "mlockall": True}, enabled=True, slot=1) as host:
+        pass
+    assert host.states["fifo"] == host.states["affinity"] == "unavailable: Linux-only (this is win32)"
+    assert host.states["mlockall"] == host.states["wake_latency"] == "unavailable: Linux-only (this is win32)"

@@ -220,3 +220,56 @@ def test_a_quanser_rig_takes_off_from_the_table_completes_and_switches_off_only_
     print(f"MEASURED take-off on the Quanser stand-in: ascent {airborne['ascent_s']:.2f} s from "
           f"{airborne['rest']:.1f} deg to {airborne['trim']:.1f} deg; motors off at {elevation[off]:.2f} deg "
           f"(landing {landed['landing']:g} deg) after a {landed['descent_s']:.2f} s descent")
+
+
+def test_lockstep_is_refused_for_a_quanser_rig_in_one_line(tmp_path):
+    lab = Lab(tmp_path)
+    try:
+        path = experiment(lab.tmp, lab.endpoint, duration=1.0)
+        doc = yaml.safe_load(path.read_text())
+        doc["backend"]["mode"] = "lockstep"
+        path.write_text(yaml.safe_dump(doc))
+        lab.rig(doc["name"], "rig.log")
+        run = lab.run(path, "out")
+        _, err = run.communicate(timeout=240)
+    finally:
+        lab.close()
+    assert run.returncode != 0
+    assert "heli1: driver 'quanser' drives real hardware: lockstep is refused" in err, err
+    assert board_untouched(lab)
+
+
+def board_untouched(lab: Lab) -> bool:
+    return not any(any(v != 0.0 for v in e["volts"]) for e in lab.board.events("write"))
+
+
+def test_a_board_that_cannot_open_refuses_its_vehicle_and_the_rig_host_stays_up(tmp_path, monkeypatch):
+    """heli2's board is held by another process: heli2 is refused with the SDK's reason, the rig host
+    (flying heli1 simulated) stays up and safe."""
+    from quanser.hardware import HIL
+
+    lab = Lab(tmp_path)
+    monkeypatch.setenv("HELILAB_STANDIN_BOARD", lab.board.socket)
+    other = HIL("q8_usb", "0")
+    try:
+        path = experiment(lab.tmp, lab.endpoint, duration=1.0)
+        doc = yaml.safe_load(path.read_text())
+        doc["fleet"] = [dict(doc["fleet"][0]), {**doc["fleet"][0], "id": "heli2"}]
+        doc["backend"]["remote_rigs"] = ["heli1", "heli2"]
+        path.write_text(yaml.safe_dump(doc))
+        with open(lab.tmp / "host.log", "w") as out:
+            host = subprocess.Popen([sys.executable, "-m", "fleet.cli", "rig", "--id", "heli1", "--id", "heli2",
+                                     "--vehicle", "tandem3dof", "--params", str(lab.tmp / "heli1.yaml"),
+                                     "--driver", "sim", "--driver", "quanser", "--rig-config", str(lab.tmp / "rig.yaml"),
+                                     "--fleet", doc["name"], "--connect", lab.endpoint],
+                                    stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=lab.board.env)
+        lab.rigs.append(host)
+        run = lab.run(path, "out")
+        _, err = run.communicate(timeout=240)
+        assert run.returncode != 0
+        assert "heli2" in err and "cannot open the board: HIL error -109: The board is in use" in err, err
+        time.sleep(1.0)
+        assert host.poll() is None, (lab.tmp / "host.log").read_text()  # the rig host is still serving
+    finally:
+        other.close()
+        lab.close()
