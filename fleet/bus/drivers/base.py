@@ -86,7 +86,7 @@ class Driver(ABC):
         """Before the rig joins the bus: refuse (:class:`DriverError`) a configuration this driver cannot
         fly ``vtype`` with, or a missing SDK."""
         if cls.capabilities.needs_rig_config and rig_config is None:
-            raise DriverError(f"driver {cls.name!r} needs --rig-config FILE (its channels and gains)")
+            raise DriverError(f"--driver {cls.name} needs --rig-config FILE (its channels and gains)")
 
     @property
     def simulated(self) -> bool:
