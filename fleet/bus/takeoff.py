@@ -9,8 +9,9 @@ trim has nothing to fly. The rig then reports AIRBORNE for each vehicle (``tick`
 take-off took) and, paced by the wall clock (realtime, or a real plant), hovers at trim with the same
 regulator until the START's tick 0 is due; a lockstep simulated rig waits with its plant frozen (no
 time passes), which is what the in-process simulator does (:mod:`fleet.sim.ascent`). A take-off that
-fails (envelope, not airborne in time), an ABORT, a signal, or no START within ``hold_timeout`` of
-being airborne: :func:`take_off` returns why, and the rig lands every vehicle by its descent.
+fails (envelope, not airborne in time), an ABORT, a signal, the supervisor leaving the bus, or no
+START within ``hold_timeout`` of being airborne: :func:`take_off` returns why, and the rig lands every
+vehicle by its descent.
 """
 
 from __future__ import annotations
@@ -52,7 +53,16 @@ def rest_state(flight: "Flight"):
 
 def take_off(node: "RigProcess", flights: list["Flight"], run: int, wall_clock: bool):
     """Fly the take-off of every resting vehicle of ``flights`` and hover until START (see the module text).
-    Returns ``(start, None)`` with the START control, or ``(None, reason)``: the rig must land them all."""
+    Returns ``(start, None)`` with the START control, or ``(None, reason)``: the rig must land them all.
+    A supervisor that leaves the bus meanwhile (its liveliness token) is an ABORT."""
+    watch = node.watch_supervisor()
+    try:
+        return _take_off(node, flights, run, wall_clock)
+    finally:
+        watch.undeclare()
+
+
+def _take_off(node: "RigProcess", flights: list["Flight"], run: int, wall_clock: bool):
     Ts = flights[0].Ts
     climbing = []
     for f in flights:

@@ -49,7 +49,7 @@ class SafetyConfig:
     rest_window: float = 0.2  # s of readings the at-rest check looks at
     ascent_rate: float | None = None  # display units per s (default: descent_rate)
     airborne_tolerance: float = 1.0  # |first output - trim| that counts as airborne, display units
-    hold_timeout: float = 60.0  # s an airborne rig hovers waiting for the experiment's START
+    hold_timeout: float = 30.0  # s an airborne rig hovers waiting for the experiment's START
 
     @classmethod
     def for_vehicle(cls, vehicle_type: str, rig_config: str | Path | None = None) -> "SafetyConfig":
