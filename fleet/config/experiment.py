@@ -171,6 +171,12 @@ class EstimatorSpec(Spec):
         default_factory=dict, description="process-noise intensity per state, display units per sqrt(s)")
 
 
+def _initial(value: Any) -> Any:
+    if value is None or value == "rest" or isinstance(value, dict):
+        return value
+    raise ValueError(f"expected rest or a mapping of initial deviations (state: value), got {value!r}")
+
+
 class VehicleEntry(Spec):
     """One vehicle of ``fleet``."""
 
@@ -178,7 +184,7 @@ class VehicleEntry(Spec):
     type: str
     params: ParamsSpec | None = Field(None, description="shipped set, YAML file relative to the experiment, or inline")
     design_params: ParamsSpec | None = Field(None, description="the model the gains are designed on (default: params)")
-    initial: dict[str, float] | Literal["rest"] | None = Field(
+    initial: Annotated[dict[str, float] | Literal["rest"] | None, BeforeValidator(_initial)] = Field(
         None, description="initial deviation from trim, display units; or rest: resting (on the table, at the "
         "bottom stop), the run starts with the take-off to trim (the experiment's clock starts once airborne)")
     plant: PlantOverrides = Field(default_factory=PlantOverrides)
