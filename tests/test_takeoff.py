@@ -192,3 +192,117 @@ def test_a_lockstep_bus_run_takes_off_from_rest_completes_and_lands(tmp_path):
     for vid, event in events.items():  # motors off only once landed
         assert event["reason"] == "run completed" and event["landed"], event
         assert event["output"] == pytest.approx(TANDEM["landing"], abs=1.0)
+
+
+class FakeNode:
+    """What :func:`fleet.bus.takeoff.take_off` and a :class:`fleet.bus.flight.Flight` use of a rig process:
+    its experiment, abort flag, statuses, log lines and control messages (a scripted queue)."""
+
+    fleet = "f"
+
+    def __init__(self, exp, controls=()):
+        import threading
+
+        self.exp, self.abort, self.abort_reason = exp, threading.Event(), "emergency stop"
+        self.controls, self.statuses, self.lines = list(controls), [], []
+
+    def together(self):
+        import contextlib
+
+        return contextlib.nullcontext()
+
+    def status(self, code, tick=0, reason="", vehicles=None):
+        self.statuses.append((code, tick, reason, tuple(vehicles or ())))
+
+    def info(self, text, vehicle=None):
+        self.lines.append(text)
+
+    log = lambda self, vid, text: self.lines.append(text)  # noqa: E731
+
+    def detach(self, flight):
+        pass
+
+    def watch_supervisor(self):
+        class Sub:
+            def undeclare(self):
+                pass
+        return Sub()
+
+    def next_control(self, wanted, run, timeout):
+        """As :meth:`fleet.bus.node.BusNode.next_control`: a wanted code of this run, or its ABORT."""
+        from fleet.bus.protocol import Control
+
+        while self.controls:
+            code, number, extra = self.controls.pop(0)
+            if (code in wanted or code == Control.ABORT) and number == run:
+                return code, number, extra
+        return None
+
+
+def rig_flights(tmp_path, safety: dict | None = None, **backend):
+    from fleet.bus.flight import Flight
+
+    doc = document(backend={"type": "bus", **({"safety": safety} if safety else {})})
+    exp = resolve_experiment(doc, tmp_path / "x.yaml")
+    prep = prepare(exp)
+    cfg = SafetyConfig.resolve(exp.vehicles[0].vtype, exp.backend.safety, "x")
+    node = FakeNode(exp, backend.get("controls", ()))
+    flights = []
+    for i in range(exp.N):
+        driver = SimDriver(exp, i, prep.models[i])
+        driver.open()
+        flights.append(Flight(node, exp.vehicles[i].id, i, exp, driver,
+                              SafetySupervisor(cfg, exp.vehicles[i].vtype, prep.models[i], exp.control_period),
+                              realtime=False))
+    return node, flights
+
+
+def land(flights):
+    for f in flights:
+        while not f.landed:
+            f.step_landing()
+
+
+def test_a_failed_take_off_lands_every_vehicle_before_the_motors_go_off(tmp_path):
+    from fleet.bus.protocol import Status
+    from fleet.bus.takeoff import take_off
+
+    node, flights = rig_flights(tmp_path, safety={"envelope": {"elevation_rate": [-5, 5]}})
+    start, failure = take_off(node, flights, 7, wall_clock=False)
+    assert start is None and "heli1: ascent: envelope: elevation_rate" in failure
+    assert not any(code == Status.AIRBORNE for code, *_ in node.statuses)  # never told airborne
+    for f in flights:
+        f.start_landing(f"take-off: {failure}", 0, 6, Status.ABORTED)
+    land(flights)
+    for f in flights:
+        assert f.landed and f.code == 6
+        np.testing.assert_array_equal(f.driver.u, TANDEM["off_inputs"])  # motors off, once down
+
+
+@pytest.mark.parametrize("controls, why", [
+    ([], "no START within 30 s of being airborne"),
+    ([(2, 8, np.array([0.0]))], "no START within"),  # a START of another run does not start this one
+    ([(4, 7, np.array([]))], "aborted"),  # ABORT while hovering
+])
+def test_an_airborne_rig_without_its_start_lands(tmp_path, controls, why):
+    from fleet.bus.protocol import Control, Status
+    from fleet.bus.takeoff import take_off
+
+    node, flights = rig_flights(tmp_path, controls=[(Control(c), n, e) for c, n, e in controls])
+    start, failure = take_off(node, flights, 7, wall_clock=False)
+    assert start is None and why in failure, failure
+    assert [code for code, *_ in node.statuses] == [Status.AIRBORNE] * 3  # airborne first, then no start
+    for f in flights:
+        f.start_landing(f"take-off: {failure}", 0, 6, Status.ABORTED)
+    land(flights)
+    assert all(f.landed for f in flights)
+
+
+def test_an_abort_during_the_climb_stops_it(tmp_path):
+    from fleet.bus.takeoff import take_off
+
+    node, flights = rig_flights(tmp_path)
+    node.abort.set()
+    start, failure = take_off(node, flights, 7, wall_clock=False)
+    assert start is None and "during the take-off" in failure
+    assert flights[0].ascent.i == 0  # not one period flown
