@@ -119,11 +119,12 @@ def build_controller(exp: Experiment, K: np.ndarray, Ce: np.ndarray, De: np.ndar
                      linear_models: list, laws: "ControlLaws | None" = None) -> Controller:
     """Controller arrays for gain K (u = -K x_aug) and error map e = Ce x_aug + De r.
 
-    The controller's trim (x0, u0) is the design model's, its input limits the narrowest of the chain
-    (:func:`design_input_limits`): with ``design_params``
-    differing from the truth parameters the feedforward is the nominal one and the integrators absorb
-    the rest; it clamps its commands to those limits and freezes the integrators of a vehicle whose
-    command it clamped (anti-windup), so no narrower limit downstream winds them up.
+    The controller's trim (x0, u0) is the design model's: with ``design_params`` differing from the
+    truth parameters the feedforward is the nominal one and the integrators absorb the rest. Its input
+    limits are the narrowest of the vehicle's limits chain (:func:`fleet.limits.input_limits`: the
+    design limits within the actuators' when the truth plant saturates, within ``backend.safety``'s
+    input envelope when given); it clamps its commands there and freezes the integrators of a vehicle
+    whose command it clamped (anti-windup), so no narrower limit downstream winds them up.
     """
     layout = exp.layout
     p = layout.p
@@ -146,19 +147,12 @@ def build_controller(exp: Experiment, K: np.ndarray, Ce: np.ndarray, De: np.ndar
     u0 = np.concatenate([lm.u0 for lm in linear_models])
     laws = laws or ControlLaws.matrix_only(exp, int(layout.uoff[-1]))
     u_step = np.concatenate([np.full(v.vtype.m, float(v.plant.input_resolution)) for v in exp.vehicles])
-    lo, hi = design_input_limits(exp)
+    lo, hi = input_limits(exp)
     estimators = estimator_arrays(exp, linear_models, layout.xoff, layout.uoff)
     return Controller(**_csr_fields("k", K), **_csr_fields("ce", Ce), **_csr_fields("de", De), zidx=zidx,
                       aug_of_x=aug_of_x, aug_of_xi=aug_of_xi, owner_u=owner_u, owner_z=owner_z, x0=x0, u0=u0,
                       lo=lo, hi=hi, **_csr_fields("f", laws.F), law=laws.law, law_par=laws.params,
                       law_state=laws.state.copy(), u_step=u_step, **estimators.fields())
-
-
-def design_input_limits(exp: Experiment) -> tuple[np.ndarray, np.ndarray]:
-    """(lo, hi), each (m_total,): every vehicle's controller clamp, the narrowest limit of its chain
-    (:func:`fleet.limits.input_limits`: its design limits within the actuators' when the truth plant
-    saturates, within ``backend.safety``'s input envelope when given)."""
-    return input_limits(exp)
 
 
 @dataclass

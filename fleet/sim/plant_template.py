@@ -94,7 +94,7 @@ def control_step(ctrl, Y, r, xi, Ts, u, z, c, saturated, work):
     Augmented deviation state xa = [y - x0; xi] (layout of the design), tracking errors
     e = Ce xa + De r (paper eqs 11 and 36), commands c = e + z, inputs
     u = sat(u0 - K xa) (paper eq 14 with the sign convention u = -K x_aug on deviations; sat clamps
-    to the input limits of the *design* model, ``ctrl.lo``/``ctrl.hi``),
+    to the controller's limits ``ctrl.lo``/``ctrl.hi``: the narrowest of the limits chain, :mod:`fleet.limits`),
     then the integrators advance xi += Ts e, except for vehicles with a saturated input
     (clamping anti-windup). A vehicle whose law has a kernel (``ctrl.law``, :mod:`fleet.laws`) gets its
     inputs from it before the clamping. Writes z, c, u and xi in place; ``work`` is scratch of length
