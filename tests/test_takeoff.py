@@ -155,6 +155,40 @@ def test_a_rig_refuses_to_arm_a_vehicle_that_moves(tmp_path):
     assert "heli1: not at rest: elevation_rate 20 deg/s" in check_rest(flight)
 
 
+def airborne_events(out: Path) -> dict[str, dict]:
+    """The rigs' ``airborne`` events (their take-off's outcome and trajectory) by vehicle."""
+    events = {}
+    for rig_log in (out / "bus").glob("*-rig.log"):
+        for line in rig_log.read_text().splitlines():
+            if line.startswith("{") and '"airborne"' in line:
+                event = json.loads(line)
+                events[event["vehicle"]] = event
+    return events
+
+
+@pytest.mark.bus
+@pytest.mark.slow
+def test_a_realtime_bus_run_takes_off_hovers_until_start_and_lands(tmp_path):
+    """Realtime: the rigs climb on the wall clock, hover until the START's tick 0, fly, land."""
+    doc = document(duration=1.0, rate=200.0, backend={"type": "bus", "mode": "realtime"})
+    path = tmp_path / "rest.yaml"
+    path.write_text(yaml.safe_dump(doc))
+    out = tmp_path / "out"
+    run = subprocess.run([sys.executable, "-m", "fleet.cli", "run", str(path), "--out", str(out), "--quiet"],
+                         capture_output=True, text=True, timeout=240)
+    assert run.returncode == 0, run.stderr
+    report = json.loads((out / "report.json").read_text())
+    assert report["status"] == "completed", report["message"]
+    events = airborne_events(out)
+    assert set(events) == {"heli1", "heli2", "heli3"} and all(e["airborne"] for e in events.values())
+    for vid, seconds in report["ascent"]["seconds"].items():
+        assert seconds == pytest.approx(events[vid]["ascent_s"])
+        print(f"MEASURED ascent (bus realtime) {vid}: {seconds:.3f} s")
+    with np.load(out / "log.npz") as log:
+        assert np.all(np.abs(np.degrees(log["x"][0, :, 0])) < 2.0)  # tick 0 airborne near trim, not on the table
+    assert all(e["landed"] for e in safe_events(out).values()) and len(safe_events(out)) == 3
+
+
 @pytest.mark.bus
 def test_a_lockstep_bus_run_takes_off_from_rest_completes_and_lands(tmp_path):
     """Simulated rigs resting at start (real processes on loopback): TAKEOFF, every rig AIRBORNE, START,
@@ -177,12 +211,7 @@ def test_a_lockstep_bus_run_takes_off_from_rest_completes_and_lands(tmp_path):
     assert report["ascent"]["seconds"] == {v.id: pytest.approx(s) for v, s in zip(exp.vehicles, sim_log.ascent.seconds)}
     with np.load(out / "log.npz") as log:
         np.testing.assert_array_equal(log["x"], sim_log.x)  # tick 0 on: the same flight, bit for bit
-    airborne = {}
-    for rig_log in (out / "bus").glob("*-rig.log"):
-        for line in rig_log.read_text().splitlines():
-            if line.startswith("{") and '"airborne"' in line:
-                event = json.loads(line)
-                airborne[event["vehicle"]] = event
+    airborne = airborne_events(out)
     assert set(airborne) == {"heli1", "heli2", "heli3"}
     for vid, event in airborne.items():
         assert event["airborne"] and event["rest"] == pytest.approx(REST, abs=0.1)
