@@ -53,7 +53,7 @@ def test_quanser_driver_zeroes_at_rest_and_maps_counts_and_volts(rig_file, board
     driver.open()
     try:
         assert board.hand("probe")["volts"] == [0.0] * 8  # opened in the safe state
-        driver.zero_at_rest(driver.configured_rest())
+        driver.zero_at_rest(np.array([math.radians(-27.5), 0, 0, 0, 0, 0]))  # it rests on the table
         np.testing.assert_allclose(driver.read_sensors()[:3], [math.radians(-27.5), 0.0, 0.0], atol=2 * math.pi / 4096)
         board.hand("place", [0.2, 0.3, -0.5])  # the hand holds it there
         driver.enable()

@@ -43,7 +43,7 @@ from .rigrun import truth_batch  # noqa: F401  (fleet.replay batches like a rig)
 from .safety import SafetyConfig, SafetyConfigError, SafetySupervisor
 from .security import Security
 from .simgroup import SimGroup
-from .takeoff import check_rest, take_off
+from .takeoff import check_rest, rest_state, take_off
 from .wire import Kind
 
 PARAM_RTOL = 1e-9
@@ -193,10 +193,10 @@ class RigProcess(BusNode):
             try:
                 if exp.vehicles[index].at_rest:  # it must rest; its counters are set there (fleet.bus.takeoff)
                     problem = check_rest(flight)
-                else:  # it rests with its motors off: the counters are set to the configured resting angles
-                    problem, rest = None, driver.configured_rest()
-                    if rest is not None:
-                        driver.zero_at_rest(rest)
+                else:  # a real rig rests on the table with its motors off: its counters are set there
+                    problem = None
+                    if driver.capabilities.hardware and not driver.absolute_angles and safety.cfg.rest is not None:
+                        driver.zero_at_rest(rest_state(flight))
             except DriverError as exc:
                 problem = f"{vid}: {exc}"
             if problem:  # a vehicle that moves (or does not rest where it should) does not take off

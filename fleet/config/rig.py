@@ -64,8 +64,8 @@ class QuanserSpec(Spec):
 
     ``encoder_channels`` in the order of the vehicle type's angle states (``tandem3dof``: elevation,
     pitch, travel; one per angle state), ``counts_per_rev``, ``encoder_sign`` and ``encoder_offset``
-    (rad, the angle at the resting position: the counters are set there at arm time) per encoder
-    channel, ``analog_channels`` in the order of the inputs (``tandem3dof``: front, back motor),
+    (rad, the angle that zero counts read; the counters are set at arm time so that the helicopter
+    resting on the table reads the rig's ``safety.rest``) per encoder channel, ``analog_channels`` in the order of the inputs (``tandem3dof``: front, back motor),
     ``amplifier_gain`` (input units per DAC volt), ``dac_limits`` (V at the DAC), ``rate_filter``
     (time constant of the first-order filter on the finite-difference rates, s; 0 = raw differences).
     """

@@ -127,10 +127,6 @@ class Driver(ABC):
         """The vehicle rests at absolute state ``x_rest`` (SI): hardware drivers set their counters so
         that the next reading's angles equal ``x_rest``'s; simulated drivers do nothing."""
 
-    def configured_rest(self) -> np.ndarray | None:
-        """The absolute state (SI) the configuration says the vehicle rests at, None if it says none."""
-        return None
-
     def step(self) -> None:
         """Let one control period pass: simulated drivers integrate; hardware needs nothing."""
 

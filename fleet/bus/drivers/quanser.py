@@ -230,12 +230,6 @@ class QuanserDriver(Driver):
             self._start()
         self._q = self._q_prev = None
 
-    def configured_rest(self) -> np.ndarray:
-        """At rest: the angles ``encoder_offset``, every rate 0."""
-        x = np.zeros(self.n)
-        x[self.angle_idx] = self.cfg.encoder_offset
-        return x
-
     def warm_up(self) -> None:
         """One immediate read before the first tick (the task and the watchdog start at the first tick)."""
         self._hil("read_encoder", self.hil.read_encoder, self._enc, len(self._enc), self._buf)

@@ -3,7 +3,7 @@
 Steps (the user at the rig, answering on the console):
 
 1. open the board (its watchdog cleared, outputs at 0 V) and show live angles for a moment;
-2. the helicopter rests on the table: the counters are set to the resting angles (``encoder_offset``);
+2. the helicopter rests on the table: the counters are set to the resting state (``safety.rest``);
 3. per encoder, the user moves that axis by hand to a known angle (elevation: the arm horizontal; pitch:
    the body tilted front up to vertical; travel: one full turn counter-clockwise seen from above) and
    holds it: the counts moved give the encoder's sign and its counts per revolution, compared with the
@@ -61,7 +61,7 @@ def rig_check(rig_config: str | Path, vtype, ask: Callable[[str], str], say: Cal
             say(note)
         say("live angles (deg): " + _angles_line(driver, names, seconds=1.0))
         ask("let the helicopter rest on the table, motors off; press Enter")
-        rest = driver.configured_rest()
+        rest = resting_state(vtype, rig_config)
         driver.zero_at_rest(rest)
         base = _counts(driver)
         signs, cprs = list(cfg.encoder_sign), list(cfg.counts_per_rev)
@@ -84,7 +84,7 @@ def rig_check(rig_config: str | Path, vtype, ask: Callable[[str], str], say: Cal
         driver.cfg.encoder_sign = [float(s) for s in signs]
         driver.cfg.counts_per_rev = cprs
         back = driver.angles(_counts(driver))
-        off = back - np.asarray(cfg.encoder_offset)
+        off = back - rest[driver.angle_idx]
         if np.any(np.abs(off) > REST_TOLERANCE):
             worst = int(np.argmax(np.abs(off)))
             raise RigCheckError(f"{names[worst]}: back at rest it reads {math.degrees(back[worst]):.2f} deg, "
@@ -106,6 +106,19 @@ def rig_check(rig_config: str | Path, vtype, ask: Callable[[str], str], say: Cal
     else:
         say(f"{rig_config}: signs and counts per revolution confirmed")
     return changes
+
+
+def resting_state(vtype, rig_config) -> np.ndarray:
+    """The state (SI) resting on the table: the first output at the rig's ``safety.rest``, the rest 0."""
+    from ...units import display_factor
+    from ..safety import SafetyConfig
+
+    cfg = SafetyConfig.for_vehicle(vtype.name, rig_config)
+    if cfg.rest is None:
+        raise RigCheckError(f"a {vtype.name} has no resting value (safety.rest): give it in {rig_config}")
+    x = np.zeros(vtype.n)
+    x[vtype.output_states[0]] = cfg.rest / display_factor(vtype.outputs[0].unit)[0]
+    return x
 
 
 def _counts(driver: QuanserDriver) -> np.ndarray:
