@@ -295,8 +295,8 @@ class QuanserDriver(Driver):
         except self._HILError as exc:
             raise self._fail(f"task_read_encoder of {n} samples", exc) from exc
         prev = self._q
-        newest = self._angles(self._samples[(n - 1) * k : n * k])
-        self._q_prev = self._angles(self._samples[(n - 2) * k : (n - 1) * k]) if n >= 2 else prev
+        newest = self.angles(self._samples[(n - 1) * k : n * k])
+        self._q_prev = self.angles(self._samples[(n - 2) * k : (n - 1) * k]) if n >= 2 else prev
         self._q = newest
         self.skipped += n - 1
         self._taken += n
@@ -312,14 +312,11 @@ class QuanserDriver(Driver):
     def sample_index(self) -> int:
         return self._index if self.task is not None else -1
 
-    def _angles(self, counts: np.ndarray) -> np.ndarray:
-        cfg = self.cfg
-        return 2 * math.pi * counts.astype(float) / np.asarray(cfg.counts_per_rev) * np.asarray(cfg.encoder_sign) \
-            + np.asarray(cfg.encoder_offset)
-
     def angles(self, counts: np.ndarray) -> np.ndarray:
         """Angles (rad) of encoder counts, in the order of ``encoder_channels``."""
-        return self._angles(np.asarray(counts))
+        cfg = self.cfg
+        return 2 * math.pi * np.asarray(counts, dtype=float) / np.asarray(cfg.counts_per_rev) \
+            * np.asarray(cfg.encoder_sign) + np.asarray(cfg.encoder_offset)
 
     def enable(self) -> None:
         """The vehicle flies from the next read: the board's clock and its watchdog run from then on."""
@@ -332,7 +329,7 @@ class QuanserDriver(Driver):
             time.sleep(max(0.0, self._t_idle + Ts - time.monotonic()))
         self._t_idle = time.monotonic()
         self._hil("read_encoder", self.hil.read_encoder, self._enc, len(self._enc), self._buf)
-        self._q_prev, self._q = self._q, self._angles(self._buf)
+        self._q_prev, self._q = self._q, self.angles(self._buf)
 
     def read_sensors(self) -> np.ndarray:
         if not self._flying:
