@@ -195,3 +195,30 @@ def test_a_realtime_host_flies_without_the_linux_only_settings(monkeypatch):
         pass
     assert host.states["fifo"] == host.states["affinity"] == "unavailable: Linux-only (this is win32)"
     assert host.states["mlockall"] == host.states["wake_latency"] == "unavailable: Linux-only (this is win32)"
+
+
+def test_a_stall_past_the_task_buffer_restarts_the_task_and_reads_fresh(tmp_path, board):
+    """Buffer overflow (QERR_BUFFER_OVERFLOW) is told from other errors: the task restarts, the samples
+    lost are counted, the next reading is fresh; an SDK without HIL.INFINITE gets 0x7fffffff."""
+    import time
+
+    import quanser.hardware as hardware
+
+    path = tmp_path / "slow.yaml"
+    path.write_text(yaml.safe_dump({**RIG, "watchdog": 1.0, "task_buffer": 0.02}))
+    infinite = hardware.HIL.INFINITE
+    del hardware.HIL.INFINITE  # an older SDK
+    try:
+        driver = QuanserDriver(QuanserConfig.load(path, 0.005))
+        driver.open()
+        driver.enable()
+        for _ in range(5):
+            driver.next_sample()
+        time.sleep(0.1)  # 20 periods behind, the buffer holds 4
+        before = driver.sample_index
+        after = driver.next_sample()
+        assert driver.overflows == 1 and after - before >= 19
+        assert board.events("read")[-1]["unread"] == 0
+        driver.close()
+    finally:
+        hardware.HIL.INFINITE = infinite
