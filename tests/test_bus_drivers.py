@@ -27,7 +27,7 @@ def rig_file(tmp_path):
 def test_quanser_driver_without_the_sdk_gives_a_clear_error(rig_file, monkeypatch):
     monkeypatch.setitem(sys.modules, "quanser", None)
     driver = QuanserDriver(QuanserConfig.load(rig_file, 0.001))
-    with pytest.raises(DriverError, match=r"needs Quanser's Python HIL API .*--driver sim"):
+    with pytest.raises(DriverError, match=r"needs Quanser's Python HIL API .*simulate the rig"):
         driver.open()
 
 

@@ -88,8 +88,9 @@ def sdk():
     try:
         import quanser.hardware as hardware  # Quanser's HIL SDK, installed with QUARC / the Quanser SDK
     except ImportError:
-        raise DriverError("driver 'quanser' needs Quanser's Python HIL API (module quanser.hardware, from the "
-                          "Quanser SDK or QUARC); it is not installed here. Use --driver sim to simulate.") from None
+        raise DriverError("the Quanser driver needs Quanser's Python HIL API (module quanser.hardware, from the "
+                          "Quanser SDK or QUARC); it is not installed here. Without it, simulate the rig (the default "
+                          "--driver).") from None
     return hardware
 
 
