@@ -48,7 +48,7 @@ class StandinBoard:
         self._hand = None
 
     def hand(self, what: str, *args):
-        """A request of the test's hand (``probe``, ``place``) to the board."""
+        """A request of the test's hand to the board: ``probe``, ``place`` (hold it at these angles), ``release``."""
         from quanser.board import AUTHKEY
 
         if self._hand is None:

@@ -215,9 +215,9 @@ def test_a_stall_past_the_task_buffer_restarts_the_task_and_reads_fresh(tmp_path
         for _ in range(5):
             driver.next_sample()
         time.sleep(0.1)  # 20 periods behind, the buffer holds 4
-        before = driver.sample_index
+        before, overflows = driver.sample_index, driver.overflows
         after = driver.next_sample()
-        assert driver.overflows == 1 and after - before >= 19
+        assert driver.overflows == overflows + 1 and after - before >= 19
         assert board.events("read")[-1]["unread"] == 0
         driver.close()
     finally:

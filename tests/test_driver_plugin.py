@@ -1,5 +1,5 @@
 """A lab's own rig driver, defined in this file and flown with no other edit: registered under a name
-(``HELILAB_DRIVER_PLUGINS`` imports this module in the rig process), chosen with ``fleet rig --driver``,
+(``HELILAB_PLUGINS`` imports this module in the rig process), chosen with ``fleet rig --driver``,
 flown through the real command line. The driver integrates the vehicle's own nonlinear model (RK4)."""
 
 from __future__ import annotations
@@ -92,7 +92,7 @@ def test_a_driver_defined_in_a_test_file_flies_through_the_command_line(tmp_path
     (tmp_path / "heli1.yaml").write_text(yaml.safe_dump({"vehicle": "tandem3dof",
                                                           "params": load_param_set(vt.default_param_set, vt)}))
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT / "tests"), str(ROOT)]),
-           "HELILAB_DRIVER_PLUGINS": "test_driver_plugin"}
+           "HELILAB_PLUGINS": "test_driver_plugin"}
     router = fleet_process("router", "--listen", endpoint, log=tmp_path / "router.log")
     with open(tmp_path / "rig.log", "w") as log:
         rig = subprocess.Popen([sys.executable, "-m", "fleet.cli", "rig", "--vehicle", "tandem3dof", "--id", "heli1",

@@ -10,6 +10,8 @@ from pathlib import Path
 
 import vehicles
 
+from ..config.errors import UsageError, UserError
+
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 
 
@@ -131,10 +133,9 @@ def rig(args: argparse.Namespace) -> int:
     if args.action == "check":
         return rig_check(args)
     from ..bus.rig import RigProcess
-    from ..config.errors import ConfigError
 
     if not args.fleet:
-        raise ConfigError("fleet rig: --fleet FLEET is required (the experiment's name)")
+        raise UsageError("fleet rig: --fleet FLEET is required (the experiment's name)")
 
     specs = rig_specs(args)
     drivers = sorted({s.driver for s in specs})
@@ -152,28 +153,23 @@ def rig(args: argparse.Namespace) -> int:
 
 def rig_check(args: argparse.Namespace) -> int:
     """``fleet rig check --vehicle TYPE --rig-config FILE [--pulse VOLTS]``: the bring-up, on the console."""
-    from ..bus.drivers import DriverError
     from ..bus.drivers.rigcheck import rig_check as bring_up
-    from ..config.errors import ConfigError
 
     if not args.rig_config or len(args.rig_config) != 1 or not args.vehicle or len(args.vehicle) != 1:
-        raise ConfigError("fleet rig check needs one --vehicle TYPE and one --rig-config FILE")
+        raise UsageError("fleet rig check needs one --vehicle TYPE and one --rig-config FILE")
     vtype = vehicles.get_type(args.vehicle[0])
     if not 0.0 <= args.pulse <= 2.0:
-        raise ConfigError(f"--pulse {args.pulse:g}: a bring-up pulse is between 0 and 2 V at the DAC")
+        raise UsageError(f"--pulse {args.pulse:g}: a bring-up pulse is between 0 and 2 V at the DAC")
 
     def ask(prompt: str) -> str:
         print(f"fleet rig check: {prompt} ", end="", flush=True)
         line = sys.stdin.readline()
         if not line:
-            raise ConfigError("fleet rig check: the console closed before the bring-up ended")
+            raise UsageError("fleet rig check: the console closed before the bring-up ended")
         return line
 
-    try:
-        bring_up(args.rig_config[0], vtype, ask, lambda text: print(f"fleet rig check: {text}", flush=True),
-                 pulse=args.pulse)
-    except DriverError as exc:
-        raise ConfigError(f"fleet rig check: {exc}") from None
+    bring_up(args.rig_config[0], vtype, ask, lambda text: print(f"fleet rig check: {text}", flush=True),
+             pulse=args.pulse)  # a DriverError (what to fix) is the user's: one line
     return 0
 
 
@@ -185,7 +181,7 @@ def per_id(args: argparse.Namespace, option: str, ids: list[str], default=None) 
     if len(values) == 1:
         return values * len(ids)
     if len(values) != len(ids):
-        raise ValueError(f"--{option} given {len(values)} times for {len(ids)} --id ({', '.join(ids)}): give it once "
+        raise UsageError(f"--{option} given {len(values)} times for {len(ids)} --id ({', '.join(ids)}): give it once "
                          "for every vehicle or once per --id, in the order of the --id options")
     return values
 
@@ -200,17 +196,17 @@ def rig_specs(args: argparse.Namespace) -> list:
 
     if args.host is not None:
         if args.id or args.vehicle or args.params or args.driver or args.rig_config:
-            raise ValueError("--host FILE lists the vehicles with their type, parameters, driver and rig "
+            raise UsageError("--host FILE lists the vehicles with their type, parameters, driver and rig "
                              "configuration: give none of --id, --vehicle, --params, --driver, --rig-config with it")
         rows = [(r.id, r.vehicle, r.params, r.driver, r.rig_config) for r in load_rig_host(args.host)]
     elif not args.id:
-        raise ValueError("give the vehicles: --id ID (repeatable) with --vehicle TYPE, or --host FILE")
+        raise UsageError("give the vehicles: --id ID (repeatable) with --vehicle TYPE, or --host FILE")
     else:
         ids = args.id
         if not args.vehicle:
-            raise ValueError("--vehicle TYPE is required with --id")
+            raise UsageError("--vehicle TYPE is required with --id")
         if len(set(ids)) != len(ids):
-            raise ValueError(f"--id: each vehicle at most once (got {', '.join(ids)})")
+            raise UsageError(f"--id: each vehicle at most once (got {', '.join(ids)})")
         rows = list(zip(ids, per_id(args, "vehicle", ids), per_id(args, "params", ids),
                         per_id(args, "driver", ids, SIMULATION), per_id(args, "rig-config", ids)))
     specs = []
@@ -221,8 +217,8 @@ def rig_specs(args: argparse.Namespace) -> list:
             params = vehicles.instance_params(vtype, [vehicles.load_param_set(param_set or vtype.default_param_set,
                                                                                vtype)], None, ["--params"]).row(0)
             check_rig_config(driver, rig_config, vtype)
-        except (ValueError, KeyError) as exc:
-            raise ValueError(f"rig {vid}: {exc}") from None
+        except UserError as exc:
+            raise UsageError(f"rig {vid}: {exc}") from None
         specs.append(RigSpec(vid, vtype.name, params, driver, rig_config))
     return specs
 
@@ -230,15 +226,11 @@ def rig_specs(args: argparse.Namespace) -> list:
 def check_rig_config(driver: str, rig_config: str | None, vtype) -> None:
     """Everything a rig will need is checked before it announces itself: its safety settings (merged
     onto the type's defaults) and its driver's configuration (a real driver's hardware keys and SDK)."""
-    from ..bus.drivers import DriverError
     from ..bus.drivers.registry import get_driver
     from ..bus.safety import SafetyConfig
 
     SafetyConfig.for_vehicle(vtype.name, rig_config)
-    try:
-        get_driver(driver).check_config(rig_config, vtype)
-    except DriverError as exc:
-        raise ValueError(str(exc)) from None
+    get_driver(driver).check_config(rig_config, vtype)  # a DriverError: the user's (rig_specs names the rig)
 
 
 def agent(args: argparse.Namespace) -> int:
@@ -247,7 +239,7 @@ def agent(args: argparse.Namespace) -> int:
 
     ids = [] if args.all else [check_vehicle(i) for i in args.id]
     if len(set(ids)) != len(ids):
-        raise ValueError(f"--id: each vehicle at most once (got {', '.join(ids)})")
+        raise UsageError(f"--id: each vehicle at most once (got {', '.join(ids)})")
     node = ControllerHost(args.fleet, ids, args.connect or [DEFAULT_ENDPOINT], security=security_of(args),
                           lowlatency=args.lowlatency, direct=args.direct)
     node.install_signal_handlers()

@@ -13,12 +13,14 @@ from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 
+from ...config.errors import UserError
+
 if TYPE_CHECKING:  # pragma: no cover
     from ...experiment import Experiment
     from ..simgroup import SimGroup
 
 
-class DriverError(RuntimeError):
+class DriverError(UserError, RuntimeError):
     """A driver that cannot open or run; the text names the driver and the cause."""
 
 

@@ -121,6 +121,7 @@ class Board:
         self.wd_last = 0.0
         self.expired = False
         self.t = time.monotonic()
+        self.held = False  # by the test's hand (hand "place" / "release")
         self.log = open(cfg["log"], "a", buffering=1)
 
     # ------------------------------------------------------------ the plant and the clock
@@ -156,7 +157,8 @@ class Board:
                 now = time.monotonic()
                 while self.t + STEP <= now:
                     self.t += STEP
-                    self._step(STEP)
+                    if not self.held:
+                        self._step(STEP)
                 if now - self.t > 1.0:  # the board process itself was stopped: no catching up for ever
                     self.t = now
                 wake = self.t + STEP
@@ -341,11 +343,15 @@ class Board:
     # ------------------------------------------------------------ the test's hand and probes
     def hand(self, what: str, *args):
         if what == "probe":
-            return {"x": self.x.tolist(), "volts": self.ao.tolist(), "expired": self.expired,
+            return {"x": self.x.tolist(), "volts": self.ao.tolist(), "expired": self.expired, "held": self.held,
                     "counts": self.counts().tolist(), "watchdog": self.wd_timeout, "owner": self.owner is not None}
-        if what == "place":  # the hand holds the helicopter at these angles (rad), at rest
+        if what == "place":  # the hand holds the helicopter at these angles (rad), still, until it lets go
             self.x[:3] = args[0]
             self.x[3:] = 0.0
+            self.held = True
+            return None
+        if what == "release":
+            self.held = False
             return None
         raise BoardError(INVALID_ARGUMENT)
 
