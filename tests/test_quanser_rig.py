@@ -64,13 +64,14 @@ class Lab:
                                                       "safety": {"watchdog_time": 1.0}}))
         self.rigs: list[subprocess.Popen] = []
 
-    def rig(self, fleet: str, log: str) -> subprocess.Popen:
+    def rig(self, fleet: str, log: str, env: dict | None = None) -> subprocess.Popen:
         with open(self.tmp / log, "w") as out:
             proc = subprocess.Popen([sys.executable, "-m", "fleet.cli", "rig", "--vehicle", "tandem3dof", "--id",
                                      "heli1", "--params", str(self.tmp / "heli1.yaml"), "--driver", "quanser",
                                      "--rig-config", str(self.tmp / "rig.yaml"), "--fleet", fleet, "--connect",
                                      self.endpoint, "--once"],
-                                    stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, env=self.board.env)
+                                    stdout=out, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                    env=env or self.board.env)
         self.rigs.append(proc)
         return proc
 
@@ -273,3 +274,25 @@ def test_a_board_that_cannot_open_refuses_its_vehicle_and_the_rig_host_stays_up(
     finally:
         other.close()
         lab.close()
+
+
+def test_a_rig_flies_where_the_linux_only_host_settings_are_unavailable(tmp_path):
+    """The rig process as on Windows or macOS (its host-settings module told it is not Linux): the
+    realtime run flies, and the report says each setting was unavailable, in one line per setting."""
+    lab = Lab(tmp_path)
+    site = tmp_path / "site"
+    site.mkdir()
+    (site / "sitecustomize.py").write_text(  # and no sched_* or SCHED_* in os, as on Windows
+        "import os, types\nimport fleet.bus.hosttuning as tuning\ntuning.sys = types.SimpleNamespace(platform='win32')\n"
+        "tuning.os = types.SimpleNamespace(**{k: getattr(os, k) for k in dir(os) if 'sched' not in k.lower()})\n")
+    env = {**lab.board.env, "PYTHONPATH": os.pathsep.join([str(site), lab.board.env["PYTHONPATH"]])}
+    try:
+        path = experiment(lab.tmp, lab.endpoint, duration=1.5)
+        lab.rig(yaml.safe_load(path.read_text())["name"], "rig.log", env=env)
+        run = lab.run(path, "out")
+        _, err = run.communicate(timeout=240)
+        assert run.returncode == 0, err + (lab.tmp / "rig.log").read_text()
+    finally:
+        lab.close()
+    tuning = json.loads((lab.tmp / "out" / "report.json").read_text())["timing"]["host_tuning"]["rig heli1"]
+    assert tuning["fifo"] == tuning["affinity"] == "unavailable: Linux-only (this is win32)", tuning
