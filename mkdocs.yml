@@ -75,8 +75,8 @@ nav:
       - Bus safety: bus-safety.md
       - Security: security.md
       - Real rigs: real-rigs.md
-      # - Drivers: drivers.md
-      # - First flight: first-flight.md
+      - Drivers: drivers.md
+      - First flight: first-flight.md
       # - Input limits: input-limits.md
   - Extending helilab: extending.md
   - Performance: performance.md

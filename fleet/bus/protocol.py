@@ -18,8 +18,12 @@ Timing model (one control tick k of period Ts, at every rig):
 
 Control (``helilab/<fleet>/control``, kind CONTROL, payload ``[code, run number]``): ARM asks
 every rig and agent to fetch its configuration from the supervisor's ``config`` queryable;
-START (``[START, run, t_start]``) begins ticking, tick 0 at wall time ``t_start``; STOP ends the
-run; ABORT ends it at once (safe state). Monitors (a dashboard's stop) send ABORT on the fleet's
+TAKEOFF (only for an experiment with vehicles at rest, ``initial: rest``) has every rig fly its
+take-off to trim (:mod:`fleet.bus.takeoff`); each answers AIRBORNE (tick: the take-off's periods) and
+hovers; START (sent once every rig is airborne, with a start time a moment ahead) begins ticking;
+STOP ends the run; ABORT ends it at once (safe state).
+
+Monitors (a dashboard's stop) send ABORT on the fleet's
 ``abort`` key (``helilab/<fleet>/abort``, the same encoding), which carries ABORT and nothing else:
 rigs and agents drop any other code there, and a secured router lets monitors publish there only.
 Once armed, a rig or agent obeys an ABORT of any run number.
@@ -29,6 +33,7 @@ within :func:`start_window` of the moment the START arrived (the supervisor send
 lockstep, ``now + START_LEAD`` in realtime); any other START is dropped, counted and told to the
 run's log, and the rig keeps waiting for a valid one (or ABORT, SIGINT/SIGTERM, the 60 s timeout).
 Every wait of a rig before and between ticks returns at once on ABORT, SIGINT or SIGTERM.
+
 Status (``<vehicle>/status``, kind STATUS, payload ``[code, tick, role, cpu]``) answers each step;
 ``cpu``: the vehicle's share (a host serving n vehicles: 1/n) of its process's CPU seconds over
 its last tick loop (0 before the first), which the supervisor sums into ``timing.cpu_us_per_tick``.
@@ -61,6 +66,7 @@ class Control(IntEnum):
     START = 2
     STOP = 3
     ABORT = 4
+    TAKEOFF = 5
 
 
 class Status(IntEnum):
@@ -71,6 +77,7 @@ class Status(IntEnum):
     REFUSED = 4
     ABORTED = 5
     ERROR = 6
+    AIRBORNE = 7
 
 
 class Role(IntEnum):
@@ -97,6 +104,12 @@ def start_problem(extra: np.ndarray, t_received: float, period: float) -> str:
         return (f"a START whose start time lies {ahead:+.3f} s from its arrival, outside [{lo:+.3f}, {hi:+.3f}] s "
                 "(a start time must lie near now)")
     return ""
+
+
+def start_check(period: float):
+    """The ``check`` of :meth:`fleet.bus.node.BusNode.next_control` for a rig waiting for START (and
+    TAKEOFF): a START is obeyed only when :func:`start_problem` finds nothing (control period ``period``, s)."""
+    return lambda code, extra, t_received: start_problem(extra, t_received, period) if code == Control.START else ""
 
 
 class ProtocolError(RuntimeError):

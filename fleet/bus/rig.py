@@ -27,8 +27,10 @@ from pathlib import Path
 import zenoh
 
 from ..experiment import ExperimentError, resolve_experiment
+from ..limits import check_rig, rig_hardware
 from ..pipeline import prepare
-from .drivers import DriverError, QuanserConfig, QuanserDriver, SimDriver
+from .drivers import DriverContext, DriverError
+from .drivers.registry import SIMULATION, get_driver
 from .bundles import bundle_host
 from .flight import Flight
 from .hosttuning import RealtimeHost, settings_line
@@ -36,11 +38,12 @@ from .keys import host_key, vehicle_key
 from .node import BusNode
 from .presence import announce_rig
 from .origin import BundleOrigins
-from .protocol import BundleOutbox, Control, ProtocolError, Role, Status, fetch_config, start_problem
+from .protocol import BundleOutbox, Control, ProtocolError, Role, Status, fetch_config, start_check
 from .rigrun import truth_batch  # noqa: F401  (fleet.replay batches like a rig)
 from .safety import SafetyConfig, SafetyConfigError, SafetySupervisor
 from .security import Security
 from .simgroup import SimGroup
+from .takeoff import check_rest, rest_state, take_off
 from .wire import Kind
 
 PARAM_RTOL = 1e-9
@@ -54,7 +57,7 @@ class RigSpec:
     vehicle: str
     vehicle_type: str
     params: dict[str, float] = field(default_factory=dict)
-    driver: str = "sim"
+    driver: str = SIMULATION
     rig_config: str | None = None
 
 
@@ -96,9 +99,16 @@ class RigProcess(BusNode):
                 f.driver.warm_up()
             gc.collect()  # the one-off work before ARMED: tick 0 may be due soon after START
             self.status(Status.ARMED, vehicles=[f.vid for f in flights])
-            period = self.exp.control_period
-            start = self.next_control({Control.START}, run, timeout=60.0,
-                                      check=lambda _, extra, t_recv: start_problem(extra, t_recv, period))
+            start = self.next_control({Control.START, Control.TAKEOFF}, run, timeout=60.0,
+                                      check=start_check(self.exp.control_period))
+            if start is not None and start[0] == Control.TAKEOFF:  # initial: rest (fleet.bus.takeoff)
+                realtime_clock = self.mode == "realtime" or not all(f.driver.simulated for f in flights)
+                start, failure = take_off(self, flights, run, realtime_clock)
+                if failure:
+                    for f in flights:
+                        f.start_landing(f"take-off: {failure}", 0, 6, Status.ABORTED)
+                    self.land_all(flights, self.exp.control_period, wall_clock=realtime_clock)
+                    return 6
             if start is None or start[0] != Control.START:
                 for f in flights:
                     f.driver.safe_state()
@@ -113,6 +123,11 @@ class RigProcess(BusNode):
                     self.info(settings_line(host.states))
                 return self.fly(flights, t_start)
         except Exception as exc:  # noqa: BLE001 - any internal error: safe state, report, stay up
+            if any(f.ascent is not None and f.landing is None for f in flights):  # in the air: land first
+                for f in flights:
+                    f.start_landing(f"internal error: {type(exc).__name__}: {exc}", 0, 5, Status.ERROR)
+                self.land_all(flights, self.exp.control_period, wall_clock=True)
+                return 5
             for f in flights:
                 f.driver.safe_state()
             self.status(Status.ERROR, 0, f"{type(exc).__name__}: {exc}", [f.vid for f in flights])
@@ -144,28 +159,57 @@ class RigProcess(BusNode):
                 self.check_match(spec, exp, index)
                 safety = SafetySupervisor(SafetyConfig.for_vehicle(spec.vehicle_type, spec.rig_config),
                                           exp.vehicles[index].vtype, prep.models[index], exp.control_period)
-                if spec.driver == "quanser" and spec.rig_config is None:
-                    raise DriverError(f"{vid}: driver 'quanser' needs a rig configuration file (encoder and "
-                                      "DAC channels, gains)")
-                if spec.driver not in ("sim", "quanser"):
-                    raise DriverError(f"{vid}: unknown driver {spec.driver!r} (sim, quanser)")
+                vtype = exp.vehicles[index].vtype  # the rig's limits chain, and the experiment's controller in it
+                check_rig(vtype, exp.vehicles[index].params, safety.cfg, spec.rig_config,
+                          rig_hardware(vtype, spec.rig_config), exp, index)
+                cls = get_driver(spec.driver)
+                if cls.capabilities.needs_rig_config and spec.rig_config is None:
+                    raise DriverError(f"{vid}: driver {spec.driver!r} needs a rig configuration file (its "
+                                      "channels and gains)")
+                if self.mode != "realtime" and not cls.capabilities.lockstep:
+                    raise DriverError(f"{vid}: driver {spec.driver!r} drives real hardware: lockstep is refused (a "
+                                      "board's watchdog does not wait for a command); run with --mode realtime")
             except (ProtocolError, ExperimentError, DriverError, SafetyConfigError, ValueError) as exc:
                 self.status(Status.REFUSED, 0, str(exc), [vid])
                 continue
             accepted.append((vid, spec, index, safety))
         self.exp = exp
-        simulated = [index for _, spec, index, _ in accepted if spec.driver == "sim"]
+        classes = {vid: get_driver(spec.driver) for vid, spec, _, _ in accepted}
+        simulated = [index for vid, _, index, _ in accepted if classes[vid].capabilities.truth_plant]
         group = SimGroup(exp, simulated, [prep.models[i] for i in simulated]) if simulated else None
-        flights = []
+        flights, pacer = [], None
         for vid, spec, index, safety in accepted:
+            cls = classes[vid]
             try:
-                driver = SimDriver(exp, index, prep.models[index], group) if spec.driver == "sim" else \
-                    QuanserDriver(QuanserConfig.load(spec.rig_config, exp.control_period))
+                if cls.capabilities.board_paced and pacer is not None:
+                    raise DriverError(f"{vid}: this rig host is paced by the board of {pacer}; fly a second board's "
+                                      "vehicle in a rig process of its own")
+                driver = cls.build(DriverContext(exp, index, prep.models[index], spec.rig_config, group))
                 driver.open()
             except (DriverError, ValueError) as exc:
                 self.status(Status.REFUSED, 0, str(exc), [vid])
                 continue
-            flights.append(Flight(self, vid, index, exp, driver, safety, self.mode == "realtime"))
+            for note in getattr(driver, "notes", ()):
+                self.say(note, vid)
+                self.info(note, vid)
+            flight = Flight(self, vid, index, exp, driver, safety, self.mode == "realtime")
+            try:
+                if exp.vehicles[index].at_rest:  # it must rest; its counters are set there (fleet.bus.takeoff)
+                    problem = check_rest(flight)
+                else:  # a real rig rests on the table with its motors off: its counters are set there
+                    problem = None
+                    if driver.capabilities.hardware and not driver.absolute_angles and safety.cfg.rest is not None:
+                        driver.zero_at_rest(rest_state(flight))
+            except DriverError as exc:
+                problem = f"{vid}: {exc}"
+            if problem:  # a vehicle that moves (or does not rest where it should) does not take off
+                driver.safe_state()
+                driver.close()
+                self.status(Status.REFUSED, 0, problem, [vid])
+                continue
+            if cls.capabilities.board_paced:
+                pacer = vid
+            flights.append(flight)
         self.group = group if any(f.driver.simulated for f in flights) else None
         return flights, 0 if flights else 3
 
@@ -293,13 +337,28 @@ class RigProcess(BusNode):
     def tick_loop(self, flights: list[Flight], t_start: float, Ts: float, ticks: int, realtime: bool) -> None:
         """Ticks 0 .. ticks (the pass at ``ticks`` only closes the last tick) while any vehicle flies;
         vehicles that faulted descend meanwhile, one period per pass."""
-        k = 0
+        k, first_sample = 0, None
         while k <= ticks:
             flying = [f for f in flights if f.flying]
             if not flying:
                 return
             jitter, skip = 0.0, 0
-            if realtime:  # tick k is due at t_start + k Ts on every rig of the fleet
+            pacer = next((f for f in flying if f.driver.capabilities.board_paced), None) if realtime else None
+            if pacer is not None and k < ticks:  # the board is the clock: its sample j is tick j
+                if k == 0:
+                    self.wait_until(t_start)  # its task starts at the run's start
+                try:
+                    j = pacer.driver.next_sample()  # blocks on the board's next sample, the newest of those due
+                except DriverError as exc:
+                    pacer.run.fail(str(exc), 5)
+                    j = None
+                if j is not None:
+                    first_sample = j - k if first_sample is None else first_sample
+                    jitter = time.time() - (t_start + k * Ts)
+                    # after a stall every sample due was read and the newest kept: the ticks of the others
+                    # fly on the held input without publishing (misses), as an overrun of the OS timer
+                    skip = min(max(0, j - first_sample - k), ticks - k)
+            elif realtime:  # tick k is due at t_start + k Ts on every rig of the fleet
                 due = t_start + k * Ts
                 self.wait_until(due)
                 jitter = time.time() - due

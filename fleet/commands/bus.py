@@ -32,6 +32,12 @@ def register(sub: argparse._SubParsersAction) -> None:
                        "serve runs: arm for an experiment whose vehicles match these rigs' types and parameters, "
                        "tick every plant in one loop, publish measurements, apply commands. --vehicle, --params, "
                        "--driver and --rig-config are given once (for every --id) or once per --id, in order.")
+    p.add_argument("action", nargs="?", choices=["check"],
+                   help="check: the bring-up of a real rig before its first flight (with --vehicle and --rig-config: "
+                        "live angles, encoder signs and counts per revolution by hand, the resting angle, an optional "
+                        "motor pulse; corrects the rig configuration; docs/drivers.md)")
+    p.add_argument("--pulse", type=float, default=0.0, metavar="VOLTS",
+                   help="check: pulse each motor at VOLTS at the DAC (after you confirm); default: no pulse")
     p.add_argument("--id", action="append", metavar="ID",
                    help="vehicle id in the experiment's fleet (e.g. heli2); repeat for a rig host")
     p.add_argument("--host", metavar="FILE", type=Path,
@@ -41,13 +47,15 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help=f"vehicle type: {', '.join(vehicles.type_names())}")
     p.add_argument("--params", action="append", metavar="FILE_OR_SET",
                    help="parameter set of the rig (shipped name or YAML file; default: the type's default set)")
-    p.add_argument("--driver", action="append", choices=["sim", "quanser"], help="plant driver (default sim)")
+    p.add_argument("--driver", action="append", metavar="NAME",
+                   help="plant driver, by its name in the driver registry (default: the simulated truth plant; "
+                        "built-in and plug-in drivers: docs/drivers.md)")
     p.add_argument("--rig-config", action="append", metavar="FILE",
                    help="rig configuration: safety settings, and the board (channels, gains) for real drivers")
     p.add_argument("--connect-timeout", type=float, default=math.inf, metavar="SECONDS",
                    help="give up when no router let this rig in within SECONDS (default: keep trying; it says so "
                         "after 3 s)")
-    add_node_options(p)
+    add_node_options(p, fleet_required=False)  # (not for check)
     p.set_defaults(handler=rig)
 
     p = sub.add_parser("agent", help="run the controllers of one, several or all vehicles on the bus",
@@ -73,9 +81,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(handler=rigs)
 
 
-def add_node_options(p: argparse.ArgumentParser) -> None:
+def add_node_options(p: argparse.ArgumentParser, fleet_required: bool = True) -> None:
     """The options a rig and an agent share: fleet, router, one run or many, security, transport."""
-    p.add_argument("--fleet", required=True, help="fleet name on the bus (the experiment's name)")
+    p.add_argument("--fleet", required=fleet_required, help="fleet name on the bus (the experiment's name)")
     add_connect(p)
     p.add_argument("--once", action="store_true", help="exit after one run")
     add_security(p)
@@ -122,7 +130,12 @@ def router(args: argparse.Namespace) -> int:
 
 
 def rig(args: argparse.Namespace) -> int:
+    if args.action == "check":
+        return rig_check(args)
     from ..bus.rig import RigProcess
+
+    if not args.fleet:
+        raise UsageError("fleet rig: --fleet FLEET is required (the experiment's name)")
 
     specs = rig_specs(args)
     drivers = sorted({s.driver for s in specs})
@@ -136,6 +149,28 @@ def rig(args: argparse.Namespace) -> int:
         return node.serve(once=args.once)
     finally:
         node.close()
+
+
+def rig_check(args: argparse.Namespace) -> int:
+    """``fleet rig check --vehicle TYPE --rig-config FILE [--pulse VOLTS]``: the bring-up, on the console."""
+    from ..bus.drivers.rigcheck import rig_check as bring_up
+
+    if not args.rig_config or len(args.rig_config) != 1 or not args.vehicle or len(args.vehicle) != 1:
+        raise UsageError("fleet rig check needs one --vehicle TYPE and one --rig-config FILE")
+    vtype = vehicles.get_type(args.vehicle[0])
+    if not 0.0 <= args.pulse <= 2.0:
+        raise UsageError(f"--pulse {args.pulse:g}: a bring-up pulse is between 0 and 2 V at the DAC")
+
+    def ask(prompt: str) -> str:
+        print(f"fleet rig check: {prompt} ", end="", flush=True)
+        line = sys.stdin.readline()
+        if not line:
+            raise UsageError("fleet rig check: the console closed before the bring-up ended")
+        return line
+
+    bring_up(args.rig_config[0], vtype, ask, lambda text: print(f"fleet rig check: {text}", flush=True),
+             pulse=args.pulse)  # a DriverError (what to fix) is the user's: one line
+    return 0
 
 
 def per_id(args: argparse.Namespace, option: str, ids: list[str], default=None) -> list:
@@ -154,6 +189,7 @@ def per_id(args: argparse.Namespace, option: str, ids: list[str], default=None) 
 def rig_specs(args: argparse.Namespace) -> list:
     """The vehicles of ``fleet rig`` (``--id`` options or ``--host FILE``), each checked before the
     process joins the bus; errors name the vehicle (and the file and YAML path)."""
+    from ..bus.drivers.registry import SIMULATION
     from ..bus.keys import check_vehicle
     from ..bus.righost import load_rig_host
     from ..bus.rig import RigSpec
@@ -172,14 +208,12 @@ def rig_specs(args: argparse.Namespace) -> list:
         if len(set(ids)) != len(ids):
             raise UsageError(f"--id: each vehicle at most once (got {', '.join(ids)})")
         rows = list(zip(ids, per_id(args, "vehicle", ids), per_id(args, "params", ids),
-                        per_id(args, "driver", ids, "sim"), per_id(args, "rig-config", ids)))
+                        per_id(args, "driver", ids, SIMULATION), per_id(args, "rig-config", ids)))
     specs = []
     for vid, type_name, param_set, driver, rig_config in rows:
         check_vehicle(vid)
         try:
             vtype = vehicles.get_type(type_name)
-            if driver not in vtype.drivers:
-                raise UsageError(f"driver {driver}: cannot fly a {vtype.name} (its drivers: {', '.join(vtype.drivers)})")
             params = vehicles.instance_params(vtype, [vehicles.load_param_set(param_set or vtype.default_param_set,
                                                                                vtype)], None, ["--params"]).row(0)
             check_rig_config(driver, rig_config, vtype)
@@ -191,20 +225,12 @@ def rig_specs(args: argparse.Namespace) -> list:
 
 def check_rig_config(driver: str, rig_config: str | None, vtype) -> None:
     """Everything a rig will need is checked before it announces itself: its safety settings (merged
-    onto the type's defaults) and, for a real driver, its hardware configuration and SDK."""
-    from ..bus.drivers import DriverError, QuanserConfig, QuanserDriver
+    onto the type's defaults) and its driver's configuration (a real driver's hardware keys and SDK)."""
+    from ..bus.drivers.registry import get_driver
     from ..bus.safety import SafetyConfig
 
     SafetyConfig.for_vehicle(vtype.name, rig_config)
-    if driver == "quanser":
-        if rig_config is None:
-            raise UsageError("--driver quanser needs --rig-config FILE (encoder and DAC channels, gains; README "
-                             "'The bus')")
-        try:
-            QuanserConfig.load(rig_config, 1.0)
-            QuanserDriver.check_sdk()
-        except DriverError as exc:
-            raise UsageError(str(exc)) from None
+    get_driver(driver).check_config(rig_config, vtype)  # a DriverError: the user's (rig_specs names the rig)
 
 
 def agent(args: argparse.Namespace) -> int:

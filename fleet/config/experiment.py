@@ -198,6 +198,12 @@ class EstimatorSpec(Spec):
         default_factory=dict, description="process-noise intensity per state, display units per sqrt(s)")
 
 
+def _initial(value: Any) -> Any:
+    if value is None or value == "rest" or isinstance(value, dict):
+        return value
+    raise ValueError(f"expected rest or a mapping of initial deviations (state: value), got {value!r}")
+
+
 class VehicleEntry(Spec):
     """One vehicle of ``fleet``."""
 
@@ -205,7 +211,9 @@ class VehicleEntry(Spec):
     type: str
     params: ParamsSpec | None = Field(None, description="shipped set, YAML file relative to the experiment, or inline")
     design_params: ParamsSpec | None = Field(None, description="the model the gains are designed on (default: params)")
-    initial: dict[str, float] = Field(default_factory=dict, description="initial deviation from trim, display units")
+    initial: Annotated[dict[str, float] | Literal["rest"] | None, BeforeValidator(_initial)] = Field(
+        None, description="initial deviation from trim, display units; or rest: resting (on the table, at the "
+        "bottom stop), the run starts with the take-off to trim (the experiment's clock starts once airborne)")
     plant: PlantOverrides = Field(default_factory=PlantOverrides)
     controller: ControllerSpec = Field(default_factory=lambda: laws()["tracker"].specs["tracker"]())
     estimator: EstimatorSpec | None = Field(None, description="state estimator in the controller (none: the "
@@ -473,6 +481,9 @@ class ExperimentFile(Spec):
     name: Name
     description: str = ""
     fleet: Annotated[list[VehicleEntry], Field(min_length=1, max_length=MAX_VEHICLES)]
+    initial: Literal["trim", "rest"] = Field(
+        "trim", description="fleet-wide start: at trim (plus each vehicle's initial deviation), or rest: every "
+        "vehicle without an initial of its own takes off from rest first")
     topology: TopologySpec = "serial"
     design: DesignSpec | None = None
     reference: Annotated[dict[str, list[Segment]], Field(min_length=1)]

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import scipy.sparse as sp
@@ -14,6 +14,7 @@ from ..config.errors import ConfigError
 from ..estimator import estimator_arrays
 from ..experiment import Experiment
 from ..laws import law_params_width
+from ..limits import input_limits
 from ..units import display_factor
 from .dispatch import kernel_codes
 from .kernels import Controller, Plant
@@ -26,6 +27,11 @@ def _csr_fields(prefix: str, M: np.ndarray) -> dict[str, np.ndarray]:
     A.eliminate_zeros()
     return {f"{prefix}_ptr": A.indptr.astype(np.int64), f"{prefix}_idx": A.indices.astype(np.int64),
             f"{prefix}_val": A.data.astype(float)}
+
+
+def sub_fleet(exp: Experiment, indices: list[int]) -> Experiment:
+    """Experiment ``exp`` with only vehicles ``indices`` (and no tracking edges: plants do not couple)."""
+    return replace(exp, vehicles=[exp.vehicles[i] for i in indices], edges=[])
 
 
 def build_plant(exp: Experiment, linear_models: list) -> tuple[Plant, np.ndarray, np.ndarray, int]:
@@ -114,10 +120,12 @@ def build_controller(exp: Experiment, K: np.ndarray, Ce: np.ndarray, De: np.ndar
                      linear_models: list, laws: "ControlLaws | None" = None) -> Controller:
     """Controller arrays for gain K (u = -K x_aug) and error map e = Ce x_aug + De r.
 
-    The controller's trim (x0, u0) and input limits are the design model's: with ``design_params``
-    differing from the truth parameters the feedforward is the nominal one and the integrators absorb
-    the rest; it clamps its commands to the limits it knows and freezes the integrators of a vehicle
-    whose command it clamped (anti-windup), whatever ``plant.saturation`` says about the truth plant.
+    The controller's trim (x0, u0) is the design model's: with ``design_params`` differing from the
+    truth parameters the feedforward is the nominal one and the integrators absorb the rest. Its input
+    limits are the narrowest of the vehicle's limits chain (:func:`fleet.limits.input_limits`: the
+    design limits within the actuators' when the truth plant saturates, within ``backend.safety``'s
+    input envelope when given); it clamps its commands there and freezes the integrators of a vehicle
+    whose command it clamped (anti-windup), so no narrower limit downstream winds them up.
     """
     layout = exp.layout
     p = layout.p
@@ -140,22 +148,12 @@ def build_controller(exp: Experiment, K: np.ndarray, Ce: np.ndarray, De: np.ndar
     u0 = np.concatenate([lm.u0 for lm in linear_models])
     laws = laws or ControlLaws.matrix_only(exp, int(layout.uoff[-1]))
     u_step = np.concatenate([np.full(v.vtype.m, float(v.plant.input_resolution)) for v in exp.vehicles])
-    lo, hi = design_input_limits(exp)
+    lo, hi = input_limits(exp)
     estimators = estimator_arrays(exp, linear_models, layout.xoff, layout.uoff)
     return Controller(**_csr_fields("k", K), **_csr_fields("ce", Ce), **_csr_fields("de", De), zidx=zidx,
                       aug_of_x=aug_of_x, aug_of_xi=aug_of_xi, owner_u=owner_u, owner_z=owner_z, x0=x0, u0=u0,
                       lo=lo, hi=hi, **_csr_fields("f", laws.F), law=laws.law, law_par=laws.params,
                       law_state=laws.state.copy(), u_step=u_step, **estimators.fields())
-
-
-def design_input_limits(exp: Experiment) -> tuple[np.ndarray, np.ndarray]:
-    """(lo, hi), each (m_total,): every vehicle's input limits under its design parameters."""
-    lo, hi = [], []
-    for i, v in enumerate(exp.vehicles):
-        l, h = v.vtype.input_limits(v.vtype.make_params([v.design_params], [f"fleet[{i}].design_params"]))
-        lo.append(l[0])
-        hi.append(h[0])
-    return np.concatenate(lo).astype(float), np.concatenate(hi).astype(float)
 
 
 @dataclass
