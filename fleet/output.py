@@ -27,8 +27,10 @@ ascent_u       (A, N, mmax)     inputs the take-off regulator commanded, absolut
 ascent_s       (N,)             each vehicle's take-off, s (0: started at trim)
 =============  ===============  =================================================================
 
-Bus runs keep the rigs' take-off outcomes in ``meta["ascent"]`` (per vehicle: ``ascent_s``,
-``airborne``, resting and trim values; the trajectory every 0.1 s is in the rig's own log).
+Bus runs keep each rig's take-off time in ``meta["ascent"]`` (``ascent_s``, from its AIRBORNE status)
+and fill the ``ascent_*`` arrays from the trajectories the rigs tell (:func:`fleet.ramp.told_outcome`):
+a row every 0.1 s at most (30 rows), the first output and the inputs only (the other states NaN);
+the whole trajectory is in each rig's own log (its ``airborne`` event).
 """
 
 from __future__ import annotations

@@ -196,9 +196,10 @@ def build_run_figure(exp: Experiment, strategy: str, log):
                     twins[ax_e].set_ylabel(f"error: {v.vtype.outputs[k].name} [{_unit(unit_i)}]")
                 target_e = twins[ax_e]
             target_e.plot(log.t, f_i * (c[:, i, k] - log.z[:, i, k]), color=_color(i, exp.N), lw=1.2, label=pair)
-            if ascent is not None and ascent.seconds[i] > 0:  # the take-off, before the clock started
-                target.plot(ascent.t, f_i * (ascent.z[:, i, k] + offset[i, k]), color=_color(i, exp.N), lw=1.2,
-                            ls=":", label=f"{v.id} take-off")
+            told = ~np.isnan(ascent.z[:, i, k]) if ascent is not None else None
+            if told is not None and told.any():  # the take-off, before the clock started (its rows only)
+                target.plot(ascent.t[told], f_i * (ascent.z[told, i, k] + offset[i, k]), color=_color(i, exp.N),
+                            lw=1.2, ls=":", label=f"{v.id} take-off")
         ax.set_ylabel(_output_label(leader, k, lead_unit))
         ax_e.set_ylabel(f"error: {leader.outputs[k].name} [{_unit(lead_unit)}]")
         ax_e.axhline(0, color="0.6", lw=0.8, label="_zero")
@@ -211,8 +212,9 @@ def build_run_figure(exp: Experiment, strategy: str, log):
             u = log.u[:, i, j] - (trims[i, j] if trims is not None else 0.0)
             ax_u.plot(log.t, u, color=_color(i, exp.N), lw=1.0, ls="-" if j == 0 else "--",
                       label=f"{v.id} {v.vtype.inputs[j].name}")
-            if ascent is not None and ascent.seconds[i] > 0:
-                ax_u.plot(ascent.t, ascent.u[:, i, j] - (trims[i, j] if trims is not None else 0.0),
+            told = ~np.isnan(ascent.u[:, i, j]) if ascent is not None else None
+            if told is not None and told.any():
+                ax_u.plot(ascent.t[told], ascent.u[told, i, j] - (trims[i, j] if trims is not None else 0.0),
                           color=_color(i, exp.N), lw=0.8, ls=":", label="_take-off")
         ax_u.set_ylabel(f"inputs - trim [{unit}]" if trims is not None else f"inputs [{unit}]")
         if trims is not None:

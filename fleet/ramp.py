@@ -175,6 +175,57 @@ class Ascent(RampFlight):
                 "trajectory": self.trajectory}
 
 
+#: rows of a take-off's trajectory told over the bus (a log line holds at most 2000 bytes)
+TOLD_ROWS = 30
+
+
+def told_outcome(outcome: dict) -> dict:
+    """An :meth:`Ascent.outcome` small enough for one log line: the trajectory thinned to at most
+    :data:`TOLD_ROWS` rows (its last row kept), values rounded to 1e-3."""
+    rows = outcome["trajectory"]
+    step = max(1, -(-len(rows) // TOLD_ROWS))
+    kept = rows[::step] if not rows or (len(rows) - 1) % step == 0 else rows[::step][: TOLD_ROWS - 1] + rows[-1:]
+    return {**outcome, "trajectory": [[round(v, 3) for v in row] for row in kept[:TOLD_ROWS]]}
+
+
+def ascent_from_outcomes(exp, outcomes: dict) -> "AscentLog | None":
+    """The take-off part of a log (:class:`fleet.runlog.AscentLog`) from the rigs' told outcomes
+    (vehicle id -> :func:`told_outcome`), sampled every :data:`TRAJECTORY_PERIOD` s: the first output
+    and the inputs (the other states are not told: NaN). Untrusted input: an outcome whose trajectory is
+    not a list of at most 100 rows of finite numbers ``[t, output, inputs...]`` is left out."""
+    from .runlog import AscentLog
+
+    ids = [v.id for v in exp.vehicles]
+    good = {}
+    for vid, outcome in outcomes.items():
+        rows = outcome.get("trajectory") if isinstance(outcome, dict) and vid in ids else None
+        v = exp.vehicles[ids.index(vid)] if vid in ids else None
+        try:
+            data = np.array(rows, dtype=float) if isinstance(rows, list) and 0 < len(rows) <= 100 else None
+        except (TypeError, ValueError):
+            data = None
+        seconds = outcome.get("ascent_s") if data is not None else None
+        if data is None or data.ndim != 2 or data.shape[1] != 2 + v.vtype.m or not np.isfinite(data).all() \
+                or isinstance(seconds, bool) or not isinstance(seconds, (int, float)) or not math.isfinite(seconds):
+            continue
+        good[ids.index(vid)] = (data, float(seconds))
+    if not good:
+        return None
+    times = np.unique(np.concatenate([np.round(data[:, 0] - s, 6) for data, s in good.values()]))
+    nmax, mmax, p = max(v.vtype.n for v in exp.vehicles), max(v.vtype.m for v in exp.vehicles), exp.layout.p
+    x, u = np.full((times.size, exp.N, nmax), np.nan), np.full((times.size, exp.N, mmax), np.nan)
+    z, seconds = np.full((times.size, exp.N, p), np.nan), np.zeros(exp.N)
+    for i, (data, s) in good.items():
+        vt = exp.vehicles[i].vtype
+        k = vt.output_states[0]
+        rows = np.searchsorted(times, np.round(data[:, 0] - s, 6))
+        x[rows, i, k] = data[:, 1] / display_factor(vt.outputs[0].unit)[0]
+        z[rows, i, 0] = x[rows, i, k] - vt.trim(vt.make_params([exp.vehicles[i].params]))[0][0, k]
+        u[rows, i, : vt.m] = data[:, 2:]
+        seconds[i] = s
+    return AscentLog(t=times, z=z, x=x, u=u, seconds=seconds)
+
+
 def rest_problem(driver, cfg: SafetyConfig, vtype, Ts: float, absolute: bool) -> str | None:
     """Does the vehicle rest? ``rest_window`` s of readings (at least two): every rate state within
     ``rest_rate`` and, where the driver's angles are ``absolute``, the first output within

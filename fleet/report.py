@@ -132,10 +132,10 @@ def tracking_report(exp: Experiment, strategy: str, log) -> dict:
 def ascent_section(exp: Experiment, log) -> dict | None:
     """The take-off's section of the report: its definition and each vehicle's duration (s), from the
     simulator's :class:`fleet.runlog.AscentLog` or the rigs' outcomes (``meta["ascent"]``); None without one."""
-    if getattr(log, "ascent", None) is not None:
-        seconds = {v.id: float(s) for v, s in zip(exp.vehicles, log.ascent.seconds)}
-    elif log.meta.get("ascent"):
+    if log.meta.get("ascent"):
         seconds = {vid: outcome.get("ascent_s") for vid, outcome in log.meta["ascent"].items()}
+    elif getattr(log, "ascent", None) is not None:
+        seconds = {v.id: float(s) for v, s in zip(exp.vehicles, log.ascent.seconds)}
     else:
         return None
     return {"definition": ASCENT, "seconds": seconds}

@@ -211,6 +211,13 @@ def test_a_lockstep_bus_run_takes_off_from_rest_completes_and_lands(tmp_path):
     assert report["ascent"]["seconds"] == {v.id: pytest.approx(s) for v, s in zip(exp.vehicles, sim_log.ascent.seconds)}
     with np.load(out / "log.npz") as log:
         np.testing.assert_array_equal(log["x"], sim_log.x)  # tick 0 on: the same flight, bit for bit
+        # the take-off the rigs told: every 0.1 s at most, the same elevations as the simulation's
+        t, elevation = log["ascent_t"], np.degrees(log["ascent_x"][:, :, 0])
+        assert t.size and np.all(t < 0) and np.nanmin(elevation) == pytest.approx(REST, abs=0.01)
+        for i in range(3):  # the rig tells what it measured (noise sigma 0.01 deg), the simulation logs the truth
+            told = ~np.isnan(elevation[:, i])
+            sim_rows = np.searchsorted(np.round(sim_log.ascent.t, 6), np.round(t[told], 6))
+            np.testing.assert_allclose(elevation[told, i], np.degrees(sim_log.ascent.x[sim_rows, i, 0]), atol=0.06)
     airborne = airborne_events(out)
     assert set(airborne) == {"heli1", "heli2", "heli3"}
     for vid, event in airborne.items():
@@ -335,3 +342,31 @@ def test_an_abort_during_the_climb_stops_it(tmp_path):
     start, failure = take_off(node, flights, 7, wall_clock=False)
     assert start is None and "during the take-off" in failure
     assert flights[0].ascent.i == 0  # not one period flown
+
+
+@pytest.mark.parametrize("told", [
+    {"heli9": {"ascent_s": 1.0, "trajectory": [[0.0, -27.5, 0.7, 0.7]]}},  # no such vehicle
+    {"heli1": {"ascent_s": 1.0, "trajectory": "[[0, -27.5, 0.7, 0.7]]"}},  # not a list
+    {"heli1": {"ascent_s": 1.0, "trajectory": [[0.0, float("nan"), 0.7, 0.7]]}},  # not finite
+    {"heli1": {"ascent_s": 1.0, "trajectory": [[0.0, -27.5, 0.7]]}},  # a row without every input
+    {"heli1": {"ascent_s": 1.0, "trajectory": [[0.0, -27.5, 0.7, 0.7]] * 101}},  # too many rows
+    {"heli1": {"ascent_s": 1.0, "trajectory": [[0.0, "x", 0.7, 0.7]]}},  # not numbers
+    {"heli1": {"ascent_s": None, "trajectory": [[0.0, -27.5, 0.7, 0.7]]}},  # no duration
+    {"heli1": ["not", "a", "mapping"]},
+])
+def test_a_take_off_told_over_the_bus_is_checked(tmp_path, told):
+    """The trajectories rigs tell in their log lines are untrusted: anything malformed is left out."""
+    from fleet.ramp import ascent_from_outcomes
+
+    exp = resolve_experiment(document(), tmp_path / "x.yaml")
+    assert ascent_from_outcomes(exp, told) is None
+
+
+def test_told_take_offs_are_read_from_the_rigs_lines_only():
+    from fleet.bus.takeoff import told_take_offs
+
+    lines = ['info: rig heli1: airborne: {"ascent_s": 2.9, "trajectory": []}',
+             'info: agent heli2: airborne: {"ascent_s": 1.0}',  # not a rig
+             'rig heli3: ABORTED: airborne: {"ascent_s": 1.0}',  # not an info line
+             'info: rig heli2: airborne: {not json']
+    assert told_take_offs(lines) == {"heli1": {"ascent_s": 2.9, "trajectory": []}}

@@ -26,6 +26,7 @@ from tqdm import tqdm
 
 from ..experiment import Experiment
 from ..output import resolved_document
+from ..ramp import ascent_from_outcomes
 from ..runlog import RunLog
 from .hosttuning import RealtimeHost, settings_from_log
 from .logbook import LogBook
@@ -36,6 +37,7 @@ from .protocol import INFO, STALL_TIMEOUT, Control, Outbox, Role, Status, config
 from .recorder import SYNC_PERIOD, Recorder
 from .safety import SafetyConfig
 from .security import load_security
+from .takeoff import told_take_offs
 from .session import GOSSIP, free_tcp_port, open_client, open_session, tcp_endpoint
 from .wire import DropCounter, Kind
 
@@ -242,8 +244,11 @@ class Supervisor:
             log.meta["timing"]["host_tuning"] = {"supervisor": dict(host.states), **processes}
             log.meta["timing"]["cpu_us_per_tick"] = self.cpu_per_tick(supervisor_cpu, recorder.progress())
             log.meta["timing"]["bundles"] = dict(self.bundles)
-            if ascent:
+            if ascent:  # each rig's take-off: its duration, and the trajectory it told (fleet.bus.takeoff)
+                with self.lock:
+                    told = told_take_offs(self.reasons)
                 log.meta["ascent"] = ascent
+                log.ascent = ascent_from_outcomes(self.exp, {vid: {**told.get(vid, {}), **a} for vid, a in ascent.items()})
             with self.lock:
                 log.meta["bus_messages"] = list(self.reasons)
             ours = self.drops.counts  # bad status and log samples

@@ -21,8 +21,25 @@ import math
 import time
 from typing import TYPE_CHECKING
 
-from ..ramp import Ascent, rest_problem
-from .protocol import Control, Status
+from ..ramp import Ascent, rest_problem, told_outcome
+from .protocol import INFO, Control, Status
+
+#: what a rig's log line telling its take-off starts with (after ``info: rig <id>: ``), then the outcome as JSON
+AIRBORNE_LINE = "airborne: "
+
+
+def told_take_offs(lines: list[str]) -> dict:
+    """The take-offs the rigs told in the run's log lines (vehicle id -> outcome, JSON not yet checked)."""
+    told = {}
+    for line in lines:
+        head, _, rest = line.partition(f": {AIRBORNE_LINE}")
+        if not rest or not head.startswith(f"{INFO}rig "):
+            continue
+        try:
+            told[head[len(f"{INFO}rig "):]] = json.loads(rest)
+        except ValueError:
+            continue
+    return told
 
 if TYPE_CHECKING:
     from .flight import Flight
@@ -94,7 +111,7 @@ def _take_off(node: "RigProcess", flights: list["Flight"], run: int, wall_clock:
         if f.ascent is not None:
             event = {"event": "airborne", "vehicle": f.vid, **f.ascent.outcome()}
             print(json.dumps(event), flush=True)  # the trajectory in the rig's log, as the descent's
-            node.info(f"airborne: {json.dumps({**event, 'trajectory': '...'})}", f.vid)
+            node.info(f"{AIRBORNE_LINE}{json.dumps(told_outcome(f.ascent.outcome()))}", f.vid)
         node.status(Status.AIRBORNE, periods, vehicles=[f.vid])
     return _wait_for_start(node, flights, run, wall_clock, Ts)
 
