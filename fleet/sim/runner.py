@@ -110,6 +110,9 @@ def simulate(exp: Experiment, K: np.ndarray, Ce: np.ndarray, De: np.ndarray, lin
         x=_per_vehicle(log_x[:kept], layout.xoff), u=_per_vehicle(log_u[:kept], layout.uoff),
         xi=log_xi[:kept].reshape(kept, N, p), status=STATUS[status], ascent=ascent,
     )
+    if ascent is not None:  # in the meta too (as a bus run's), so that a report rebuilt from log.npz keeps it
+        log.meta["ascent"] = {v.id: {"ascent_s": float(s), "airborne": True}
+                              for v, s in zip(exp.vehicles, ascent.seconds) if v.at_rest}
     if interrupted and not status:
         log.status = f"interrupted at t = {done * Ts:.3f} s"
         log.message = (f"SIGINT (Ctrl-C) at tick {done} of {ticks}: the run was stopped and the log up to "
