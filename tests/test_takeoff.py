@@ -370,3 +370,23 @@ def test_told_take_offs_are_read_from_the_rigs_lines_only():
              'rig heli3: ABORTED: airborne: {"ascent_s": 1.0}',  # not an info line
              'info: rig heli2: airborne: {not json']
     assert told_take_offs(lines) == {"heli1": {"ascent_s": 2.9, "trajectory": []}}
+
+
+def test_a_batch_of_runs_takes_off_like_the_simulator(tmp_path):
+    """Sweeps and tuning simulate in batches: a run at rest takes off there too (not from the table's
+    angle straight into the experiment), the others still stacked."""
+    from fleet.pipeline import gains
+    from fleet.sweep.batch import Run, simulate_many
+
+    runs, logs = [], []
+    for initial in ("rest", None):
+        exp = resolve_experiment(document(initial=initial), tmp_path / "x.yaml")
+        prep = prepare(exp)
+        K, laws = gains(exp, prep, "serial")
+        runs.append(Run(exp, K, prep.aug.Ce, prep.aug.De, prep.models, laws))
+        logs.append(run_strategy(exp, prep, "serial", progress=False)[0])
+    batch = simulate_many(runs)
+    for log, alone in zip(batch, logs):
+        assert log.status == "completed"
+        np.testing.assert_array_equal(log.x, alone.x)
+    assert batch[0].ascent is not None and batch[0].ascent.seconds.min() > 0

@@ -83,11 +83,15 @@ def simulate_many(runs: list[Run]) -> list[RunLog]:
     Divergent runs come back with ``status`` aborted and ``message`` "... at t = ... s", as
     :class:`fleet.sim.runner.SimulationDiverged` would carry them; nothing is raised for them.
     """
-    prepared = [_prepare(r) for r in runs]
-    groups: dict[tuple, list[int]] = {}
-    for j, p in enumerate(prepared):
-        groups.setdefault(stack_key(p.run.exp, p.sensing.delay), []).append(j)
     logs: list[RunLog | None] = [None] * len(runs)
+    for j, r in enumerate(runs):  # a take-off from rest first (initial: rest): the simulator's own, run by run
+        if any(v.at_rest for v in r.exp.vehicles):
+            logs[j] = _simulate_alone(r)
+    stacked = [j for j, log in enumerate(logs) if log is None]
+    prepared = {j: _prepare(runs[j]) for j in stacked}
+    groups: dict[tuple, list[int]] = {}
+    for j, p in prepared.items():
+        groups.setdefault(stack_key(p.run.exp, p.sensing.delay), []).append(j)
     for members in groups.values():
         pending = list(members)
         while pending:  # bounded: every pass finishes all runs or removes at least one divergent run
@@ -98,6 +102,16 @@ def simulate_many(runs: list[Run]) -> list[RunLog]:
                     logs[j] = log
             pending = [j for j in pending if j not in done]
     return logs  # type: ignore[return-value]
+
+
+def _simulate_alone(run: Run) -> RunLog:
+    """One run through :func:`fleet.sim.runner.simulate` (its take-off included); a divergent one's log."""
+    from ..sim.runner import SimulationDiverged, simulate
+
+    try:
+        return simulate(run.exp, run.K, run.Ce, run.De, run.models, progress=False, laws=run.laws)
+    except SimulationDiverged as exc:
+        return exc.log
 
 
 def _stack(parts: list[_Prepared]) -> tuple[Plant, Controller, Sensing, np.ndarray, np.ndarray, np.ndarray]:
