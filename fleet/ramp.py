@@ -155,9 +155,9 @@ class Ascent(RampFlight):
             self.airborne_at = self.t
             return True
         if self.i >= self.steps:
-            f = self.reg.factor
+            f, name = self.reg.factor, self.reg.vtype.outputs[0].name
             self.failure = (f"ascent: not airborne {self.steps * self.reg.Ts:.3g} s after take-off "
-                            f"({self.reg.vtype.outputs[0].name} {f * y[self.reg.k_out]:.4g}, trim {f * self.target:.4g})")
+                            f"({name} {f * y[self.reg.k_out]:.4g}, trim {f * self.target:.4g})")
             return True
         return False
 

@@ -248,7 +248,8 @@ class Supervisor:
                 with self.lock:
                     told = told_take_offs(self.reasons)
                 log.meta["ascent"] = ascent
-                log.ascent = ascent_from_outcomes(self.exp, {vid: {**told.get(vid, {}), **a} for vid, a in ascent.items()})
+                told = {vid: {**told.get(vid, {}), **a} for vid, a in ascent.items()}  # the status's duration wins
+                log.ascent = ascent_from_outcomes(self.exp, told)
             with self.lock:
                 log.meta["bus_messages"] = list(self.reasons)
             ours = self.drops.counts  # bad status and log samples

@@ -27,6 +27,12 @@ from .protocol import INFO, Control, Status
 #: what a rig's log line telling its take-off starts with (after ``info: rig <id>: ``), then the outcome as JSON
 AIRBORNE_LINE = "airborne: "
 
+if TYPE_CHECKING:
+    import numpy as np
+
+    from .flight import Flight
+    from .rig import RigProcess
+
 
 def told_take_offs(lines: list[str]) -> dict:
     """The take-offs the rigs told in the run's log lines (vehicle id -> outcome, JSON not yet checked)."""
@@ -40,10 +46,6 @@ def told_take_offs(lines: list[str]) -> dict:
         except ValueError:
             continue
     return told
-
-if TYPE_CHECKING:
-    from .flight import Flight
-    from .rig import RigProcess
 
 
 def check_rest(flight: "Flight") -> str | None:
@@ -60,7 +62,7 @@ def check_rest(flight: "Flight") -> str | None:
     return None
 
 
-def rest_state(flight: "Flight"):
+def rest_state(flight: "Flight") -> "np.ndarray":
     """The resting state (SI, absolute): the design trim with the first output at the resting value."""
     reg = flight.safety.regulator
     x = reg.model.x0.copy()
@@ -68,7 +70,7 @@ def rest_state(flight: "Flight"):
     return x
 
 
-def take_off(node: "RigProcess", flights: list["Flight"], run: int, wall_clock: bool):
+def take_off(node: "RigProcess", flights: list["Flight"], run: int, wall_clock: bool) -> tuple:
     """Fly the take-off of every resting vehicle of ``flights`` and hover until START (see the module text).
     Returns ``(start, None)`` with the START control, or ``(None, reason)``: the rig must land them all.
     A supervisor that leaves the bus meanwhile (its liveliness token) is an ABORT."""
