@@ -390,3 +390,12 @@ def test_a_batch_of_runs_takes_off_like_the_simulator(tmp_path):
         assert log.status == "completed"
         np.testing.assert_array_equal(log.x, alone.x)
     assert batch[0].ascent is not None and batch[0].ascent.seconds.min() > 0
+
+
+def test_an_ascent_that_does_not_get_airborne_in_time_aborts(tmp_path):
+    # 1e-4 deg of trim within 0.5 s of the ramp's end: the regulator does not settle that fast
+    doc = document(backend={"type": "sim", "safety": {"airborne_tolerance": 1e-4, "settle": 0.5}})
+    exp = resolve_experiment(doc, tmp_path / "x.yaml")
+    log, report = run_strategy(exp, prepare(exp), "serial", progress=False)
+    assert report["status"].startswith("aborted: take-off: heli1: ascent: not airborne 2.3"), report["status"]
+    assert "trim 0" in report["status"]
