@@ -56,27 +56,31 @@ class Link:
         return f"{self.what} {self.interval(j)} {unit} ({self.where[j]})"
 
 
-def vehicle_link(vtype, params: dict[str, float], where: str) -> Link:
+def vehicle_link(vtype, params: dict[str, float], where: str, sep: str = ".") -> Link:
+    """The actuator limits of parameter set ``params`` (set at ``where``, its limit parameters after ``sep``)."""
     lo, hi = (a[0].astype(float) for a in vtype.input_limits(vtype.make_params([params])))
     names = _limit_names(vtype, params)
-    return Link("the vehicle's actuator limits", [f"{where}.{n}" for n in names], lo, hi)
+    return Link("the vehicle's actuator limits", [f"{where}{sep}{n}" for n in names], lo, hi)
 
 
 def controller_link(vtype, design_params: dict[str, float], where: str) -> Link:
+    """The limits the controller believes in: those of its design model's parameters."""
     link = vehicle_link(vtype, design_params, where)
     return Link("the controller's limits", link.where, link.lo, link.hi)
 
 
-def envelope_link(vtype, cfg, params: dict[str, float], where: str, params_where: str) -> Link:
-    """The commanded-input envelope of safety settings ``cfg`` (``where``: its ``inputs`` section)."""
+def envelope_link(vtype, cfg, params: dict[str, float], where: str, params_where: str, sep: str = ".") -> Link:
+    """The commanded-input envelope of safety settings ``cfg`` (``where``: its section; an input it does not
+    name is limited by the parameter set's limits, at ``params_where``)."""
     lo, hi = cfg.input_envelope(vtype, params)
     names = _limit_names(vtype, params)
-    places = [f"{where}.inputs.{s.name}" if s.name in cfg.inputs else f"{params_where}.{names[j]} (the envelope's "
-              "default)" for j, s in enumerate(vtype.inputs)]
+    places = [f"{where}.inputs.{s.name}" if s.name in cfg.inputs else f"{params_where}{sep}{names[j]} (the "
+              "envelope's default)" for j, s in enumerate(vtype.inputs)]
     return Link("the rig's input envelope", places, np.array(lo), np.array(hi))
 
 
 def hardware_link(vtype, dac_limits, amplifier_gain: float, where: str) -> Link:
+    """What a board's DAC range (V) times the amplifier's gain puts on every input (``where``: the rig file)."""
     lo, hi = sorted((dac_limits[0] * amplifier_gain, dac_limits[1] * amplifier_gain))
     return Link(f"the DAC range {list(dac_limits)} V x amplifier gain {amplifier_gain:g}",
                 [f"{where}: dac_limits x amplifier_gain"] * vtype.m, np.full(vtype.m, lo), np.full(vtype.m, hi))
@@ -98,8 +102,8 @@ def controller_limits(links: list[Link]) -> tuple[np.ndarray, np.ndarray]:
 
 
 def check_hover(vtype, links: list[Link], hovers: list[tuple[np.ndarray, str]]) -> None:
-    """Every link leaves room for the hover inputs ``hovers`` ((u0, whose)): otherwise the vehicle cannot
-    hover within it (links that each contain a hover input also share it)."""
+    """Every link contains the hover inputs ``hovers`` ((u0, whose)): otherwise the vehicle cannot hover
+    within it. (Links that each contain a point also share it, so no pair needs a check of its own.)"""
     for j, sig in enumerate(vtype.inputs):
         for u0, whose in hovers:
             for link in links:
@@ -207,8 +211,8 @@ def check_rig(vtype, params: dict[str, float], cfg, rig_config, hardware: Link |
     simulated plant), and the experiment's controller clamp for vehicle ``index`` against both."""
     rig_where = f"{rig_config}: safety" if rig_config else f"the {vtype.name} safety defaults"
     mine = "the rig's parameters (--params)"
-    vehicle = vehicle_link(vtype, params, mine)
-    envelope = envelope_link(vtype, cfg, params, rig_where, mine)
+    vehicle = vehicle_link(vtype, params, mine, sep=": ")
+    envelope = envelope_link(vtype, cfg, params, rig_where, mine, sep=": ")
     outer = [envelope] + ([hardware] if hardware is not None else [])
     if hardware is not None:
         check_within(vtype, vehicle, hardware, "the parameter set promises voltages the board and amplifier "

@@ -76,7 +76,7 @@ def test_a_parameter_set_beyond_the_dac_and_amplifier_is_refused(tmp_path):
     with pytest.raises(LimitsError) as info:
         check_rig(VT, QUANSER, SafetyConfig.for_vehicle("tandem3dof", rig), rig, rig_hardware(VT, rig))
     text = str(info.value)
-    assert "the vehicle's actuator limits [-24, 24] V (the rig's parameters (--params).V_min/V_max)" in text
+    assert "the vehicle's actuator limits [-24, 24] V (the rig's parameters (--params): V_min/V_max)" in text
     assert f"the DAC range [-5.0, 5.0] V x amplifier gain 3 [-15, 15] V ({rig}: dac_limits x amplifier_gain)" in text
     # Quanser's own set-up (VoltPAQ gain 3, DAC at +-8 V = the amplifier's 24 V) fits the shipped set
     rig = rig_file(tmp_path, amplifier_gain=3.0, dac_limits=[-8.0, 8.0])
