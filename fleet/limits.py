@@ -222,7 +222,9 @@ def check_rig(vtype, params: dict[str, float], cfg, rig_config, hardware: Link |
     if exp is not None:
         v = exp.vehicles[index]
         given = exp.backend.safety is not None
-        links = experiment_links(exp.path, index, v, True, safety_of(exp, vtype) if given else None, given)
+        has_design = isinstance(exp.document.get("fleet"), list) and index < len(exp.document["fleet"]) \
+            and isinstance(exp.document["fleet"][index], dict) and "design_params" in exp.document["fleet"][index]
+        links = experiment_links(exp.path, index, v, has_design, safety_of(exp, vtype) if given else None, given)
         lo, hi = controller_limits(links)
         which = [(links[int(np.argmax([ln.lo[j] for ln in links]))], links[int(np.argmin([ln.hi[j] for ln in links]))])
                  for j in range(vtype.m)]
