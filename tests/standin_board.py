@@ -59,7 +59,8 @@ class StandinBoard:
         return value
 
     def events(self, kind: str | None = None) -> list[dict]:
-        rows = [json.loads(line) for line in self.log.read_text().splitlines()] if self.log.exists() else []
+        text = self.log.read_text() if self.log.exists() else ""
+        rows = [json.loads(line) for line in text.split("\n")[:-1]]  # (the last: empty, or a line being written)
         return [r for r in rows if kind is None or r["event"] == kind]
 
     def wait_for(self, predicate, timeout: float, what: str):
