@@ -26,6 +26,7 @@ from tqdm import tqdm
 
 from ..experiment import Experiment
 from ..output import resolved_document
+from ..ramp import ascent_from_outcomes
 from ..runlog import RunLog
 from .drivers.registry import SIMULATION
 from .hosttuning import RealtimeHost, settings_from_log
@@ -37,6 +38,7 @@ from .protocol import INFO, STALL_TIMEOUT, START_LEAD, Control, Outbox, Role, St
 from .recorder import SYNC_PERIOD, Recorder
 from .safety import SafetyConfig
 from .security import load_security
+from .takeoff import told_take_offs
 from .session import GOSSIP, free_tcp_port, open_client, open_session, tcp_endpoint
 from .wire import DropCounter, Kind
 
@@ -246,8 +248,12 @@ class Supervisor:
             log.meta["timing"]["host_tuning"] = {"supervisor": dict(host.states), **processes}
             log.meta["timing"]["cpu_us_per_tick"] = self.cpu_per_tick(supervisor_cpu, recorder.progress())
             log.meta["timing"]["bundles"] = dict(self.bundles)
-            if ascent:
+            if ascent:  # each rig's take-off: its duration, and the trajectory it told (fleet.bus.takeoff)
+                with self.lock:
+                    told = told_take_offs(self.reasons)
                 log.meta["ascent"] = ascent
+                told = {vid: {**told.get(vid, {}), **a} for vid, a in ascent.items()}  # the status's duration wins
+                log.ascent = ascent_from_outcomes(self.exp, told)
             with self.lock:
                 log.meta["bus_messages"] = list(self.reasons)
             ours = self.drops.counts  # bad status and log samples
