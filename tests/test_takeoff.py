@@ -33,6 +33,19 @@ TANDEM = get_type("tandem3dof").safety_defaults
 REST, RATE = TANDEM["rest"], TANDEM["descent_rate"]  # deg, deg/s (the ascent's default rate is the descent's)
 
 
+
+_SESSION = []
+
+
+def isolated_session():
+    """A real zenoh session that reaches nobody (peer, no endpoints, no scouting), opened once: where a
+    :class:`fleet.bus.flight.Flight` of these tests declares its publishers (its typed events)."""
+    if not _SESSION:
+        from fleet.bus.session import open_session
+
+        _SESSION.append(open_session())
+    return _SESSION[0]
+
 def document(initial="rest", duration: float = 3.0, rate: float = 200.0, **extra) -> dict:
     doc = copy.deepcopy(BASE)
     doc["name"] = f"takeoff-{os.getpid()}-{int(time.monotonic() * 1e3) % 100000}"
@@ -147,6 +160,7 @@ def test_a_rig_refuses_to_arm_a_vehicle_that_moves(tmp_path):
 
     class Node:
         fleet = "f"
+        session = property(lambda self: isolated_session())
 
     flight = Flight(Node(), "heli1", 0, exp, driver, safety, realtime=False)
     assert check_rest(flight) is None  # resting on the table
@@ -232,9 +246,10 @@ def test_a_lockstep_bus_run_takes_off_from_rest_completes_and_lands(tmp_path):
 
 class FakeNode:
     """What :func:`fleet.bus.takeoff.take_off` and a :class:`fleet.bus.flight.Flight` use of a rig process:
-    its experiment, abort flag, statuses, log lines and control messages (a scripted queue)."""
+    its experiment, abort flag, statuses, log lines, control messages (a scripted queue) and a session."""
 
     fleet = "f"
+    session = property(lambda self: isolated_session())
 
     def __init__(self, exp, controls=()):
         import threading
@@ -264,13 +279,18 @@ class FakeNode:
                 pass
         return Sub()
 
-    def next_control(self, wanted, run, timeout):
-        """As :meth:`fleet.bus.node.BusNode.next_control`: a wanted code of this run, or its ABORT."""
+    def next_control(self, wanted, run, timeout, check=None):
+        """As :meth:`fleet.bus.node.BusNode.next_control`: a wanted code of this run that ``check(code, extra,
+        t_received)`` finds nothing against (received now), or its ABORT."""
+        import time
+
         from fleet.bus.protocol import Control
 
         while self.controls:
             code, number, extra = self.controls.pop(0)
-            if (code in wanted or code == Control.ABORT) and number == run:
+            if code == Control.ABORT and number == run:
+                return code, number, extra
+            if code in wanted and number == run and not (check and check(code, extra, time.time())):
                 return code, number, extra
         return None
 
