@@ -113,6 +113,12 @@ class Experiment:
         return vtype.make_params([self.vehicles[i].params for i in indices], [f"fleet[{i}].params" for i in indices])
 
 
+def load_param_set(name_or_path: str | Path, vtype: VehicleType) -> dict[str, float]:
+    """:func:`vehicles.load_param_set` with a user's file read by the bounded YAML reader of every
+    configuration file (:func:`fleet.config.read_yaml`); raises ``ModelError`` or ``ConfigError``."""
+    return vehicles.load_param_set(name_or_path, vtype, read=lambda path: read_yaml(path, "parameter-set file"))
+
+
 def load_experiment(path: str | Path) -> Experiment:
     """Read and validate an experiment file; raises :class:`ExperimentError` naming file and YAML path."""
     path = Path(path)
@@ -244,8 +250,8 @@ class _Resolver:
         candidate = self.base / set_name
         source = str(candidate) if candidate.is_file() else set_name
         try:
-            base = vehicles.load_param_set(source, vtype)
-        except ModelError as exc:
+            base = load_param_set(source, vtype)
+        except (ModelError, ConfigError) as exc:
             self.fail(where, str(exc))
         return vehicles.instance_params(vtype, [base], [overrides], [where]).row(0)
 
@@ -282,10 +288,10 @@ class _Resolver:
         p = fleet[0].vtype.p
         ticks = run.ticks
         rows = (ticks - 1) // outputs.log_every + 1
-        delay_ticks = max(int(round(v.plant.delay * run.control_rate)) for v in fleet)
-        if delay_ticks >= ticks:
-            self.fail("plant.delay", f"{delay_ticks / run.control_rate:g} s is not shorter than the run "
-                      f"({run.duration:g} s)")
+        delay = max(v.plant.delay for v in fleet)
+        if not delay * run.control_rate < ticks - 0.5:  # as floats: 1e308 s has no tick count
+            self.fail("plant.delay", f"{delay:g} s is not shorter than the run ({run.duration:g} s)")
+        delay_ticks = int(round(delay * run.control_rate))
         if ticks * len(fleet) > MAX_VEHICLE_TICKS:
             self.fail("run", f"{ticks:,} ticks of {len(fleet)} vehicles are more than the limit of "
                       f"{MAX_VEHICLE_TICKS:,} vehicle-ticks per run: shorten run.duration or lower run.control_rate")

@@ -28,7 +28,8 @@ import vehicles
 from designs.robust import robust_design
 from vehicles import ModelError
 
-from .experiment import Experiment, ExperimentError
+from .config import ConfigError
+from .experiment import Experiment, ExperimentError, load_param_set
 
 
 
@@ -81,11 +82,11 @@ def _vehicle_params(exp: Experiment, i: int, value, where: str) -> dict[str, flo
     try:
         if isinstance(value, str):
             candidate = exp.path.parent / value
-            base = vehicles.load_param_set(candidate if candidate.is_file() else value, v.vtype)
+            base = load_param_set(candidate if candidate.is_file() else value, v.vtype)
             return vehicles.instance_params(v.vtype, [base], where=[where]).row(0)
         if isinstance(value, dict):
             return vehicles.instance_params(v.vtype, [v.design_params], [value], [where]).row(0)
-    except ModelError as exc:
+    except (ModelError, ConfigError) as exc:
         raise ExperimentError(f"{exp.path}: {where}: {exc}") from None
     raise ExperimentError(f"{exp.path}: {where}: a parameter set name / file or a mapping of parameters")
 

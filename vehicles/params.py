@@ -6,7 +6,7 @@ from __future__ import annotations
 from functools import lru_cache
 from importlib import resources
 from pathlib import Path
-from typing import Mapping, Sequence
+from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 import yaml
@@ -27,28 +27,32 @@ def shipped_param_sets(vehicle: str | None = None) -> list[str]:
     return sorted({n for n in names if n.startswith(vehicle + "-")} | set(get_type(vehicle).param_sets))
 
 
-def load_param_set(name_or_path: str | Path, vtype: VehicleType) -> dict[str, float]:
+def load_param_set(name_or_path: str | Path, vtype: VehicleType,
+                   read: Callable[[Path], Any] | None = None) -> dict[str, float]:
     """Read a parameter set: a name of the type's inline ``param_sets``, a shipped name
     (``tandem3dof-liu2006``) or a YAML file path.
 
     The file holds ``vehicle: TYPE`` and ``params: {name: value}``; the vehicle must match.
+    ``read(path) -> document`` parses a user's file (default: ``yaml.safe_load`` of its text);
+    helilab's commands pass their bounded reader (:func:`fleet.config.read_yaml`: size, alias
+    expansion and nesting limits) and let its typed error through.
     """
     text_name = str(name_or_path)
     if text_name in vtype.param_sets:
         return dict(vtype.param_sets[text_name])
     candidate = DATA / f"{text_name}.yaml"
     if candidate.is_file():
-        source, text = f"shipped parameter set {text_name!r}", candidate.read_text()
+        source, doc = f"shipped parameter set {text_name!r}", _parse(candidate.read_text())
     else:
         path = Path(name_or_path)
         if not path.is_file():
             raise ModelError(f"parameter set {text_name!r}: no such file and no shipped set of that name; "
                              f"shipped for {vtype.name}: {', '.join(shipped_param_sets(vtype.name))}")
-        source, text = str(path), path.read_text()
-    try:
-        doc = _parse(text)
-    except yaml.YAMLError as exc:
-        raise ModelError(f"{source}: not valid YAML: {exc}") from None
+        source = str(path)
+        try:
+            doc = read(path) if read is not None else _parse(path.read_text())
+        except yaml.YAMLError as exc:
+            raise ModelError(f"{source}: not valid YAML: {exc}") from None
     if not isinstance(doc, dict) or not isinstance(doc.get("params"), dict):
         raise ModelError(f"{source}: expected a mapping with a 'params' mapping")
     if doc.get("vehicle", vtype.name) != vtype.name:

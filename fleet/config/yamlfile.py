@@ -59,9 +59,10 @@ def parse_yaml(text: str, source: str) -> Any:
     """Parse one YAML document with the bounds above; syntax errors name ``source`` and the line."""
     if len(text.encode("utf-8", "surrogatepass")) > MAX_BYTES:
         raise ConfigError(f"{source}: larger than {MAX_BYTES // (1024 * 1024)} MiB; not a configuration file")
-    loader = _BoundedLoader(text)
-    loader.name = source
+    loader = None
     try:
+        loader = _BoundedLoader(text)  # the reader checks the characters here (control characters refused)
+        loader.name = source
         node = loader.get_single_node()
         if node is None:
             return None
@@ -71,12 +72,17 @@ def parse_yaml(text: str, source: str) -> Any:
         mark = exc.problem_mark or exc.context_mark
         where = f" (line {mark.line + 1}, column {mark.column + 1})" if mark else ""
         raise ConfigError(f"{source}: not valid YAML{where}: {exc.problem or exc.context}") from None
+    except yaml.reader.ReaderError as exc:
+        raise ConfigError(f"{source}: not valid YAML (character {exc.position + 1}): {exc.reason} "
+                          f"#x{exc.character:04x}" if isinstance(exc.character, int) else
+                          f"{source}: not valid YAML: {exc.reason}") from None
     except yaml.YAMLError as exc:
-        raise ConfigError(f"{source}: not valid YAML: {exc}") from None
+        raise ConfigError(f"{source}: not valid YAML: {' '.join(str(exc).split())}") from None
     except RecursionError:
         raise ConfigError(f"{source}: nested too deeply; refused before validation") from None
     finally:
-        loader.dispose()
+        if loader is not None:
+            loader.dispose()
 
 
 def read_yaml(path: str | Path, what: str) -> Any:

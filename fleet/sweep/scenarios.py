@@ -32,6 +32,8 @@ from .spec import (
 )
 
 INTEGER_KEYS = ("seed", "encoder_counts")
+#: values written into the experiment over all scenarios (scenarios x document paths of the swept parameters)
+MAX_ASSIGNMENTS = 2_000_000
 
 
 @dataclass
@@ -188,6 +190,12 @@ def draw(spec: SweepSpec) -> list[dict[str, float]]:
 def build_scenarios(spec: SweepSpec, exp: Experiment, base: dict, where: Path) -> list[Scenario]:
     """Every scenario of the sweep, each checked to be a valid experiment (physical checks included)."""
     paths = targets(spec, exp, base, where)
+    per_scenario = sum(len(paths[name]) for name in spec.parameters)
+    if spec.scenarios * per_scenario > MAX_ASSIGNMENTS:
+        raise SweepError(f"{where}: parameters: {spec.scenarios:,} scenarios writing {per_scenario} values each into "
+                         f"{exp.path} are {spec.scenarios * per_scenario:,} values (about "
+                         f"{spec.scenarios * per_scenario * 200 / 1024**3:.2g} GiB); the limit is {MAX_ASSIGNMENTS:,}: "
+                         "fewer scenarios, parameters or vehicles per parameter")
     out = []
     for k, values in enumerate(draw(spec)):
         assignments = []

@@ -25,40 +25,52 @@ it; ``seed`` and ``delay`` are fleet-wide), or any numeric entry of the experime
 its YAML path, e.g. ``reference.elevation[0].step.magnitude``, ``design.Q[2]``, ``design.R[0]``.
 Grid values come from ``values`` or from ``low``, ``high``, ``steps`` (``log: true`` for
 geometric spacing).
+
+Bounds (refused when the file is read, before a scenario is drawn or allocated; see
+``docs/input-limits.md``): the file is read by the bounded YAML reader of every configuration
+file (:mod:`fleet.config.yamlfile`: size, alias expansion, nesting), a sweep has at most
+:data:`MAX_SCENARIOS` scenarios (a grid: the product of its parameters' value counts) and
+:data:`MAX_PARAMETERS` parameters, a parameter at most :data:`MAX_VALUES` values or steps.
 """
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Literal
 
 import numpy as np
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from ..config import yaml_path
+from ..config import ConfigError, read_yaml, yaml_path
 
 #: plant options a sweep can set (SI units as in experiment files)
 PLANT_KEYS = ("delay", "motor_lag", "seed", "encoder_counts", "input_resolution")
 FLEET_WIDE_PLANT_KEYS = ("delay", "seed")
 FRICTION_KEYS = ("static", "coulomb", "viscous")
+#: scenarios of one sweep (each is validated as an experiment and run once per strategy)
+MAX_SCENARIOS = 100_000
+#: values (or grid steps) of one parameter
+MAX_VALUES = 10_000
+#: swept parameters of one sweep file
+MAX_PARAMETERS = 100
 
 
-class SweepError(ValueError):
+class SweepError(ConfigError):
     """A sweep file that cannot be run; the message starts with file and YAML path."""
 
 
 class Parameter(BaseModel):
     """One swept quantity; see the module docstring."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
-    target: str = Field(min_length=1)
-    vehicles: list[str] | None = Field(default=None, min_length=1)
-    values: list[float] | None = Field(default=None, min_length=1)
+    target: str = Field(min_length=1, max_length=200)
+    vehicles: list[str] | None = Field(default=None, min_length=1, max_length=1000)
+    values: list[float] | None = Field(default=None, min_length=1, max_length=MAX_VALUES)
     low: float | None = None
     high: float | None = None
-    steps: int | None = Field(default=None, ge=1)
+    steps: int | None = Field(default=None, ge=1, le=MAX_VALUES)
     log: bool = False
     distribution: Literal["uniform", "normal", "log_uniform"] | None = None
     mean: float | None = None
@@ -79,6 +91,11 @@ class Parameter(BaseModel):
             raise ValueError("give either values or a distribution, not both")
         return self
 
+    @property
+    def count(self) -> int:
+        """Values of a grid sweep (0: the parameter has none), known without computing them."""
+        return len(self.values) if self.values is not None else self.steps or 0
+
     def grid(self) -> list[float]:
         """The values of a grid sweep."""
         if self.values is not None:
@@ -92,13 +109,14 @@ class Parameter(BaseModel):
 class SweepSpec(BaseModel):
     """A whole sweep file."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
     mode: Literal["grid", "random"] = "grid"
-    samples: int | None = Field(default=None, ge=1)
-    seed: int = Field(default=0, ge=0)
-    strategies: list[Literal["serial", "decentralized", "centralized"]] | None = Field(default=None, min_length=1)
-    parameters: dict[str, Parameter] = Field(min_length=1)
+    samples: int | None = Field(default=None, ge=1, le=MAX_SCENARIOS)
+    seed: int = Field(default=0, ge=0, lt=2**63)
+    strategies: list[Literal["serial", "decentralized", "centralized"]] | None = Field(default=None, min_length=1,
+                                                                                       max_length=3)
+    parameters: dict[str, Parameter] = Field(min_length=1, max_length=MAX_PARAMETERS)
 
     @model_validator(mode="after")
     def _mode(self) -> SweepSpec:
@@ -108,23 +126,28 @@ class SweepSpec(BaseModel):
             raise ValueError("samples is for mode random; a grid has one scenario per combination")
         return self
 
+    @property
+    def scenarios(self) -> int:
+        """Number of scenarios (a grid: the product of the value counts), computed without drawing them."""
+        return self.samples if self.mode == "random" else math.prod(p.count for p in self.parameters.values())
+
 
 def _message(err: dict) -> str:
     if err["type"] == "extra_forbidden":
         return "unknown key"
-    text = err["msg"]
-    return text.removeprefix("Value error, ")
+    text = err["msg"].removeprefix("Value error, ")
+    if err["type"].startswith(("less_than", "greater_than")):
+        text += f", got {err['input']!r}"
+    return text
 
 
 def load_sweep(path: str | Path) -> SweepSpec:
     """Read and validate a sweep file; raises :class:`SweepError` naming file and YAML path."""
     path = Path(path)
     try:
-        doc = yaml.safe_load(path.read_text())
-    except OSError as exc:
-        raise SweepError(f"{path}: cannot read sweep file: {exc.strerror}") from None
-    except yaml.YAMLError as exc:
-        raise SweepError(f"{path}: not valid YAML: {exc}") from None
+        doc = read_yaml(path, "sweep file")
+    except ConfigError as exc:
+        raise SweepError(str(exc)) from None
     if not isinstance(doc, dict):
         raise SweepError(f"{path}: (top level): expected a mapping with 'parameters' (see README, 'Sweeps')")
     try:
@@ -136,11 +159,16 @@ def load_sweep(path: str | Path) -> SweepSpec:
     if spec.mode == "grid":
         for name, par in spec.parameters.items():
             try:
-                par.grid()
+                par.grid()  # at most MAX_VALUES values each
             except ValueError as exc:
                 raise SweepError(f"{path}: parameters.{name}: {exc}") from None
+        if spec.scenarios > MAX_SCENARIOS:
+            sizes = " x ".join(f"{p.count:,}" for p in spec.parameters.values())
+            raise SweepError(f"{path}: parameters: this grid would have {spec.scenarios:,} scenarios ({sizes}); "
+                             f"the limit is {MAX_SCENARIOS:,}: fewer values or steps, or mode random with samples")
     else:
         for name, par in spec.parameters.items():
             if par.distribution is None and par.values is None:
                 raise SweepError(f"{path}: parameters.{name}: a random sweep needs a distribution or values")
     return spec
+
