@@ -24,7 +24,6 @@ from pathlib import Path
 
 import numpy as np
 import zenoh
-import yaml
 from tqdm import tqdm
 
 from .bus.keys import check_name, parse_vehicle_key, vehicle_key
@@ -45,8 +44,8 @@ class Replay:
 
     def __init__(self, session: zenoh.Session, run: RunFolder, fleet: str):
         self.session, self.run, self.fleet = session, run, fleet
-        self.doc = yaml.safe_load((run.path / "experiment.yaml").read_text()) if (run.path / "experiment.yaml").is_file() else {}
-        self.rate = float((self.doc.get("run") or {}).get("control_rate") or _rate(run.arrays["t"]))
+        self.doc = run.experiment_doc
+        self.rate = run.control_rate
         self.number = random.randrange(1, 2**31)
         self.out: list[dict[str, Outbox]] = []
         self.rigs = []
@@ -119,10 +118,6 @@ class Replay:
         for out in self.out:
             for o in out.values():
                 o.close()
-
-
-def _rate(t: np.ndarray) -> float:
-    return 1.0 / float(np.median(np.diff(t))) if t.size > 1 else 0.0
 
 
 def _truth_rows(run: RunFolder, widths: list[tuple[int, int]]) -> list[np.ndarray]:

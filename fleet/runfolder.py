@@ -12,18 +12,25 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 import vehicles
 
-#: the arrays of log.npz, in file order
-ARRAYS = ("t", "r", "z", "c", "x", "u", "xi")
+from .config import ConfigError
+from .config.experiment import MAX_RATE
+from .config.yamlfile import MAX_BYTES
+from .runlog import LogFileError, read_log_arrays
+
+if TYPE_CHECKING:
+    from .experiment import Experiment
+
 #: per-tick timing of a bus run, (T, N) each: latency state->cmd s (inf: lost), tick jitter s, miss 0/1
 TIMING = ("latency", "jitter", "miss")
 
 
-class RunFolderError(ValueError):
+class RunFolderError(ConfigError):
     """A folder that is not a readable run folder; the message names the file."""
 
 
@@ -32,9 +39,10 @@ class RunFolder:
     """One run as written by ``fleet run`` (or rebuilt by ``fleet report``)."""
 
     path: Path
-    arrays: dict[str, np.ndarray]  # ARRAYS -> array, exactly as in log.npz
+    arrays: dict[str, np.ndarray]  # fleet.runlog.LOG_ARRAYS -> array, as in log.npz (float64)
     meta: dict  # the JSON meta of log.npz
     report: dict | None  # report.json, None if absent
+    experiment: Experiment | None = None  # experiment.yaml, loaded and checked like any experiment; None if absent
     timing: dict[str, np.ndarray] = field(default_factory=dict)  # TIMING -> (T, N), bus runs only
 
     @property
@@ -79,72 +87,115 @@ class RunFolder:
 
     def input_limits(self, i: int) -> tuple[list[float], list[float]] | None:
         """Actuator limits (lower, upper) of vehicle i in input units, from experiment.yaml; None if unknown."""
-        doc = _experiment_doc(self.path)
-        try:
-            vtype = vehicles.get_type(self.meta["types"][i])
-            params = doc["fleet"][i]["params"]
-            lo, hi = vtype.input_limits(vtype.make_params([params]))
-            return lo[0].tolist(), hi[0].tolist()
-        except (KeyError, IndexError, TypeError, ValueError):
+        if self.experiment is None:
             return None
+        v = self.experiment.vehicles[i]
+        lo, hi = v.vtype.input_limits(v.vtype.make_params([v.params]))
+        return lo[0].tolist(), hi[0].tolist()
 
     @property
     def start_wall(self) -> float | None:
         """Wall-clock start of a bus run (s since the epoch, from bus/run.json); None for simulations."""
+        file = self.path / "bus" / "run.json"
         try:
-            return float(json.loads((self.path / "bus" / "run.json").read_text())["started"])
-        except (OSError, ValueError, KeyError):
+            started = json.loads(file.read_text())["started"]
+        except FileNotFoundError:
             return None
+        except (OSError, ValueError, KeyError, TypeError, RecursionError) as exc:
+            raise RunFolderError(f"{file}: no start time ({type(exc).__name__}: {exc})") from None
+        if isinstance(started, bool) or not isinstance(started, (int, float)) or not 0 <= started < 2**63 / 1e9 - 1e9:
+            raise RunFolderError(f"{file}: started: expected seconds since the epoch, got {started!r}")
+        return float(started)
+
+    @property
+    def experiment_doc(self) -> dict:
+        """experiment.yaml of the run as validated ({} if absent)."""
+        return self.experiment.document if self.experiment is not None else {}
+
+    @property
+    def control_rate(self) -> float:
+        """Hz: the experiment's run.control_rate, else from the logged times."""
+        if self.experiment is not None:
+            return self.experiment.run.control_rate
+        spacing = float(np.median(np.diff(self.arrays["t"]))) if self.ticks > 1 else 0.0
+        if not 1.0 / MAX_RATE <= spacing:
+            raise RunFolderError(f"{self.path}: no experiment.yaml, and the logged times give no control rate")
+        return 1.0 / spacing
 
 
 def read_run(path: str | Path) -> RunFolder:
-    """Read ``path/log.npz`` (and ``report.json``, ``bus/truth.chunks`` when present)."""
+    """Read ``path/log.npz`` (and ``report.json``, ``experiment.yaml``, ``bus/truth.chunks`` when
+    present), bounded and checked (:func:`fleet.runlog.read_log_arrays`, :func:`fleet.experiment.load_experiment`);
+    :class:`RunFolderError` names the damaged file."""
     path = Path(path)
     npz = path / "log.npz"
     if not npz.is_file():
         raise RunFolderError(f"{path}: no log.npz (is this an output directory of fleet run? "
                              "after a crash, 'fleet report DIR' rebuilds it)")
     try:
-        with np.load(npz) as data:
-            missing = [a for a in (*ARRAYS, "meta") if a not in data.files]
-            if missing:
-                raise RunFolderError(f"{npz}: missing arrays {', '.join(missing)}")
-            arrays = {a: np.asarray(data[a]) for a in ARRAYS}
-            meta = json.loads(str(data["meta"]))
-    except (OSError, ValueError) as exc:
-        raise RunFolderError(f"{npz}: not a readable log ({exc})") from None
-    for key in ("vehicles", "types", "outputs", "states", "state_units", "inputs", "input_units"):
-        if key not in meta:
-            raise RunFolderError(f"{npz}: meta has no {key!r}")
-    report = None
-    if (path / "report.json").is_file():
-        try:
-            report = json.loads((path / "report.json").read_text())
-        except ValueError as exc:
-            raise RunFolderError(f"{path / 'report.json'}: not JSON ({exc})") from None
-    run = RunFolder(path, arrays, meta, report)
-    run.timing = _bus_timing(path, run.ticks)
+        arrays, meta = read_log_arrays(npz)
+    except LogFileError as exc:
+        raise RunFolderError(str(exc)) from None
+    run = RunFolder(path, arrays, meta, _report(path), _experiment(path))
+    if run.experiment is not None:
+        flown = [(v.id, v.vtype.name) for v in run.experiment.vehicles]
+        if flown != list(zip(meta["vehicles"], meta["types"])):
+            raise RunFolderError(f"{npz}: logs {', '.join(meta['vehicles'])}, but {path / 'experiment.yaml'} flies "
+                                 f"{', '.join(vid for vid, _ in flown)} (not this run's experiment)")
+        run.timing = _bus_timing(path, run.experiment, run.ticks)
     return run
 
 
-def _experiment_doc(path: Path) -> dict:
-    import yaml
+#: keys of report.json the readers use, and their types
+_REPORT_KEYS = {"status": str, "message": str, "bus_messages": list, "bus_drops": dict, "timing": dict}
 
+
+def _report(path: Path) -> dict | None:
+    """report.json (None if absent), bounded like a configuration file and checked for the keys readers use."""
+    file = path / "report.json"
+    if not file.is_file():
+        return None
     try:
-        return yaml.safe_load((path / "experiment.yaml").read_text()) or {}
-    except (OSError, yaml.YAMLError):
-        return {}
+        if file.stat().st_size > MAX_BYTES:
+            raise RunFolderError(f"{file}: larger than {MAX_BYTES // 1024**2} MiB; not a report of fleet run")
+        report = json.loads(file.read_text())
+    except (OSError, ValueError, RecursionError) as exc:
+        raise RunFolderError(f"{file}: not JSON ({type(exc).__name__}: {exc})") from None
+    if not isinstance(report, dict):
+        raise RunFolderError(f"{file}: expected a mapping, got {type(report).__name__}")
+    for key, kind in _REPORT_KEYS.items():
+        if report.get(key) is not None and not isinstance(report[key], kind):
+            raise RunFolderError(f"{file}: {key}: expected {kind.__name__}, got {type(report[key]).__name__}")
+    if not all(isinstance(m, str) for m in report.get("bus_messages") or []):
+        raise RunFolderError(f"{file}: bus_messages: expected a list of texts")
+    return report
 
 
-def _bus_timing(path: Path, ticks: int) -> dict[str, np.ndarray]:
+def _experiment(path: Path) -> Experiment | None:
+    """experiment.yaml of the run, loaded as any experiment (bounded, validated, sized); None if absent."""
+    from .experiment import ExperimentError, load_experiment
+
+    if not (path / "experiment.yaml").is_file():
+        return None
+    try:
+        return load_experiment(path / "experiment.yaml")
+    except ExperimentError as exc:
+        raise RunFolderError(str(exc)) from None
+
+
+def _bus_timing(path: Path, exp: Experiment, ticks: int) -> dict[str, np.ndarray]:
     """Per-tick latency, jitter and miss flags of a bus run (empty for simulations)."""
     chunks = path / "bus" / "truth.chunks"
-    if not chunks.is_file() or not (path / "experiment.yaml").is_file():
+    if not chunks.is_file():
         return {}
     from .bus.recorder import TruthTable, read_chunks
-    from .experiment import load_experiment
+    from .experiment import MAX_RUN_BYTES
 
-    exp = load_experiment(path / "experiment.yaml")
+    if chunks.stat().st_size > MAX_RUN_BYTES:
+        raise RunFolderError(f"{chunks}: {chunks.stat().st_size / 1024**2:,.0f} MiB, more than the "
+                             f"{MAX_RUN_BYTES / 1024**2:,.0f} MiB a run records")
+    if ticks > exp.run.ticks:
+        raise RunFolderError(f"{path / 'log.npz'}: {ticks} ticks, more than the {exp.run.ticks} of its experiment")
     table = TruthTable(exp, [])  # ingest only: the design trim is not needed
     for raw in read_chunks(chunks)[0]:
         table.ingest(table.drops.decode(raw))

@@ -40,11 +40,9 @@ _UNREADABLE = (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile)
 def load_run(directory: Path, experiment: Path | None = None) -> tuple[object, str, "RunLog", str]:
     """(experiment, strategy, log, source description) of a run directory; ``experiment`` is the
     experiment file when it is not ``directory/experiment.yaml`` (a strategy folder of fleet compare)."""
-    import numpy as np
-
     from ..experiment import load_experiment
     from ..pipeline import prepare
-    from ..runlog import RunLog
+    from ..runlog import LogFileError, RunLog, read_log_arrays
 
     exp = load_experiment(experiment or directory / "experiment.yaml")
     chunks = directory / "bus" / "truth.chunks"
@@ -75,15 +73,23 @@ def load_run(directory: Path, experiment: Path | None = None) -> tuple[object, s
     if not path.is_file():
         raise DamagedRun(f"{directory}: neither log.npz nor bus/truth.chunks: nothing to rebuild the report from")
     try:
-        with np.load(path) as data:
-            meta = json.loads(str(data["meta"]))
-            log = RunLog(t=data["t"], r=data["r"], z=data["z"], c=data["c"], x=data["x"], u=data["u"], xi=data["xi"],
-                         status=meta["status"], message=meta.get("message", ""))
-            strategy = meta["strategy"]
-    except _UNREADABLE as exc:
-        raise DamagedRun(f"{path}: damaged, cannot be read ({type(exc).__name__}: {exc}); "
-                         "run the experiment again (fleet run DIR/experiment.yaml)") from None
-    return exp, strategy, log, str(path)
+        arrays, meta = read_log_arrays(path)
+    except LogFileError as exc:
+        raise DamagedRun(f"{exc}; run the experiment again (fleet run DIR/experiment.yaml)") from None
+    for key in ("status", "strategy"):
+        if not isinstance(meta.get(key), str):
+            raise DamagedRun(f"{path}: meta has no {key!r} text; run the experiment again (fleet run "
+                             "DIR/experiment.yaml)")
+    N, p = exp.N, exp.vehicles[0].vtype.p
+    n, m = max(v.vtype.n for v in exp.vehicles), max(v.vtype.m for v in exp.vehicles)
+    widths = {"r": (len(exp.channels),), "z": (N, p), "c": (N, p), "x": (N, n), "u": (N, m), "xi": (N, p)}
+    wrong = [f"{name} {arrays[name].shape[1:]} (expected {shape})" for name, shape in widths.items()
+             if arrays[name].shape[1:] != shape]
+    if meta["vehicles"] != [v.id for v in exp.vehicles] or wrong:
+        raise DamagedRun(f"{path}: not a log of {exp.path} (vehicles {', '.join(meta['vehicles'])}"
+                         + (f"; {', '.join(wrong)}" if wrong else "") + ")")
+    log = RunLog(**arrays, status=meta["status"], message=meta.get("message", ""))
+    return exp, meta["strategy"], log, str(path)
 
 
 def _previous_report(directory: Path) -> dict | None:

@@ -59,7 +59,7 @@ def frames(run: RunFolder) -> list[dict]:
 def state(run: RunFolder) -> dict:
     report = run.report or {}
     status = report.get("status", run.meta.get("status", "?"))
-    doc_run = _experiment_run(run.path)
+    doc_run = _experiment_run(run)
     ticks = int(round(doc_run["duration"] * doc_run["control_rate"])) + 1 if doc_run else run.ticks
     safe = _safe_events(report.get("bus_messages", []))
     timing = report.get("timing") or {}
@@ -91,13 +91,11 @@ def state(run: RunFolder) -> dict:
             "drops": report.get("bus_drops", {})}
 
 
-def _experiment_run(path: Path) -> dict | None:
-    import yaml
-
+def _experiment_run(folder: RunFolder) -> dict | None:
     try:
-        run = yaml.safe_load((path / "experiment.yaml").read_text())["run"]
+        run = folder.experiment_doc["run"]  # bounded; RunFolderError names a damaged experiment.yaml
         return {"duration": float(run["duration"]), "control_rate": float(run["control_rate"])}
-    except (OSError, KeyError, TypeError, ValueError, yaml.YAMLError):
+    except (KeyError, TypeError, ValueError):
         return None
 
 

@@ -45,7 +45,6 @@ Units: SI, radians, the vehicle's own input units; ``motor_lag`` in seconds.
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -58,6 +57,7 @@ from scipy.optimize import least_squares
 from vehicles import ModelError, VehicleType
 
 from ..experiment import ExperimentError, load_experiment
+from ..runlog import LogFileError, read_log_arrays
 from . import LAG
 
 FD_STEP = 1e-4
@@ -109,18 +109,18 @@ def load_record(log_dir: str | Path, vehicle: str) -> Record:
         if not path.is_file():
             raise IdentificationError(f"{path}: missing; LOG_DIR must be the output directory of `fleet run`")
     try:
-        data = np.load(npz)
-        meta = json.loads(str(data["meta"]))
-    except (OSError, ValueError, KeyError) as exc:
-        raise IdentificationError(f"{log_dir}: cannot read the run log: {exc}") from None
-    try:
+        data, meta = read_log_arrays(npz)  # bounded and checked: numbers only, shapes agree with the meta
         exp = load_experiment(doc_path)  # the typed configuration: its defaults, merges and resolution
-    except ExperimentError as exc:
+    except (LogFileError, ExperimentError) as exc:
         raise IdentificationError(str(exc)) from None
-    ids = meta.get("vehicles", [])
+    ids = meta["vehicles"]
     if vehicle not in ids:
         raise IdentificationError(f"{npz}: no vehicle {vehicle!r} in this log; it has {', '.join(ids)}")
     i = ids.index(vehicle)
+    if [v.id for v in exp.vehicles] != ids or meta["types"][i] != exp.vehicles[i].vtype.name or \
+            data["x"].shape[2] < exp.vehicles[i].vtype.n or data["u"].shape[2] < exp.vehicles[i].vtype.m:
+        raise IdentificationError(f"{npz}: not a log of {doc_path} (vehicles {', '.join(ids)}, types "
+                                  f"{', '.join(meta['types'])})")
     v = exp.vehicles[i]
     vtype = v.vtype
     t = np.asarray(data["t"], dtype=float)
