@@ -37,6 +37,13 @@ FORMATS = ("mcap", "mat", "csv", "parquet")
 #: per-vehicle arrays in column order
 VEHICLE_ARRAYS = ("z", "c", "x", "u", "xi")
 TIMING_UNITS = {"latency": "s", "jitter": "s", "miss": "1"}
+#: values converted and written at a time (MCAP, CSV, Parquet): memory stays bounded for any log size
+BLOCK_VALUES = 1_000_000
+
+
+def _blocks(ticks: int, width: int) -> range:
+    """First ticks of the blocks of about :data:`BLOCK_VALUES` values (``width`` values per tick)."""
+    return range(0, ticks, max(1, BLOCK_VALUES // max(1, width)))
 
 
 def export(directory: str | Path, fmt: str, out: str | Path | None = None, progress: bool = True) -> Path:
@@ -78,8 +85,11 @@ def write_csv(run: RunFolder, path: Path, progress: bool = False) -> None:
     import pyarrow.csv as pacsv
 
     cols = list(columns(run))
-    table = pa.table({f"{name} [{unit}]": values for name, unit, values in cols})
-    pacsv.write_csv(table, path)
+    names = [f"{name} [{unit}]" for name, unit, _ in cols]
+    schema = pa.schema([pa.field(name, pa.float64()) for name in names])
+    with pacsv.CSVWriter(path, schema) as writer:
+        for first in (blocks := _blocks(run.ticks, len(cols))):
+            writer.write_table(pa.table([values[first:first + blocks.step] for _, _, values in cols], schema=schema))
 
 
 def write_parquet(run: RunFolder, path: Path, progress: bool = False) -> None:
@@ -89,7 +99,9 @@ def write_parquet(run: RunFolder, path: Path, progress: bool = False) -> None:
     cols = list(columns(run))
     fields = [pa.field(name, pa.float64(), metadata={"unit": unit}) for name, unit, _ in cols]
     schema = pa.schema(fields, metadata={"helilab": json.dumps(run.meta)})
-    pq.write_table(pa.table([values for _, _, values in cols], schema=schema), path)
+    with pq.ParquetWriter(path, schema) as writer:
+        for first in (blocks := _blocks(run.ticks, len(cols))):
+            writer.write_table(pa.table([values[first:first + blocks.step] for _, _, values in cols], schema=schema))
 
 
 # --------------------------------------------------------------------- mat
@@ -166,14 +178,19 @@ def write_mcap(run: RunFolder, path: Path, progress: bool = False) -> None:
                                             data=json.dumps(json_schema(topic, names, units)).encode())
             cid = writer.register_channel(topic=topic, message_encoding="json", schema_id=schema,
                                           metadata={"units": json.dumps(dict(zip(names, units)))})
-            channels.append((cid, names, values.tolist()))
-        times = t.tolist()
-        for k in tqdm(range(t.size), desc="mcap", unit="tick", disable=not progress, delay=1.0, leave=False):
-            stamp = t0_ns + int(round(times[k] * 1e9))
-            for cid, names, rows in channels:
-                msg = {"t": times[k], "tick": k, **{n: _finite(v) for n, v in zip(names, rows[k])}}
-                writer.add_message(cid, log_time=stamp, publish_time=stamp, sequence=k,
-                                   data=json.dumps(msg, allow_nan=False).encode())
+            channels.append((cid, names, values))
+        with tqdm(total=t.size, desc="mcap", unit="tick", disable=not progress, delay=1.0, leave=False) as bar:
+            starts = _blocks(t.size, sum(values.shape[1] for _, _, values in channels))
+            for first in starts:  # Python lists of one block at a time
+                times = t[first:first + starts.step].tolist()
+                blocks = [(cid, names, values[first:first + starts.step].tolist()) for cid, names, values in channels]
+                for j, time in enumerate(times):
+                    k, stamp = first + j, t0_ns + int(round(time * 1e9))
+                    for cid, names, rows in blocks:
+                        msg = {"t": time, "tick": k, **{n: _finite(v) for n, v in zip(names, rows[j])}}
+                        writer.add_message(cid, log_time=stamp, publish_time=stamp, sequence=k,
+                                           data=json.dumps(msg, allow_nan=False).encode())
+                bar.update(len(times))
         writer.add_metadata("helilab", {"meta": json.dumps(run.meta), "report": json.dumps(run.report)})
         writer.finish()
 

@@ -13,7 +13,11 @@ from pathlib import Path
 import pytest
 import yaml
 
+import fleet
+
 ROOT = Path(__file__).resolve().parents[1]
+#: the tree whose fleet package is imported (subprocesses run the same code)
+CODE = Path(fleet.__file__).resolve().parents[1]
 ELEVATION = ROOT / "experiments" / "liu2006_elevation_step.yaml"
 #: address space of a limited subprocess: far more than a refusal needs, far less than the blow-ups
 LIMIT = 3 * 1024**3
@@ -25,7 +29,7 @@ def fleet(*args: str, cwd: Path, limit: int = LIMIT, timeout: float = 120.0) -> 
         resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
 
     return subprocess.run([sys.executable, "-m", "fleet.cli", *args], cwd=cwd, capture_output=True, text=True,
-                          timeout=timeout, preexec_fn=cap, env={"PYTHONPATH": str(ROOT), "PATH": "/usr/bin:/bin",
+                          timeout=timeout, preexec_fn=cap, env={"PYTHONPATH": str(CODE), "PATH": "/usr/bin:/bin",
                                                                 "NUMBA_CACHE_DIR": str(cwd / "numba")})
 
 

@@ -15,6 +15,7 @@ import zipfile
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from ..config import ConfigError
 from .common import error_table, fail, say
 
 if TYPE_CHECKING:
@@ -29,7 +30,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(handler=run)
 
 
-class DamagedRun(ValueError):
+class DamagedRun(ConfigError):
     """A run folder whose files cannot be read; names the file and what is wrong with it."""
 
 

@@ -56,6 +56,7 @@ from scipy.optimize import least_squares
 
 from vehicles import ModelError, VehicleType
 
+from ..config import ConfigError
 from ..experiment import ExperimentError, load_experiment
 from ..runlog import LogFileError, read_log_arrays
 from . import LAG
@@ -70,7 +71,7 @@ METHOD = ("prediction error: windows of `horizon` s, each re-initialised from th
           "95 % interval +- 1.96 sd from the window-clustered sandwich covariance; sd_ols = sqrt(sigma^2 (J'J)^-1)")
 
 
-class IdentificationError(ValueError):
+class IdentificationError(ConfigError):
     """A request the fit refuses (bad log, unknown vehicle or parameter, unidentifiable parameter)."""
 
 
