@@ -101,7 +101,7 @@ def run(args: argparse.Namespace) -> int:
     from ..sweep.figures import convergence_figure
     from ..sweep.scenarios import build_scenarios
     from ..sweep.spec import load_sweep
-    from ..sweep.tune import PENALTY, Constraints, Space, Tuner, run_study, with_weights
+    from ..sweep.tune import PENALTY, Constraints, Space, Tuner, run_study, scored, with_weights
     from ..sweep.write import write_json, write_yaml
 
     exp = load_experiment(args.experiment)
@@ -130,17 +130,16 @@ def run(args: argparse.Namespace) -> int:
         study = run_study(tuner, group, args.trials, storage, args.sampler, args.seed, progress=not args.quiet,
                           engine=args.engine, scheduler=args.scheduler, workers=args.workers, batch=args.batch)
         studies[group.name] = study
-        best = study.best_trial
-        start = next((t for t in study.trials if t.user_attrs.get("start")), study.trials[0])
+        best, start = scored(tuner, group, study, out / "study.db")  # what this process did not score, scored again
         weights = tuner.space.weights(best.params)
         doc = with_weights(doc, group.strategies, weights, args.X0)
         summary[group.name] = {
             "strategies": group.strategies, "trials": len(study.trials),
             "feasible_trials": sum(1 for t in study.trials if t.value is not None and t.value < PENALTY),
             "best_value": best.value, "best_feasible": best.value < PENALTY, "best_trial": best.number,
-            "start_value": start.value, "start_feasible": start.value is not None and start.value < PENALTY,
+            "start_value": start.value, "start_feasible": start.value < PENALTY,
             "weights": {t: {"Q": w[0], "R": w[1]} for t, w in weights.items()},
-            "best": best.user_attrs.get("details"), "start": start.user_attrs.get("details"),
+            "best": best.details, "start": start.details,
         }
     seconds = time.perf_counter() - t0
     command = "fleet tune " + " ".join(sys.argv[2:]) if sys.argv[1:2] == ["tune"] else "fleet tune (API)"

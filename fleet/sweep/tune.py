@@ -19,23 +19,44 @@ the centre of its limits (``input_use`` of the rows; 0.8: at most 4 V of a +-5 V
 and both samplers (TPE, CMA-ES; both rank-based) see how far a trial is from feasibility.
 
 The study lives in ``DIR/study.db`` (SQLite, Optuna RDB storage): the same command resumes it
-and runs only the trials still missing to reach ``trials``.
+and runs only the trials still missing to reach ``trials``. A resumed study is untrusted input:
+:func:`open_study` checks the file (an SQLite database of at most :data:`MAX_STUDY_BYTES` and
+:data:`MAX_TRIALS` trials), then every trial (state, value, parameters within the search space,
+user attributes) before the sampler sees it; :func:`scored` re-scores the best and the start trial
+when this process did not score them itself (its trials carry its random ``session`` mark), and
+refuses a study whose stored values are not what their weights score.
 """
 
 from __future__ import annotations
 
 import math
+import secrets
+import sqlite3
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 
+from ..config import ConfigError
 from ..experiment import Experiment
 from .evaluate import Unit, evaluate
 from .scenarios import Scenario, apply, base_document
 
 PENALTY = 1e6
 OBJECTIVES = {"followers_l2": "followers", "total_l2": "total"}
+#: bytes of a study.db to resume (a study of 10,000 trials is a few MiB)
+MAX_STUDY_BYTES = 256 * 1024**2
+#: trials of a study to resume
+MAX_TRIALS = 100_000
+#: this process's mark on the trials it scored (trials without it are checked and re-scored before use)
+SESSION = secrets.token_hex(16)
+#: user attributes fleet tune sets on a trial, and their types
+USER_ATTRS = {"start": bool, "details": dict, "seconds": float, "session": str}
+
+
+class StudyError(ConfigError):
+    """A study.db that fleet tune will not resume; the message names the file."""
 
 
 @dataclass
@@ -242,8 +263,7 @@ def run_study(tuner: Tuner, group: Group, trials: int, storage: str, sampler: st
         chosen = optuna.samplers.CmaEsSampler(seed=seed, warn_independent_sampling=False)
     else:
         chosen = optuna.samplers.TPESampler(seed=seed, multivariate=True)
-    study = optuna.create_study(storage=storage, study_name=f"{tuner.exp.name}:{group.name}", direction="minimize",
-                                sampler=chosen, load_if_exists=True)
+    study = open_study(storage, f"{tuner.exp.name}:{group.name}", chosen, tuner.space)
     finished = [t for t in study.trials if t.state.is_finished()]
     for t in study.trials:  # trials left running by an interrupted session are asked again
         if not t.state.is_finished():
@@ -284,6 +304,7 @@ def run_study(tuner: Tuner, group: Group, trials: int, storage: str, sampler: st
                 value, details = tuner.score_rows(group, [r for r in rows if r["scenario"].startswith(f"t{trial.number}:")])
                 trial.set_user_attr("details", details)
                 trial.set_user_attr("seconds", seconds / len(trials_))  # wall time of its task, per trial
+                trial.set_user_attr("session", SESSION)
                 study.tell(trial, value)
             bar.update(len(trials_))
             best = study.best_value if study.best_trial else float("nan")
@@ -292,3 +313,108 @@ def run_study(tuner: Tuner, group: Group, trials: int, storage: str, sampler: st
                 submit(pool, min(batch, missing - asked))
                 asked += min(batch, missing - asked)
     return study
+
+
+# ------------------------------------------------------------------ resuming a study safely
+def open_study(storage: str, name: str, sampler, space: Space):
+    """Create study ``name`` in ``storage`` (``sqlite:///PATH``), or load it after checking the file
+    and every trial (:func:`check_trials`); :class:`StudyError` names the file."""
+    import optuna
+    import sqlalchemy.exc
+
+    path = Path(storage.removeprefix("sqlite:///"))
+    if path.exists():
+        _check_database(path)
+    try:
+        study = optuna.create_study(storage=storage, study_name=name, direction="minimize", sampler=sampler,
+                                    load_if_exists=True)
+        trials = study.get_trials(deepcopy=False)
+        direction = study.direction
+    except (sqlalchemy.exc.SQLAlchemyError, sqlite3.Error, RuntimeError, ValueError, KeyError, TypeError,
+            AttributeError) as exc:  # what Optuna raises on a database it did not write
+        raise StudyError(f"{path}: not a study fleet tune can resume ({type(exc).__name__}: "
+                         f"{' '.join(str(exc).split())[:300]}); use a new --out directory") from None
+    if direction != optuna.study.StudyDirection.MINIMIZE:
+        raise StudyError(f"{path}: study {name} maximises; fleet tune minimises (use a new --out directory)")
+    check_trials(trials, space, path)
+    return study
+
+
+def _check_database(path: Path) -> None:
+    """An SQLite database of bounded size and trial count (read only)."""
+    size = path.stat().st_size
+    if size > MAX_STUDY_BYTES:
+        raise StudyError(f"{path}: {size / 1024**2:,.0f} MiB, more than the {MAX_STUDY_BYTES // 1024**2} MiB of a study "
+                         "fleet tune resumes")
+    try:
+        with sqlite3.connect(f"file:{path}?mode=ro", uri=True) as db:
+            if db.execute("PRAGMA quick_check").fetchone() != ("ok",):
+                raise StudyError(f"{path}: a damaged SQLite database (PRAGMA quick_check); use a new --out directory")
+            count = db.execute("SELECT count(*) FROM trials").fetchone()[0]
+    except sqlite3.Error as exc:
+        raise StudyError(f"{path}: not an Optuna study ({type(exc).__name__}: {exc}); use a new --out directory") from None
+    if count > MAX_TRIALS:
+        raise StudyError(f"{path}: {count:,} trials, more than the {MAX_TRIALS:,} fleet tune resumes")
+
+
+def check_trials(trials, space: Space, path: Path) -> None:
+    """Every trial of a resumed study as fleet tune writes them: a known state, a finite non-negative
+    value when complete, exactly the search space's parameters within their bounds, and only
+    fleet tune's user attributes with their types."""
+    import optuna
+    from optuna.distributions import FloatDistribution
+
+    State = optuna.trial.TrialState
+    bounds = {name: (math.log10(lo), math.log10(hi)) for name, _, _, (lo, hi) in space.names()}
+    for t in trials:
+        where = f"{path}: trial {t.number}"
+        if t.state not in (State.COMPLETE, State.FAIL, State.PRUNED, State.RUNNING, State.WAITING):
+            raise StudyError(f"{where}: unknown state {t.state!r}")
+        if t.state == State.COMPLETE and (not isinstance(t.value, float) or not 0 <= t.value < math.inf):
+            raise StudyError(f"{where}: value {t.value!r} is not a score of fleet tune (finite, >= 0)")
+        if t.state == State.COMPLETE and set(t.params) != set(bounds):
+            raise StudyError(f"{where}: parameters {sorted(t.params)} are not this search space's {sorted(bounds)} "
+                             "(other experiment, --scalar-r or vehicle types?); use a new --out directory")
+        for name, value in t.params.items():
+            lo, hi = bounds.get(name, (math.nan, math.nan))
+            dist = t.distributions.get(name)
+            if not (isinstance(value, float) and lo <= value <= hi) or dist != FloatDistribution(lo, hi):
+                raise StudyError(f"{where}: parameter {name} = {value!r} is outside this search space "
+                                 f"(log10 bounds {lo:g} to {hi:g}); use a new --out directory")
+        for key, value in t.user_attrs.items():
+            kind = USER_ATTRS.get(key)
+            if kind is None or not isinstance(value, kind) or (kind is float and not math.isfinite(value)):
+                raise StudyError(f"{where}: user attribute {key!r} is not one fleet tune writes")
+
+
+@dataclass
+class Scored:
+    """A trial whose value and details this process computed (or checked by scoring it again)."""
+
+    number: int
+    value: float
+    params: dict[str, float]
+    details: dict
+
+
+def scored(tuner: Tuner, group: Group, study, path: Path) -> tuple[Scored, Scored]:
+    """(best, start) of a finished study. A trial this process did not score (its ``session`` mark
+    is not :data:`SESSION`) is scored again; a stored value its weights do not give refuses the study."""
+    import optuna
+
+    complete = sorted((t for t in study.get_trials(deepcopy=False) if t.state == optuna.trial.TrialState.COMPLETE),
+                      key=lambda t: t.value)
+    if not complete:
+        raise StudyError(f"{path}: study of {group.name} has no complete trial")
+    start = next((t for t in complete if t.user_attrs.get("start")), complete[0])
+
+    def verified(t) -> Scored:
+        if t.user_attrs.get("session") == SESSION:
+            return Scored(t.number, t.value, dict(t.params), t.user_attrs.get("details") or {})
+        value, details = tuner.score(group, tuner.space.weights(t.params))
+        if not math.isclose(value, t.value, rel_tol=1e-9, abs_tol=1e-12):
+            raise StudyError(f"{path}: trial {t.number} stores the value {t.value:.6g}, but its weights score "
+                             f"{value:.6g}: not a study of this experiment by fleet tune; use a new --out directory")
+        return Scored(t.number, value, dict(t.params), details)
+
+    return verified(complete[0]), verified(start)
