@@ -150,7 +150,7 @@ def test_trials_run_in_batches_on_a_local_cluster_and_improve_on_the_start(tmp_p
 
 def test_tune_engine_options_are_checked(tmp_path, capsys):
     assert main(["tune", str(ELEVATION), "--out", str(tmp_path), "--engine", "dask"]) == 2
-    assert "--engine dask needs --scheduler tcp://HOST:PORT" in capsys.readouterr().err
+    assert "--engine dask needs --scheduler tls://HOST:PORT" in capsys.readouterr().err
     assert main(["tune", str(ELEVATION), "--out", str(tmp_path), "--batch", "0"]) == 2
     assert "--batch must be at least 1" in capsys.readouterr().err
 

@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 from pathlib import Path
 
 from ..sweep import ENGINES
+from . import common
 from .common import fail, say
 
 
@@ -26,7 +28,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--engine", choices=ENGINES, default="local",
                    help="local: a Dask LocalCluster on this machine (default); dask: an existing cluster "
                    "(--scheduler); serial: this process, no Dask")
-    p.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="address of a running Dask scheduler (--engine dask)")
+    add_scheduler(p)
     p.add_argument("--workers", type=int, metavar="N", help="local engine: worker processes (default: one per core)")
     p.add_argument("--batch", type=int, metavar="M", help="scenarios per task (default: automatic, at most 8)")
     p.add_argument("--dominant-rate", type=float, default=0.0, metavar="1/s",
@@ -36,17 +38,41 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(handler=run)
 
 
+def add_scheduler(p: argparse.ArgumentParser) -> None:
+    """--scheduler and the TLS credentials of a shared Dask scheduler (fleet sweep, fleet tune)."""
+    p.add_argument("--scheduler", metavar="tls://HOST:PORT", help="address of a running Dask scheduler (--engine dask)")
+    p.add_argument("--tls-ca", type=Path, metavar="FILE", help="--engine dask: CA certificate (PEM) of a tls:// scheduler")
+    p.add_argument("--tls-cert", type=Path, metavar="FILE", help="--engine dask: this client's certificate (PEM)")
+    p.add_argument("--tls-key", type=Path, metavar="FILE", help="--engine dask: this client's private key (PEM)")
+
+
+def security_of(args: argparse.Namespace):
+    """The shared scheduler's credentials (None without --tls-*); a warning for an unauthenticated tcp:// one."""
+    from ..sweep.engines import tls_security
+
+    given = [args.tls_ca, args.tls_cert, args.tls_key]
+    if any(given) and not all(given):
+        raise ValueError("--tls-ca, --tls-cert and --tls-key go together")
+    if all(given):
+        return tls_security(args.tls_ca, args.tls_cert, args.tls_key)
+    if args.scheduler and args.scheduler.startswith("tcp://"):
+        print(f"{common.PREFIX}: warning: --scheduler {args.scheduler} is not authenticated: any process that reaches "
+              "it runs code in its workers (use a tls:// scheduler with --tls-ca, --tls-cert, --tls-key; see "
+              "docs/input-limits.md)", file=sys.stderr)
+    return None
+
+
 def run(args: argparse.Namespace) -> int:
     from ..sweep.run import run_sweep
 
     if args.engine == "dask" and not args.scheduler:
-        return fail("--engine dask needs --scheduler tcp://HOST:PORT")
+        return fail("--engine dask needs --scheduler tls://HOST:PORT")
     if args.scheduler and args.engine != "dask":
         args.engine = "dask"
     try:
         result = run_sweep(args.experiment, args.over, args.out, args.engine, args.scheduler, args.workers,
                            args.batch, progress=not args.quiet, figures=not args.no_figures,
-                           dominant_rate=args.dominant_rate)
+                           dominant_rate=args.dominant_rate, security=security_of(args) if args.scheduler else None)
     except KeyboardInterrupt:
         print(f"interrupted: the finished scenarios are kept in {args.out}/parts; run the same command to resume")
         return 130

@@ -10,6 +10,7 @@ from pathlib import Path
 
 from ..sweep import ENGINES
 from .common import fail, out_dir, say
+from .sweep import add_scheduler, security_of
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -67,7 +68,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "earlier serial study with the same --seed); local: trials in parallel on a Dask LocalCluster; "
                    "dask: on an existing cluster (--scheduler). In parallel the sampler sees the running trials, "
                    "so the sequence of trials differs from the serial one")
-    p.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="address of a running Dask scheduler (--engine dask)")
+    add_scheduler(p)
     p.add_argument("--workers", type=int, metavar="N", help="local engine: worker processes (default: one per core)")
     p.add_argument("--batch", type=int, default=1, metavar="M",
                    help="trials per task: their runs are simulated together (default 1)")
@@ -113,9 +114,10 @@ def run(args: argparse.Namespace) -> int:
     if args.batch < 1:
         raise ValueError("--batch must be at least 1")
     if args.engine == "dask" and not args.scheduler:
-        raise ValueError("--engine dask needs --scheduler tcp://HOST:PORT")
+        raise ValueError("--engine dask needs --scheduler tls://HOST:PORT")
     if args.scheduler:
         args.engine = "dask"
+    security = security_of(args) if args.scheduler else None
     groups = groups_of(args, names)
     out = out_dir(args.out)
     constraints = Constraints(args.min_damping, args.dominant_rate, args.max_settling, not args.allow_unsettled,
@@ -128,7 +130,8 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     for group in groups:
         study = run_study(tuner, group, args.trials, storage, args.sampler, args.seed, progress=not args.quiet,
-                          engine=args.engine, scheduler=args.scheduler, workers=args.workers, batch=args.batch)
+                          engine=args.engine, scheduler=args.scheduler, workers=args.workers, batch=args.batch,
+                          security=security)
         studies[group.name] = study
         best, start = scored(tuner, group, study, out / "study.db")  # what this process did not score, scored again
         weights = tuner.space.weights(best.params)

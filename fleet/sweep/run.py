@@ -56,8 +56,9 @@ def plan(experiment: Path, sweep: Path):
 
 def run_sweep(experiment: Path, sweep: Path, out: Path, engine: str = "local", scheduler: str | None = None,
               workers: int | None = None, batch: int | None = None, progress: bool = True,
-              figures: bool = True, dominant_rate: float = 0.0) -> SweepResult:
-    """Run (or resume) a sweep into ``out``; see the module docstring for the files."""
+              figures: bool = True, dominant_rate: float = 0.0, security=None) -> SweepResult:
+    """Run (or resume) a sweep into ``out``; see the module docstring for the files. ``security``: the
+    credentials of a shared scheduler (:func:`fleet.sweep.engines.tls_security`)."""
     import time
 
     from tqdm import tqdm
@@ -85,7 +86,8 @@ def run_sweep(experiment: Path, sweep: Path, out: Path, engine: str = "local", s
     t0 = time.perf_counter()
     with tqdm(total=len(todo), unit="scenario", desc=f"sweep {exp.name}", disable=not progress, delay=1.0,
               smoothing=0.1) as bar:
-        for rows in run_tasks(base, str(exp.path), tasks, engine, scheduler, workers, dominant_rate):
+        for rows in run_tasks(base, str(exp.path), tasks, engine, scheduler, workers, dominant_rate,
+                              security=security):
             table.append(rows)
             bar.update(len({r["scenario"] for r in rows}))
     seconds = time.perf_counter() - t0

@@ -240,7 +240,7 @@ def _summary(rows: list[dict], objective: str) -> dict:
 
 def run_study(tuner: Tuner, group: Group, trials: int, storage: str, sampler: str, seed: int,
               progress: bool = True, engine: str = "serial", scheduler: str | None = None,
-              workers: int | None = None, batch: int = 1, client=None):
+              workers: int | None = None, batch: int = 1, client=None, security=None):
     """Create or resume the group's study and run it up to ``trials`` finished trials.
 
     Optuna's ask-and-tell interface: the trials are asked here and told here (the study's storage is
@@ -290,7 +290,7 @@ def run_study(tuner: Tuner, group: Group, trials: int, storage: str, sampler: st
         pool.submit(task)
 
     with Pool(tuner.base, str(tuner.exp.path), engine, scheduler, workers, tuner.constraints.dominant_rate,
-              client) as pool, \
+              client, security) as pool, \
             tqdm(total=missing, desc=f"tune {group.name}", unit="trial", disable=not progress, delay=1.0) as bar:
         asked = 0
         for _ in range(pool.slots):
