@@ -61,7 +61,9 @@ def read_log_arrays(path: str | Path) -> tuple[dict[str, np.ndarray], dict]:
     is refused from its headers. Then the log must be one :func:`fleet.output.write_log` can
     write (:func:`check_log`).
     """
+    import struct
     import zipfile
+    import zlib
 
     path, names = Path(path), LOG_ARRAYS
     try:
@@ -91,7 +93,8 @@ def read_log_arrays(path: str | Path) -> tuple[dict[str, np.ndarray], dict]:
             meta = json.loads(str(_read(archive, members["meta"])))
     except LogFileError:
         raise
-    except (OSError, EOFError, zipfile.BadZipFile, zipfile.LargeZipFile, NotImplementedError) as exc:
+    except (OSError, EOFError, zipfile.BadZipFile, zipfile.LargeZipFile, zlib.error, struct.error,
+            NotImplementedError) as exc:
         raise LogFileError(f"{path}: not a readable log.npz ({type(exc).__name__}: {exc})") from None
     except (ValueError, RecursionError, OverflowError, UnicodeError) as exc:  # numpy's format checks, JSON
         raise LogFileError(f"{path}: damaged log.npz ({type(exc).__name__}: {exc})") from None
