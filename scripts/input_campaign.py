@@ -20,6 +20,7 @@ import argparse
 import json
 import os
 import random
+import signal
 import socket
 import sys
 import time
@@ -176,6 +177,7 @@ class Campaign:
         t0 = time.perf_counter()
         try:
             cases = self.cases()
+            self.rng.shuffle(cases)  # every kind in every part of the run (the totals are written every 100)
             print(f"{len(cases)} commands", flush=True)
             with ThreadPoolExecutor(self.jobs) as pool:
                 for n, _ in enumerate(pool.map(lambda c: self.run(*c), cases), 1):
@@ -215,4 +217,5 @@ if __name__ == "__main__":
     parser.add_argument("--jobs", type=int, default=2, help="commands at a time (default 2)")
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
+    signal.signal(signal.SIGTERM, signal.default_int_handler)  # SIGTERM stops it like Ctrl-C: the router ends too
     sys.exit(Campaign(args.out.resolve(), args.scale, args.seed, args.jobs).main())
