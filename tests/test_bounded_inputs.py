@@ -130,3 +130,10 @@ def test_parameter_set_files_are_read_bounded(tmp_path, text, expected):
     exp.write_text(ELEVATION.read_text().replace("params: tandem3dof-liu2006", f"params: {params}"))
     line = one_error_line(fleet("run", str(exp), "--out", str(tmp_path / "out"), cwd=tmp_path), "run", str(params))
     assert expected in line and "fleet[0].params" in line
+
+
+def test_fleet_model_reads_a_parameter_set_file_bounded(tmp_path):
+    params = tmp_path / "set.yaml"
+    params.write_text("vehicle: tandem3dof\nparams: " + "[" * 5000 + "]" * 5000 + "\n")
+    proc = fleet("model", "tandem3dof", "--params", str(params), cwd=tmp_path)
+    assert "nested more than 64 levels deep" in one_error_line(proc, "model", str(params))

@@ -41,8 +41,10 @@ def parse_overrides(items: list[str]) -> dict[str, float]:
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
+    from ..experiment import load_param_set
+
     vtype = vehicles.get_type(args.vehicle)
-    base = vehicles.load_param_set(args.params or vtype.default_param_set, vtype)
+    base = load_param_set(args.params or vtype.default_param_set, vtype)  # a file: the bounded YAML reader
     params = vehicles.instance_params(vtype, [base], [parse_overrides(args.overrides)], ["params"])
     model = vtype.linearise(params)[0]
     if args.json:
