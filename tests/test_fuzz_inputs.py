@@ -30,8 +30,9 @@ RIGS = {"safety.yaml": {"safety": {"watchdog_periods": 25, "envelope": {"elevati
 #: lab security files (relative paths into the lab folder the fixture makes)
 SECURITY = {"router.yaml": {"users_file": "secrets/users.txt", "acl": {"controllers": ["controller"],
                                                                        "fleets": ["lab"]}},
-            "open.yaml": {"acl": {"controllers": ["controller"]}, "users_file": "secrets/users.txt",
-                          "tls": {"ca": "certs/ca.pem"}}}
+            "tls.yaml": {"acl": {"controllers": ["controller"]}, "users_file": "secrets/users.txt",
+                         "tls": {"ca": "certs/ca.pem", "cert": "certs/router.pem", "key": "certs/router.key",
+                                 "mutual": True}}}
 FUZZ = settings(max_examples=40, deadline=None, derandomize=True,
                 suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
 
