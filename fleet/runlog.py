@@ -95,9 +95,9 @@ def read_log_arrays(path: str | Path) -> tuple[dict[str, np.ndarray], dict]:
         raise
     except (OSError, EOFError, zipfile.BadZipFile, zipfile.LargeZipFile, zlib.error, struct.error,
             NotImplementedError) as exc:
-        raise LogFileError(f"{path}: not a readable log.npz ({type(exc).__name__}: {exc})") from None
+        raise LogFileError(f"{path}: damaged, cannot be read ({type(exc).__name__}: {exc})") from None
     except (ValueError, RecursionError, OverflowError, UnicodeError) as exc:  # numpy's format checks, JSON
-        raise LogFileError(f"{path}: damaged log.npz ({type(exc).__name__}: {exc})") from None
+        raise LogFileError(f"{path}: damaged, cannot be read ({type(exc).__name__}: {exc})") from None
     check_log(arrays, meta, path)
     return arrays, meta
 
