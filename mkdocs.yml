@@ -77,7 +77,7 @@ nav:
       - Real rigs: real-rigs.md
       - Drivers: drivers.md
       - First flight: first-flight.md
-      # - Input limits: input-limits.md
+      - Input limits: input-limits.md
   - Extending helilab: extending.md
   - Performance: performance.md
   - API reference:
