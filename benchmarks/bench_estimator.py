@@ -27,21 +27,15 @@ from pathlib import Path
 
 import numpy as np
 import yaml
-from scipy.ndimage import uniform_filter1d
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from fleet.experiment import resolve_experiment  # noqa: E402
 from fleet.pipeline import prepare, run_strategy  # noqa: E402
+from fleet.sweep.effort import input_noise_rms  # noqa: E402
 
 FILE = ROOT / "experiments" / "liu2006_trajectory_observer.yaml"
-
-
-def input_noise_rms(u: np.ndarray, ticks: int) -> float:
-    """rms of u (T, N, m) minus its centred moving average over ``ticks`` ticks (V)."""
-    fast = u - uniform_filter1d(u, ticks, axis=0, mode="nearest")
-    return float(np.sqrt(np.nanmean(fast ** 2)))
 
 
 def fly(doc: dict, strategy: str) -> dict:

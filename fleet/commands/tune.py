@@ -8,6 +8,7 @@ import sys
 import time
 from pathlib import Path
 
+from ..config.errors import ConfigError
 from ..sweep import ENGINES
 from .common import fail, out_dir, say
 
@@ -28,7 +29,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--objective", choices=["followers_l2", "total_l2"], default="followers_l2",
                    help="followers_l2: followers' summed L2 tracking error (default); total_l2: every vehicle's")
     p.add_argument("--trials", type=int, default=200, help="finished trials per group, counting resumed ones (200)")
-    p.add_argument("--sampler", choices=["tpe", "cmaes"], default="tpe", help="Optuna sampler (default tpe)")
+    p.add_argument("--sampler", choices=["tpe", "cmaes", "nsga2"],
+                   help="Optuna sampler: tpe (default) or cmaes; with --pareto nsga2 (default) or tpe")
+    p.add_argument("--pareto", action="store_true",
+                   help="multi-objective: per strategy the Pareto front of the error objective, the input effort "
+                   "(peak and rms of u - u_trim, input noise rms when the plant is noisy) and the dominant damping, "
+                   "under the same constraints; writes DIR/front.parquet, front.csv, front.png, pareto.json, study.db "
+                   "(docs/fair-comparison.md)")
     p.add_argument("--seed", type=int, default=0, help="sampler seed (default 0)")
     how = p.add_mutually_exclusive_group()
     how.add_argument("--per-strategy", dest="sharing", action="store_const", const="per", default="per",
@@ -117,12 +124,19 @@ def run(args: argparse.Namespace) -> int:
     if args.scheduler:
         args.engine = "dask"
     groups = groups_of(args, names)
+    args.sampler = args.sampler or ("nsga2" if args.pareto else "tpe")
+    if args.sampler == "nsga2" and not args.pareto:
+        raise ConfigError("--sampler nsga2 is multi-objective: use it with --pareto")
+    if args.pareto and (args.sampler == "cmaes" or any(len(g.strategies) > 1 for g in groups)):
+        raise ConfigError("--pareto tunes every strategy on its own (no --group/--shared), with --sampler nsga2 or tpe")
     out = out_dir(args.out)
     constraints = Constraints(args.min_damping, args.dominant_rate, args.max_settling, not args.allow_unsettled,
                               args.max_overshoot, args.allow_saturation, args.max_input)
     tuner = Tuner(exp, Space.of(exp, args.q_range, args.r_range, args.scalar_r), constraints, args.objective, args.X0)
     if args.robust:
         tuner.scenarios = build_scenarios(load_sweep(args.robust), exp, tuner.base, args.robust)
+    if args.pareto:
+        return _pareto(args, tuner, [g.name for g in groups], out)
     storage = f"sqlite:///{(out / 'study.db').resolve()}"
     doc, summary, studies = tuner.base, {}, {}
     t0 = time.perf_counter()
@@ -163,6 +177,21 @@ def run(args: argparse.Namespace) -> int:
     infeasible = [n for n, s in summary.items() if not s["best_feasible"]]
     return fail(f"no feasible weights found for {', '.join(infeasible)}; more --trials or looser constraints")\
         if infeasible else 0
+
+
+def _pareto(args: argparse.Namespace, tuner, strategies: list[str], out: Path) -> int:
+    from ..sweep.pareto import tune_fronts
+
+    command = "fleet tune " + " ".join(sys.argv[2:]) if sys.argv[1:2] == ["tune"] else "fleet tune --pareto (API)"
+    front = tune_fronts(tuner, strategies, out, args.trials, args.sampler, args.seed, not args.quiet, args.engine,
+                        args.scheduler, args.workers, args.batch, command)
+    for s in strategies:
+        n = sum(1 for r in front if r["strategy"] == s and r["on_front"])
+        say(args, f"{s}: {n} front points" + ("" if n else " (no feasible trial: more --trials or looser constraints)"))
+    say(args, f"wrote {out}/front.parquet, front.csv, front.png, pareto.json, study.db")
+    return 0 if all(any(r["strategy"] == s and r["on_front"] for r in front) for s in strategies) else \
+        fail("no feasible weights for " + ", ".join(s for s in strategies
+                                                     if not any(r["strategy"] == s and r["on_front"] for r in front)))
 
 
 def _line(name: str, s: dict) -> str:

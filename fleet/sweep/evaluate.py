@@ -18,6 +18,8 @@ total.<output>              sum over vehicles; followers.<output>: sum over vehi
 peak.<vehicle>.<input>      max |u| (absolute input, its unit)
 saturated                   share of logged ticks with some input at its limit (0 .. 1)
 input_use                   max |u - centre| / half-range of the inputs' limits (1 = at a limit)
+effort_peak, effort_rms     max and rms of |u - hover trim| over ticks, vehicles, inputs (input units, V)
+noise_rms                   rms of u minus its centred 0.1 s moving average (V; :mod:`fleet.sweep.effort`)
 overshoot|settling|rise     ``.<output>.<vehicle>``: step metrics of report.json (%, s from the step, s)
 damping_min, slowest_tau    dominant closed-loop modes of the design model (:mod:`designs.modes`), -, s
 cost                        the design's LQ cost trace(P X0)
@@ -42,6 +44,7 @@ from ..closed_loop import design_system
 from ..experiment import OWN, Experiment, ExperimentError, resolve_experiment
 from ..pipeline import Prepared, gains, prepare, strategy_report
 from .batch import Run, simulate_many
+from .effort import effort_columns
 from .scenarios import apply
 
 NAN = float("nan")
@@ -141,6 +144,7 @@ def row(unit: Unit, exp: Experiment, prep: Prepared, report: dict, log, dominant
         for sig, peak in rep_v["peak_input"].items():
             out[f"peak.{v.id}.{sig}"] = NAN if peak["value"] is None else peak["value"]
     out["saturated"], out["input_use"] = input_use(exp, log)
+    out.update(effort_columns(exp, log))
     for v, rep_v in zip(exp.vehicles, report["vehicles"]):
         for name, o in rep_v["outputs"].items():
             step = o["step_response"] or {}

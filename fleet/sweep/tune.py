@@ -222,17 +222,11 @@ def run_study(tuner: Tuner, group: Group, trials: int, storage: str, sampler: st
               workers: int | None = None, batch: int = 1, client=None):
     """Create or resume the group's study and run it up to ``trials`` finished trials.
 
-    Optuna's ask-and-tell interface: the trials are asked here and told here (the study's storage is
-    touched by this process only); each task of the engine (:class:`fleet.sweep.engines.Pool`)
-    scores ``batch`` trials in one :func:`fleet.sweep.evaluate.evaluate` call, and enough tasks are
-    kept in flight to keep every worker busy. With the serial engine and ``batch`` 1 one trial is in
+    The trials run through :func:`drive`. With the serial engine and ``batch`` 1 one trial is in
     flight at a time, as ``study.optimize`` runs it (the same samples for the same seed); in parallel
     the samplers see the trials still running (TPE's constant liar, CMA-ES generations).
     """
     import optuna
-    from tqdm import tqdm
-
-    from .engines import Pool, Task
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     start = tuner.space.start(tuner.exp, group.strategies[0])
@@ -244,18 +238,56 @@ def run_study(tuner: Tuner, group: Group, trials: int, storage: str, sampler: st
         chosen = optuna.samplers.TPESampler(seed=seed, multivariate=True)
     study = optuna.create_study(storage=storage, study_name=f"{tuner.exp.name}:{group.name}", direction="minimize",
                                 sampler=chosen, load_if_exists=True)
-    finished = [t for t in study.trials if t.state.is_finished()]
-    for t in study.trials:  # trials left running by an interrupted session are asked again
-        if not t.state.is_finished():
-            study.tell(t.number, state=optuna.trial.TrialState.FAIL, skip_if_finished=True)
+    finished = finished_trials(study)
     if not finished:
         study.enqueue_trial(start, user_attrs={"start": True})
     missing = max(0, trials - len(finished))
     if not missing:
         return study
+
+    def tell(trial, rows: list[dict], seconds: float) -> None:
+        value, details = tuner.score_rows(group, rows)
+        trial.set_user_attr("details", details)
+        trial.set_user_attr("seconds", seconds)  # wall time of its task, per trial
+        study.tell(trial, value)
+
+    def status() -> str:
+        best = study.best_value if study.best_trial else float("nan")
+        return f"best {best:.4g}" if best < PENALTY else "no feasible trial yet"
+
+    drive(study, tuner, group, missing, tell, status, progress, engine, scheduler, workers, batch, client)
+    return study
+
+
+def finished_trials(study) -> list:
+    """The study's finished trials; trials left running by an interrupted session are marked failed
+    (and so asked again)."""
+    import optuna
+
+    finished = [t for t in study.trials if t.state.is_finished()]
+    for t in study.trials:
+        if not t.state.is_finished():
+            study.tell(t.number, state=optuna.trial.TrialState.FAIL, skip_if_finished=True)
+    return finished
+
+
+def drive(study, tuner: Tuner, group: Group, missing: int, tell, status, progress: bool = True,
+          engine: str = "serial", scheduler: str | None = None, workers: int | None = None, batch: int = 1,
+          client=None) -> None:
+    """Ask ``missing`` trials of ``study``, score them on the engine and hand each one's rows to
+    ``tell(trial, rows, seconds per trial)``; ``status()`` is the progress bar's postfix.
+
+    Optuna's ask-and-tell interface: the trials are asked here and told here (the study's storage is
+    touched by this process only); each task of the engine (:class:`fleet.sweep.engines.Pool`)
+    scores ``batch`` trials in one :func:`fleet.sweep.evaluate.evaluate` call, and enough tasks are
+    kept in flight to keep every worker busy.
+    """
+    from tqdm import tqdm
+
+    from .engines import Pool, Task
+
     bounds = [(name, math.log10(lo), math.log10(hi)) for name, _, _, (lo, hi) in tuner.space.names()]
     batch = max(1, batch)
-
     pending: dict[int, tuple[list, float]] = {}  # id(task) -> (its trials, submission time)
 
     def submit(pool: Pool, n: int) -> None:
@@ -281,14 +313,9 @@ def run_study(tuner: Tuner, group: Group, trials: int, storage: str, sampler: st
             trials_, submitted = pending.pop(id(task))
             seconds = time.perf_counter() - submitted
             for trial in trials_:
-                value, details = tuner.score_rows(group, [r for r in rows if r["scenario"].startswith(f"t{trial.number}:")])
-                trial.set_user_attr("details", details)
-                trial.set_user_attr("seconds", seconds / len(trials_))  # wall time of its task, per trial
-                study.tell(trial, value)
+                tell(trial, [r for r in rows if r["scenario"].startswith(f"t{trial.number}:")], seconds / len(trials_))
             bar.update(len(trials_))
-            best = study.best_value if study.best_trial else float("nan")
-            bar.set_postfix_str(f"best {best:.4g}" if best < PENALTY else "no feasible trial yet")
+            bar.set_postfix_str(status())
             if asked < missing:
                 submit(pool, min(batch, missing - asked))
                 asked += min(batch, missing - asked)
-    return study
