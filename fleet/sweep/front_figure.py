@@ -20,7 +20,13 @@ def marker_of(strategy: str, strategies: list[str]) -> str:
 
 def front_figure(rows: list[dict], units: dict[str, str], path: Path, title: str = "",
                  error_label: str = "followers' L2 error, sum over outputs") -> Path:
-    """Two panels (error against peak and against rms effort) of the front rows (:mod:`fleet.sweep.pareto`):
+    """:func:`draw_fronts` saved as a PNG."""
+    return _save(draw_fronts(rows, units, title, error_label), path)
+
+
+def draw_fronts(rows: list[dict], units: dict[str, str], title: str = "",
+                error_label: str = "followers' L2 error, sum over outputs"):
+    """The figure: two panels (error against peak and against rms effort) of the front rows (:mod:`fleet.sweep.pareto`):
     front points filled and coloured by damping, the shipped weights as a large red-edged marker of their
     strategy (wherever they fall); the legend and the colour bar sit outside the axes."""
     plt = _plt()
@@ -56,4 +62,4 @@ def front_figure(rows: list[dict], units: dict[str, str], path: Path, title: str
     fig.legend(handles=handles, loc="outside lower center", ncols=len(handles), fontsize=8, frameon=False)
     fig.suptitle(f"{title}: tracking error against control effort, per strategy" if title else
                  "tracking error against control effort, per strategy")
-    return _save(fig, path)
+    return fig
