@@ -1,0 +1,86 @@
+"""The paper's protocol (Liu & Nowotny, Table 10), fairly: every strategy tuned on its own, the
+reductions of the followers' error against serial read off the Pareto fronts at equal damping and
+at equal peak effort (docs/fair-comparison.md).
+
+    python3 scripts/liu2006_protocol.py --out runs/protocol_elevation             # tune, then report
+    python3 scripts/liu2006_protocol.py --out runs/protocol_elevation --report    # report an existing front
+
+Tuning is ``fleet tune --pareto`` with the constraints of the shipped examples (dominant damping >=
+0.3 with every mode slower than 2 1/s counted, 2 % settling inside the run, peak input within 80 % of
++-5 V, R = r I); it resumes from DIR/study.db. The report prints Markdown tables (error in the
+report's L2 unit, deg s^0.5; effort = peak |u - u_trim| in V) with the paper's reductions beside them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from fleet.cli import main as fleet  # noqa: E402
+from fleet.sweep.pareto import best_point, read_front, reduction_table  # noqa: E402
+
+EXPERIMENTS = {"elevation": ROOT / "experiments" / "liu2006_protocol_elevation.yaml",
+               "travel": ROOT / "experiments" / "liu2006_protocol_travel.yaml"}
+FLAGS = ["--scalar-r", "--X0", "identity", "--dominant-rate", "2", "--max-input", "0.8"]
+#: the paper's reductions of the followers' error against serial (Table 10, nonlinear model, section V.B)
+PAPER = {"elevation": {"decentralized": 0.40, "centralized": 0.88}, "travel": {}}
+STRATEGIES = ("serial", "decentralized", "centralized")
+
+
+def pct(x: float) -> str:
+    return "-" if not math.isfinite(x) else f"{100 * x:.0f} %"
+
+
+def report(front: Path, step: str, dampings: list[float], efforts: list[float]) -> str:
+    """Markdown: each strategy's best point, then the reductions at equal damping and at equal effort."""
+    rows = read_front(front)
+    lines = ["| strategy | best error [deg s^0.5] | its damping | its peak effort [V] | shipped error | "
+             "front points |", "|---|---|---|---|---|---|"]
+    for s in STRATEGIES:
+        b = best_point(rows, s)
+        shipped = next((r for r in rows if r["strategy"] == s and r["shipped"]), None)
+        n = sum(1 for r in rows if r["strategy"] == s and r["on_front"])
+        lines.append(f"| {s} | {b['error']:.2f} | {b['damping']:.2f} | {b['effort_peak']:.2f} | "
+                     f"{shipped['error']:.2f}{'' if shipped['feasible'] else ' (infeasible)'} | {n} |"
+                     if b else f"| {s} | - | - | - | - | {n} |")
+    paper = PAPER.get(step, {})
+    for kind, levels, head in (("damping", dampings, "damping >="), ("effort", efforts, "peak effort <= [V]")):
+        lines += ["", f"| {head} | serial | decentralized | reduction | centralized | reduction |",
+                  "|---|---|---|---|---|---|"]
+        for line in (r for r in reduction_table(rows, dampings, efforts) if r["kind"] == kind):
+            err = {s: line.get(f"{s}.error", math.nan) for s in STRATEGIES}
+            red = {s: line.get(f"{s}.reduction", math.nan) for s in STRATEGIES}
+            lines.append(f"| {line['level']:g} | {err['serial']:.2f} | {err['decentralized']:.2f} | "
+                         f"{pct(red['decentralized'])} | {err['centralized']:.2f} | {pct(red['centralized'])} |")
+        if paper:
+            lines.append(f"| paper (Table 10) | | | {pct(paper['decentralized'])} | | {pct(paper['centralized'])} |")
+    return "\n".join(lines)
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--out", type=Path, required=True, help="the fronts' directory (fleet tune --pareto --out)")
+    p.add_argument("--step", choices=sorted(EXPERIMENTS), default="elevation")
+    p.add_argument("--trials", type=int, default=500, help="trials per strategy (500)")
+    p.add_argument("--engine", default="local", help="fleet tune --engine (local)")
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--report", action="store_true", help="only report an existing front")
+    p.add_argument("--damping", type=float, nargs="+", default=[0.3, 0.4, 0.5, 0.6, 0.7])
+    p.add_argument("--effort", type=float, nargs="+", default=[0.25, 0.5, 1.0, 2.0, 3.4])
+    args = p.parse_args()
+    if not args.report:
+        code = fleet(["tune", str(EXPERIMENTS[args.step]), "--pareto", "--out", str(args.out), "--trials",
+                      str(args.trials), "--engine", args.engine, "--workers", str(args.workers), *FLAGS])
+        if code:
+            return code
+    print(report(args.out / "front.parquet", args.step, args.damping, args.effort))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
