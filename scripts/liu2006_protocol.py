@@ -27,8 +27,13 @@ from fleet.sweep.pareto import best_point, read_front, reduction_table  # noqa: 
 EXPERIMENTS = {"elevation": ROOT / "experiments" / "liu2006_protocol_elevation.yaml",
                "travel": ROOT / "experiments" / "liu2006_protocol_travel.yaml"}
 FLAGS = ["--scalar-r", "--X0", "identity", "--dominant-rate", "2", "--max-input", "0.8"]
-#: the paper's reductions of the followers' error against serial (Table 10, nonlinear model, section V.B)
-PAPER = {"elevation": {"decentralized": 0.40, "centralized": 0.88}, "travel": {}}
+#: the paper's reductions of the followers' error e_12 + e_23 against serial, Table 10 with the digits the
+#: extracted text lost restored so that every row sums to its printed total (docs/fair-comparison.md):
+#: elevation, nonlinear model: 1086.4 serial, 651.6 decentralized, 127.6 centralized (the text: "around
+#: 40 %", "more than 80 %"); travel: 5364.8 serial, 3562.0 decentralized (nonlinear model), centralized
+#: 289.0 against 5359.5 (state-space model; the nonlinear row cannot be restored unambiguously)
+PAPER = {"elevation": {"decentralized": 0.40, "centralized": 0.88},
+         "travel": {"decentralized": 0.34, "centralized": 0.95}}
 STRATEGIES = ("serial", "decentralized", "centralized")
 
 
@@ -62,6 +67,40 @@ def report(front: Path, step: str, dampings: list[float], efforts: list[float]) 
     return "\n".join(lines)
 
 
+def reduction_figure(front: Path, step: str, path: Path) -> Path:
+    """The reductions against serial as curves over the damping floor and over the peak-effort budget,
+    the paper's as dashed lines."""
+    import numpy as np
+
+    from fleet.sweep.figures import _plt, _save
+    from fleet.sweep.front_figure import MARKERS
+
+    rows = read_front(front)
+    plt = _plt()
+    fig, axes = plt.subplots(1, 2, figsize=(10, 3.8), sharey=True, layout="constrained")
+    zeta = np.round(np.arange(0.3, 0.91, 0.02), 2)
+    peaks = sorted({r["effort_peak"] for r in rows if r["on_front"]})
+    budget = np.geomspace(max(min(peaks), 0.02), max(peaks), 40)
+    colors = {"decentralized": "tab:orange", "centralized": "tab:blue"}
+    for ax, kind, levels in ((axes[0], "damping", zeta), (axes[1], "effort", budget)):
+        table = reduction_table(rows, list(levels) if kind == "damping" else [], [] if kind == "damping" else
+                                list(budget))
+        for s in ("decentralized", "centralized"):
+            ax.plot(levels, [100 * r[f"{s}.reduction"] for r in table], marker=MARKERS[s], ms=4, color=colors[s],
+                    label=f"{s}: fronts")
+            if s in PAPER.get(step, {}):
+                ax.axhline(100 * PAPER[step][s], color=colors[s], ls="--", lw=1, label=f"{s}: paper, Table 10")
+        ax.grid(alpha=0.3)
+    axes[0].set_xlabel("dominant damping ratio at least ζ [-]")
+    axes[1].set_xlabel("peak |u - u_trim| at most [V]")
+    axes[1].set_xscale("log")
+    axes[0].set_ylabel("followers' error reduction against serial [%]")
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncols=4, fontsize=8, frameon=False)
+    fig.suptitle(f"{step} step: reduction of the followers' L2 error, best front point of each strategy")
+    return _save(fig, path)
+
+
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--out", type=Path, required=True, help="the fronts' directory (fleet tune --pareto --out)")
@@ -70,6 +109,7 @@ def main() -> int:
     p.add_argument("--engine", default="local", help="fleet tune --engine (local)")
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--report", action="store_true", help="only report an existing front")
+    p.add_argument("--figure", type=Path, metavar="PNG", help="also draw the reductions against damping and effort")
     p.add_argument("--damping", type=float, nargs="+", default=[0.3, 0.4, 0.5, 0.6, 0.7])
     p.add_argument("--effort", type=float, nargs="+", default=[0.25, 0.5, 1.0, 2.0, 3.4])
     args = p.parse_args()
@@ -79,6 +119,8 @@ def main() -> int:
         if code:
             return code
     print(report(args.out / "front.parquet", args.step, args.damping, args.effort))
+    if args.figure:
+        reduction_figure(args.out / "front.parquet", args.step, args.figure)
     return 0
 
 
