@@ -25,15 +25,17 @@ from fleet.cli import main as fleet  # noqa: E402
 from fleet.sweep.pareto import best_point, read_front, reduction_table  # noqa: E402
 
 EXPERIMENTS = {"elevation": ROOT / "experiments" / "liu2006_protocol_elevation.yaml",
-               "travel": ROOT / "experiments" / "liu2006_protocol_travel.yaml"}
+               "travel": ROOT / "experiments" / "liu2006_protocol_travel.yaml",
+               "trajectory": ROOT / "experiments" / "liu2006_trajectory.yaml"}  # its strategies have their own weights
 FLAGS = ["--scalar-r", "--X0", "identity", "--dominant-rate", "2", "--max-input", "0.8"]
+EXTRA = {"trajectory": ["--allow-unsettled"]}  # a trajectory has no step to settle
 #: the paper's reductions of the followers' error e_12 + e_23 against serial, Table 10 with the digits the
 #: extracted text lost restored so that every row sums to its printed total (docs/fair-comparison.md):
 #: elevation, nonlinear model: 1086.4 serial, 651.6 decentralized, 127.6 centralized (the text: "around
 #: 40 %", "more than 80 %"); travel: 5364.8 serial, 3562.0 decentralized (nonlinear model), centralized
 #: 289.0 against 5359.5 (state-space model; the nonlinear row cannot be restored unambiguously)
 PAPER = {"elevation": {"decentralized": 0.40, "centralized": 0.88},
-         "travel": {"decentralized": 0.34, "centralized": 0.95}}
+         "travel": {"decentralized": 0.34, "centralized": 0.95}, "trajectory": {}}
 STRATEGIES = ("serial", "decentralized", "centralized")
 
 
@@ -41,8 +43,9 @@ def pct(x: float) -> str:
     return "-" if not math.isfinite(x) else f"{100 * x:.0f} %"
 
 
-def report(front: Path, step: str, dampings: list[float], efforts: list[float]) -> str:
-    """Markdown: each strategy's best point, then the reductions at equal damping and at equal effort."""
+def report(front: Path, step: str, dampings: list[float], efforts: list[float], noises: list[float] = ()) -> str:
+    """Markdown: each strategy's best point, then the reductions at equal damping, at equal peak effort
+    and (``noises``) at equal input noise rms."""
     rows = read_front(front)
     lines = ["| strategy | best error [deg s^0.5] | its damping | its peak effort [V] | shipped error | "
              "front points |", "|---|---|---|---|---|---|"]
@@ -54,10 +57,15 @@ def report(front: Path, step: str, dampings: list[float], efforts: list[float]) 
                      f"{shipped['error']:.2f}{'' if shipped['feasible'] else ' (infeasible)'} | {n} |"
                      if b else f"| {s} | - | - | - | - | {n} |")
     paper = PAPER.get(step, {})
-    for kind, levels, head in (("damping", dampings, "damping >="), ("effort", efforts, "peak effort <= [V]")):
+    tables = (("damping", "damping >=", reduction_table(rows, dampings, [])),
+              ("effort", "peak effort <= [V]", reduction_table(rows, [], efforts)),
+              ("noise", "input noise rms <= [V]", reduction_table(rows, [], list(noises), effort="noise_rms")))
+    for kind, head, table in tables:
+        if not table:
+            continue
         lines += ["", f"| {head} | serial | decentralized | reduction | centralized | reduction |",
                   "|---|---|---|---|---|---|"]
-        for line in (r for r in reduction_table(rows, dampings, efforts) if r["kind"] == kind):
+        for line in table:
             err = {s: line.get(f"{s}.error", math.nan) for s in STRATEGIES}
             red = {s: line.get(f"{s}.reduction", math.nan) for s in STRATEGIES}
             lines.append(f"| {line['level']:g} | {err['serial']:.2f} | {err['decentralized']:.2f} | "
@@ -112,13 +120,15 @@ def main() -> int:
     p.add_argument("--figure", type=Path, metavar="PNG", help="also draw the reductions against damping and effort")
     p.add_argument("--damping", type=float, nargs="+", default=[0.3, 0.4, 0.5, 0.6, 0.7])
     p.add_argument("--effort", type=float, nargs="+", default=[0.25, 0.5, 1.0, 2.0, 3.4])
+    p.add_argument("--noise", type=float, nargs="*", default=[], help="input noise rms levels [V] (noisy plants)")
     args = p.parse_args()
     if not args.report:
         code = fleet(["tune", str(EXPERIMENTS[args.step]), "--pareto", "--out", str(args.out), "--trials",
-                      str(args.trials), "--engine", args.engine, "--workers", str(args.workers), *FLAGS])
+                      str(args.trials), "--engine", args.engine, "--workers", str(args.workers), *FLAGS,
+                      *EXTRA.get(args.step, [])])
         if code:
             return code
-    print(report(args.out / "front.parquet", args.step, args.damping, args.effort))
+    print(report(args.out / "front.parquet", args.step, args.damping, args.effort, args.noise))
     if args.figure:
         reduction_figure(args.out / "front.parquet", args.step, args.figure)
     return 0
