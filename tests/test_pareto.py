@@ -194,3 +194,19 @@ def test_a_pareto_study_runs_on_a_local_cluster(tmp_path):
     assert len({t["worker"] for t in ts.data if "evaluate" in t["key"]}) == 2
     assert len(study.trials) == 4 and all(t.state == optuna.trial.TrialState.COMPLETE for t in study.trials)
     assert all(len(t.values) == 4 and "violation" in t.constraints for t in study.trials)
+
+
+def test_a_study_with_other_objectives_is_refused_not_mixed(tmp_path):
+    from fleet.config.errors import ConfigError
+    from fleet.sweep.pareto import run_pareto_study
+    from fleet.sweep.tune import Constraints, Space, Tuner
+
+    exp = load_experiment(short_experiment(tmp_path))
+    storage = f"sqlite:///{tmp_path / 'study.db'}"
+    old = optuna.create_study(storage=storage, study_name="liu2006_elevation_step:serial:pareto",
+                              directions=["minimize"] * 4 + ["maximize"])
+    old.set_user_attr("objectives", ["error", "effort_peak", "effort_rms", "noise_rms", "damping"])
+    tuner = Tuner(exp, Space.of(exp, (1e-3, 1e4), (1e-2, 1e2)), Constraints())
+    with pytest.raises(ConfigError, match="has the objectives"):
+        run_pareto_study(tuner, "serial", 2, storage, progress=False)
+    assert len(optuna.load_study(study_name="liu2006_elevation_step:serial:pareto", storage=storage).trials) == 0

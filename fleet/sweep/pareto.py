@@ -132,17 +132,18 @@ def run_pareto_study(tuner: Tuner, strategy: str, trials: int, storage: str, sam
     population = population_of(trials)
     try:
         old = optuna.load_study(study_name=name, storage=storage)
-        population = int(old.user_attrs.get("population", population))
     except KeyError:
         old = None
+    if old is not None and old.user_attrs.get("objectives") != spec:
+        raise ConfigError(f"{storage}: study {name} has the objectives {old.user_attrs.get('objectives')}, this "
+                          f"experiment {spec}; use another --out")
+    if old is not None:
+        population = int(old.user_attrs.get("population", population))
     study = optuna.create_study(storage=storage, study_name=name, sampler=_sampler(sampler, seed, population),
                                 directions=[d for _, d in objectives(tuner.exp)], load_if_exists=True)
     if old is None:
         study.set_user_attr("objectives", spec)
         study.set_user_attr("population", population)
-    elif old.user_attrs.get("objectives") != spec:
-        raise ConfigError(f"{storage}: study {name} has the objectives {old.user_attrs.get('objectives')}, this "
-                          f"experiment {spec}; use another --out")
     finished = finished_trials(study)
     if not finished:
         study.enqueue_trial(tuner.space.start(tuner.exp, strategy), user_attrs={"start": True})
