@@ -43,23 +43,25 @@ def pct(x: float) -> str:
     return "-" if not math.isfinite(x) else f"{100 * x:.0f} %"
 
 
-def report(front: Path, step: str, dampings: list[float], efforts: list[float], noises: list[float] = ()) -> str:
+def report(front: Path, step: str, dampings: list[float], efforts: list[float], noises: list[float] = (),
+           max_leader: float | None = None) -> str:
     """Markdown: each strategy's best point, then the reductions at equal damping, at equal peak effort
-    and (``noises``) at equal input noise rms."""
-    rows = read_front(front)
-    lines = ["| strategy | best error [deg s^0.5] | its damping | its peak effort [V] | shipped error | "
-             "front points |", "|---|---|---|---|---|---|"]
+    and (``noises``) at equal input noise rms; only points whose leader error is at most ``max_leader``."""
+    rows = [r for r in read_front(front) if max_leader is None or r["leader_error"] <= max_leader or r["shipped"]]
+    lines = ["| strategy | best error [deg s^0.5] | its leader's error | its damping | its peak effort [V] | "
+             "shipped error | front points |", "|---|---|---|---|---|---|---|"]
     for s in STRATEGIES:
-        b = best_point(rows, s)
+        b = best_point(rows, s, max_leader=max_leader)
         shipped = next((r for r in rows if r["strategy"] == s and r["shipped"]), None)
         n = sum(1 for r in rows if r["strategy"] == s and r["on_front"])
-        lines.append(f"| {s} | {b['error']:.2f} | {b['damping']:.2f} | {b['effort_peak']:.2f} | "
-                     f"{shipped['error']:.2f}{'' if shipped['feasible'] else ' (infeasible)'} | {n} |"
-                     if b else f"| {s} | - | - | - | - | {n} |")
+        lines.append(f"| {s} | {b['error']:.2f} | {b['leader_error']:.2f} | {b['damping']:.2f} | "
+                     f"{b['effort_peak']:.2f} | {shipped['error']:.2f}{'' if shipped['feasible'] else ' (infeasible)'} "
+                     f"| {n} |" if b else f"| {s} | - | - | - | - | - | {n} |")
     paper = PAPER.get(step, {})
-    tables = (("damping", "damping >=", reduction_table(rows, dampings, [])),
-              ("effort", "peak effort <= [V]", reduction_table(rows, [], efforts)),
-              ("noise", "input noise rms <= [V]", reduction_table(rows, [], list(noises), effort="noise_rms")))
+    tables = (("damping", "damping >=", reduction_table(rows, dampings, [], max_leader=max_leader)),
+              ("effort", "peak effort <= [V]", reduction_table(rows, [], efforts, max_leader=max_leader)),
+              ("noise", "input noise rms <= [V]", reduction_table(rows, [], list(noises), effort="noise_rms",
+                                                                   max_leader=max_leader)))
     for kind, head, table in tables:
         if not table:
             continue
@@ -121,6 +123,8 @@ def main() -> int:
     p.add_argument("--damping", type=float, nargs="+", default=[0.3, 0.4, 0.5, 0.6, 0.7])
     p.add_argument("--effort", type=float, nargs="+", default=[0.25, 0.5, 1.0, 2.0, 3.4])
     p.add_argument("--noise", type=float, nargs="*", default=[], help="input noise rms levels [V] (noisy plants)")
+    p.add_argument("--max-leader", type=float, metavar="L2",
+                   help="only points whose leader's error is at most this (deg s^0.5): no lazy leaders")
     args = p.parse_args()
     if not args.report:
         code = fleet(["tune", str(EXPERIMENTS[args.step]), "--pareto", "--out", str(args.out), "--trials",
@@ -128,7 +132,7 @@ def main() -> int:
                       *EXTRA.get(args.step, [])])
         if code:
             return code
-    print(report(args.out / "front.parquet", args.step, args.damping, args.effort, args.noise))
+    print(report(args.out / "front.parquet", args.step, args.damping, args.effort, args.noise, args.max_leader))
     if args.figure:
         reduction_figure(args.out / "front.parquet", args.step, args.figure)
     return 0

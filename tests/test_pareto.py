@@ -22,7 +22,8 @@ from fleet.sweep.pareto import (FRONT_COLUMNS, best_point, front_mask, front_row
 
 def point(strategy, error, damping, effort, feasible=True, shipped=False, **more):
     return {"strategy": strategy, "trial": 0, "shipped": shipped, "feasible": feasible, "violation": 0.0 if feasible
-            else 0.5, "error": error, "damping": damping, "effort_peak": effort, "effort_rms": effort / 10,
+            else 0.5, "error": error, "leader_error": 3.0, "damping": damping, "effort_peak": effort,
+            "effort_rms": effort / 10,
             "noise_rms": 0.0, "on_front": True, **more}
 
 
@@ -46,6 +47,10 @@ def test_the_reduction_at_equal_damping_and_at_equal_effort_is_read_off_the_fron
     assert reduction(SYNTHETIC, "centralized", min_damping=0.5, max_effort=0.3, effort="effort_rms") == \
         pytest.approx(1 - 2.0 / 8.0)
     assert best_point(SYNTHETIC, "serial", min_damping=0.7) is None
+    # a lazy leader: serial's best point tracks well behind a leader far off the reference
+    lazy = SYNTHETIC + [point("serial", 2.0, 0.6, 0.5, leader_error=30.0)]
+    assert reduction(lazy, "decentralized", min_damping=0.5) == pytest.approx(1 - 7.0 / 2.0)
+    assert reduction(lazy, "decentralized", min_damping=0.5, max_leader=10.0) == pytest.approx(1 - 7.0 / 8.0)
     table = reduction_table(SYNTHETIC, [0.5], [2.0])
     assert table[0]["kind"] == "damping" and table[0]["decentralized.reduction"] == pytest.approx(0.125)
     assert table[1]["kind"] == "effort" and table[1]["serial.error"] == 8.0 and table[1]["serial.reduction"] == 0.0

@@ -44,6 +44,8 @@ FRONT_COLUMNS = {
     "feasible": ("-", "every run met the hard constraints (violation 0)"),
     "violation": ("-", "sum of the relative constraint excesses (fleet.sweep.tune.violation)"),
     "error": ("{error}", "the error objective: followers' (or every vehicle's) L2 error summed over outputs"),
+    "leader_error": ("{error}", "the leader's (the vehicles tracking r) L2 error summed over outputs: a lazy "
+                                "leader makes the followers' error small"),
     "effort_peak": ("{input}", "max |u - u_trim| over ticks, vehicles and inputs (u_trim: hover trim)"),
     "effort_rms": ("{input}", "rms of u - u_trim over ticks, vehicles and inputs"),
     "noise_rms": ("{input}", "rms of u minus its centred 0.1 s moving average"),
@@ -196,9 +198,12 @@ def trial_rows(study, tuner: Tuner, strategy: str) -> list[dict]:
             pre = "" if single else f"{vtype}."
             w.update({f"Q.{pre}{lab}": v for lab, v in zip(ql, q)})
             w.update({f"R.{pre}{lab}": v for lab, v in zip(rl, r)})
+        summary = next(iter(t.user_attrs["details"]["strategies"].values()))
+        leader = sum(summary["total"].values()) - sum(summary["followers"].values()) if summary["total"] else math.nan
         rows.append({"strategy": strategy, "trial": t.number, "shipped": bool(t.user_attrs.get("start", False)),
-                     **{k: m[k] for k in ("feasible", "violation", "error", "effort_peak", "effort_rms", "noise_rms",
-                                          "damping", "slowest_tau", "input_use", "settling_max")}, **w})
+                     **{k: m[k] for k in ("feasible", "violation", "error")}, "leader_error": leader,
+                     **{k: m[k] for k in ("effort_peak", "effort_rms", "noise_rms", "damping", "slowest_tau",
+                                          "input_use", "settling_max")}, **w})
     return rows
 
 
@@ -239,32 +244,35 @@ def read_front(path: Path) -> list[dict]:
 
 
 def best_point(rows: list[dict], strategy: str, min_damping: float | None = None, max_effort: float | None = None,
-               effort: str = "effort_peak") -> dict | None:
-    """The strategy's feasible row of least error with damping >= ``min_damping`` and ``effort`` <=
-    ``max_effort`` (either bound optional); None when no row qualifies."""
+               effort: str = "effort_peak", max_leader: float | None = None) -> dict | None:
+    """The strategy's feasible row of least error with damping >= ``min_damping``, ``effort`` <=
+    ``max_effort`` and leader_error <= ``max_leader`` (each bound optional); None when no row qualifies."""
     fits = [r for r in rows if r["strategy"] == strategy and r["feasible"] and math.isfinite(r["error"])
             and (min_damping is None or r["damping"] >= min_damping)
-            and (max_effort is None or r[effort] <= max_effort)]
+            and (max_effort is None or r[effort] <= max_effort)
+            and (max_leader is None or r["leader_error"] <= max_leader)]
     return min(fits, key=lambda r: r["error"]) if fits else None
 
 
 def reduction(rows: list[dict], strategy: str, baseline: str = "serial", min_damping: float | None = None,
-              max_effort: float | None = None, effort: str = "effort_peak") -> float:
-    """1 - best error of ``strategy`` / best error of ``baseline``, both at damping >= ``min_damping``
-    and ``effort`` <= ``max_effort`` (0.4 = 40 % less error); NaN when either has no such point."""
-    a = best_point(rows, strategy, min_damping, max_effort, effort)
-    b = best_point(rows, baseline, min_damping, max_effort, effort)
+              max_effort: float | None = None, effort: str = "effort_peak", max_leader: float | None = None) -> float:
+    """1 - best error of ``strategy`` / best error of ``baseline``, both within the same bounds
+    (:func:`best_point`; 0.4 = 40 % less error); NaN when either has no such point."""
+    a = best_point(rows, strategy, min_damping, max_effort, effort, max_leader)
+    b = best_point(rows, baseline, min_damping, max_effort, effort, max_leader)
     return math.nan if a is None or b is None else 1.0 - a["error"] / b["error"]
 
 
 def reduction_table(rows: list[dict], dampings: list[float], efforts: list[float], effort: str = "effort_peak",
-                    baseline: str = "serial") -> list[dict]:
-    """Rows (kind 'damping' | 'effort', level, then per strategy: best error and reduction) for the levels."""
+                    baseline: str = "serial", max_leader: float | None = None) -> list[dict]:
+    """Rows (kind 'damping' | 'effort', level, then per strategy: best error and reduction) for the levels,
+    every point with leader_error <= ``max_leader`` when given."""
     strategies = [s for s in dict.fromkeys(r["strategy"] for r in rows)]
     out = []
     for kind, levels in (("damping", dampings), ("effort", efforts)):
         for level in levels:
             kw = {"min_damping": level} if kind == "damping" else {"max_effort": level, "effort": effort}
+            kw["max_leader"] = max_leader
             line = {"kind": kind, "level": level}
             for s in strategies:
                 p = best_point(rows, s, **kw)
