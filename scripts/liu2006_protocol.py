@@ -4,6 +4,7 @@ at equal peak effort (docs/fair-comparison.md).
 
     python3 scripts/liu2006_protocol.py --out runs/protocol_elevation             # tune, then report
     python3 scripts/liu2006_protocol.py --out runs/protocol_elevation --report    # report an existing front
+    python3 scripts/liu2006_protocol.py --out runs/protocol_trajectory --step trajectory --noise 0.05 0.1 0.3
 
 Tuning is ``fleet tune --pareto`` with the constraints of the shipped examples (dominant damping >=
 0.3 with every mode slower than 2 1/s counted, 2 % settling inside the run, peak input within 80 % of
@@ -28,7 +29,8 @@ EXPERIMENTS = {"elevation": ROOT / "experiments" / "liu2006_protocol_elevation.y
                "travel": ROOT / "experiments" / "liu2006_protocol_travel.yaml",
                "trajectory": ROOT / "experiments" / "liu2006_trajectory.yaml"}  # its strategies have their own weights
 FLAGS = ["--scalar-r", "--X0", "identity", "--dominant-rate", "2", "--max-input", "0.8"]
-EXTRA = {"trajectory": ["--allow-unsettled"]}  # a trajectory has no step to settle
+#: a trajectory has no step to settle, so nothing keeps its leader from lagging: every vehicle's error
+EXTRA = {"trajectory": ["--allow-unsettled", "--objective", "total_l2"]}
 #: the paper's reductions of the followers' error e_12 + e_23 against serial, Table 10 with the digits the
 #: extracted text lost restored so that every row sums to its printed total (docs/fair-comparison.md):
 #: elevation, nonlinear model: 1086.4 serial, 651.6 decentralized, 127.6 centralized (the text: "around
@@ -48,7 +50,7 @@ def report(front: Path, step: str, dampings: list[float], efforts: list[float], 
     """Markdown: each strategy's best point, then the reductions at equal damping, at equal peak effort
     and (``noises``) at equal input noise rms; only points whose leader error is at most ``max_leader``."""
     rows = [r for r in read_front(front) if max_leader is None or r["leader_error"] <= max_leader or r["shipped"]]
-    lines = ["| strategy | best error [deg s^0.5] | its leader's error | its damping | its peak effort [V] | "
+    lines = ["| strategy | best error objective [deg s^0.5] | its leader's error | its damping | its peak effort [V] | "
              "shipped error | front points |", "|---|---|---|---|---|---|---|"]
     for s in STRATEGIES:
         b = best_point(rows, s, max_leader=max_leader)
@@ -104,10 +106,11 @@ def reduction_figure(front: Path, step: str, path: Path) -> Path:
     axes[0].set_xlabel("dominant damping ratio at least ζ [-]")
     axes[1].set_xlabel("peak |u - u_trim| at most [V]")
     axes[1].set_xscale("log")
-    axes[0].set_ylabel("followers' error reduction against serial [%]")
+    who = "every vehicle's" if "--objective" in EXTRA.get(step, []) else "the followers'"
+    axes[0].set_ylabel("error reduction against serial [%]")
     handles, labels = axes[0].get_legend_handles_labels()
     fig.legend(handles, labels, loc="outside lower center", ncols=4, fontsize=8, frameon=False)
-    fig.suptitle(f"{step} step: reduction of the followers' L2 error, best front point of each strategy")
+    fig.suptitle(f"{step}: reduction of {who} L2 error, best front point of each strategy")
     return _save(fig, path)
 
 
