@@ -315,6 +315,7 @@ def tune_fronts(tuner: Tuner, strategies: list[str], out: Path, trials: int, sam
     front = front_rows(rows, objectives(tuner.exp))
     write_front(front, out)
     label = {"followers_l2": "followers' L2 error", "total_l2": "every vehicle's L2 error"}[tuner.objective]
-    front_figure(front, units(tuner.exp), out / "front.png", tuner.exp.name, f"{label}, sum over outputs")
+    front_figure(front, units(tuner.exp), out / "front.png", tuner.exp.name, f"{label}, sum over outputs",
+                 noise=has_noise(tuner.exp))
     write_summary(out, tuner.exp, tuner, studies, front, sampler, seed, time.perf_counter() - t0, command)
     return front
