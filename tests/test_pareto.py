@@ -107,6 +107,9 @@ def test_the_figure_has_quantities_with_units_one_marker_per_strategy_and_the_sh
     fig.canvas.draw()
     legend = fig.legends[0].get_window_extent()
     assert all(not legend.overlaps(ax.get_window_extent()) for ax in fig.axes)  # never over data
+    noisy = draw_fronts(rows, {"error": "deg*s^0.5", "input": "V"}, "synthetic", noise=True)
+    labels = [ax.get_xlabel() for ax in noisy.axes if ax.get_label() != "<colorbar>"]
+    assert len(labels) == 3 and labels[2].startswith("input noise rms") and labels[2].endswith("[V]")
 
 
 @pytest.fixture(scope="module")
