@@ -66,6 +66,7 @@ nav:
       - Controllers and estimators: controllers.md
       - Simulation: simulation.md
       - Sweeps and tuning: sweeps-tuning.md
+      - Centralized against decentralized, fairly: fair-comparison.md
       - Identification: identification.md
       - Dashboard, export and replay: dashboard-export-replay.md
       - Dashboard safety: dashboard-safety.md

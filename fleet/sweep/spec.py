@@ -43,7 +43,6 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from ..config import ConfigError, read_yaml, yaml_path
-from ..config.errors import UserError
 
 #: plant options a sweep can set (SI units as in experiment files)
 PLANT_KEYS = ("delay", "motor_lag", "seed", "encoder_counts", "input_resolution")
