@@ -1,5 +1,5 @@
 """The closed loop of the design model, summarised for reports and the console: dominant damping
-ratio and slowest time constant, for the fleet and per vehicle (issue 16 section 1).
+ratio and slowest time constant, for the fleet and per vehicle.
 
 Per vehicle: the eigenvalues of its own diagonal block of A - B K on the augmented state. For a
 block-triangular closed loop (serial and decentralized gains on a serial chain or leader-follower

@@ -1,4 +1,4 @@
-"""Sanity checks of an experiment before it flies (issue 16, section 1): scenarios that validate but
+"""Sanity checks of an experiment before it flies: scenarios that validate but
 are almost certainly not what the author meant.
 
 * **Envelope**: the output each vehicle is commanded to hold, ``trim + z_ss(t)``, leaves the vehicle
