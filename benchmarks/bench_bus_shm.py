@@ -3,7 +3,7 @@
 A bare two-process exchange on loopback, as :func:`bench_bus.exchange_floor` measures the floor: a
 ``rig`` process publishes one sample per tick (``--rate``, default 1 kHz) and waits up to one period
 for the answer; an ``echo`` process answers every sample with a new sample of the same size; no
-other work. The payload sizes are those of one tick's bundle (issue 12): N x (48-byte header +
+other work. The payload sizes are those of one tick's bundle: N x (48-byte header +
 8 n bytes), about 300 B for N = 3 and 3 KB for N = 30. Four variants per size:
 
 * link ``routed``: both processes are zenoh clients of a router in this bench process (the router

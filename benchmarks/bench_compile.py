@@ -1,4 +1,4 @@
-"""Compile work of a repeated run: "a second run of the same experiment compiles nothing" (issue 11, s. 7).
+"""Compile work of a repeated run: "a second run of the same experiment compiles nothing".
 
 Runs the same short experiments in fresh interpreter processes, twice (the first fills numba's
 and helilab's kernel caches), and prints for the second process: the number of numba compiles,

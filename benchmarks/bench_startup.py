@@ -1,4 +1,4 @@
-"""What a user waits for (issue 11 section 7): start-up of the command line and the overhead of a run.
+"""What a user waits for: start-up of the command line and the overhead of a run.
 
 Every figure is measured in this run, as wall time and as CPU time (user + system of the child,
 from ``resource.getrusage(RUSAGE_CHILDREN)``; stable on a noisy host), median of ``REPEATS`` runs:

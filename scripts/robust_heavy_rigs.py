@@ -1,4 +1,4 @@
-"""Robust (multi-model) vs nominal decentralized gains flown on heavy rigs (issue 15, part 4).
+"""Robust (multi-model) vs nominal decentralized gains flown on heavy rigs.
 
 Flies experiments/liu2006_heavy_rigs.yaml (gains designed on the book model) and
 experiments/liu2006_heavy_rigs_robust.yaml (gains designed on the model set m_h = 1.44..1.75 kg,

@@ -1,4 +1,4 @@
-"""Rough edges a new user meets at the command line (issue 16 section 2): ``fleet --version``, a
+"""Rough edges a new user meets at the command line: ``fleet --version``, a
 closed pipe (``| head``), ``fleet report`` on a compare directory, ``fleet router --listen foo``."""
 
 from __future__ import annotations

@@ -1,5 +1,4 @@
-"""The command line starts fast: help and the model/design commands import nothing they do not use
-(issue 11 sections 4 and 7), and every subcommand explains itself."""
+"""The command line starts fast: help and the model/design commands import nothing they do not use, and every subcommand explains itself."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 """Property: a mutated shipped experiment gets a clear ``fleet`` error or a successful run, within
-30 s and 2 GiB, never a traceback (issue 17 item 10). Mutations: wrong types, sign flips, NaN/inf,
+30 s and 2 GiB, never a traceback. Mutations: wrong types, sign flips, NaN/inf,
 huge values, deep nesting and YAML alias bombs at any place of the document."""
 
 from __future__ import annotations

@@ -1,5 +1,4 @@
-"""What a user who mistypes an experiment is told: the file, the YAML path and a helilab sentence
-(issue 16 section 2, issue 17 items 10 and 11), checked with the exact texts."""
+"""What a user who mistypes an experiment is told: the file, the YAML path and a helilab sentence, checked with the exact texts."""
 
 from __future__ import annotations
 

@@ -1,5 +1,4 @@
-"""Rig safety settings: merged key by key onto the vehicle type's defaults, refused when unusable
-(issue 17 item 7), and checked before anything runs (``backend.safety`` at experiment load)."""
+"""Rig safety settings: merged key by key onto the vehicle type's defaults, refused when unusable, and checked before anything runs (``backend.safety`` at experiment load)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Console tables (issue 16 section 4): one total per unit in a mixed fleet, "vs serial" only when
+"""Console tables: one total per unit in a mixed fleet, "vs serial" only when
 there is something to compare, a summary instead of a column per vehicle for large fleets."""
 
 from __future__ import annotations

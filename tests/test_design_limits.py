@@ -1,5 +1,5 @@
 """Decentralized designs report progress, stop at design.time_limit with a clear message, and can
-start from the certified LMI gain (design.start: lmi; issue 17 item 13, issue 11 section 5)."""
+start from the certified LMI gain (design.start: lmi)."""
 
 from __future__ import annotations
 

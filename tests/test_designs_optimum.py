@@ -1,4 +1,4 @@
-"""Independent checks of the decentralized optimum (issue 11 section 6): scipy's L-BFGS-B on a
+"""Independent checks of the decentralized optimum: scipy's L-BFGS-B on a
 cost written here from scipy's own Lyapunov solver cannot beat it, and scalar cases match their
 closed form."""
 

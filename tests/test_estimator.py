@@ -1,4 +1,4 @@
-"""State estimation in the controllers (issue 15 part 3): ``fleet[i].estimator: {type: kalman, ...}``.
+"""State estimation in the controllers: ``fleet[i].estimator: {type: kalman, ...}``.
 
 The filter gain is checked against scipy's discrete Riccati solver on an independently discretised
 model; the estimate against the truth of a simulated run; the bus agents against the simulator.

@@ -1,4 +1,4 @@
-"""Figures a person would rather look at than read (issue 16 section 4): a time axis under every
+"""Figures a person would rather look at than read: a time axis under every
 panel column, a legend entry for every line, no panel for outputs that never move, [-] for
 dimensionless units, a colour map and outside legends for large fleets, the abort marked; inputs
 of other units or very different levels on their own axes or as deviations from trim, and

@@ -1,4 +1,4 @@
-"""The package boundaries (issue 11 section 4): ``vehicles`` imports nothing of the project,
+"""The package boundaries: ``vehicles`` imports nothing of the project,
 ``designs`` only ``vehicles``, and the core of ``fleet`` nothing of ``fleet.bus`` (read from the
 source, function-level imports included, so no lazy import can hide a cycle)."""
 

@@ -1,4 +1,4 @@
-"""Ctrl-C during an in-process ``fleet run`` / ``fleet compare`` (issue 16 section 2): one line on
+"""Ctrl-C during an in-process ``fleet run`` / ``fleet compare``: one line on
 stderr and no traceback, exit code 130, report.json marked ``interrupted at t = ...`` and log.npz up
 to that tick. The command runs on a pseudo-terminal so that its progress bar shows when it simulates;
 SIGINT is sent once the bar is there."""

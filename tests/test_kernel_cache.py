@@ -1,4 +1,4 @@
-"""A second run of the same experiment compiles nothing (issue 11, section 7).
+"""A second run of the same experiment compiles nothing.
 
 The session fixture (conftest.py) has flown the shipped experiments once in this process, so
 numba's and helilab's kernel caches (vehicles.codecache) hold every kernel they need; a fresh

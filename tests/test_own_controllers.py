@@ -1,4 +1,4 @@
-"""Vertical-stand controllers from the papers and mixed fleets (issue 7), end to end."""
+"""Vertical-stand controllers from the papers and mixed fleets, end to end."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""``fleet rig`` says what it does (issue 16 section 2): connecting, that no router answers yet (and
+"""``fleet rig`` says what it does: connecting, that no router answers yet (and
 that it keeps trying), connected, waiting to be armed, armed for run N, finished, refused (why);
 zenoh's internal log lines stay out of a successful run's console."""
 

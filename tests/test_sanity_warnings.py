@@ -1,4 +1,4 @@
-"""Sanity warnings before a run (issue 16 section 1): a reference outside the vehicle's safety
+"""Sanity warnings before a run: a reference outside the vehicle's safety
 envelope or a segment after the end of the run is warned about on stderr, and refused with --strict."""
 
 from __future__ import annotations

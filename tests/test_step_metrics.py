@@ -1,5 +1,5 @@
 """Step metrics of the reports against python-control's step_info and a second-order system's
-analytic values (issue 11 section 6)."""
+analytic values."""
 
 from __future__ import annotations
 
