@@ -175,14 +175,14 @@ class Ascent(RampFlight):
                 "trajectory": self.trajectory}
 
 
-#: rows of a take-off's trajectory told over the bus (a log line holds at most 2000 bytes)
+#: rows of a take-off's trajectory told over the bus (in its ``airborne`` event, fleet.bus.events)
 TOLD_ROWS = 30
 
 
 def told_outcome(outcome: dict) -> dict:
-    """An :meth:`Ascent.outcome` small enough for one log line: the trajectory thinned to at most
-    :data:`TOLD_ROWS` rows (its last row kept), values rounded to 1e-3."""
-    rows = outcome["trajectory"]
+    """An :meth:`Ascent.outcome` small enough for one bus event: the trajectory's finite rows thinned to
+    at most :data:`TOLD_ROWS` rows (its last row kept), values rounded to 1e-3."""
+    rows = [row for row in outcome["trajectory"] if all(map(math.isfinite, row))]
     step = max(1, -(-len(rows) // TOLD_ROWS))
     kept = rows[::step] if not rows or (len(rows) - 1) % step == 0 else rows[::step][: TOLD_ROWS - 1] + rows[-1:]
     return {**outcome, "trajectory": [[round(v, 3) for v in row] for row in kept[:TOLD_ROWS]]}

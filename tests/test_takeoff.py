@@ -131,7 +131,7 @@ def test_a_moving_vehicle_is_not_armed(tmp_path):
     assert rest_problem(Moving(0.0, elevation_deg=5.0), cfg, vt, 0.005, absolute=False) is None
 
 
-def test_a_rig_refuses_to_arm_a_vehicle_that_moves(tmp_path):
+def test_a_rig_refuses_to_arm_a_vehicle_that_moves(tmp_path, local_bus):
     """Through the rig's own arming step: the simulated vehicle starts swinging at 20 deg/s."""
     from fleet.bus.flight import Flight
     from fleet.bus.takeoff import check_rest
@@ -145,14 +145,13 @@ def test_a_rig_refuses_to_arm_a_vehicle_that_moves(tmp_path):
     safety = SafetySupervisor(SafetyConfig.for_vehicle("tandem3dof"), exp.vehicles[0].vtype, prep.models[0],
                               exp.control_period)
 
-    class Node:
-        fleet = "f"
-
-    flight = Flight(Node(), "heli1", 0, exp, driver, safety, realtime=False)
+    node = FakeNode(exp, local_bus)
+    flight = Flight(node, "heli1", 0, exp, driver, safety, realtime=False)
     assert check_rest(flight) is None  # resting on the table
     driver.x[3] = np.radians(20.0)
     driver.sensor = driver.sensing.sensor(driver.x, exp.control_period)
     assert "heli1: not at rest: elevation_rate 20 deg/s" in check_rest(flight)
+    flight.release()
 
 
 def airborne_events(out: Path) -> dict[str, dict]:
@@ -230,17 +229,55 @@ def test_a_lockstep_bus_run_takes_off_from_rest_completes_and_lands(tmp_path):
         assert event["output"] == pytest.approx(TANDEM["landing"], abs=1.0)
 
 
+@pytest.fixture
+def local_bus():
+    """A real zenoh session (a peer with no endpoint: what it publishes reaches its own subscribers)."""
+    from fleet.bus.session import open_session
+
+    session = open_session()
+    try:
+        yield session
+    finally:
+        session.close()
+
+
 class FakeNode:
     """What :func:`fleet.bus.takeoff.take_off` and a :class:`fleet.bus.flight.Flight` use of a rig process:
-    its experiment, abort flag, statuses, log lines and control messages (a scripted queue)."""
+    its experiment, zenoh session (``session``, real), abort flag, statuses, log lines and control messages
+    (a scripted queue); :attr:`events` collects the typed events its flights publish, decoded and checked
+    as the recorder does (:func:`fleet.bus.events.read_event`)."""
 
     fleet = "f"
 
-    def __init__(self, exp, controls=()):
+    def __init__(self, exp, session, controls=()):
         import threading
 
-        self.exp, self.abort, self.abort_reason = exp, threading.Event(), "emergency stop"
-        self.controls, self.statuses, self.lines = list(controls), [], []
+        from fleet.bus.events import EventError, read_event
+        from fleet.bus.keys import vehicle_key
+        from fleet.bus.origin import Origins
+        from fleet.bus.wire import decode
+
+        self.exp, self.session, self.abort, self.abort_reason = exp, session, threading.Event(), "emergency stop"
+        self.controls, self.statuses, self.lines, self.events = list(controls), [], [], []
+        origins = Origins(self.fleet, [v.id for v in exp.vehicles], "event")
+
+        def on_event(sample):
+            try:
+                self.events.append(read_event(str(sample.key_expr), decode(sample.payload.to_bytes()), origins))
+            except EventError as exc:
+                self.events.append(exc)
+
+        self.sub = session.declare_subscriber(vehicle_key(self.fleet, "*", "event"), on_event)
+
+    def say(self, text, vehicle=None):
+        self.lines.append(text)
+
+    def told(self, count: int, timeout: float = 10.0) -> list:
+        """The events received once there are ``count`` (express samples arrive a moment after the put)."""
+        deadline = time.monotonic() + timeout
+        while len(self.events) < count and time.monotonic() < deadline:
+            time.sleep(0.01)
+        return list(self.events)
 
     def together(self):
         import contextlib
@@ -264,25 +301,28 @@ class FakeNode:
                 pass
         return Sub()
 
-    def next_control(self, wanted, run, timeout):
-        """As :meth:`fleet.bus.node.BusNode.next_control`: a wanted code of this run, or its ABORT."""
+    def next_control(self, wanted, run, timeout, check=None):
+        """As :meth:`fleet.bus.node.BusNode.next_control`: a wanted code of this run that passes ``check``
+        (received now), or its ABORT."""
         from fleet.bus.protocol import Control
 
         while self.controls:
             code, number, extra = self.controls.pop(0)
-            if (code in wanted or code == Control.ABORT) and number == run:
+            if code == Control.ABORT and number == run:
+                return code, number, extra
+            if code in wanted and number == run and not (check and check(code, extra, time.time())):
                 return code, number, extra
         return None
 
 
-def rig_flights(tmp_path, safety: dict | None = None, **backend):
+def rig_flights(tmp_path, session, safety: dict | None = None, **backend):
     from fleet.bus.flight import Flight
 
     doc = document(backend={"type": "bus", **({"safety": safety} if safety else {})})
     exp = resolve_experiment(doc, tmp_path / "x.yaml")
     prep = prepare(exp)
     cfg = SafetyConfig.resolve(exp.vehicles[0].vtype, exp.backend.safety, "x")
-    node = FakeNode(exp, backend.get("controls", ()))
+    node = FakeNode(exp, session, backend.get("controls", ()))
     flights = []
     for i in range(exp.N):
         driver = SimDriver(exp, i, prep.models[i])
@@ -299,14 +339,23 @@ def land(flights):
             f.step_landing()
 
 
-def test_a_failed_take_off_lands_every_vehicle_before_the_motors_go_off(tmp_path):
+def test_a_failed_take_off_lands_every_vehicle_before_the_motors_go_off(tmp_path, local_bus):
+    from fleet.bus.events import AirborneEvent
     from fleet.bus.protocol import Status
     from fleet.bus.takeoff import take_off
 
-    node, flights = rig_flights(tmp_path, safety={"envelope": {"elevation_rate": [-5, 5]}})
+    node, flights = rig_flights(tmp_path, local_bus, safety={"envelope": {"elevation_rate": [-5, 5]}})
     start, failure = take_off(node, flights, 7, wall_clock=False)
     assert start is None and "heli1: ascent: envelope: elevation_rate" in failure
     assert not any(code == Status.AIRBORNE for code, *_ in node.statuses)  # never told airborne
+    # every vehicle tells its failed take-off as a typed event: its own failure, or the take-off's end
+    events = node.told(3)
+    assert all(isinstance(e, AirborneEvent) for e in events) and len(events) == 3, events
+    told = {e.vehicle: e for e in events}
+    assert not any(e.airborne for e in told.values())
+    assert told["heli1"].failure.startswith("ascent: envelope: elevation_rate")
+    assert all(e.failure.startswith("ascent: envelope: elevation_rate") for e in told.values())  # (climbing alike)
+    assert told["heli1"].trajectory[0][1] == pytest.approx(REST, abs=0.1)
     for f in flights:
         f.start_landing(f"take-off: {failure}", 0, 6, Status.ABORTED)
     land(flights)
@@ -320,28 +369,32 @@ def test_a_failed_take_off_lands_every_vehicle_before_the_motors_go_off(tmp_path
     ([(2, 8, np.array([0.0]))], "no START within"),  # a START of another run does not start this one
     ([(4, 7, np.array([]))], "aborted"),  # ABORT while hovering
 ])
-def test_an_airborne_rig_without_its_start_lands(tmp_path, controls, why):
+def test_an_airborne_rig_without_its_start_lands(tmp_path, local_bus, controls, why):
     from fleet.bus.protocol import Control, Status
     from fleet.bus.takeoff import take_off
 
-    node, flights = rig_flights(tmp_path, controls=[(Control(c), n, e) for c, n, e in controls])
+    node, flights = rig_flights(tmp_path, local_bus, controls=[(Control(c), n, e) for c, n, e in controls])
     start, failure = take_off(node, flights, 7, wall_clock=False)
     assert start is None and why in failure, failure
     assert [code for code, *_ in node.statuses] == [Status.AIRBORNE] * 3  # airborne first, then no start
+    told = {e.vehicle: e for e in node.told(3) if e.airborne}
+    assert {v: e.tick for v, e in told.items()} == {vids[0]: tick for _, tick, _, vids in node.statuses}
     for f in flights:
         f.start_landing(f"take-off: {failure}", 0, 6, Status.ABORTED)
     land(flights)
     assert all(f.landed for f in flights)
 
 
-def test_an_abort_during_the_climb_stops_it(tmp_path):
+def test_an_abort_during_the_climb_stops_it(tmp_path, local_bus):
     from fleet.bus.takeoff import take_off
 
-    node, flights = rig_flights(tmp_path)
+    node, flights = rig_flights(tmp_path, local_bus)
     node.abort.set()
     start, failure = take_off(node, flights, 7, wall_clock=False)
     assert start is None and "during the take-off" in failure
     assert flights[0].ascent.i == 0  # not one period flown
+    assert [(e.airborne, e.failure, e.tick) for e in node.told(3)] == \
+        [(False, "take-off ended: emergency stop during the take-off", 0)] * 3, node.lines
 
 
 @pytest.mark.parametrize("told", [
@@ -355,21 +408,12 @@ def test_an_abort_during_the_climb_stops_it(tmp_path):
     {"heli1": ["not", "a", "mapping"]},
 ])
 def test_a_take_off_told_over_the_bus_is_checked(tmp_path, told):
-    """The trajectories rigs tell in their log lines are untrusted: anything malformed is left out."""
+    """The trajectories rigs tell in their airborne events are untrusted: anything that does not fit the
+    experiment's vehicles (their inputs) is left out."""
     from fleet.ramp import ascent_from_outcomes
 
     exp = resolve_experiment(document(), tmp_path / "x.yaml")
     assert ascent_from_outcomes(exp, told) is None
-
-
-def test_told_take_offs_are_read_from_the_rigs_lines_only():
-    from fleet.bus.takeoff import told_take_offs
-
-    lines = ['info: rig heli1: airborne: {"ascent_s": 2.9, "trajectory": []}',
-             'info: agent heli2: airborne: {"ascent_s": 1.0}',  # not a rig
-             'rig heli3: ABORTED: airborne: {"ascent_s": 1.0}',  # not an info line
-             'info: rig heli2: airborne: {not json']
-    assert told_take_offs(lines) == {"heli1": {"ascent_s": 2.9, "trajectory": []}}
 
 
 def test_a_batch_of_runs_takes_off_like_the_simulator(tmp_path):

@@ -15,7 +15,7 @@ from typing import TYPE_CHECKING
 
 
 from .drivers import Driver, DriverError
-from .events import SafetyEvent, event_payload
+from .events import AirborneEvent, SafetyEvent, event_payload
 from .keys import vehicle_key
 from .protocol import Outbox, Status
 from .rigrun import RigRun, TruthBatcher, truth_batch
@@ -142,7 +142,7 @@ class Flight:
             self.landing = (reason, k, code, status, t_trigger)
             if status != Status.DONE:
                 self.node.status(status, k, reason, [self.vid])
-            self._tell(self._event("landing"))
+            self.tell(self._event("landing"))
             try:
                 self.descent = Descent(self.safety, self.driver)
             except DriverError as exc:
@@ -180,13 +180,13 @@ class Flight:
             u_before_off=[finite(v) or 0.0 for v in u][:16] if isinstance(u, list) else None,
             driver=str(out["driver"])[:500] if out.get("driver") else None)
 
-    def _tell(self, event: SafetyEvent) -> None:
-        """``event`` on the vehicle's ``event`` key (a bus error must not stop the landing)."""
+    def tell(self, event: SafetyEvent | AirborneEvent) -> None:
+        """``event`` on the vehicle's ``event`` key (a bus error must not stop the take-off or the landing)."""
         try:
             if self.event_out is not None:
                 self.event_out.send(event_payload(event), tick=event.tick, t_sim=event.tick * self.Ts)
         except Exception as exc:  # noqa: BLE001 - the descent goes on whatever the bus does
-            self.node.say(f"safety event not sent: {type(exc).__name__}: {exc}", self.vid)
+            self.node.say(f"{event.kind} event not sent: {type(exc).__name__}: {exc}", self.vid)
 
     def _landed(self, outcome: dict) -> None:
         """The outcome printed (one JSON line per vehicle) and sent as a typed ``safe_state`` event; a
@@ -200,7 +200,7 @@ class Flight:
         except OSError:  # the log's disk may be full: the bus event below still carries it
             pass
         event = self._event("safe_state", outcome, t_safe)
-        self._tell(event)
+        self.tell(event)
         text = f"rig {self.vid}: landed ({reason}), descent {event.descent_s or 0.0:.2f} s" + \
             ("" if event.landed else ", not down: " + (event.driver or "descent ended before the landing height"))
         if status == Status.DONE:

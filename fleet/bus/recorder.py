@@ -281,9 +281,10 @@ def _stats(values: np.ndarray) -> dict | None:
 
 class Recorder(TruthTable):
     """A :class:`TruthTable` fed by the bus, mirrored into ``workdir/truth.chunks``; it also keeps
-    each vehicle's last typed safety event of each kind (:mod:`fleet.bus.events`, checked for
-    origin like ``truth``), which its log carries as ``meta["safety_events"]``:
-    ``{vehicle: {"landing": {...}, "safe_state": {...}}}``."""
+    each vehicle's last typed event of each kind (:mod:`fleet.bus.events`, checked for origin like
+    ``truth``): the safety events, which its log carries as ``meta["safety_events"]``
+    (``{vehicle: {"landing": {...}, "safe_state": {...}}}``), and the ``airborne`` ones in
+    :attr:`take_offs` (``{vehicle: {...}}``, from which the supervisor logs the take-off)."""
 
     def __init__(self, session: zenoh.Session, fleet: str, exp: Experiment, x0_design: list[np.ndarray],
                  workdir: Path, run_info: dict, sync_period: float = SYNC_PERIOD):
@@ -294,6 +295,7 @@ class Recorder(TruthTable):
         self.origins = Origins(fleet, [v.id for v in exp.vehicles], "truth")
         self.event_origins = Origins(fleet, [v.id for v in exp.vehicles], "event")
         self.events: dict[str, dict[str, dict]] = {}
+        self.take_offs: dict[str, dict] = {}
         self.subs = [session.declare_subscriber(vehicle_key(fleet, "*", "truth"), self._on_truth),
                      session.declare_subscriber(vehicle_key(fleet, "*", "event"), self._on_event)]
 
@@ -314,7 +316,10 @@ class Recorder(TruthTable):
             self.drops.drop(exc.reason, str(exc))
             return
         with self.lock:
-            self.events.setdefault(event.vehicle, {})[event.kind] = event.model_dump(exclude_none=True)
+            if event.kind == "airborne":
+                self.take_offs[event.vehicle] = event.model_dump(exclude_none=True)
+            else:
+                self.events.setdefault(event.vehicle, {})[event.kind] = event.model_dump(exclude_none=True)
 
     def log(self, status: str, message: str, mode: str) -> RunLog:
         log = super().log(status, message, mode)

@@ -5,13 +5,15 @@ Every vehicle of the rig that rests flies :class:`fleet.ramp.Ascent` (its own lo
 descent's mirror: the first output ramped from the resting value to trim at ``ascent_rate``, the
 command inside the input envelope, the state checked against the envelope every period; the
 experiment's controller is not running, so its integrators stay at zero). A vehicle that starts at
-trim has nothing to fly. The rig then reports AIRBORNE for each vehicle (``tick``: the periods its
-take-off took) and, paced by the wall clock (realtime, or a real plant), hovers at trim with the same
-regulator until the START's tick 0 is due; a lockstep simulated rig waits with its plant frozen (no
-time passes), which is what the in-process simulator does (:mod:`fleet.sim.ascent`). A take-off that
-fails (envelope, not airborne in time), an ABORT, a signal, the supervisor leaving the bus, or no
-START within ``hold_timeout`` of being airborne: :func:`take_off` returns why, and the rig lands every
-vehicle by its descent.
+trim has nothing to fly. Each vehicle's take-off, once over, is told as a typed ``airborne`` event on
+its own event key (:class:`fleet.bus.events.AirborneEvent`: its outcome and trajectory; a failed one
+says why), which the supervisor's recorder receives and checks for origin. The rig then reports
+AIRBORNE for each vehicle (``tick``: the periods its take-off took) and, paced by the wall clock
+(realtime, or a real plant), hovers at trim with the same regulator until the START's tick 0 is due;
+a lockstep simulated rig waits with its plant frozen (no time passes), which is what the in-process
+simulator does (:mod:`fleet.sim.ascent`). A take-off that fails (envelope, not airborne in time), an
+ABORT, a signal, the supervisor leaving the bus, or no START within ``hold_timeout`` of being airborne:
+:func:`take_off` returns why, and the rig lands every vehicle by its descent.
 """
 
 from __future__ import annotations
@@ -21,31 +23,17 @@ import math
 import time
 from typing import TYPE_CHECKING
 
-from ..ramp import Ascent, rest_problem, told_outcome
-from .protocol import INFO, Control, Status, start_check
+from pydantic import ValidationError
 
-#: what a rig's log line telling its take-off starts with (after ``info: rig <id>: ``), then the outcome as JSON
-AIRBORNE_LINE = "airborne: "
+from ..ramp import Ascent, rest_problem, told_outcome
+from .events import MAX_TEXT, AirborneEvent
+from .protocol import Control, Status, start_check
 
 if TYPE_CHECKING:
     import numpy as np
 
     from .flight import Flight
     from .rig import RigProcess
-
-
-def told_take_offs(lines: list[str]) -> dict:
-    """The take-offs the rigs told in the run's log lines (vehicle id -> outcome, JSON not yet checked)."""
-    told = {}
-    for line in lines:
-        head, _, rest = line.partition(f": {AIRBORNE_LINE}")
-        if not rest or not head.startswith(f"{INFO}rig "):
-            continue
-        try:
-            told[head[len(f"{INFO}rig "):]] = json.loads(rest)
-        except ValueError:
-            continue
-    return told
 
 
 def check_rest(flight: "Flight") -> str | None:
@@ -92,7 +80,7 @@ def _take_off(node: "RigProcess", flights: list["Flight"], run: int, wall_clock:
     t0, passes = time.monotonic(), 0
     while climbing:
         if node.abort.is_set():
-            return None, f"{node.abort_reason} during the take-off"
+            return _failed(node, climbing, f"{node.abort_reason} during the take-off")
         # a real plant cannot wait: the vehicles already airborne hover while the others climb
         hovering = [f for f in flights if f.ascent is not None and f.ascent.airborne] if wall_clock else []
         with node.together():  # the simulated plants of the pass advance in one call
@@ -100,22 +88,54 @@ def _take_off(node: "RigProcess", flights: list["Flight"], run: int, wall_clock:
                 f.ascent.step()
             reason = _hover(flights, hovering)
         if reason:
-            return None, reason
+            return _failed(node, climbing, reason)
         failed = [f for f in climbing if f.ascent.failure]
         if failed:
-            return None, "; ".join(f"{f.vid}: {f.ascent.failure}" for f in failed)
+            return _failed(node, climbing, "; ".join(f"{f.vid}: {f.ascent.failure}" for f in failed))
+        for f in climbing:
+            if f.ascent.airborne:
+                tell_take_off(node, f)
         climbing = [f for f in climbing if not f.ascent.airborne]
         passes += 1
         if wall_clock:
             _sleep_until_mono(t0 + passes * Ts)
     for f in flights:
         periods = round(f.ascent.airborne_at / Ts) if f.ascent is not None else 0  # (not the hover after it)
-        if f.ascent is not None:
-            event = {"event": "airborne", "vehicle": f.vid, **f.ascent.outcome()}
-            print(json.dumps(event), flush=True)  # the trajectory in the rig's log, as the descent's
-            node.info(f"{AIRBORNE_LINE}{json.dumps(told_outcome(f.ascent.outcome()))}", f.vid)
         node.status(Status.AIRBORNE, periods, vehicles=[f.vid])
     return _wait_for_start(node, flights, run, wall_clock, Ts)
+
+
+def _failed(node: "RigProcess", climbing: list["Flight"], reason: str) -> tuple[None, str]:
+    """The take-off failed (``reason``): every vehicle still climbing tells so; the rig lands them all."""
+    for f in climbing:
+        tell_take_off(node, f, f"take-off ended: {reason}")
+    return None, reason
+
+
+def tell_take_off(node: "RigProcess", flight: "Flight", ended: str | None = None) -> None:
+    """The take-off of ``flight`` is over (airborne, failed, or ``ended`` by the take-off's failure):
+    its outcome printed as one JSON line (the rig's own log, as the descent's), a typed ``airborne``
+    event on the vehicle's event key (:class:`fleet.bus.events.AirborneEvent`: what the supervisor
+    logs), and, airborne, a line for people on its log key. Telling never stops a take-off or a landing."""
+    outcome = flight.ascent.outcome()
+    failure = outcome["failure"] or (None if outcome["airborne"] else ended or "take-off ended")
+    try:
+        print(json.dumps({"event": "airborne", "vehicle": flight.vid, **outcome, "failure": failure}), flush=True)
+    except OSError:  # the log's disk may be full: the bus event below still carries it
+        pass
+    told = told_outcome(outcome)
+    try:
+        event = AirborneEvent(kind="airborne", vehicle=flight.vid, airborne=told["airborne"],
+                              failure=failure[:MAX_TEXT] if failure else None,
+                              tick=round(told["ascent_s"] / flight.Ts), ascent_s=told["ascent_s"],
+                              rest=told["rest"], trim=told["trim"], trajectory=told["trajectory"])
+    except ValidationError as exc:
+        node.say(f"airborne event not sent: {str(exc).splitlines()[0]}", flight.vid)
+        return
+    flight.tell(event)
+    if event.airborne:
+        node.info(f"airborne after {event.ascent_s:.2f} s, from {event.rest:.4g} to trim {event.trim:.4g}",
+                  flight.vid)
 
 
 def _hover(flights: list["Flight"], airborne: list["Flight"]) -> str | None:
