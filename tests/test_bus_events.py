@@ -18,7 +18,8 @@ from test_bus_forgery import lab, wait  # noqa: F401  (the secured router fixtur
 from test_export import run_folder
 
 from fleet.bus import wire
-from fleet.bus.events import MAX_EVENT, EventError, SafetyEvent, decode_event, event_payload
+from fleet.bus.events import (MAX_AIRBORNE, MAX_EVENT, MAX_ROWS, AirborneEvent, EventError, SafetyEvent, decode_event,
+                               event_payload)
 from fleet.bus.recorder import Recorder
 from fleet.dashboard.bus_tap import BusTap
 from fleet.dashboard.log_view import state
@@ -122,3 +123,101 @@ def test_any_payload_on_an_event_key_is_an_event_or_an_event_error(raw):
     except EventError:
         return
     assert ev.vehicle == "heli1"
+
+
+def airborne(vehicle: str, rows: int = 5, **fields) -> dict:
+    """An ``airborne`` document: a take-off of ``rows`` rows [t, elevation deg, V_f, V_b] from -27.5 deg."""
+    trajectory = [[round(0.1 * k, 3), -27.5 + k, 0.7, 0.7] for k in range(rows)]
+    return {"kind": "airborne", "vehicle": vehicle, "airborne": True, "tick": 580, "ascent_s": 2.9, "rest": -27.5,
+            "trim": 0.0, "trajectory": trajectory, **fields}
+
+
+def raw_event(document: dict | str, vehicle: str, index: int) -> bytes:
+    """An EVENT message carrying ``document`` (JSON, or text as it is) whose header names ``vehicle``."""
+    raw = (document if isinstance(document, str) else json.dumps(document)).encode()
+    words = np.frombuffer(raw + bytes(-len(raw) % 8), "<f8")
+    return wire.encode_fields(wire.Kind.EVENT, words, index, wire.vehicle_hash(vehicle), 1, 0, 0.0, 0)
+
+
+def test_airborne_events_are_checked_against_their_schema_and_their_own_bound():
+    good = raw_event(airborne("heli1"), "heli1", 0)
+    told = decode_event(wire.decode(good), "heli1", 0)
+    assert isinstance(told, AirborneEvent) and told.trajectory[1] == [0.1, -26.5, 0.7, 0.7]
+    padded = json.dumps(airborne("heli1")) + " " * (MAX_EVENT + 100)  # over the safety events' bound, not its own
+    assert decode_event(wire.decode(raw_event(padded, "heli1", 0)), "heli1", 0).airborne
+    bad = {
+        "schema": [airborne("heli1", rows=MAX_ROWS + 1),  # too many rows
+                   airborne("heli1", trajectory=[[0.0, -27.5]]),  # a row without inputs
+                   airborne("heli1", trajectory=[[0.0] * 19]),  # more inputs than any vehicle's
+                   airborne("heli1", trajectory=[[0.0, float("nan"), 0.7, 0.7]]),  # not finite
+                   airborne("heli1", trajectory="[[0, -27.5, 0.7, 0.7]]"),  # not a list
+                   airborne("heli1", tick=-1), airborne("heli1", ascent_s=-2.9), airborne("heli1", airborne="yes!"),
+                   airborne("heli1", failure="x" * 501), airborne("heli1", rows=2, trim=float("inf")),
+                   airborne("heli1", extra=1), airborne("heli1", kind="takeoff"), {"kind": "airborne"},
+                   "[" * 5000 + "]" * 5000],  # nested past the parser's recursion limit
+        "oversized": [json.dumps(airborne("heli1")) + " " * MAX_AIRBORNE,  # over its own bound
+                      json.dumps(event_doc := event("heli1").model_dump(exclude_none=True)) + " " * MAX_EVENT],
+        "header-vehicle": [airborne("heli2")],
+    }
+    assert event_doc["kind"] == "safe_state"
+    for reason, documents in bad.items():
+        for doc in documents:
+            with pytest.raises(EventError) as caught:
+                decode_event(wire.decode(raw_event(doc, "heli1", 0)), "heli1", 0)
+            assert caught.value.reason == reason, (reason, str(doc)[:80], caught.value)
+    # the bound holds every document the schema admits (a rig never has to thin what it tells)
+    widest = -1.2345678901234567e-300
+    largest = AirborneEvent(**airborne("\x01" * 64, tick=10**9, ascent_s=-widest, rest=widest, trim=widest,
+                                       trajectory=[[widest] * 18] * MAX_ROWS, failure="\x01" * 500))
+    assert MAX_EVENT < 8 * event_payload(largest).size <= MAX_AIRBORNE
+    with pytest.raises(ValueError):
+        AirborneEvent(**airborne("heli1", tick=10**9 + 1))
+
+
+def test_a_rig_cannot_forge_another_vehicle_s_take_off(lab, tmp_path):  # noqa: F811
+    """rig1 (heli1's identity) tells heli2's take-off: as the old log text on its own log key, and as
+    airborne events on its own event key naming heli2 in the header or the document. The recorder keeps
+    heli1's genuine take-off only, counts each forgery, and the supervisor's take-off log holds only it."""
+    from fleet.bus.supervisor import BusPlan, Supervisor
+
+    exp, _, _, sessions = lab
+    prep = prepare(exp)
+    rig, ctl = sessions["rig"], sessions["controller"]
+    recorder = Recorder(ctl, exp.name, exp, [m.x0 for m in prep.models], tmp_path / "rec", {"fleet": exp.name})
+    supervisor = Supervisor(exp, "serial", np.zeros((2, 6)), prep.models, BusPlan(), tmp_path / "sup")
+    logs = ctl.declare_subscriber(f"helilab/{exp.name}/*/log", supervisor._on_log)
+    tap = BusTap(ctl, exp.name)
+    key = f"helilab/{exp.name}/heli1/event"
+    try:
+        first = raw_event(airborne("heli1", rows=3), "heli1", 0)
+        assert wait(lambda: rig.put(key, first) or "heli1" in recorder.take_offs), "the recorder never heard heli1"
+        forged = airborne("heli2", rows=8, trajectory=[[0.1 * k, 40.0, 4.5, 4.5] for k in range(8)])
+        old_text = f"info: rig heli2: airborne: {json.dumps(forged)}"
+        rig.put(f"helilab/{exp.name}/heli1/log", old_text)  # the text the supervisor used to parse
+        rig.put(key, raw_event(forged, "heli2", 1))  # header for heli2 on heli1's key
+        crc = raw_event(forged, "heli2", 0)  # heli1's index, heli2's CRC
+        rig.put(key, crc)
+        rig.put(key, raw_event(forged, "heli1", 0))  # header for heli1, document for heli2
+        rig.put(f"helilab/{exp.name}/heli2/event", raw_event(forged, "heli2", 1))  # not its key: the router
+        rig.put(key, raw_event(airborne("heli1", rows=MAX_ROWS + 1), "heli1", 0))  # malformed
+        rig.put(key, raw_event(json.dumps(airborne("heli1")) + " " * MAX_AIRBORNE, "heli1", 0))  # oversized
+        rig.put(key, raw_event(airborne("heli1", rows=6), "heli1", 0))  # genuine, the last
+        assert wait(lambda: len(recorder.take_offs.get("heli1", {}).get("trajectory", ())) == 6), recorder.take_offs
+        assert wait(lambda: any("airborne: {" in line for line in supervisor.reasons)), supervisor.reasons
+        assert set(recorder.take_offs) == {"heli1"} and recorder.events == {}
+        assert recorder.drops.counts == {"header-index": 1, "header-crc": 1, "header-vehicle": 1, "schema": 1,
+                                         "oversized": 1}, recorder.drops.counts
+        log = recorder.log("completed", "", "lockstep")
+        ascent = {v.id: {"ascent_s": 2.9, "airborne": True} for v in exp.vehicles}  # their AIRBORNE statuses
+        supervisor.log_take_off(log, ascent, recorder)
+        assert log.meta["ascent"] == ascent and "safety_events" in log.meta and not log.meta["safety_events"]
+        elevation = np.degrees(log.ascent.x[:, :, 0])
+        told = ~np.isnan(elevation)
+        assert told[:, 0].sum() == 6 and not told[:, 1:].any()  # heli2's forged climb is nowhere
+        np.testing.assert_allclose(elevation[told[:, 0], 0], [-27.5 + k for k in range(6)])
+        with tap.lock:  # the dashboard takes a genuine take-off without counting it as bad
+            assert tap.drops.counts.get("schema", 0) == 1 and all(v.safe is None for v in tap.vehicles.values())
+    finally:
+        tap.close()
+        logs.undeclare()
+        recorder.close()

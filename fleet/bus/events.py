@@ -38,7 +38,9 @@ from .origin import Origins
 from .wire import Kind, Message, vehicle_hash
 
 MAX_EVENT = 4096  # bytes of one landing or safe_state document
-MAX_AIRBORNE = 16384  # bytes of one airborne document (its trajectory: a real take-off's is about 1 KB)
+#: bytes of one airborne document: every document its schema admits fits (the largest, about 17 KB: 30 rows
+#: of 18 numbers of 24 characters, 500 escaped characters of failure); a real take-off's is about 1.2 KB
+MAX_AIRBORNE = 20480
 MAX_TEXT = 500  # characters of a reason or driver message
 MAX_INPUTS = 16  # inputs of one vehicle an event may carry
 MAX_ROWS = TOLD_ROWS  # rows of an airborne event's trajectory
@@ -77,7 +79,7 @@ class AirborneEvent(Spec):
     vehicle: VehicleId
     airborne: bool  # false: the take-off failed (``failure`` says why) and the vehicle lands
     failure: Text | None = None
-    tick: Annotated[int, Field(ge=0)]  # control periods the take-off took (airborne), or flew (failed)
+    tick: Annotated[int, Field(ge=0, le=10**9)]  # control periods the take-off took (airborne), or flew (failed)
     ascent_s: Seconds
     rest: float  # the first output at rest, where the take-off began
     trim: float  # the first output at trim, its target
