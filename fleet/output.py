@@ -28,9 +28,10 @@ ascent_s       (N,)             each vehicle's take-off, s (0: started at trim)
 =============  ===============  =================================================================
 
 Bus runs keep each rig's take-off time in ``meta["ascent"]`` (``ascent_s``, from its AIRBORNE status)
-and fill the ``ascent_*`` arrays from the trajectories the rigs tell (:func:`fleet.ramp.told_outcome`):
-a row every 0.1 s at most (30 rows), the first output and the inputs only (the other states NaN);
-the whole trajectory is in each rig's own log (its ``airborne`` event).
+and fill the ``ascent_*`` arrays from the trajectories the rigs tell in their typed ``airborne`` events
+(:class:`fleet.bus.events.AirborneEvent`, :func:`fleet.ramp.told_outcome`): a row every 0.1 s at most
+(30 rows), the first output and the inputs only (the other states NaN); the whole trajectory is in
+each rig's own log (its ``airborne`` JSON line).
 """
 
 from __future__ import annotations
