@@ -215,8 +215,10 @@ def test_a_rig_cannot_forge_another_vehicle_s_take_off(lab, tmp_path):  # noqa: 
         told = ~np.isnan(elevation)
         assert told[:, 0].sum() == 6 and not told[:, 1:].any()  # heli2's forged climb is nowhere
         np.testing.assert_allclose(elevation[told[:, 0], 0], [-27.5 + k for k in range(6)])
-        with tap.lock:  # the dashboard takes a genuine take-off without counting it as bad
-            assert tap.drops.counts.get("schema", 0) == 1 and all(v.safe is None for v in tap.vehicles.values())
+        # the dashboard takes a genuine take-off without counting it as bad (only the malformed one)
+        assert wait(lambda: tap.drops.counts.get("schema", 0) == 1), tap.drops.counts
+        with tap.lock:
+            assert tap.drops.counts["schema"] == 1 and all(v.safe is None for v in tap.vehicles.values())
     finally:
         tap.close()
         logs.undeclare()
