@@ -443,3 +443,25 @@ def test_an_ascent_that_does_not_get_airborne_in_time_aborts(tmp_path):
     log, report = run_strategy(exp, prepare(exp), "serial", progress=False)
     assert report["status"].startswith("aborted: take-off: heli1: ascent: not airborne 2.3"), report["status"]
     assert "trim 0" in report["status"]
+
+
+def test_a_rebuilt_report_and_log_keep_the_take_off(tmp_path):
+    """``fleet report DIR`` reads the take-off's arrays back from log.npz (bounded like the others):
+    the rebuilt report keeps its ``ascent`` section and the rewritten log its ``ascent_*`` arrays."""
+    (tmp_path / "x.yaml").write_text(yaml.safe_dump(document(duration=1.0)))
+    out = tmp_path / "out"
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    for args in (["run", str(tmp_path / "x.yaml"), "--out", str(out), "--quiet"], ["report", str(out)]):
+        done = subprocess.run([sys.executable, "-m", "fleet.cli", *args], capture_output=True, text=True, env=env,
+                              timeout=300, check=False)
+        assert done.returncode == 0, done.stderr
+        if args[0] == "run":
+            original = json.loads((out / "report.json").read_text())
+            with np.load(out / "log.npz") as npz:
+                flown = {name: npz[name] for name in npz.files if name.startswith("ascent_")}
+    rebuilt = json.loads((out / "report.json").read_text())
+    assert original["ascent"]["seconds"] and rebuilt["ascent"] == original["ascent"]
+    with np.load(out / "log.npz") as npz:
+        assert sorted(flown) == ["ascent_s", "ascent_t", "ascent_u", "ascent_x", "ascent_z"]
+        for name, values in flown.items():
+            np.testing.assert_array_equal(npz[name], values)

@@ -11,6 +11,7 @@ from pathlib import Path
 from ..config.errors import UsageError
 from ..sweep import ENGINES
 from .common import fail, out_dir, say
+from .sweep import add_scheduler, security_of
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -68,7 +69,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "earlier serial study with the same --seed); local: trials in parallel on a Dask LocalCluster; "
                    "dask: on an existing cluster (--scheduler). In parallel the sampler sees the running trials, "
                    "so the sequence of trials differs from the serial one")
-    p.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="address of a running Dask scheduler (--engine dask)")
+    add_scheduler(p)
     p.add_argument("--workers", type=int, metavar="N", help="local engine: worker processes (default: one per core)")
     p.add_argument("--batch", type=int, default=1, metavar="M",
                    help="trials per task: their runs are simulated together (default 1)")
@@ -102,7 +103,7 @@ def run(args: argparse.Namespace) -> int:
     from ..sweep.figures import convergence_figure
     from ..sweep.scenarios import build_scenarios
     from ..sweep.spec import load_sweep
-    from ..sweep.tune import PENALTY, Constraints, Space, Tuner, run_study, with_weights
+    from ..sweep.tune import PENALTY, Constraints, Space, Tuner, run_study, scored, with_weights
     from ..sweep.write import write_json, write_yaml
 
     exp = load_experiment(args.experiment)
@@ -114,9 +115,10 @@ def run(args: argparse.Namespace) -> int:
     if args.batch < 1:
         raise UsageError("--batch must be at least 1")
     if args.engine == "dask" and not args.scheduler:
-        raise UsageError("--engine dask needs --scheduler tcp://HOST:PORT")
+        raise UsageError("--engine dask needs --scheduler tls://HOST:PORT")
     if args.scheduler:
         args.engine = "dask"
+    security = security_of(args) if args.scheduler else None
     groups = groups_of(args, names)
     out = out_dir(args.out)
     constraints = Constraints(args.min_damping, args.dominant_rate, args.max_settling, not args.allow_unsettled,
@@ -129,19 +131,19 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     for group in groups:
         study = run_study(tuner, group, args.trials, storage, args.sampler, args.seed, progress=not args.quiet,
-                          engine=args.engine, scheduler=args.scheduler, workers=args.workers, batch=args.batch)
+                          engine=args.engine, scheduler=args.scheduler, workers=args.workers, batch=args.batch,
+                          security=security)
         studies[group.name] = study
-        best = study.best_trial
-        start = next((t for t in study.trials if t.user_attrs.get("start")), study.trials[0])
+        best, start = scored(tuner, group, study, out / "study.db")  # what this process did not score, scored again
         weights = tuner.space.weights(best.params)
         doc = with_weights(doc, group.strategies, weights, args.X0)
         summary[group.name] = {
             "strategies": group.strategies, "trials": len(study.trials),
             "feasible_trials": sum(1 for t in study.trials if t.value is not None and t.value < PENALTY),
             "best_value": best.value, "best_feasible": best.value < PENALTY, "best_trial": best.number,
-            "start_value": start.value, "start_feasible": start.value is not None and start.value < PENALTY,
+            "start_value": start.value, "start_feasible": start.value < PENALTY,
             "weights": {t: {"Q": w[0], "R": w[1]} for t, w in weights.items()},
-            "best": best.user_attrs.get("details"), "start": start.user_attrs.get("details"),
+            "best": best.details, "start": start.details,
         }
     seconds = time.perf_counter() - t0
     command = "fleet tune " + " ".join(sys.argv[2:]) if sys.argv[1:2] == ["tune"] else "fleet tune (API)"
