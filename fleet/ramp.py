@@ -22,11 +22,15 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .config.safety import SafetyConfig
 from .units import display_factor
+
+if TYPE_CHECKING:
+    from .runlog import AscentLog
 
 TRAJECTORY_PERIOD = 0.1  # s between the samples of a ramp kept in its outcome
 

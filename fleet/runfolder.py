@@ -17,7 +17,6 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 import vehicles
-from vehicles.errors import UserError
 
 from .config import ConfigError
 from .config.experiment import MAX_RATE

@@ -55,7 +55,6 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from vehicles import ModelError, VehicleType
-from vehicles.errors import UserError
 
 from ..config import ConfigError
 from ..experiment import ExperimentError, load_experiment
