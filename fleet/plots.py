@@ -28,12 +28,11 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 from .experiment import Experiment  # noqa: E402
 from .report import commands  # noqa: E402
+from .style import COMMAND, INPUT_LINESTYLES, LIMIT, REFERENCE, STOP, strategy_style, vehicle_color  # noqa: E402
 from .units import display_factor  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-COLORS = plt.get_cmap("tab10").colors
-STRATEGY_STYLE = {"serial": ":", "decentralized": "--", "centralized": "-"}
 #: an output whose range stays below this fraction of the largest excited output's range is not drawn
 UNEXCITED = 1e-6
 #: fleets larger than this get colours from a colour map and their legends outside the axes
@@ -43,7 +42,7 @@ FLAT = 0.05
 
 
 def _color(i: int, n: int = 1):
-    return plt.get_cmap("viridis")(i / max(n - 1, 1)) if n > MANY else COLORS[i % len(COLORS)]
+    return plt.get_cmap("viridis")(i / max(n - 1, 1)) if n > MANY else vehicle_color(i)
 
 
 def _unit(unit: str) -> str:
@@ -57,28 +56,50 @@ def _pair(exp: Experiment, i: int) -> str:
     return f"e({'+'.join(sources)}->{exp.vehicles[i].id})"
 
 
-def _legend(ax, n_lines: int, many: bool, fontsize: float = 8) -> None:
-    """Legend inside the axes, or to its right for large fleets."""
-    if not ax.get_legend_handles_labels()[0]:
-        return
-    if many:
-        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=6, ncol=max(1, -(-n_lines // 16)),
-                  borderaxespad=0.0)
-    else:
-        ax.legend(loc="best", fontsize=fontsize, ncol=2 if n_lines > 3 else 1)
-
-
 def _status(status: str, width: int = 70) -> str:
-    """A run's status short enough for a title or a legend entry (an abort can name every rig's reason)."""
+    """A run's status short enough for a title (an abort can name every rig's reason)."""
     return textwrap.shorten(status, width, placeholder=" ...")
 
 
+def _legend_outside(ax, twin=None, many: bool = False) -> None:
+    """The legend of a panel (and its twin right axis) to the right of the axes, never over data; with a
+    twin, each entry says which axis its curve uses."""
+    handles = [h for h in ax.get_lines() + [c for c in ax.collections if c.get_label()]
+               if not h.get_label().startswith("_")]
+    labels = [h.get_label() for h in handles]
+    if twin is not None:
+        right = [h for h in twin.get_lines() if not h.get_label().startswith("_")]
+        labels = [lb if h.get_gid() == "marker" else f"{lb} (left axis)" for h, lb in zip(handles, labels)]
+        labels += [f"{h.get_label()} (right axis)" for h in right]
+        handles = handles + right
+    if not handles:
+        return
+    ncol = max(1, -(-len(handles) // 16))
+    ax.legend(handles, labels, loc="upper left", bbox_to_anchor=(1.13 if twin is not None else 1.01, 1.0),
+              borderaxespad=0.0, fontsize=6 if many else 7, ncol=ncol)
+
+
+def _marker(line):
+    """Tag a vertical marker line (stop, clock start): it belongs to no y axis."""
+    line.set_gid("marker")
+    return line
+
+
 def _mark_stop(axes, log) -> None:
-    """A vertical line where a run that did not complete stopped, labelled with its status (once)."""
+    """A vertical line where a run that did not complete stopped (its reason goes in the footnote)."""
     if log.completed or log.t.size == 0:
         return
     for n, ax in enumerate(axes):
-        ax.axvline(log.t[-1], color="red", lw=1.2, ls="-", alpha=0.8, label=_status(log.status) if n == 0 else None)
+        _marker(ax.axvline(log.t[-1], color=STOP, lw=1.2, ls="-", alpha=0.8,
+                               label=f"run stopped (t = {log.t[-1]:.3f} s)" if n == 0 else "_stop"))
+
+
+def _footnote(fig, log) -> None:
+    """The full reason of a run that did not complete, wrapped, under the panels."""
+    if log.completed:
+        return
+    fig.text(0.01, 0.005, textwrap.fill(f"{log.status}" + (f" - {log.message}" if log.message else ""), 180),
+             fontsize=7, va="bottom", ha="left", color=STOP)
 
 
 def _span(values: np.ndarray) -> float:
@@ -109,19 +130,30 @@ def _align_zero(*axes) -> None:
             ax.set_ylim(-fl * scale, fu * scale)
 
 
-def run_figure(exp: Experiment, strategy: str, log, path: Path) -> Path:
+#: a run whose action (reference changes and errors above SETTLED of their peak) fills less than this
+#: share of the run gets a second column zoomed on it
+SHORT = 0.4
+#: an error below this fraction of its peak counts as settled
+SETTLED = 0.02
+#: an input whose wiggle around its TAU-second mean exceeds this fraction of the mean's range is noisy
+NOISY = 0.05
+TAU = 0.1
+#: what ``fleet plot --what`` can pick
+KINDS = ("outputs", "errors", "inputs", "states")
+
+
+def run_figure(exp: Experiment, strategy: str, log, path: Path, what=None, window=None) -> Path:
     """Outputs vs commands, tracking errors, inputs and extra states of one run, saved as PNG."""
-    return _save(build_run_figure(exp, strategy, log), path)
+    return _save(build_run_figure(exp, strategy, log, what, window), path)
 
 
-def compare_figure(exp: Experiment, logs: dict, channel: int, path: Path) -> Path:
+def compare_figure(exp: Experiment, logs: dict, channel: int, path: Path, window=None) -> Path:
     """One output of every vehicle under every strategy (overlay), saved as PNG."""
-    return _save(build_compare_figure(exp, logs, channel), path)
+    return _save(build_compare_figure(exp, logs, channel, window), path)
 
 
 def _save(fig, path: Path) -> Path:
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=110, bbox_inches="tight", format="png")
     plt.close(fig)
     return path
 
@@ -158,96 +190,265 @@ def input_panels(exp: Experiment, log) -> list[tuple[str, list[tuple[int, int]],
     return panels
 
 
-def build_run_figure(exp: Experiment, strategy: str, log):
-    """The :func:`run_figure` as a matplotlib Figure."""
-    leader = exp.vehicles[0].vtype
-    shown = excited_channels(exp, [log])
-    extra = [k for k in leader.angle_states if k not in leader.output_states]
-    panels = input_panels(exp, log)
-    rows = len(shown) + len(panels)
-    many = exp.N > MANY
-    mixed = len({(k, _axis_key(v.vtype, k)) for v in exp.vehicles for k in shown}) > len(shown)
-    fig, axes = plt.subplots(rows, 2, figsize=(14 if many or mixed else 12, 2.6 * rows), sharex=True, squeeze=False)
-    c = commands(exp, log.r, log.z)
-    offset = output_offsets(exp)
-    serial = exp.topology_name == "serial"
-    ascent = getattr(log, "ascent", None)
-    ascent = ascent if ascent is not None and ascent.t.size else None
-    twins = {}
-    for row, k in enumerate(shown):
+def action_window(exp: Experiment, logs) -> tuple[float, float] | None:
+    """(t0, t1) s around where the runs' action is (reference changes, errors above :data:`SETTLED` of
+    their peak), with margins; None when the action fills more than :data:`SHORT` of the run."""
+    t0, t1, end = np.inf, -np.inf, 0.0
+    for log in logs:
+        if log.t.size < 3:
+            continue
+        end = max(end, float(log.t[-1]))
+        c = commands(exp, log.r, log.z)
+        for k in excited_channels(exp, logs):
+            moved = np.nonzero(np.abs(log.r[:, k] - log.r[0, k]) > 1e-9 * max(_span(log.r[:, k]), 1e-300))[0]
+            if moved.size:
+                t0 = min(t0, float(log.t[moved[0]]))
+                still = np.abs(log.r[:, k] - log.r[-1, k]) > 1e-9 * max(_span(log.r[:, k]), 1e-300)
+                t1 = max(t1, float(log.t[np.nonzero(still)[0][-1]]) if still.any() else t0)
+            e = np.abs(c[:, :, k] - log.z[:, :, k])
+            peak = np.nanmax(e, axis=0)
+            for i in np.nonzero(peak > 0)[0]:
+                busy = np.nonzero(e[:, i] > SETTLED * peak[i])[0]
+                if busy.size:
+                    t0, t1 = min(t0, float(log.t[busy[0]])), max(t1, float(log.t[busy[-1]]))
+    if not np.isfinite(t0) or t1 <= t0 or end <= 0:
+        return None
+    width = t1 - t0
+    lo, hi = max(t0 - 0.15 * width, min(float(log.t[0]) for log in logs if log.t.size)), min(t1 + 0.25 * width, end)
+    return (lo, hi) if hi - lo < SHORT * end else None
+
+
+def _fit_y(ax, t0: float, t1: float) -> None:
+    """Y limits of ``ax`` from its lines' data between t0 and t1 s (matplotlib scales to all the data)."""
+    lo, hi = np.inf, -np.inf
+    for ln in ax.get_lines():
+        if ln.get_gid() == "marker":
+            continue
+        x, y = (np.asarray(a, dtype=float) for a in ln.get_data())
+        inside = (x >= t0) & (x <= t1) & np.isfinite(y)
+        if inside.sum() > 1 or (x.size == 2 and x[0] == x[1] == 0):  # axhline: x in axes coordinates
+            yy = y[inside] if inside.sum() > 1 else y
+            lo, hi = min(lo, yy.min()), max(hi, yy.max())
+    if np.isfinite(lo):
+        pad = 0.06 * (hi - lo) if hi > lo else max(abs(hi), 1.0) * 0.05
+        ax.set_ylim(lo - pad, hi + pad)
+
+
+def _smooth(t: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """(mean, min, max) of u over :data:`TAU` s windows when u is noisy (see :data:`NOISY`), else None."""
+    if t.size < 20:
+        return None
+    n = max(1, int(round(TAU / max(float(np.median(np.diff(t))), 1e-9))))
+    if n < 3 or t.size < 4 * n:
+        return None
+    from numpy.lib.stride_tricks import sliding_window_view
+
+    padded = np.pad(u, (n // 2, n - 1 - n // 2), mode="edge")
+    view = sliding_window_view(padded, n)
+    mean = view.mean(axis=1)
+    if np.nanstd(u - mean) <= NOISY * max(_span(mean), 1e-12):
+        return None
+    return mean, view.min(axis=1), view.max(axis=1)
+
+
+def _same(a: np.ndarray, b: np.ndarray) -> bool:
+    """Two inputs that would be drawn on top of each other (equal to 1e-9 of their range)."""
+    return bool(np.allclose(a, b, rtol=0.0, atol=1e-9 * max(_span(a), _span(b), 1e-12), equal_nan=True))
+
+
+class _RunPanels:
+    """The panels of one run's figure; each ``draw_*`` draws its panel into an axes (called once per
+    column, so the transient view is the same drawing zoomed) and returns the twin right axis or None."""
+
+    def __init__(self, exp: Experiment, strategy: str, log):
+        self.exp, self.strategy, self.log = exp, strategy, log
+        self.leader = exp.vehicles[0].vtype
+        self.c = commands(exp, log.r, log.z)
+        self.offset = output_offsets(exp)
+        ascent = getattr(log, "ascent", None)
+        self.ascent = ascent if ascent is not None and ascent.t.size else None
+        self.many = exp.N > MANY
+
+    def panels(self, what=None) -> list[tuple[str, object]]:
+        """(kind, draw) for every panel to show, in order: outputs, errors, inputs, states."""
+        shown = excited_channels(self.exp, [self.log])
+        found = {"outputs": [lambda ax, k=k: self.draw_output(ax, k) for k in shown],
+                 "errors": [lambda ax, k=k: self.draw_error(ax, k) for k in shown],
+                 "inputs": [lambda ax, p=p: self.draw_inputs(ax, *p) for p in input_panels(self.exp, self.log)],
+                 "states": [lambda ax, k=k: self.draw_state(ax, k) for k in self.extra_states(shown)]}
+        return [(kind, draw) for kind in KINDS if not what or kind in what for draw in found[kind]]
+
+    def extra_states(self, shown: list[int]) -> list[int]:
+        """The leader's angle states that are no performance output and move (pitch of a tandem)."""
+        log, lead = self.log, self.leader
+        top = max(_span(display_factor(lead.outputs[k].unit)[0] * log.z[:, :, k]) for k in shown)
+        return [k for k in lead.angle_states if k not in lead.output_states
+                and _span(display_factor(lead.states[k].unit)[0] * log.x[:, :, k]) >= UNEXCITED * top > 0]
+
+    def _twin(self, ax, label: str):
+        twin = ax.twinx()
+        twin.set_ylabel(label)
+        return twin
+
+    def draw_output(self, ax, k: int):
+        exp, log, leader = self.exp, self.log, self.leader
         factor, lead_unit = display_factor(leader.outputs[k].unit)
-        ax, ax_e = axes[row]
-        ax.plot(log.t, factor * (log.r[:, k] + offset[0, k]), color="black", ls="--", lw=1.2, label="reference r")
+        ax.plot(log.t, factor * (log.r[:, k] + self.offset[0, k]), label="reference r", **REFERENCE)
+        twin = None
         for i, v in enumerate(exp.vehicles):
             f_i, unit_i = display_factor(v.vtype.outputs[k].unit)
             target = ax
-            if _axis_key(v.vtype, k) != _axis_key(leader, k):  # mixed fleet: another unit (or absolute
-                # values next to deviations) gets its own (right) axis
-                if ax not in twins:
-                    twins[ax] = ax.twinx()
-                    twins[ax].set_ylabel(_output_label(v.vtype, k, unit_i))
-                target = twins[ax]
-            target.plot(log.t, f_i * (log.z[:, i, k] + offset[i, k]), color=_color(i, exp.N), lw=1.4, label=v.id)
-            pair = (f"e_{i + 1}" if i == 0 else f"e_{i}{i + 1}") if serial and exp.N <= 9 else _pair(exp, i)
-            target_e = ax_e
-            if unit_i != lead_unit:  # errors are deviations: only another unit needs its own (right) axis
-                if ax_e not in twins:
-                    twins[ax_e] = ax_e.twinx()
-                    twins[ax_e].set_ylabel(f"error: {v.vtype.outputs[k].name} [{_unit(unit_i)}]")
-                target_e = twins[ax_e]
-            target_e.plot(log.t, f_i * (c[:, i, k] - log.z[:, i, k]), color=_color(i, exp.N), lw=1.2, label=pair)
-            if ascent is not None and ascent.seconds[i] > 0:  # the take-off, before the clock started
-                target.plot(ascent.t, f_i * (ascent.z[:, i, k] + offset[i, k]), color=_color(i, exp.N), lw=1.2,
-                            ls=":", label=f"{v.id} take-off")
+            if _axis_key(v.vtype, k) != _axis_key(leader, k):  # mixed fleet: another unit (or absolute values
+                twin = twin or self._twin(ax, _output_label(v.vtype, k, unit_i))  # next to deviations): right axis
+                target = twin
+            target.plot(log.t, f_i * (log.z[:, i, k] + self.offset[i, k]), color=_color(i, exp.N), lw=1.4, label=v.id)
+            if self.ascent is not None and self.ascent.seconds[i] > 0:  # the take-off, before the clock started
+                target.plot(self.ascent.t, f_i * (self.ascent.z[:, i, k] + self.offset[i, k]), color=_color(i, exp.N),
+                            lw=1.2, ls=":", label=f"{v.id} take-off")
         ax.set_ylabel(_output_label(leader, k, lead_unit))
-        ax_e.set_ylabel(f"error: {leader.outputs[k].name} [{_unit(lead_unit)}]")
-        ax_e.axhline(0, color="0.6", lw=0.8, label="_zero")
-        if ax_e in twins:
-            _align_zero(ax_e, twins[ax_e])
-    for n, (unit, members, trims) in enumerate(panels):
-        ax_u = axes[len(shown) + n, 0]
+        return twin
+
+    def draw_error(self, ax, k: int):
+        exp, log, leader = self.exp, self.log, self.leader
+        lead_unit = display_factor(leader.outputs[k].unit)[1]
+        serial = exp.topology_name == "serial"
+        twin = None
+        for i, v in enumerate(exp.vehicles):
+            f_i, unit_i = display_factor(v.vtype.outputs[k].unit)
+            pair = (f"e_{i + 1}" if i == 0 else f"e_{i}{i + 1}") if serial and exp.N <= 9 else _pair(exp, i)
+            target = ax
+            if unit_i != lead_unit:  # errors are deviations: only another unit needs its own (right) axis
+                twin = twin or self._twin(ax, f"error: {v.vtype.outputs[k].name} [{_unit(unit_i)}]")
+                target = twin
+            target.plot(log.t, f_i * (self.c[:, i, k] - log.z[:, i, k]), color=_color(i, exp.N), lw=1.2, label=pair)
+        ax.set_ylabel(f"error: {leader.outputs[k].name} [{_unit(lead_unit)}]")
+        _marker(ax.axhline(0, color="0.6", lw=0.8, label="_zero"))
+        if twin is not None:
+            _align_zero(ax, twin)
+        return twin
+
+    def draw_inputs(self, ax, unit: str, members, trims):
+        exp, log = self.exp, self.log
+        saturated = np.zeros(log.t.shape, dtype=bool)
+        banded = False
+        limits = set()
         for i, j in members:
             v = exp.vehicles[i]
-            u = log.u[:, i, j] - (trims[i, j] if trims is not None else 0.0)
-            ax_u.plot(log.t, u, color=_color(i, exp.N), lw=1.0, ls="-" if j == 0 else "--",
-                      label=f"{v.id} {v.vtype.inputs[j].name}")
-            if ascent is not None and ascent.seconds[i] > 0:
-                ax_u.plot(ascent.t, ascent.u[:, i, j] - (trims[i, j] if trims is not None else 0.0),
-                          color=_color(i, exp.N), lw=0.8, ls=":", label="_take-off")
-        ax_u.set_ylabel(f"inputs - trim [{unit}]" if trims is not None else f"inputs [{unit}]")
+            trim = trims[i, j] if trims is not None else 0.0
+            u = log.u[:, i, j]
+            name = v.vtype.inputs[j].name
+            if any((i, jj) in members and _same(log.u[:, i, jj], u) for jj in range(j)):
+                continue  # drawn with the first input it equals (V_f = V_b of a symmetric command)
+            twins = [v.vtype.inputs[jj].name for jj in range(j + 1, len(v.vtype.inputs))
+                     if (i, jj) in members and _same(log.u[:, i, jj], u)]
+            label = f"{v.id} {' = '.join([name, *twins])}"
+            style = {"color": _color(i, exp.N), "ls": INPUT_LINESTYLES[j % len(INPUT_LINESTYLES)]}
+            smooth = _smooth(log.t, u)
+            if smooth is None:
+                ax.plot(log.t, u - trim, lw=1.0, label=label, **style)
+            else:  # noise: the band of the raw input behind its mean, so that no vehicle hides another
+                mean, lo, hi = smooth
+                ax.fill_between(log.t, lo - trim, hi - trim, color=style["color"], alpha=0.18, lw=0,
+                                label="_band")
+                ax.plot(log.t, mean - trim, lw=1.2, label=f"{label} ({TAU:g} s mean)", **style)
+                banded = True
+            if self.ascent is not None and self.ascent.seconds[i] > 0:
+                ax.plot(self.ascent.t, self.ascent.u[:, i, j] - trim, color=style["color"], lw=0.8, ls=":",
+                        label="_take-off")
+            lo, hi = (float(a[0, j]) for a in v.vtype.input_limits(exp.param_array([i])))
+            saturated |= (u <= lo + 1e-9 * max(abs(lo), 1.0)) | (u >= hi - 1e-9 * max(abs(hi), 1.0))
+            if trims is None:
+                limits.update((lo, hi))
+        if banded:
+            ax.fill_between([], [], [], color="0.5", alpha=0.18, lw=0, label=f"raw input, min-max over {TAU:g} s")
+        if limits:
+            data = np.concatenate([log.u[:, i, j] for i, j in members])
+            span = max(_span(data), 1e-9)
+            near = sorted(x for x in limits if np.nanmin(data) - 0.5 * span <= x <= np.nanmax(data) + 0.5 * span)
+            for n, x in enumerate(near):
+                ax.axhline(x, label="input limit" if n == 0 else "_limit", **LIMIT)
+            far = sorted(limits - set(near))
+            if far:  # drawn they would flatten the inputs: named in the legend
+                ax.plot([], [], label=f"limits {', '.join(f'{x:g}' for x in far)} {unit} (off scale)", **LIMIT)
+        if saturated.any():
+            ax.fill_between(log.t, 0, 1, where=saturated, transform=ax.get_xaxis_transform(), color=STOP,
+                            alpha=0.15, lw=0, label="at an input limit")
+        ax.set_ylabel(f"inputs - trim [{unit}]" if trims is not None else f"inputs [{unit}]")
         if trims is not None:
-            ax_u.axhline(0, color="0.6", lw=0.8)
-    ax_x = axes[len(shown), 1]
-    if extra and _span(display_factor(leader.states[extra[0]].unit)[0] * log.x[:, :, extra[0]]) >= \
-            UNEXCITED * max(_span(display_factor(leader.outputs[k].unit)[0] * log.z[:, :, k]) for k in shown):
-        k = extra[0]
+            ax.axhline(0, color="0.6", lw=0.8, label="_zero")
+        return None
+
+    def draw_state(self, ax, k: int):
+        exp, log, leader = self.exp, self.log, self.leader
         factor, unit = display_factor(leader.states[k].unit)
         for i, v in enumerate(exp.vehicles):
             if v.vtype.name == leader.name:  # mixed fleets: the state exists for the leader's type only
-                ax_x.plot(log.t, factor * log.x[:, i, k], color=_color(i, exp.N), lw=1.0, label=v.id)
-        ax_x.set_ylabel(f"{leader.states[k].name} [{_unit(unit)}]")
-    else:
-        ax_x.set_visible(False)
-    for ax in axes[len(shown) + 1:, 1]:
-        ax.set_visible(False)
-    visible = [ax for ax in axes.flat if ax.get_visible()]
-    _mark_stop(visible, log)
+                ax.plot(log.t, factor * log.x[:, i, k], color=_color(i, exp.N), lw=1.0, label=v.id)
+        ax.set_ylabel(f"{leader.states[k].name} [{_unit(unit)}]")
+        return None
+
+
+def _layout(fig, rows: int, columns: int, many: bool):
+    """Axes of equal width (fixed margins, room on the right for the legends outside)."""
+    width = fig.get_figwidth()
+    legend = 3.6 if many else 2.7  # in
+    axes = fig.subplots(rows, columns, sharex="col", squeeze=False)
+    fig.subplots_adjust(left=0.75 / width, right=1 - legend / width, wspace=0.16,
+                        hspace=0.22, top=1 - 0.85 / fig.get_figheight(), bottom=0.75 / fig.get_figheight())
+    return axes
+
+
+def _finish_columns(axes, twins: dict, window, zoom, log, ascent, many: bool) -> None:
+    """Time labels, zoom, take-off shading, the stop of ``log`` (None: marked by the caller) and the
+    legends (right of the last column)."""
+    rows, columns = axes.shape
+    for column in range(columns):
+        axes[-1, column].set_xlabel("time [s]")
+        view = window if (columns == 1 and window) else (zoom if column == 1 else None)
+        for ax in axes[:, column]:
+            ax.grid(True, alpha=0.3)
+            if view is not None:
+                ax.set_xlim(*view)
+                for a in (ax, twins.get(ax)):
+                    if a is not None:
+                        _fit_y(a, *view)
+                if twins.get(ax) is not None and ax.get_ylabel().startswith("error"):
+                    _align_zero(ax, twins[ax])
+    flat = list(axes.flat)
+    if log is not None:
+        _mark_stop(flat, log)
     if ascent is not None:  # the take-off shaded, the experiment's clock from the line at t = 0 on
-        for n, ax in enumerate(visible):
+        for n, ax in enumerate(flat):
             ax.axvspan(float(ascent.t[0]), 0.0, color="0.92", zorder=0, label="_take-off")
-            ax.axvline(0.0, color="0.3", lw=0.9, ls="-.", label="clock starts (airborne)" if n == 0 else "_clock")
-    for column in range(2):  # a time axis under the lowest visible panel of each column
-        bottom = [ax for ax in axes[:, column] if ax.get_visible()][-1]
-        bottom.set_xlabel("time [s]")
-        bottom.xaxis.set_tick_params(labelbottom=True)
-    for ax in visible:
-        ax.grid(True, alpha=0.3)
-        if ax in twins:  # one legend for both y axes
-            lines = [ln for ln in ax.get_lines() + twins[ax].get_lines() if not ln.get_label().startswith("_")]
-            ax.legend(lines, [ln.get_label() for ln in lines], loc="best", fontsize=8, ncol=2 if len(lines) > 3 else 1)
-        else:
-            _legend(ax, len(ax.get_lines()), many, fontsize=7 if ax in axes[len(shown):, 0] else 8)
-    fig.suptitle(f"{exp.name} - {strategy} ({_status(log.status)})")
+            _marker(ax.axvline(0.0, color="0.3", lw=0.9, ls="-.", label="clock starts (airborne)" if n == 0 else "_clock"))
+    for row in range(rows):  # the right column repeats the left one's curves: its legend serves the row
+        _legend_outside(axes[row, -1], twins.get(axes[row, -1]), many)
+
+
+def build_run_figure(exp: Experiment, strategy: str, log, what=None, window=None):
+    """The :func:`run_figure` as a matplotlib Figure: one row per panel (outputs, errors, inputs, other
+    states; ``what`` picks kinds of :data:`KINDS`), the whole run on the left and, when the action is
+    short (:func:`action_window`), the same panels zoomed on it on the right; ``window`` (t0, t1) s
+    draws one column zoomed on that window instead."""
+    runs = _RunPanels(exp, strategy, log)
+    panels = runs.panels(what)
+    if not panels:
+        raise ValueError(f"nothing to draw for {what}")
+    zoom = None if window else action_window(exp, [log])
+    columns = 2 if zoom else 1
+    fig = plt.figure(figsize=(16.5 if columns == 2 else 11.5, 2.3 * len(panels) + 1.3))
+    axes = _layout(fig, len(panels), columns, runs.many)
+    twins = {}
+    for row, (_, draw) in enumerate(panels):
+        for column in range(columns):
+            twin = draw(axes[row, column])
+            if twin is not None:
+                twins[axes[row, column]] = twin
+    for column in range(columns):
+        axes[0, column].set_title("transient" if column == 1 else ("window" if window else "whole run"), fontsize=9)
+    _finish_columns(axes, twins, window, zoom, log, runs.ascent, runs.many)
+    fig.suptitle(f"{exp.name} - {strategy} ({_status(log.status.split(':')[0], 40)})")
+    _footnote(fig, log)
     return fig
 
 
@@ -262,37 +463,43 @@ def _output_label(vtype, k: int, unit: str) -> str:
     return f"{sig.name}{' (absolute)' if sig.name in vtype.absolute_outputs else ''} [{_unit(unit)}]"
 
 
-def build_compare_figure(exp: Experiment, logs: dict, channel: int):
-    """One output of every vehicle under every strategy (overlay), one panel per vehicle; the grey
-    line is the command each vehicle tracked in the first strategy's run."""
+def build_compare_figure(exp: Experiment, logs: dict, channel: int, window=None):
+    """One output of every vehicle under every strategy (overlay, each strategy in its
+    :mod:`fleet.style`), one row per vehicle; the grey line is the command each vehicle tracked in
+    the first strategy's run. A short transient gets a zoomed second column, as in the run figure."""
     leader = exp.vehicles[0].vtype
     name = exp.channels[channel]
     many = exp.N > MANY
-    fig, axes = plt.subplots(exp.N, 1, figsize=(12 if many else 10, (1.4 if many else 2.3) * exp.N + 0.6),
-                             sharex=True, squeeze=False)
     first = next(iter(logs))
     offset = output_offsets(exp)
+    zoom = None if window else action_window(exp, list(logs.values()))
+    columns = 2 if zoom else 1
+    fig = plt.figure(figsize=(16.5 if columns == 2 else 11.5, (1.4 if many else 2.2) * exp.N + 1.3))
+    axes = _layout(fig, exp.N, columns, many)
     for i, v in enumerate(exp.vehicles):
-        ax = axes[i, 0]
         signal = v.vtype.outputs[channel]
         factor, unit = display_factor(signal.unit)
-        for s, (strategy, log) in enumerate(logs.items()):
-            if s == 0 and signal.unit == leader.outputs[channel].unit:
-                ax.plot(log.t, factor * (log.r[:, channel] + offset[i, channel]), color="black", lw=1.0, ls="-.",
-                        label="reference r")
-            ax.plot(log.t, factor * (log.z[:, i, channel] + offset[i, channel]), color=COLORS[s % len(COLORS)],
-                    ls=STRATEGY_STYLE.get(strategy, "-"), lw=1.5, label=strategy)
-            if i > 0 and s == 0:
-                c = commands(exp, log.r, log.z)
-                ax.plot(log.t, factor * (c[:, i, channel] + offset[i, channel]), color="0.5", lw=0.8,
-                        label=f"command ({first} run)")
-            if not log.completed and log.t.size:
-                ax.axvline(log.t[-1], color=COLORS[s % len(COLORS)], lw=1.0, alpha=0.8,
-                           label=f"{strategy}: {_status(log.status)}")
-        ax.set_ylabel(f"{v.id}\n{_output_label(v.vtype, channel, unit)}", fontsize=7 if many else None)
-        ax.grid(True, alpha=0.3)
-        if i < 2 or not many:  # every distinct line appears in the first two panels' legends
-            _legend(ax, len(ax.get_lines()), many)
-    axes[-1, 0].set_xlabel("time [s]")
+        for ax in axes[i]:
+            for s, (strategy, log) in enumerate(logs.items()):
+                if s == 0 and signal.unit == leader.outputs[channel].unit:
+                    ax.plot(log.t, factor * (log.r[:, channel] + offset[i, channel]), label="reference r",
+                            **{**REFERENCE, "ls": "-.", "lw": 1.0})
+                ax.plot(log.t, factor * (log.z[:, i, channel] + offset[i, channel]), lw=1.5, label=strategy,
+                        **strategy_style(strategy).kwargs())
+                if i > 0 and s == 0:
+                    c = commands(exp, log.r, log.z)
+                    ax.plot(log.t, factor * (c[:, i, channel] + offset[i, channel]), label=f"command ({first} run)",
+                            **COMMAND)
+                if not log.completed and log.t.size:
+                    _marker(ax.axvline(log.t[-1], color=strategy_style(strategy).color, lw=1.0, alpha=0.8,
+                                       label=f"{strategy} stopped (t = {log.t[-1]:.3f} s)"))
+            ax.set_ylabel(f"{v.id}\n{_output_label(v.vtype, channel, unit)}", fontsize=7 if many else None)
+    for column in range(columns):
+        axes[0, column].set_title("transient" if column == 1 else ("window" if window else "whole run"), fontsize=9)
+    _finish_columns(axes, {}, window, zoom, None, None, many)
     fig.suptitle(f"{exp.name}: {name} of every vehicle, strategies overlaid")
+    stopped = [f"{s}: {log.status}" + (f" - {log.message}" if log.message else "") for s, log in logs.items()
+               if not log.completed]
+    if stopped:
+        fig.text(0.01, 0.005, textwrap.fill("; ".join(stopped), 180), fontsize=7, va="bottom", color=STOP)
     return fig

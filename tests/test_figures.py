@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
+import matplotlib
 import matplotlib.pyplot as plt
 import numpy as np
 import pytest
@@ -36,13 +37,24 @@ def check_axes(fig) -> None:
     for column in columns.values():
         lowest = min(ax.get_position().y0 for ax in column)
         assert "time [s]" in [ax.get_xlabel() for ax in column if ax.get_position().y0 == lowest]
-    legends = {t.get_text() for ax in axes if ax.get_legend() for t in ax.get_legend().get_texts()}
+    legends = {t.get_text().removesuffix(" (left axis)").removesuffix(" (right axis)")
+               for ax in axes if ax.get_legend() for t in ax.get_legend().get_texts()}
     for ax in axes:
         drawn = [ln for ln in ax.get_lines() if not ln.get_label().startswith("_")]
         unlabelled = [ln for ln in ax.get_lines() if ln.get_label().startswith("_") and len(ln.get_xdata()) > 2]
         assert not unlabelled, ax.get_ylabel()
-        if ax.get_legend() is None and drawn and len(fig.axes) <= 12:  # a twin y axis: legend on its sibling
+        if ax.get_legend() is None and drawn:  # a twin y axis or the whole-run column: legend on its sibling
             assert {ln.get_label() for ln in drawn} <= legends, ax.get_ylabel()
+
+
+def assert_legends_beside_data(fig) -> None:
+    """No legend overlaps any axes that holds data (legends sit outside, right of the panels)."""
+    fig.canvas.draw()
+    boxes = [ax.get_window_extent() for ax in fig.axes if ax.get_visible() and ax.has_data()]
+    for ax in fig.axes:
+        if ax.get_legend() is not None:
+            box = ax.get_legend().get_window_extent()
+            assert not any(box.overlaps(b) for b in boxes), ax.get_ylabel()
 
 
 @pytest.fixture(scope="module")
@@ -65,7 +77,7 @@ def test_run_figure_of_a_mixed_fleet(mixed):
     stand = next(ln for ln in twin.get_lines() if ln.get_label() == "stand1")
     assert 2.0 < np.mean(stand.get_ydata()) < 2.5
     errors = [t.get_text() for ax in fig.axes for t in (ax.get_legend().get_texts() if ax.get_legend() else [])]
-    assert "e(heli->stand1)" in errors and "e(r->heli)" in errors
+    assert "e(heli->stand1) (right axis)" in errors and "e(r->heli) (left axis)" in errors
     plt.close(fig)
 
 
@@ -86,8 +98,8 @@ def test_errors_of_different_units_get_their_own_axes(mixed):
         assert max(np.ptp(ln.get_ydata()) for ln in drawn[ax].values()) > 0.3 * (hi - lo), ax.get_ylabel()
     (l_lo, l_hi), (r_lo, r_hi) = left.get_ylim(), right.get_ylim()
     assert -l_lo / (l_hi - l_lo) == pytest.approx(-r_lo / (r_hi - r_lo))  # one zero line for both
-    legend = {t.get_text() for t in left.get_legend().get_texts()}
-    assert {"e(r->heli)", "e(heli->stand1)", "e(stand1->stand2)"} <= legend
+    legend = {t.get_text() for t in left.get_legend().get_texts()}  # one legend saying which axis each uses
+    assert {"e(r->heli) (left axis)", "e(heli->stand1) (right axis)", "e(stand1->stand2) (right axis)"} <= legend
     plt.close(fig)
 
 
@@ -130,8 +142,9 @@ def test_large_fleet_and_abort(tmp_path):
     legend = ax.get_legend()
     assert legend.get_bbox_to_anchor().x0 > ax.get_window_extent().x1 - 1  # outside the axes
     assert "e(heli9->heli10)" in [t.get_text() for t in fig.axes[1].get_legend().get_texts()]
-    marks = [ln for ln in ax.get_lines() if ln.get_label() == aborted.status]
+    marks = [ln for ln in ax.get_lines() if ln.get_label() == "run stopped (t = 0.999 s)"]
     assert len(marks) == 1 and marks[0].get_xdata()[0] == pytest.approx(aborted.t[-1])
+    assert any(aborted.status in t.get_text() for t in fig.texts)  # the reason in the footnote
     plt.close(fig)
 
 
@@ -176,10 +189,142 @@ def test_a_long_abort_reason_does_not_take_over_the_figure():
     aborted = dataclasses.replace(log, status=f"aborted: {reason}")
     fig = build_run_figure(exp, "serial", aborted)
     check_axes(fig)
-    assert len(fig._suptitle.get_text()) < 110 and fig._suptitle.get_text().endswith("...)")
-    labels = [t.get_text() for t in fig.axes[0].get_legend().get_texts()]
-    assert any(lb.startswith("aborted: rig heli1: ABORTED: watchdog") and len(lb) <= 70 for lb in labels)
-    fig.tight_layout()
+    assert fig._suptitle.get_text() == "liu2006_elevation_step - serial (aborted)"
+    labels = [t.get_text() for ax in fig.axes if ax.get_legend() for t in ax.get_legend().get_texts()]
+    assert not any("watchdog" in lb for lb in labels)  # the legend stays short and beside the data
+    assert any("rig heli3: ABORTED: watchdog" in t.get_text().replace("\n", " ") for t in fig.texts)
     width = fig.get_window_extent().width
     assert all(ax.get_window_extent().width > 0.25 * width for ax in fig.axes if ax.get_visible())
+    assert_legends_beside_data(fig)
+    plt.close(fig)
+
+
+@pytest.fixture(scope="module")
+def step():
+    return flown(ROOT / "experiments" / "liu2006_elevation_step.yaml", 20.0, ("serial", "centralized"))
+
+
+def test_elevation_step_has_no_empty_panel_and_a_transient_view(step):
+    """The pitch panel was dropped and left a hole; the 20 s axis hid a 1-4 s transient."""
+    exp, logs = step
+    fig = build_run_figure(exp, "serial", logs["serial"])
+    check_axes(fig)
+    assert all(ax.has_data() for ax in fig.axes)  # no empty panel
+    widths = sorted({round(np.diff(ax.get_xlim())[0], 3) for ax in fig.axes})
+    assert widths[0] < 5.0 < 20.0 <= widths[-1]  # a transient column next to the whole run
+    zoomed = [ax for ax in fig.axes if np.diff(ax.get_xlim())[0] < 5.0]
+    assert all(ax.get_xlim()[0] < 1.0 < ax.get_xlim()[1] for ax in zoomed)  # the step at t = 1 s inside
+    assert_legends_beside_data(fig)
+    plt.close(fig)
+
+
+def test_inputs_that_coincide_are_named_together_and_limits_drawn(step):
+    exp, logs = step
+    fig = build_run_figure(exp, "serial", logs["serial"])
+    labels = {t.get_text() for ax in fig.axes if ax.get_legend() for t in ax.get_legend().get_texts()}
+    assert "heli1 V_f = V_b" in labels and "heli1 V_b" not in labels
+    assert "input limit" in labels or any(lb.startswith("limits") for lb in labels)
+    plt.close(fig)
+
+
+def test_a_noisy_input_is_drawn_as_its_mean_with_the_band_behind(step):
+    exp, logs = step
+    log = logs["serial"]
+    noisy = dataclasses.replace(log, u=log.u + np.random.default_rng(1).normal(0.0, 0.5, log.u.shape))
+    fig = build_run_figure(exp, "serial", noisy, what=["inputs"])
+    ax = fig.axes[0]
+    means = [ln for ln in ax.get_lines() if ln.get_label().endswith("(0.1 s mean)")]
+    assert len(means) == 6 and all(np.std(np.diff(ln.get_ydata())) < 0.2 for ln in means)
+    bands = [c for c in ax.collections if c.get_label() == "_band"]
+    assert len(bands) == 6 and all(b.get_zorder() <= min(ln.get_zorder() for ln in means) for b in bands)
+    plt.close(fig)
+
+
+def test_saturation_is_marked(step):
+    exp, logs = step
+    log = logs["serial"]
+    clipped = dataclasses.replace(log, u=np.clip(log.u * 3, -5.0, 5.0))  # peaks of 12 V held at 5 V
+    fig = build_run_figure(exp, "serial", clipped, what=["inputs"])
+    labels = {t.get_text() for ax in fig.axes if ax.get_legend() for t in ax.get_legend().get_texts()}
+    assert "at an input limit" in labels
+    plt.close(fig)
+
+
+def test_mixed_fleet_panels_have_equal_widths(mixed):
+    exp, logs = mixed
+    fig = build_run_figure(exp, "serial", logs["serial"])
+    fig.canvas.draw()
+    widths = {round(ax.get_position().width, 4) for ax in fig.axes}
+    assert len(widths) == 1
+    assert_legends_beside_data(fig)
+    plt.close(fig)
+
+
+def test_a_strategy_has_one_colour_and_line_style_everywhere(step, tmp_path):
+    from fleet.style import strategy_style
+    from fleet.sweep.figures import error_vs_parameter
+
+    exp, logs = step
+    fig = build_compare_figure(exp, logs, 0)
+    check_axes(fig)
+    for name in ("serial", "centralized"):
+        line = next(ln for ln in fig.axes[0].get_lines() if ln.get_label() == name)
+        assert matplotlib.colors.to_hex(line.get_color()) == strategy_style(name).color
+        assert line.get_linestyle() == strategy_style(name).linestyle
+    assert_legends_beside_data(fig)
+    plt.close(fig)
+    rows = [{"strategy": s, "status": "completed", "step": v, "followers.elevation": v * (2 if s == "serial" else 1)}
+            for s in ("serial", "centralized") for v in (5.0, 10.0, 15.0)]
+    fig = error_vs_parameter(rows, "step", "followers.elevation", "deg*s^0.5", tmp_path / "x.png", keep=True)
+    ax = fig.axes[0]
+    for name in ("serial", "centralized"):
+        line = next(ln for ln in ax.get_lines() if ln.get_label() == name)
+        assert matplotlib.colors.to_hex(line.get_color()) == strategy_style(name).color
+
+
+def test_the_dashboard_reads_the_same_colours():
+    from fleet.style import style_json
+
+    assert (ROOT / "fleet" / "dashboard" / "static" / "style.json").read_text() == style_json()
+
+
+def test_sweep_axes_name_a_quantity_and_a_unit(tmp_path):
+    from fleet.experiment import load_experiment
+    from fleet.sweep.figures import column_label, parameter_label
+    from fleet.sweep.spec import Parameter
+
+    exp = load_experiment(ROOT / "experiments" / "liu2006_elevation_step.yaml")
+    assert parameter_label("step", Parameter(target="reference.elevation[0].step.magnitude", values=[5.0]), exp) \
+        == "step: reference.elevation[0].step.magnitude [deg]"
+    assert parameter_label("delay", Parameter(target="plant.delay", values=[0.0]), exp) == "delay: plant.delay [s]"
+    assert parameter_label("K_f", Parameter(target="params.K_f", values=[1.0], relative=True), exp) \
+        == "K_f: factor on params.K_f [-]"
+    assert parameter_label("m", Parameter(target="params.m_h", values=[1.0]), exp) == "m: params.m_h [kg]"
+    assert column_label("followers.elevation", "deg*s^0.5") == "L2 error, followers' sum: elevation [deg*s^0.5]"
+
+
+class _Trial:
+    def __init__(self, number, value, start=False):
+        self.number, self.value, self.user_attrs = number, value, {"start": start}
+
+
+class _Study:
+    def __init__(self, values):
+        self.trials = [_Trial(n, v, n == 0) for n, v in enumerate(values)]
+
+
+def test_convergence_keeps_infeasible_trials_inside_and_counts_whole_trials(tmp_path):
+    from fleet.sweep.figures import convergence_figure
+
+    fig = convergence_figure({"serial": _Study([3.0, 2.5, 1e6, 2.0, 1e6])}, 1e5, tmp_path / "c.png", keep=True)
+    ax = fig.axes[0]
+    lo, hi = ax.get_ylim()
+    crosses = next(ln for ln in ax.get_lines() if ln.get_label().startswith("infeasible"))
+    best = max(y for ln in ax.get_lines() if ln is not crosses and ln.get_gid() is None for y in ln.get_ydata())
+    assert all(best < y < hi for y in crosses.get_ydata())  # above the feasible ones, not on the edge
+    fig.canvas.draw()
+    ticks = [t for t in ax.get_xticks() if ax.get_xlim()[0] <= t <= ax.get_xlim()[1]]
+    assert all(float(t).is_integer() for t in ticks)
+    assert "[" in ax.get_ylabel() and "[" in ax.get_xlabel()
+    assert_legends_beside_data(fig)
     plt.close(fig)

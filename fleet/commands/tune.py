@@ -156,7 +156,11 @@ def run(args: argparse.Namespace) -> int:
         "conventions": "Q on [states, integrals of the tracking errors], R on inputs, SI units (rad, rad/s, rad s, V); "
                        "u = u0 - K x_aug; objective in the report's L2 units (deg*s^0.5 or m*s^0.5)",
         "groups": summary})
-    convergence_figure(studies, PENALTY, out / "convergence.png")
+    from ..units import display_factor
+
+    units = sorted({display_factor(o.unit)[1] for v in exp.vehicles for o in v.vtype.outputs})
+    convergence_figure(studies, PENALTY, out / "convergence.png",
+                       f"objective: {args.objective} [{' or '.join(f'{u}*s^0.5' for u in units)}]")
     for name, s in summary.items():
         say(args, _line(name, s))
     say(args, f"wrote {out}/best.yaml (fly it: fleet compare {out}/best.yaml --out DIR), tune.json, convergence.png, "

@@ -135,7 +135,7 @@ def main_column(exp, rows: list[dict]) -> str:
 
 def draw_figures(rows: list[dict], exp, spec, out: Path) -> list[Path]:
     from ..units import display_factor
-    from .figures import error_distributions, error_vs_parameter
+    from .figures import error_distributions, error_vs_parameter, parameter_label
 
     column = main_column(exp, rows)
     k = exp.channels.index(column.split(".", 1)[1])
@@ -143,6 +143,7 @@ def draw_figures(rows: list[dict], exp, spec, out: Path) -> list[Path]:
     paths = [error_distributions(rows, column, unit, out / f"errors-{column}.png")]
     for name in spec.parameters:
         if len({r.get(name) for r in rows}) > 1:
-            paths.append(error_vs_parameter(rows, name, column, unit, out / f"vs-{name}.png"))
+            paths.append(error_vs_parameter(rows, name, column, unit, out / f"vs-{name}.png",
+                                            parameter_label(name, spec.parameters[name], exp)))
     return paths
 
