@@ -26,7 +26,7 @@ BUG = 1
 REPORT_LABELS = ("issues", "bug tracker", "bugs", "source", "repository", "homepage")
 
 #: subcommand modules, each exposing ``register(subparsers)``; the order is the order in --help
-COMMANDS = ("model", "design", "run", "compare", "report", "sweep", "tune", "bus", "identify", "export",
+COMMANDS = ("model", "design", "run", "compare", "report", "plot", "sweep", "tune", "bus", "identify", "export",
             "replay", "dashboard", "schema")
 
 

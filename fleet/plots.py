@@ -26,6 +26,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
+from .config.errors import UsageError  # noqa: E402
 from .experiment import Experiment  # noqa: E402
 from .report import commands  # noqa: E402
 from .style import COMMAND, INPUT_LINESTYLES, LIMIT, REFERENCE, STOP, strategy_style, vehicle_color  # noqa: E402
@@ -433,7 +434,7 @@ def build_run_figure(exp: Experiment, strategy: str, log, what=None, window=None
     runs = _RunPanels(exp, strategy, log)
     panels = runs.panels(what)
     if not panels:
-        raise ValueError(f"nothing to draw for {what}")
+        raise UsageError(f"nothing to draw: this run has no moving {' or '.join(what or KINDS)} panel")
     zoom = None if window else action_window(exp, [log])
     columns = 2 if zoom else 1
     fig = plt.figure(figsize=(16.5 if columns == 2 else 11.5, 2.3 * len(panels) + 1.3))
