@@ -112,3 +112,19 @@ def test_cli_writes_parameter_set_and_figure(elevation_only_run, tmp_path, capsy
     assert set(doc["identification"]["fit_percent"]) == {s.name for s in vehicles.get_type("tandem3dof").states}
     assert out.with_suffix(".png").stat().st_size > 10_000
     assert "95 % interval" in capsys.readouterr().out
+
+
+def test_prediction_figure_legends_sit_beside_the_data(elevation_only_run, tmp_path):
+    import matplotlib.pyplot as plt
+
+    from fleet.identify.report import prediction_figure
+
+    rec = load_record(elevation_only_run, "heli2")
+    result = identify(rec, ["m_h", "K_f"])
+    fig = prediction_figure(rec, result, tmp_path / "p.png", keep=True)
+    fig.canvas.draw()
+    data = [ax.get_window_extent() for ax in fig.axes if ax.has_data()]
+    legends = [ax.get_legend().get_window_extent() for ax in fig.axes if ax.get_legend() is not None]
+    assert legends and not any(box.overlaps(d) for box in legends for d in data)
+    assert all("[" in ax.get_ylabel() for ax in fig.axes if ax.has_data())
+    plt.close(fig)

@@ -71,9 +71,10 @@ def write_parameter_set(path: Path, result: FitResult) -> Path:
     return path
 
 
-def prediction_figure(rec: Record, result: FitResult, path: Path, seconds: float = 10.0) -> Path:
+def prediction_figure(rec: Record, result: FitResult, path: Path, seconds: float = 10.0, keep: bool = False):
     """Measured states against the ``horizon``-ahead predictions of the start and the identified model,
-    on the first ``seconds`` of the held-out tail (one panel per state, display units)."""
+    on the first ``seconds`` of the held-out tail (one panel per state, display units; legends right of
+    each panel, never over the data). Returns the path, or the figure with ``keep``."""
     vt = rec.vtype
     H = int(round(result.horizon / rec.Ts))
     first = result.test_ticks[0]
@@ -85,7 +86,7 @@ def prediction_figure(rec: Record, result: FitResult, path: Path, seconds: float
     t = rec.t[win.starts[:, None] + np.arange(H + 1)[None, :]]
     cols = 2
     rows = int(np.ceil(vt.n / cols))
-    fig, axes = plt.subplots(rows, cols, figsize=(12, 2.6 * rows), sharex=True, squeeze=False)
+    fig, axes = plt.subplots(rows, cols, figsize=(16, 2.6 * rows), sharex=True, squeeze=False)
     for k, sig in enumerate(vt.states):
         ax = axes[k // cols, k % cols]
         f, unit = display_factor(sig.unit)
@@ -96,9 +97,9 @@ def prediction_figure(rec: Record, result: FitResult, path: Path, seconds: float
                     label="start model" if first_row else None)
             ax.plot(t[s], f * after[s, :, k], color="tab:blue", lw=1.0, ls="--",
                     label=f"identified (fit {result.fit_percent[sig.name]:.1f} %)" if first_row else None)
-        ax.set_ylabel(f"{sig.name} [{unit}]")
+        ax.set_ylabel(f"{sig.name} [{'-' if unit in ('1', '') else unit}]")
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7, loc="upper right")
+        ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), borderaxespad=0.0)  # beside the data
     for ax in axes[-1]:
         ax.set_xlabel("time [s]")
     for k in range(vt.n, rows * cols):
@@ -108,6 +109,9 @@ def prediction_figure(rec: Record, result: FitResult, path: Path, seconds: float
     fig.tight_layout()
     tmp = path.with_name(f".{path.stem}.tmp.png")
     fig.savefig(tmp, dpi=110)
+    if keep:
+        os.replace(tmp, path)
+        return fig
     plt.close(fig)
     os.replace(tmp, path)
     return path
