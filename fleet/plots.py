@@ -28,14 +28,12 @@ import matplotlib.pyplot as plt  # noqa: E402
 
 from .config.errors import UsageError  # noqa: E402
 from .experiment import Experiment  # noqa: E402
-from .report import commands  # noqa: E402
+from .report import UNEXCITED, commands  # noqa: E402
 from .style import COMMAND, INPUT_LINESTYLES, LIMIT, REFERENCE, STOP, strategy_style, vehicle_color  # noqa: E402
 from .units import display_factor  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-#: an output whose range stays below this fraction of the largest excited output's range is not drawn
-UNEXCITED = 1e-6
 #: fleets larger than this get colours from a colour map and their legends outside the axes
 MANY = 10
 #: an input panel shows deviations from trim when some input's excursion is below this fraction of its range

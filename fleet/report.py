@@ -19,6 +19,10 @@ import numpy as np
 from .experiment import Experiment
 from .units import display_factor
 
+#: an output whose errors (and excursions) stay below this fraction of the largest output's is not excited:
+#: tables say so instead of printing numerical noise, figures leave it out
+UNEXCITED = 1e-6
+
 NORM = ("continuous L2 norm sqrt(integral_0^T e(t)^2 dt) of each vehicle's tracking error e_i = c_i - z_i "
         "over the logged run (trapezoidal rule on the control ticks); c_1 = r for the leader and c_i = the "
         "output of the vehicle it tracks (z_{i-1} in the serial chain), so errors = [e_1, e_12, e_23, ...] "
@@ -135,6 +139,26 @@ def step_metrics(t: np.ndarray, y: np.ndarray, c: np.ndarray, t_ref: float | Non
             "basis": basis}
 
 
+#: reference segments a step response is computed for (waypoints: a flight out and back, see ``basis``)
+STEP_SEGMENTS = ("step", "waypoints")
+
+
+def not_a_step(exp: Experiment, channel: str) -> str | None:
+    """The segment kinds of ``channel``'s reference when it is not made of steps (or waypoints): a
+    sine, PRBS or multisine has no step response; None when it is a step reference (or has none)."""
+    kinds = sorted({next(iter(seg), "?") for seg in exp.reference.get(channel, [])})
+    return ", ".join(kinds) if any(kind not in STEP_SEGMENTS for kind in kinds) else None
+
+
+def _step_response(exp: Experiment, channel: str, t, y, c, t_ref) -> dict | None:
+    """:func:`step_metrics`, or ``{"basis": "not a step reference", "reference": KINDS}`` (metrics null)."""
+    kinds = not_a_step(exp, channel)
+    if kinds is None:
+        return step_metrics(t, y, c, t_ref)
+    return {"rise_time": None, "overshoot_percent": None, "settling_time": None, "step": None,
+            "basis": "not a step reference", "reference": kinds}
+
+
 def tracking_report(exp: Experiment, strategy: str, log) -> dict:
     """The ``report.json`` content for one run (the same code for every backend).
 
@@ -175,7 +199,7 @@ def tracking_report(exp: Experiment, strategy: str, log) -> dict:
             per_vehicle[i]["outputs"][name] = {
                 "unit": unit_i,
                 "final_error": float(f_i * (c[-1, i, k] - z[-1, i, k])) if t.size else None,
-                "step_response": step_metrics(t, f_i * z[:, i, k], f_i * c[:, i, k], t_ref),
+                "step_response": _step_response(exp, name, t, f_i * z[:, i, k], f_i * c[:, i, k], t_ref),
             }
     for i, v in enumerate(exp.vehicles):
         for j, sig in enumerate(v.vtype.inputs):

@@ -76,3 +76,49 @@ def test_large_fleet_is_summarised(tmp_path):
     assert rows[2].split() == ["serial", "1.100", "4.000", "heli17", "33.000", "-"]
     assert rows[3].split() == ["decentralized", "0.500", "0.500", "heli1", "15.000", "-54.5%"]
     assert max(len(r) for r in rows) < 100
+
+
+def test_an_unexcited_output_says_so_instead_of_printing_noise():
+    """An elevation-only step leaves travel errors of 1e-14: the table says "not excited"."""
+    exp = load_experiment(ROOT / "experiments" / "liu2006_elevation_step.yaml")
+    reports = fake_reports(exp, {"serial": [10.0, 5.0, 4.0], "centralized": [8.0, 4.0, 3.0]})
+    for rep in reports.values():
+        rep["errors"]["travel"] = [3e-14, 2e-14, 1e-14]
+    text = error_table(exp, reports)
+    assert "travel: not excited" in text and "e-14" not in text and "travel [" not in text
+    assert table_lines(text, "elevation")  # the excited output keeps its table
+
+
+def test_design_prints_the_ratio_only_for_comparable_weights(tmp_path, capsys):
+    from fleet.cli import main
+
+    path = ROOT / "experiments" / "liu2006_elevation_step.yaml"  # each strategy has its paper's own weights
+    assert main(["design", str(path), "--out", str(tmp_path / "d")]) == 0
+    out = capsys.readouterr().out
+    from fleet.pipeline import comparable_strategies
+
+    exp = load_experiment(path)
+    names = [s.name for s in exp.strategies]
+    same = set(comparable_strategies(exp, ["centralized", *[n for n in names if n != "centralized"]]))
+    assert same != set(names)  # the case this test is about
+    for name in names:
+        line = next(ln for ln in out.splitlines() if ln.startswith(name))
+        assert ("own weights: not comparable" in line) == (name not in same), line
+        if name not in same:
+            assert line.split()[2] == "-", line
+
+
+def test_step_metrics_are_not_computed_for_excitation_references(tmp_path):
+    """A multisine got basis: range and a PRBS a "step" of -12: they are not step references."""
+    exp = load_experiment(ROOT / "experiments" / "identify_tandem3dof.yaml")
+    T, N, p = 50, exp.N, len(exp.channels)
+    t = np.arange(T) * 0.01
+    r = np.zeros((T, p))
+    r[10:, :] = 1.0
+    z = np.zeros((T, N, p))
+    log = RunLog(t=t, r=r, z=z, c=z, x=np.zeros((T, N, 6)), u=np.zeros((T, N, 2)), xi=z)
+    rep = tracking_report(exp, "serial", log)
+    for name in exp.channels:
+        step = rep["vehicles"][0]["outputs"][name]["step_response"]
+        assert step["basis"] == "not a step reference" and step["step"] is None and step["settling_time"] is None
+    assert rep["vehicles"][0]["outputs"]["travel"]["step_response"]["reference"] == "prbs"

@@ -62,7 +62,14 @@ def error_table(exp: "Experiment", reports: dict[str, dict]) -> str:
     compare = "serial" in reports and len(reports) > 1
     lines = []
     first = next(iter(reports.values()))
+    from ..report import UNEXCITED
+
+    quiet = unexcited_outputs(exp, reports)
     for name in exp.channels:
+        if name in quiet:
+            lines += [f"{name}: not excited (every error below {UNEXCITED:g} of the largest output's; no numbers shown)",
+                      ""]
+            continue
         unit = first["units"][name]
         units = [unit] * exp.N if isinstance(unit, str) else list(unit)
         groups = list(dict.fromkeys(units))  # one total per unit, in fleet order
@@ -92,6 +99,17 @@ def error_table(exp: "Experiment", reports: dict[str, dict]) -> str:
             lines.append(f"  {strategy:<14}" + "".join(f"{c:>{w}}" for c, w in zip(cells, widths)) + flag)
         lines.append("")
     return "\n".join(lines)
+
+
+def unexcited_outputs(exp: "Experiment", reports: dict[str, dict]) -> set[str]:
+    """Outputs whose errors in every report stay below :data:`fleet.report.UNEXCITED` of the largest
+    error of any output (travel in an elevation-only step: numerical noise of 1e-14)."""
+    from ..report import UNEXCITED
+
+    peak = {name: max((abs(e) for rep in reports.values() for e in rep["errors"][name]), default=0.0)
+            for name in exp.channels}
+    top = max(peak.values(), default=0.0)
+    return {name for name, value in peak.items() if top > 0 and value < UNEXCITED * top}
 
 
 def _unit_totals(errors: list[float], units: list[str], groups: list[str]) -> list[float]:

@@ -34,11 +34,17 @@ def run(args: argparse.Namespace) -> int:
         return 0
     for name, design in result.items():
         write_json(out / f"design-{name}.json", design.to_json())
+    from ..pipeline import comparable_strategies
+
     central = prep.designs.get("centralized")
+    # a cost is divided by the centralized one only when both use the same weights (Q, R, X0)
+    same = set(comparable_strategies(exp, ["centralized", *[n for n in result if n != "centralized"]])) \
+        if central is not None else set()
     say(args, f"{'strategy':<15}{'cost trace(P X0)':>18}{'/ centralized':>15}{'iterations':>12}{'seconds':>10}")
     for name, design in result.items():
-        ratio = f"{design.cost / central.cost:.4f}" if central is not None else "-"
+        ratio = f"{design.cost / central.cost:.4f}" if name in same else "-"
         its = design.iterations if design.iterations is not None else "-"
-        say(args, f"{name:<15}{design.cost:>18.6g}{ratio:>15}{its:>12}{design.seconds:>10.3f}")
+        note = "  (own weights: not comparable)" if central is not None and name not in same else ""
+        say(args, f"{name:<15}{design.cost:>18.6g}{ratio:>15}{its:>12}{design.seconds:>10.3f}{note}")
     say(args, f"wrote {', '.join(f'design-{n}.json' for n in result)} in {out}")
     return 0
