@@ -20,12 +20,25 @@ DEFINITION = (f"closed loop of the design model (A - B K on the augmented state;
               "per vehicle: its own diagonal block (exact for block-triangular closed loops)")
 
 
-def _summary(eigenvalues: np.ndarray, sample_period: float | None) -> dict:
+def _summary(Acl: np.ndarray, sample_period: float | None, labels, exp) -> dict:
+    """Damping and slowest time constant of closed loop ``Acl``; ``slowest_mode``: the performance output
+    whose state (or error integral) dominates the slowest mode's eigenvector, and whether the experiment's
+    reference excites that output (a slow mode nothing excites, e.g. travel in an elevation step, is harmless)."""
+    eigenvalues, vectors = np.linalg.eig(Acl)
     zeta, tau = dominant_modes(eigenvalues, sample_period, REPORT_FLOOR)
     finite = np.isfinite(zeta)
-    return {"dominant_damping": float(zeta) if finite else None,
-            "slowest_time_constant_s": float(tau) if finite else None,
-            "stable": bool(finite)}
+    out = {"dominant_damping": float(zeta) if finite else None,
+           "slowest_time_constant_s": float(tau) if finite else None,
+           "stable": bool(finite)}
+    if finite:
+        s = eigenvalues if sample_period is None else np.log(eigenvalues.astype(complex)) / sample_period
+        weights = np.abs(vectors[:, int(np.argmin(-s.real))])
+        label = labels[int(np.argmax(weights))].split(".", 1)[-1]
+        output = next((c for c in exp.channels if label in (c, f"{c}_rate", f"int_e_{c}")), None)
+        if output is not None:
+            moving = any(seg for seg in exp.reference.get(output, []))
+            out["slowest_mode"] = {"output": output, "excited": bool(moving)}
+    return out
 
 
 def design_system(exp, prep, name: str):
@@ -46,9 +59,10 @@ def closed_loop(exp, prep, name: str, K: np.ndarray, laws) -> dict | None:
     Acl = system.A - system.B @ K
     Ts = system.sample_period
     vehicles = []
+    labels = system.state_labels
     for v, s in zip(exp.vehicles, system.state_slices):
-        vehicles.append({"id": v.id, **_summary(np.linalg.eigvals(Acl[s, s]), Ts)})
-    return {"definition": DEFINITION, "fleet": _summary(np.linalg.eigvals(Acl), Ts), "vehicles": vehicles}
+        vehicles.append({"id": v.id, **_summary(Acl[s, s], Ts, labels[s], exp)})
+    return {"definition": DEFINITION, "fleet": _summary(Acl, Ts, labels, exp), "vehicles": vehicles}
 
 
 def closed_loop_text(section: dict | None) -> str:
@@ -57,10 +71,9 @@ def closed_loop_text(section: dict | None) -> str:
         return ""
     fmt = lambda v, f: "-" if v is None else format(v, f)  # noqa: E731
     lines = ["closed loop of the design model (dominant modes):"]
-    for v in section["vehicles"]:
+    for v in [*section["vehicles"], {**section["fleet"], "id": "fleet"}]:
+        mode = v.get("slowest_mode")
+        note = f"  (a {mode['output']} mode this reference does not excite)" if mode and not mode["excited"] else ""
         lines.append(f"  {v['id']:<12} damping {fmt(v['dominant_damping'], '.2f'):>5}   "
-                     f"slowest time constant {fmt(v['slowest_time_constant_s'], '.2f'):>6} s")
-    f = section["fleet"]
-    lines.append(f"  {'fleet':<12} damping {fmt(f['dominant_damping'], '.2f'):>5}   "
-                 f"slowest time constant {fmt(f['slowest_time_constant_s'], '.2f'):>6} s")
+                     f"slowest time constant {fmt(v['slowest_time_constant_s'], '.2f'):>6} s{note}")
     return "\n".join(lines)

@@ -122,3 +122,22 @@ def test_step_metrics_are_not_computed_for_excitation_references(tmp_path):
         step = rep["vehicles"][0]["outputs"][name]["step_response"]
         assert step["basis"] == "not a step reference" and step["step"] is None and step["settling_time"] is None
     assert rep["vehicles"][0]["outputs"]["travel"]["step_response"]["reference"] == "prbs"
+
+
+def test_a_slow_mode_nothing_excites_is_explained():
+    """An elevation step's slowest closed-loop mode is travel's, which its reference never moves: the
+    console line says so instead of alarming with a bare time constant."""
+    from fleet.closed_loop import closed_loop, closed_loop_text
+    from fleet.pipeline import design_strategies, prepare
+
+    lines = {}
+    for name in ("liu2006_elevation_step", "liu2006_trajectory"):
+        exp = load_experiment(ROOT / "experiments" / f"{name}.yaml")
+        prep = prepare(exp)
+        gain = design_strategies(exp, prep, ["serial"], progress=False)["serial"].K
+        section = closed_loop(exp, prep, "serial", gain, None)
+        lines[name] = closed_loop_text(section)
+        if name == "liu2006_elevation_step":
+            assert section["fleet"]["slowest_mode"] == {"output": "travel", "excited": False}
+    assert "a travel mode this reference does not excite" in lines["liu2006_elevation_step"]
+    assert "does not excite" not in lines["liu2006_trajectory"]  # there travel moves
