@@ -44,6 +44,13 @@ def _color(i: int, n: int = 1):
     return plt.get_cmap("viridis")(i / max(n - 1, 1)) if n > MANY else vehicle_color(i)
 
 
+def _input_color(i: int, j: int, n: int):
+    """Vehicle i's colour for its input j, darker for every other input (V_b next to V_f), so that two
+    inputs of one vehicle differ in shade as well as in line style."""
+    rgb = np.array(matplotlib.colors.to_rgb(_color(i, n)))
+    return tuple(rgb * (0.55 if j % 2 else 1.0))
+
+
 def _unit(unit: str) -> str:
     """A unit for an axis label; dimensionless ('1', '') reads '-'."""
     return "-" if unit in ("1", "", "-") else unit
@@ -341,7 +348,7 @@ class _RunPanels:
             twins = [v.vtype.inputs[jj].name for jj in range(j + 1, len(v.vtype.inputs))
                      if (i, jj) in members and _same(log.u[:, i, jj], u)]
             label = f"{v.id} {' = '.join([name, *twins])}"
-            style = {"color": _color(i, exp.N), "ls": INPUT_LINESTYLES[j % len(INPUT_LINESTYLES)]}
+            style = {"color": _input_color(i, j, exp.N), "ls": INPUT_LINESTYLES[j % len(INPUT_LINESTYLES)]}
             smooth = _smooth(log.t, u)
             if smooth is None:
                 ax.plot(log.t, u - trim, lw=1.0, label=label, **style)

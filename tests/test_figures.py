@@ -328,3 +328,14 @@ def test_convergence_keeps_infeasible_trials_inside_and_counts_whole_trials(tmp_
     assert "[" in ax.get_ylabel() and "[" in ax.get_xlabel()
     assert_legends_beside_data(fig)
     plt.close(fig)
+
+
+def test_two_inputs_of_one_vehicle_differ_in_shade_and_style(step):
+    exp, logs = step
+    log = logs["serial"]
+    apart = dataclasses.replace(log, u=log.u + np.array([0.0, 0.3])[None, None, :])  # V_b 0.3 V above V_f
+    fig = build_run_figure(exp, "serial", apart, what=["inputs"])
+    lines = {ln.get_label(): ln for ln in fig.axes[0].get_lines()}
+    front, back = lines["heli1 V_f"], lines["heli1 V_b"]
+    assert front.get_color() != back.get_color() and front.get_linestyle() != back.get_linestyle()
+    plt.close(fig)
