@@ -141,7 +141,8 @@ def _align_zero(*axes) -> None:
 SHORT = 0.4
 #: an error below this fraction of its peak counts as settled
 SETTLED = 0.02
-#: an input whose wiggle around its TAU-second mean exceeds this fraction of the mean's range is noisy
+#: an input whose wiggle around its mean (over TAU s, or 1/200 of a long run) exceeds this fraction of the
+#: mean's range is noisy: the panel draws every input as its mean with its min-max band behind
 NOISY = 0.05
 TAU = 0.1
 #: what ``fleet plot --what`` can pick
@@ -240,21 +241,25 @@ def _fit_y(ax, t0: float, t1: float) -> None:
         ax.set_ylim(lo - pad, hi + pad)
 
 
-def _smooth(t: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-    """(mean, min, max) of u over :data:`TAU` s windows when u is noisy (see :data:`NOISY`), else None."""
+def _mean_window(t: np.ndarray) -> float:
+    """Seconds over which a noisy input is averaged: :data:`TAU`, or 1/200 of a long run (an
+    oscillation of a few hertz cannot be resolved on a 2-minute axis anyway: its band shows it)."""
+    return max(TAU, float(t[-1] - t[0]) / 200.0) if t.size > 1 else TAU
+
+
+def _smooth(t: np.ndarray, u: np.ndarray, seconds: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool] | None:
+    """(mean, min, max) of u over windows of ``seconds`` and whether u is noisy (its wiggle around the
+    mean above :data:`NOISY` of the mean's range); None when the log is too short to average."""
     if t.size < 20:
         return None
-    n = max(1, int(round(TAU / max(float(np.median(np.diff(t))), 1e-9))))
+    n = max(1, int(round(seconds / max(float(np.median(np.diff(t))), 1e-9))))
     if n < 3 or t.size < 4 * n:
         return None
     from numpy.lib.stride_tricks import sliding_window_view
 
-    padded = np.pad(u, (n // 2, n - 1 - n // 2), mode="edge")
-    view = sliding_window_view(padded, n)
+    view = sliding_window_view(np.pad(u, (n // 2, n - 1 - n // 2), mode="edge"), n)
     mean = view.mean(axis=1)
-    if np.nanstd(u - mean) <= NOISY * max(_span(mean), 1e-12):
-        return None
-    return mean, view.min(axis=1), view.max(axis=1)
+    return mean, view.min(axis=1), view.max(axis=1), bool(np.nanstd(u - mean) > NOISY * max(_span(mean), 1e-12))
 
 
 def _same(a: np.ndarray, b: np.ndarray) -> bool:
@@ -336,7 +341,9 @@ class _RunPanels:
     def draw_inputs(self, ax, unit: str, members, trims):
         exp, log = self.exp, self.log
         saturated = np.zeros(log.t.shape, dtype=bool)
-        banded = False
+        seconds = _mean_window(log.t)
+        smooth = {(i, j): _smooth(log.t, log.u[:, i, j], seconds) for i, j in members}
+        banded = any(sm is not None and sm[3] for sm in smooth.values())  # one noisy input: every one as mean + band
         limits = set()
         for i, j in members:
             v = exp.vehicles[i]
@@ -349,15 +356,13 @@ class _RunPanels:
                      if (i, jj) in members and _same(log.u[:, i, jj], u)]
             label = f"{v.id} {' = '.join([name, *twins])}"
             style = {"color": _input_color(i, j, exp.N), "ls": INPUT_LINESTYLES[j % len(INPUT_LINESTYLES)]}
-            smooth = _smooth(log.t, u)
-            if smooth is None:
+            if not banded or smooth[i, j] is None:
                 ax.plot(log.t, u - trim, lw=1.0, label=label, **style)
             else:  # noise: the band of the raw input behind its mean, so that no vehicle hides another
-                mean, lo, hi = smooth
-                ax.fill_between(log.t, lo - trim, hi - trim, color=style["color"], alpha=0.18, lw=0,
+                mean, lo, hi, _ = smooth[i, j]
+                ax.fill_between(log.t, lo - trim, hi - trim, color=style["color"], alpha=0.15, lw=0,
                                 label="_band")
-                ax.plot(log.t, mean - trim, lw=1.2, label=f"{label} ({TAU:g} s mean)", **style)
-                banded = True
+                ax.plot(log.t, mean - trim, lw=1.3, label=f"{label} ({seconds:.2g} s mean)", **style)
             if self.ascent is not None and self.ascent.seconds[i] > 0:
                 ax.plot(self.ascent.t, self.ascent.u[:, i, j] - trim, color=style["color"], lw=0.8, ls=":",
                         label="_take-off")
@@ -366,7 +371,7 @@ class _RunPanels:
             if trims is None:
                 limits.update((lo, hi))
         if banded:
-            ax.fill_between([], [], [], color="0.5", alpha=0.18, lw=0, label=f"raw input, min-max over {TAU:g} s")
+            ax.fill_between([], [], [], color="0.5", alpha=0.15, lw=0, label=f"raw input, min-max over {seconds:.2g} s")
         if limits:
             data = np.concatenate([log.u[:, i, j] for i, j in members])
             span = max(_span(data), 1e-9)
