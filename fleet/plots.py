@@ -141,8 +141,8 @@ def _align_zero(*axes) -> None:
 SHORT = 0.4
 #: an error below this fraction of its peak counts as settled
 SETTLED = 0.02
-#: an input whose wiggle around its mean (over TAU s, or 1/200 of a long run) exceeds this fraction of the
-#: mean's range is noisy: the panel draws every input as its mean with its min-max band behind
+#: an input whose median distance to its mean (over TAU s, or 1/200 of a long run) exceeds this fraction
+#: of the mean's range is noisy: it is drawn as its mean with its min-max band behind
 NOISY = 0.05
 TAU = 0.1
 #: what ``fleet plot --what`` can pick
@@ -248,8 +248,8 @@ def _mean_window(t: np.ndarray) -> float:
 
 
 def _smooth(t: np.ndarray, u: np.ndarray, seconds: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool] | None:
-    """(mean, min, max) of u over windows of ``seconds`` and whether u is noisy (its wiggle around the
-    mean above :data:`NOISY` of the mean's range); None when the log is too short to average."""
+    """(mean, min, max) of u over windows of ``seconds`` and whether u is noisy (the median distance to
+    its mean above :data:`NOISY` of the mean's range); None when the log is too short to average."""
     if t.size < 20:
         return None
     n = max(1, int(round(seconds / max(float(np.median(np.diff(t))), 1e-9))))
@@ -259,7 +259,8 @@ def _smooth(t: np.ndarray, u: np.ndarray, seconds: float) -> tuple[np.ndarray, n
 
     view = sliding_window_view(np.pad(u, (n // 2, n - 1 - n // 2), mode="edge"), n)
     mean = view.mean(axis=1)
-    return mean, view.min(axis=1), view.max(axis=1), bool(np.nanstd(u - mean) > NOISY * max(_span(mean), 1e-12))
+    wiggle = float(np.nanmedian(np.abs(u - mean)))  # the median: a short sharp transient is no noise
+    return mean, view.min(axis=1), view.max(axis=1), wiggle > NOISY * max(_span(mean), 1e-12)
 
 
 def _same(a: np.ndarray, b: np.ndarray) -> bool:
@@ -343,7 +344,7 @@ class _RunPanels:
         saturated = np.zeros(log.t.shape, dtype=bool)
         seconds = _mean_window(log.t)
         smooth = {(i, j): _smooth(log.t, log.u[:, i, j], seconds) for i, j in members}
-        banded = any(sm is not None and sm[3] for sm in smooth.values())  # one noisy input: every one as mean + band
+        noisy = {key for key, sm in smooth.items() if sm is not None and sm[3]}
         limits = set()
         for i, j in members:
             v = exp.vehicles[i]
@@ -356,7 +357,7 @@ class _RunPanels:
                      if (i, jj) in members and _same(log.u[:, i, jj], u)]
             label = f"{v.id} {' = '.join([name, *twins])}"
             style = {"color": _input_color(i, j, exp.N), "ls": INPUT_LINESTYLES[j % len(INPUT_LINESTYLES)]}
-            if not banded or smooth[i, j] is None:
+            if (i, j) not in noisy:
                 ax.plot(log.t, u - trim, lw=1.0, label=label, **style)
             else:  # noise: the band of the raw input behind its mean, so that no vehicle hides another
                 mean, lo, hi, _ = smooth[i, j]
@@ -370,7 +371,7 @@ class _RunPanels:
             saturated |= (u <= lo + 1e-9 * max(abs(lo), 1.0)) | (u >= hi - 1e-9 * max(abs(hi), 1.0))
             if trims is None:
                 limits.update((lo, hi))
-        if banded:
+        if noisy:
             ax.fill_between([], [], [], color="0.5", alpha=0.15, lw=0, label=f"raw input, min-max over {seconds:.2g} s")
         if limits:
             data = np.concatenate([log.u[:, i, j] for i, j in members])

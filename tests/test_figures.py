@@ -339,3 +339,12 @@ def test_two_inputs_of_one_vehicle_differ_in_shade_and_style(step):
     front, back = lines["heli1 V_f"], lines["heli1 V_b"]
     assert front.get_color() != back.get_color() and front.get_linestyle() != back.get_linestyle()
     plt.close(fig)
+
+
+def test_a_sharp_transient_is_not_taken_for_noise():
+    """Pallett's stand kicks its tail rotor by 80 us for a few ticks: drawn as it is, not as a mean."""
+    exp, logs = flown(ROOT / "experiments" / "pallett_height_step.yaml", 4.0, ("own",))
+    fig = build_run_figure(exp, "own", logs["own"], what=["inputs"])
+    labels = [ln.get_label() for ln in fig.axes[0].get_lines()]
+    assert "pole_placement u_tc" in labels  # the kick drawn raw (u_th, dithering by 1 us on 3 us, as a mean)
+    plt.close(fig)
