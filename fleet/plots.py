@@ -410,6 +410,15 @@ def _layout(fig, rows: int, columns: int, many: bool):
     return axes
 
 
+def _column_titles(axes, window) -> None:
+    """'whole run' and 'transient' over the two columns; 'window t0-t1 s' over a window's one column."""
+    if window:
+        axes[0, 0].set_title(f"window {window[0]:g} - {window[1]:g} s", fontsize=9)
+    elif axes.shape[1] == 2:
+        axes[0, 0].set_title("whole run", fontsize=9)
+        axes[0, 1].set_title("transient", fontsize=9)
+
+
 def _finish_columns(axes, twins: dict, window, zoom, log, ascent, many: bool) -> None:
     """Time labels, zoom, take-off shading, the stop of ``log`` (None: marked by the caller) and the
     legends (right of the last column)."""
@@ -456,8 +465,7 @@ def build_run_figure(exp: Experiment, strategy: str, log, what=None, window=None
             twin = draw(axes[row, column])
             if twin is not None:
                 twins[axes[row, column]] = twin
-    for column in range(columns):
-        axes[0, column].set_title("transient" if column == 1 else ("window" if window else "whole run"), fontsize=9)
+    _column_titles(axes, window)
     _finish_columns(axes, twins, window, zoom, log, runs.ascent, runs.many)
     fig.suptitle(f"{exp.name} - {strategy} ({_status(log.status.split(':')[0], 40)})")
     _footnote(fig, log)
@@ -506,8 +514,7 @@ def build_compare_figure(exp: Experiment, logs: dict, channel: int, window=None)
                     _marker(ax.axvline(log.t[-1], color=strategy_style(strategy).color, lw=1.0, alpha=0.8,
                                        label=f"{strategy} stopped (t = {log.t[-1]:.3f} s)"))
             ax.set_ylabel(f"{v.id}\n{_output_label(v.vtype, channel, unit)}", fontsize=7 if many else None)
-    for column in range(columns):
-        axes[0, column].set_title("transient" if column == 1 else ("window" if window else "whole run"), fontsize=9)
+    _column_titles(axes, window)
     _finish_columns(axes, {}, window, zoom, None, None, many)
     fig.suptitle(f"{exp.name}: {name} of every vehicle, strategies overlaid")
     stopped = [f"{s}: {log.status}" + (f" - {log.message}" if log.message else "") for s, log in logs.items()
