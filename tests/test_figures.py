@@ -348,3 +348,18 @@ def test_a_sharp_transient_is_not_taken_for_noise():
     labels = [ln.get_label() for ln in fig.axes[0].get_lines()]
     assert "pole_placement u_tc" in labels  # the kick drawn raw (u_th, dithering by 1 us on 3 us, as a mean)
     plt.close(fig)
+
+
+def test_violin_lines_take_their_strategy_colour(tmp_path):
+    from fleet.style import strategy_style
+    from fleet.sweep.figures import error_distributions
+
+    rows = [{"strategy": s, "status": "completed", "followers.elevation": v + (3 if s == "serial" else 0)}
+            for s in ("serial", "centralized") for v in (1.0, 2.0, 3.0, 4.0)]
+    fig = error_distributions(rows, "followers.elevation", "deg*s^0.5", tmp_path / "e.png", keep=True)
+    from matplotlib.collections import LineCollection
+
+    want = [strategy_style("serial").color, strategy_style("centralized").color]
+    lines = [c for c in fig.axes[0].collections if isinstance(c, LineCollection)]
+    assert len(lines) == 4 and all([matplotlib.colors.to_hex(c) for c in lc.get_colors()] == want for lc in lines)
+    plt.close(fig)

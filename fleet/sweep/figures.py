@@ -91,6 +91,8 @@ def error_distributions(rows: list[dict], column: str, unit: str, path: Path, ke
         for body, s in zip(parts["bodies"], strategies):
             body.set_facecolor(strategy_style(s).color)
             body.set_alpha(0.35)
+        for key in ("cmedians", "cmins", "cmaxes", "cbars"):  # median and range lines in each strategy's colour
+            parts[key].set_color([strategy_style(s).color for s in strategies])
     for k, (d, s) in enumerate(zip(data, strategies)):
         jitter = np.random.default_rng(k).uniform(-0.08, 0.08, len(d))
         ax.plot(pos[k] + jitter, d, "o", ms=3, color=strategy_style(s).color, alpha=0.7)
