@@ -316,7 +316,8 @@ class _Study:
 def test_convergence_keeps_infeasible_trials_inside_and_counts_whole_trials(tmp_path):
     from fleet.sweep.figures import convergence_figure
 
-    fig = convergence_figure({"serial": _Study([3.0, 2.5, 1e6, 2.0, 1e6])}, 1e5, tmp_path / "c.png", keep=True)
+    fig = convergence_figure({"serial": _Study([3.0, 2.5, 1e6, 2.0, 1e6] + [2.1] * 20 + [40.0])}, 1e5,
+                             tmp_path / "c.png", keep=True)
     ax = fig.axes[0]
     lo, hi = ax.get_ylim()
     crosses = next(ln for ln in ax.get_lines() if ln.get_label().startswith("infeasible"))

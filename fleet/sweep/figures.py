@@ -156,8 +156,8 @@ def convergence_figure(studies: dict, penalty: float, path: Path, ylabel: str = 
             last = trials[-1].number
             ax.step(list(n) + [last], list(best) + [best[-1]], where="post", color="k", lw=1.5,
                     label=f"best so far ({best[-1]:.4g})")
-            top = float(np.percentile(v, 95))
-            lo, hi = min(v) * 0.95, (top * 1.05 if top > min(v) else min(v) * 1.5)
+            pad = 0.06 * (max(v) - min(v)) or 0.05 * max(abs(min(v)), 1e-12)
+            lo, hi = min(v) - pad, max(v) + pad  # every feasible trial below the infeasible strip
             start = next((t for t in trials if t.user_attrs.get("start")), None)
             if start is not None and start.value < penalty:
                 ax.axhline(start.value, color="tab:red", ls="--", lw=1, label=f"start ({start.value:.4g})")
