@@ -1,20 +1,29 @@
 """Figures in the style of Liu & Nowotny Figures 4-8: every vehicle's outputs against its
-command, the inputs and the remaining attitude state (pitch for ``tandem3dof``).
+command, the tracking errors, the inputs and the remaining attitude state (pitch for ``tandem3dof``).
 
-Every panel column has a time axis and every line a legend entry; outputs that are never
-excited (range below :data:`UNEXCITED` of the excited outputs' range) are not drawn; dimensionless
-units read ``[-]``; fleets of more than ten vehicles get colours from a colour map and legends
-outside the axes; a run that did not complete is marked where it stopped.
+Layout: one row per panel (no empty cells); the whole run on the left and, when the action is short
+(:func:`action_window`), the same panels zoomed on it on the right ("transient"); a time axis under
+each column; every line a legend entry, the legends right of the panels, never over data. Outputs
+that are never excited (range below :data:`fleet.report.UNEXCITED` of the excited outputs' range) are
+not drawn; dimensionless units read ``[-]``; fleets of more than ten vehicles get colours from a
+colour map. A run that did not complete is marked where it stopped, its full reason printed under
+the panels. Colours and line styles come from :mod:`fleet.style` (a strategy looks the same in every
+figure).
 
 Values: outputs are deviations from each vehicle's trim, except the outputs its type lists in
 ``absolute_outputs`` (the trim added back, as the type's paper plots them, e.g. Pallett's stand
 altitude 0.75 -> 1.20 m; the axis label says ``absolute``). In a mixed fleet, vehicles whose output
 has another unit than the leader's (or is absolute where the leader's is not) get their own y axis
 (right), and so do their tracking errors when the unit differs (degrees left, metres right, with
-the zeros of both axes at one height). Inputs get one panel per unit; a panel whose inputs sit at very different levels (one input's excursion below :data:`FLAT` of the
-panel's range, e.g. a stand's collective 1.6 next to its tail rotor 7.5) shows deviations from
-the trim inputs, labelled ``- trim``. A take-off from rest (``initial: rest``) is drawn dotted before
-t = 0 on a grey band, the experiment's clock starting at the line at t = 0."""
+the zeros of both axes at one height); legend entries then say ``(left axis)`` or ``(right axis)``.
+Inputs get one panel per unit, with the vehicles' input limits (dotted; named in the legend when off
+scale) and the spans where an input sits at a limit shaded; a panel whose inputs sit at very
+different levels (one input's excursion below :data:`FLAT` of the panel's range, e.g. a stand's
+collective 1.6 next to its tail rotor 7.5) shows deviations from the trim inputs, labelled
+``- trim``. Inputs that coincide (V_f = V_b) are drawn once and named together; a noisy input
+(:data:`NOISY`) is drawn as its mean with its min-max band behind. A take-off from rest
+(``initial: rest``) is drawn dotted before t = 0 on a grey band, the experiment's clock starting at
+the line at t = 0."""
 
 from __future__ import annotations
 
@@ -25,14 +34,21 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
 
 from .config.errors import UsageError  # noqa: E402
 from .experiment import Experiment  # noqa: E402
 from .report import UNEXCITED, commands  # noqa: E402
-from .style import COMMAND, INPUT_LINESTYLES, LIMIT, REFERENCE, STOP, strategy_style, vehicle_color  # noqa: E402
+from .style import (  # noqa: E402
+    COMMAND,
+    INPUT_LINESTYLES,
+    LIMIT,
+    REFERENCE,
+    STOP,
+    strategy_style,
+    vehicle_color,
+)
 from .units import display_factor  # noqa: E402
-
-import numpy as np  # noqa: E402
 
 #: fleets larger than this get colours from a colour map and their legends outside the axes
 MANY = 10
@@ -252,7 +268,7 @@ def _smooth(t: np.ndarray, u: np.ndarray, seconds: float) -> tuple[np.ndarray, n
     its mean above :data:`NOISY` of the mean's range); None when the log is too short to average."""
     if t.size < 20:
         return None
-    n = max(1, int(round(seconds / max(float(np.median(np.diff(t))), 1e-9))))
+    n = max(1, round(seconds / max(float(np.median(np.diff(t))), 1e-9)))
     if n < 3 or t.size < 4 * n:
         return None
     from numpy.lib.stride_tricks import sliding_window_view

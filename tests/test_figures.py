@@ -17,7 +17,13 @@ import yaml
 
 from fleet.experiment import load_experiment
 from fleet.pipeline import prepare, run_strategy
-from fleet.plots import build_compare_figure, build_run_figure, excited_channels, input_panels, output_offsets
+from fleet.plots import (
+    build_compare_figure,
+    build_run_figure,
+    excited_channels,
+    input_panels,
+    output_offsets,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -211,7 +217,7 @@ def test_elevation_step_has_no_empty_panel_and_a_transient_view(step):
     check_axes(fig)
     assert all(ax.has_data() for ax in fig.axes)  # no empty panel
     widths = sorted({round(np.diff(ax.get_xlim())[0], 3) for ax in fig.axes})
-    assert widths[0] < 5.0 < 20.0 <= widths[-1]  # a transient column next to the whole run
+    assert widths[0] < 5.0 and widths[-1] >= 20.0  # a transient column next to the whole run
     zoomed = [ax for ax in fig.axes if np.diff(ax.get_xlim())[0] < 5.0]
     assert all(ax.get_xlim()[0] < 1.0 < ax.get_xlim()[1] for ax in zoomed)  # the step at t = 1 s inside
     assert_legends_beside_data(fig)
@@ -319,7 +325,7 @@ def test_convergence_keeps_infeasible_trials_inside_and_counts_whole_trials(tmp_
     fig = convergence_figure({"serial": _Study([3.0, 2.5, 1e6, 2.0, 1e6] + [2.1] * 20 + [40.0])}, 1e5,
                              tmp_path / "c.png", keep=True)
     ax = fig.axes[0]
-    lo, hi = ax.get_ylim()
+    hi = ax.get_ylim()[1]
     crosses = next(ln for ln in ax.get_lines() if ln.get_label().startswith("infeasible"))
     best = max(y for ln in ax.get_lines() if ln is not crosses and ln.get_gid() is None for y in ln.get_ydata())
     assert all(best < y < hi for y in crosses.get_ydata())  # above the feasible ones, not on the edge

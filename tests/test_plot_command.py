@@ -26,7 +26,7 @@ def compared(tmp_path_factory):
 
 def test_plot_redraws_a_run_folder_with_the_run_figure_code(compared, tmp_path, monkeypatch):
     drawn = {}
-    import fleet.plots as plots
+    from fleet import plots
 
     original = plots.build_run_figure
 
