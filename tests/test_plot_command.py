@@ -58,3 +58,21 @@ def test_plot_refuses_what_it_cannot_draw(compared, tmp_path, capsys):
     assert "T0 must be below T1" in capsys.readouterr().err
     assert main(["plot", str(compared / "serial"), "--what", "states"]) == 2  # no pitch moves in a pure elevation step
     assert "nothing to draw" in capsys.readouterr().err
+
+
+def test_plot_refuses_a_log_of_another_fleet(compared, tmp_path, capsys):
+    """A log.npz whose arrays do not fit the experiment next to it is named, not a traceback."""
+    import shutil
+
+    import numpy as np
+
+    folder = tmp_path / "run"
+    shutil.copytree(compared / "serial", folder)
+    shutil.copy(compared / "experiment.yaml", folder / "experiment.yaml")
+    with np.load(folder / "log.npz") as data:
+        arrays = {k: data[k] for k in data.files}
+    arrays["z"] = arrays["z"][:, :2]  # two vehicles' outputs in a three-vehicle experiment
+    np.savez(folder / "log.npz", **arrays)
+    assert main(["plot", str(folder)]) == 2
+    err = capsys.readouterr().err
+    assert "log.npz: does not match" in err and "z (" in err and "Traceback" not in err

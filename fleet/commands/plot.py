@@ -28,13 +28,21 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(handler=run)
 
 
-def _log(folder: Path):
-    """(strategy, RunLog) of one run folder, read with the bounded run-folder reader."""
+def _log(folder: Path, exp):
+    """(strategy, RunLog) of one run folder, read with the bounded run-folder reader and checked
+    against the experiment it is drawn with (a log of another fleet is refused by name)."""
     from ..runfolder import read_run
     from ..runlog import RunLog
 
     run = read_run(folder)
     a = run.arrays
+    T, N, p = a["t"].shape[0], exp.N, len(exp.channels)
+    want = {"t": (T,), "r": (T, p), "z": (T, N, p), "c": (T, N, p), "xi": (T, N, p)}
+    wrong = [f"{k} {a[k].shape} (want {shape})" for k, shape in want.items() if a[k].shape != shape]
+    wrong += [f"{k} {a[k].shape} (want ({T}, {N}, ...))" for k in ("x", "u") if a[k].shape[:2] != (T, N)]
+    if wrong:
+        raise UsageError(f"{folder / 'log.npz'}: does not match {exp.path} ({exp.N} vehicles, outputs "
+                         f"{', '.join(exp.channels)}): " + "; ".join(wrong))
     return run.meta.get("strategy", folder.name), RunLog(t=a["t"], r=a["r"], z=a["z"], c=a["c"], x=a["x"], u=a["u"],
                                                          xi=a["xi"], status=run.meta.get("status", "completed"),
                                                          message=run.meta.get("message", ""))
@@ -64,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
     if not experiment.is_file():
         raise UsageError(f"{args.directory}: no experiment.yaml next to the log")
     exp = load_experiment(experiment)
-    logs = dict(_log(f) for f in folders)
+    logs = dict(_log(f, exp) for f in folders)
     window = tuple(args.window) if args.window else None
     written = []
     if len(logs) == 1 or (args.what and args.what != ["outputs"]):
