@@ -242,16 +242,16 @@ def action_window(exp: Experiment, logs) -> tuple[float, float] | None:
 
 
 def _fit_y(ax, t0: float, t1: float) -> None:
-    """Y limits of ``ax`` from its lines' data between t0 and t1 s (matplotlib scales to all the data)."""
+    """Y limits of ``ax`` from its curves between t0 and t1 s (matplotlib scales to all the data; horizontal
+    reference lines such as limits do not widen a zoomed view)."""
     lo, hi = np.inf, -np.inf
     for ln in ax.get_lines():
         if ln.get_gid() == "marker":
             continue
         x, y = (np.asarray(a, dtype=float) for a in ln.get_data())
-        inside = (x >= t0) & (x <= t1) & np.isfinite(y)
-        if inside.sum() > 1 or (x.size == 2 and x[0] == x[1] == 0):  # axhline: x in axes coordinates
-            yy = y[inside] if inside.sum() > 1 else y
-            lo, hi = min(lo, yy.min()), max(hi, yy.max())
+        inside = (x >= t0) & (x <= t1) & np.isfinite(y)  # axhline's x is in axes coordinates: left out
+        if inside.sum() > 1:
+            lo, hi = min(lo, y[inside].min()), max(hi, y[inside].max())
     if np.isfinite(lo):
         pad = 0.06 * (hi - lo) if hi > lo else max(abs(hi), 1.0) * 0.05
         ax.set_ylim(lo - pad, hi + pad)
