@@ -75,4 +75,4 @@ def test_plot_refuses_a_log_of_another_fleet(compared, tmp_path, capsys):
     np.savez(folder / "log.npz", **arrays)
     assert main(["plot", str(folder)]) == 2
     err = capsys.readouterr().err
-    assert "log.npz: does not match" in err and "z (" in err and "Traceback" not in err
+    assert "log.npz: z has 2 vehicles, meta 3" in err and "Traceback" not in err  # the bounded reader's check
