@@ -16,6 +16,7 @@ from starlette.testclient import TestClient
 from fleet.bus import wire
 from fleet.bus.presence import announce_rig
 from fleet.bus.protocol import Control, Outbox
+from fleet.bus.rigrun import truth_width
 from fleet.bus.session import free_tcp_port, open_session, tcp_endpoint
 from fleet.dashboard import bus_tap
 from fleet.dashboard.bus_tap import LOG_CHARS, BusTap
@@ -26,7 +27,7 @@ from waits import wait_subscribed
 N, M, P = 6, 2, 2  # tandem3dof: states, inputs, outputs
 pytestmark = pytest.mark.bus
 
-WIDTH = N + M + 2 * P + 3
+WIDTH = truth_width(N, M, P)  # x, u, c, xi, board sample, latency, jitter, miss
 
 
 @pytest.fixture

@@ -24,6 +24,23 @@ Everything the bus says is untrusted: fleet names are checked as key chunks when
 finite integers, log text valid UTF-8 and is cut to :data:`LOG_CHARS` characters; anything else is
 dropped and counted (``drops`` of the state).
 
+Replays (``fleet replay``) publish in their own key space (:data:`fleet.bus.keys.REPLAY`,
+``helilab/@replay/<fleet>/...``) that no wildcard reaches: the tap subscribes there by name as
+well (truth, status, log, event; rigs listed and configurations asked there too) and shows such a
+fleet as ``@replay/<fleet>`` (its *label*; a live fleet's label is its name), marked ``replay``.
+The stop skips replays: they fly nothing and their keys are not a live fleet's.
+
+Each fleet's ``phase``: ``flying`` (truth rows within :data:`FRESH` s), ``finished`` (rows came,
+none for :data:`FRESH` s) or ``waiting`` (no row yet); the page shows finished fleets collapsed
+below the live ones.
+
+Live tracking metrics per vehicle (``metrics`` of the state), computed from the truth rows the
+tap received, with the functions of :mod:`fleet.report` themselves (:func:`fleet.report.l2`,
+:func:`fleet.report.step_metrics`) on the error ``e = c - z`` in display units (deg, m): the
+same definitions as the run's ``report.json``, over the rows this dashboard saw (from ``since``
+s; at most :data:`HISTORY` rows per vehicle, the oldest dropped), the step counted from the first
+change of the fleet's commands.
+
 Run progress: the run's length comes from the supervisor's ``config`` queryable, which only the
 controllers' and rigs' identities may read on a secured bus; every identity sees the ticks and
 seconds flown (``flown`` per fleet), from the ``truth`` rows.
@@ -45,11 +62,13 @@ import zenoh
 
 import vehicles
 from ..bus.events import EventError, decode_event
-from ..bus.keys import KeyNameError, check_name, fleet_key, parse_vehicle_key, vehicle_key
+from ..bus.keys import REPLAY, ROOT, KeyNameError, check_name, fleet_key, parse_vehicle_key, vehicle_key
 from ..bus.presence import list_rigs
 from ..bus.protocol import Control, ProtocolError, Role, Status, fetch_config
 from ..bus.rigrun import truth_width
 from ..bus.wire import DropCounter, Kind
+from ..report import l2, step_metrics
+from ..units import display_factor
 from .abort import send_abort
 
 log = logging.getLogger(__name__)
@@ -62,6 +81,10 @@ LOG_LINES = 30  # log lines kept per fleet
 LOG_CHARS = 500  # characters kept of one log line (the rest is cut, its length said)
 MAX_FLEETS = 64  # fleets kept; beyond, the least recently heard one without data goes
 MAX_VEHICLES = 256  # vehicles kept over all fleets
+HISTORY = 2**17  # rows kept per vehicle for its live metrics (131 s at 1 kHz)
+METRICS_PERIOD = 1.0  # s between two computations of the live metrics
+FRESH = 2.0  # s without truth rows after which a fleet that flew counts as finished
+REPLAY_LABEL = "@replay/"  # a replay's fleet is shown as @replay/<fleet>
 MAX_RUN = 2**53  # run numbers and ticks are integers a float64 holds exactly
 
 
@@ -128,12 +151,57 @@ class Bins:
         return {"min": block.min(axis=0).tolist(), "max": block.max(axis=0).tolist(), "last": block[-1].tolist()}
 
 
+class History:
+    """The last :data:`HISTORY` rows ``(t, z, c)`` of one vehicle (s, SI deviations), for its live
+    metrics; rows of an earlier time than the last one start a new history (a new run)."""
+
+    def __init__(self) -> None:
+        self.t = np.empty(0)
+        self.z = self.c = np.empty((0, 0))
+        self.n = 0
+
+    def add(self, t: np.ndarray, z: np.ndarray, c: np.ndarray) -> None:
+        if self.n and t[0] < self.t[self.n - 1] - 1e-9 or self.z.shape[1] != z.shape[1]:
+            self.n = 0
+            self.t, self.z, self.c = np.empty(HISTORY), np.empty((HISTORY, z.shape[1])), np.empty((HISTORY, c.shape[1]))
+        k = min(t.shape[0], HISTORY)
+        if self.n + k > HISTORY:  # drop the oldest half (one copy per HISTORY / 2 rows)
+            keep = min(self.n, HISTORY // 2, HISTORY - k)
+            for a in (self.t, self.z, self.c):
+                a[:keep] = a[self.n - keep : self.n]
+            self.n = keep
+        for a, v in ((self.t, t), (self.z, z), (self.c, c)):
+            a[self.n : self.n + k] = v[-k:]
+        self.n += k
+
+    def moved(self) -> float | None:
+        """Time (s) of the first row whose command differs from the first row's, None if none does."""
+        if not self.n:
+            return None
+        rows = np.nonzero(np.any(np.abs(self.c[: self.n] - self.c[0]) > 1e-9, axis=1))[0]
+        return float(self.t[rows[0]]) if rows.size else None
+
+    def metrics(self, info: VehicleInfo, t_ref: float | None) -> dict | None:
+        """Per output: L2 error, final error and step response (:mod:`fleet.report`'s functions, display units)."""
+        if self.n < 2:
+            return None
+        t = self.t[: self.n]
+        out = {}
+        for j, (name, unit) in enumerate(zip(info.outputs, info.output_units)):
+            f, shown = display_factor(unit)
+            z, c = f * self.z[: self.n, j], f * self.c[: self.n, j]
+            out[name] = {"unit": shown, "l2": l2(c - z, t), "final_error": float(c[-1] - z[-1]),
+                         "step_response": step_metrics(t, z, c, t_ref)}
+        return {"since": float(t[0]), "until": float(t[-1]), "outputs": out}
+
+
 @dataclass
 class Vehicle:
-    """Everything the tap knows about one vehicle of one fleet."""
+    """Everything the tap knows about one vehicle of one fleet (``fleet``: its label, see the module)."""
 
     fleet: str
     id: str
+    space: str = ROOT
     index: int | None = None
     info: VehicleInfo | None = None
     meta: dict | None = None
@@ -153,6 +221,8 @@ class Vehicle:
     safe: dict | None = None  # the rig's safe_state event (trigger, landing) once it is safe
     reason: str = ""  # last refusal / abort / error text
     link: deque = field(default_factory=lambda: deque(maxlen=2000))  # per truth message: (latency s/inf, miss) rows
+    history: History = field(default_factory=History)
+    metrics: dict | None = None  # the last live metrics (History.metrics)
 
     @property
     def key(self) -> str:
@@ -172,6 +242,13 @@ class FleetRun:
     config_for: int = -1  # run number the configuration was fetched for
     log: deque = field(default_factory=lambda: deque(maxlen=LOG_LINES))
     heard: float = 0.0  # monotonic s of the last sample naming the fleet
+    name: str = ""  # the fleet's name on the bus
+    space: str = ROOT  # its key space: ROOT, or REPLAY for a replay
+
+
+def fleet_label(name: str, space: str) -> str:
+    """How the dashboard names fleet ``name`` of key space ``space``: ``@replay/<name>`` for a replay."""
+    return name if space == ROOT else REPLAY_LABEL + name
 
 
 class BusTap:
@@ -186,18 +263,20 @@ class BusTap:
         self.drops = DropCounter("dashboard")
         self.lock = threading.Lock()
         self.vehicles: dict[tuple[str, str], Vehicle] = {}
-        self.fleets: dict[str, FleetRun] = {} if fleet == "*" else {check_name(fleet, "fleet name"): FleetRun()}
+        self.fleets: dict[str, FleetRun] = {} if fleet == "*" else {check_name(fleet, "fleet name"): FleetRun(name=fleet)}
         self.rigs: list[dict] = []
         self.frames: deque[tuple[int, dict]] = deque(maxlen=int(rate * 10))  # 10 s for slow pages
         self.seq = 0
         self.state: dict = {"seq": 0}
         self.last_stop: dict | None = None  # what the last emergency stop sent and what failed
         self._stop = threading.Event()
-        self._truth = session.declare_subscriber(vehicle_key(fleet, "*", "truth"), zenoh.handlers.RingChannel(RING))
-        self._subs = [session.declare_subscriber(vehicle_key(fleet, "*", "status"), self._on_status),
-                      session.declare_subscriber(vehicle_key(fleet, "*", "log"), self._on_log),
-                      session.declare_subscriber(vehicle_key(fleet, "*", "event"), self._on_event),
-                      session.declare_subscriber(fleet_key(fleet, "control"), self._on_control)]
+        self._truth = [session.declare_subscriber(vehicle_key(fleet, "*", "truth", space), zenoh.handlers.RingChannel(RING))
+                       for space in (ROOT, REPLAY)]
+        self._subs = [session.declare_subscriber(vehicle_key(fleet, "*", topic, space), callback)
+                      for space in (ROOT, REPLAY)
+                      for topic, callback in (("status", self._on_status), ("log", self._on_log),
+                                              ("event", self._on_event))]
+        self._subs.append(session.declare_subscriber(fleet_key(fleet, "control"), self._on_control))  # replays send none
         self._threads = [threading.Thread(target=self._frames_loop, name="dashboard-tap", daemon=True),
                          threading.Thread(target=self._rigs_loop, name="dashboard-rigs", daemon=True)]
 
@@ -211,7 +290,7 @@ class BusTap:
         for thread in self._threads:
             if thread.is_alive():
                 thread.join(timeout=5)
-        for sub in [self._truth, *self._subs]:
+        for sub in [*self._truth, *self._subs]:
             sub.undeclare()
 
     # ------------------------------------------------------------ emergency
@@ -219,11 +298,14 @@ class BusTap:
         """Publish ABORT on the control key of every fleet known (the one given, or all seen), each
         in its own try: one that fails is reported and the others are still sent.
 
-        Returns ``{"sent": [{"fleet", "run"}], "failed": [{"fleet", "run", "error"}]}`` (both empty:
-        no fleet known yet).
+        Replays are skipped (they fly nothing; ``skipped`` lists them).
+
+        Returns ``{"sent": [{"fleet", "run"}], "failed": [{"fleet", "run", "error"}], "skipped": [label]}``
+        (sent and failed both empty: no live fleet known yet).
         """
         with self.lock:
-            targets = [(name, run.run) for name, run in self.fleets.items()]
+            targets = [(name, run.run) for name, run in self.fleets.items() if run.space == ROOT]
+            skipped = sorted(name for name, run in self.fleets.items() if run.space != ROOT)
         sent, failed = [], []
         for name, run in targets:
             try:
@@ -233,20 +315,21 @@ class BusTap:
             else:
                 sent.append({"fleet": name, "run": run})
         with self.lock:
-            self.last_stop = {"sent": sent, "failed": failed, "wall": time.time()}
+            self.last_stop = {"sent": sent, "failed": failed, "skipped": skipped, "wall": time.time()}
             for item in sent:
                 if item["fleet"] in self.fleets:
                     self.fleets[item["fleet"]].log.append(f"dashboard: emergency stop sent (ABORT, run {item['run']})")
             for item in failed:
                 if item["fleet"] in self.fleets:
                     self.fleets[item["fleet"]].log.append(f"dashboard: EMERGENCY STOP FAILED: {item['error']}")
-        return {"sent": sent, "failed": failed}
+        return {"sent": sent, "failed": failed, "skipped": skipped}
 
     # -------------------------------------------------------- slow callbacks
-    def _fleet(self, name: str) -> FleetRun | None:
-        """The run state of fleet ``name`` (created on first sight), None if the name is not a key
-        chunk or no room is left (counted); call with the lock held."""
-        run = self.fleets.get(name)
+    def _fleet(self, name: str, space: str = ROOT) -> FleetRun | None:
+        """The run state of fleet ``name`` of key space ``space`` (created on first sight), None if the
+        name is not a key chunk or no room is left (counted); call with the lock held."""
+        label = fleet_label(name, space)
+        run = self.fleets.get(label)
         if run is None:
             try:
                 check_name(name, "fleet name")
@@ -254,9 +337,9 @@ class BusTap:
                 self.drops.drop("fleet name", str(exc)[:LOG_CHARS])
                 return None
             if len(self.fleets) >= MAX_FLEETS and not self._evict_fleet():
-                self.drops.drop("fleets", f"more than {MAX_FLEETS} fleets: {name!r} not kept")
+                self.drops.drop("fleets", f"more than {MAX_FLEETS} fleets: {label!r} not kept")
                 return None
-            run = self.fleets[name] = FleetRun()
+            run = self.fleets[label] = FleetRun(name=name, space=space)
         run.heard = time.monotonic()
         return run
 
@@ -272,27 +355,30 @@ class BusTap:
             del self.vehicles[key]
         return True
 
-    def _add_vehicle(self, fleet: str, vid: str) -> Vehicle | None:
-        """The vehicle ``vid`` of ``fleet`` (created on first sight, at most :data:`MAX_VEHICLES`;
-        names already checked); call with the lock held."""
-        if self._fleet(fleet) is None:
+    def _add_vehicle(self, fleet: str, vid: str, space: str = ROOT) -> Vehicle | None:
+        """The vehicle ``vid`` of ``fleet`` in ``space`` (created on first sight, at most
+        :data:`MAX_VEHICLES`; names already checked); call with the lock held."""
+        if self._fleet(fleet, space) is None:
             return None
-        vehicle = self.vehicles.get((fleet, vid))
+        label = fleet_label(fleet, space)
+        vehicle = self.vehicles.get((label, vid))
         if vehicle is None:
             if len(self.vehicles) >= MAX_VEHICLES:
-                self.drops.drop("vehicles", f"more than {MAX_VEHICLES} vehicles: {fleet}/{vid} not kept")
+                self.drops.drop("vehicles", f"more than {MAX_VEHICLES} vehicles: {label}/{vid} not kept")
                 return None
-            vehicle = self.vehicles[(fleet, vid)] = Vehicle(fleet, vid)
+            vehicle = self.vehicles[(label, vid)] = Vehicle(label, vid, space)
         return vehicle
 
     def _vehicle(self, key_expr: object) -> Vehicle | None:
         """The vehicle a sample's key names (created on first sight); call with the lock held."""
+        key = str(key_expr)
+        space = REPLAY if key.startswith(REPLAY + "/") else ROOT
         try:
-            fleet, vid, _ = parse_vehicle_key(str(key_expr))
+            fleet, vid, _ = parse_vehicle_key(key, space)
         except KeyNameError as exc:
             self.drops.drop("key", str(exc)[:LOG_CHARS])
             return None
-        return self._add_vehicle(fleet, vid)
+        return self._add_vehicle(fleet, vid, space)
 
     def _on_status(self, sample: zenoh.Sample) -> None:
         msg = self.drops.decode(sample.payload.to_bytes())
@@ -365,11 +451,12 @@ class BusTap:
     def _drain(self) -> None:
         """Move every queued truth sample into its vehicle's bins (tap thread)."""
         batch = []
-        while len(batch) < RING:
-            sample = self._truth.try_recv()
-            if sample is None:
-                break
-            batch.append(sample)
+        for channel in self._truth:
+            while len(batch) < 2 * RING:
+                sample = channel.try_recv()
+                if sample is None:
+                    break
+                batch.append(sample)
         if not batch:
             return
         with self.lock:
@@ -394,10 +481,12 @@ class BusTap:
         vehicle.last_msg = (msg.tick, msg.t_sim)
         out = info.output_states
         x0 = vehicle.x0 if vehicle.x0 is not None else info.x0
-        vehicle.z.add(rows[:, out] - x0[out])
+        z, c = rows[:, out] - x0[out], rows[:, n + m : n + m + p]
+        vehicle.z.add(z)
         vehicle.u.add(rows[:, n : n + m])
-        vehicle.c.add(rows[:, n + m : n + m + p])
+        vehicle.c.add(c)
         t_last = msg.t_sim + (rows.shape[0] - 1) * vehicle.period
+        vehicle.history.add(msg.t_sim + np.arange(rows.shape[0]) * vehicle.period, z, c)
         vehicle.t = [vehicle.t[0] if vehicle.t else msg.t_sim, t_last]
         vehicle.last_t = max(vehicle.last_t, t_last)
         vehicle.tick = max(vehicle.tick, msg.tick + rows.shape[0] - 1)
@@ -433,12 +522,34 @@ class BusTap:
                 "progress": (vehicle.tick + 1) / run.ticks if run and run.ticks and vehicle.tick >= 0 else None,
                 "link": link_health(vehicle.link, (vehicle.info.rate_hz if vehicle.info else 0.0)
                                     or (run.rate_hz if run else 0.0)),
+                "replay": vehicle.space == REPLAY, "metrics": vehicle.metrics,
+                "rate_hz": (1.0 / vehicle.period if vehicle.period > 0 else None) or (run.rate_hz if run else None)
+                or (vehicle.info.rate_hz if vehicle.info else None) or None,
             }
-        fleets = {name: {"run": r.run, "control": r.control, "mode": r.mode, "ticks": r.ticks,
+        fleets = {name: {"name": r.name, "replay": r.space == REPLAY, "phase": self._phase(name),
+                         "run": r.run, "control": r.control, "mode": r.mode, "ticks": r.ticks,
                          "duration": r.duration, "flown": self._flown(name), "log": list(r.log)}
                   for name, r in self.fleets.items()}
         return {"vehicles": vehicles_out, "fleets": fleets, "rigs": list(self.rigs), "stop": self.last_stop,
                 "drops": self.drops.counts, "wall": time.time()}
+
+    def _phase(self, fleet: str) -> str:
+        """``flying``, ``finished`` or ``waiting`` (see the module docstring); call with the lock held."""
+        walls = [v.data_wall.get("rig", 0.0) for v in self.vehicles.values() if v.fleet == fleet and v.samples]
+        if not walls:
+            return "waiting"
+        return "flying" if time.time() - max(walls) < FRESH else "finished"
+
+    def _update_metrics(self) -> None:
+        """Every vehicle's live metrics from its history (call with the lock held)."""
+        moved: dict[str, float] = {}
+        for vehicle in self.vehicles.values():
+            t = vehicle.history.moved()
+            if t is not None:
+                moved[vehicle.fleet] = min(t, moved.get(vehicle.fleet, math.inf))
+        for vehicle in self.vehicles.values():
+            if vehicle.info is not None and vehicle.samples:
+                vehicle.metrics = finite(vehicle.history.metrics(vehicle.info, moved.get(vehicle.fleet)))
 
     def _flown(self, fleet: str) -> dict | None:
         """Ticks and seconds (t_sim) flown by ``fleet``'s furthest vehicle, from its truth rows (what
@@ -450,11 +561,14 @@ class BusTap:
         return {"ticks": lead.tick + 1, "t": lead.last_t}
 
     def _frames_loop(self) -> None:
-        period, next_state = 1.0 / self.rate, 0.0
+        period, next_state, next_metrics = 1.0 / self.rate, 0.0, 0.0
         while not self._stop.wait(period):
             try:
                 self._drain()
                 with self.lock:
+                    if time.monotonic() >= next_metrics:
+                        next_metrics = time.monotonic() + METRICS_PERIOD
+                        self._update_metrics()
                     frame = self._frame()
                     state = self._state() if time.monotonic() >= next_state else None
                     if frame:
@@ -477,22 +591,24 @@ class BusTap:
     def _rigs_loop(self) -> None:
         while not self._stop.is_set():
             try:
-                found = list_rigs(self.session, self.fleet, timeout=1.0)
-                self._file_rigs(found)
+                self._file_rigs({space: list_rigs(self.session, self.fleet, timeout=1.0, space=space)
+                                 for space in (ROOT, REPLAY)})
                 self._fetch_configs()
             except Exception:  # noqa: BLE001 - listing again later is the remedy
                 log.exception("dashboard: listing rigs")
             self._stop.wait(RIGS_PERIOD)
 
-    def _file_rigs(self, found) -> None:
+    def _file_rigs(self, found: dict[str, list]) -> None:
+        """The rigs (and replays' vehicles) listed, by key space."""
         rows = []
         with self.lock:
-            for rig in found:
+            for space, rig in ((space, rig) for space, rigs in found.items() for rig in rigs):
                 meta = dict(rig.meta or {})
-                rows.append({"fleet": rig.fleet, "id": rig.vehicle, "type": meta.get("type"),
+                rows.append({"fleet": fleet_label(rig.fleet, space), "id": rig.vehicle, "type": meta.get("type"),
                              "driver": meta.get("driver"), "rate_hz": meta.get("rate_hz"),
-                             "software": meta.get("software"), "parameters": meta.get("parameters")})
-                vehicle = self._add_vehicle(rig.fleet, rig.vehicle)
+                             "software": meta.get("software"), "parameters": meta.get("parameters"),
+                             "replay": space == REPLAY})
+                vehicle = self._add_vehicle(rig.fleet, rig.vehicle, space)
                 if vehicle is None:
                     continue
                 if rig.meta and vehicle.meta != rig.meta:
@@ -516,13 +632,14 @@ class BusTap:
         """The length of each fleet's current run, from the supervisor's configuration queryable
         (asked of the fleets with a rig listed)."""
         with self.lock:
-            wanted = [(name, run.run, next((v.id for v in self.vehicles.values() if v.fleet == name and v.info), None))
+            wanted = [(name, run.name, run.space, run.run,
+                       next((v.id for v in self.vehicles.values() if v.fleet == name and v.info), None))
                       for name, run in self.fleets.items() if run.config_for != run.run or not run.ticks]
-        for name, number, vid in wanted:
+        for name, bus_name, space, number, vid in wanted:
             if vid is None:
                 continue
             try:
-                config = fetch_config(self.session, vehicle_key(name, vid, "config") + "?role=rig", timeout=1.0)
+                config = fetch_config(self.session, vehicle_key(bus_name, vid, "config", space) + "?role=rig", timeout=1.0)
                 run_doc = config["experiment"]["run"]
                 ticks = int(round(float(run_doc["duration"]) * float(run_doc["control_rate"]))) + 1
             except (ProtocolError, KeyError, TypeError, ValueError, OverflowError):

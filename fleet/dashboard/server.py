@@ -17,9 +17,9 @@ Two servers, each on its own port, thread and event loop, so that no chart traff
 * the **stop server** (``stop_port``, default the page's port + 1; live only), one route:
   ``POST /stop`` with the token as the body (``text/plain``, what the page sends: a CORS "simple"
   request) or header ``X-Helilab-Token``: publishes ABORT to every fleet the tap knows
-  (:meth:`.bus_tap.BusTap.stop`), answers ``{"ok", "sent", "failed"}``: 200 if every fleet was
-  sent its ABORT, 500 if one failed (the others are still sent), 403 without the right token,
-  409 when no fleet is known.
+  (:meth:`.bus_tap.BusTap.stop`), answers ``{"ok", "sent", "failed", "skipped"}``: 200 if every
+  live fleet was sent its ABORT, 500 if one failed (the others are still sent), 403 without the
+  right token, 409 when no live fleet is known (``skipped``: the replays, never sent anything).
 
 Every route but the page's own files checks Host, Origin and the token (:mod:`.guard`).
 The token is random and printed at start-up unless ``--password-file`` gives the lab password.
@@ -226,8 +226,9 @@ def build_stop_app(*, guard: Guard, tap) -> Starlette:
             return JSONResponse({"ok": False, "error": why}, status_code=403, headers=cors)
         result = tap.stop()
         if not result["sent"] and not result["failed"]:
-            return JSONResponse({"ok": False, "error": "no fleet on the bus yet", **result}, status_code=409,
-                                headers=cors)
+            error = ("no live fleet on the bus: only replays, which fly nothing" if result.get("skipped")
+                     else "no fleet on the bus yet")
+            return JSONResponse({"ok": False, "error": error, **result}, status_code=409, headers=cors)
         if result["sent"]:
             print(f"fleet dashboard: EMERGENCY STOP sent to {', '.join(s['fleet'] for s in result['sent'])}",
                   file=sys.stderr, flush=True)
