@@ -72,7 +72,7 @@ def report_address() -> str:
 
 def user_error(prefix: str, exc: BaseException) -> int:
     """One line ``PREFIX: error: message`` for a user's mistake; returns :data:`USER_ERROR`."""
-    if isinstance(exc, OSError):  # a file the user named: which one and why
+    if isinstance(exc, OSError) and exc.filename is not None:  # a file the user named: which one and why
         text = f"{exc.filename}: {exc.strerror or exc}"
     else:
         text = str(exc)

@@ -43,6 +43,10 @@ ENDPOINT = re.compile(r"^[A-Za-z][A-Za-z0-9+.-]*/[^?#\s][^\s]*$")
 LOWLATENCY = {"transport/unicast/lowlatency": True, "transport/unicast/qos/enabled": False}
 
 
+class RouterUnreachableError(UserError, ConnectionError):
+    """No router let a client in at its endpoints; the message says why for each (:mod:`.refusal`)."""
+
+
 class BusConfigError(UserError, ValueError):
     """A zenoh configuration that zenoh (or this module) refuses; names the setting."""
 
@@ -137,7 +141,8 @@ def open_client(connect: Sequence[str], timeout: float = 30.0, extra: Mapping[st
             if time.monotonic() >= deadline:
                 from .refusal import diagnose
 
-                raise ConnectionError(f"no zenoh router let this client in within {timeout:g} s: "
+                within = f" within {timeout:g} s" if timeout > 0 else ""
+                raise RouterUnreachableError(f"no zenoh router let this client in{within}: "
                                       f"{diagnose(secure_endpoints(connect, security), security)}") from None
             time.sleep(0.2)
 

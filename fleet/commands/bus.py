@@ -253,10 +253,11 @@ def agent(args: argparse.Namespace) -> int:
 
 def rigs(args: argparse.Namespace) -> int:
     from ..bus.presence import list_rigs
-    from ..bus.session import open_session
+    from ..bus.session import open_client
 
-    with open_session(connect=args.connect or [DEFAULT_ENDPOINT], mode="client", security=security_of(args),
-                      lowlatency=args.lowlatency) as session:
+    # one try: no router there is a one-line error naming the endpoint and why (fleet.bus.refusal)
+    with open_client(args.connect or [DEFAULT_ENDPOINT], timeout=0.0, security=security_of(args),
+                     lowlatency=args.lowlatency) as session:
         found = list_rigs(session, args.fleet, timeout=args.timeout)
     if args.json:
         print(json.dumps([{"fleet": r.fleet, "id": r.vehicle, "meta": r.meta} for r in found], indent=2))

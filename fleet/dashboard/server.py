@@ -295,20 +295,17 @@ def serve(host: str, port: int, *, directory: Path | None = None, connect: list[
         stop_port = port + 1 if stop_port is None else stop_port
         stop_sock = bind(host, stop_port, "--stop-port")
         stop_port = stop_sock.getsockname()[1]
-    tap, session, view, stopper = None, None, None, None
+    tap, view, stopper = None, None, None
     if directory is not None:
         from .log_view import log_view
 
         view = log_view(directory)
     else:
         from ..bus.keys import check_name
-        from ..bus.session import open_client
-        from .bus_tap import BusTap
+        from .bus_link import BusLink
 
         check_name(fleet, "--fleet", wildcard=True)
-        session = open_client(connect, timeout=30.0, security=security, lowlatency=lowlatency)
-        tap = BusTap(session, fleet, rate)
-        tap.start()
+        tap = BusLink(connect, fleet, rate, security=security, lowlatency=lowlatency)  # reached once the page is up
     page_guard = Guard(token, names, port, port, allow_origins)
     app = build_app(guard=page_guard, tap=tap, view=view, rate=rate, stop_port=stop_port, max_clients=max_clients)
     shown = f"[{host}]" if ":" in host else host
@@ -325,6 +322,8 @@ def serve(host: str, port: int, *, directory: Path | None = None, connect: list[
         print(f"fleet dashboard: the page and the stop need the password in {password_file}", flush=True)
     else:
         print(f"fleet dashboard: stop token {token}  (open http://{shown}:{port}/#token={token})", flush=True)
+    if tap is not None:
+        tap.start()
     try:
         _uvicorn(app).run(sockets=[page_sock])
     finally:
@@ -332,6 +331,3 @@ def serve(host: str, port: int, *, directory: Path | None = None, connect: list[
             stopper.should_exit = True
         if tap is not None:
             tap.close()
-        if session is not None:
-            with contextlib.suppress(Exception):
-                session.close()
