@@ -3,6 +3,7 @@ marked as a replay, and its stop never sends a replay's fleet anything."""
 
 from __future__ import annotations
 
+import json
 import threading
 
 import pytest
@@ -71,6 +72,18 @@ def test_a_replay_is_shown_like_a_run_marked_replay_and_the_stop_skips_it(tmp_pa
             assert proc.wait(timeout=30) == 0, (tmp_path / "replay.log").read_text()
             wait_until(lambda: tap.state["fleets"]["@replay/demo"]["phase"] == "finished", 10,
                        "the replay shown finished once its rows stop")
+            # the live metrics are fleet.report's: over the whole replayed run, report.json's numbers
+            report = json.loads((out / "report.json").read_text())
+            for i, vid in enumerate(report["pairs"] and ["heli1", "heli2", "heli3"]):
+                live = wait_until(lambda: (m := tap.state["vehicles"][f"@replay/demo/{vid}"]["metrics"])
+                                  and m["until"] >= report["duration"] - 1e-9 and m, 10, "metrics of the whole run")
+                assert live["since"] == 0.0
+                got = live["outputs"]["elevation"]
+                assert got["l2"] == pytest.approx(report["errors"]["elevation"][i], rel=1e-6)
+                want = report["vehicles"][i]["outputs"]["elevation"]["step_response"]
+                assert got["step_response"]["basis"] == want["basis"] == "step"
+                for name in ("rise_time", "overshoot_percent", "settling_time"):
+                    assert got["step_response"][name] == pytest.approx(want[name], rel=1e-6, abs=1e-9)
         finally:
             stop(proc)
             tap.close()

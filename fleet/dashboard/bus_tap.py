@@ -70,6 +70,7 @@ from ..bus.wire import DropCounter, Kind
 from ..report import l2, step_metrics
 from ..units import display_factor
 from .abort import send_abort
+from .log_lines import tidy
 
 log = logging.getLogger(__name__)
 
@@ -82,6 +83,8 @@ LOG_CHARS = 500  # characters kept of one log line (the rest is cut, its length 
 MAX_FLEETS = 64  # fleets kept; beyond, the least recently heard one without data goes
 MAX_VEHICLES = 256  # vehicles kept over all fleets
 HISTORY = 2**17  # rows kept per vehicle for its live metrics (131 s at 1 kHz)
+PENDING = 512  # truth messages kept per vehicle until its metadata is known (about 5 s of a rig)
+PENDING_TOTAL = 2048  # ... and over all vehicles (messages are at most 33 KiB: 66 MiB at worst)
 METRICS_PERIOD = 1.0  # s between two computations of the live metrics
 FRESH = 2.0  # s without truth rows after which a fleet that flew counts as finished
 REPLAY_LABEL = "@replay/"  # a replay's fleet is shown as @replay/<fleet>
@@ -97,6 +100,8 @@ class VehicleInfo:
     output_units: list[str]
     inputs: list[str]
     input_units: list[str]
+    states: list[str]
+    state_units: list[str]
     lower: list[float] | None
     upper: list[float] | None
     n: int
@@ -109,28 +114,52 @@ class VehicleInfo:
     @classmethod
     def from_meta(cls, meta: dict[str, Any]) -> VehicleInfo:
         vtype = vehicles.get_type(meta["type"])
-        try:
-            lo, hi = vtype.input_limits(vtype.make_params([meta.get("parameters", {})]))
-            lower, upper = lo[0].tolist(), hi[0].tolist()
-        except (ValueError, KeyError, TypeError):  # parameters the type cannot use: limits unknown
-            lower = upper = None
+        lower, upper = input_limits(meta["type"], meta.get("parameters", {})) or (None, None)  # None: unknown
         return cls(vtype.name, [s.name for s in vtype.outputs], [s.unit for s in vtype.outputs],
-                   [s.name for s in vtype.inputs], [s.unit for s in vtype.inputs], lower, upper,
+                   [s.name for s in vtype.inputs], [s.unit for s in vtype.inputs],
+                   [s.name for s in vtype.states], [s.unit for s in vtype.states], lower, upper,
                    vtype.n, vtype.m, vtype.p, float(meta.get("rate_hz") or 0.0), list(vtype.output_states),
                    trim_state(meta["type"], meta.get("parameters", {})))
 
     def describe(self) -> dict[str, Any]:
         return {"type": self.type, "outputs": self.outputs, "output_units": self.output_units,
-                "inputs": self.inputs, "input_units": self.input_units, "lower": self.lower, "upper": self.upper}
+                "inputs": self.inputs, "input_units": self.input_units, "states": self.states,
+                "state_units": self.state_units, "lower": self.lower, "upper": self.upper}
 
 
-def trim_state(vehicle_type: str, parameters: dict) -> np.ndarray:
+def resolve_params(vtype, spec):
+    """The parameters (one instance) an experiment's ``params`` give: a shipped set's or file's name,
+    ``{set: NAME, name: value, ...}``, or the values themselves; None if they do not make a model."""
+    try:
+        if isinstance(spec, str):
+            return vehicles.instance_params(vtype, [vehicles.load_param_set(spec, vtype)])
+        if isinstance(spec, dict) and isinstance(spec.get("set"), str):
+            extra = {k: v for k, v in spec.items() if k != "set"}
+            return vehicles.instance_params(vtype, [vehicles.load_param_set(spec["set"], vtype)], [extra])
+        return vtype.make_params([spec])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def trim_state(vehicle_type: str, parameters) -> np.ndarray:
     """Trim state x0 of one vehicle (zeros if the parameters do not make a model)."""
     vtype = vehicles.get_type(vehicle_type)
+    params = resolve_params(vtype, parameters)
     try:
-        return vtype.trim(vtype.make_params([parameters]))[0][0]
+        return vtype.trim(params)[0][0] if params is not None else np.zeros(vtype.n)
     except (ValueError, KeyError, TypeError):
         return np.zeros(vtype.n)
+
+
+def input_limits(vehicle_type: str, parameters) -> tuple[list[float], list[float]] | None:
+    """(lower, upper) input limits of one vehicle, None if the parameters do not make a model."""
+    vtype = vehicles.get_type(vehicle_type)
+    params = resolve_params(vtype, parameters)
+    try:
+        lo, hi = vtype.input_limits(params) if params is not None else (None, None)
+    except (ValueError, KeyError, TypeError):
+        return None
+    return (lo[0].tolist(), hi[0].tolist()) if lo is not None else None
 
 
 class Bins:
@@ -208,6 +237,7 @@ class Vehicle:
     z: Bins = field(default_factory=Bins)
     c: Bins = field(default_factory=Bins)
     u: Bins = field(default_factory=Bins)
+    x: Bins = field(default_factory=Bins)  # states (SI, absolute, as the rig reports them)
     t: list[float] = field(default_factory=list)  # t_sim of the first and last rows in the interval
     x0: np.ndarray | None = None  # trim of the design parameters, from the run configuration
     period: float = 0.0  # control period s (from the run configuration, else from two truth messages)
@@ -222,6 +252,7 @@ class Vehicle:
     reason: str = ""  # last refusal / abort / error text
     link: deque = field(default_factory=lambda: deque(maxlen=2000))  # per truth message: (latency s/inf, miss) rows
     history: History = field(default_factory=History)
+    pending: deque = field(default_factory=deque)  # truth messages before the metadata (at most PENDING)
     metrics: dict | None = None  # the last live metrics (History.metrics)
 
     @property
@@ -240,7 +271,8 @@ class FleetRun:
     duration: float = 0.0
     rate_hz: float = 0.0  # control rate of the run (rigs announce 0 until a run configures them)
     config_for: int = -1  # run number the configuration was fetched for
-    log: deque = field(default_factory=lambda: deque(maxlen=LOG_LINES))
+    log: deque = field(default_factory=lambda: deque(maxlen=LOG_LINES))  # (wall s, text)
+    strategy: str = ""  # from the run configuration
     heard: float = 0.0  # monotonic s of the last sample naming the fleet
     name: str = ""  # the fleet's name on the bus
     space: str = ROOT  # its key space: ROOT, or REPLAY for a replay
@@ -270,6 +302,8 @@ class BusTap:
         self.state: dict = {"seq": 0}
         self.last_stop: dict | None = None  # what the last emergency stop sent and what failed
         self._stop = threading.Event()
+        self._pending = 0  # truth messages held for vehicles without metadata
+        self._wake = threading.Event()  # a vehicle without metadata sent rows: list the rigs now
         self._truth = [session.declare_subscriber(vehicle_key(fleet, "*", "truth", space), zenoh.handlers.RingChannel(RING))
                        for space in (ROOT, REPLAY)]
         self._subs = [session.declare_subscriber(vehicle_key(fleet, "*", topic, space), callback)
@@ -287,6 +321,7 @@ class BusTap:
 
     def close(self) -> None:
         self._stop.set()
+        self._wake.set()
         for thread in self._threads:
             if thread.is_alive():
                 thread.join(timeout=5)
@@ -318,10 +353,10 @@ class BusTap:
             self.last_stop = {"sent": sent, "failed": failed, "skipped": skipped, "wall": time.time()}
             for item in sent:
                 if item["fleet"] in self.fleets:
-                    self.fleets[item["fleet"]].log.append(f"dashboard: emergency stop sent (ABORT, run {item['run']})")
+                    self.fleets[item["fleet"]].log.append((time.time(), f"dashboard: emergency stop sent (ABORT, run {item['run']})"))
             for item in failed:
                 if item["fleet"] in self.fleets:
-                    self.fleets[item["fleet"]].log.append(f"dashboard: EMERGENCY STOP FAILED: {item['error']}")
+                    self.fleets[item["fleet"]].log.append((time.time(), f"dashboard: EMERGENCY STOP FAILED: {item['error']}"))
         return {"sent": sent, "failed": failed, "skipped": skipped}
 
     # -------------------------------------------------------- slow callbacks
@@ -352,7 +387,7 @@ class BusTap:
         _, name = min(idle)
         del self.fleets[name]
         for key in [k for k in self.vehicles if k[0] == name]:
-            del self.vehicles[key]
+            self._pending -= len(self.vehicles.pop(key).pending)
         return True
 
     def _add_vehicle(self, fleet: str, vid: str, space: str = ROOT) -> Vehicle | None:
@@ -409,7 +444,7 @@ class BusTap:
             vehicle = self._vehicle(sample.key_expr)
             if vehicle is None:
                 return
-            self.fleets[vehicle.fleet].log.append(line)
+            self.fleets[vehicle.fleet].log.append((time.time(), line))
             if not text.startswith("info: "):
                 vehicle.reason = line
 
@@ -465,6 +500,13 @@ class BusTap:
                 vehicle = self._vehicle(sample.key_expr) if msg is not None else None
                 if vehicle is not None and vehicle.info is not None:  # rows are split by the vehicle type
                     self._file(vehicle, msg)
+                elif vehicle is not None:  # kept until its metadata comes (asked for at once)
+                    if len(vehicle.pending) < PENDING and self._pending < PENDING_TOTAL:
+                        vehicle.pending.append(msg)
+                        self._pending += 1
+                    else:
+                        self.drops.drop("pending", f"truth of {vehicle.key} before its metadata: not kept")
+                    self._wake.set()
 
     def _file(self, vehicle: Vehicle, msg) -> None:
         """One truth message: z, u, c, link health of its rows (see :class:`fleet.bus.rig.RigRun`)."""
@@ -484,9 +526,11 @@ class BusTap:
         z, c = rows[:, out] - x0[out], rows[:, n + m : n + m + p]
         vehicle.z.add(z)
         vehicle.u.add(rows[:, n : n + m])
+        vehicle.x.add(rows[:, :n])
         vehicle.c.add(c)
         t_last = msg.t_sim + (rows.shape[0] - 1) * vehicle.period
-        vehicle.history.add(msg.t_sim + np.arange(rows.shape[0]) * vehicle.period, z, c)
+        period = vehicle.period or (1.0 / info.rate_hz if info.rate_hz > 0 else 0.0)
+        vehicle.history.add(msg.t_sim + np.arange(rows.shape[0]) * period, z, c)
         vehicle.t = [vehicle.t[0] if vehicle.t else msg.t_sim, t_last]
         vehicle.last_t = max(vehicle.last_t, t_last)
         vehicle.tick = max(vehicle.tick, msg.tick + rows.shape[0] - 1)
@@ -502,10 +546,10 @@ class BusTap:
         """One interval: per vehicle that sent something, min/max/last of z, c, u (call with the lock)."""
         out = {}
         for vehicle in self.vehicles.values():
-            z, c, u = vehicle.z.take(), vehicle.c.take(), vehicle.u.take()
+            z, c, u, x = vehicle.z.take(), vehicle.c.take(), vehicle.u.take(), vehicle.x.take()
             if vehicle.t:
                 out[vehicle.key] = {"t": vehicle.t[-1], "t0": vehicle.t[0], "tick": vehicle.tick,
-                                    "n": vehicle.samples - vehicle.sent, "z": z, "c": c, "u": u}
+                                    "n": vehicle.samples - vehicle.sent, "z": z, "c": c, "u": u, "x": x}
                 vehicle.t, vehicle.sent = [], vehicle.samples
         return out
 
@@ -528,7 +572,8 @@ class BusTap:
             }
         fleets = {name: {"name": r.name, "replay": r.space == REPLAY, "phase": self._phase(name),
                          "run": r.run, "control": r.control, "mode": r.mode, "ticks": r.ticks,
-                         "duration": r.duration, "flown": self._flown(name), "log": list(r.log)}
+                         "duration": r.duration, "strategy": r.strategy, "flown": self._flown(name),
+                         "log": [tidy(text, wall) for wall, text in r.log]}
                   for name, r in self.fleets.items()}
         return {"vehicles": vehicles_out, "fleets": fleets, "rigs": list(self.rigs), "stop": self.last_stop,
                 "drops": self.drops.counts, "wall": time.time()}
@@ -596,7 +641,8 @@ class BusTap:
                 self._fetch_configs()
             except Exception:  # noqa: BLE001 - listing again later is the remedy
                 log.exception("dashboard: listing rigs")
-            self._stop.wait(RIGS_PERIOD)
+            self._wake.wait(RIGS_PERIOD)
+            self._wake.clear()
 
     def _file_rigs(self, found: dict[str, list]) -> None:
         """The rigs (and replays' vehicles) listed, by key space."""
@@ -614,6 +660,9 @@ class BusTap:
                 if rig.meta and vehicle.meta != rig.meta:
                     try:
                         vehicle.info, vehicle.meta = VehicleInfo.from_meta(rig.meta), rig.meta
+                        while vehicle.pending:  # the rows that came before the metadata
+                            self._pending -= 1
+                            self._file(vehicle, vehicle.pending.popleft())
                     except (KeyError, ValueError, TypeError) as exc:
                         vehicle.reason = cut(f"metadata not understood: {exc}")
             self.rigs = rows
@@ -627,6 +676,9 @@ class BusTap:
             vehicle.index, vehicle.period = index, period
             if vehicle.info is not None:
                 vehicle.x0 = trim_state(vehicle.info.type, _design_parameters(item))
+                if vehicle.info.lower is None:  # a replay announces no parameters: the experiment's
+                    limits = input_limits(vehicle.info.type, item.get("params"))
+                    vehicle.info.lower, vehicle.info.upper = limits or (None, None)
 
     def _fetch_configs(self) -> None:
         """The length of each fleet's current run, from the supervisor's configuration queryable
@@ -650,15 +702,16 @@ class BusTap:
                     continue
                 run.ticks, run.duration, run.mode = ticks, float(run_doc["duration"]), str(config.get("mode", ""))
                 run.rate_hz = float(run_doc["control_rate"])
+                run.strategy = cut(str(config.get("strategy") or ""), 64)
                 self._file_design(name, config["experiment"], 1.0 / run.rate_hz)
                 run.config_for = number if number else int(config.get("run", 0))
                 if not run.run:
                     run.run = int(config.get("run", 0))
 
 
-def _design_parameters(item: dict) -> dict:
-    params = item.get("design_params") or item.get("params")
-    return params if isinstance(params, dict) else {}
+def _design_parameters(item: dict):
+    """The parameters the vehicle's gains were designed on (its ``design_params``, else ``params``)."""
+    return item.get("design_params") or item.get("params") or {}
 
 
 def statuses(vehicle: Vehicle, fresh: float = 1.0) -> dict[str, dict]:

@@ -8,13 +8,15 @@ draws a log with the same code as a live run. The state message comes from ``rep
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
 
 import vehicles
 from ..runfolder import RunFolder, read_run
-from .bus_tap import bounded, cut, finite, link_health
+from .bus_tap import bounded, cut, finite, input_limits, link_health
+from .log_lines import tidy
 
 BUCKETS = 1500
 LOG_LINES = 500  # the last bus messages of a report shown (each cut like the live log's lines)
@@ -40,7 +42,8 @@ def frames(run: RunFolder) -> list[dict]:
     ends = np.append(starts[1:], T) - 1
     per_vehicle = []
     for i in range(len(run.vehicles)):
-        groups = {"z": a["z"][:, i], "c": a["c"][:, i], "u": a["u"][:, i, : len(run.inputs(i))]}
+        groups = {"z": a["z"][:, i], "c": a["c"][:, i], "u": a["u"][:, i, : len(run.inputs(i))],
+                  "x": a["x"][:, i, : len(run.states(i))]}
         per_vehicle.append({name: (np.minimum.reduceat(v, starts, axis=0).tolist(),
                                    np.maximum.reduceat(v, starts, axis=0).tolist(), v[ends].tolist())
                             for name, v in groups.items()})
@@ -68,9 +71,10 @@ def state(run: RunFolder) -> dict:
     vehicles_out = {}
     for i, vid in enumerate(run.vehicles):
         vtype = vehicles.get_type(run.meta["types"][i])
-        limits = run.input_limits(i)
+        limits = run.input_limits(i) or _named_limits(run, i)
         info = {"type": vtype.name, "outputs": run.labels("z", i), "output_units": run.output_units(i),
                 "inputs": run.inputs(i), "input_units": run.units("u", i),
+                "states": run.states(i), "state_units": run.units("x", i),
                 "lower": limits[0] if limits else None, "upper": limits[1] if limits else None}
         rows = (np.stack([np.where(np.isfinite(run.timing["latency"][:, i]), run.timing["latency"][:, i], np.inf),
                           run.timing["miss"][:, i]], axis=1) if run.timing else [])
@@ -82,14 +86,17 @@ def state(run: RunFolder) -> dict:
             "status": {"run": {"code": status.split(":")[0], "tick": run.ticks - 1}}, "safe": safe.get(vid),
             "reason": status if ":" in status else "",
             "samples": run.ticks, "tick": run.ticks - 1, "progress": run.ticks / ticks if ticks else None,
-            "link": link,
+            "link": link, "replay": False, "metrics": _report_metrics(report, i, run),
+            "rate_hz": doc_run["control_rate"] if doc_run else None,
         }
     fleet = run.meta.get("experiment", "run")
     return {"vehicles": vehicles_out, "rigs": [],
-            "fleets": {fleet: {"run": 0, "control": status.split(":")[0], "mode": timing.get("mode", "simulation"), "ticks": ticks,
-                               "duration": doc_run["duration"] if doc_run else None,
-                               "log": [cut(str(m)) for m in [report.get("message", ""),
-                                                             *messages[-LOG_LINES:]]]}},
+            "fleets": {fleet: {"name": fleet, "replay": False, "phase": "finished", "run": None,
+                               "control": status.split(":")[0], "mode": timing.get("mode", "simulation"),
+                               "ticks": ticks, "strategy": str(run.meta.get("strategy") or ""),
+                               "duration": doc_run["duration"] if doc_run else (float(run.arrays["t"][-1]) if run.ticks else None),
+                               "log": [tidy(cut(m if isinstance(m, str) else json.dumps(m, default=str)))
+                                       for m in [report.get("message", ""), *messages[-LOG_LINES:]] if m]}},
             "report": {"status": status, "message": report.get("message", ""), "timing": timing or None},
             "drops": report.get("bus_drops", {})}
 
@@ -111,3 +118,27 @@ def _safe_events(report: dict) -> dict[str, dict]:
         return {}
     return {str(vid): bounded(kinds["safe_state"]) for vid, kinds in events.items()
             if isinstance(kinds, dict) and isinstance(kinds.get("safe_state"), dict)}
+
+
+
+def _named_limits(run: RunFolder, i: int) -> tuple[list[float], list[float]] | None:
+    """Vehicle i's input limits when experiment.yaml names its parameter set (``params: tandem3dof-liu2006``)."""
+    import yaml
+
+    try:
+        item = yaml.safe_load((run.path / "experiment.yaml").read_text())["fleet"][i]
+        return input_limits(run.meta["types"][i], item.get("params"))
+    except (OSError, KeyError, IndexError, TypeError, yaml.YAMLError):
+        return None
+
+
+def _report_metrics(report: dict, i: int, run: RunFolder) -> dict | None:
+    """Vehicle i's tracking metrics from ``report.json``, in the live tap's shape (``BusTap``'s ``metrics``)."""
+    try:
+        outputs = report["vehicles"][i]["outputs"]
+        out = {name: {"unit": o.get("unit"), "l2": report["errors"][name][i], "final_error": o.get("final_error"),
+                      "step_response": o.get("step_response")} for name, o in outputs.items()}
+    except (KeyError, IndexError, TypeError):
+        return None
+    t = run.arrays["t"]
+    return {"since": float(t[0]) if t.size else 0.0, "until": float(t[-1]) if t.size else 0.0, "outputs": out}
