@@ -229,7 +229,7 @@ def test_a_fleet_that_cannot_be_stopped_is_reported_and_the_others_are_stopped(b
         assert answer.json()["failed"] == [{"fleet": "lab2", "run": 1, "error": "ConnectionError: session closed"}]
         assert controls.aborts(1) == [("lab", [Control.ABORT, 2])]
         wait_until(lambda: (tap.state.get("stop") or {}).get("failed"))  # the page shows it
-        assert any("EMERGENCY STOP FAILED" in line for line in tap.state["fleets"]["lab2"]["log"])
+        assert any("EMERGENCY STOP FAILED" in line["text"] for line in tap.state["fleets"]["lab2"]["log"])
     finally:
         for out in outboxes:
             out.close()
@@ -257,7 +257,7 @@ def test_non_finite_status_and_control_and_non_utf8_log_are_dropped_and_counted(
         assert tap.vehicles[("lab", "heli1")].status["rig"][:2] == ("RUNNING", 5)
         assert tap.fleets["lab"].control == "" and tap.fleets["lab"].run == 0
         wait_until(lambda: tap.state.get("fleets", {}).get("lab", {}).get("log"))
-        lines = tap.state["fleets"]["lab"]["log"]
+        lines = [line["text"] for line in tap.state["fleets"]["lab"]["log"]]
         assert len(lines) == 1 and len(lines[0]) < LOG_CHARS + 40 and "60000 characters" in lines[0]
         assert len(encode([], tap.state)) < 20_000
     finally:
