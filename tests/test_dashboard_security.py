@@ -86,7 +86,7 @@ def test_the_dashboard_identity_may_stop_but_not_command(tmp_path):
         wait_subscribed(sessions["dashboard"], "helilab/lab/abort")  # the rigs' abort subscriber is known
         tap = BusTap(sessions["dashboard"], "lab")
         try:
-            assert tap.stop() == {"sent": [{"fleet": "lab", "run": 0}], "failed": []}
+            assert tap.stop() == {"sent": [{"fleet": "lab", "run": 0}], "failed": [], "skipped": []}
             got = control.wait(1)
         finally:
             tap.close()
