@@ -16,6 +16,7 @@ import zenoh
 from fleet.bus import wire
 from fleet.bus.presence import announce_rig
 from fleet.bus.protocol import Control, Outbox, config_parts
+from fleet.bus.rigrun import truth_width
 from fleet.bus.security import load_security
 from fleet.bus.session import free_tcp_port, open_session, tcp_endpoint
 from fleet.dashboard.bus_tap import BusTap
@@ -132,7 +133,7 @@ def test_a_monitor_dashboard_shows_the_progress_it_may_read(tmp_path):
             while time.monotonic() < deadline and not all(t.vehicles.get(("lab", "heli1")) and
                                                           t.vehicles[("lab", "heli1")].info for t in taps.values()):
                 time.sleep(0.05)
-            width = 6 + 2 + 2 * 2 + 3
+            width = truth_width(6, 2, 2)
             for tick in range(0, 20, 5):
                 truth.send(np.zeros(5 * width), tick=tick, t_sim=tick / 10.0)
             deadline = time.monotonic() + 15
