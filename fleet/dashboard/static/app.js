@@ -177,7 +177,7 @@ function applyHidden(c, group, keys) {
 function column(frames, j, which, scale) { return frames.map(f => f ? f[which][j] * scale : null); }
 
 function dataOf(c, group) {
-  const d = c.data, info = c.info, cols = [d.t];
+  const d = c.data, info = c.info, cols = [d.t.slice()];   // a copy: a paused chart keeps what it shows
   if (group === "outputs") {
     info.outputs.forEach((_, j) => {
       const [s] = display(info.output_units[j]);
@@ -234,6 +234,17 @@ function draw(force = false) {
   }
   state.drawn = (state.drawn || 0) + 1;
 }
+
+state.inspect = (key, group) => {   // what one chart shows (for the browser tests): series, data, x window
+  const c = cards[key], ch = c && c.charts[group];
+  if (!ch) return null;
+  const u = ch.chart;
+  return {labels: u.series.map(s => s.label), shown: u.series.map(s => s.show), n: u.data[0].length,
+          last: u.data[0][u.data[0].length - 1], x: [u.scales.x.min, u.scales.x.max],
+          nonNull: u.data.map(col => col.filter(v => v !== null && v !== undefined).length),
+          axes: u.axes.map(a => a.label),
+          visible: c.parts[group].box.style.display !== "none"};
+};
 
 function scheduleDraw() {
   if (!drawPending) { drawPending = true; requestAnimationFrame(() => draw()); }
@@ -325,7 +336,7 @@ function safeText(v) {
   if (s.status === "DONE" && s.landed !== false)
     return [`landed: ${s.reason || "run completed"}${descent}, motors off`, "calm"];
   return [`SAFE STATE after ${s.status === "DONE" ? "the run" : "an abort"}: ${s.reason}` +
-          ` (${s.landed ? "landed" : "NOT landed"}${descent})`, "bad"];
+          ` (${s.landed ? "landed" : "NOT landed"}${descent})`, "alarm"];
 }
 
 function showState(s) {
@@ -342,7 +353,7 @@ function showState(s) {
     const st = v.status || {};
     badge(c.head.querySelector(".rig"), st.run ? "run" : "rig", st.run || st.rig);
     const agent = c.head.querySelector(".agent");
-    if (st.run) agent.style.display = "none"; else badge(agent, "agent", st.agent);
+    if (st.run || v.replay) agent.style.display = "none"; else badge(agent, "agent", st.agent);  // a replay has no agent
     const facts = [
       ["type", v.info ? v.info.type : "not announced yet"],
       ["rate", v.rate_hz ? `${num(v.rate_hz, 0)} Hz` : "set by the run"],
