@@ -2,7 +2,7 @@
 
 Rigs and agents write lines such as ``rig heli1: landed (run completed), descent 0.42 s``; some
 arrive with their sender's prefix twice (``rig heli1: rig heli1: ...``, a prefix added on the way),
-typed safety events as JSON, times as seconds since the epoch. :func:`tidy` says each once, an
+typed safety events or settings as JSON, times as seconds since the epoch. :func:`tidy` says each once, an
 event in words, a time as a wall-clock time (the dashboard host's local time, ``HH:MM:SS``).
 """
 
@@ -15,6 +15,7 @@ import time
 _DOUBLED = re.compile(r"^((?:[A-Za-z]+ )?[A-Za-z0-9_+-]+): (?:\1: )+")
 _EPOCH = re.compile(r"\b(1[5-9]\d{8}|2\d{9})(\.\d+)?\b")  # 2017 to 2033, s since the epoch
 _EVENT_FIELDS = ("reason", "landed", "descent_s")
+_JSON_TAIL = re.compile(r": (\{.*\})$")
 
 
 def clock(wall: float) -> str:
@@ -36,8 +37,19 @@ def tidy(text: str, wall: float | None = None) -> dict:
         wall = value if wall is None else wall
         return clock(value)
 
-    text = _EPOCH.sub(epoch, text)
+    text = _EPOCH.sub(epoch, _JSON_TAIL.sub(_words, text))
     return {"time": clock(wall) if wall is not None else None, "text": text}
+
+
+def _words(match: re.Match) -> str:
+    """A JSON object at the end of a line (``host settings: {"affinity": ...}``) as ``key value, ...``."""
+    try:
+        doc = json.loads(match.group(1))
+    except ValueError:
+        return match.group(0)
+    if not isinstance(doc, dict):
+        return match.group(0)
+    return ": " + ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in doc.items())
 
 
 def _event(text: str) -> tuple[str, float | None] | None:
