@@ -58,7 +58,8 @@ def test_history_metrics_are_the_report_functions_and_stay_bounded():
     history = History()
     for k in range(0, t.size, 10):  # as truth messages come: batches of 10 rows
         history.add(t[k:k + 10], np.stack([z[k:k + 10], 0 * z[k:k + 10]], 1), np.stack([c[k:k + 10], 0 * c[k:k + 10]], 1))
-    got = history.metrics(info, history.moved())["outputs"]["elevation"]
+    assert history.moved == 1.0
+    got = history.metrics(info, history.moved)["outputs"]["elevation"]
     assert got["l2"] == l2(np.degrees(c - z), t)
     assert got["step_response"] == step_metrics(t, np.degrees(z), np.degrees(c), 1.0)
     for k in range(3 * HISTORY // 1000):  # far more rows than kept: bounded, newest kept

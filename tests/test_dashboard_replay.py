@@ -42,7 +42,7 @@ def test_a_replay_is_shown_like_a_run_marked_replay_and_the_stop_skips_it(tmp_pa
         sub = session.declare_subscriber("helilab/**", on_abort)  # every live key (no @replay: verbatim)
         tap = BusTap(session, "*", rate=30)
         tap.start()
-        proc = fleet_process("replay", str(out), "--connect", router, "--fleet", "demo", "--quiet",
+        proc = fleet_process("replay", str(out), "--connect", router, "--fleet", "demo", "--speed", "0.5", "--quiet",
                              log=tmp_path / "replay.log")
         try:
             key = "@replay/demo/heli1"
@@ -54,10 +54,10 @@ def test_a_replay_is_shown_like_a_run_marked_replay_and_the_stop_skips_it(tmp_pa
 
             vehicle = wait_until(shown, 30, "the replay's heli1 with its outputs and frames on the dashboard")
             assert vehicle["replay"] is True and "elevation" in vehicle["info"]["outputs"]
+            wait_until(lambda: tap.state["fleets"]["@replay/demo"]["phase"] == "flying", 5, "the replay shown flying")
             fleet = wait_until(lambda: tap.state["fleets"].get("@replay/demo", {}).get("ticks") and
                                tap.state["fleets"]["@replay/demo"], 15, "the replay's run length (its config)")
             assert fleet["replay"] is True and fleet["name"] == "demo" and fleet["mode"] == "replay"
-            assert fleet["phase"] == "flying"
             assert {f"@replay/demo/heli{i}" for i in (1, 2, 3)} <= set(tap.state["vehicles"])
             rigs = wait_until(lambda: [r for r in tap.state["rigs"] if r["fleet"] == "@replay/demo"], 10,
                               "the replay's vehicles in the rigs listed")

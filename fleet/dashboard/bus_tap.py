@@ -188,11 +188,18 @@ class History:
         self.t = np.empty(0)
         self.z = self.c = np.empty((0, 0))
         self.n = 0
+        self.added = 0  # rows added so far (a new value: metrics to compute again)
+        self.moved: float | None = None  # t (s) of the first row whose command differs from the first row's
 
     def add(self, t: np.ndarray, z: np.ndarray, c: np.ndarray) -> None:
         if self.n and t[0] < self.t[self.n - 1] - 1e-9 or self.z.shape[1] != z.shape[1]:
-            self.n = 0
+            self.n, self.moved = 0, None
             self.t, self.z, self.c = np.empty(HISTORY), np.empty((HISTORY, z.shape[1])), np.empty((HISTORY, c.shape[1]))
+        first = self.c[0] if self.n else c[0]
+        if self.moved is None:
+            changed = np.nonzero(np.any(np.abs(c - first) > 1e-9, axis=1))[0]
+            self.moved = float(t[changed[0]]) if changed.size else None
+        self.added += t.shape[0]
         k = min(t.shape[0], HISTORY)
         if self.n + k > HISTORY:  # drop the oldest half (one copy per HISTORY / 2 rows)
             keep = min(self.n, HISTORY // 2, HISTORY - k)
@@ -203,25 +210,27 @@ class History:
             a[self.n : self.n + k] = v[-k:]
         self.n += k
 
-    def moved(self) -> float | None:
-        """Time (s) of the first row whose command differs from the first row's, None if none does."""
-        if not self.n:
-            return None
-        rows = np.nonzero(np.any(np.abs(self.c[: self.n] - self.c[0]) > 1e-9, axis=1))[0]
-        return float(self.t[rows[0]]) if rows.size else None
+    def snapshot(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """A copy of the rows kept: (t, z, c)."""
+        return self.t[: self.n].copy(), self.z[: self.n].copy(), self.c[: self.n].copy()
 
     def metrics(self, info: VehicleInfo, t_ref: float | None) -> dict | None:
-        """Per output: L2 error, final error and step response (:mod:`fleet.report`'s functions, display units)."""
-        if self.n < 2:
-            return None
-        t = self.t[: self.n]
-        out = {}
-        for j, (name, unit) in enumerate(zip(info.outputs, info.output_units)):
-            f, shown = display_factor(unit)
-            z, c = f * self.z[: self.n, j], f * self.c[: self.n, j]
-            out[name] = {"unit": shown, "l2": l2(c - z, t), "final_error": float(c[-1] - z[-1]),
-                         "step_response": step_metrics(t, z, c, t_ref)}
-        return {"since": float(t[0]), "until": float(t[-1]), "outputs": out}
+        """:func:`tracking_metrics` of the rows kept."""
+        return tracking_metrics(info, *self.snapshot(), t_ref)
+
+
+def tracking_metrics(info: VehicleInfo, t: np.ndarray, z: np.ndarray, c: np.ndarray, t_ref: float | None) -> dict | None:
+    """Per output of rows ``t`` (s), ``z``, ``c`` (SI): L2 error, final error and step response from
+    ``t_ref`` (:mod:`fleet.report`'s functions, display units); None for fewer than two rows."""
+    if t.shape[0] < 2:
+        return None
+    out = {}
+    for j, (name, unit) in enumerate(zip(info.outputs, info.output_units)):
+        f, shown = display_factor(unit)
+        zj, cj = f * z[:, j], f * c[:, j]
+        out[name] = {"unit": shown, "l2": l2(cj - zj, t), "final_error": float(cj[-1] - zj[-1]),
+                     "step_response": step_metrics(t, zj, cj, t_ref)}
+    return {"since": float(t[0]), "until": float(t[-1]), "outputs": out}
 
 
 @dataclass
@@ -253,7 +262,8 @@ class Vehicle:
     link: deque = field(default_factory=lambda: deque(maxlen=2000))  # per truth message: (latency s/inf, miss) rows
     history: History = field(default_factory=History)
     pending: deque = field(default_factory=deque)  # truth messages before the metadata (at most PENDING)
-    metrics: dict | None = None  # the last live metrics (History.metrics)
+    metrics: dict | None = None  # the last live metrics (tracking_metrics)
+    metrics_at: int = 0  # history.added when they were computed
 
     @property
     def key(self) -> str:
@@ -586,15 +596,20 @@ class BusTap:
         return "flying" if time.time() - max(walls) < FRESH else "finished"
 
     def _update_metrics(self) -> None:
-        """Every vehicle's live metrics from its history (call with the lock held)."""
-        moved: dict[str, float] = {}
-        for vehicle in self.vehicles.values():
-            t = vehicle.history.moved()
-            if t is not None:
-                moved[vehicle.fleet] = min(t, moved.get(vehicle.fleet, math.inf))
-        for vehicle in self.vehicles.values():
-            if vehicle.info is not None and vehicle.samples:
-                vehicle.metrics = finite(vehicle.history.metrics(vehicle.info, moved.get(vehicle.fleet)))
+        """The live metrics of every vehicle with new rows (call WITHOUT the lock: it is taken per
+        vehicle for the copy of its rows only, so the stop never waits for the arithmetic)."""
+        with self.lock:
+            moved: dict[str, float] = {}
+            for vehicle in self.vehicles.values():
+                if vehicle.history.moved is not None:
+                    moved[vehicle.fleet] = min(vehicle.history.moved, moved.get(vehicle.fleet, math.inf))
+            todo = [v for v in self.vehicles.values() if v.info is not None and v.history.added != v.metrics_at]
+        for vehicle in todo:
+            with self.lock:
+                rows, info, vehicle.metrics_at = vehicle.history.snapshot(), vehicle.info, vehicle.history.added
+            metrics = finite(tracking_metrics(info, *rows, moved.get(vehicle.fleet)))
+            with self.lock:
+                vehicle.metrics = metrics
 
     def _flown(self, fleet: str) -> dict | None:
         """Ticks and seconds (t_sim) flown by ``fleet``'s furthest vehicle, from its truth rows (what
@@ -610,10 +625,10 @@ class BusTap:
         while not self._stop.wait(period):
             try:
                 self._drain()
+                if time.monotonic() >= next_metrics:
+                    next_metrics = time.monotonic() + METRICS_PERIOD
+                    self._update_metrics()
                 with self.lock:
-                    if time.monotonic() >= next_metrics:
-                        next_metrics = time.monotonic() + METRICS_PERIOD
-                        self._update_metrics()
                     frame = self._frame()
                     state = self._state() if time.monotonic() >= next_state else None
                     if frame:
