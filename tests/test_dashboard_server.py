@@ -322,3 +322,35 @@ def test_a_page_that_reads_nothing_keeps_only_the_newest_messages(bus):
     for _ in range(3):
         big.push("y" * (QUEUE_BYTES // 2))
     assert len(big) == 2 and big[0][0] == "y"  # bounded in characters too
+
+
+def test_truth_of_vehicles_without_metadata_is_held_bounded_then_filed_when_it_comes(bus):
+    """Rows that come before a vehicle's metadata wait for it (a replay or run seen from its first tick),
+    at most PENDING messages per vehicle and PENDING_TOTAL over all; the rest is dropped and counted."""
+    dash, rig = bus
+    tap = BusTap(dash, "lab", rate=30.0)
+    tap.start()
+    try:
+        wait_subscribed(rig, "helilab/lab/late/truth")
+        # a vehicle announced after its first rows: those rows are filed, from its first tick
+        truth = Outbox(rig, "helilab/lab/late/truth", wire.Kind.STATE, 0, "late")
+        for k in range(0, 50, 10):
+            truth.send(rows(range(k, k + 10)).ravel(), tick=k, t_sim=k * 1e-3)
+        wait_until(lambda: ("lab", "late") in tap.vehicles and len(tap.vehicles[("lab", "late")].pending) == 5)
+        with announce_rig(rig, "lab", "late", vehicle_type="tandem3dof", parameters={}, rate_hz=1000.0, driver="sim"):
+            wait_until(lambda: tap.vehicles[("lab", "late")].samples == 50, timeout=10)
+            late = tap.vehicles[("lab", "late")]
+            assert late.history.t[0] == 0.0 and late.history.n == 50 and not late.pending and tap._pending == 0
+        truth.close()
+        for v in range(6):  # 6 vehicles nobody announces, each flooding more than PENDING messages
+            out = Outbox(rig, f"helilab/lab/ghost{v}/truth", wire.Kind.STATE, v, f"ghost{v}")
+            for k in range(bus_tap.PENDING + 50):
+                out.send(rows(range(k, k + 1)).ravel(), tick=k, t_sim=k * 1e-3)
+            out.close()
+        wait_until(lambda: tap.drops.counts.get("pending", 0) >= 6 * (bus_tap.PENDING + 50) - bus_tap.PENDING_TOTAL,
+                   timeout=20)
+        with tap.lock:
+            held = [len(v.pending) for v in tap.vehicles.values()]
+            assert max(held) <= bus_tap.PENDING and sum(held) == tap._pending == bus_tap.PENDING_TOTAL
+    finally:
+        tap.close()
