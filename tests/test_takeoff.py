@@ -32,6 +32,18 @@ BASE = yaml.safe_load((ROOT / "experiments" / "liu2006_elevation_step.yaml").rea
 TANDEM = get_type("tandem3dof").safety_defaults
 REST, RATE = TANDEM["rest"], TANDEM["descent_rate"]  # deg, deg/s (the ascent's default rate is the descent's)
 
+_SESSION = []
+
+
+def isolated_session():
+    """A real zenoh session that reaches nobody (peer, no endpoints, no scouting), opened once: where a
+    :class:`fleet.bus.flight.Flight` of these tests declares its publishers (its typed events)."""
+    if not _SESSION:
+        from fleet.bus.session import open_session
+
+        _SESSION.append(open_session())
+    return _SESSION[0]
+
 
 def document(initial="rest", duration: float = 3.0, rate: float = 200.0, **extra) -> dict:
     doc = copy.deepcopy(BASE)
@@ -147,6 +159,7 @@ def test_a_rig_refuses_to_arm_a_vehicle_that_moves(tmp_path):
 
     class Node:
         fleet = "f"
+        session = property(lambda self: isolated_session())
 
     flight = Flight(Node(), "heli1", 0, exp, driver, safety, realtime=False)
     assert check_rest(flight) is None  # resting on the table
@@ -211,6 +224,13 @@ def test_a_lockstep_bus_run_takes_off_from_rest_completes_and_lands(tmp_path):
     assert report["ascent"]["seconds"] == {v.id: pytest.approx(s) for v, s in zip(exp.vehicles, sim_log.ascent.seconds)}
     with np.load(out / "log.npz") as log:
         np.testing.assert_array_equal(log["x"], sim_log.x)  # tick 0 on: the same flight, bit for bit
+        # the take-off the rigs told: every 0.1 s at most, the same elevations as the simulation's
+        t, elevation = log["ascent_t"], np.degrees(log["ascent_x"][:, :, 0])
+        assert t.size and np.all(t < 0) and np.nanmin(elevation) == pytest.approx(REST, abs=0.01)
+        for i in range(3):  # the rig tells what it measured (noise sigma 0.01 deg), the simulation logs the truth
+            told = ~np.isnan(elevation[:, i])
+            sim_rows = np.searchsorted(np.round(sim_log.ascent.t, 6), np.round(t[told], 6))
+            np.testing.assert_allclose(elevation[told, i], np.degrees(sim_log.ascent.x[sim_rows, i, 0]), atol=0.06)
     airborne = airborne_events(out)
     assert set(airborne) == {"heli1", "heli2", "heli3"}
     for vid, event in airborne.items():
@@ -225,9 +245,10 @@ def test_a_lockstep_bus_run_takes_off_from_rest_completes_and_lands(tmp_path):
 
 class FakeNode:
     """What :func:`fleet.bus.takeoff.take_off` and a :class:`fleet.bus.flight.Flight` use of a rig process:
-    its experiment, abort flag, statuses, log lines and control messages (a scripted queue)."""
+    its experiment, abort flag, statuses, log lines, control messages (a scripted queue) and a session."""
 
     fleet = "f"
+    session = property(lambda self: isolated_session())
 
     def __init__(self, exp, controls=()):
         import threading
@@ -257,13 +278,18 @@ class FakeNode:
                 pass
         return Sub()
 
-    def next_control(self, wanted, run, timeout):
-        """As :meth:`fleet.bus.node.BusNode.next_control`: a wanted code of this run, or its ABORT."""
+    def next_control(self, wanted, run, timeout, check=None):
+        """As :meth:`fleet.bus.node.BusNode.next_control`: a wanted code of this run that ``check(code, extra,
+        t_received)`` finds nothing against (received now), or its ABORT."""
+        import time
+
         from fleet.bus.protocol import Control
 
         while self.controls:
             code, number, extra = self.controls.pop(0)
-            if (code in wanted or code == Control.ABORT) and number == run:
+            if code == Control.ABORT and number == run:
+                return code, number, extra
+            if code in wanted and number == run and not (check and check(code, extra, time.time())):
                 return code, number, extra
         return None
 
@@ -335,3 +361,82 @@ def test_an_abort_during_the_climb_stops_it(tmp_path):
     start, failure = take_off(node, flights, 7, wall_clock=False)
     assert start is None and "during the take-off" in failure
     assert flights[0].ascent.i == 0  # not one period flown
+
+
+@pytest.mark.parametrize("told", [
+    {"heli9": {"ascent_s": 1.0, "trajectory": [[0.0, -27.5, 0.7, 0.7]]}},  # no such vehicle
+    {"heli1": {"ascent_s": 1.0, "trajectory": "[[0, -27.5, 0.7, 0.7]]"}},  # not a list
+    {"heli1": {"ascent_s": 1.0, "trajectory": [[0.0, float("nan"), 0.7, 0.7]]}},  # not finite
+    {"heli1": {"ascent_s": 1.0, "trajectory": [[0.0, -27.5, 0.7]]}},  # a row without every input
+    {"heli1": {"ascent_s": 1.0, "trajectory": [[0.0, -27.5, 0.7, 0.7]] * 101}},  # too many rows
+    {"heli1": {"ascent_s": 1.0, "trajectory": [[0.0, "x", 0.7, 0.7]]}},  # not numbers
+    {"heli1": {"ascent_s": None, "trajectory": [[0.0, -27.5, 0.7, 0.7]]}},  # no duration
+    {"heli1": ["not", "a", "mapping"]},
+])
+def test_a_take_off_told_over_the_bus_is_checked(tmp_path, told):
+    """The trajectories rigs tell in their log lines are untrusted: anything malformed is left out."""
+    from fleet.ramp import ascent_from_outcomes
+
+    exp = resolve_experiment(document(), tmp_path / "x.yaml")
+    assert ascent_from_outcomes(exp, told) is None
+
+
+def test_told_take_offs_are_read_from_the_rigs_lines_only():
+    from fleet.bus.takeoff import told_take_offs
+
+    lines = ['info: rig heli1: airborne: {"ascent_s": 2.9, "trajectory": []}',
+             'info: agent heli2: airborne: {"ascent_s": 1.0}',  # not a rig
+             'rig heli3: ABORTED: airborne: {"ascent_s": 1.0}',  # not an info line
+             'info: rig heli2: airborne: {not json']
+    assert told_take_offs(lines) == {"heli1": {"ascent_s": 2.9, "trajectory": []}}
+
+
+def test_a_batch_of_runs_takes_off_like_the_simulator(tmp_path):
+    """Sweeps and tuning simulate in batches: a run at rest takes off there too (not from the table's
+    angle straight into the experiment), the others still stacked."""
+    from fleet.pipeline import gains
+    from fleet.sweep.batch import Run, simulate_many
+
+    runs, logs = [], []
+    for initial in ("rest", None):
+        exp = resolve_experiment(document(initial=initial), tmp_path / "x.yaml")
+        prep = prepare(exp)
+        K, laws = gains(exp, prep, "serial")
+        runs.append(Run(exp, K, prep.aug.Ce, prep.aug.De, prep.models, laws))
+        logs.append(run_strategy(exp, prep, "serial", progress=False)[0])
+    batch = simulate_many(runs)
+    for log, alone in zip(batch, logs):
+        assert log.status == "completed"
+        np.testing.assert_array_equal(log.x, alone.x)
+    assert batch[0].ascent is not None and batch[0].ascent.seconds.min() > 0
+
+
+def test_an_ascent_that_does_not_get_airborne_in_time_aborts(tmp_path):
+    # 1e-4 deg of trim within 0.5 s of the ramp's end: the regulator does not settle that fast
+    doc = document(backend={"type": "sim", "safety": {"airborne_tolerance": 1e-4, "settle": 0.5}})
+    exp = resolve_experiment(doc, tmp_path / "x.yaml")
+    log, report = run_strategy(exp, prepare(exp), "serial", progress=False)
+    assert report["status"].startswith("aborted: take-off: heli1: ascent: not airborne 2.3"), report["status"]
+    assert "trim 0" in report["status"]
+
+
+def test_a_rebuilt_report_and_log_keep_the_take_off(tmp_path):
+    """``fleet report DIR`` reads the take-off's arrays back from log.npz (bounded like the others):
+    the rebuilt report keeps its ``ascent`` section and the rewritten log its ``ascent_*`` arrays."""
+    (tmp_path / "x.yaml").write_text(yaml.safe_dump(document(duration=1.0)))
+    out = tmp_path / "out"
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    for args in (["run", str(tmp_path / "x.yaml"), "--out", str(out), "--quiet"], ["report", str(out)]):
+        done = subprocess.run([sys.executable, "-m", "fleet.cli", *args], capture_output=True, text=True, env=env,
+                              timeout=300, check=False)
+        assert done.returncode == 0, done.stderr
+        if args[0] == "run":
+            original = json.loads((out / "report.json").read_text())
+            with np.load(out / "log.npz") as npz:
+                flown = {name: npz[name] for name in npz.files if name.startswith("ascent_")}
+    rebuilt = json.loads((out / "report.json").read_text())
+    assert original["ascent"]["seconds"] and rebuilt["ascent"] == original["ascent"]
+    with np.load(out / "log.npz") as npz:
+        assert sorted(flown) == ["ascent_s", "ascent_t", "ascent_u", "ascent_x", "ascent_z"]
+        for name, values in flown.items():
+            np.testing.assert_array_equal(npz[name], values)

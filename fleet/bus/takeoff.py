@@ -21,12 +21,31 @@ import math
 import time
 from typing import TYPE_CHECKING
 
-from ..ramp import Ascent, rest_problem
-from .protocol import Control, Status, start_check
+from ..ramp import Ascent, rest_problem, told_outcome
+from .protocol import INFO, Control, Status, start_check
+
+#: what a rig's log line telling its take-off starts with (after ``info: rig <id>: ``), then the outcome as JSON
+AIRBORNE_LINE = "airborne: "
 
 if TYPE_CHECKING:
+    import numpy as np
+
     from .flight import Flight
     from .rig import RigProcess
+
+
+def told_take_offs(lines: list[str]) -> dict:
+    """The take-offs the rigs told in the run's log lines (vehicle id -> outcome, JSON not yet checked)."""
+    told = {}
+    for line in lines:
+        head, _, rest = line.partition(f": {AIRBORNE_LINE}")
+        if not rest or not head.startswith(f"{INFO}rig "):
+            continue
+        try:
+            told[head[len(f"{INFO}rig "):]] = json.loads(rest)
+        except ValueError:
+            continue
+    return told
 
 
 def check_rest(flight: "Flight") -> str | None:
@@ -43,7 +62,7 @@ def check_rest(flight: "Flight") -> str | None:
     return None
 
 
-def rest_state(flight: "Flight"):
+def rest_state(flight: "Flight") -> "np.ndarray":
     """The resting state (SI, absolute): the design trim with the first output at the resting value."""
     reg = flight.safety.regulator
     x = reg.model.x0.copy()
@@ -51,7 +70,7 @@ def rest_state(flight: "Flight"):
     return x
 
 
-def take_off(node: "RigProcess", flights: list["Flight"], run: int, wall_clock: bool):
+def take_off(node: "RigProcess", flights: list["Flight"], run: int, wall_clock: bool) -> tuple:
     """Fly the take-off of every resting vehicle of ``flights`` and hover until START (see the module text).
     Returns ``(start, None)`` with the START control, or ``(None, reason)``: the rig must land them all.
     A supervisor that leaves the bus meanwhile (its liveliness token) is an ABORT."""
@@ -94,7 +113,7 @@ def _take_off(node: "RigProcess", flights: list["Flight"], run: int, wall_clock:
         if f.ascent is not None:
             event = {"event": "airborne", "vehicle": f.vid, **f.ascent.outcome()}
             print(json.dumps(event), flush=True)  # the trajectory in the rig's log, as the descent's
-            node.info(f"airborne: {json.dumps({**event, 'trajectory': '...'})}", f.vid)
+            node.info(f"{AIRBORNE_LINE}{json.dumps(told_outcome(f.ascent.outcome()))}", f.vid)
         node.status(Status.AIRBORNE, periods, vehicles=[f.vid])
     return _wait_for_start(node, flights, run, wall_clock, Ts)
 
