@@ -15,7 +15,7 @@ import numpy as np
 
 import vehicles
 from ..runfolder import RunFolder, read_run
-from .bus_tap import bounded, cut, finite, input_limits, link_health
+from .bus_tap import bounded, cut, finite, link_health
 from .log_lines import tidy
 
 BUCKETS = 1500
@@ -71,7 +71,7 @@ def state(run: RunFolder) -> dict:
     vehicles_out = {}
     for i, vid in enumerate(run.vehicles):
         vtype = vehicles.get_type(run.meta["types"][i])
-        limits = run.input_limits(i) or _named_limits(run, i)
+        limits = run.input_limits(i)
         info = {"type": vtype.name, "outputs": run.labels("z", i), "output_units": run.output_units(i),
                 "inputs": run.inputs(i), "input_units": run.units("u", i),
                 "states": run.states(i), "state_units": run.units("x", i),
@@ -117,17 +117,6 @@ def _safe_events(report: dict) -> dict[str, dict]:
     return {str(vid): bounded(kinds["safe_state"]) for vid, kinds in events.items()
             if isinstance(kinds, dict) and isinstance(kinds.get("safe_state"), dict)}
 
-
-
-def _named_limits(run: RunFolder, i: int) -> tuple[list[float], list[float]] | None:
-    """Vehicle i's input limits when experiment.yaml names its parameter set (``params: tandem3dof-liu2006``)."""
-    import yaml
-
-    try:
-        item = yaml.safe_load((run.path / "experiment.yaml").read_text())["fleet"][i]
-        return input_limits(run.meta["types"][i], item.get("params"))
-    except (OSError, KeyError, IndexError, TypeError, yaml.YAMLError):
-        return None
 
 
 def _report_metrics(report: dict, i: int, run: RunFolder) -> dict | None:

@@ -305,6 +305,8 @@ function badge(node, label, status) {
 
 function linkFacts(link) {
   if (!link) return [["link", "no timing (simulated in one process)"]];
+  if (link.p50_us === 0 && link.p99_us === 0 && !link.misses && !link.lost)
+    return [["link", "no timing recorded (a replay of a simulation)"]];
   const win = link.window_s ? `last ${link.window_s} s` : "whole run";
   const ms = v => v === null || v === undefined ? "a command lost" : `${(v / 1000).toFixed(2)} ms`;
   return [["latency (state to command) median", ms(link.p50_us)], ["99th percentile", ms(link.p99_us)],
