@@ -9,7 +9,6 @@ import sys
 import urllib.request
 
 import pytest
-
 from procs import fleet_process, stop
 from waits import wait_until
 
@@ -20,7 +19,7 @@ pytestmark = pytest.mark.bus
 
 def test_rigs_without_a_router_is_one_line_naming_the_endpoint():
     dead = tcp_endpoint(free_tcp_port())
-    done = subprocess.run([sys.executable, "-m", "fleet.cli", "rigs", "--connect", dead], capture_output=True,
+    done = subprocess.run([sys.executable, "-m", "fleet.cli", "rigs", "--connect", dead], capture_output=True, check=False,
                           text=True, timeout=30)
     assert done.returncode == 2, done.stderr
     lines = done.stderr.strip().splitlines()
@@ -36,7 +35,7 @@ def test_dashboard_without_a_router_prints_its_url_says_why_and_connects_when_th
                          "--stop-port", str(free_tcp_port()), log=log)
     router = None
     try:
-        text = lambda: log.read_text()  # noqa: E731
+        text = lambda: log.read_text()
         wait_until(lambda: f"http://127.0.0.1:{port}/" in text() and f"trying to reach the bus at {endpoint}" in text(),
                    10, "the URL and the endpoint it tries")
         wait_until(lambda: f"cannot reach the bus: {endpoint}: nothing accepts connections there" in text(), 15,

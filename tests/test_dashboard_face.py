@@ -8,7 +8,6 @@ import json
 
 import numpy as np
 import pytest
-
 from test_export import run_folder
 
 from fleet.dashboard.bus_tap import HISTORY, History, VehicleInfo

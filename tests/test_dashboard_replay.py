@@ -7,7 +7,6 @@ import json
 import threading
 
 import pytest
-
 from procs import fleet_process, stop
 from test_export import run_folder
 from waits import wait_until
@@ -74,8 +73,8 @@ def test_a_replay_is_shown_like_a_run_marked_replay_and_the_stop_skips_it(tmp_pa
                        "the replay shown finished once its rows stop")
             # the live metrics are fleet.report's: over the whole replayed run, report.json's numbers
             report = json.loads((out / "report.json").read_text())
-            for i, vid in enumerate(report["pairs"] and ["heli1", "heli2", "heli3"]):
-                live = wait_until(lambda: (m := tap.state["vehicles"][f"@replay/demo/{vid}"]["metrics"])
+            for i, vid in enumerate(["heli1", "heli2", "heli3"]):
+                live = wait_until(lambda vid=vid: (m := tap.state["vehicles"][f"@replay/demo/{vid}"]["metrics"])
                                   and m["until"] >= report["duration"] - 1e-9 and m, 10, "metrics of the whole run")
                 assert live["since"] == 0.0
                 got = live["outputs"]["elevation"]

@@ -13,7 +13,6 @@ import shutil
 from pathlib import Path
 
 import pytest
-
 from procs import fleet_process, stop
 from test_export import run_folder
 from waits import wait_until
