@@ -4,6 +4,8 @@ and connects once a router is there; ``fleet rigs`` says so in one line."""
 
 from __future__ import annotations
 
+import os
+import re
 import subprocess
 import sys
 import urllib.request
@@ -49,3 +51,38 @@ def test_dashboard_without_a_router_prints_its_url_says_why_and_connects_when_th
         stop(dash)
         if router is not None:
             stop(router)
+
+
+@pytest.mark.browser
+@pytest.mark.skipif(not os.path.exists("/usr/bin/chromium"), reason="no /usr/bin/chromium (apt-get install chromium)")
+def test_the_page_says_which_bus_it_cannot_reach_and_the_stop_says_nothing_was_sent(tmp_path):
+    from playwright.sync_api import sync_playwright
+
+    port, endpoint = free_tcp_port(), tcp_endpoint(free_tcp_port())
+    log = tmp_path / "dashboard.log"
+    dash = fleet_process("dashboard", "--connect", endpoint, "--listen", f"127.0.0.1:{port}",
+                         "--stop-port", str(free_tcp_port()), log=log)
+    try:
+        token = wait_until(lambda: re.findall(r"stop token (\S+)", log.read_text()), 30, "the token")[0]
+        with sync_playwright() as playwright:
+            chromium = playwright.chromium.launch(executable_path="/usr/bin/chromium", args=[
+                "--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+                "--disable-component-update", "--disable-sync"])
+            try:
+                page = chromium.new_page()
+                errors: list[str] = []
+                page.on("pageerror", lambda exc: errors.append(str(exc)))
+                page.goto(f"http://127.0.0.1:{port}/#token={token}")
+                page.wait_for_function("() => document.getElementById('link').textContent.includes('nothing accepts')",
+                                       timeout=30_000)
+                assert f"no bus at {endpoint}" in page.inner_text("#link")
+                page.click("#stop")
+                page.wait_for_function("() => window.helilab.stop && window.helilab.stop.status !== 'pending'",
+                                       timeout=10_000)
+                assert page.evaluate("() => window.helilab.stop.status") == 500
+                assert "not connected to the bus at " + endpoint in page.inner_text("#stopresult")
+                assert not errors
+            finally:
+                chromium.close()
+    finally:
+        stop(dash)
