@@ -16,6 +16,7 @@ from starlette.testclient import TestClient
 from fleet.bus import wire
 from fleet.bus.presence import announce_rig
 from fleet.bus.protocol import Control, Outbox
+from fleet.bus.rigrun import truth_width
 from fleet.bus.session import free_tcp_port, open_session, tcp_endpoint
 from fleet.dashboard import bus_tap
 from fleet.dashboard.bus_tap import LOG_CHARS, BusTap
@@ -26,7 +27,7 @@ from waits import wait_subscribed
 N, M, P = 6, 2, 2  # tandem3dof: states, inputs, outputs
 pytestmark = pytest.mark.bus
 
-WIDTH = N + M + 2 * P + 3
+WIDTH = truth_width(N, M, P)  # x, u, c, xi, board sample, latency, jitter, miss
 
 
 @pytest.fixture
@@ -228,7 +229,7 @@ def test_a_fleet_that_cannot_be_stopped_is_reported_and_the_others_are_stopped(b
         assert answer.json()["failed"] == [{"fleet": "lab2", "run": 1, "error": "ConnectionError: session closed"}]
         assert controls.aborts(1) == [("lab", [Control.ABORT, 2])]
         wait_until(lambda: (tap.state.get("stop") or {}).get("failed"))  # the page shows it
-        assert any("EMERGENCY STOP FAILED" in line for line in tap.state["fleets"]["lab2"]["log"])
+        assert any("EMERGENCY STOP FAILED" in line["text"] for line in tap.state["fleets"]["lab2"]["log"])
     finally:
         for out in outboxes:
             out.close()
@@ -256,7 +257,7 @@ def test_non_finite_status_and_control_and_non_utf8_log_are_dropped_and_counted(
         assert tap.vehicles[("lab", "heli1")].status["rig"][:2] == ("RUNNING", 5)
         assert tap.fleets["lab"].control == "" and tap.fleets["lab"].run == 0
         wait_until(lambda: tap.state.get("fleets", {}).get("lab", {}).get("log"))
-        lines = tap.state["fleets"]["lab"]["log"]
+        lines = [line["text"] for line in tap.state["fleets"]["lab"]["log"]]
         assert len(lines) == 1 and len(lines[0]) < LOG_CHARS + 40 and "60000 characters" in lines[0]
         assert len(encode([], tap.state)) < 20_000
     finally:
@@ -321,3 +322,35 @@ def test_a_page_that_reads_nothing_keeps_only_the_newest_messages(bus):
     for _ in range(3):
         big.push("y" * (QUEUE_BYTES // 2))
     assert len(big) == 2 and big[0][0] == "y"  # bounded in characters too
+
+
+def test_truth_of_vehicles_without_metadata_is_held_bounded_then_filed_when_it_comes(bus):
+    """Rows that come before a vehicle's metadata wait for it (a replay or run seen from its first tick),
+    at most PENDING messages per vehicle and PENDING_TOTAL over all; the rest is dropped and counted."""
+    dash, rig = bus
+    tap = BusTap(dash, "lab", rate=30.0)
+    tap.start()
+    try:
+        wait_subscribed(rig, "helilab/lab/late/truth")
+        # a vehicle announced after its first rows: those rows are filed, from its first tick
+        truth = Outbox(rig, "helilab/lab/late/truth", wire.Kind.STATE, 0, "late")
+        for k in range(0, 50, 10):
+            truth.send(rows(range(k, k + 10)).ravel(), tick=k, t_sim=k * 1e-3)
+        wait_until(lambda: ("lab", "late") in tap.vehicles and len(tap.vehicles[("lab", "late")].pending) == 5)
+        with announce_rig(rig, "lab", "late", vehicle_type="tandem3dof", parameters={}, rate_hz=1000.0, driver="sim"):
+            wait_until(lambda: tap.vehicles[("lab", "late")].samples == 50, timeout=10)
+            late = tap.vehicles[("lab", "late")]
+            assert late.history.t[0] == 0.0 and late.history.n == 50 and not late.pending and tap._pending == 0
+        truth.close()
+        for v in range(6):  # 6 vehicles nobody announces, each flooding more than PENDING messages
+            out = Outbox(rig, f"helilab/lab/ghost{v}/truth", wire.Kind.STATE, v, f"ghost{v}")
+            for k in range(bus_tap.PENDING + 50):
+                out.send(rows(range(k, k + 1)).ravel(), tick=k, t_sim=k * 1e-3)
+            out.close()
+        wait_until(lambda: tap.drops.counts.get("pending", 0) >= 6 * (bus_tap.PENDING + 50) - bus_tap.PENDING_TOTAL,
+                   timeout=20)
+        with tap.lock:
+            held = [len(v.pending) for v in tap.vehicles.values()]
+            assert max(held) <= bus_tap.PENDING and sum(held) == tap._pending == bus_tap.PENDING_TOTAL
+    finally:
+        tap.close()

@@ -24,6 +24,23 @@ Everything the bus says is untrusted: fleet names are checked as key chunks when
 finite integers, log text valid UTF-8 and is cut to :data:`LOG_CHARS` characters; anything else is
 dropped and counted (``drops`` of the state).
 
+Replays (``fleet replay``) publish in their own key space (:data:`fleet.bus.keys.REPLAY`,
+``helilab/@replay/<fleet>/...``) that no wildcard reaches: the tap subscribes there by name as
+well (truth, status, log, event; rigs listed and configurations asked there too) and shows such a
+fleet as ``@replay/<fleet>`` (its *label*; a live fleet's label is its name), marked ``replay``.
+The stop skips replays: they fly nothing and their keys are not a live fleet's.
+
+Each fleet's ``phase``: ``flying`` (truth rows within :data:`FRESH` s), ``finished`` (rows came,
+none for :data:`FRESH` s) or ``waiting`` (no row yet); the page shows finished fleets collapsed
+below the live ones.
+
+Live tracking metrics per vehicle (``metrics`` of the state), computed from the truth rows the
+tap received, with the functions of :mod:`fleet.report` themselves (:func:`fleet.report.l2`,
+:func:`fleet.report.step_metrics`) on the error ``e = c - z`` in display units (deg, m): the
+same definitions as the run's ``report.json``, over the rows this dashboard saw (from ``since``
+s; at most :data:`HISTORY` rows per vehicle, the oldest dropped), the step counted from the first
+change of the fleet's commands.
+
 Run progress: the run's length comes from the supervisor's ``config`` queryable, which only the
 controllers' and rigs' identities may read on a secured bus; every identity sees the ticks and
 seconds flown (``flown`` per fleet), from the ``truth`` rows.
@@ -45,12 +62,15 @@ import zenoh
 
 import vehicles
 from ..bus.events import EventError, decode_event
-from ..bus.keys import KeyNameError, check_name, fleet_key, parse_vehicle_key, vehicle_key
+from ..bus.keys import REPLAY, ROOT, KeyNameError, check_name, fleet_key, parse_vehicle_key, vehicle_key
 from ..bus.presence import list_rigs
 from ..bus.protocol import Control, ProtocolError, Role, Status, fetch_config
 from ..bus.rigrun import truth_width
 from ..bus.wire import DropCounter, Kind
+from ..report import l2, step_metrics
+from ..units import display_factor
 from .abort import send_abort
+from .log_lines import tidy
 
 log = logging.getLogger(__name__)
 
@@ -62,6 +82,12 @@ LOG_LINES = 30  # log lines kept per fleet
 LOG_CHARS = 500  # characters kept of one log line (the rest is cut, its length said)
 MAX_FLEETS = 64  # fleets kept; beyond, the least recently heard one without data goes
 MAX_VEHICLES = 256  # vehicles kept over all fleets
+HISTORY = 2**17  # rows kept per vehicle for its live metrics (131 s at 1 kHz)
+PENDING = 512  # truth messages kept per vehicle until its metadata is known (about 5 s of a rig)
+PENDING_TOTAL = 2048  # ... and over all vehicles (messages are at most 33 KiB: 66 MiB at worst)
+METRICS_PERIOD = 1.0  # s between two computations of the live metrics
+FRESH = 2.0  # s without truth rows after which a fleet that flew counts as finished
+REPLAY_LABEL = "@replay/"  # a replay's fleet is shown as @replay/<fleet>
 MAX_RUN = 2**53  # run numbers and ticks are integers a float64 holds exactly
 
 
@@ -74,6 +100,8 @@ class VehicleInfo:
     output_units: list[str]
     inputs: list[str]
     input_units: list[str]
+    states: list[str]
+    state_units: list[str]
     lower: list[float] | None
     upper: list[float] | None
     n: int
@@ -86,28 +114,52 @@ class VehicleInfo:
     @classmethod
     def from_meta(cls, meta: dict[str, Any]) -> VehicleInfo:
         vtype = vehicles.get_type(meta["type"])
-        try:
-            lo, hi = vtype.input_limits(vtype.make_params([meta.get("parameters", {})]))
-            lower, upper = lo[0].tolist(), hi[0].tolist()
-        except (ValueError, KeyError, TypeError):  # parameters the type cannot use: limits unknown
-            lower = upper = None
+        lower, upper = input_limits(meta["type"], meta.get("parameters", {})) or (None, None)  # None: unknown
         return cls(vtype.name, [s.name for s in vtype.outputs], [s.unit for s in vtype.outputs],
-                   [s.name for s in vtype.inputs], [s.unit for s in vtype.inputs], lower, upper,
+                   [s.name for s in vtype.inputs], [s.unit for s in vtype.inputs],
+                   [s.name for s in vtype.states], [s.unit for s in vtype.states], lower, upper,
                    vtype.n, vtype.m, vtype.p, float(meta.get("rate_hz") or 0.0), list(vtype.output_states),
                    trim_state(meta["type"], meta.get("parameters", {})))
 
     def describe(self) -> dict[str, Any]:
         return {"type": self.type, "outputs": self.outputs, "output_units": self.output_units,
-                "inputs": self.inputs, "input_units": self.input_units, "lower": self.lower, "upper": self.upper}
+                "inputs": self.inputs, "input_units": self.input_units, "states": self.states,
+                "state_units": self.state_units, "lower": self.lower, "upper": self.upper}
 
 
-def trim_state(vehicle_type: str, parameters: dict) -> np.ndarray:
+def resolve_params(vtype, spec):
+    """The parameters (one instance) an experiment's ``params`` give: a shipped set's or file's name,
+    ``{set: NAME, name: value, ...}``, or the values themselves; None if they do not make a model."""
+    try:
+        if isinstance(spec, str):
+            return vehicles.instance_params(vtype, [vehicles.load_param_set(spec, vtype)])
+        if isinstance(spec, dict) and isinstance(spec.get("set"), str):
+            extra = {k: v for k, v in spec.items() if k != "set"}
+            return vehicles.instance_params(vtype, [vehicles.load_param_set(spec["set"], vtype)], [extra])
+        return vtype.make_params([spec])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def trim_state(vehicle_type: str, parameters) -> np.ndarray:
     """Trim state x0 of one vehicle (zeros if the parameters do not make a model)."""
     vtype = vehicles.get_type(vehicle_type)
+    params = resolve_params(vtype, parameters)
     try:
-        return vtype.trim(vtype.make_params([parameters]))[0][0]
+        return vtype.trim(params)[0][0] if params is not None else np.zeros(vtype.n)
     except (ValueError, KeyError, TypeError):
         return np.zeros(vtype.n)
+
+
+def input_limits(vehicle_type: str, parameters) -> tuple[list[float], list[float]] | None:
+    """(lower, upper) input limits of one vehicle, None if the parameters do not make a model."""
+    vtype = vehicles.get_type(vehicle_type)
+    params = resolve_params(vtype, parameters)
+    try:
+        lo, hi = vtype.input_limits(params) if params is not None else (None, None)
+    except (ValueError, KeyError, TypeError):
+        return None
+    return (lo[0].tolist(), hi[0].tolist()) if lo is not None else None
 
 
 class Bins:
@@ -128,18 +180,73 @@ class Bins:
         return {"min": block.min(axis=0).tolist(), "max": block.max(axis=0).tolist(), "last": block[-1].tolist()}
 
 
+class History:
+    """The last :data:`HISTORY` rows ``(t, z, c)`` of one vehicle (s, SI deviations), for its live
+    metrics; rows of an earlier time than the last one start a new history (a new run)."""
+
+    def __init__(self) -> None:
+        self.t = np.empty(0)
+        self.z = self.c = np.empty((0, 0))
+        self.n = 0
+        self.added = 0  # rows added so far (a new value: metrics to compute again)
+        self.moved: float | None = None  # t (s) of the first row whose command differs from the first row's
+
+    def add(self, t: np.ndarray, z: np.ndarray, c: np.ndarray) -> None:
+        if self.n and t[0] < self.t[self.n - 1] - 1e-9 or self.z.shape[1] != z.shape[1]:
+            self.n, self.moved = 0, None
+            self.t, self.z, self.c = np.empty(HISTORY), np.empty((HISTORY, z.shape[1])), np.empty((HISTORY, c.shape[1]))
+        first = self.c[0] if self.n else c[0]
+        if self.moved is None:
+            changed = np.nonzero(np.any(np.abs(c - first) > 1e-9, axis=1))[0]
+            self.moved = float(t[changed[0]]) if changed.size else None
+        self.added += t.shape[0]
+        k = min(t.shape[0], HISTORY)
+        if self.n + k > HISTORY:  # drop the oldest half (one copy per HISTORY / 2 rows)
+            keep = min(self.n, HISTORY // 2, HISTORY - k)
+            for a in (self.t, self.z, self.c):
+                a[:keep] = a[self.n - keep : self.n]
+            self.n = keep
+        for a, v in ((self.t, t), (self.z, z), (self.c, c)):
+            a[self.n : self.n + k] = v[-k:]
+        self.n += k
+
+    def snapshot(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """A copy of the rows kept: (t, z, c)."""
+        return self.t[: self.n].copy(), self.z[: self.n].copy(), self.c[: self.n].copy()
+
+    def metrics(self, info: VehicleInfo, t_ref: float | None) -> dict | None:
+        """:func:`tracking_metrics` of the rows kept."""
+        return tracking_metrics(info, *self.snapshot(), t_ref)
+
+
+def tracking_metrics(info: VehicleInfo, t: np.ndarray, z: np.ndarray, c: np.ndarray, t_ref: float | None) -> dict | None:
+    """Per output of rows ``t`` (s), ``z``, ``c`` (SI): L2 error, final error and step response from
+    ``t_ref`` (:mod:`fleet.report`'s functions, display units); None for fewer than two rows."""
+    if t.shape[0] < 2:
+        return None
+    out = {}
+    for j, (name, unit) in enumerate(zip(info.outputs, info.output_units)):
+        f, shown = display_factor(unit)
+        zj, cj = f * z[:, j], f * c[:, j]
+        out[name] = {"unit": shown, "l2": l2(cj - zj, t), "final_error": float(cj[-1] - zj[-1]),
+                     "step_response": step_metrics(t, zj, cj, t_ref)}
+    return {"since": float(t[0]), "until": float(t[-1]), "outputs": out}
+
+
 @dataclass
 class Vehicle:
-    """Everything the tap knows about one vehicle of one fleet."""
+    """Everything the tap knows about one vehicle of one fleet (``fleet``: its label, see the module)."""
 
     fleet: str
     id: str
+    space: str = ROOT
     index: int | None = None
     info: VehicleInfo | None = None
     meta: dict | None = None
     z: Bins = field(default_factory=Bins)
     c: Bins = field(default_factory=Bins)
     u: Bins = field(default_factory=Bins)
+    x: Bins = field(default_factory=Bins)  # states (SI, absolute, as the rig reports them)
     t: list[float] = field(default_factory=list)  # t_sim of the first and last rows in the interval
     x0: np.ndarray | None = None  # trim of the design parameters, from the run configuration
     period: float = 0.0  # control period s (from the run configuration, else from two truth messages)
@@ -153,6 +260,10 @@ class Vehicle:
     safe: dict | None = None  # the rig's safe_state event (trigger, landing) once it is safe
     reason: str = ""  # last refusal / abort / error text
     link: deque = field(default_factory=lambda: deque(maxlen=2000))  # per truth message: (latency s/inf, miss) rows
+    history: History = field(default_factory=History)
+    pending: deque = field(default_factory=deque)  # truth messages before the metadata (at most PENDING)
+    metrics: dict | None = None  # the last live metrics (tracking_metrics)
+    metrics_at: int = 0  # history.added when they were computed
 
     @property
     def key(self) -> str:
@@ -170,8 +281,16 @@ class FleetRun:
     duration: float = 0.0
     rate_hz: float = 0.0  # control rate of the run (rigs announce 0 until a run configures them)
     config_for: int = -1  # run number the configuration was fetched for
-    log: deque = field(default_factory=lambda: deque(maxlen=LOG_LINES))
+    log: deque = field(default_factory=lambda: deque(maxlen=LOG_LINES))  # (wall s, text)
+    strategy: str = ""  # from the run configuration
     heard: float = 0.0  # monotonic s of the last sample naming the fleet
+    name: str = ""  # the fleet's name on the bus
+    space: str = ROOT  # its key space: ROOT, or REPLAY for a replay
+
+
+def fleet_label(name: str, space: str) -> str:
+    """How the dashboard names fleet ``name`` of key space ``space``: ``@replay/<name>`` for a replay."""
+    return name if space == ROOT else REPLAY_LABEL + name
 
 
 class BusTap:
@@ -186,18 +305,22 @@ class BusTap:
         self.drops = DropCounter("dashboard")
         self.lock = threading.Lock()
         self.vehicles: dict[tuple[str, str], Vehicle] = {}
-        self.fleets: dict[str, FleetRun] = {} if fleet == "*" else {check_name(fleet, "fleet name"): FleetRun()}
+        self.fleets: dict[str, FleetRun] = {} if fleet == "*" else {check_name(fleet, "fleet name"): FleetRun(name=fleet)}
         self.rigs: list[dict] = []
         self.frames: deque[tuple[int, dict]] = deque(maxlen=int(rate * 10))  # 10 s for slow pages
         self.seq = 0
         self.state: dict = {"seq": 0}
         self.last_stop: dict | None = None  # what the last emergency stop sent and what failed
         self._stop = threading.Event()
-        self._truth = session.declare_subscriber(vehicle_key(fleet, "*", "truth"), zenoh.handlers.RingChannel(RING))
-        self._subs = [session.declare_subscriber(vehicle_key(fleet, "*", "status"), self._on_status),
-                      session.declare_subscriber(vehicle_key(fleet, "*", "log"), self._on_log),
-                      session.declare_subscriber(vehicle_key(fleet, "*", "event"), self._on_event),
-                      session.declare_subscriber(fleet_key(fleet, "control"), self._on_control)]
+        self._pending = 0  # truth messages held for vehicles without metadata
+        self._wake = threading.Event()  # a vehicle without metadata sent rows: list the rigs now
+        self._truth = [session.declare_subscriber(vehicle_key(fleet, "*", "truth", space), zenoh.handlers.RingChannel(RING))
+                       for space in (ROOT, REPLAY)]
+        self._subs = [session.declare_subscriber(vehicle_key(fleet, "*", topic, space), callback)
+                      for space in (ROOT, REPLAY)
+                      for topic, callback in (("status", self._on_status), ("log", self._on_log),
+                                              ("event", self._on_event))]
+        self._subs.append(session.declare_subscriber(fleet_key(fleet, "control"), self._on_control))  # replays send none
         self._threads = [threading.Thread(target=self._frames_loop, name="dashboard-tap", daemon=True),
                          threading.Thread(target=self._rigs_loop, name="dashboard-rigs", daemon=True)]
 
@@ -208,10 +331,11 @@ class BusTap:
 
     def close(self) -> None:
         self._stop.set()
+        self._wake.set()
         for thread in self._threads:
             if thread.is_alive():
                 thread.join(timeout=5)
-        for sub in [self._truth, *self._subs]:
+        for sub in [*self._truth, *self._subs]:
             sub.undeclare()
 
     # ------------------------------------------------------------ emergency
@@ -219,11 +343,14 @@ class BusTap:
         """Publish ABORT on the control key of every fleet known (the one given, or all seen), each
         in its own try: one that fails is reported and the others are still sent.
 
-        Returns ``{"sent": [{"fleet", "run"}], "failed": [{"fleet", "run", "error"}]}`` (both empty:
-        no fleet known yet).
+        Replays are skipped (they fly nothing; ``skipped`` lists them).
+
+        Returns ``{"sent": [{"fleet", "run"}], "failed": [{"fleet", "run", "error"}], "skipped": [label]}``
+        (sent and failed both empty: no live fleet known yet).
         """
         with self.lock:
-            targets = [(name, run.run) for name, run in self.fleets.items()]
+            targets = [(name, run.run) for name, run in self.fleets.items() if run.space == ROOT]
+            skipped = sorted(name for name, run in self.fleets.items() if run.space != ROOT)
         sent, failed = [], []
         for name, run in targets:
             try:
@@ -233,20 +360,21 @@ class BusTap:
             else:
                 sent.append({"fleet": name, "run": run})
         with self.lock:
-            self.last_stop = {"sent": sent, "failed": failed, "wall": time.time()}
+            self.last_stop = {"sent": sent, "failed": failed, "skipped": skipped, "wall": time.time()}
             for item in sent:
                 if item["fleet"] in self.fleets:
-                    self.fleets[item["fleet"]].log.append(f"dashboard: emergency stop sent (ABORT, run {item['run']})")
+                    self.fleets[item["fleet"]].log.append((time.time(), f"dashboard: emergency stop sent (ABORT, run {item['run']})"))
             for item in failed:
                 if item["fleet"] in self.fleets:
-                    self.fleets[item["fleet"]].log.append(f"dashboard: EMERGENCY STOP FAILED: {item['error']}")
-        return {"sent": sent, "failed": failed}
+                    self.fleets[item["fleet"]].log.append((time.time(), f"dashboard: EMERGENCY STOP FAILED: {item['error']}"))
+        return {"sent": sent, "failed": failed, "skipped": skipped}
 
     # -------------------------------------------------------- slow callbacks
-    def _fleet(self, name: str) -> FleetRun | None:
-        """The run state of fleet ``name`` (created on first sight), None if the name is not a key
-        chunk or no room is left (counted); call with the lock held."""
-        run = self.fleets.get(name)
+    def _fleet(self, name: str, space: str = ROOT) -> FleetRun | None:
+        """The run state of fleet ``name`` of key space ``space`` (created on first sight), None if the
+        name is not a key chunk or no room is left (counted); call with the lock held."""
+        label = fleet_label(name, space)
+        run = self.fleets.get(label)
         if run is None:
             try:
                 check_name(name, "fleet name")
@@ -254,9 +382,9 @@ class BusTap:
                 self.drops.drop("fleet name", str(exc)[:LOG_CHARS])
                 return None
             if len(self.fleets) >= MAX_FLEETS and not self._evict_fleet():
-                self.drops.drop("fleets", f"more than {MAX_FLEETS} fleets: {name!r} not kept")
+                self.drops.drop("fleets", f"more than {MAX_FLEETS} fleets: {label!r} not kept")
                 return None
-            run = self.fleets[name] = FleetRun()
+            run = self.fleets[label] = FleetRun(name=name, space=space)
         run.heard = time.monotonic()
         return run
 
@@ -269,30 +397,33 @@ class BusTap:
         _, name = min(idle)
         del self.fleets[name]
         for key in [k for k in self.vehicles if k[0] == name]:
-            del self.vehicles[key]
+            self._pending -= len(self.vehicles.pop(key).pending)
         return True
 
-    def _add_vehicle(self, fleet: str, vid: str) -> Vehicle | None:
-        """The vehicle ``vid`` of ``fleet`` (created on first sight, at most :data:`MAX_VEHICLES`;
-        names already checked); call with the lock held."""
-        if self._fleet(fleet) is None:
+    def _add_vehicle(self, fleet: str, vid: str, space: str = ROOT) -> Vehicle | None:
+        """The vehicle ``vid`` of ``fleet`` in ``space`` (created on first sight, at most
+        :data:`MAX_VEHICLES`; names already checked); call with the lock held."""
+        if self._fleet(fleet, space) is None:
             return None
-        vehicle = self.vehicles.get((fleet, vid))
+        label = fleet_label(fleet, space)
+        vehicle = self.vehicles.get((label, vid))
         if vehicle is None:
             if len(self.vehicles) >= MAX_VEHICLES:
-                self.drops.drop("vehicles", f"more than {MAX_VEHICLES} vehicles: {fleet}/{vid} not kept")
+                self.drops.drop("vehicles", f"more than {MAX_VEHICLES} vehicles: {label}/{vid} not kept")
                 return None
-            vehicle = self.vehicles[(fleet, vid)] = Vehicle(fleet, vid)
+            vehicle = self.vehicles[(label, vid)] = Vehicle(label, vid, space)
         return vehicle
 
     def _vehicle(self, key_expr: object) -> Vehicle | None:
         """The vehicle a sample's key names (created on first sight); call with the lock held."""
+        key = str(key_expr)
+        space = REPLAY if key.startswith(REPLAY + "/") else ROOT
         try:
-            fleet, vid, _ = parse_vehicle_key(str(key_expr))
+            fleet, vid, _ = parse_vehicle_key(key, space)
         except KeyNameError as exc:
             self.drops.drop("key", str(exc)[:LOG_CHARS])
             return None
-        return self._add_vehicle(fleet, vid)
+        return self._add_vehicle(fleet, vid, space)
 
     def _on_status(self, sample: zenoh.Sample) -> None:
         msg = self.drops.decode(sample.payload.to_bytes())
@@ -323,7 +454,7 @@ class BusTap:
             vehicle = self._vehicle(sample.key_expr)
             if vehicle is None:
                 return
-            self.fleets[vehicle.fleet].log.append(line)
+            self.fleets[vehicle.fleet].log.append((time.time(), line))
             if not text.startswith("info: "):
                 vehicle.reason = line
 
@@ -365,11 +496,12 @@ class BusTap:
     def _drain(self) -> None:
         """Move every queued truth sample into its vehicle's bins (tap thread)."""
         batch = []
-        while len(batch) < RING:
-            sample = self._truth.try_recv()
-            if sample is None:
-                break
-            batch.append(sample)
+        for channel in self._truth:
+            while len(batch) < 2 * RING:
+                sample = channel.try_recv()
+                if sample is None:
+                    break
+                batch.append(sample)
         if not batch:
             return
         with self.lock:
@@ -378,6 +510,13 @@ class BusTap:
                 vehicle = self._vehicle(sample.key_expr) if msg is not None else None
                 if vehicle is not None and vehicle.info is not None:  # rows are split by the vehicle type
                     self._file(vehicle, msg)
+                elif vehicle is not None:  # kept until its metadata comes (asked for at once)
+                    if len(vehicle.pending) < PENDING and self._pending < PENDING_TOTAL:
+                        vehicle.pending.append(msg)
+                        self._pending += 1
+                    else:
+                        self.drops.drop("pending", f"truth of {vehicle.key} before its metadata: not kept")
+                    self._wake.set()
 
     def _file(self, vehicle: Vehicle, msg) -> None:
         """One truth message: z, u, c, link health of its rows (see :class:`fleet.bus.rig.RigRun`)."""
@@ -394,10 +533,14 @@ class BusTap:
         vehicle.last_msg = (msg.tick, msg.t_sim)
         out = info.output_states
         x0 = vehicle.x0 if vehicle.x0 is not None else info.x0
-        vehicle.z.add(rows[:, out] - x0[out])
+        z, c = rows[:, out] - x0[out], rows[:, n + m : n + m + p]
+        vehicle.z.add(z)
         vehicle.u.add(rows[:, n : n + m])
-        vehicle.c.add(rows[:, n + m : n + m + p])
+        vehicle.x.add(rows[:, :n])
+        vehicle.c.add(c)
         t_last = msg.t_sim + (rows.shape[0] - 1) * vehicle.period
+        period = vehicle.period or (1.0 / info.rate_hz if info.rate_hz > 0 else 0.0)
+        vehicle.history.add(msg.t_sim + np.arange(rows.shape[0]) * period, z, c)
         vehicle.t = [vehicle.t[0] if vehicle.t else msg.t_sim, t_last]
         vehicle.last_t = max(vehicle.last_t, t_last)
         vehicle.tick = max(vehicle.tick, msg.tick + rows.shape[0] - 1)
@@ -413,10 +556,10 @@ class BusTap:
         """One interval: per vehicle that sent something, min/max/last of z, c, u (call with the lock)."""
         out = {}
         for vehicle in self.vehicles.values():
-            z, c, u = vehicle.z.take(), vehicle.c.take(), vehicle.u.take()
+            z, c, u, x = vehicle.z.take(), vehicle.c.take(), vehicle.u.take(), vehicle.x.take()
             if vehicle.t:
                 out[vehicle.key] = {"t": vehicle.t[-1], "t0": vehicle.t[0], "tick": vehicle.tick,
-                                    "n": vehicle.samples - vehicle.sent, "z": z, "c": c, "u": u}
+                                    "n": vehicle.samples - vehicle.sent, "z": z, "c": c, "u": u, "x": x}
                 vehicle.t, vehicle.sent = [], vehicle.samples
         return out
 
@@ -433,12 +576,40 @@ class BusTap:
                 "progress": (vehicle.tick + 1) / run.ticks if run and run.ticks and vehicle.tick >= 0 else None,
                 "link": link_health(vehicle.link, (vehicle.info.rate_hz if vehicle.info else 0.0)
                                     or (run.rate_hz if run else 0.0)),
+                "replay": vehicle.space == REPLAY, "metrics": vehicle.metrics,
+                "rate_hz": (1.0 / vehicle.period if vehicle.period > 0 else None) or (run.rate_hz if run else None)
+                or (vehicle.info.rate_hz if vehicle.info else None) or None,
             }
-        fleets = {name: {"run": r.run, "control": r.control, "mode": r.mode, "ticks": r.ticks,
-                         "duration": r.duration, "flown": self._flown(name), "log": list(r.log)}
+        fleets = {name: {"name": r.name, "replay": r.space == REPLAY, "phase": self._phase(name),
+                         "run": r.run, "control": r.control, "mode": r.mode, "ticks": r.ticks,
+                         "duration": r.duration, "strategy": r.strategy, "flown": self._flown(name),
+                         "log": [tidy(text, wall) for wall, text in r.log]}
                   for name, r in self.fleets.items()}
         return {"vehicles": vehicles_out, "fleets": fleets, "rigs": list(self.rigs), "stop": self.last_stop,
                 "drops": self.drops.counts, "wall": time.time()}
+
+    def _phase(self, fleet: str) -> str:
+        """``flying``, ``finished`` or ``waiting`` (see the module docstring); call with the lock held."""
+        walls = [v.data_wall.get("rig", 0.0) for v in self.vehicles.values() if v.fleet == fleet and v.samples]
+        if not walls:
+            return "waiting"
+        return "flying" if time.time() - max(walls) < FRESH else "finished"
+
+    def _update_metrics(self) -> None:
+        """The live metrics of every vehicle with new rows (call WITHOUT the lock: it is taken per
+        vehicle for the copy of its rows only, so the stop never waits for the arithmetic)."""
+        with self.lock:
+            moved: dict[str, float] = {}
+            for vehicle in self.vehicles.values():
+                if vehicle.history.moved is not None:
+                    moved[vehicle.fleet] = min(vehicle.history.moved, moved.get(vehicle.fleet, math.inf))
+            todo = [v for v in self.vehicles.values() if v.info is not None and v.history.added != v.metrics_at]
+        for vehicle in todo:
+            with self.lock:
+                rows, info, vehicle.metrics_at = vehicle.history.snapshot(), vehicle.info, vehicle.history.added
+            metrics = finite(tracking_metrics(info, *rows, moved.get(vehicle.fleet)))
+            with self.lock:
+                vehicle.metrics = metrics
 
     def _flown(self, fleet: str) -> dict | None:
         """Ticks and seconds (t_sim) flown by ``fleet``'s furthest vehicle, from its truth rows (what
@@ -450,10 +621,13 @@ class BusTap:
         return {"ticks": lead.tick + 1, "t": lead.last_t}
 
     def _frames_loop(self) -> None:
-        period, next_state = 1.0 / self.rate, 0.0
+        period, next_state, next_metrics = 1.0 / self.rate, 0.0, 0.0
         while not self._stop.wait(period):
             try:
                 self._drain()
+                if time.monotonic() >= next_metrics:
+                    next_metrics = time.monotonic() + METRICS_PERIOD
+                    self._update_metrics()
                 with self.lock:
                     frame = self._frame()
                     state = self._state() if time.monotonic() >= next_state else None
@@ -477,27 +651,33 @@ class BusTap:
     def _rigs_loop(self) -> None:
         while not self._stop.is_set():
             try:
-                found = list_rigs(self.session, self.fleet, timeout=1.0)
-                self._file_rigs(found)
+                self._file_rigs({space: list_rigs(self.session, self.fleet, timeout=1.0, space=space)
+                                 for space in (ROOT, REPLAY)})
                 self._fetch_configs()
             except Exception:  # noqa: BLE001 - listing again later is the remedy
                 log.exception("dashboard: listing rigs")
-            self._stop.wait(RIGS_PERIOD)
+            self._wake.wait(RIGS_PERIOD)
+            self._wake.clear()
 
-    def _file_rigs(self, found) -> None:
+    def _file_rigs(self, found: dict[str, list]) -> None:
+        """The rigs (and replays' vehicles) listed, by key space."""
         rows = []
         with self.lock:
-            for rig in found:
+            for space, rig in ((space, rig) for space, rigs in found.items() for rig in rigs):
                 meta = dict(rig.meta or {})
-                rows.append({"fleet": rig.fleet, "id": rig.vehicle, "type": meta.get("type"),
+                rows.append({"fleet": fleet_label(rig.fleet, space), "id": rig.vehicle, "type": meta.get("type"),
                              "driver": meta.get("driver"), "rate_hz": meta.get("rate_hz"),
-                             "software": meta.get("software"), "parameters": meta.get("parameters")})
-                vehicle = self._add_vehicle(rig.fleet, rig.vehicle)
+                             "software": meta.get("software"), "parameters": meta.get("parameters"),
+                             "replay": space == REPLAY})
+                vehicle = self._add_vehicle(rig.fleet, rig.vehicle, space)
                 if vehicle is None:
                     continue
                 if rig.meta and vehicle.meta != rig.meta:
                     try:
                         vehicle.info, vehicle.meta = VehicleInfo.from_meta(rig.meta), rig.meta
+                        while vehicle.pending:  # the rows that came before the metadata
+                            self._pending -= 1
+                            self._file(vehicle, vehicle.pending.popleft())
                     except (KeyError, ValueError, TypeError) as exc:
                         vehicle.reason = cut(f"metadata not understood: {exc}")
             self.rigs = rows
@@ -511,18 +691,22 @@ class BusTap:
             vehicle.index, vehicle.period = index, period
             if vehicle.info is not None:
                 vehicle.x0 = trim_state(vehicle.info.type, _design_parameters(item))
+                if vehicle.info.lower is None:  # a replay announces no parameters: the experiment's
+                    limits = input_limits(vehicle.info.type, item.get("params"))
+                    vehicle.info.lower, vehicle.info.upper = limits or (None, None)
 
     def _fetch_configs(self) -> None:
         """The length of each fleet's current run, from the supervisor's configuration queryable
         (asked of the fleets with a rig listed)."""
         with self.lock:
-            wanted = [(name, run.run, next((v.id for v in self.vehicles.values() if v.fleet == name and v.info), None))
+            wanted = [(name, run.name, run.space, run.run,
+                       next((v.id for v in self.vehicles.values() if v.fleet == name and v.info), None))
                       for name, run in self.fleets.items() if run.config_for != run.run or not run.ticks]
-        for name, number, vid in wanted:
+        for name, bus_name, space, number, vid in wanted:
             if vid is None:
                 continue
             try:
-                config = fetch_config(self.session, vehicle_key(name, vid, "config") + "?role=rig", timeout=1.0)
+                config = fetch_config(self.session, vehicle_key(bus_name, vid, "config", space) + "?role=rig", timeout=1.0)
                 run_doc = config["experiment"]["run"]
                 ticks = int(round(float(run_doc["duration"]) * float(run_doc["control_rate"]))) + 1
             except (ProtocolError, KeyError, TypeError, ValueError, OverflowError):
@@ -533,15 +717,16 @@ class BusTap:
                     continue
                 run.ticks, run.duration, run.mode = ticks, float(run_doc["duration"]), str(config.get("mode", ""))
                 run.rate_hz = float(run_doc["control_rate"])
+                run.strategy = cut(str(config.get("strategy") or ""), 64)
                 self._file_design(name, config["experiment"], 1.0 / run.rate_hz)
                 run.config_for = number if number else int(config.get("run", 0))
                 if not run.run:
                     run.run = int(config.get("run", 0))
 
 
-def _design_parameters(item: dict) -> dict:
-    params = item.get("design_params") or item.get("params")
-    return params if isinstance(params, dict) else {}
+def _design_parameters(item: dict):
+    """The parameters the vehicle's gains were designed on (its ``design_params``, else ``params``)."""
+    return item.get("design_params") or item.get("params") or {}
 
 
 def statuses(vehicle: Vehicle, fresh: float = 1.0) -> dict[str, dict]:

@@ -17,9 +17,9 @@ Two servers, each on its own port, thread and event loop, so that no chart traff
 * the **stop server** (``stop_port``, default the page's port + 1; live only), one route:
   ``POST /stop`` with the token as the body (``text/plain``, what the page sends: a CORS "simple"
   request) or header ``X-Helilab-Token``: publishes ABORT to every fleet the tap knows
-  (:meth:`.bus_tap.BusTap.stop`), answers ``{"ok", "sent", "failed"}``: 200 if every fleet was
-  sent its ABORT, 500 if one failed (the others are still sent), 403 without the right token,
-  409 when no fleet is known.
+  (:meth:`.bus_tap.BusTap.stop`), answers ``{"ok", "sent", "failed", "skipped"}``: 200 if every
+  live fleet was sent its ABORT, 500 if one failed (the others are still sent), 403 without the
+  right token, 409 when no live fleet is known (``skipped``: the replays, never sent anything).
 
 Every route but the page's own files checks Host, Origin and the token (:mod:`.guard`).
 The token is random and printed at start-up unless ``--password-file`` gives the lab password.
@@ -226,8 +226,9 @@ def build_stop_app(*, guard: Guard, tap) -> Starlette:
             return JSONResponse({"ok": False, "error": why}, status_code=403, headers=cors)
         result = tap.stop()
         if not result["sent"] and not result["failed"]:
-            return JSONResponse({"ok": False, "error": "no fleet on the bus yet", **result}, status_code=409,
-                                headers=cors)
+            error = ("no live fleet on the bus: only replays, which fly nothing" if result.get("skipped")
+                     else "no fleet on the bus yet")
+            return JSONResponse({"ok": False, "error": error, **result}, status_code=409, headers=cors)
         if result["sent"]:
             print(f"fleet dashboard: EMERGENCY STOP sent to {', '.join(s['fleet'] for s in result['sent'])}",
                   file=sys.stderr, flush=True)
@@ -294,20 +295,17 @@ def serve(host: str, port: int, *, directory: Path | None = None, connect: list[
         stop_port = port + 1 if stop_port is None else stop_port
         stop_sock = bind(host, stop_port, "--stop-port")
         stop_port = stop_sock.getsockname()[1]
-    tap, session, view, stopper = None, None, None, None
+    tap, view, stopper = None, None, None
     if directory is not None:
         from .log_view import log_view
 
         view = log_view(directory)
     else:
         from ..bus.keys import check_name
-        from ..bus.session import open_client
-        from .bus_tap import BusTap
+        from .bus_link import BusLink
 
         check_name(fleet, "--fleet", wildcard=True)
-        session = open_client(connect, timeout=30.0, security=security, lowlatency=lowlatency)
-        tap = BusTap(session, fleet, rate)
-        tap.start()
+        tap = BusLink(connect, fleet, rate, security=security, lowlatency=lowlatency)  # reached once the page is up
     page_guard = Guard(token, names, port, port, allow_origins)
     app = build_app(guard=page_guard, tap=tap, view=view, rate=rate, stop_port=stop_port, max_clients=max_clients)
     shown = f"[{host}]" if ":" in host else host
@@ -324,6 +322,8 @@ def serve(host: str, port: int, *, directory: Path | None = None, connect: list[
         print(f"fleet dashboard: the page and the stop need the password in {password_file}", flush=True)
     else:
         print(f"fleet dashboard: stop token {token}  (open http://{shown}:{port}/#token={token})", flush=True)
+    if tap is not None:
+        tap.start()
     try:
         _uvicorn(app).run(sockets=[page_sock])
     finally:
@@ -331,6 +331,3 @@ def serve(host: str, port: int, *, directory: Path | None = None, connect: list[
             stopper.should_exit = True
         if tap is not None:
             tap.close()
-        if session is not None:
-            with contextlib.suppress(Exception):
-                session.close()
