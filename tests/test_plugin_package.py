@@ -1,5 +1,5 @@
-"""Plug-ins from an installed package (tests/plugins/helilab_testplugins: a vehicle type, a control law
-and a backend, each named by an entry point of its pyproject.toml) fly with no edit of helilab,
+"""Plug-ins from an installed package (tests/plugins/helilab_testplugins: a vehicle type, a control law,
+a backend and a rig driver, each named by an entry point of its pyproject.toml) fly with no edit of helilab,
 whatever the order in which helilab's modules and the plug-ins are imported.
 
 The registries (:mod:`vehicles.plugins`) are read at the moment of use: the experiment's controller
@@ -164,3 +164,52 @@ def test_an_unknown_backend_is_refused_in_one_line_naming_the_known_ones(tmp_pat
         assert done.returncode == 2, done.stderr
         assert done.stderr.strip().splitlines() == [done.stderr.strip()]  # one line
         assert "unknown backend 'warp'; known: bus, sim" in done.stderr
+
+
+@pytest.mark.bus
+@pytest.mark.slow
+def test_an_installed_plugin_driver_flies_a_rig_by_its_entry_point(tmp_path):
+    """``fleet rig --driver bench``: a driver of the installed package, found by its ``helilab.drivers``
+    entry point alone (no ``HELILAB_PLUGINS``), flies a lockstep bus run equal to the simulation."""
+    from fleet.bus.session import free_tcp_port, tcp_endpoint
+    from procs import kill_pid, stop
+    from vehicles import get_type, load_param_set
+
+    env = plugin_env(tmp_path)
+    endpoint = tcp_endpoint(free_tcp_port())
+    doc = yaml.safe_load((ROOT / "experiments" / "liu2006_elevation_step.yaml").read_text())
+    doc["name"] = f"bench-{os.getpid()}"
+    doc["fleet"] = doc["fleet"][:1]
+    doc["design"]["strategies"] = ["serial"]
+    doc["run"] = {"duration": 1.0, "control_rate": 200.0}
+    simulated = tmp_path / "sim.yaml"
+    simulated.write_text(yaml.safe_dump(doc))
+    doc["backend"] = {"type": "bus", "mode": "lockstep", "connect": [endpoint], "remote_rigs": ["heli1"],
+                      "rig_timeout": 60}
+    on_bus = tmp_path / "bus.yaml"
+    on_bus.write_text(yaml.safe_dump(doc))
+    vt = get_type("tandem3dof")
+    (tmp_path / "heli1.yaml").write_text(yaml.safe_dump({"vehicle": "tandem3dof",
+                                                          "params": load_param_set(vt.default_param_set, vt)}))
+    cli = [sys.executable, "-m", "fleet.cli"]
+    with open(tmp_path / "router.log", "w") as router_log, open(tmp_path / "rig.log", "w") as rig_log:
+        router = subprocess.Popen([*cli, "router", "--listen", endpoint], stdout=router_log, stderr=subprocess.STDOUT,
+                                  stdin=subprocess.DEVNULL, env=env, cwd=tmp_path)
+        rig = subprocess.Popen([*cli, "rig", "--vehicle", "tandem3dof", "--id", "heli1", "--params",
+                                str(tmp_path / "heli1.yaml"), "--driver", "bench", "--fleet", doc["name"], "--connect",
+                                endpoint, "--once"], stdout=rig_log, stderr=subprocess.STDOUT,
+                               stdin=subprocess.DEVNULL, env=env, cwd=tmp_path)
+    try:
+        for path, out in ((on_bus, tmp_path / "bus"), (simulated, tmp_path / "sim")):
+            done = subprocess.run([*cli, "run", str(path), "--out", str(out), "--quiet"], capture_output=True,
+                                  text=True, timeout=300, env=env, cwd=tmp_path, stdin=subprocess.DEVNULL)
+            assert done.returncode == 0, done.stderr + (tmp_path / "rig.log").read_text()
+        rig.wait(timeout=30)
+    finally:
+        for proc in (rig, router):
+            stop(proc)
+            kill_pid(proc.pid)
+    assert "driver bench" in (tmp_path / "rig.log").read_text()
+    reports = {k: json.loads((tmp_path / k / "report.json").read_text()) for k in ("bus", "sim")}
+    assert reports["bus"]["status"] == "completed"
+    assert reports["bus"]["errors"] == reports["sim"]["errors"]  # the truth plant under another name, bit for bit
