@@ -46,6 +46,7 @@ import numpy as np
 
 from .augment import AugmentedSystem
 from .errors import DesignError
+from .modes import REPORT_FLOOR, dominant_modes
 from .masks import block_diagonal, check_mask, full
 from .riccati import lqr
 from .structured import StructuredLQ, minimise
@@ -132,14 +133,34 @@ class RobustDesign:
     solver: str
     seconds: float
     max_real_eigenvalue: np.ndarray  # per model: max Re (continuous) or max |z| (discrete)
+    sample_period: float | None = None  # s of a discrete design, None for a continuous one
+    eigenvalues: tuple[np.ndarray, ...] = ()  # per model: eigenvalues of A_k - B_k K (s- or z-plane)
+
+    def model_modes(self) -> list[dict]:
+        """Per model: the dominant damping ratio and slowest time constant (s) of its closed loop
+        (:func:`designs.modes.dominant_modes` with :data:`designs.modes.REPORT_FLOOR`, as in run reports);
+        None for an unstable model."""
+        out = []
+        for k, lam in enumerate(self.eigenvalues):
+            zeta, tau = dominant_modes(lam, self.sample_period, REPORT_FLOOR)
+            stable = bool(np.isfinite(zeta))
+            out.append({"model": k, "dominant_damping": float(zeta) if stable else None,
+                        "slowest_time_constant_s": float(tau) if stable else None, "stable": stable})
+        return out
 
     def to_json(self) -> dict:
         return {"strategy": self.strategy, "objective": self.objective, "K": self.K.tolist(),
                 "mask": self.mask.astype(int).tolist(), "cost": float(self.cost), "costs": self.costs.tolist(),
                 "iterations": self.iterations, "gradient_norm": float(self.gradient_norm), "solver": self.solver,
                 "seconds": float(self.seconds), "stability_margin": self.max_real_eigenvalue.tolist(),
-                "conventions": "u = u0 - K x_a on deviations from the nominal trim; cost = objective over the "
-                               "model set of trace(P_k X0_k); costs[k] = J_k(K)"}
+                "sample_period": self.sample_period, "models": self.model_modes(),
+                "eigenvalues": [[[float(z.real), float(z.imag)] for z in sorted(lam, key=lambda z: (z.real, z.imag))]
+                                for lam in self.eigenvalues],
+                "conventions": f"u = u0 - K x_a on deviations from the nominal trim; cost = objective over the "
+                               "model set of trace(P_k X0_k); costs[k] = J_k(K); eigenvalues[k]: [Re, Im] of "
+                               "A_k - B_k K (s-plane in 1/s, z-plane when sample_period is set); models[k]: their "
+                               "dominant damping and slowest time constant in s (designs.modes, floor "
+                               f"{REPORT_FLOOR:g} 1/s)"}
 
 
 def _problems(systems: Sequence[AugmentedSystem], Q, R, X0, mask: np.ndarray) -> list[StructuredLQ]:
@@ -267,7 +288,8 @@ def robust_design(systems: Sequence[AugmentedSystem], strategy: str, Q, R, X0="i
     solver = (f"multi-model Newton-CG ({objective} over {M} models, exact summed gradients and Hessians)"
               + ("; vehicle-wise multi-model gains on the block diagonal" if strategy == "serial" else ""))
     return RobustDesign(strategy, objective, K, mask_m, value, final.costs, iterations, gnorm, solver,
-                        time.perf_counter() - t0, margins)
+                        time.perf_counter() - t0, margins, first.sample_period,
+                        tuple(np.asarray(pt.lyap.eigenvalues) for pt in final.points))
 
 
 def _objective_value(costs: np.ndarray, w: np.ndarray, objective: str) -> float:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -112,3 +113,26 @@ def test_design_models_in_an_experiment_gives_the_multi_model_counterparts(tmp_p
     bad = resolve_experiment(doc, tmp_path / "bad.yaml")
     with pytest.raises(ExperimentError, match=r"bad.yaml: design.models.sets\[3\].heli9: neither a vehicle id"):
         design_strategies(bad, prepare(bad))
+
+
+def test_robust_design_json_gives_every_model_its_damping_and_slowest_time_constant():
+    from designs.modes import REPORT_FLOOR, dominant_modes
+    from fleet.experiment import load_experiment
+    from fleet.pipeline import design_strategies, prepare
+    from fleet.robust_models import model_systems
+
+    path = Path(__file__).resolve().parents[1] / "experiments" / "liu2006_heavy_rigs_robust.yaml"
+    exp = load_experiment(path)
+    prep = prepare(exp)
+    design = design_strategies(exp, prep, ["decentralized"])["decentralized"]
+    doc = json.loads(json.dumps(design.to_json()))  # as design-decentralized.json holds it
+    systems = model_systems(exp, prep)
+    assert len(doc["models"]) == len(doc["eigenvalues"]) == len(systems) == 4
+    for k, (system, model) in enumerate(zip(systems, doc["models"])):
+        lam = np.linalg.eigvals(system.A - system.B @ design.K)
+        zeta, tau = dominant_modes(lam, system.sample_period, REPORT_FLOOR)
+        assert model["model"] == k and model["stable"]
+        assert model["dominant_damping"] == pytest.approx(zeta, rel=1e-6)
+        assert model["slowest_time_constant_s"] == pytest.approx(tau, rel=1e-6)
+        got = np.array([complex(re, im) for re, im in doc["eigenvalues"][k]])
+        assert np.allclose(np.sort_complex(got), np.sort_complex(lam), rtol=1e-6, atol=1e-8)
