@@ -139,7 +139,7 @@ def test_fresh_readings_after_a_stall_and_a_watchdog_that_outlives_the_session(r
     ({"amplifier_gain": 0}, r"amplifier_gain: must be > 0, got 0$"),
     ({"counts_per_rev": None}, r"\(top level\): required key 'counts_per_rev' is missing$"),
     ({"dac_limits": [5, -5]}, r"dac_limits: the lower limit must be below the upper one, got \[5, -5\]$"),
-    ({"board_typo": "q8"}, r"rig\.yaml: \(top level\): unknown key 'board_typo'$"),
+    ({"board_typo": "q8"}, r"rig\.yaml: \(top level\): unknown key 'board_typo' \(did you mean 'board_type'\?\)$"),
 ])
 def test_quanser_config_is_validated(tmp_path, change, message):
     path = tmp_path / "rig.yaml"

@@ -66,7 +66,7 @@ def test_rig_configuration_overrides_and_is_validated(tmp_path):
     cfg = SafetyConfig.for_vehicle("tandem3dof", rig)
     assert cfg.periods(0.001) == 10 and cfg.landing == -20.0 and cfg.descent_rate == 15.0
     rig.write_text(yaml.safe_dump({"safety": {"watchdog": 3}}))
-    with pytest.raises(SafetyConfigError, match=r"rig\.yaml: safety: unknown key 'watchdog'$"):
+    with pytest.raises(SafetyConfigError, match=r"rig\.yaml: safety: unknown key 'watchdog' \(did you mean 'watchdog_time'\?\)$"):
         SafetyConfig.for_vehicle("tandem3dof", rig)
     rig.write_text(yaml.safe_dump({"safety": {"descent_rate": 0}}))
     with pytest.raises(SafetyConfigError, match=r"rig\.yaml: safety\.descent_rate: must be > 0, got 0$"):

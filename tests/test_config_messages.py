@@ -37,7 +37,8 @@ def message(mutate) -> str:
                                             {"follower": "heli2", "source": "heli1"},
                                             {"follower": "heli3", "source": "heli2"}]}),
      "x.yaml: topology: heli1, heli2, heli3 are not connected to the reference r through any chain of leaders"),
-    (lambda d: d["run"].update(speed=3), "x.yaml: run: unknown key 'speed'"),
+    (lambda d: d["run"].update(speed=3), "x.yaml: run: unknown key 'speed' (known: control_rate, duration, "
+                                          "integration_step, divergence_limit)"),
     (lambda d: d["run"].update(duration=0), "x.yaml: run.duration: must be > 0, got 0"),
     (lambda d: d["run"].update(duration=float("inf")), "x.yaml: run.duration: must be a finite number, got inf"),
     (lambda d: d["run"].update(divergence_limit=float("nan")),

@@ -45,7 +45,8 @@ def test_negative_mass_names_the_yaml_path():
 
 
 @pytest.mark.parametrize("changes, pattern", [
-    ({"run__speed": 3}, r"test\.yaml: run: unknown key 'speed'$"),
+    ({"run__speed": 3}, r"test\.yaml: run: unknown key 'speed' \(known: control_rate, duration, "
+                        r"integration_step, divergence_limit\)$"),
     ({"run__duration": "long"}, r"run\.duration: expected a number, got 'long'$"),
     ({"run__duration": -1}, r"run\.duration: must be > 0, got -1$"),
     ({"fleet__1__type": "quadcopter"}, r"fleet\[1\]\.type: unknown vehicle type 'quadcopter'"),

@@ -31,7 +31,7 @@ def validate(model: type[M], doc: Any, source: str) -> M:
     try:
         return model.model_validate(doc)
     except ValidationError as exc:
-        raise describe(exc, doc, source) from None
+        raise describe(exc, doc, source, model) from None
 
 
 def load(model: type[M], path: str | Path, what: str) -> tuple[M, Any]:

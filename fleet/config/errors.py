@@ -2,14 +2,20 @@
 
 Every configuration file helilab reads (experiments, rig configurations with their ``safety``
 section, Quanser configurations, lab security files) is validated by a pydantic model; this module
-turns pydantic's errors into one line such as ``experiments/x.yaml: run: unknown key 'speed'``.
+turns pydantic's errors into one line such as ``experiments/x.yaml: run: unknown key 'durationn'
+(did you mean 'duration'?)``. An unknown key is reported before any other error of the file (a
+misspelt required key is then named as the typo it is, not as a missing key), with the closest key
+the section knows (:func:`difflib.get_close_matches`).
 """
 
 from __future__ import annotations
 
+import difflib
+import types
+import typing
 from typing import Any, Sequence
 
-from pydantic import ValidationError
+from pydantic import BaseModel, ValidationError
 
 from vehicles.errors import UserError
 
@@ -115,14 +121,76 @@ def _phrase(err: dict) -> str:
     return err["msg"][0].lower() + err["msg"][1:]
 
 
-def describe(exc: ValidationError, doc: Any, source: str) -> ConfigError:
-    """The first error of a validation, as ``source: yaml.path: message``."""
+def first_error(exc: ValidationError) -> dict:
+    """The error to report: the first unknown key if there is one, else the first error."""
     errors = exc.errors(include_url=False)
-    err = errors[0]
+    return next((e for e in errors if e["type"] == "extra_forbidden"), errors[0])
+
+
+def _models(annotation: Any) -> list[type[BaseModel]]:
+    """The pydantic models an annotation can hold (through Annotated, Optional, unions, lists, dicts)."""
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return [annotation]
+    origin, args = typing.get_origin(annotation), typing.get_args(annotation)
+    if origin is typing.Annotated:
+        return _models(args[0])
+    if origin is dict:
+        return _models(args[1]) if len(args) == 2 else []
+    if origin in (list, tuple, set, typing.Union, types.UnionType):
+        return [m for a in args for m in _models(a)]
+    return []
+
+
+def _keys(model: type[BaseModel]) -> list[str]:
+    return [f.alias or name for name, f in model.model_fields.items()]
+
+
+def known_keys(model: type[BaseModel], loc: Sequence[Any]) -> list[str]:
+    """The keys the section at pydantic location ``loc`` (without the key itself) accepts under ``model``.
+
+    Location parts that name no field (list indices, mapping keys, union tags and member names) keep
+    the candidate sections; a union tag or member name that picks some of them narrows them."""
+    current = [model]
+    for part in loc:
+        if isinstance(part, int):
+            continue
+        fields = [f for m in current for name, f in m.model_fields.items() if part in (name, f.alias)]
+        if fields:
+            current = [m for f in fields for m in _models(f.annotation)]
+            continue
+        picked = [m for m in current if m.__name__ == part or any(
+            typing.get_origin(f.annotation) is typing.Literal and part in typing.get_args(f.annotation)
+            for f in m.model_fields.values())]
+        current = picked or current
+    return list(dict.fromkeys(k for m in current for k in _keys(m)))
+
+
+def did_you_mean(key: Any, known: Sequence[str]) -> str:
+    """`` (did you mean 'duration'?)`` for the known key closest to ``key``; else the known keys, if few."""
+    if not known:
+        return ""
+    close = difflib.get_close_matches(str(key), list(known), n=1, cutoff=0.6)
+    if close:
+        return f" (did you mean {close[0]!r}?)"
+    return f" (known: {', '.join(known)})" if len(known) <= 12 else ""
+
+
+def unknown_key_hint(err: dict, model: type[BaseModel] | None) -> str:
+    """:func:`did_you_mean` for an ``extra_forbidden`` error of ``model``; "" for any other error."""
+    if model is None or err["type"] != "extra_forbidden":
+        return ""
+    loc = list(err["loc"])
+    return did_you_mean(loc[-1], known_keys(model, loc[:-1]))
+
+
+def describe(exc: ValidationError, doc: Any, source: str, model: type[BaseModel] | None = None) -> ConfigError:
+    """The error to report of a validation (:func:`first_error`), as ``source: yaml.path: message``;
+    an unknown key of ``model`` (the validated model) with the closest key it knows."""
+    err = first_error(exc)
     loc = list(err["loc"])
     if err["type"] == "extra_forbidden":
         path = _document_path(doc, loc[:-1])
-        return ConfigError(f"{source}: {yaml_path(path)}: unknown key {loc[-1]!r}")
+        return ConfigError(f"{source}: {yaml_path(path)}: unknown key {loc[-1]!r}{unknown_key_hint(err, model)}")
     if err["type"] == "missing":
         path = _document_path(doc, loc[:-1])
         return ConfigError(f"{source}: {yaml_path(path)}: required key {loc[-1]!r} is missing")

@@ -38,6 +38,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from ..config import yaml_path
 from ..config.errors import UserError
+from ..config.errors import first_error, unknown_key_hint
 
 #: plant options a sweep can set (SI units as in experiment files)
 PLANT_KEYS = ("delay", "motor_lag", "seed", "encoder_counts", "input_resolution")
@@ -131,9 +132,9 @@ def load_sweep(path: str | Path) -> SweepSpec:
     try:
         spec = SweepSpec.model_validate(doc)
     except ValidationError as exc:
-        err = exc.errors()[0]
+        err = first_error(exc)
         loc = [part for part in err["loc"] if part not in ("function-after",)]
-        raise SweepError(f"{path}: {yaml_path(loc)}: {_message(err)}") from None
+        raise SweepError(f"{path}: {yaml_path(loc)}: {_message(err)}{unknown_key_hint(err, SweepSpec)}") from None
     if spec.mode == "grid":
         for name, par in spec.parameters.items():
             try:

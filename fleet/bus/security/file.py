@@ -154,7 +154,7 @@ def security_from_mapping(doc: Any, source: str | Path) -> Security:
     try:
         spec = SecurityFile.model_validate(doc)
     except ValidationError as exc:
-        raise SecurityConfigError(str(describe(exc, doc, f"security file {source}"))) from None
+        raise SecurityConfigError(str(describe(exc, doc, f"security file {source}", SecurityFile))) from None
 
     identity = None
     if spec.identity is not None:
