@@ -3,7 +3,8 @@
 Reads ``DIR/experiment.yaml`` and either the bus recorder's crash-safe ``DIR/bus/truth.chunks``
 (also after the recorder was killed: the complete records are used, a torn last record is
 skipped) or the simulator's ``DIR/log.npz``; writes ``DIR/report.json`` (and ``DIR/log.npz`` for
-bus runs) and prints the error table. For an output directory of ``fleet compare`` (one folder
+bus runs) and prints the error table. The rebuilt report is the one the run wrote, ``closed_loop``
+section included (the strategy is designed again for it, as deterministic as the run's design). For an output directory of ``fleet compare`` (one folder
 per strategy under it) it rebuilds every strategy's report and ``DIR/compare.json``.
 """
 
@@ -101,7 +102,7 @@ def strategy_folders(directory: Path) -> list[Path]:
 
 def run(args: argparse.Namespace) -> int:
     from ..output import write_json, write_log
-    from ..report import tracking_report
+    from ..pipeline import gains, prepare, strategy_report
 
     directory = args.directory
     experiment = directory / "experiment.yaml"
@@ -118,7 +119,9 @@ def run(args: argparse.Namespace) -> int:
             exp, strategy, log, source = load_run(folder, experiment)
         except DamagedRun as exc:
             return fail(str(exc))
-        report = tracking_report(exp, strategy, log)
+        prep = prepare(exp)  # the design again (deterministic): the report's closed_loop section needs its gain
+        K, laws = gains(exp, prep, strategy)
+        report = strategy_report(exp, prep, strategy, K, laws, log)
         write_json(folder / "report.json", report)
         if (folder / "bus" / "truth.chunks").is_file():
             write_log(folder / "log.npz", exp, strategy, log)
