@@ -23,6 +23,22 @@ def add_strict_arg(p: argparse.ArgumentParser) -> None:
                         "vehicle's safety envelope or a reference segment starts after the end of the run")
 
 
+def add_strategy_arg(p: argparse.ArgumentParser, help: str, repeatable: bool = False) -> None:
+    """``--strategy NAME``: any strategy the experiment names (checked by :func:`chosen_strategies`)."""
+    p.add_argument("--strategy", metavar="NAME", action="append" if repeatable else "store", help=help)
+
+
+def chosen_strategies(exp: "Experiment", names: list[str]) -> list[str]:
+    """``names`` (from ``--strategy``), each a strategy of ``exp``; :class:`UsageError` listing its strategies."""
+    from ..config.errors import UsageError
+
+    known = [s.name for s in exp.strategies]
+    for name in names:
+        if name not in known:
+            raise UsageError(f"--strategy {name}: not a strategy of {exp.path}; its strategies: {', '.join(known)}")
+    return names
+
+
 def fly(exp: "Experiment", prep, strategy: str, kind, backend, progress: bool):
     """``(log, report)`` of one strategy flown by ``backend`` (of :class:`fleet.backend.BackendKind` ``kind``),
     or the exit code after a one-line message when the backend could not fly it (its ``failures``: 1)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from .common import add_experiment_args, out_dir, say
+from .common import add_experiment_args, add_strategy_arg, chosen_strategies, out_dir, say
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -15,8 +15,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "each and prints the cost of every strategy and its ratio to the centralized cost.",
     )
     add_experiment_args(p)
-    p.add_argument("--strategy", choices=["serial", "decentralized", "centralized"], action="append",
-                   help="strategy to design (repeatable; default: all of design.strategies)")
+    add_strategy_arg(p, "strategy to design, one the experiment names (repeatable; default: all of "
+                     "design.strategies)", repeatable=True)
     p.set_defaults(handler=run)
 
 
@@ -27,8 +27,9 @@ def run(args: argparse.Namespace) -> int:
 
     exp = load_experiment(args.experiment)
     out = out_dir(args.out)
+    names = chosen_strategies(exp, args.strategy) if args.strategy else None
     prep = prepare(exp)
-    result = design_strategies(exp, prep, args.strategy, progress=not args.quiet)
+    result = design_strategies(exp, prep, names, progress=not args.quiet)
     if not result:
         say(args, f"{exp.path}: every vehicle flies its own controller; there is no coordinated design")
         return 0

@@ -7,7 +7,8 @@ from pathlib import Path
 
 from ..backend import backend_names
 from ..interrupts import Flown, Interrupts
-from .common import add_experiment_args, add_strict_arg, error_table, fail, fly, out_dir, say
+from .common import (add_experiment_args, add_strategy_arg, add_strict_arg, chosen_strategies, error_table, fail, fly,
+                     out_dir, say)
 
 INTERRUPTED = 130  # exit code after SIGINT/SIGTERM (128 + SIGINT), as shells report it
 
@@ -21,8 +22,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     add_experiment_args(p)
     add_strict_arg(p)
-    p.add_argument("--strategy", choices=["serial", "decentralized", "centralized"],
-                   help="strategy to run (default: the first in design.strategies)")
+    add_strategy_arg(p, "strategy to run, one the experiment names (default: the first in design.strategies)")
     p.add_argument("--backend", metavar="NAME", help="override the experiment's backend: " + ", ".join(backend_names()))
     p.add_argument("--mode", choices=["lockstep", "realtime"],
                    help="bus timing: lockstep (deterministic, equals the simulation) or realtime (wall clock)")
@@ -63,7 +63,7 @@ def run(args: argparse.Namespace) -> int:
     from ..backend import get_backend
 
     kind = get_backend(args.backend or exp.backend.type)
-    strategy = args.strategy or exp.strategies[0].name
+    strategy = chosen_strategies(exp, [args.strategy])[0] if args.strategy else exp.strategies[0].name
     out = out_dir(args.out)
     write_resolved_experiment(out / "experiment.yaml", exp)
     backend = kind.open(exp, args, out)  # refuses a bad backend section before the design
