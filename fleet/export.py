@@ -29,8 +29,8 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
+from .progress import bar
 from .runfolder import TIMING, RunFolder, read_run
 
 FORMATS = ("mcap", "mat", "csv", "parquet")
@@ -168,7 +168,7 @@ def write_mcap(run: RunFolder, path: Path, progress: bool = False) -> None:
                                           metadata={"units": json.dumps(dict(zip(names, units)))})
             channels.append((cid, names, values.tolist()))
         times = t.tolist()
-        for k in tqdm(range(t.size), desc="mcap", unit="tick", disable=not progress, delay=1.0, leave=False):
+        for k in bar(range(t.size), desc="mcap", unit="tick", disable=not progress, delay=1.0, leave=False):
             stamp = t0_ns + int(round(times[k] * 1e9))
             for cid, names, rows in channels:
                 msg = {"t": times[k], "tick": k, **{n: _finite(v) for n, v in zip(names, rows[k])}}

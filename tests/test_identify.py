@@ -112,3 +112,11 @@ def test_cli_writes_parameter_set_and_figure(elevation_only_run, tmp_path, capsy
     assert set(doc["identification"]["fit_percent"]) == {s.name for s in vehicles.get_type("tandem3dof").states}
     assert out.with_suffix(".png").stat().st_size > 10_000
     assert "95 % interval" in capsys.readouterr().out
+
+
+def test_identify_shows_progress_lines_off_a_terminal(elevation_only_run, tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("HELILAB_PROGRESS_EVERY", "0")  # a line per update instead of one every 5 s
+    out = tmp_path / "heli2.yaml"
+    assert main(["identify", str(elevation_only_run), "--vehicle", "heli2", "--params", "m_h", "--out", str(out)]) == 0
+    lines = [line for line in capsys.readouterr().err.splitlines() if line.startswith("identify heli2: ")]
+    assert len(lines) > 3 and lines[-1].endswith(", done") and "model runs" in lines[0]

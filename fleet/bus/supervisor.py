@@ -22,11 +22,11 @@ from pathlib import Path
 import numpy as np
 import yaml
 import zenoh
-from tqdm import tqdm
 
 from ..experiment import Experiment
 from ..output import resolved_document
 from ..runlog import RunLog
+from ..progress import bar, compile_note
 from .drivers.registry import SIMULATION
 from .hosttuning import RealtimeHost, settings_from_log
 from .logbook import LogBook
@@ -209,6 +209,10 @@ class Supervisor:
         ended = False  # STOP or ABORT published
         try:
             self.refuse_replays(session, {})  # before anything starts, and again once the rigs are there
+            if progress and len(self.plan.remote_rigs) < len(ids):  # the simulated rigs started here compile it
+                from ..sim.dispatch import kernels_cold
+
+                compile_note(kernels_cold())
             self.spawn(endpoint)
             local = [i for i in ids if i not in self.plan.remote_rigs]
             try:
@@ -375,13 +379,12 @@ class Supervisor:
         """Wait for every rig to finish; returns (status, message) like the simulator's."""
         ticks = recorder.ticks
         last, last_change = -1, time.monotonic()
-        show = progress and sys.stderr.isatty()
-        with tqdm(total=ticks, unit="tick", desc=f"{self.fleet} [bus {self.plan.mode}]", disable=not show,
-                  delay=2.0, leave=False) as bar:
+        with bar(total=ticks, unit="tick", desc=f"{self.fleet} [bus {self.plan.mode}]", disable=not progress,
+                 delay=2.0, leave=False) as shown:
             while True:
                 time.sleep(0.05)
                 done = recorder.progress()
-                bar.update(done - bar.n)
+                shown.update(done - shown.n)
                 with self.lock:
                     rigs = {i: self.status.get((i, Role.RIG), (None, 0)) for i in ids}
                     agents = {i: self.status.get((i, Role.AGENT), (None, 0)) for i in ids}

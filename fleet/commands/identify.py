@@ -33,17 +33,16 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
+    from ..progress import bar
 
     from ..identify.fit import IdentificationError, identify, load_record
     from ..identify.report import prediction_figure, write_parameter_set
 
     try:
         rec = load_record(args.log_dir, args.vehicle)
-        with tqdm(desc=f"identify {args.vehicle}", unit=" model runs", disable=args.quiet or not sys.stderr.isatty(),
-                  leave=False) as bar:
+        with bar(desc=f"identify {args.vehicle}", unit=" model runs", disable=args.quiet, leave=False) as shown:
             result = identify(rec, args.params, holdout=args.holdout, horizon=args.horizon,
-                              on_eval=lambda: bar.update(1))
+                              on_eval=lambda: shown.update(1))
     except IdentificationError as exc:
         print(f"fleet identify: {exc}", file=sys.stderr)
         return 2

@@ -53,6 +53,15 @@ def plant_kernels() -> ModuleType:
     return module
 
 
+def kernels_cold() -> bool:
+    """Whether the simulator's tick loop (``simulate_ticks``) is not in numba's cache yet, so its first call
+    compiles it (a fresh install, or a vehicle model or law kernel edited since); False when unknown."""
+    try:
+        return not Path(plant_kernels().simulate_ticks._cache._cache_file._index_path).is_file()
+    except (AttributeError, OSError):  # numba's cache layout is internal: without it, no note
+        return False
+
+
 def law_kernels() -> dict[int, str]:
     """Law code -> ``"module:function"`` of its kernel, for every registered law with one."""
     known = laws()

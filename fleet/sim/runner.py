@@ -14,16 +14,15 @@ the log up to there is returned with status ``interrupted at t = ... s``.
 
 from __future__ import annotations
 
-import sys
 import numpy as np
-from tqdm import tqdm
 
 from ..experiment import Experiment
 from ..reference import reference_signal
 from ..runlog import RunLog
 from .ascent import AscentFailed, fly_ascents
 from .build import build_controller, build_plant_arrays, build_sensing
-from .dispatch import plant_kernels
+from ..progress import bar, compile_note
+from .dispatch import kernels_cold, plant_kernels
 from .tick import FleetNoise
 
 CHUNK_TICKS = 1000
@@ -84,9 +83,9 @@ def simulate(exp: Experiment, K: np.ndarray, Ce: np.ndarray, De: np.ndarray, lin
 
     status, bad_tick, done, interrupted = 0, ticks, 0, False
     simulate_ticks = plant_kernels().simulate_ticks
-    show = progress and sys.stderr.isatty()
-    with tqdm(total=round(exp.run.duration, 6), unit="sim s", desc=label or exp.name, disable=not show, delay=2.0,
-              leave=False, bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} sim s [{elapsed}<{remaining}]") as bar:
+    compile_note(progress and kernels_cold())
+    with bar(total=round(exp.run.duration, 6), unit="sim s", desc=label or exp.name, disable=not progress, delay=2.0,
+             leave=False, bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} sim s [{elapsed}<{remaining}]") as shown:
         try:
             for k0 in range(0, ticks, CHUNK_TICKS):
                 k1 = min(ticks, k0 + CHUNK_TICKS)
@@ -95,7 +94,7 @@ def simulate(exp: Experiment, K: np.ndarray, Ce: np.ndarray, De: np.ndarray, lin
                     exp.run.integration_step, exp.run.substeps, exp.run.divergence_limit, every,
                     log_t, log_r, log_x, log_u, log_z, log_c, log_xi)
                 done = k1
-                bar.update(min((k1 - k0) * Ts, bar.total - bar.n))
+                shown.update(min((k1 - k0) * Ts, shown.total - shown.n))
                 if status:
                     break
         except KeyboardInterrupt:  # Ctrl-C: keep the whole chunks flown so far (rows of ticks < done)

@@ -60,7 +60,7 @@ def run_sweep(experiment: Path, sweep: Path, out: Path, engine: str = "local", s
     """Run (or resume) a sweep into ``out``; see the module docstring for the files."""
     import time
 
-    from tqdm import tqdm
+    from ..progress import bar
 
     exp, spec, base, scenarios, strategies = plan(experiment, sweep)
     out = Path(out)
@@ -83,11 +83,11 @@ def run_sweep(experiment: Path, sweep: Path, out: Path, engine: str = "local", s
     tasks = [Task([Unit(s.id, name, s.assignments, s.inputs) for s in todo[k:k + size] for name in strategies
                    if (s.id, name) not in done]) for k in range(0, len(todo), size)]
     t0 = time.perf_counter()
-    with tqdm(total=len(todo), unit="scenario", desc=f"sweep {exp.name}", disable=not progress, delay=1.0,
-              smoothing=0.1) as bar:
+    with bar(total=len(todo), unit="scenario", desc=f"sweep {exp.name}", disable=not progress, delay=1.0,
+             smoothing=0.1) as shown:
         for rows in run_tasks(base, str(exp.path), tasks, engine, scheduler, workers, dominant_rate):
             table.append(rows)
-            bar.update(len({r["scenario"] for r in rows}))
+            shown.update(len({r["scenario"] for r in rows}))
     seconds = time.perf_counter() - t0
     table.consolidate()
     rows = table.rows()

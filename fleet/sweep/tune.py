@@ -230,7 +230,7 @@ def run_study(tuner: Tuner, group: Group, trials: int, storage: str, sampler: st
     the samplers see the trials still running (TPE's constant liar, CMA-ES generations).
     """
     import optuna
-    from tqdm import tqdm
+    from ..progress import bar
 
     from .engines import Pool, Task
 
@@ -271,7 +271,7 @@ def run_study(tuner: Tuner, group: Group, trials: int, storage: str, sampler: st
 
     with Pool(tuner.base, str(tuner.exp.path), engine, scheduler, workers, tuner.constraints.dominant_rate,
               client) as pool, \
-            tqdm(total=missing, desc=f"tune {group.name}", unit="trial", disable=not progress, delay=1.0) as bar:
+            bar(total=missing, desc=f"tune {group.name}", unit="trial", disable=not progress, delay=1.0) as shown:
         asked = 0
         for _ in range(pool.slots):
             if asked < missing:
@@ -285,9 +285,9 @@ def run_study(tuner: Tuner, group: Group, trials: int, storage: str, sampler: st
                 trial.set_user_attr("details", details)
                 trial.set_user_attr("seconds", seconds / len(trials_))  # wall time of its task, per trial
                 study.tell(trial, value)
-            bar.update(len(trials_))
+            shown.update(len(trials_))
             best = study.best_value if study.best_trial else float("nan")
-            bar.set_postfix_str(f"best {best:.4g}" if best < PENALTY else "no feasible trial yet")
+            shown.set_postfix_str(f"best {best:.4g}" if best < PENALTY else "no feasible trial yet")
             if asked < missing:
                 submit(pool, min(batch, missing - asked))
                 asked += min(batch, missing - asked)
