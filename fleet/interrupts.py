@@ -7,12 +7,16 @@ from that moment on, and once the run is over (:meth:`Interrupts.writing`, enter
 So a second Ctrl-C never cuts the clean-up or the writing short: ``report.json`` (marked
 ``interrupted`` when the first one ended the run) and ``log.npz`` are written whole, each to a
 temporary name and renamed (:func:`fleet.output.atomic`), and the command exits 130. The handlers
-are re-entrant: they only count (and the first raises).
+are re-entrant: they only count (and the first raises). What the command still does after a signal
+is said on stderr (:meth:`Interrupts.announce`: ``fleet run: interrupted: writing report.json,
+log.npz ...``), and said again at every further signal. A command that flies several runs goes
+back to the first phase between them (:meth:`Interrupts.flying`) as long as no signal came.
 """
 
 from __future__ import annotations
 
 import signal
+import sys
 import threading
 
 SIGNALS = (signal.SIGINT, signal.SIGTERM)
@@ -25,6 +29,7 @@ class Interrupts:
         self.count = 0  # signals received
         self._previous: dict[int, object] = {}
         self._counting = False
+        self.doing = ""  # what the command does after a signal, for the lines on stderr
 
     def __enter__(self) -> "Interrupts":
         if threading.current_thread() is threading.main_thread():
@@ -40,6 +45,21 @@ class Interrupts:
             previous = signal.signal(sig, self._count)
             self._previous.setdefault(sig, previous)
 
+    def flying(self) -> None:
+        """The next SIGINT raises KeyboardInterrupt again (a further run flies), unless a signal came."""
+        if self.count or not self._counting or threading.current_thread() is not threading.main_thread():
+            return
+        self._counting = False
+        signal.signal(signal.SIGINT, self._first)
+        signal.signal(signal.SIGTERM, self._previous.get(signal.SIGTERM, signal.SIG_DFL))
+
+    def announce(self, doing: str, interrupted: bool = False) -> None:
+        """``doing`` is what the command does now; said on stderr (``interrupted: DOING``) if a signal came
+        (here, or one a backend's own handlers took: ``interrupted``), else at the next one."""
+        self.doing = doing
+        if self.count or interrupted:
+            _say(f"interrupted: {doing}")
+
     def _first(self, signum: int, frame: object) -> None:
         self.count += 1
         if not self._counting:
@@ -48,6 +68,9 @@ class Interrupts:
 
     def _count(self, signum: int, frame: object) -> None:
         self.count += 1
+        if self.doing:
+            _say(f"interrupted{' again' if self.count > 1 else ''}: still {self.doing}; the command exits when "
+                 "that is done")
 
     def __exit__(self, *exc: object) -> None:
         """The previous handlers back, unless a signal came: the command then exits 130, and one more
@@ -56,6 +79,15 @@ class Interrupts:
         for sig, handler in self._previous.items():
             signal.signal(sig, signal.SIG_IGN if self.count else handler)
         self._previous = {}
+
+
+def _say(text: str) -> None:
+    from .commands import common  # its PREFIX names the command once the command line is parsed
+
+    try:
+        print(f"{common.PREFIX}: {text}", file=sys.stderr, flush=True)
+    except (OSError, ValueError):  # stderr closed: the signal is still only counted
+        pass
 
 
 class Flown:

@@ -96,8 +96,9 @@ def test_ctrl_c_during_run(tmp_path):
     assert "liu2006_elevation_step serial:" in stderr  # the progress bar names experiment and strategy
     assert "Traceback" not in stderr
     lines = [ln for ln in stderr.replace("\r", "\n").splitlines() if "error" in ln or "interrupted" in ln]
-    assert len(lines) == 1 and "interrupted at t = " in lines[0], stderr[-2000:]
-    assert "fleet run: error: " in lines[0]  # the one prefix of every error
+    assert len(lines) == 2 and "interrupted at t = " in lines[1], stderr[-2000:]
+    assert lines[0].startswith("fleet run: interrupted: writing report.json, log.npz")  # what it still does
+    assert "fleet run: error: " in lines[1]  # the one prefix of every error
     check_folder(out, 2000.0)
 
 

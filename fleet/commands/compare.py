@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import argparse
 
+from ..interrupts import Flown, Interrupts
 from .common import add_experiment_args, add_strict_arg, error_table, fail, fly, out_dir, say
-from .run import INTERRUPTED, write_outputs
+from .run import INTERRUPTED, announce_writing, write_outputs, write_unflown
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -39,10 +40,8 @@ def cost_summary(exp, designed: dict) -> str:
 def run(args: argparse.Namespace) -> int:
     from ..experiment import load_experiment
     from ..sanity import check
-    from ..output import atomic, write_json, write_resolved_experiment
     from ..backend import get_backend
-    from ..pipeline import design_strategies, prepare
-    from ..plots import compare_figure, excited_channels
+    from ..output import write_json, write_resolved_experiment
 
     exp = load_experiment(args.experiment)
     check(exp, args.strict, "compare")
@@ -51,16 +50,41 @@ def run(args: argparse.Namespace) -> int:
     write_resolved_experiment(out / "experiment.yaml", exp)
     names = [s.name for s in exp.strategies]
     backends = {name: kind.open(exp, args, out / name) for name in names}  # before the design; no folder yet
+    with Interrupts() as guard:  # Ctrl-C: what was flown is written whole, nothing more is flown
+        try:
+            code = compare(args, exp, names, kind, backends, out, guard)
+        except KeyboardInterrupt:  # while preparing or designing: the first strategy's report says so
+            report = write_unflown(exp, names[0], out_dir(out / names[0]), guard, "while preparing the comparison "
+                                   "(linearisation, designs)")
+            write_json(out / "compare.json", {names[0]: report})
+            code = INTERRUPTED
+    return INTERRUPTED if guard.count and code == 0 else code
+
+
+def compare(args: argparse.Namespace, exp, names: list[str], kind, backends: dict, out, guard: Interrupts) -> int:
+    """Design and fly every strategy, write the comparison; the exit code."""
+    from ..output import atomic, write_json
+    from ..pipeline import design_strategies, prepare
+    from ..plots import compare_figure, excited_channels
+
     prep = prepare(exp)
     designed = design_strategies(exp, prep, names, progress=not args.quiet)
     for name, design in designed.items():
         write_json(out / f"design-{name}.json", design.to_json())
     reports, logs, failed = {}, {}, []
     for name in names:
-        flown = fly(exp, prep, name, kind, backends[name], progress=not args.quiet)
+        guard.flying()  # the next Ctrl-C ends this strategy's run (unless one came while writing the last)
+        if guard.count:
+            break
+        flown = fly(exp, prep, name, kind, Flown(backends[name], guard), progress=not args.quiet)
+        if flown == INTERRUPTED and not reports:  # before the backend's first tick
+            report = write_unflown(exp, name, out_dir(out / name), guard, f"before the {kind.name} run started")
+            write_json(out / "compare.json", {name: report})
+            return INTERRUPTED
         if isinstance(flown, int):  # the backend could not fly it (the message is printed): no comparison
             return flown
         log, report = flown
+        announce_writing(guard, out / name, exp, name, log)
         unwritten = write_outputs(out_dir(out / name), exp, name, log, report)
         if unwritten:
             failed.append(f"{name}: cannot write {', '.join(unwritten)}")
@@ -69,6 +93,8 @@ def run(args: argparse.Namespace) -> int:
             failed.append(f"{name}: {log.status}: {log.message}")
         if log.status.startswith("interrupted"):  # Ctrl-C: the strategies flown so far are written, no more
             break
+    guard.announce(f"writing compare.json{' and the comparison figures' if exp.outputs.figures else ''} in {out}",
+                   any(r["status"].startswith("interrupted") for r in reports.values()))
     write_json(out / "compare.json", reports)
     if exp.outputs.figures:
         for k in excited_channels(exp, list(logs.values())):  # an output that never moves gets no figure

@@ -67,10 +67,29 @@ def run(args: argparse.Namespace) -> int:
     out = out_dir(args.out)
     write_resolved_experiment(out / "experiment.yaml", exp)
     backend = kind.open(exp, args, out)  # refuses a bad backend section before the design
-    prep = prepare(exp)
     with Interrupts() as guard:  # a second Ctrl-C while the results are written is only counted
-        code = fly_and_write(args, exp, prep, strategy, kind, backend, out, guard)
+        try:
+            code = fly_and_write(args, exp, prepare(exp), strategy, kind, backend, out, guard)
+        except KeyboardInterrupt:  # before the backend started: the preparation, the design
+            write_unflown(exp, strategy, out, guard, "while preparing the run (linearisation, design)")
+            code = INTERRUPTED
     return INTERRUPTED if guard.count and code == 0 else code
+
+
+def write_unflown(exp, strategy: str, out: Path, guard: Interrupts, when: str) -> dict:
+    """Write report.json and log.npz of a run interrupted before its first tick (nothing flown), say so on
+    stderr; the report."""
+    from ..report import tracking_report
+    from ..sim.runner import empty_log
+
+    guard.writing()
+    log = empty_log(exp, "interrupted before tick 0", f"SIGINT or SIGTERM {when}: nothing was flown")
+    guard.announce(f"writing report.json, log.npz in {out} (nothing was flown)", interrupted=True)
+    report = tracking_report(exp, strategy, log)
+    unwritten = write_outputs(out, exp, strategy, log, report, figure=False)
+    fail(f"{exp.path}: {strategy}: {log.status}: {log.message}"
+         + (f"; cannot write {', '.join(unwritten)} in {out}" if unwritten else ""))
+    return report
 
 
 def fly_and_write(args: argparse.Namespace, exp, prep, strategy: str, kind, backend, out: Path,
@@ -78,9 +97,13 @@ def fly_and_write(args: argparse.Namespace, exp, prep, strategy: str, kind, back
     """Fly the strategy on ``backend`` (of :class:`fleet.backend.BackendKind` ``kind``; signals counted by
     ``guard`` from its end on), write the outputs; the exit code."""
     flown = fly(exp, prep, strategy, kind, Flown(backend, guard), progress=not args.quiet)
+    if flown == INTERRUPTED:  # the backend was interrupted before its first tick (its message is printed)
+        write_unflown(exp, strategy, out, guard, f"before the {kind.name} run started")
+        return INTERRUPTED
     if isinstance(flown, int):
         return flown
     log, report = flown
+    announce_writing(guard, out, exp, strategy, log)
     unwritten = write_outputs(out, exp, strategy, log, report)
     say(args, error_table(exp, {strategy: report}))
     if "closed_loop" in report:
@@ -102,14 +125,22 @@ def fly_and_write(args: argparse.Namespace, exp, prep, strategy: str, kind, back
     return 0
 
 
-def write_outputs(out: Path, exp, strategy: str, log, report: dict) -> list[str]:
-    """report.json (small: it holds the reason of an abort), log.npz and the figure, each written
-    to a temporary name and renamed; returns what could not be written, with the reason."""
+def announce_writing(guard: Interrupts, out: Path, exp, strategy: str, log) -> None:
+    """Say on stderr (now if a signal came, else at the first signal) which files are written, with what."""
+    names = ["report.json", "log.npz"] + ([f"{exp.name}-{strategy}.png"] if exp.outputs.figures else [])
+    flown = f"the run up to t = {log.t[-1]:.3f} s" if len(log.t) else "nothing was flown"
+    guard.announce(f"writing {', '.join(names)} in {out} ({flown})", log.status.startswith("interrupted"))
+
+
+def write_outputs(out: Path, exp, strategy: str, log, report: dict, figure: bool = True) -> list[str]:
+    """report.json (small: it holds the reason of an abort), log.npz and the figure (unless ``figure``
+    is False), each written to a temporary name and renamed; returns what could not be written, with
+    the reason."""
     from ..output import atomic, write_json, write_log
 
     writers = [("report.json", lambda: write_json(out / "report.json", report)),
                ("log.npz", lambda: write_log(out / "log.npz", exp, strategy, log))]
-    if exp.outputs.figures:
+    if exp.outputs.figures and figure:
         name = f"{exp.name}-{strategy}.png"
         def figure() -> None:
             from ..plots import run_figure  # matplotlib only when a figure is asked for

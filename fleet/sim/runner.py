@@ -65,12 +65,8 @@ def simulate(exp: Experiment, K: np.ndarray, Ce: np.ndarray, De: np.ndarray, lin
         try:
             ascent = fly_ascents(exp, linear_models, plant, S, sensor, noise)
         except AscentFailed as exc:
-            log = RunLog(t=np.zeros(0), r=np.zeros((0, p)), z=np.zeros((0, N, p)), c=np.zeros((0, N, p)),
-                         x=np.zeros((0, N, max(v.vtype.n for v in exp.vehicles))),
-                         u=np.zeros((0, N, max(v.vtype.m for v in exp.vehicles))), xi=np.zeros((0, N, p)),
-                         status=f"aborted: take-off: {exc}", ascent=exc.log)
-            log.message = (f"the take-off from rest failed ({exc}) before the experiment's clock started; a rig "
-                           "would land by its controlled descent")
+            log = empty_log(exp, f"aborted: take-off: {exc}", f"the take-off from rest failed ({exc}) before the "
+                            "experiment's clock started; a rig would land by its controlled descent", exc.log)
             raise SimulationDiverged(log.message, log) from None
 
     log_t = np.full(rows, np.nan)
@@ -84,9 +80,10 @@ def simulate(exp: Experiment, K: np.ndarray, Ce: np.ndarray, De: np.ndarray, lin
     status, bad_tick, done, interrupted = 0, ticks, 0, False
     simulate_ticks = plant_kernels().simulate_ticks
     compile_note(progress and kernels_cold())
-    with bar(total=round(exp.run.duration, 6), unit="sim s", desc=label or exp.name, disable=not progress, delay=2.0,
-             leave=False, bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} sim s [{elapsed}<{remaining}]") as shown:
-        try:
+    try:  # around the bar too: a Ctrl-C while it writes its last line still keeps the log
+        with bar(total=round(exp.run.duration, 6), unit="sim s", desc=label or exp.name, disable=not progress,
+                 delay=2.0, leave=False, bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} sim s [{elapsed}<{remaining}]"
+                 ) as shown:
             for k0 in range(0, ticks, CHUNK_TICKS):
                 k1 = min(ticks, k0 + CHUNK_TICKS)
                 status, bad_tick = simulate_ticks(
@@ -97,8 +94,8 @@ def simulate(exp: Experiment, K: np.ndarray, Ce: np.ndarray, De: np.ndarray, lin
                 shown.update(min((k1 - k0) * Ts, shown.total - shown.n))
                 if status:
                     break
-        except KeyboardInterrupt:  # Ctrl-C: keep the whole chunks flown so far (rows of ticks < done)
-            interrupted = True
+    except KeyboardInterrupt:  # Ctrl-C: keep the whole chunks flown so far (rows of ticks < done)
+        interrupted = True
     if interrupted and not status:
         kept = (done - 1) // every + 1 if done else 0
     else:
@@ -118,6 +115,15 @@ def simulate(exp: Experiment, K: np.ndarray, Ce: np.ndarray, De: np.ndarray, lin
         log.message = divergence_message(status, bad_tick, Ts, exp.run.divergence_limit)
         raise SimulationDiverged(log.message, log)
     return log
+
+
+def empty_log(exp: Experiment, status: str, message: str, ascent=None) -> RunLog:
+    """The log of a run that flew no tick of the experiment (arrays of 0 rows, SI shapes as any log)."""
+    N, p = exp.N, exp.layout.p
+    n, m = max(v.vtype.n for v in exp.vehicles), max(v.vtype.m for v in exp.vehicles)
+    return RunLog(t=np.zeros(0), r=np.zeros((0, p)), z=np.zeros((0, N, p)), c=np.zeros((0, N, p)),
+                  x=np.zeros((0, N, n)), u=np.zeros((0, N, m)), xi=np.zeros((0, N, p)), status=status,
+                  message=message, ascent=ascent)
 
 
 def divergence_message(status: int, tick: int, Ts: float, limit: float) -> str:
