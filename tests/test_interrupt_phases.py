@@ -123,7 +123,7 @@ def test_ctrl_c_in_the_tick_loop_says_at_once_what_is_still_written(tmp_path):
     assert sent < said < ended and said - sent < 0.5 * (ended - sent) + 1.0, (said - sent, ended - sent)
     rep = report(out)
     assert rep["status"].startswith("interrupted at t = ") and (out / "liu2006_elevation_step-serial.png").is_file()
-    assert f"(the run up to t = " in run.text()
+    assert "(the run up to t = " in run.text()
 
 
 def test_ctrl_c_while_writing_keeps_every_file_whole_and_says_what_it_still_writes(tmp_path):
