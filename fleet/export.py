@@ -29,8 +29,8 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
-from tqdm import tqdm
 
+from .progress import bar
 from .runfolder import TIMING, RunFolder, read_run
 
 FORMATS = ("mcap", "mat", "csv", "parquet")
@@ -179,7 +179,7 @@ def write_mcap(run: RunFolder, path: Path, progress: bool = False) -> None:
             cid = writer.register_channel(topic=topic, message_encoding="json", schema_id=schema,
                                           metadata={"units": json.dumps(dict(zip(names, units)))})
             channels.append((cid, names, values))
-        with tqdm(total=t.size, desc="mcap", unit="tick", disable=not progress, delay=1.0, leave=False) as bar:
+        with bar(total=t.size, desc="mcap", unit="tick", disable=not progress, delay=1.0, leave=False) as shown:
             starts = _blocks(t.size, sum(values.shape[1] for _, _, values in channels))
             for first in starts:  # Python lists of one block at a time
                 times = t[first:first + starts.step].tolist()
@@ -190,7 +190,7 @@ def write_mcap(run: RunFolder, path: Path, progress: bool = False) -> None:
                         msg = {"t": time, "tick": k, **{n: _finite(v) for n, v in zip(names, rows[j])}}
                         writer.add_message(cid, log_time=stamp, publish_time=stamp, sequence=k,
                                            data=json.dumps(msg, allow_nan=False).encode())
-                bar.update(len(times))
+                shown.update(len(times))
         writer.add_metadata("helilab", {"meta": json.dumps(run.meta), "report": json.dumps(run.report)})
         writer.finish()
 

@@ -128,3 +128,11 @@ def test_prediction_figure_legends_sit_beside_the_data(elevation_only_run, tmp_p
     assert legends and not any(box.overlaps(d) for box in legends for d in data)
     assert all("[" in ax.get_ylabel() for ax in fig.axes if ax.has_data())
     plt.close(fig)
+
+
+def test_identify_shows_progress_lines_off_a_terminal(elevation_only_run, tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("HELILAB_PROGRESS_EVERY", "0")  # a line per update instead of one every 5 s
+    out = tmp_path / "heli2.yaml"
+    assert main(["identify", str(elevation_only_run), "--vehicle", "heli2", "--params", "m_h", "--out", str(out)]) == 0
+    lines = [line for line in capsys.readouterr().err.splitlines() if line.startswith("identify heli2: ")]
+    assert len(lines) > 3 and lines[-1].endswith(", done") and "model runs" in lines[0]

@@ -249,6 +249,7 @@ def run_study(tuner: Tuner, group: Group, trials: int, storage: str, sampler: st
     """
     import optuna
 
+
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     start = tuner.space.start(tuner.exp, group.strategies[0])
     if sampler == "cmaes":
@@ -303,8 +304,7 @@ def drive(study, tuner: Tuner, group: Group, missing: int, tell, status, progres
     scores ``batch`` trials in one :func:`fleet.sweep.evaluate.evaluate` call, and enough tasks are
     kept in flight to keep every worker busy.
     """
-    from tqdm import tqdm
-
+    from ..progress import bar
     from .engines import Pool, Task
 
     bounds = [(name, math.log10(lo), math.log10(hi)) for name, _, _, (lo, hi) in tuner.space.names()]
@@ -324,7 +324,7 @@ def drive(study, tuner: Tuner, group: Group, missing: int, tell, status, progres
 
     with Pool(tuner.base, str(tuner.exp.path), engine, scheduler, workers, tuner.constraints.dominant_rate,
               client, security) as pool, \
-            tqdm(total=missing, desc=f"tune {group.name}", unit="trial", disable=not progress, delay=1.0) as bar:
+            bar(total=missing, desc=f"tune {group.name}", unit="trial", disable=not progress, delay=1.0) as shown:
         asked = 0
         for _ in range(pool.slots):
             if asked < missing:
@@ -335,8 +335,8 @@ def drive(study, tuner: Tuner, group: Group, missing: int, tell, status, progres
             seconds = time.perf_counter() - submitted
             for trial in trials_:
                 tell(trial, [r for r in rows if r["scenario"].startswith(f"t{trial.number}:")], seconds / len(trials_))
-            bar.update(len(trials_))
-            bar.set_postfix_str(status())
+            shown.update(len(trials_))
+            shown.set_postfix_str(status())
             if asked < missing:
                 submit(pool, min(batch, missing - asked))
                 asked += min(batch, missing - asked)
