@@ -761,8 +761,8 @@ def test_acl_replay_key_space_reaches_monitors_and_controllers_never_rigs(lab):
         try:
             inboxes = {who: [Inbox(sessions[who], "**"), Inbox(sessions[who], f"{REPLAY}/**")]
                        for who in ("controller", "rig", "dashboard")}
-            settle()
             key = f"{REPLAY}/lab/heli1/cmd"
+            settle(replay, key)  # the dashboard's subscription to the replay space, declared last, is known
             replay.put(key, b"replayed-cmd")
             assert inboxes["dashboard"][1].wait_for(b"replayed-cmd") and inboxes["controller"][1].wait_for(b"replayed-cmd")
             with announce_rig(replay, "lab", "heli1", vehicle_type="tandem3dof", parameters={}, rate_hz=100.0,
