@@ -404,8 +404,9 @@ def test_a_signal_to_fleet_run_aborts_and_lands_every_rig(tmp_path, signame, mod
         finish(proc, pids, timeout=1)
     console = (out.parent / "out-run.log").read_text()
     assert code == 130, console
-    assert "Traceback" not in console and len(console.strip().splitlines()) == 1, console
-    assert "interrupted at t = " in console
+    lines = console.strip().splitlines()  # what it is still doing, then the one error line
+    assert "Traceback" not in console and len(lines) == 2, console
+    assert lines[0].startswith("fleet run: interrupted: writing report.json, log.npz") and "interrupted at t = " in lines[1]
     report = json.loads((out / "report.json").read_text())
     assert report["status"].startswith("interrupted at t = "), report["status"]
     events = safe_events(out)

@@ -183,7 +183,8 @@ def test_mixed_deployment_across_network_namespaces(tmp_path, lab, secured):
     assert sorted(r["id"] for r in json.loads(listed.stdout)) == IDS  # every rig's metadata, across namespaces
     if secured:  # the router speaks TLS only: a session without the lab's certificate is not let in
         assert f"listening on tls/{lab.addr['lab']}:{PORT}" in (tmp_path / "router.log").read_text()
-        assert bare.returncode != 0 and "Unable to connect" in bare.stderr, bare.stderr
+        assert bare.returncode == 2 and "fleet rigs: error: no zenoh router let this client in" in bare.stderr \
+            and "Traceback" not in bare.stderr, bare.stderr  # one line saying why, not zenoh's own text
     assert netns.namespace_inode(os.getpid()) not in {lab.inode(h) for h in HOSTS}
     assert "10.213.0." not in host_addresses()
 

@@ -26,6 +26,8 @@ pytestmark = pytest.mark.bus
 class CountingDriver:
     """A driver whose state is the number of periods stepped, and which remembers its inputs."""
 
+    sample_index = -1  # no board clock (fleet.bus.drivers.Driver.sample_index)
+
     def __init__(self, n: int):
         self.x = np.zeros(n)
         self.inputs: list[np.ndarray] = []

@@ -102,11 +102,13 @@ def zip_bomb(real_run, tmp_path_factory) -> Path:
 
 @pytest.mark.parametrize("command", [["export", "{}", "--format", "mcap", "--quiet"], ["report", "{}", "--quiet"],
                                      ["identify", "{}", "--vehicle", "heli1", "--params", "m_h", "--quiet"],
-                                     ["dashboard", "{}", "--listen", "127.0.0.1:0"],
+                                     ["dashboard", "{}", "--listen", "127.0.0.1:{port}"],
                                      ["replay", "{}", "--quiet", "--connect", "tcp/127.0.0.1:9"]],
                          ids=lambda c: c[0])
 def test_a_zip_bomb_is_refused_from_its_headers(zip_bomb, tmp_path, command):
-    argv = [sys.executable, "-m", "fleet.cli", *[a.format(zip_bomb) for a in command]]
+    from fleet.bus.session import free_tcp_port
+
+    argv = [sys.executable, "-m", "fleet.cli", *[a.format(zip_bomb, port=free_tcp_port()) for a in command]]
     done = limited_run(argv, tmp_path, env(tmp_path), timeout=60, address_space=4 * 1024**3)
     assert done.code in (1, 2) and not done.traceback, done.stderr[-3000:]
     assert f"{zip_bomb}/log.npz" in done.stderr and "limit is 1,024 MiB" in done.stderr, done.stderr[-3000:]

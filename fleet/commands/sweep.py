@@ -48,11 +48,12 @@ def add_scheduler(p: argparse.ArgumentParser) -> None:
 
 def security_of(args: argparse.Namespace):
     """The shared scheduler's credentials (None without --tls-*); a warning for an unauthenticated tcp:// one."""
+    from ..config.errors import UsageError
     from ..sweep.engines import tls_security
 
     given = [args.tls_ca, args.tls_cert, args.tls_key]
     if any(given) and not all(given):
-        raise ValueError("--tls-ca, --tls-cert and --tls-key go together")
+        raise UsageError("--tls-ca, --tls-cert and --tls-key go together")
     if all(given):
         return tls_security(args.tls_ca, args.tls_cert, args.tls_key)
     if args.scheduler and args.scheduler.startswith("tcp://"):
