@@ -394,8 +394,9 @@ class _RunPanels:
             ax.fill_between([], [], [], color="0.5", alpha=0.15, lw=0, label=f"raw input, min-max over {seconds:.2g} s")
         if limits:
             data = np.concatenate([log.u[:, i, j] for i, j in members])
-            span = max(_span(data), 1e-9)
-            near = sorted(x for x in limits if np.nanmin(data) - 0.5 * span <= x <= np.nanmax(data) + 0.5 * span)
+            data = data[np.isfinite(data)]
+            span = max(_span(data), 1e-9) if data.size else 0.0
+            near = sorted(x for x in limits if not data.size or data.min() - 0.5 * span <= x <= data.max() + 0.5 * span)
             for n, x in enumerate(near):
                 ax.axhline(x, label="input limit" if n == 0 else "_limit", **LIMIT)
             far = sorted(limits - set(near))

@@ -137,3 +137,14 @@ def test_fleet_model_reads_a_parameter_set_file_bounded(tmp_path):
     params.write_text("vehicle: tandem3dof\nparams: " + "[" * 5000 + "]" * 5000 + "\n")
     proc = fleet("model", "tandem3dof", "--params", str(params), cwd=tmp_path)
     assert "nested more than 64 levels deep" in one_error_line(proc, "model", str(params))
+
+
+def test_fleet_rig_reads_its_parameter_set_file_bounded(tmp_path):
+    """``fleet rig --params FILE`` reads the file like every other configuration file, before joining the bus."""
+    params = tmp_path / "set.yaml"
+    params.write_text("a: &a [1, 1, 1, 1, 1, 1, 1, 1, 1, 1]\n" + "".join(
+        f"{chr(98 + k)}: &{chr(98 + k)} [{', '.join(['*' + chr(97 + k)] * 10)}]\n" for k in range(7)))
+    proc = fleet("rig", "--vehicle", "tandem3dof", "--id", "heli1", "--params", str(params), "--fleet", "lab",
+                 "--connect", "tcp/127.0.0.1:9", cwd=tmp_path)
+    line = one_error_line(proc, "rig", str(params))
+    assert "expands to more than" in line and "rig heli1" in line

@@ -370,3 +370,15 @@ def test_violin_lines_take_their_strategy_colour(tmp_path):
     lines = [c for c in fig.axes[0].collections if isinstance(c, LineCollection)]
     assert len(lines) == 4 and all([matplotlib.colors.to_hex(c) for c in lc.get_colors()] == want for lc in lines)
     plt.close(fig)
+
+
+def test_a_run_interrupted_before_its_first_tick_still_gets_its_figure(step):
+    """A bus run stopped before tick 0 has a log of 0 rows: its figure is drawn (limits included), not a
+    numpy error on an empty array."""
+    from fleet.sim.runner import empty_log
+
+    exp, _ = step
+    fig = build_run_figure(exp, "serial", empty_log(exp, "interrupted before tick 0", "nothing was flown"))
+    labels = [text.get_text() for ax in fig.axes if ax.get_legend() for text in ax.get_legend().get_texts()]
+    assert "input limit" in labels or any("off scale" in label for label in labels), labels
+    plt.close(fig)

@@ -193,6 +193,7 @@ def rig_specs(args: argparse.Namespace) -> list:
     from ..bus.keys import check_vehicle
     from ..bus.righost import load_rig_host
     from ..bus.rig import RigSpec
+    from ..experiment import load_param_set
 
     if args.host is not None:
         if args.id or args.vehicle or args.params or args.driver or args.rig_config:
@@ -214,8 +215,8 @@ def rig_specs(args: argparse.Namespace) -> list:
         check_vehicle(vid)
         try:
             vtype = vehicles.get_type(type_name)
-            params = vehicles.instance_params(vtype, [vehicles.load_param_set(param_set or vtype.default_param_set,
-                                                                               vtype)], None, ["--params"]).row(0)
+            params = vehicles.instance_params(vtype, [load_param_set(param_set or vtype.default_param_set, vtype)],
+                                              None, ["--params"]).row(0)  # a file: the bounded YAML reader
             check_rig_config(driver, rig_config, vtype)
         except UserError as exc:
             raise UsageError(f"rig {vid}: {exc}") from None
