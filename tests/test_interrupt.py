@@ -25,11 +25,16 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 
 
+DURATION, PERIOD = 6000.0, 0.01  # s: the long run, and its control period (100 Hz)
+
+
 def long_experiment(tmp_path: Path, strategies: list[str]) -> Path:
     doc = yaml.safe_load((ROOT / "experiments" / "liu2006_elevation_step.yaml").read_text())
-    doc["run"]["duration"] = 2000.0
-    # RK4 at a quarter of the control period: about 8 s of simulation on this two-core host, so the
-    # interrupt (1 s after the progress bar shows, which it does after 2 s) falls inside the run
+    doc["run"]["duration"] = DURATION
+    # 40 RK4 steps per 10 ms control period: about 10 s of simulation on this two-core host, so the
+    # interrupt (1 s after the progress bar shows, which it does after 1 s) falls inside the run, and
+    # at 100 Hz the log written after it stays small (a 1 kHz log of the same span took 50 s to write)
+    doc["run"]["control_rate"] = 1.0 / PERIOD
     doc["run"]["integration_step"] = 0.00025
     doc["design"]["strategies"] = {name: doc["design"]["strategies"].get(name) for name in strategies}
     path = tmp_path / "long.yaml"
@@ -83,7 +88,7 @@ def check_folder(folder: Path, duration: float) -> float:
         meta = json.loads(str(log["meta"]))
         assert meta["status"] == report["status"]
         assert t.size > 0 and np.isfinite(t).all() and np.isfinite(log["z"]).all()
-        assert t[-1] == pytest.approx(t_stop - 1e-3, abs=1e-6)  # last logged tick: the one before t_stop
+        assert t[-1] == pytest.approx(t_stop - PERIOD, abs=1e-6)  # last logged tick: the one before t_stop
     assert not [p.name for p in folder.iterdir() if ".tmp" in p.name or p.name.startswith(".")]
     return t_stop
 
@@ -99,7 +104,7 @@ def test_ctrl_c_during_run(tmp_path):
     assert len(lines) == 2 and "interrupted at t = " in lines[1], stderr[-2000:]
     assert lines[0].startswith("fleet run: interrupted: writing report.json, log.npz")  # what it still does
     assert "fleet run: error: " in lines[1]  # the one prefix of every error
-    check_folder(out, 2000.0)
+    check_folder(out, DURATION)
 
 
 @pytest.mark.slow
@@ -109,7 +114,7 @@ def test_ctrl_c_during_compare(tmp_path):
                                               "--out", str(out)])
     assert code == 130
     assert "Traceback" not in stderr
-    check_folder(out / "serial", 2000.0)
+    check_folder(out / "serial", DURATION)
     compared = json.loads((out / "compare.json").read_text())
     assert list(compared) == ["serial"]  # the strategy after the interrupt is not flown
     assert not (out / "decentralized").exists()
