@@ -36,3 +36,18 @@ def compiled_kernels():
         driver.read_sensors()
         driver.step()
     yield
+
+
+@pytest.fixture
+def router_endpoint(tmp_path):
+    """The endpoint of a real ``fleet router`` process on a free loopback port (its log in ``tmp_path``),
+    ended by its PID after the test."""
+    from fleet.bus.session import free_tcp_port, tcp_endpoint
+    from procs import fleet_process, stop
+
+    endpoint = tcp_endpoint(free_tcp_port())
+    proc = fleet_process("router", "--listen", endpoint, log=tmp_path / "router.log")
+    try:
+        yield endpoint
+    finally:
+        stop(proc)

@@ -11,26 +11,17 @@ from procs import fleet_process, stop
 from test_export import run_folder
 from waits import wait_until
 
-from fleet.bus.session import free_tcp_port, open_client, tcp_endpoint
+from fleet.bus.session import open_client
 from fleet.dashboard.bus_tap import BusTap
 
 pytestmark = pytest.mark.bus
 
 
-@pytest.fixture
-def router(tmp_path):
-    endpoint = tcp_endpoint(free_tcp_port())
-    proc = fleet_process("router", "--listen", endpoint, log=tmp_path / "router.log")
-    try:
-        yield endpoint
-    finally:
-        stop(proc)
-
 
 @pytest.mark.slow
-def test_a_replay_is_shown_like_a_run_marked_replay_and_the_stop_skips_it(tmp_path, router):
+def test_a_replay_is_shown_like_a_run_marked_replay_and_the_stop_skips_it(tmp_path, router_endpoint):
     out = run_folder(tmp_path, duration=3.0)
-    with open_client([router], timeout=30) as session:
+    with open_client([router_endpoint], timeout=30) as session:
         aborts: list[str] = []
         lock = threading.Lock()
 
@@ -41,7 +32,7 @@ def test_a_replay_is_shown_like_a_run_marked_replay_and_the_stop_skips_it(tmp_pa
         sub = session.declare_subscriber("helilab/**", on_abort)  # every live key (no @replay: verbatim)
         tap = BusTap(session, "*", rate=30)
         tap.start()
-        proc = fleet_process("replay", str(out), "--connect", router, "--fleet", "demo", "--speed", "0.5", "--quiet",
+        proc = fleet_process("replay", str(out), "--connect", router_endpoint, "--fleet", "demo", "--speed", "0.5", "--quiet",
                              log=tmp_path / "replay.log")
         try:
             key = "@replay/demo/heli1"

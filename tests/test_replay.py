@@ -18,23 +18,14 @@ from fleet.bus import wire
 from fleet.bus.keys import REPLAY
 from fleet.bus.presence import announce_rig, list_rigs
 from fleet.bus.rigrun import truth_width
-from fleet.bus.session import free_tcp_port, open_client, tcp_endpoint
+from fleet.bus.session import open_client
 
 
 pytestmark = pytest.mark.bus
 
-@pytest.fixture
-def router(tmp_path):
-    endpoint = tcp_endpoint(free_tcp_port())
-    proc = fleet_process("router", "--listen", endpoint, log=tmp_path / "router.log")
-    try:
-        yield endpoint
-    finally:
-        stop(proc)
-
 
 @pytest.mark.slow
-def test_replay_republishes_every_tick_at_its_time(tmp_path, router):
+def test_replay_republishes_every_tick_at_its_time(tmp_path, router_endpoint):
     out = run_folder(tmp_path, duration=1.0)
     with np.load(out / "log.npz") as data:
         log = {k: data[k] for k in data.files}
@@ -48,9 +39,9 @@ def test_replay_republishes_every_tick_at_its_time(tmp_path, router):
         with lock:
             got.setdefault(str(sample.key_expr).split("/", 3)[3], []).append((msg, time.time()))  # vehicle/topic
 
-    with open_client([router], timeout=30) as session:
+    with open_client([router_endpoint], timeout=30) as session:
         sub = session.declare_subscriber(f"{REPLAY}/{fleet}/**", on_sample)  # a replay's own key space
-        proc = fleet_process("replay", str(out), "--connect", router, "--fleet", fleet, "--speed", "2", "--quiet",
+        proc = fleet_process("replay", str(out), "--connect", router_endpoint, "--fleet", fleet, "--speed", "2", "--quiet",
                              log=tmp_path / "replay.log")
         try:
             deadline = time.monotonic() + 60
@@ -101,12 +92,12 @@ def test_replay_republishes_every_tick_at_its_time(tmp_path, router):
 
 
 @pytest.mark.slow
-def test_replay_refuses_a_fleet_with_live_rigs(tmp_path, router):
+def test_replay_refuses_a_fleet_with_live_rigs(tmp_path, router_endpoint):
     out = run_folder(tmp_path, duration=0.1)
     fleet = "busy-fleet"
-    with open_client([router], timeout=30) as session, \
+    with open_client([router_endpoint], timeout=30) as session, \
             announce_rig(session, fleet, "heli2", vehicle_type="tandem3dof", parameters={}, rate_hz=0, driver="sim"):
-        proc = fleet_process("replay", str(out), "--connect", router, "--fleet", fleet, "--quiet",
+        proc = fleet_process("replay", str(out), "--connect", router_endpoint, "--fleet", fleet, "--quiet",
                              log=tmp_path / "replay.log")
         try:
             code = proc.wait(timeout=60)
@@ -117,14 +108,14 @@ def test_replay_refuses_a_fleet_with_live_rigs(tmp_path, router):
 
 
 @pytest.mark.slow
-def test_replay_refuses_a_fleet_with_a_run_in_progress(tmp_path, router):
+def test_replay_refuses_a_fleet_with_a_run_in_progress(tmp_path, router_endpoint):
     """A supervisor's token on the fleet's control key (a run armed or flying, its rigs maybe still
     joining): the replay refuses, naming the way out."""
     out = run_folder(tmp_path, duration=0.1)
     fleet = "running-fleet"
-    with open_client([router], timeout=30) as session:
+    with open_client([router_endpoint], timeout=30) as session:
         token = session.liveliness().declare_token(f"helilab/{fleet}/control")
-        proc = fleet_process("replay", str(out), "--connect", router, "--fleet", fleet, "--quiet",
+        proc = fleet_process("replay", str(out), "--connect", router_endpoint, "--fleet", fleet, "--quiet",
                              log=tmp_path / "replay.log")
         try:
             code = proc.wait(timeout=60)
