@@ -165,11 +165,10 @@ def airborne_events(out: Path) -> dict[str, dict]:
     return events
 
 
-@pytest.mark.bus
-@pytest.mark.slow
-def test_a_realtime_bus_run_takes_off_hovers_until_start_and_lands(tmp_path):
-    """Realtime: the rigs climb on the wall clock, hover until the START's tick 0, fly, land."""
-    doc = document(duration=1.0, rate=200.0, backend={"type": "bus", "mode": "realtime"})
+def fly_from_rest(tmp_path: Path, mode: str, duration: float) -> tuple[dict, Path, dict]:
+    """``fleet run`` of the fleet resting at start on the bus (``mode``, 200 Hz): (document, out folder,
+    report), the run completed."""
+    doc = document(duration=duration, rate=200.0, backend={"type": "bus", "mode": mode})
     path = tmp_path / "rest.yaml"
     path.write_text(yaml.safe_dump(doc))
     out = tmp_path / "out"
@@ -178,6 +177,14 @@ def test_a_realtime_bus_run_takes_off_hovers_until_start_and_lands(tmp_path):
     assert run.returncode == 0, run.stderr
     report = json.loads((out / "report.json").read_text())
     assert report["status"] == "completed", report["message"]
+    return doc, out, report
+
+
+@pytest.mark.bus
+@pytest.mark.slow
+def test_a_realtime_bus_run_takes_off_hovers_until_start_and_lands(tmp_path):
+    """Realtime: the rigs climb on the wall clock, hover until the START's tick 0, fly, land."""
+    _, out, report = fly_from_rest(tmp_path, "realtime", 1.0)
     events = airborne_events(out)
     assert set(events) == {"heli1", "heli2", "heli3"} and all(e["airborne"] for e in events.values())
     for vid, seconds in report["ascent"]["seconds"].items():
@@ -193,15 +200,7 @@ def test_a_lockstep_bus_run_takes_off_from_rest_completes_and_lands(tmp_path):
     """Simulated rigs resting at start (real processes on loopback): TAKEOFF, every rig AIRBORNE, START,
     the run completes exactly as the in-process simulation (take-off included), then every rig lands
     before its motors go off."""
-    doc = document(duration=1.5, rate=200.0, backend={"type": "bus", "mode": "lockstep"})
-    path = tmp_path / "rest.yaml"
-    path.write_text(yaml.safe_dump(doc))
-    out = tmp_path / "out"
-    run = subprocess.run([sys.executable, "-m", "fleet.cli", "run", str(path), "--out", str(out), "--quiet"],
-                         capture_output=True, text=True, timeout=240)
-    assert run.returncode == 0, run.stderr
-    report = json.loads((out / "report.json").read_text())
-    assert report["status"] == "completed", report["message"]
+    doc, out, report = fly_from_rest(tmp_path, "lockstep", 1.5)
     sim = dict(doc, backend="sim")
     exp = resolve_experiment(sim, tmp_path / "sim.yaml")
     sim_log, sim_report = run_strategy(exp, prepare(exp), "serial", progress=False)
