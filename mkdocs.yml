@@ -52,9 +52,6 @@ validation:
     anchors: warn
     absolute_links: warn
     unrecognized_links: warn
-# Pages written in other branches: uncomment their nav lines below when they are merged
-# (a --strict build fails on a nav entry whose file is missing):
-#   dashboard-safety.md, bus-safety.md, drivers.md, first-flight.md, input-limits.md
 nav:
   - Home: index.md
   - Getting started: getting-started.md
