@@ -17,6 +17,12 @@ design:
   # Serial and decentralized share Q and R, so J_dec <= J_ser is guaranteed and checked; the
   # centralized weights were tuned on their own, as the paper did for its final design (Table 10).
   # X0 = identity: with X0 = step (as its ridge was then, 1e-3) the decentralized optimum kept a pair of damping 0.07.
+  # On the Pareto fronts of docs/fair-comparison.md (500 trials per strategy, fleet tune --pareto) these
+  # weights are each strategy's least-error feasible point: followers 7.51 / 5.50 / 1.25 deg s^0.5
+  # (serial / decentralized / centralized) at dominant damping 0.52 / 0.51 / 0.71 and peak |u - u_trim|
+  # 3.31 / 3.02 / 3.31 V. Kept over the better-damped front points (serial trial 391: damping 0.71, +1 %
+  # error; decentralized trial 480: 0.89, +6 %) because damping >= 0.5 is already well damped and
+  # separate serial/decentralized weights would lose the shared Q, R that guarantee J_dec <= J_ser.
   Q: [0.00718, 209.0, 4.69, 11.9, 35.4, 0.00291, 9760.0, 5.32]
   R: [0.0105, 0.0105]
   X0: identity

@@ -4,7 +4,7 @@ description: >
   the nominal Table 1 model alone (issue 15, part 4): design.models spans m_h = 1.44 kg (book) to
   1.75 kg (hover 0.69 to 1.8 V per motor), and every strategy is its multi-model counterpart
   minimising the average LQ cost over the set (designs/robust.py). Same rigs, motor lag, delay and
-  seed as liu2006_heavy_rigs.yaml; README "Identification workflow" has the comparison. Where the
+  seed as liu2006_heavy_rigs.yaml; docs/identification.md has the comparison. Where the
   nominal gains let a pitch oscillation grow on these rigs, every robust strategy is stable on them
   (no pitch swing left at the end) and settles: the last travel 2 % settling 30 / 39 / 31 s after the
   step at 10 s, inside the 90 s run; dominant damping on the nominal design model 0.41 / 0.34 / 0.42.

@@ -20,9 +20,13 @@ topology: serial
 design:
   # Weights per helicopter on [elevation, pitch, travel, elevation_rate, pitch_rate, travel_rate,
   # int_e_elevation, int_e_travel] (SI: rad, rad/s, rad s) and on [V_f, V_b] (V), from fleet tune
-  # (README "Shipped experiments" has the two commands; objective total_l2, constraints: dominant
-  # damping >= 0.3, peak input <= 80 % of +-5 V): serial and decentralized were first tuned with one
-  # shared set (the one serial keeps), centralized on its own; then decentralized on its own.
+  # (docs/sweeps-tuning.md "The shipped weights" has the two commands; objective total_l2, constraints:
+  # dominant damping >= 0.3, peak input <= 80 % of +-5 V): serial and decentralized were first tuned with
+  # one shared set (the one serial keeps), centralized on its own; then decentralized on its own.
+  # On the (preliminary, 240-trial) fronts of docs/fair-comparison.md the decentralized and centralized
+  # weights are still their strategy's best points; serial's own front point (trial 166: 55.7 against
+  # 72.4 deg s^0.5 on every vehicle) is not taken, so that serial stays the paper's baseline of
+  # decentralized's first, shared tuning; the page shows what separate serial weights change.
   Q: [0.0158, 0.00299, 0.0547, 11.1, 0.164, 426.0, 2110.0, 9960.0]
   R: [1.66, 1.66]
   X0: identity

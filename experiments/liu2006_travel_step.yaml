@@ -8,6 +8,10 @@ fleet:
   - {id: heli3, type: tandem3dof, params: tandem3dof-liu2006}
 topology: serial
 design:
+  # One hand-picked Q for all three strategies on purpose: the paper's initial design step (Table 9),
+  # so the three strategies differ only in their gain structure. It is far from the Pareto fronts of
+  # docs/fair-comparison.md (tuning takes 31 / 48 / 74 % off the followers' error): the tuned protocol
+  # is experiments/liu2006_protocol_travel.yaml; front points are in its front.csv.
   strategies: [serial, decentralized, centralized]
   Q: [100, 10, 100, 1, 1, 1, 50, 10]
   R: [1, 1]

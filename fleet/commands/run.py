@@ -29,7 +29,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--connect", action="append", metavar="ENDPOINT",
                    help="bus: join this router instead of hosting one on loopback (repeatable)")
     p.add_argument("--security", metavar="FILE", type=Path,
-                   help="bus: lab security file (this run's controller identity), see README 'Security'")
+                   help="bus: lab security file (this run's controller identity), see docs/security.md")
     p.add_argument("--no-lowlatency", dest="lowlatency", action="store_false", default=None,
                    help="bus: zenoh's default transport instead of its lowlatency one (backend.lowlatency: false)")
     p.add_argument("--recorder-sync", type=float, metavar="SECONDS", default=None,

@@ -27,7 +27,7 @@ STRATEGY_NAMES = ("serial", "decentralized", "centralized")
 StrategyName = Literal["serial", "decentralized", "centralized"]
 MaskName = Literal["block_diagonal", "own_plus_predecessor_outputs"]
 
-#: documented limits (README "Limits"): a run is refused before anything is allocated beyond them
+#: documented limits (docs/experiment-files.md "Limits"): a run is refused before anything is allocated beyond them
 MAX_VEHICLES = 200
 MAX_SUBSTEPS = 10_000  # RK4 steps per control period
 MAX_RATE = 100_000.0  # Hz
@@ -432,7 +432,7 @@ def _known_backend(name: str) -> str:
 
 
 class BackendSpec(Spec):
-    """Where the run flies: ``sim`` (in process), ``bus`` (Zenoh; see README 'The bus') or a registered
+    """Where the run flies: ``sim`` (in process), ``bus`` (Zenoh; see docs/bus.md) or a registered
     backend (:mod:`fleet.backend`); the other keys are the bus's."""
 
     type: Annotated[str, AfterValidator(_known_backend)] = Field(
@@ -476,7 +476,7 @@ class OutputsSpec(Spec):
 
 
 class ExperimentFile(Spec):
-    """An experiment file (see README 'Experiment files' for a complete example)."""
+    """An experiment file (see docs/experiment-files.md for a complete example)."""
 
     name: Name
     description: str = ""
