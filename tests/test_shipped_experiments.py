@@ -52,7 +52,7 @@ def followers_error(report: dict) -> float:
 
 @pytest.mark.slow
 def test_trajectory_followers_error_falls_from_serial_to_centralized():
-    """Issue 16: with the tuned weights of liu2006_trajectory.yaml the followers' error falls from
+    """With the tuned weights of liu2006_trajectory.yaml the followers' error falls from
     serial to decentralized to centralized (Liu & Nowotny Table 10), every design's dominant damping
     is >= 0.3, the peak inputs stay within 80 % of the +-5 V range and every vehicle ends settled."""
     import numpy as np
