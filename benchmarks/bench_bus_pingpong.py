@@ -29,7 +29,7 @@ from collections.abc import Callable
 import numpy as np
 import zenoh
 
-from fleet.bus import wire
+from fleet import wire
 from fleet.bus.session import free_tcp_port, open_session, tcp_endpoint
 
 PING, PONG = "bench/ping", "bench/pong"

@@ -36,7 +36,7 @@ from pathlib import Path
 import numpy as np
 from bench_dashboard import end, fleet_process, proc_cpu
 
-from fleet.bus import wire
+from fleet import wire
 from fleet.bus.protocol import Control, Outbox
 from fleet.bus.session import free_tcp_port, open_client, tcp_endpoint
 

@@ -11,7 +11,7 @@ of the steady flight, measures every process:
   ``net-*``) are zenoh's runtime (Rust) threads, which in the supervisor *are* the router.
 * ``py-spy record --nonblocking --format raw`` (no ``--idle``: samples of threads py-spy sees as
   active, which includes *runnable, waiting for a CPU*), every Python thread. Each stack falls in the
-  class of its leaf-most frame that a rule names: ``decode`` (fleet.bus.wire decode), ``publish``
+  class of its leaf-most frame that a rule names: ``decode`` (fleet.wire decode), ``publish``
   (Outbox.send: encoding, zenoh's ``put`` and its send system call), ``lock`` (waiting for the tick
   lock shared by a rig's main loop and its command callback), ``sleep`` (time.sleep, waits: seen as
   active when the thread is waking up or waits for a CPU on a loaded host), ``work`` (plant step and

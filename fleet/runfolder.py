@@ -188,16 +188,15 @@ def _bus_timing(path: Path, exp: Experiment, ticks: int) -> dict[str, np.ndarray
     chunks = path / "bus" / "truth.chunks"
     if not chunks.is_file():
         return {}
-    from .bus.recorder import TruthTable, read_chunks
-    from .experiment import MAX_RUN_BYTES
+    from .chunks import ChunkFileError
+    from .truth import TruthTable, read_truth
 
-    if chunks.stat().st_size > MAX_RUN_BYTES:
-        raise RunFolderError(f"{chunks}: {chunks.stat().st_size / 1024**2:,.0f} MiB, more than the "
-                             f"{MAX_RUN_BYTES / 1024**2:,.0f} MiB a run records")
     if ticks > exp.run.ticks:
         raise RunFolderError(f"{path / 'log.npz'}: {ticks} ticks, more than the {exp.run.ticks} of its experiment")
     table = TruthTable(exp, [])  # ingest only: the design trim is not needed
-    for raw in read_chunks(chunks)[0]:
-        table.ingest(table.drops.decode(raw))
+    try:
+        read_truth(chunks, table)  # (the typed events in it are not timing)
+    except ChunkFileError as exc:
+        raise RunFolderError(str(exc)) from None
     return {"latency": table.latency[:ticks].copy(), "jitter": table.jitter[:ticks].copy(),
             "miss": table.miss[:ticks].astype(np.float64)}

@@ -13,7 +13,7 @@ import pytest
 import yaml
 import zenoh
 
-from fleet.bus import wire
+from fleet import wire
 from fleet.bus.agent import ControllerHost
 from fleet.bus.bundles import bundle_host, host_bundles
 from fleet.bus.keys import KeyNameError, host_key

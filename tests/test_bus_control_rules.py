@@ -20,7 +20,7 @@ from procs import fleet_process, stop
 from test_export import run_folder
 from test_replay_isolation import Watch, control, send, start_rigs
 
-from fleet.bus import wire
+from fleet import wire
 from fleet.bus.protocol import Control, Status, config_parts, start_problem, start_window
 from fleet.bus.session import free_tcp_port, open_client, tcp_endpoint
 from fleet.output import resolved_document

@@ -24,9 +24,9 @@ from waits import wait_router
 from test_bus_hosts import IDS, lockstep_equals_simulation, params_file
 from test_bus_run import short_experiment
 
-from fleet.bus import wire
+from fleet import wire
 from fleet.bus.backend import BusBackend
-from fleet.bus.recorder import TruthTable
+from fleet.truth import TruthTable
 from fleet.bus.session import GOSSIP, free_tcp_port, open_session, tcp_endpoint
 from fleet.bus.supervisor import BusPlan, BusRunError
 from fleet.pipeline import prepare, run_strategy

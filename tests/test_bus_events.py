@@ -17,7 +17,7 @@ from hypothesis import strategies as st
 from test_bus_forgery import lab, wait  # noqa: F401  (the secured router fixture)
 from test_export import run_folder
 
-from fleet.bus import wire
+from fleet import wire
 from fleet.bus.events import (MAX_AIRBORNE, MAX_EVENT, MAX_ROWS, AirborneEvent, EventError, SafetyEvent, decode_event,
                                event_payload)
 from fleet.bus.recorder import Recorder
@@ -209,7 +209,7 @@ def test_a_rig_cannot_forge_another_vehicle_s_take_off(lab, tmp_path):  # noqa: 
                                          "oversized": 1}, recorder.drops.counts
         log = recorder.log("completed", "", "lockstep")
         ascent = {v.id: {"ascent_s": 2.9, "airborne": True} for v in exp.vehicles}  # their AIRBORNE statuses
-        supervisor.log_take_off(log, ascent, recorder)
+        recorder.log_take_off(log, ascent)
         assert log.meta["ascent"] == ascent and "safety_events" in log.meta and not log.meta["safety_events"]
         elevation = np.degrees(log.ascent.x[:, :, 0])
         told = ~np.isnan(elevation)

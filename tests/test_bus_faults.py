@@ -59,7 +59,7 @@ def wait_running(out: Path, ticks: int, timeout: float = 90.0) -> dict:
     """PIDs of the run's processes once the recorder has stored ``ticks`` ticks (bounded wait)."""
     deadline = time.monotonic() + timeout
     chunks = out / "bus" / "truth.chunks"
-    from fleet.bus.recorder import read_chunks
+    from fleet.chunks import read_chunks
 
     while time.monotonic() < deadline:
         if chunks.is_file():
@@ -206,7 +206,7 @@ def test_garbage_stale_and_duplicate_samples_are_dropped_and_counted(tmp_path):
     import random
     import struct
 
-    from fleet.bus import wire
+    from fleet import wire
     from fleet.bus.session import free_tcp_port, open_client, tcp_endpoint
     from fleet.experiment import load_experiment
     from fleet.pipeline import prepare, run_strategy

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 import yaml
 
-from fleet.bus import wire
+from fleet import wire
 from fleet.bus.agent import ControllerHost
 from fleet.bus.recorder import Recorder
 from fleet.bus.security import load_security

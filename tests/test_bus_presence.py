@@ -14,7 +14,7 @@ from collections.abc import Iterator
 import pytest
 import zenoh
 
-from fleet.bus import wire
+from fleet import wire
 from fleet.bus.keys import KeyNameError, rig_key
 from fleet.bus.presence import RigsMissingError, announce_rig, list_rigs, wait_for_rigs
 from fleet.bus.session import free_tcp_port, open_session, tcp_endpoint

@@ -16,7 +16,7 @@ from fleet.bus import hosttuning
 from fleet.bus.protocol import CONFIG_PART, Outbox, ProtocolError, config_parts, fetch_config
 from fleet.bus.rigrun import RigRun, TruthBatcher
 from fleet.bus.session import free_tcp_port, open_session, tcp_endpoint
-from fleet.bus.wire import Kind, decode
+from fleet.wire import Kind, decode
 from vehicles import get_type
 from waits import wait_queryable, wait_subscribed, wait_until
 

@@ -16,7 +16,7 @@ import yaml
 
 from procs import fleet_process, stop
 
-from fleet.bus import wire
+from fleet import wire
 from fleet.bus.security import load_security
 from fleet.bus.session import free_tcp_port, open_client, tcp_endpoint
 

@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 import zenoh
 
-from fleet.bus import wire
+from fleet import wire
 from fleet.bus.keys import vehicle_key
 from fleet.bus.session import (BusConfigError, free_tcp_port, make_config, open_session, tcp_endpoint,
                                zenoh_message)

@@ -11,8 +11,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from fleet.bus import wire
-from fleet.bus.wire import HEADER_SIZE, MAX_PAYLOAD, DropCounter, Kind, Message, WireError, decode, encode
+from fleet import wire
+from fleet.wire import HEADER_SIZE, MAX_PAYLOAD, DropCounter, Kind, Message, WireError, decode, encode
 
 u32 = st.integers(0, 2**32 - 1)
 u64 = st.integers(0, 2**64 - 1)
@@ -184,7 +184,7 @@ def test_message_payload_is_read_only_copy():
 
 def test_drop_counter_counts_and_never_raises(caplog):
     drops = DropCounter("test")
-    with caplog.at_level(logging.DEBUG, logger="fleet.bus.wire"):
+    with caplog.at_level(logging.DEBUG, logger="fleet.wire"):
         assert drops.decode(sample(2)).seq == 7
         for buf in (b"", b"junk" * 20, sample(2)[:-3], b"", "text"):
             assert drops.decode(buf) is None  # type: ignore[arg-type]

@@ -25,7 +25,7 @@ import yaml
 from procs import fleet_process, kill_pid, stop
 from test_bus_faults import finish, start_run, wait_running, wait_safe, write_experiment
 
-from fleet.bus import wire
+from fleet import wire
 from fleet.bus.protocol import Control, Outbox
 from fleet.bus.session import free_tcp_port, open_client, tcp_endpoint
 

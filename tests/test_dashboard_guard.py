@@ -22,7 +22,7 @@ from websockets.exceptions import InvalidStatus
 from procs import fleet_process, kill_pid, stop
 from ws_flood import Aborts
 
-from fleet.bus import wire
+from fleet import wire
 from fleet.bus.protocol import Control, Outbox
 from fleet.bus.session import free_tcp_port, open_client, tcp_endpoint
 from fleet.dashboard.guard import encode_token

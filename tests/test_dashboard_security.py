@@ -13,10 +13,10 @@ import pytest
 import yaml
 import zenoh
 
-from fleet.bus import wire
+from fleet import wire
 from fleet.bus.presence import announce_rig
 from fleet.bus.protocol import Control, Outbox, config_parts
-from fleet.bus.rigrun import truth_width
+from fleet.truth import truth_width
 from fleet.bus.security import load_security
 from fleet.bus.session import free_tcp_port, open_session, tcp_endpoint
 from fleet.dashboard.bus_tap import BusTap

@@ -13,10 +13,10 @@ import numpy as np
 import pytest
 from starlette.testclient import TestClient
 
-from fleet.bus import wire
+from fleet import wire
 from fleet.bus.presence import announce_rig
 from fleet.bus.protocol import Control, Outbox
-from fleet.bus.rigrun import truth_width
+from fleet.truth import truth_width
 from fleet.bus.session import free_tcp_port, open_session, tcp_endpoint
 from fleet.dashboard import bus_tap
 from fleet.dashboard.bus_tap import LOG_CHARS, BusTap

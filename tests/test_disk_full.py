@@ -19,7 +19,7 @@ import pytest
 import yaml
 from procs import safe_events
 
-from fleet.bus.recorder import read_chunks
+from fleet.chunks import read_chunks
 
 pytestmark = pytest.mark.bus
 

@@ -1,6 +1,7 @@
 """The package boundaries: ``vehicles`` imports nothing of the project,
 ``designs`` only ``vehicles``, and the core of ``fleet`` nothing of ``fleet.bus`` (read from the
-source, function-level imports included, so no lazy import can hide a cycle)."""
+source, function-level imports included, so no lazy import can hide a cycle). Only the bus itself
+and the faces that sit on it (the commands, the dashboard) may import the bus; no module is exempt."""
 
 from __future__ import annotations
 
@@ -11,8 +12,8 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
 PROJECT = ("vehicles", "designs", "fleet")
-#: the parts of fleet that sit on top of the bus (they may import it)
-ON_THE_BUS = ("fleet/bus/", "fleet/commands/", "fleet/dashboard/", "fleet/replay.py", "fleet/runfolder.py")
+#: the parts of fleet that sit on top of the bus (they may import it): the bus and its faces
+ON_THE_BUS = ("fleet/bus/", "fleet/commands/", "fleet/dashboard/")
 
 
 def imported(path: Path) -> set[str]:
@@ -57,4 +58,4 @@ def test_designs_import_only_vehicles(path):
 @pytest.mark.parametrize("path", [p for p in modules("fleet") if not str(p.relative_to(ROOT)).startswith(ON_THE_BUS)],
                          ids=lambda p: str(p.relative_to(ROOT)))
 def test_the_core_of_fleet_does_not_import_the_bus(path):
-    assert {n for n in imported(path) if n.startswith("fleet.bus")} == set()
+    assert {n for n in imported(path) if n.startswith("fleet.bus") or n.split(".")[0] == "zenoh"} == set()

@@ -22,7 +22,8 @@ import yaml
 from procs import fleet_process, kill_pid, stop
 from standin_board import RIG, ROOT, StandinBoard
 
-from fleet.bus.recorder import TruthTable, read_chunks
+from fleet.chunks import read_chunks
+from fleet.truth import TruthTable
 from fleet.experiment import load_experiment
 
 pytestmark = [pytest.mark.bus, pytest.mark.slow]

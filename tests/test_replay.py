@@ -14,10 +14,10 @@ from procs import fleet_process, stop
 from waits import wait_until
 from test_export import run_folder
 
-from fleet.bus import wire
+from fleet import wire
 from fleet.bus.keys import REPLAY
 from fleet.bus.presence import announce_rig, list_rigs
-from fleet.bus.rigrun import truth_width
+from fleet.truth import truth_width
 from fleet.bus.session import open_client
 
 

@@ -23,7 +23,7 @@ import zenoh
 from procs import fleet_process, stop
 from test_export import run_folder
 
-from fleet.bus import wire
+from fleet import wire
 from fleet.bus.protocol import Control, Status, config_parts
 from fleet.bus.session import free_tcp_port, open_client, tcp_endpoint
 from fleet.experiment import load_experiment

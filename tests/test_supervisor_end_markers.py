@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from fleet.bus.protocol import Role, Status
-from fleet.bus.recorder import TruthTable
+from fleet.truth import TruthTable
 from fleet.bus.supervisor import BusPlan, Supervisor
 from fleet.experiment import load_experiment
 

@@ -254,7 +254,7 @@ class FakeNode:
         from fleet.bus.events import EventError, read_event
         from fleet.bus.keys import vehicle_key
         from fleet.bus.origin import Origins
-        from fleet.bus.wire import decode
+        from fleet.wire import decode
 
         self.exp, self.session, self.abort, self.abort_reason = exp, session, threading.Event(), "emergency stop"
         self.controls, self.statuses, self.lines, self.events = list(controls), [], [], []

@@ -29,7 +29,7 @@ import time
 
 import websockets
 
-from fleet.bus import wire
+from fleet import wire
 from fleet.bus.protocol import Control
 from fleet.dashboard.guard import encode_token
 

@@ -40,7 +40,7 @@ from .origin import BundleOrigins, Origins
 from .plausibility import Plausibility
 from .hosttuning import RealtimeHost, settings_line
 from .protocol import STALL_TIMEOUT, BundleOutbox, Control, Outbox, ProtocolError, Role, Status, fetch_config
-from .wire import Kind
+from ..wire import Kind
 
 
 def needed_vehicles(layout: Layout, K: np.ndarray, Ce: np.ndarray, index: int, p: int,

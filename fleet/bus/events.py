@@ -14,7 +14,7 @@ Three kinds (``kind``):
   descent's outcome (``landed``, ``descent_s``, the output at the end, the landing height, the
   input before switching off, or ``driver``: why no descent could be flown).
 
-Wire: one message of the bus format (:mod:`fleet.bus.wire`) of kind EVENT with the header of a
+Wire: one message of the bus format (:mod:`fleet.wire`) of kind EVENT with the header of a
 state: the vehicle's fleet index and vehicle-id CRC (a receiver checks key, index and CRC with
 :class:`fleet.bus.origin.Origins`, like a state; rig1 cannot speak for heli2), the event's tick;
 its payload is the event document, UTF-8 JSON of at most :data:`MAX_EVENT` bytes (an ``airborne``
@@ -35,7 +35,7 @@ from pydantic import Field, TypeAdapter
 from ..config.base import Spec
 from ..ramp import TOLD_ROWS
 from .origin import Origins
-from .wire import Kind, Message, vehicle_hash
+from ..wire import Kind, Message, vehicle_hash
 
 MAX_EVENT = 4096  # bytes of one landing or safe_state document
 #: bytes of one airborne document: every document its schema admits fits (the largest, about 17 KB: 30 rows

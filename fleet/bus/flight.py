@@ -21,7 +21,7 @@ from .protocol import Outbox, Status
 from .rigrun import RigRun, TruthBatcher, truth_batch
 from ..ramp import Ascent
 from .safety import Descent, SafetySupervisor
-from .wire import Kind
+from ..wire import Kind
 
 if TYPE_CHECKING:
     from .rig import RigProcess

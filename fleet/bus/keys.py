@@ -28,7 +28,7 @@ built under :data:`ROOT`) can ever receive a replay's samples, answers or tokens
 subscribes to; a monitor that wants to show replays subscribes there by name. Every builder
 and parser takes ``space`` (:data:`ROOT` or :data:`REPLAY`).
 
-Host keys (:func:`host_key`) carry one *bundle* per tick (:func:`fleet.bus.wire.decode_bundle`)
+Host keys (:func:`host_key`) carry one *bundle* per tick (:func:`fleet.wire.decode_bundle`)
 instead of one sample per vehicle. Their ``@`` chunk is a zenoh *verbatim* chunk: no wildcard
 matches it (``helilab/**`` and ``helilab/*/*/state`` do not), so a bundle reaches only who
 subscribes to that exact key, and a router's ACL allows it only by a rule naming it. The

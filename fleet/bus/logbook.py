@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from collections import Counter
 
-from .wire import DropCounter
+from ..wire import DropCounter
 
 LINE_BYTES = 2000
 VEHICLE_LINES = 100

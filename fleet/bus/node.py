@@ -21,7 +21,7 @@ from .keys import KeyNameError, fleet_key, parse_rig_key, rig_key, vehicle_key
 from .protocol import INFO, Control, Outbox, Role, Status
 from .security import Security, SecurityConfigError, secure_endpoints
 from .session import open_client, open_peer
-from .wire import FLEET_WIDE, DropCounter, Kind
+from ..wire import FLEET_WIDE, DropCounter, Kind
 
 
 ABORTED_BY_BUS = "emergency stop (abort from the bus or a signal)"

@@ -4,7 +4,7 @@ The router's access control (``acl.rigs``) decides who may publish on a vehicle'
 header is written by the publisher and proves nothing. A receiver that files a sample under
 the header's vehicle index would let heli1's rig, publishing on its own ``heli1/state``
 key, speak for heli2. :class:`Origins` accepts a sample only when all three name the same
-vehicle of the fleet, and says why not otherwise (the reason a :class:`~fleet.bus.wire.DropCounter`
+vehicle of the fleet, and says why not otherwise (the reason a :class:`~fleet.wire.DropCounter`
 counts it under).
 """
 
@@ -13,7 +13,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 
 from .keys import host_key, vehicle_key
-from .wire import Message, vehicle_hash
+from ..wire import Message, vehicle_hash
 
 #: drop reasons: the key is no vehicle of this fleet's topic; the header's index, or its CRC,
 #: names another vehicle than the key

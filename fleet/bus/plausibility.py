@@ -3,7 +3,7 @@
 The rig's envelope (:mod:`fleet.bus.safety`) lands a vehicle that leaves its safe limits; a
 controller must not act on a measurement no sensor of the vehicle can produce in the first
 place (1e300 rad, a value of the wrong length), whoever sent it. Decoding already refuses
-non-finite values (:mod:`fleet.bus.wire`).
+non-finite values (:mod:`fleet.wire`).
 
 Physical range of a state (absolute, SI units): ``PHYSICAL_MULTIPLE`` times the largest
 magnitude of its safety envelope (``vtype.safety_defaults["envelope"]`` in display units, e.g.

@@ -27,7 +27,7 @@ from typing import Any
 
 import zenoh
 
-from fleet.bus import wire
+from fleet import wire
 from fleet.bus.keys import REPLAY, ROOT, KeyNameError, check_name, check_vehicle, parse_rig_key, parse_vehicle_key, \
     rig_key, vehicle_key
 

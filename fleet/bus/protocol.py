@@ -52,7 +52,7 @@ from typing import Any
 import numpy as np
 import zenoh
 
-from .wire import FLEET_WIDE, Kind, encode_fields, vehicle_hash
+from ..wire import FLEET_WIDE, Kind, encode_fields, vehicle_hash
 
 SCHEMA = 1
 STALL_TIMEOUT = 10.0  # s without progress in lockstep before a process gives up

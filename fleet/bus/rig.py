@@ -39,12 +39,11 @@ from .node import BusNode
 from .presence import announce_rig
 from .origin import BundleOrigins
 from .protocol import BundleOutbox, Control, ProtocolError, Role, Status, fetch_config, start_check
-from .rigrun import truth_batch  # noqa: F401  (fleet.replay batches like a rig)
 from .safety import SafetyConfig, SafetyConfigError, SafetySupervisor
 from .security import Security
 from .simgroup import SimGroup
 from .takeoff import check_rest, rest_state, take_off
-from .wire import Kind
+from ..wire import Kind
 
 PARAM_RTOL = 1e-9
 ABORT_POLL = 0.05  # s: the longest a rig's wait for a tick goes without looking at its abort flag

@@ -4,20 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..truth import TRUTH_TAIL, truth_width
 from .drivers import Driver
 from .protocol import Outbox
 from .safety import SafetySupervisor
-
-
-#: values after the integral state in a ``truth`` row: board sample, latency, jitter, miss
-TRUTH_TAIL = 4
-#: the same before the board sample column (runs recorded by earlier versions)
-TRUTH_TAIL_BEFORE_BOARD = 3
-
-
-def truth_width(n: int, m: int, p: int) -> int:
-    """Values per ``truth`` row of a vehicle with n states, m inputs, p outputs (:class:`RigRun`)."""
-    return n + m + 2 * p + TRUTH_TAIL
 
 
 def truth_batch(rate_hz: float) -> int:

@@ -25,7 +25,6 @@ import zenoh
 
 from ..experiment import Experiment
 from ..output import resolved_document
-from ..ramp import ascent_from_outcomes
 from ..runlog import RunLog
 from ..progress import bar, compile_note
 from .drivers.registry import SIMULATION
@@ -39,7 +38,7 @@ from .recorder import SYNC_PERIOD, Recorder
 from .safety import SafetyConfig
 from .security import load_security
 from .session import GOSSIP, free_tcp_port, open_client, open_session, tcp_endpoint
-from .wire import DropCounter, Kind
+from ..wire import DropCounter, Kind
 
 PROCESS_EXIT_TIMEOUT = 10.0  # s for a process started here to exit by itself, on top of a rig's descent bound
 STARTUP_TIMEOUT = 60.0  # s for the processes started here to join the bus
@@ -251,7 +250,7 @@ class Supervisor:
             log.meta["timing"]["host_tuning"] = {"supervisor": dict(host.states), **processes}
             log.meta["timing"]["cpu_us_per_tick"] = self.cpu_per_tick(supervisor_cpu, recorder.progress())
             log.meta["timing"]["bundles"] = dict(self.bundles)
-            self.log_take_off(log, ascent, recorder)
+            recorder.log_take_off(log, ascent)
             with self.lock:
                 log.meta["bus_messages"] = list(self.reasons)
             ours = self.drops.counts  # bad status and log samples
@@ -374,18 +373,6 @@ class Supervisor:
             self._check_children()
         waiting = [i for i in ids if self.status.get((i, Role.RIG), (None,))[0] != Status.AIRBORNE]
         raise BusRunError(f"take-off: not airborne within {bound:g} s: {', '.join(waiting)}; every rig lands")
-
-    def log_take_off(self, log: RunLog, ascent: dict, recorder: Recorder) -> None:
-        """Each rig's take-off into ``log`` (vehicles at rest): its duration from its AIRBORNE status
-        (``meta["ascent"]``, see :meth:`take_off`) and the trajectory its typed ``airborne`` event
-        told (:attr:`Recorder.take_offs`, checked for origin and schema there; ``log.ascent``)."""
-        if not ascent:
-            return
-        with recorder.lock:
-            told = {vid: event for vid, event in recorder.take_offs.items() if event["airborne"]}
-        log.meta["ascent"] = ascent
-        told = {vid: {**told.get(vid, {}), **a} for vid, a in ascent.items()}  # the status's duration wins
-        log.ascent = ascent_from_outcomes(self.exp, told)
 
     def follow(self, recorder: Recorder, ids: list[str], progress: bool) -> tuple[str, str]:
         """Wait for every rig to finish; returns (status, message) like the simulator's."""

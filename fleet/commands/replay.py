@@ -29,7 +29,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..replay import ReplayError, replay
+    from ..bus.replay import ReplayError, replay
     from .bus import DEFAULT_ENDPOINT, security_of
     from .common import fail
 

@@ -49,12 +49,15 @@ def load_run(directory: Path, experiment: Path | None = None) -> tuple[object, s
     exp = load_experiment(experiment or directory / "experiment.yaml")
     chunks = directory / "bus" / "truth.chunks"
     if chunks.is_file():
-        from ..bus.recorder import replay
+        from ..bus.recorder import rebuild
+        from ..chunks import ChunkFileError
 
         prep = prepare(exp)
         try:
-            table, info, torn = replay(chunks.parent, exp, [m.x0 for m in prep.models])
+            table, info, torn = rebuild(chunks.parent, exp, [m.x0 for m in prep.models])
             info["mode"], info["strategy"]
+        except ChunkFileError as exc:
+            raise DamagedRun(str(exc)) from None
         except _UNREADABLE as exc:
             raise DamagedRun(f"{chunks.parent}: run.json or truth.chunks cannot be read "
                              f"({type(exc).__name__}: {exc})") from None
@@ -70,6 +73,7 @@ def load_run(directory: Path, experiment: Path | None = None) -> tuple[object, s
         else:
             status, message = "completed", ""
         log = table.log(status, message, info["mode"])
+        table.log_take_off(log, table.told_ascent())
         return exp, info["strategy"], log, f"{chunks} ({kept} complete ticks)"
     path = directory / "log.npz"
     if not path.is_file():

@@ -18,7 +18,7 @@ import zenoh
 
 from ..bus.keys import check_name, fleet_key
 from ..bus.protocol import Control
-from ..bus.wire import FLEET_WIDE, Kind, encode_fields
+from ..wire import FLEET_WIDE, Kind, encode_fields
 
 _seq = itertools.count(1)
 _seq_lock = threading.Lock()
@@ -29,7 +29,7 @@ def send_abort(session: zenoh.Session, fleet: str, run: int) -> None:
     monitors may publish on, which rigs and agents obey and which carries ABORT and nothing else.
 
     Raises :class:`~fleet.bus.keys.KeyNameError` for a fleet name that is not a key chunk,
-    :class:`~fleet.bus.wire.WireError` for a run number the wire cannot carry, and zenoh's
+    :class:`~fleet.wire.WireError` for a run number the wire cannot carry, and zenoh's
     errors if the session cannot publish.
     """
     key = fleet_key(check_name(fleet, "fleet name"), "abort")  # a concrete fleet, never "*"

@@ -1,4 +1,4 @@
-"""The dashboard's tap on the bus: subscriptions, decoding (:mod:`fleet.bus.wire`), decimation,
+"""The dashboard's tap on the bus: subscriptions, decoding (:mod:`fleet.wire`), decimation,
 link health, safety state, rigs present, and the emergency stop.
 
 Data: the rigs' ``truth`` messages, which the recorder reads anyway: about 100 per second per
@@ -65,8 +65,8 @@ from ..bus.events import EventError, decode_event
 from ..bus.keys import REPLAY, ROOT, KeyNameError, check_name, fleet_key, parse_vehicle_key, vehicle_key
 from ..bus.presence import list_rigs
 from ..bus.protocol import Control, ProtocolError, Role, Status, fetch_config
-from ..bus.rigrun import truth_width
-from ..bus.wire import DropCounter, Kind
+from ..truth import truth_width
+from ..wire import DropCounter, Kind
 from ..report import l2, step_metrics
 from ..units import display_factor
 from .abort import send_abort

@@ -1,4 +1,6 @@
-"""Compact, versioned binary wire format of the helilab bus.
+"""Compact, versioned binary message format: the helilab bus speaks it, and the recorder's
+crash-safe ``truth.chunks`` (:mod:`fleet.chunks`) store its messages, so it is part of the core
+(no transport here: the bus, :mod:`fleet.bus`, carries these bytes over Zenoh).
 
 One message is a fixed 48-byte header followed by ``n`` float64 values. All fields are
 little-endian; the payload starts at offset 48, so it is 8-byte aligned and decoded

@@ -6,7 +6,7 @@ import time
 
 import pytest
 
-from fleet.bus.recorder import SYNC_PERIOD, ChunkWriter, read_chunks
+from fleet.chunks import SYNC_PERIOD, ChunkWriter, read_chunks
 
 
 def test_the_sync_period_sets_how_long_appended_records_stay_unsynced(tmp_path):

@@ -30,13 +30,13 @@ import numpy as np
 import zenoh
 from tqdm import tqdm
 
-from .bus.keys import REPLAY, check_name, fleet_key, parse_vehicle_key, vehicle_key
-from .bus.presence import announce_rig, list_rigs
-from .bus.protocol import Outbox, Role, Status, config_parts
-from .bus.rig import truth_batch
-from .bus.session import open_client
-from .bus.wire import Kind
-from .runfolder import RunFolder, read_run
+from ..runfolder import RunFolder, read_run
+from ..wire import Kind
+from .keys import REPLAY, check_name, fleet_key, parse_vehicle_key, vehicle_key
+from .presence import announce_rig, list_rigs
+from .protocol import Outbox, Role, Status, config_parts
+from .rigrun import truth_batch
+from .session import open_client
 
 
 class ReplayError(RuntimeError):
