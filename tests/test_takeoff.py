@@ -226,6 +226,22 @@ def test_a_lockstep_bus_run_takes_off_from_rest_completes_and_lands(tmp_path):
     for vid, event in events.items():  # motors off only once landed
         assert event["reason"] == "run completed" and event["landed"], event
         assert event["output"] == pytest.approx(TANDEM["landing"], abs=1.0)
+    # the recorder killed before it wrote anything: fleet report rebuilds from the chunks alone, events kept
+    with np.load(out / "log.npz") as log:
+        flown = {name: log[name] for name in log.files if name.startswith("ascent_")}
+    (out / "log.npz").unlink()
+    (out / "report.json").unlink()
+    rebuild = subprocess.run([sys.executable, "-m", "fleet.cli", "report", str(out), "--quiet"], capture_output=True,
+                             text=True, timeout=240)
+    assert rebuild.returncode == 0, rebuild.stderr
+    rebuilt = json.loads((out / "report.json").read_text())
+    assert rebuilt["ascent"] == report["ascent"]
+    for vid, kinds in report.get("safety_events", {}).items():  # (later ones may have come before the recorder closed)
+        assert {k: rebuilt["safety_events"][vid][k] for k in kinds} == kinds
+    assert {kind for kinds in rebuilt["safety_events"].values() for kind in kinds} == {"landing", "safe_state"}
+    with np.load(out / "log.npz") as log:
+        for name, values in flown.items():
+            np.testing.assert_array_equal(log[name], values)
 
 
 @pytest.fixture
