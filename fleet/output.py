@@ -15,6 +15,19 @@ xi         (T, N, p)        controller integral states (before the tick's update
 meta       ()               JSON text: labels, units, vehicle ids, status, message, strategy
 =========  ===============  =====================================================================
 
+The file is a zip of one ``.npy`` member per array, as :func:`numpy.savez` writes it; the experiment
+file's ``outputs.log_compression`` says how its members are stored (:data:`LOG_CODECS`):
+
+* ``none`` (default): stored as they are, written at the speed of the disk; ``numpy.load`` reads it;
+* ``zlib``: deflated (:func:`numpy.savez_compressed`); ``numpy.load`` reads it;
+* ``zstd``: each member a Zstandard frame (``<name>.npy.zst``, content size in the frame header) in a
+  stored zip; read by :func:`fleet.runlog.read_log_arrays` (so by every fleet command: report, export,
+  replay, plot, dashboard, identify), not by ``numpy.load``; ``fleet export DIR --format mat|csv|parquet``
+  converts it for other tools.
+
+Measured on a 30 s, N = 3, 1 kHz log (10.8 MB of arrays; docs/performance.md): none 10.8 MB, zlib
+5.1 MB at about 20x the write time, zstd 5.0 MB at about 2x.
+
 A run whose vehicles take off from rest (``initial: rest``) adds the take-off before tick 0, which
 ``t`` and the norms do not cover (A rows, one per control period, each vehicle's ending at the
 period before tick 0, NaN before a shorter take-off; :class:`fleet.runlog.AscentLog`):
@@ -36,9 +49,11 @@ each rig's own log (its ``airborne`` JSON line).
 
 from __future__ import annotations
 
+import io
 import json
 import os
 import subprocess
+import zipfile
 from collections.abc import Iterator
 from contextlib import contextmanager
 from importlib.metadata import PackageNotFoundError, version
@@ -48,6 +63,11 @@ import numpy as np
 import yaml
 
 from .experiment import Experiment
+
+#: how log.npz's members are stored (outputs.log_compression; module docstring)
+LOG_CODECS = ("none", "zlib", "zstd")
+#: Zstandard level of ``zstd`` logs (1: the fastest; level 3 compressed the 30 s log 2 % more in 1.8x the time)
+ZSTD_LEVEL = 1
 
 
 def package_version() -> str:
@@ -135,6 +155,8 @@ def strict_json(obj):
 
 
 def write_log(path: Path, exp: Experiment, strategy: str, log) -> Path:
+    """Write ``log`` (a :class:`fleet.runlog.RunLog`) as ``path`` (``log.npz``, module docstring), atomically,
+    its members stored as the experiment's ``outputs.log_compression`` says; returns ``path``."""
     meta = {
         "experiment": exp.name,
         "strategy": strategy,
@@ -150,13 +172,32 @@ def write_log(path: Path, exp: Experiment, strategy: str, log) -> Path:
         "conventions": "SI units, radians; r, z, c are deviations from trim; x, u absolute",
         **log.meta,
     }
+    ascent = getattr(log, "ascent", None)
+    extra = {} if ascent is None else {"ascent_t": ascent.t, "ascent_z": ascent.z, "ascent_x": ascent.x,
+                                       "ascent_u": ascent.u, "ascent_s": ascent.seconds}
+    arrays = {"t": log.t, "r": log.r, "z": log.z, "c": log.c, "x": log.x, "u": log.u, "xi": log.xi, **extra,
+              "meta": np.array(json.dumps(strict_json(meta), allow_nan=False))}
+    codec = exp.outputs.log_compression
     with atomic(path) as tmp, open(tmp, "wb") as file:  # a file object: numpy adds no second .npz
-        ascent = getattr(log, "ascent", None)
-        extra = {} if ascent is None else {"ascent_t": ascent.t, "ascent_z": ascent.z, "ascent_x": ascent.x,
-                                           "ascent_u": ascent.u, "ascent_s": ascent.seconds}
-        np.savez_compressed(file, t=log.t, r=log.r, z=log.z, c=log.c, x=log.x, u=log.u, xi=log.xi, **extra,
-                            meta=np.array(json.dumps(strict_json(meta), allow_nan=False)))
+        if codec == "zstd":
+            _savez_zstd(file, arrays)
+        else:
+            (np.savez_compressed if codec == "zlib" else np.savez)(file, **arrays)
     return path
+
+
+def _savez_zstd(file, arrays: dict[str, np.ndarray]) -> None:
+    """A stored zip of one Zstandard frame per array (``<name>.npy.zst``: the .npy bytes numpy.savez would
+    store, the content size in the frame header, which the bounded reader checks before decompressing)."""
+    import zstandard
+    from numpy.lib import format as npy
+
+    compressor = zstandard.ZstdCompressor(level=ZSTD_LEVEL, write_content_size=True)
+    with zipfile.ZipFile(file, "w", compression=zipfile.ZIP_STORED, allowZip64=True) as archive:
+        for name, array in arrays.items():
+            buffer = io.BytesIO()
+            npy.write_array(buffer, np.asanyarray(array), allow_pickle=False)
+            archive.writestr(f"{name}.npy.zst", compressor.compress(buffer.getbuffer()))
 
 
 def write_resolved_experiment(path: Path, exp: Experiment) -> Path:

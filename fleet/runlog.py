@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -75,18 +76,22 @@ def read_log_arrays(path: str | Path, ascent: bool = False) -> tuple[dict[str, n
 
     Every member's ``.npy`` header is read first: numeric dtypes only (object arrays and pickles
     are refused, ``allow_pickle=False``), and the declared shape x itemsize of all members together
-    at most :data:`MAX_LOG_BYTES` (the zip directory's uncompressed sizes likewise), so a zip bomb
-    is refused from its headers. Then the log must be one :func:`fleet.output.write_log` can
-    write (:func:`check_log`).
+    at most :data:`MAX_LOG_BYTES` (the zip directory's uncompressed sizes likewise, and for a
+    ``zstd`` log the content sizes its frames declare), so a zip bomb is refused from its headers.
+    Then the log must be one :func:`fleet.output.write_log` can write (:func:`check_log`). Reads
+    every codec :func:`fleet.output.write_log` writes (stored, deflated, Zstandard members).
     """
     import struct
     import zipfile
     import zlib
 
+    import zstandard
+
     path, names = Path(path), LOG_ARRAYS
     try:
         with zipfile.ZipFile(path) as archive:
-            members = {info.filename.removesuffix(".npy"): info for info in archive.infolist()}
+            members = {info.filename.removesuffix(ZSTD_SUFFIX).removesuffix(".npy"): info
+                       for info in archive.infolist()}
             took_off = [name for name in ASCENT_ARRAYS if name in members]
             if ascent and took_off:
                 if len(took_off) != len(ASCENT_ARRAYS):
@@ -95,7 +100,7 @@ def read_log_arrays(path: str | Path, ascent: bool = False) -> tuple[dict[str, n
             missing = [name for name in (*names, "meta") if name not in members]
             if missing:
                 raise LogFileError(f"{path}: missing arrays {', '.join(missing)}")
-            total = sum(members[name].file_size for name in (*names, "meta"))
+            total = sum(_size(archive, members[name], path) for name in (*names, "meta"))
             if total > MAX_LOG_BYTES + MAX_META_BYTES:
                 raise LogFileError(f"{path}: its arrays would take {total / 1024**2:,.0f} MiB decompressed; the "
                                    f"limit is {MAX_LOG_BYTES / 1024**2:,.0f} MiB (the largest log a run writes)")
@@ -117,7 +122,7 @@ def read_log_arrays(path: str | Path, ascent: bool = False) -> tuple[dict[str, n
     except LogFileError:
         raise
     except (OSError, EOFError, zipfile.BadZipFile, zipfile.LargeZipFile, zlib.error, struct.error,
-            NotImplementedError) as exc:
+            NotImplementedError, zstandard.ZstdError) as exc:
         raise LogFileError(f"{path}: damaged, cannot be read ({type(exc).__name__}: {exc})") from None
     except (ValueError, RecursionError, OverflowError, UnicodeError) as exc:  # numpy's format checks, JSON
         raise LogFileError(f"{path}: damaged, cannot be read ({type(exc).__name__}: {exc})") from None
@@ -202,11 +207,42 @@ def check_log(arrays: dict[str, np.ndarray], meta: Any, path: Path) -> None:
         fail(f"meta.outputs names {len(outputs)} outputs, {types[0]} has {vehicles.get_type(types[0]).p}")
 
 
+#: name ending of a Zstandard-compressed member (``outputs.log_compression: zstd``, :mod:`fleet.output`)
+ZSTD_SUFFIX = ".zst"
+
+
+@contextmanager
+def _open(archive, info):
+    """A member's .npy bytes, read as a stream (a Zstandard member decompressed, one frame only)."""
+    import zstandard
+
+    with archive.open(info) as raw:
+        if not info.filename.endswith(ZSTD_SUFFIX):
+            yield raw
+            return
+        with zstandard.ZstdDecompressor().stream_reader(raw, read_across_frames=False) as f:
+            yield f
+
+
+def _size(archive, info, path: Path) -> int:
+    """Bytes of a member once decompressed: the zip directory's size, for a Zstandard member the content
+    size its frame header declares (refused when the frame does not declare it)."""
+    import zstandard
+
+    if not info.filename.endswith(ZSTD_SUFFIX):
+        return info.file_size
+    with archive.open(info) as raw:
+        size = zstandard.frame_content_size(raw.read(18))  # the longest frame header
+    if size < 0:
+        raise LogFileError(f"{path}: {info.filename} does not declare its size; not a log of fleet run")
+    return size
+
+
 def _header(archive, info, path: Path) -> tuple[tuple[int, ...], np.dtype]:
     """(shape, dtype) of one .npy member, from its header alone (object dtypes refused)."""
     from numpy.lib import format as npy
 
-    with archive.open(info) as f:
+    with _open(archive, info) as f:
         version = npy.read_magic(f)
         if version == (1, 0):
             shape, _, dtype = npy.read_array_header_1_0(f)
@@ -226,5 +262,5 @@ def _nbytes(shape: tuple[int, ...], dtype: np.dtype) -> int:
 def _read(archive, info) -> np.ndarray:
     from numpy.lib import format as npy
 
-    with archive.open(info) as f:
+    with _open(archive, info) as f:
         return npy.read_array(f, allow_pickle=False)

@@ -473,6 +473,9 @@ def _backend(value: Any) -> Any:
 class OutputsSpec(Spec):
     figures: bool = True
     log_every: Annotated[int, Field(ge=1, le=10**9)] = Field(1, description="log every k-th control tick")
+    log_compression: Literal["none", "zlib", "zstd"] = Field(
+        "none", description="log.npz members: none (stored, written at disk speed), zlib (deflated, as "
+        "numpy.savez_compressed) or zstd (fleet's readers only); numpy.load reads none and zlib")
 
 
 class ExperimentFile(Spec):
