@@ -24,6 +24,8 @@ Run: ``python3 benchmarks/bench_run_output.py [--repeats 5] [--codec none]``.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import io
 import os
 import resource
 import statistics
@@ -94,7 +96,8 @@ def in_process(path: Path, out: Path) -> Steps:
     s = Steps()
     out.mkdir(parents=True, exist_ok=True)
     exp = s.time("load and check the experiment", lambda: load_experiment(path))
-    s.time("load and check the experiment", lambda: check(exp, False, "run"))
+    with contextlib.redirect_stderr(io.StringIO()):  # (the 1 s run's warning: its step is never flown)
+        s.time("load and check the experiment", lambda: check(exp, False, "run"))
     s.time("experiment.yaml", lambda: write_resolved_experiment(out / "experiment.yaml", exp))
     prep = s.time("linearise and design", lambda: prepare(exp))
     name = exp.strategies[0].name

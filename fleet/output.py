@@ -25,8 +25,8 @@ file's ``outputs.log_compression`` says how its members are stored (:data:`LOG_C
   replay, plot, dashboard, identify), not by ``numpy.load``; ``fleet export DIR --format mat|csv|parquet``
   converts it for other tools.
 
-Measured on a 30 s, N = 3, 1 kHz log (10.8 MB of arrays; docs/performance.md): none 10.8 MB, zlib
-5.1 MB at about 20x the write time, zstd 5.0 MB at about 2x.
+Measured on a 30 s, N = 3, 1 kHz log (10.8 MB of arrays; docs/performance.md): none 10.8 MB in 2.6x
+the disk's floor, zlib 5.2 MB in 44x, zstd 5.1 MB in 6x (``benchmarks/bench_run_output.py``).
 
 A run whose vehicles take off from rest (``initial: rest``) adds the take-off before tick 0, which
 ``t`` and the norms do not cover (A rows, one per control period, each vehicle's ending at the
