@@ -155,8 +155,41 @@ def strict_json(obj):
 
 
 def write_log(path: Path, exp: Experiment, strategy: str, log) -> Path:
-    """Write ``log`` (a :class:`fleet.runlog.RunLog`) as ``path`` (``log.npz``, module docstring), atomically,
-    its members stored as the experiment's ``outputs.log_compression`` says; returns ``path``."""
+    """Write a run's log as ``log.npz`` (layout and codecs: the module docstring), atomically.
+
+    Parameters
+    ----------
+    path : Path
+        The file to write (``DIR/log.npz``); its folder must exist.
+    exp : Experiment
+        The experiment flown: names, units and vehicle types go into ``meta``; its
+        ``outputs.log_compression`` (``none``, ``zlib``, ``zstd``) says how the members are stored.
+    strategy : str
+        The strategy flown (``meta["strategy"]``).
+    log : RunLog
+        The run's arrays (SI units; ``r``, ``z``, ``c``, ``xi`` deviations from trim, ``x``, ``u``
+        absolute) and its status, message and meta.
+
+    Returns
+    -------
+    Path
+        ``path``, complete (written to a temporary name, fsynced, renamed). Read it back with
+        :func:`fleet.runlog.read_log_arrays` (every codec) or ``numpy.load`` (``none``, ``zlib``).
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> from fleet.experiment import load_experiment
+    >>> from fleet.output import write_log
+    >>> from fleet.runlog import read_log_arrays
+    >>> from fleet.sim.runner import empty_log
+    >>> exp = load_experiment("experiments/liu2006_elevation_step.yaml")
+    >>> path = write_log(Path(tempfile.mkdtemp()) / "log.npz", exp, "serial", empty_log(exp, "completed", ""))
+    >>> arrays, meta = read_log_arrays(path)
+    >>> arrays["z"].shape, meta["vehicles"]
+    ((0, 3, 2), ['heli1', 'heli2', 'heli3'])
+    """
     meta = {
         "experiment": exp.name,
         "strategy": strategy,

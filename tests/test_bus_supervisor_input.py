@@ -11,7 +11,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fleet.bus import logbook, wire
+from fleet import wire
+from fleet.bus import logbook
 from fleet.bus.protocol import Role, Status
 from fleet.bus.session import open_session
 from fleet.bus.supervisor import BusPlan, Supervisor
