@@ -22,8 +22,7 @@ import yaml
 from procs import fleet_process, kill_pid, stop
 from standin_board import RIG, ROOT, StandinBoard
 
-from fleet.chunks import read_chunks
-from fleet.truth import TruthTable
+from fleet.truth import TruthTable, read_truth
 from fleet.experiment import load_experiment
 
 pytestmark = [pytest.mark.bus, pytest.mark.slow]
@@ -97,8 +96,7 @@ def lab(tmp_path):
 def truth_table(path: Path, out: Path) -> TruthTable:
     exp = load_experiment(out / "experiment.yaml")
     table = TruthTable(exp, [np.zeros(6)])
-    for raw in read_chunks(out / "bus" / "truth.chunks")[0]:
-        table.ingest(table.drops.decode(raw))
+    read_truth(out / "bus" / "truth.chunks", table)
     return table
 
 
