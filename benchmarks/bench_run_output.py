@@ -157,7 +157,9 @@ def main() -> None:
     exp = load_experiment(paths[LONG])
     prep = prepare(exp)
     K, _ = gains(exp, prep, exp.strategies[0].name, False)
+    cpu0 = cpu_self()
     theirs, _ = python_control_speed(exp, prep, K)
+    theirs_cpu = LONG / (cpu_self() - cpu0)  # x real time per CPU second (its system built and integrated)
     with np.load(tmp / f"in-{LONG:g}" / "log.npz") as npz:
         raw = sum(npz[name].nbytes for name in npz.files)
     floor = min(disk_floor(tmp / "floor.bin", raw) for _ in range(3))
@@ -172,8 +174,9 @@ def main() -> None:
     print(f"| fleet run {LONG:g} s | {wall[LONG]:.3f} | {cpu[LONG]:.3f} | | |")
     print(f"| marginal: {flight:g} s more flight | {marginal:.3f} | {marginal_cpu:.3f} | {ours:.0f} "
           f"(CPU: {flight / marginal_cpu:.0f}) | {ours / 500:.2f}x the 500x target |")
-    print(f"| python-control input_output_response, {LONG:g} s (baseline) | {LONG / theirs:.3f} | | {theirs:.0f} "
-          f"| marginal fleet run / python-control: {ours / theirs:.1f}x (target 5x) |")
+    print(f"| python-control input_output_response, {LONG:g} s (baseline) | {LONG / theirs:.3f} | "
+          f"{LONG / theirs_cpu:.3f} | {theirs:.0f} (CPU: {theirs_cpu:.0f}) | marginal fleet run / python-control: "
+          f"{ours / theirs:.1f}x wall, {flight / marginal_cpu / theirs_cpu:.1f}x CPU (target 5x) |")
     sim_long = steps[LONG].wall["simulation"]
     print(f"| simulation alone, {LONG:g} s (in process) | {sim_long:.3f} | {steps[LONG].cpu['simulation']:.3f} "
           f"| {LONG / sim_long:.0f} | |")
