@@ -5,9 +5,11 @@ event again as on receipt: a record of the chunk file is as untrusted as a sampl
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
+import pytest
 import yaml
 from test_bus_events import airborne, event, raw_event, sample
 from test_export import run_folder
@@ -19,10 +21,24 @@ from fleet.cli import main
 from fleet.truth import TRUTH_TAIL
 
 
-def bus_folder(tmp_path: Path, events: list[bytes]) -> tuple[Path, list[str]]:
+@pytest.fixture(scope="module")
+def flown(tmp_path_factory) -> Path:
+    """One short simulation's run folder (the truth rows of the crafted bus folders)."""
+    return run_folder(tmp_path_factory.mktemp("flown"), duration=0.1)
+
+
+@pytest.fixture
+def bus_folder(flown, tmp_path):
     """A run folder as a crashed bus run leaves it: experiment.yaml, bus/run.json and bus/truth.chunks
     (the truth rows of a short simulation, then ``events``), no log.npz or report.json."""
-    out = run_folder(tmp_path, duration=0.1)
+    def make(events: list[bytes]) -> tuple[Path, list[str]]:
+        out = tmp_path / "run"
+        shutil.copytree(flown, out)
+        return crashed(out, events)
+    return make
+
+
+def crashed(out: Path, events: list[bytes]) -> tuple[Path, list[str]]:
     with np.load(out / "log.npz") as log:
         a = {k: log[k] for k in ("x", "u", "c", "xi")}
         vehicles = json.loads(str(log["meta"]))["vehicles"]
@@ -46,13 +62,13 @@ def rebuilt(out: Path) -> dict:
     return json.loads((out / "report.json").read_text())
 
 
-def test_a_report_rebuilt_from_the_chunks_keeps_the_typed_events(tmp_path):
+def test_a_report_rebuilt_from_the_chunks_keeps_the_typed_events(bus_folder):
     ids = ["heli1", "heli2", "heli3"]
     told = [raw_event(airborne(vid, rows=4), vid, i) for i, vid in enumerate(ids)]
     landing = [sample(event(vid, kind="landing", t_safe=None, landed=None, descent_s=None), vid, i)
                for i, vid in enumerate(ids)]
     safe = [sample(event(vid, output=-27.0 + i), vid, i) for i, vid in enumerate(ids)]
-    out, vehicles = bus_folder(tmp_path, told + landing + safe)
+    out, vehicles = bus_folder(told + landing + safe)
     assert vehicles == ids
     report = rebuilt(out)
     assert report["status"] == "completed" and "bus_drops" not in report, report.get("bus_drops")
@@ -68,7 +84,7 @@ def test_a_report_rebuilt_from_the_chunks_keeps_the_typed_events(tmp_path):
         np.testing.assert_allclose(elevation[~np.isnan(elevation[:, 0]), 0], [-27.5, -26.5, -25.5, -24.5])
 
 
-def test_recorded_events_are_checked_again_and_bounded(tmp_path):
+def test_recorded_events_are_checked_again_and_bounded(bus_folder):
     """A crafted chunk file: events whose header speaks for another vehicle (CRC, index out of the
     fleet), whose document names another vehicle or breaks the schema, a kind that is neither truth nor
     event, and more than MAX_EVENTS events of one vehicle: each dropped and counted, none reported."""
@@ -81,7 +97,7 @@ def test_recorded_events_are_checked_again_and_bounded(tmp_path):
         wire.encode_fields(wire.Kind.CMD, np.zeros(3), 0, wire.vehicle_hash("heli1"), 1, 0, 0.0, 0),
         *[sample(event("heli1", output=float(k)), "heli1", 0) for k in range(MAX_EVENTS + 3)],
     ]
-    out, _ = bus_folder(tmp_path, hostile)
+    out, _ = bus_folder(hostile)
     report = rebuilt(out)
     assert set(report["safety_events"]) == {"heli1"}  # nothing for heli2, heli9
     assert report["safety_events"]["heli1"]["safe_state"]["output"] == MAX_EVENTS - 1  # the last one kept
