@@ -39,6 +39,7 @@ def bus_folder(flown, tmp_path):
 
 
 def crashed(out: Path, events: list[bytes]) -> tuple[Path, list[str]]:
+    """``out`` (a simulation's folder) as a bus run killed with ``events`` recorded after its rows; its vehicles."""
     with np.load(out / "log.npz") as log:
         a = {k: log[k] for k in ("x", "u", "c", "xi")}
         vehicles = json.loads(str(log["meta"]))["vehicles"]
