@@ -12,11 +12,12 @@ reported in its own section (``ascent``) and not counted.
 
 from __future__ import annotations
 
-import math
+from dataclasses import dataclass
 
 import numpy as np
 
 from .experiment import Experiment
+from .metrics import StepResponses, first_change, l2_norms, peaks, step_responses, time_last
 from .units import display_factor
 
 #: an output whose errors (and excursions) stay below this fraction of the largest output's is not excited:
@@ -52,17 +53,32 @@ def commands(exp: Experiment, r: np.ndarray, z: np.ndarray) -> np.ndarray:
     Returns
     -------
     ndarray, shape (T, N, p)
-        The commands, in the units of ``r`` and ``z``.
+        The commands, in the units of ``r`` and ``z`` (a view of :func:`commands_time_last`'s array).
+    """
+    return np.moveaxis(commands_time_last(exp, time_last(r), time_last(z)), -1, 0)
+
+
+def commands_time_last(exp: Experiment, r: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """:func:`commands` in the metrics' layout: ``r`` (p, T) and ``z`` (N, p, T) give ``c`` (N, p, T).
+
+    Each command is its sources' weighted sum, edge by edge (the command map's diagonal blocks), so a
+    vehicle's command is NaN only where a source it tracks is (not where some other vehicle's output is).
     """
     from designs import Topology
 
-    T, N, p = z.shape
+    N, p, T = z.shape
     Gr, Gz = Topology.from_edges(N, exp.edges, unit_sum=False).command_matrices(p)
-    return (r @ Gr.T + z.reshape(T, N * p) @ Gz.T).reshape(T, N, p)
+    wr = np.einsum("ikk->ik", Gr.reshape(N, p, p))         # (N, p): weight of r_k in c_ik
+    wz = np.einsum("ikjk->ijk", Gz.reshape(N, p, N, p))    # (N, N, p): weight of z_jk in c_ik
+    c = wr[:, :, None] * r[None]
+    for i, j in zip(*np.nonzero(np.any(wz != 0.0, axis=2))):  # one term per edge between vehicles
+        c[i] += wz[i, j][:, None] * z[j]
+    return c
 
 
 def l2(e: np.ndarray, t: np.ndarray) -> float:
-    """The continuous L2 norm ``sqrt(integral e(t)^2 dt)`` by the trapezoidal rule.
+    """The continuous L2 norm ``sqrt(integral e(t)^2 dt)`` by the trapezoidal rule
+    (:func:`fleet.metrics.l2_norms` of one signal).
 
     Parameters
     ----------
@@ -84,12 +100,13 @@ def l2(e: np.ndarray, t: np.ndarray) -> float:
     >>> l2(np.ones_like(t), t)                          # 1 deg held for 4 s
     2.0
     """
-    return math.sqrt(float(np.trapezoid(e * e, t))) if t.shape[0] > 1 else 0.0
+    return float(l2_norms(e, t))
 
 
 def step_metrics(t: np.ndarray, y: np.ndarray, c: np.ndarray, t_ref: float | None) -> dict | None:
     """Step response of output y tracking command c: rise (10-90 %), overshoot (%), 2 % settling
-    time (s from t_ref, null if y is outside the band at the end) and ``basis``.
+    time (s from t_ref, null if y is outside the band at the end) and ``basis``
+    (:func:`fleet.metrics.step_responses` of one signal, whose notes give the bases).
 
     Parameters
     ----------
@@ -106,37 +123,10 @@ def step_metrics(t: np.ndarray, y: np.ndarray, c: np.ndarray, t_ref: float | Non
     -------
     dict or None
         ``rise_time`` (s), ``overshoot_percent`` (% of the step), ``settling_time`` (s after
-        ``t_ref``), ``step`` (the command's net change) and ``basis``; None when the command
-        does not move or there is no reference change.
-
-    Notes
-    -----
-    ``basis = "step"``: the command's net change ``c[-1] - c[0]`` is at least half its range, so the
-    run is a step response and the band is 2 % of that step. ``basis = "range"``: a command that
-    returns (waypoints out and back) has no step worth the name; the band is 2 % of the command's
-    range (max - min), the settling time is when y last entered it around the final command, and
-    rise and overshoot are null (they would divide by a net change of a few hundredths).
+        ``t_ref``), ``step`` (the command's net change) and ``basis`` ("step" or "range"); None when
+        the command does not move or there is no reference change.
     """
-    if t_ref is None or t.size < 2:
-        return None
-    delta = float(c[-1] - c[0])
-    span = float(np.ptp(c))
-    if span < 1e-9:
-        return None
-    if abs(delta) >= 0.5 * span:
-        progress = (y - y[0]) / delta
-        above10 = np.nonzero(progress >= 0.1)[0]
-        above90 = np.nonzero(progress >= 0.9)[0]
-        rise = float(t[above90[0]] - t[above10[0]]) if above90.size and above10.size else None
-        overshoot = max(0.0, float(np.max((y - c[-1]) / delta)) * 100.0)
-        band, basis = 0.02 * abs(delta), "step"
-    else:
-        rise, overshoot, band, basis = None, None, 0.02 * span, "range"
-    outside = np.nonzero(np.abs(y - c[-1]) > band)[0]
-    settled = outside.size == 0 or outside[-1] < t.shape[0] - 1
-    settling = (float(t[outside[-1] + 1] - t_ref) if outside.size else 0.0) if settled else None
-    return {"rise_time": rise, "overshoot_percent": overshoot, "settling_time": settling, "step": delta,
-            "basis": basis}
+    return step_responses(t, y, c, np.nan if t_ref is None else t_ref).entry(())
 
 
 #: reference segments a step response is computed for (waypoints: a flight out and back, see ``basis``)
@@ -150,16 +140,49 @@ def not_a_step(exp: Experiment, channel: str) -> str | None:
     return ", ".join(kinds) if any(kind not in STEP_SEGMENTS for kind in kinds) else None
 
 
-def _step_response(exp: Experiment, channel: str, t, y, c, t_ref) -> dict | None:
-    """:func:`step_metrics`, or ``{"basis": "not a step reference", "reference": KINDS}`` (metrics null)."""
-    kinds = not_a_step(exp, channel)
-    if kinds is None:
-        return step_metrics(t, y, c, t_ref)
-    return {"rise_time": None, "overshoot_percent": None, "settling_time": None, "step": None,
-            "basis": "not a step reference", "reference": kinds}
+@dataclass
+class RunMetrics:
+    """Every tracking and input metric of one run's log, as arrays over (vehicles, outputs) or
+    (vehicles, inputs): what report.json and a sweep's result row are both written from.
+
+    Conventions: errors ``e = c - z`` with the commands of :func:`commands`; outputs in display units
+    (deg, m: ``factors``); inputs absolute in their own units (V); NaN where a value does not exist.
+    """
+
+    factors: np.ndarray        # (N, p) display factor of each vehicle's output (value_display = f * value_SI)
+    l2: np.ndarray             # (N, p) L2 norm of e, deg*s^0.5 or m*s^0.5 (fleet.metrics.l2_norms)
+    final_error: np.ndarray    # (N, p) e at the last tick, display units; NaN without ticks
+    steps: StepResponses       # (N, p) step responses, from the first change of each output's reference
+    not_a_step: list           # (p,) the reference's segment kinds of an output that is not a step reference, else None
+    peak_input: np.ndarray     # (N, m_max) max |u| over the ticks, NaN for padding and without ticks
+    u: np.ndarray              # (N, m_max, T) the inputs in the metrics' layout (fleet.metrics.time_last)
 
 
-def tracking_report(exp: Experiment, strategy: str, log) -> dict:
+def run_metrics(exp: Experiment, log) -> RunMetrics:
+    """The metrics of one run's log (``t`` s, ``r`` (T, p), ``z`` (T, N, p) SI deviations, ``u``
+    (T, N, m) absolute), computed over every vehicle and output at once."""
+    t = log.t
+    r, z = time_last(log.r), time_last(log.z)
+    c = commands_time_last(exp, r, z)
+    factors = np.array([[display_factor(o.unit)[0] for o in v.vtype.outputs[: len(exp.channels)]]
+                        for v in exp.vehicles])
+    e = c - z
+    e *= factors[:, :, None]  # display units
+    kinds = [not_a_step(exp, name) for name in exp.channels]
+    t_ref = np.where([k is None for k in kinds], first_change(t, r), np.nan)
+    u = time_last(log.u)
+    return RunMetrics(
+        factors=factors,
+        l2=l2_norms(e, t),
+        final_error=e[..., -1] if t.size else np.full(factors.shape, np.nan),
+        steps=step_responses(t, z, c, t_ref, factors),
+        not_a_step=kinds,
+        peak_input=peaks(u),
+        u=u,
+    )
+
+
+def tracking_report(exp: Experiment, strategy: str, log, metrics: RunMetrics | None = None) -> dict:
     """The ``report.json`` content for one run (the same code for every backend).
 
     Parameters
@@ -170,6 +193,8 @@ def tracking_report(exp: Experiment, strategy: str, log) -> dict:
         The strategy's name.
     log : RunLog
         The run's log (SI units, deviation variables for ``r``, ``z``).
+    metrics : RunMetrics, optional
+        :func:`run_metrics` of the log when the caller has it.
 
     Returns
     -------
@@ -180,30 +205,32 @@ def tracking_report(exp: Experiment, strategy: str, log) -> dict:
         ``vehicles`` (per output: final error and step response; peak inputs) and, for bus runs,
         ``timing``. The layout is described in ``docs/getting-started.md`` ("What a run writes").
     """
-    t, r, z = log.t, log.r, log.z
-    c = commands(exp, r, z)
+    m = metrics or run_metrics(exp, log)
+    t = log.t
     errors, totals, units = {}, {}, {}
     per_vehicle = [{"id": v.id, "type": v.vtype.name, "outputs": {}, "peak_input": {}} for v in exp.vehicles]
     for k, name in enumerate(exp.channels):
-        factors = [display_factor(v.vtype.outputs[k].unit) for v in exp.vehicles]
-        names = sorted({f"{unit}*s^0.5" for _, unit in factors})
+        shown = [display_factor(v.vtype.outputs[k].unit)[1] for v in exp.vehicles]
+        names = sorted({f"{unit}*s^0.5" for unit in shown})
         # mixed fleets (e.g. elevation in deg tracked as altitude in m): one unit per vehicle
-        units[name] = names[0] if len(names) == 1 else [f"{unit}*s^0.5" for _, unit in factors]
-        errs = [l2(factors[i][0] * (c[:, i, k] - z[:, i, k]), t) for i in range(exp.N)]
+        units[name] = names[0] if len(names) == 1 else [f"{unit}*s^0.5" for unit in shown]
+        errs = m.l2[:, k].tolist()
         errors[name] = errs
         totals[name] = float(sum(errs))
-        moved = np.nonzero(np.abs(r[:, k] - r[0, k]) > 1e-12)[0] if t.size else np.array([], dtype=int)
-        t_ref = float(t[moved[0]]) if moved.size else None
-        for i, v in enumerate(exp.vehicles):
-            f_i, unit_i = display_factor(v.vtype.outputs[k].unit)
+        for i, unit_i in enumerate(shown):
+            if m.not_a_step[k] is None:
+                step = m.steps.entry((i, k))
+            else:
+                step = {"rise_time": None, "overshoot_percent": None, "settling_time": None, "step": None,
+                        "basis": "not a step reference", "reference": m.not_a_step[k]}
             per_vehicle[i]["outputs"][name] = {
                 "unit": unit_i,
-                "final_error": float(f_i * (c[-1, i, k] - z[-1, i, k])) if t.size else None,
-                "step_response": _step_response(exp, name, t, f_i * z[:, i, k], f_i * c[:, i, k], t_ref),
+                "final_error": float(m.final_error[i, k]) if t.size else None,
+                "step_response": step,
             }
     for i, v in enumerate(exp.vehicles):
         for j, sig in enumerate(v.vtype.inputs):
-            per_vehicle[i]["peak_input"][sig.name] = {"value": float(np.nanmax(np.abs(log.u[:, i, j]))) if t.size else None,
+            per_vehicle[i]["peak_input"][sig.name] = {"value": float(m.peak_input[i, j]) if t.size else None,
                                                      "unit": sig.unit}
     for i, v in enumerate(exp.vehicles):
         if v.estimator is not None:  # the controller fed back its Kalman filter's estimate (fleet.estimator)

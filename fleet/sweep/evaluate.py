@@ -1,7 +1,9 @@
 """Design, simulate (batched) and report a list of runs; one flat result row per run.
 
-This is what a sweep task or a tuning trial executes. Reports come from
-:func:`fleet.pipeline.strategy_report` (the code ``fleet run`` uses); the row flattens them.
+This is what a sweep task or a tuning trial executes. A row holds the metrics of report.json,
+computed by the same code (:func:`fleet.report.run_metrics`, vectorised over vehicles and
+outputs), without writing the report itself. Runs of one scenario (its strategies) share the
+resolved experiment, and runs of one design share its gains and closed-loop modes.
 
 Row columns (units as in report.json; NaN where a value does not exist):
 
@@ -16,10 +18,10 @@ aborted_at                  s, time of the last recorded tick of an aborted run
 l2.<output>.<vehicle>       L2 tracking error of the vehicle (report.json ``errors``), completed runs only
 total.<output>              sum over vehicles; followers.<output>: sum over vehicles not tracking r
 peak.<vehicle>.<input>      max |u| (absolute input, its unit)
-saturated                   share of logged ticks with some input at its limit (0 .. 1)
+saturated                   share of logged ticks with some input at its limit (0 .. 1; :mod:`fleet.sweep.effort`)
 input_use                   max |u - centre| / half-range of the inputs' limits (1 = at a limit)
 effort_peak, effort_rms     max and rms of |u - hover trim| over ticks, vehicles, inputs (input units, V)
-noise_rms                   rms of u minus its centred 0.1 s moving average (V; :mod:`fleet.sweep.effort`)
+noise_rms                   rms of u minus its centred 0.1 s moving average (V)
 overshoot|settling|rise     ``.<output>.<vehicle>``: step metrics of report.json (%, s from the step, s)
 damping_min, slowest_tau    dominant closed-loop modes of the design model (:mod:`designs.modes`), -, s
 cost                        the design's LQ cost trace(P X0)
@@ -41,9 +43,10 @@ from designs.modes import dominant_modes
 
 from ..closed_loop import design_system
 from ..experiment import OWN, Experiment, ExperimentError, resolve_experiment
-from ..pipeline import Prepared, gains, prepare, strategy_report
+from ..pipeline import Prepared, gains, prepare
+from ..report import RunMetrics, run_metrics
 from .batch import Run, simulate_many
-from .effort import effort_columns
+from .effort import effort_columns, input_use
 from .scenarios import apply
 
 NAN = float("nan")
@@ -89,11 +92,16 @@ def evaluate(base: dict, path: str, units: list[Unit], dominant_floor: float = 0
     """Result rows of the units, in order. Never raises for a bad scenario: it becomes a row."""
     rows: list[dict | None] = [None] * len(units)
     pending = []
+    scenarios: dict[str, tuple] = {}  # the units of one scenario (its strategies) share its experiment
+    modes: dict[tuple, tuple[float, float, float]] = {}
     for j, unit in enumerate(units):
+        key = repr(unit.assignments)
         try:
-            doc = apply(base, unit.assignments)
-            exp = resolve_experiment(doc, Path(path))
-            prep = prepared(exp, doc)
+            if key not in scenarios:
+                doc = apply(base, unit.assignments)
+                exp = resolve_experiment(doc, Path(path))
+                scenarios[key] = (exp, prepared(exp, doc))
+            exp, prep = scenarios[key]
             K, laws = gains(exp, prep, unit.strategy)
         except (ExperimentError, ValueError, CostOrderingError) as exc:
             rows[j] = {**_head(unit), "status": "invalid", "message": str(exc)}
@@ -104,9 +112,10 @@ def evaluate(base: dict, path: str, units: list[Unit], dominant_floor: float = 0
         if isinstance(log, Exception):
             rows[j] = {**_head(unit), "status": "invalid", "message": str(log)}
             continue
-        log.meta.setdefault("strategy", unit.strategy)
-        report = strategy_report(exp, prep, unit.strategy, run.K, run.laws, log)
-        rows[j] = row(unit, exp, prep, report, log, dominant_floor)
+        design = (id(prep), unit.strategy)
+        if design not in modes:
+            modes[design] = design_modes(exp, prep, unit.strategy, dominant_floor)
+        rows[j] = row(unit, exp, run_metrics(exp, log), log, modes[design])
     return rows  # type: ignore[return-value]
 
 
@@ -127,53 +136,44 @@ def _head(unit: Unit) -> dict:
     return {"scenario": unit.scenario, "strategy": unit.strategy, **unit.inputs}
 
 
-def row(unit: Unit, exp: Experiment, prep: Prepared, report: dict, log, dominant_floor: float = 0.0) -> dict:
-    """The flat result row of one run's report (see the module docstring)."""
-    done = report["status"] == "completed"
-    out = {**_head(unit), "status": report["status"], "message": report["message"],
+def design_modes(exp: Experiment, prep: Prepared, strategy: str, dominant_floor: float = 0.0) -> tuple[float, float, float]:
+    """(``damping_min``, ``slowest_tau`` s, ``cost``) of the strategy's design: the dominant modes of the
+    design model's closed loop (the nominal one for a robust design) and trace(P X0); NaN for ``own``."""
+    design = prep.designs.get(strategy) if strategy != OWN else None
+    if design is None:
+        return NAN, NAN, NAN
+    system = design_system(exp, prep, strategy)
+    zeta, tau = dominant_modes(np.linalg.eigvals(system.A - system.B @ design.K), system.sample_period,
+                               dominant_floor)
+    return zeta, tau, design.cost
+
+
+def row(unit: Unit, exp: Experiment, metrics: RunMetrics, log, modes: tuple[float, float, float]) -> dict:
+    """The flat result row of one run (see the module docstring): ``metrics`` of its log
+    (:func:`fleet.report.run_metrics`), ``modes`` of its design (:func:`design_modes`)."""
+    done = log.status == "completed"
+    out = {**_head(unit), "status": log.status, "message": log.message,
            "aborted_at": NAN if done or not log.t.size else float(log.t[-1])}
     leaders = {e.follower for e in exp.edges if e.leader is None}
-    for name in exp.channels:
-        errs = report["errors"][name]
+    for k, name in enumerate(exp.channels):
+        errs = metrics.l2[:, k].tolist()
         for v, e in zip(exp.vehicles, errs):
             out[f"l2.{name}.{v.id}"] = e if done else NAN
-        out[f"total.{name}"] = report["totals"][name] if done else NAN
+        out[f"total.{name}"] = float(sum(errs)) if done else NAN
         out[f"followers.{name}"] = float(sum(e for i, e in enumerate(errs) if i not in leaders)) if done else NAN
-    for v, rep_v in zip(exp.vehicles, report["vehicles"]):
-        for sig, peak in rep_v["peak_input"].items():
-            out[f"peak.{v.id}.{sig}"] = NAN if peak["value"] is None else peak["value"]
-    out["saturated"], out["input_use"] = input_use(exp, log)
-    out.update(effort_columns(exp, log))
-    for v, rep_v in zip(exp.vehicles, report["vehicles"]):
-        for name, o in rep_v["outputs"].items():
-            step = o["step_response"] or {}
-            for metric, key in (("overshoot", "overshoot_percent"), ("settling", "settling_time"), ("rise", "rise_time")):
-                value = step.get(key)
-                out[f"{metric}.{name}.{v.id}"] = NAN if value is None or not done else float(value)
-    design = prep.designs.get(unit.strategy) if unit.strategy != OWN else None
-    if design is not None:  # the closed loop of the design model (the nominal one for a robust design)
-        system = design_system(exp, prep, unit.strategy)
-        zeta, tau = dominant_modes(np.linalg.eigvals(system.A - system.B @ design.K), system.sample_period,
-                                   dominant_floor)
-    else:
-        zeta, tau = NAN, NAN
-    out.update(damping_min=zeta, slowest_tau=tau, cost=design.cost if design else NAN)
-    return out
-
-
-def input_use(exp: Experiment, log) -> tuple[float, float]:
-    """(share of logged ticks at which some input sits at its saturation limit, the largest
-    |u - centre| / half-range over inputs and ticks: 1 = at a limit). NaN without limits."""
-    width = log.u.shape[2] if log.u.ndim == 3 else 0
-    lo, hi = np.full((exp.N, width), np.nan), np.full((exp.N, width), np.nan)  # NaN: no limit (never counts)
+    peaks = metrics.peak_input.tolist()
+    for v, peak in zip(exp.vehicles, peaks):
+        for j, sig in enumerate(v.vtype.inputs):
+            out[f"peak.{v.id}.{sig.name}"] = peak[j]
+    out["saturated"], out["input_use"] = input_use(exp, log, metrics.u)
+    out.update(effort_columns(exp, log, metrics.u))
+    steps = {metric: getattr(metrics.steps, key).tolist() for metric, key in
+             (("overshoot", "overshoot_percent"), ("settling", "settling_time"), ("rise", "rise_time"))}
     for i, v in enumerate(exp.vehicles):
-        if v.plant.saturation:
-            limits = v.vtype.input_limits(v.vtype.make_params([v.params], [f"fleet[{i}].params"]))
-            lo[i, : v.vtype.m], hi[i, : v.vtype.m] = limits[0][0], limits[1][0]
-    if not log.t.size or np.isnan(hi).all():
-        return NAN, NAN
-    tol = 1e-9 * (1.0 + np.abs(hi) + np.abs(lo))
-    u = log.u  # (T, N, width), NaN-padded: NaN compares False and is skipped by nanmax
-    hit = ((u >= hi - tol) | (u <= lo + tol)).any(axis=(1, 2))
-    share = np.nanmax(np.abs(u - (hi + lo) / 2) / ((hi - lo) / 2))
-    return float(hit.mean()), float(share)
+        for k, name in enumerate(exp.channels):
+            step = done and metrics.not_a_step[k] is None  # not a step reference: no step metrics
+            for metric, values in steps.items():
+                out[f"{metric}.{name}.{v.id}"] = values[i][k] if step else NAN
+    zeta, tau, cost = modes
+    out.update(damping_min=zeta, slowest_tau=tau, cost=cost)
+    return out

@@ -1,0 +1,204 @@
+"""Metrics of logged signals, vectorised over vehicles and outputs: the one definition behind the
+run's ``report.json`` (:mod:`fleet.report`), the sweeps' result rows (:mod:`fleet.sweep.evaluate`)
+and the dashboard's live metrics.
+
+Layout: time is the LAST axis, ``(..., T)`` (``(N, p, T)`` for every vehicle's outputs), so each
+metric is a numpy reduction along contiguous memory; :func:`time_last` turns a log's ``(T, N, p)``
+array into that layout once. NaN marks a value that does not exist (no step, not settled); the
+reports write it as null.
+
+Definitions (t in s, signals in their display units, deg or m):
+
+* L2 norm ``sqrt(integral_0^T e(t)^2 dt)``, trapezoidal rule on the logged ticks (Liu & Nowotny
+  eq 40): deg*s^0.5 for an angle error, m*s^0.5 for a length; 0 for fewer than two ticks.
+* Step response of y tracking command c (:func:`step_responses`): 10-90 % rise time (s),
+  overshoot (% of the step), 2 % settling time (s after the reference change), the command's net
+  change and the basis ("step" or, for a command that returns, "range").
+* Peak: max |signal| over the ticks, ignoring NaN rows and padding.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+#: codes of :attr:`StepResponses.basis`
+NO_STEP, STEP, RANGE = 0, 1, 2
+BASIS_NAMES = {STEP: "step", RANGE: "range"}
+#: a command whose range (max - min) is below this moves nowhere: it has no step response
+STILL = 1e-9
+#: 10 % and 90 % of the step (rise), the band of 2 % (settling)
+RISE_FROM, RISE_TO, BAND = 0.1, 0.9, 0.02
+
+
+def time_last(a: np.ndarray) -> np.ndarray:
+    """A log array ``(T, ...)`` as a contiguous ``(..., T)`` copy (the layout of every metric here)."""
+    return np.ascontiguousarray(np.moveaxis(a, 0, -1))
+
+
+def l2_norms(e: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """The continuous L2 norm ``sqrt(integral e(t)^2 dt)`` of every signal, trapezoidal rule.
+
+    Parameters
+    ----------
+    e : ndarray, shape (..., T)
+        The errors at the ticks, in their unit (reports: degrees for angles, metres for lengths).
+    t : ndarray, shape (T,)
+        The ticks' times in s.
+
+    Returns
+    -------
+    ndarray, shape (...)
+        The norms in the error's unit times s^0.5 (deg*s^0.5 in reports); 0 for fewer than two ticks.
+        Each is bit for bit ``sqrt(numpy.trapezoid(e_i**2, t))`` of the signal alone.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from fleet.metrics import l2_norms
+    >>> t = np.linspace(0.0, 4.0, 4001)                # s
+    >>> l2_norms(np.stack([np.ones_like(t), 2 * np.ones_like(t)]), t)   # 1 and 2 deg held for 4 s
+    array([2., 4.])
+    """
+    if t.shape[0] < 2:
+        return np.zeros(e.shape[:-1])
+    sq = e * e
+    area = sq[..., 1:] + sq[..., :-1]  # numpy.trapezoid's d * (y[1:] + y[:-1]) / 2, in place
+    area *= np.diff(t)
+    area /= 2.0
+    return np.sqrt(np.add.reduce(area, axis=-1))
+
+
+@dataclass
+class StepResponses:
+    """Step responses of signals of one shape ``S`` (NaN where a value does not exist)."""
+
+    rise_time: np.ndarray          # S, s from 10 % to 90 % of the step (step basis only)
+    overshoot_percent: np.ndarray  # S, % of the step beyond the final command (step basis only)
+    settling_time: np.ndarray      # S, s after the reference change; NaN: outside the band at the end
+    step: np.ndarray               # S, the command's net change c[-1] - c[0] (display units)
+    basis: np.ndarray              # S, NO_STEP (no response: the command does not move), STEP or RANGE
+
+    def entry(self, index) -> dict | None:
+        """The response of one signal as report.json writes it (None without a response)."""
+        code = int(self.basis[index])
+        if code == NO_STEP:
+            return None
+        value = lambda a: None if np.isnan(a[index]) else float(a[index])  # noqa: E731
+        return {"rise_time": value(self.rise_time), "overshoot_percent": value(self.overshoot_percent),
+                "settling_time": value(self.settling_time), "step": float(self.step[index]),
+                "basis": BASIS_NAMES[code]}
+
+
+def step_responses(t: np.ndarray, y: np.ndarray, c: np.ndarray, t_ref, scale=1.0) -> StepResponses:
+    """Step responses of outputs ``scale * y`` tracking commands ``scale * c``.
+
+    Parameters
+    ----------
+    t : ndarray, shape (T,)
+        The ticks' times in s.
+    y, c : ndarray, shape (..., T)
+        The outputs and the commands they track.
+    t_ref : float or ndarray broadcastable to shape (...)
+        Time in s of the reference change each settling time counts from; NaN: no change (no response).
+    scale : float or ndarray broadcastable to shape (...), positive
+        Factor to the display units the metrics are in (deg, m: :func:`fleet.units.display_factor`);
+        only the outputs with a response are scaled.
+
+    Returns
+    -------
+    StepResponses
+        Shape (...). ``basis`` STEP: the command's net change ``c[-1] - c[0]`` is at least half its
+        range, so the run is a step response and the band is 2 % of that step. RANGE: a command that
+        returns (waypoints out and back) has no step worth the name; the band is 2 % of the command's
+        range (max - min), the settling time is when y last entered it around the final command, and
+        rise and overshoot are NaN (they would divide by a net change of a few hundredths). NO_STEP:
+        fewer than two ticks, no reference change, or a command whose range is below :data:`STILL`.
+    """
+    shape = y.shape[:-1]
+    n = t.shape[0]
+    out = StepResponses(*(np.full(shape, np.nan) for _ in range(4)), np.full(shape, NO_STEP))
+    if n < 2:
+        return out
+    t_ref = np.broadcast_to(np.asarray(t_ref, dtype=float), shape)
+    f = np.broadcast_to(np.asarray(scale, dtype=float), shape)
+    # a positive factor keeps the order of the samples, so the scaled extremes are the extremes scaled
+    final, first = f * c[..., -1], f * c[..., 0]
+    span = f * c.max(axis=-1) - f * c.min(axis=-1)
+    moves = ~(span < STILL) & ~np.isnan(t_ref)
+    at = np.nonzero(moves)
+    if not at[0].size:
+        return out
+    delta, span, final = final[at] - first[at], span[at], final[at]
+    ys = f[at][:, None] * y[at]  # (K, T): only the outputs with a response
+    step = np.abs(delta) >= 0.5 * span
+    unit = np.where(step, delta, 1.0)[:, None]  # step entries divide by their net change
+    with np.errstate(invalid="ignore"):
+        progress = (ys - ys[:, :1]) / unit
+        rise = _first(t, progress >= RISE_TO) - _first(t, progress >= RISE_FROM)
+        dev = ys - final[:, None]
+        peak = np.max(dev / unit, axis=-1) * 100.0
+        band = np.where(step, BAND * np.abs(delta), BAND * span)
+        outside = np.abs(dev, out=dev) > band[:, None]
+    back = np.argmax(outside[:, ::-1], axis=-1)  # ticks from the end to the last tick outside the band
+    ever = outside[np.arange(back.shape[0]), n - 1 - back]
+    entered = t[np.minimum(n - back, n - 1)] - t_ref[at]  # the tick after the last one outside
+    out.settling_time[at] = np.where(ever, np.where(back > 0, entered, np.nan), 0.0)
+    out.rise_time[at] = np.where(step, rise, np.nan)
+    out.overshoot_percent[at] = np.where(step, np.where(peak > 0.0, peak, 0.0), np.nan)
+    out.step[at] = delta
+    out.basis[at] = np.where(step, STEP, RANGE)
+    return out
+
+
+def _first(t: np.ndarray, hit: np.ndarray) -> np.ndarray:
+    """Time of the first tick with ``hit`` along the last axis; NaN where there is none."""
+    k = np.argmax(hit, axis=-1)
+    return np.where(np.take_along_axis(hit, k[..., None], axis=-1)[..., 0], t[k], np.nan)
+
+
+def first_change(t: np.ndarray, r: np.ndarray, tol: float = 1e-12) -> np.ndarray:
+    """Time in s of the first tick at which each reference ``r`` (..., T) leaves its initial value by
+    more than ``tol``; NaN where it never does (or there is no tick)."""
+    if t.shape[0] == 0:
+        return np.full(r.shape[:-1], np.nan)
+    return _first(t, np.abs(r - r[..., :1]) > tol)
+
+
+def peaks(a: np.ndarray) -> np.ndarray:
+    """max |a| along the last axis, NaN ticks ignored; NaN for a signal without any finite tick
+    (padding of a mixed fleet's narrower vehicles) or without ticks."""
+    return largest_deviation(*extremes(a), 0.0)
+
+
+def extremes(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(min, max) of ``a`` along the last axis, NaN ticks ignored; NaN for a signal without a finite
+    tick (padding of a mixed fleet's narrower vehicles) or without ticks.
+
+    Every metric of a signal's largest excursion is one of these two: ``|x - m|`` is largest at an
+    extreme of x, and floating-point subtraction and abs are monotone, so ``max_t |x(t) - m|`` is
+    exactly ``max(|min x - m|, |max x - m|)``."""
+    if a.shape[-1] == 0:
+        empty = np.full(a.shape[:-1], np.nan)
+        return empty, empty.copy()
+    lo, hi = np.min(a, axis=-1), np.max(a, axis=-1)
+    gaps = np.isnan(hi)
+    if gaps.any():  # NaN rows (an aborted run's last tick) or padding: fmin/fmax skip NaN, all-NaN stays NaN
+        lo[gaps], hi[gaps] = np.fmin.reduce(a[gaps], axis=-1), np.fmax.reduce(a[gaps], axis=-1)
+    return lo, hi
+
+
+def largest_deviation(lo: np.ndarray, hi: np.ndarray, centre) -> np.ndarray:
+    """``max_t |x(t) - centre|`` from the :func:`extremes` ``lo``, ``hi`` of x (NaN stays NaN)."""
+    return np.fmax(np.abs(lo - centre), np.abs(hi - centre))
+
+
+def mean_square(a: np.ndarray) -> float:
+    """Mean of ``a**2`` over every entry, NaN entries ignored (NaN when every entry is NaN)."""
+    sq = a * a
+    total = float(sq.sum())
+    if not np.isnan(total):
+        return total / sq.size if sq.size else np.nan
+    count = int(np.count_nonzero(~np.isnan(sq)))
+    return float(np.nansum(sq)) / count if count else np.nan
