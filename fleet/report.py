@@ -126,7 +126,7 @@ def step_metrics(t: np.ndarray, y: np.ndarray, c: np.ndarray, t_ref: float | Non
         ``t_ref``), ``step`` (the command's net change) and ``basis`` ("step" or "range"); None when
         the command does not move or there is no reference change.
     """
-    return step_responses(t, y, c, np.nan if t_ref is None else t_ref).entry(())
+    return step_responses(t, y[None], c[None], np.nan if t_ref is None else t_ref).entry(0)
 
 
 #: reference segments a step response is computed for (waypoints: a flight out and back, see ``basis``)

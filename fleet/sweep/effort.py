@@ -32,8 +32,9 @@ def input_noise_rms(u: np.ndarray, ticks: int, axis: int = 0) -> float:
     (N, m, T)) minus its centred moving average over ``ticks`` ticks."""
     from scipy.ndimage import uniform_filter1d
 
-    fast = u - uniform_filter1d(u, max(1, ticks), axis=axis, mode="nearest")
-    return float(np.sqrt(mean_square(fast)))
+    fast = uniform_filter1d(u, max(1, ticks), axis=axis, mode="nearest")
+    np.subtract(u, fast, out=fast)
+    return float(np.sqrt(mean_square(fast, scratch=True)))
 
 
 def has_noise(exp) -> bool:
@@ -63,9 +64,10 @@ def effort_columns(exp, log, u: np.ndarray | None = None) -> dict[str, float]:
     u = time_last(log.u) if u is None else u
     trim = _slots(exp, u.shape[1], [v.vtype.trim(p)[1][0] for v, p in zip(exp.vehicles, _truth_params(exp))])
     valid = ~np.isnan(trim)  # a mixed fleet's padding holds no input
-    used, centre = u[valid], trim[valid][:, None]  # (inputs, T), (inputs, 1)
+    used = u.reshape(-1, u.shape[-1]) if valid.all() else u[valid]  # (inputs, T)
+    centre = trim[valid][:, None]
     return {"effort_peak": float(np.fmax.reduce(largest_deviation(*extremes(used), centre[:, 0]))),
-            "effort_rms": float(np.sqrt(mean_square(used - centre))),
+            "effort_rms": float(np.sqrt(mean_square(used - centre, scratch=True))),
             "noise_rms": input_noise_rms(used, int(round(NOISE_WINDOW * exp.run.control_rate)), axis=-1)}
 
 
