@@ -37,7 +37,7 @@ def time_last(a: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(np.moveaxis(a, 0, -1))
 
 
-def l2_norms(e: np.ndarray, t: np.ndarray) -> np.ndarray:
+def l2_norms(e: np.ndarray, t: np.ndarray, overwrite: bool = False) -> np.ndarray:
     """The continuous L2 norm ``sqrt(integral e(t)^2 dt)`` of every signal, trapezoidal rule.
 
     Parameters
@@ -46,6 +46,8 @@ def l2_norms(e: np.ndarray, t: np.ndarray) -> np.ndarray:
         The errors at the ticks, in their unit (reports: degrees for angles, metres for lengths).
     t : ndarray, shape (T,)
         The ticks' times in s.
+    overwrite : bool, optional
+        ``e`` is a temporary of the caller's: square it in place.
 
     Returns
     -------
@@ -63,11 +65,11 @@ def l2_norms(e: np.ndarray, t: np.ndarray) -> np.ndarray:
     """
     if t.shape[0] < 2:
         return np.zeros(e.shape[:-1])
-    sq = e * e
-    area = sq[..., 1:] + sq[..., :-1]  # numpy.trapezoid's d * (y[1:] + y[:-1]) / 2, in place
+    sq = np.multiply(e, e, out=e if overwrite else None)
+    area = sq[..., 1:] + sq[..., :-1]  # numpy.trapezoid's sum of d * (y[1:] + y[:-1]) / 2, in place
     area *= np.diff(t)
-    area /= 2.0
-    return np.sqrt(np.add.reduce(area, axis=-1))
+    # halving each term or their sum is the same in binary floating point (a power of two: exact)
+    return np.sqrt(np.add.reduce(area, axis=-1) / 2.0)
 
 
 @dataclass
@@ -138,7 +140,9 @@ def step_responses(t: np.ndarray, y: np.ndarray, c: np.ndarray, t_ref, scale=1.0
         progress = (ys - ys[:, :1]) / unit
         rise = _first(t, progress >= RISE_TO) - _first(t, progress >= RISE_FROM)
         dev = ys - final[:, None]
-        peak = np.max(dev / unit, axis=-1) * 100.0
+        # max of dev / delta, without dividing every tick: division by delta keeps (delta > 0) or reverses
+        # (delta < 0) the order of the ticks, so it is the largest (or the least) deviation divided
+        peak = np.where(unit[:, 0] > 0, dev.max(axis=-1), dev.min(axis=-1)) / unit[:, 0] * 100.0
         band = np.where(step, BAND * np.abs(delta), BAND * span)
         outside = np.abs(dev, out=dev) > band[:, None]
     back = np.argmax(outside[:, ::-1], axis=-1)  # ticks from the end to the last tick outside the band
@@ -166,10 +170,25 @@ def first_change(t: np.ndarray, r: np.ndarray, tol: float = 1e-12) -> np.ndarray
     return _first(t, np.abs(r - r[..., :1]) > tol)
 
 
-def peaks(a: np.ndarray) -> np.ndarray:
-    """max |a| along the last axis, NaN ticks ignored; NaN for a signal without any finite tick
-    (padding of a mixed fleet's narrower vehicles) or without ticks."""
-    return largest_deviation(*extremes(a), 0.0)
+@dataclass
+class Inputs:
+    """A run's inputs in the metrics' layout and their extremes over the ticks (NaN ticks ignored;
+    NaN for a mixed fleet's padding and without ticks)."""
+
+    u: np.ndarray   # (N, m_max, T) absolute inputs, their units (V)
+    lo: np.ndarray  # (N, m_max) min over the ticks
+    hi: np.ndarray  # (N, m_max) max over the ticks
+
+    @classmethod
+    def of(cls, u: np.ndarray) -> Inputs:
+        """From a log's ``u`` (T, N, m_max)."""
+        layout = time_last(u)
+        return cls(layout, *extremes(layout))
+
+    @property
+    def peak(self) -> np.ndarray:
+        """(N, m_max) max |u| over the ticks."""
+        return largest_deviation(self.lo, self.hi, 0.0)
 
 
 def extremes(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -13,11 +13,12 @@ reported in its own section (``ascent``) and not counted.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
 from .experiment import Experiment
-from .metrics import StepResponses, first_change, l2_norms, peaks, step_responses, time_last
+from .metrics import Inputs, StepResponses, first_change, l2_norms, step_responses, time_last
 from .units import display_factor
 
 #: an output whose errors (and excursions) stay below this fraction of the largest output's is not excited:
@@ -64,16 +65,24 @@ def commands_time_last(exp: Experiment, r: np.ndarray, z: np.ndarray) -> np.ndar
     Each command is its sources' weighted sum, edge by edge (the command map's diagonal blocks), so a
     vehicle's command is NaN only where a source it tracks is (not where some other vehicle's output is).
     """
+    N, p, _ = z.shape
+    wr, pairs = _command_weights(N, p, tuple(exp.edges))
+    c = wr[:, :, None] * r[None]
+    for i, j, w in pairs:  # one term per edge between vehicles
+        c[i] += w[:, None] * z[j]
+    return c
+
+
+@lru_cache(maxsize=64)
+def _command_weights(N: int, p: int, edges: tuple) -> tuple[np.ndarray, list]:
+    """The command map's diagonal blocks: (weights of r (N, p), [(follower, leader, weights (p,)), ...])."""
     from designs import Topology
 
-    N, p, T = z.shape
-    Gr, Gz = Topology.from_edges(N, exp.edges, unit_sum=False).command_matrices(p)
+    Gr, Gz = Topology.from_edges(N, edges, unit_sum=False).command_matrices(p)
     wr = np.einsum("ikk->ik", Gr.reshape(N, p, p))         # (N, p): weight of r_k in c_ik
     wz = np.einsum("ikjk->ijk", Gz.reshape(N, p, N, p))    # (N, N, p): weight of z_jk in c_ik
-    c = wr[:, :, None] * r[None]
-    for i, j in zip(*np.nonzero(np.any(wz != 0.0, axis=2))):  # one term per edge between vehicles
-        c[i] += wz[i, j][:, None] * z[j]
-    return c
+    wr.setflags(write=False)  # shared by every call with these edges
+    return wr, [(i, j, wz[i, j]) for i, j in zip(*np.nonzero(np.any(wz != 0.0, axis=2)))]
 
 
 def l2(e: np.ndarray, t: np.ndarray) -> float:
@@ -155,7 +164,7 @@ class RunMetrics:
     steps: StepResponses       # (N, p) step responses, from the first change of each output's reference
     not_a_step: list           # (p,) the reference's segment kinds of an output that is not a step reference, else None
     peak_input: np.ndarray     # (N, m_max) max |u| over the ticks, NaN for padding and without ticks
-    u: np.ndarray              # (N, m_max, T) the inputs in the metrics' layout (fleet.metrics.time_last)
+    inputs: Inputs             # the inputs in the metrics' layout and their extremes (for the input metrics)
 
 
 def run_metrics(exp: Experiment, log) -> RunMetrics:
@@ -166,20 +175,14 @@ def run_metrics(exp: Experiment, log) -> RunMetrics:
     c = commands_time_last(exp, r, z)
     factors = np.array([[display_factor(o.unit)[0] for o in v.vtype.outputs[: len(exp.channels)]]
                         for v in exp.vehicles])
-    e = c - z
-    e *= factors[:, :, None]  # display units
     kinds = [not_a_step(exp, name) for name in exp.channels]
-    t_ref = np.where([k is None for k in kinds], first_change(t, r), np.nan)
-    u = time_last(log.u)
-    return RunMetrics(
-        factors=factors,
-        l2=l2_norms(e, t),
-        final_error=e[..., -1] if t.size else np.full(factors.shape, np.nan),
-        steps=step_responses(t, z, c, t_ref, factors),
-        not_a_step=kinds,
-        peak_input=peaks(u),
-        u=u,
-    )
+    steps = step_responses(t, z, c, np.where([k is None for k in kinds], first_change(t, r), np.nan), factors)
+    e = np.subtract(c, z, out=c)  # the commands are not needed any more
+    e *= factors[:, :, None]  # display units
+    final_error = e[..., -1].copy() if t.size else np.full(factors.shape, np.nan)
+    inputs = Inputs.of(log.u)
+    return RunMetrics(factors=factors, l2=l2_norms(e, t, overwrite=True), final_error=final_error, steps=steps,
+                      not_a_step=kinds, peak_input=inputs.peak, inputs=inputs)
 
 
 def tracking_report(exp: Experiment, strategy: str, log, metrics: RunMetrics | None = None) -> dict:

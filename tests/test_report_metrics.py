@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from fleet.experiment import load_experiment
-from fleet.metrics import extremes, l2_norms, peaks, step_responses
+from fleet.metrics import Inputs, extremes, l2_norms, step_responses
 from fleet.report import commands, run_metrics, tracking_report
 from fleet.sweep.effort import effort_columns, input_use
 from tests import report_cases
@@ -152,7 +152,7 @@ def test_l2_norms_and_peaks_equal_the_per_signal_definition():
     u = y.copy()
     u[0, 0, -1] = np.nan  # an aborted run's last row
     u[2, 4] = np.nan      # a mixed fleet's padding
-    top = peaks(u)
+    top = Inputs.of(np.moveaxis(u, -1, 0)).peak
     assert top[0, 0] == np.nanmax(np.abs(u[0, 0])) and np.isnan(top[2, 4])
     assert np.array_equal(top[1], np.abs(u[1]).max(axis=-1))
     lo, hi = extremes(u)

@@ -13,15 +13,15 @@ over every logged tick, vehicle and input, NaN ticks and a mixed fleet's padding
   saturation (within 1e-9 relative), ``input_use``: max |u - centre| / half-range of the limits
   (1 = at a limit); NaN without saturation limits.
 
-Each takes the run's inputs in the metrics' layout ``(N, m, T)`` (:func:`fleet.metrics.time_last`
-of ``log.u``; :attr:`fleet.report.RunMetrics.u`) when the caller has them, else transposes ``log.u``.
+Each takes the run's inputs in the metrics' layout with their extremes (:class:`fleet.metrics.Inputs`,
+:attr:`fleet.report.RunMetrics.inputs`) when the caller has them, else builds them from ``log.u``.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from ..metrics import extremes, largest_deviation, mean_square, time_last
+from ..metrics import Inputs, largest_deviation, mean_square
 
 NOISE_WINDOW = 0.1  # s, width of the moving average that noise_rms subtracts
 NAN = float("nan")
@@ -56,33 +56,36 @@ def _truth_params(exp) -> list:
     return [v.vtype.make_params([v.params], [f"fleet[{i}].params"]) for i, v in enumerate(exp.vehicles)]
 
 
-def effort_columns(exp, log, u: np.ndarray | None = None) -> dict[str, float]:
+def effort_columns(exp, log, inputs: Inputs | None = None) -> dict[str, float]:
     """``effort_peak``, ``effort_rms`` and ``noise_rms`` of one run (NaN without logged ticks);
-    ``u``: the inputs as (N, m, T) when the caller has them (see the module docstring)."""
+    ``inputs``: :class:`fleet.metrics.Inputs` of the log when the caller has them."""
     if not log.t.size or log.u.ndim != 3:
         return {"effort_peak": NAN, "effort_rms": NAN, "noise_rms": NAN}
-    u = time_last(log.u) if u is None else u
+    inputs = inputs or Inputs.of(log.u)
+    u = inputs.u
     trim = _slots(exp, u.shape[1], [v.vtype.trim(p)[1][0] for v, p in zip(exp.vehicles, _truth_params(exp))])
     valid = ~np.isnan(trim)  # a mixed fleet's padding holds no input
     used = u.reshape(-1, u.shape[-1]) if valid.all() else u[valid]  # (inputs, T)
     centre = trim[valid][:, None]
-    return {"effort_peak": float(np.fmax.reduce(largest_deviation(*extremes(used), centre[:, 0]))),
+    peak = largest_deviation(inputs.lo[valid], inputs.hi[valid], centre[:, 0])
+    return {"effort_peak": float(np.fmax.reduce(peak)),
             "effort_rms": float(np.sqrt(mean_square(used - centre, scratch=True))),
             "noise_rms": input_noise_rms(used, int(round(NOISE_WINDOW * exp.run.control_rate)), axis=-1)}
 
 
-def input_use(exp, log, u: np.ndarray | None = None) -> tuple[float, float]:
-    """(``saturated``, ``input_use``) of one run (see the module docstring); ``u`` as for
+def input_use(exp, log, inputs: Inputs | None = None) -> tuple[float, float]:
+    """(``saturated``, ``input_use``) of one run (see the module docstring); ``inputs`` as for
     :func:`effort_columns`."""
     if not log.t.size or log.u.ndim != 3 or not any(v.plant.saturation for v in exp.vehicles):
         return NAN, NAN
-    u = time_last(log.u) if u is None else u
+    inputs = inputs or Inputs.of(log.u)
+    u = inputs.u
     limits = [v.vtype.input_limits(p) if v.plant.saturation else None
               for v, p in zip(exp.vehicles, _truth_params(exp))]
     lo = _slots(exp, u.shape[1], [None if b is None else b[0][0] for b in limits])  # NaN: no limit
     hi = _slots(exp, u.shape[1], [None if b is None else b[1][0] for b in limits])
     tol = 1e-9 * (1.0 + np.abs(hi) + np.abs(lo))
-    u_lo, u_hi = extremes(u)
+    u_lo, u_hi = inputs.lo, inputs.hi
     share = np.fmax.reduce(largest_deviation(u_lo, u_hi, (hi + lo) / 2) / ((hi - lo) / 2), axis=None)
     reach = (u_hi >= hi - tol) | (u_lo <= lo + tol)  # inputs that touch a limit at some tick
     if not reach.any():

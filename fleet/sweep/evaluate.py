@@ -165,8 +165,8 @@ def row(unit: Unit, exp: Experiment, metrics: RunMetrics, log, modes: tuple[floa
     for v, peak in zip(exp.vehicles, peaks):
         for j, sig in enumerate(v.vtype.inputs):
             out[f"peak.{v.id}.{sig.name}"] = peak[j]
-    out["saturated"], out["input_use"] = input_use(exp, log, metrics.u)
-    out.update(effort_columns(exp, log, metrics.u))
+    out["saturated"], out["input_use"] = input_use(exp, log, metrics.inputs)
+    out.update(effort_columns(exp, log, metrics.inputs))
     steps = {metric: getattr(metrics.steps, key).tolist() for metric, key in
              (("overshoot", "overshoot_percent"), ("settling", "settling_time"), ("rise", "rise_time"))}
     for i, v in enumerate(exp.vehicles):
