@@ -14,7 +14,8 @@ strategies cycle serial, decentralized, centralized. Every ratio is measured in 
    ``dask worker`` processes on loopback): scenarios/s;
 4. ``fleet tune``'s trials/s on the serial engine against a LocalCluster of 2 workers.
 
-CPU seconds come from getrusage (this process and its children). Usage:
+CPU seconds come from getrusage (this process and its children). The split of a batched sweep's
+cost per run beside its compiled simulation is ``benchmarks/bench_sweep_overhead.py``. Usage:
 ``python benchmarks/bench_sweep.py [--scenarios 24] [--cluster-workers 3] [--batch 6] [--part 1|2|4]``.
 """
 
@@ -42,7 +43,8 @@ from fleet.experiment import load_experiment, resolve_experiment
 from fleet.pipeline import gains, prepare, run_strategy, strategy_report
 from fleet.sweep.batch import Run, simulate_many
 from fleet.sweep.engines import Task, run_tasks
-from fleet.sweep.evaluate import Unit, clear_design_cache, evaluate, prepared, row
+from fleet.report import run_metrics
+from fleet.sweep.evaluate import Unit, clear_design_cache, design_modes, evaluate, prepared, row
 from fleet.sweep.scenarios import apply, base_document
 
 EXPERIMENT = ROOT / "experiments" / "liu2006_elevation_step.yaml"
@@ -122,11 +124,10 @@ def batched_phases(base: dict, us: list[Unit]) -> dict[str, float]:
     clock.mark("design")
     logs = simulate_many(runs)
     clock.mark("simulation")
-    reports = [strategy_report(exp, prep, u.strategy, r.K, r.laws, log)
-               for u, exp, prep, r, log in zip(us, exps, preps, runs, logs)]
+    metrics = [run_metrics(exp, log) for exp, log in zip(exps, logs)]  # a sweep writes no report.json
     clock.mark("report")
-    for u, exp, prep, rep, log in zip(us, exps, preps, reports, logs):
-        row(u, exp, prep, rep, log)
+    for u, exp, prep, m, log in zip(us, exps, preps, metrics, logs):
+        row(u, exp, m, log, design_modes(exp, prep, u.strategy))
     clock.mark("result row")
     return clock.seconds
 
@@ -224,7 +225,8 @@ def main() -> None:
     exp = load_experiment(EXPERIMENT)
     base = base_document(exp)
     us = units(args.scenarios)
-    evaluate(base, str(EXPERIMENT), units(3, seed=98))  # compile / load the kernels once
+    evaluate(base, str(EXPERIMENT), units(3, seed=98))  # compile / load the kernels once: the batch's
+    loop_of_single_runs(base, units(1, seed=97))  # and the single run's (a first call loads them from disk)
     print(f"workload: {EXPERIMENT.name}, {args.scenarios} scenarios (design + 20 s at 1 kHz + report each), "
           f"host {os.cpu_count()} cores, load average {os.getloadavg()[0]:.2f}")
 

@@ -53,8 +53,11 @@ EXPERIMENT = ROOT / "experiments" / "liu2006_elevation_step.yaml"
 SWEEP = ROOT / "experiments" / "sweeps" / "liu2006_heavier_rigs.yaml"
 TARGET = 0.3
 #: evaluate's callees, by part (``_simulate`` minus the compiled loop is the batch's set-up)
+#: (``strategy_report``: the report evaluate wrote before the rows shared fleet.report.run_metrics; kept so
+#: that this file also measures that code, for a before/after in one session)
 PARTS = {"apply": "set-up", "resolve_experiment": "set-up", "prepared": "set-up", "gains": "set-up",
-         "design_modes": "set-up", "_simulate": "set-up", "run_metrics": "report metrics", "row": "row"}
+         "design_modes": "set-up", "_simulate": "set-up", "run_metrics": "report metrics",
+         "strategy_report": "report metrics", "row": "row"}
 ORDER = ("compiled simulation", "set-up", "report metrics", "row", "table", "rest")
 
 
@@ -88,11 +91,11 @@ class Clock:
 def instrumented(clock: Clock):
     """evaluate's callees and the compiled tick loop wrapped by ``clock`` (restored afterwards)."""
     kernels = plant_kernels()
-    saved = {name: getattr(ev, name) for name in PARTS}
+    saved = {name: getattr(ev, name) for name in PARTS if hasattr(ev, name)}
     saved_kernel = kernels.simulate_ticks
     try:
-        for name in PARTS:
-            setattr(ev, name, clock.timed(name, saved[name]))
+        for name, fn in saved.items():
+            setattr(ev, name, clock.timed(name, fn))
         kernels.simulate_ticks = clock.timed("compiled simulation", saved_kernel)
         yield
     finally:
@@ -188,7 +191,7 @@ def main() -> None:
         for name in ORDER:
             print(f"   {name:<22}{1e3 * wall[name] / runs:9.2f}{1e3 * used[name] / runs:9.2f}"
                   f"{used[name] / used['compiled simulation']:17.3f}x")
-        setup = {name: used.get(name, 0.0) for name in PARTS if PARTS[name] == "set-up"}
+        setup = {name: used.get(name, 0.0) for name in PARTS if PARTS[name] == "set-up" and name in used}
         setup["batch (_simulate - compiled)"] = setup.pop("_simulate") - used["compiled simulation"]
         print("   set-up, cpu ms per run: " + ", ".join(f"{k} {1e3 * v / runs:.2f}" for k, v in setup.items()))
         other = {k: sum(d[k] for k in ORDER if k != "compiled simulation") for k, d in (("wall", wall), ("cpu", used))}
