@@ -19,6 +19,8 @@ Each takes the run's inputs in the metrics' layout with their extremes (:class:`
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from ..metrics import Inputs, largest_deviation, mean_square
@@ -42,28 +44,37 @@ def has_noise(exp) -> bool:
     return any(any(s > 0 for s in v.plant.noise.values()) or v.plant.encoder_counts for v in exp.vehicles)
 
 
-def _slots(exp, width: int, values) -> np.ndarray:
-    """(N, width) array of the vehicles' per-input ``values`` (one array of m_i values each, or None:
-    none), NaN-padded."""
-    out = np.full((exp.N, width), np.nan)
-    for i, (v, value) in enumerate(zip(exp.vehicles, values)):
-        if value is not None:
-            out[i, : v.vtype.m] = value
-    return out
+@dataclass
+class TruthInputs:
+    """The truth plants' input trims and saturation limits, (N, m_max) each, NaN-padded (NaN limits:
+    no saturation). The same for every strategy of a scenario."""
+
+    trim: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+
+    @classmethod
+    def of(cls, exp) -> TruthInputs:
+        width = max(v.vtype.m for v in exp.vehicles)
+        out = cls(*(np.full((exp.N, width), np.nan) for _ in range(3)))
+        for i, v in enumerate(exp.vehicles):
+            params = v.vtype.make_params([v.params], [f"fleet[{i}].params"])
+            out.trim[i, : v.vtype.m] = v.vtype.trim(params)[1][0]
+            if v.plant.saturation:
+                lo, hi = v.vtype.input_limits(params)
+                out.lo[i, : v.vtype.m], out.hi[i, : v.vtype.m] = lo[0], hi[0]
+        return out
 
 
-def _truth_params(exp) -> list:
-    return [v.vtype.make_params([v.params], [f"fleet[{i}].params"]) for i, v in enumerate(exp.vehicles)]
-
-
-def effort_columns(exp, log, inputs: Inputs | None = None) -> dict[str, float]:
+def effort_columns(exp, log, inputs: Inputs | None = None, truth: TruthInputs | None = None) -> dict[str, float]:
     """``effort_peak``, ``effort_rms`` and ``noise_rms`` of one run (NaN without logged ticks);
-    ``inputs``: :class:`fleet.metrics.Inputs` of the log when the caller has them."""
+    ``inputs``: :class:`fleet.metrics.Inputs` of the log, ``truth``: :class:`TruthInputs` of ``exp``,
+    when the caller has them."""
     if not log.t.size or log.u.ndim != 3:
         return {"effort_peak": NAN, "effort_rms": NAN, "noise_rms": NAN}
     inputs = inputs or Inputs.of(log.u)
+    trim = (truth or TruthInputs.of(exp)).trim
     u = inputs.u
-    trim = _slots(exp, u.shape[1], [v.vtype.trim(p)[1][0] for v, p in zip(exp.vehicles, _truth_params(exp))])
     valid = ~np.isnan(trim)  # a mixed fleet's padding holds no input
     used = u.reshape(-1, u.shape[-1]) if valid.all() else u[valid]  # (inputs, T)
     centre = trim[valid][:, None]
@@ -73,21 +84,17 @@ def effort_columns(exp, log, inputs: Inputs | None = None) -> dict[str, float]:
             "noise_rms": input_noise_rms(used, int(round(NOISE_WINDOW * exp.run.control_rate)), axis=-1)}
 
 
-def input_use(exp, log, inputs: Inputs | None = None) -> tuple[float, float]:
-    """(``saturated``, ``input_use``) of one run (see the module docstring); ``inputs`` as for
+def input_use(exp, log, inputs: Inputs | None = None, truth: TruthInputs | None = None) -> tuple[float, float]:
+    """(``saturated``, ``input_use``) of one run (see the module docstring); ``inputs``, ``truth`` as for
     :func:`effort_columns`."""
     if not log.t.size or log.u.ndim != 3 or not any(v.plant.saturation for v in exp.vehicles):
         return NAN, NAN
     inputs = inputs or Inputs.of(log.u)
-    u = inputs.u
-    limits = [v.vtype.input_limits(p) if v.plant.saturation else None
-              for v, p in zip(exp.vehicles, _truth_params(exp))]
-    lo = _slots(exp, u.shape[1], [None if b is None else b[0][0] for b in limits])  # NaN: no limit
-    hi = _slots(exp, u.shape[1], [None if b is None else b[1][0] for b in limits])
+    truth = truth or TruthInputs.of(exp)
+    u, lo, hi = inputs.u, truth.lo, truth.hi
     tol = 1e-9 * (1.0 + np.abs(hi) + np.abs(lo))
-    u_lo, u_hi = inputs.lo, inputs.hi
-    share = np.fmax.reduce(largest_deviation(u_lo, u_hi, (hi + lo) / 2) / ((hi - lo) / 2), axis=None)
-    reach = (u_hi >= hi - tol) | (u_lo <= lo + tol)  # inputs that touch a limit at some tick
+    share = np.fmax.reduce(largest_deviation(inputs.lo, inputs.hi, (hi + lo) / 2) / ((hi - lo) / 2), axis=None)
+    reach = (inputs.hi >= hi - tol) | (inputs.lo <= lo + tol)  # inputs that touch a limit at some tick
     if not reach.any():
         return 0.0, float(share)
     top, bottom = (hi - tol)[reach][:, None], (lo + tol)[reach][:, None]

@@ -46,7 +46,7 @@ from ..experiment import OWN, Experiment, ExperimentError, resolve_experiment
 from ..pipeline import Prepared, gains, prepare
 from ..report import RunMetrics, run_metrics
 from .batch import Run, simulate_many
-from .effort import effort_columns, input_use
+from .effort import TruthInputs, effort_columns, input_use
 from .scenarios import apply
 
 NAN = float("nan")
@@ -100,14 +100,14 @@ def evaluate(base: dict, path: str, units: list[Unit], dominant_floor: float = 0
             if key not in scenarios:
                 doc = apply(base, unit.assignments)
                 exp = resolve_experiment(doc, Path(path))
-                scenarios[key] = (exp, prepared(exp, doc))
-            exp, prep = scenarios[key]
+                scenarios[key] = (exp, prepared(exp, doc), TruthInputs.of(exp))
+            exp, prep, truth = scenarios[key]
             K, laws = gains(exp, prep, unit.strategy)
         except (ExperimentError, ValueError, CostOrderingError) as exc:
             rows[j] = {**_head(unit), "status": "invalid", "message": str(exc)}
             continue
-        pending.append((j, exp, prep, Run(exp, K, prep.aug.Ce, prep.aug.De, prep.models, laws)))
-    for (j, exp, prep, run), log in zip(pending, _simulate([p[3] for p in pending])):
+        pending.append((j, exp, prep, truth, Run(exp, K, prep.aug.Ce, prep.aug.De, prep.models, laws)))
+    for (j, exp, prep, truth, _), log in zip(pending, _simulate([p[-1] for p in pending])):
         unit = units[j]
         if isinstance(log, Exception):
             rows[j] = {**_head(unit), "status": "invalid", "message": str(log)}
@@ -115,7 +115,7 @@ def evaluate(base: dict, path: str, units: list[Unit], dominant_floor: float = 0
         design = (id(prep), unit.strategy)
         if design not in modes:
             modes[design] = design_modes(exp, prep, unit.strategy, dominant_floor)
-        rows[j] = row(unit, exp, run_metrics(exp, log), log, modes[design])
+        rows[j] = row(unit, exp, run_metrics(exp, log), log, modes[design], truth)
     return rows  # type: ignore[return-value]
 
 
@@ -148,9 +148,12 @@ def design_modes(exp: Experiment, prep: Prepared, strategy: str, dominant_floor:
     return zeta, tau, design.cost
 
 
-def row(unit: Unit, exp: Experiment, metrics: RunMetrics, log, modes: tuple[float, float, float]) -> dict:
+def row(unit: Unit, exp: Experiment, metrics: RunMetrics, log, modes: tuple[float, float, float],
+        truth: TruthInputs | None = None) -> dict:
     """The flat result row of one run (see the module docstring): ``metrics`` of its log
-    (:func:`fleet.report.run_metrics`), ``modes`` of its design (:func:`design_modes`)."""
+    (:func:`fleet.report.run_metrics`), ``modes`` of its design (:func:`design_modes`), ``truth``:
+    the scenario's :class:`fleet.sweep.effort.TruthInputs` when the caller has them."""
+    truth = truth or TruthInputs.of(exp)
     done = log.status == "completed"
     out = {**_head(unit), "status": log.status, "message": log.message,
            "aborted_at": NAN if done or not log.t.size else float(log.t[-1])}
@@ -165,8 +168,8 @@ def row(unit: Unit, exp: Experiment, metrics: RunMetrics, log, modes: tuple[floa
     for v, peak in zip(exp.vehicles, peaks):
         for j, sig in enumerate(v.vtype.inputs):
             out[f"peak.{v.id}.{sig.name}"] = peak[j]
-    out["saturated"], out["input_use"] = input_use(exp, log, metrics.inputs)
-    out.update(effort_columns(exp, log, metrics.inputs))
+    out["saturated"], out["input_use"] = input_use(exp, log, metrics.inputs, truth)
+    out.update(effort_columns(exp, log, metrics.inputs, truth))
     steps = {metric: getattr(metrics.steps, key).tolist() for metric, key in
              (("overshoot", "overshoot_percent"), ("settling", "settling_time"), ("rise", "rise_time"))}
     for i, v in enumerate(exp.vehicles):
