@@ -157,17 +157,17 @@ def step_responses(t: np.ndarray, y: np.ndarray, c: np.ndarray, t_ref, scale=1.0
 
 
 def _first(t: np.ndarray, hit: np.ndarray) -> np.ndarray:
-    """Time of the first tick with ``hit`` along the last axis; NaN where there is none."""
+    """Time of the first tick with ``hit`` (K, T) of each signal; NaN where there is none."""
     k = np.argmax(hit, axis=-1)
-    return np.where(np.take_along_axis(hit, k[..., None], axis=-1)[..., 0], t[k], np.nan)
+    return np.where(hit[np.arange(hit.shape[0]), k], t[k], np.nan)
 
 
 def first_change(t: np.ndarray, r: np.ndarray, tol: float = 1e-12) -> np.ndarray:
-    """Time in s of the first tick at which each reference ``r`` (..., T) leaves its initial value by
+    """Time in s of the first tick at which each reference ``r`` (p, T) leaves its initial value by
     more than ``tol``; NaN where it never does (or there is no tick)."""
     if t.shape[0] == 0:
         return np.full(r.shape[:-1], np.nan)
-    return _first(t, np.abs(r - r[..., :1]) > tol)
+    return _first(t, np.abs(r - r[:, :1]) > tol)
 
 
 @dataclass
