@@ -67,12 +67,12 @@ def mutant(rng: random.Random, documents: dict) -> tuple[str, str, str]:
 
 
 class Campaign:
-    def __init__(self, out: Path, scale: float, seed: int, jobs: int):
-        self.out, self.rng, self.jobs = out, random.Random(seed), jobs
-        self.counts = {k: max(1, round(v * scale)) for k, v in COUNTS.items()}
+    def __init__(self, out: Path, scale: float, seed: int, jobs: int, kinds: list[str] | None = None):
+        self.out, self.seed, self.jobs = out, seed, jobs
+        self.counts = {k: max(1, round(v * scale)) for k, v in COUNTS.items() if kinds is None or k in kinds}
         self.env = {"PYTHONPATH": str(ROOT), "PATH": os.environ.get("PATH", "/usr/bin:/bin"), "HOME": str(out),
                     "NUMBA_CACHE_DIR": os.environ.get("NUMBA_CACHE_DIR", str(out / "numba"))}
-        self.results: dict[str, list[dict]] = {k: [] for k in COUNTS}
+        self.results: dict[str, list[dict]] = {k: [] for k in self.counts}
 
     def run(self, kind: str, label: str, argv: list[str], ready: str | None = None, timeout: float = LIMIT_S) -> None:
         done = limited_run(argv, self.out, self.env, timeout=timeout, address_space=8 * 1024**3, ready=ready)
@@ -82,28 +82,35 @@ class Campaign:
                                    "rss_mib": round(done.rss / 1024**2), "failure": failure,
                                    "stderr": done.stderr[-1500:] if failure else done.stderr.strip()[-300:]})
 
+    def rng(self, kind: str) -> random.Random:
+        """The draws of one kind: the same cases whichever kinds run (``--only``)."""
+        return random.Random(f"{self.seed}:{kind}")
+
     def cases(self) -> list[tuple]:
         work = self.out / "work"
         work.mkdir(parents=True, exist_ok=True)
         out = []
         experiments = {p.name: shortened(yaml.safe_load(p.read_text()))
                        for p in sorted((ROOT / "experiments").glob("*.yaml"))}
-        for k in range(self.counts["experiment"]):
-            name, where, text = mutant(self.rng, experiments)
+        rng = self.rng("experiment")
+        for k in range(self.counts.get("experiment", 0)):
+            name, where, text = mutant(rng, experiments)
             path = work / f"exp{k:04d}-{name}"
             path.write_text(text)
             out.append(("experiment", f"{name} at {where}", FLEET + ["run", str(path), "--out", str(work / f"exp{k}"),
                                                                        "--quiet"], None))
-        for k in range(self.counts["rig"]):
-            name, where, text = mutant(self.rng, RIGS)
+        rng = self.rng("rig")
+        for k in range(self.counts.get("rig", 0)):
+            name, where, text = mutant(rng, RIGS)
             path = work / f"rig{k:04d}-{name}"
             path.write_text(text)
             out.append(("rig", f"{name} at {where}", FLEET + [
                 "rig", "--id", "heli1", "--vehicle", "tandem3dof", "--fleet", f"campaign{k}", "--rig-config", str(path),
                 "--connect", f"tcp/127.0.0.1:{self.router}", "--connect-timeout", "10"], "heli1: waiting to be armed"))
-        lab = self.lab()
-        for k in range(self.counts["security"]):
-            name, where, text = mutant(self.rng, SECURITY)
+        lab = self.lab() if "security" in self.counts else None
+        rng = self.rng("security")
+        for k in range(self.counts.get("security", 0)):
+            name, where, text = mutant(rng, SECURITY)
             path = lab / f"sec{k:04d}-{name}"
             path.write_text(text)
             out.append(("security", f"{name} at {where}", FLEET + [
@@ -111,14 +118,15 @@ class Campaign:
         sweep_exp = work / "sweep-experiment.yaml"
         sweep_exp.write_text(yaml.safe_dump(shortened(yaml.safe_load(
             (ROOT / "experiments" / "liu2006_elevation_step.yaml").read_text())) | {}))
-        for k in range(self.counts["sweep"]):
-            name, where, text = mutant(self.rng, SWEEPS)
+        rng = self.rng("sweep")
+        for k in range(self.counts.get("sweep", 0)):
+            name, where, text = mutant(rng, SWEEPS)
             path = work / f"sweep{k:04d}-{name}"
             path.write_text(text)
             out.append(("sweep", f"{name} at {where}", FLEET + [
                 "sweep", str(sweep_exp), "--over", str(path), "--out", str(work / f"sweep{k}"), "--engine", "serial",
                 "--no-figures", "--quiet"], None))
-        for label, folder in self.folders(work):
+        for label, folder in (self.folders(work) if "folder" in self.counts else []):
             for command, ready in ((["export", str(folder), "--format", "mcap", "--quiet"], None),
                                    (["report", str(folder), "--quiet"], None),
                                    (["identify", str(folder), "--vehicle", "heli2", "--params", "m_h", "--quiet"], None),
@@ -157,13 +165,13 @@ class Campaign:
             write_npz(folder / "log.npz", members(real / "log.npz"), {"x.npy": (int(gib * 1024**3 / 8 / 54), 3, 18)})
             folders.append((f"zip bomb {gib} GiB", folder))
         folders.append(("valid log of 256 MiB", consistent_bomb(real, work / f"folder-{len(folders)}", 256 * 1024**2)))
-        cases = sorted(NPZ_CASES) + sorted(FILE_CASES)
+        cases, rng = sorted(NPZ_CASES) + sorted(FILE_CASES), self.rng("folder")
         while len(folders) < self.counts["folder"]:
-            case = self.rng.choice(cases)
+            case = rng.choice(cases)
             folder = craft(real, work / f"folder-{len(folders)}", case)
             data = bytearray((folder / "log.npz").read_bytes())
-            for _ in range(self.rng.randint(1, 4)):
-                data[self.rng.randrange(len(data))] = self.rng.randrange(256)
+            for _ in range(rng.randint(1, 4)):
+                data[rng.randrange(len(data))] = rng.randrange(256)
             (folder / "log.npz").write_bytes(bytes(data))
             folders.append((f"{case}, damaged bytes", folder))
         return folders[: self.counts["folder"]]
@@ -177,7 +185,7 @@ class Campaign:
         t0 = time.perf_counter()
         try:
             cases = self.cases()
-            self.rng.shuffle(cases)  # every kind in every part of the run (the totals are written every 100)
+            self.rng("order").shuffle(cases)  # every kind in every part of the run (the totals are written every 100)
             print(f"{len(cases)} commands", flush=True)
             with ThreadPoolExecutor(self.jobs) as pool:
                 for n, _ in enumerate(pool.map(lambda c: self.run(*c), cases), 1):
@@ -215,7 +223,10 @@ if __name__ == "__main__":
     parser.add_argument("--scale", type=float, default=1.0, help="fraction of the default counts (default 1)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--jobs", type=int, default=2, help="commands at a time (default 2)")
+    parser.add_argument("--only", nargs="+", choices=sorted(COUNTS), metavar="KIND",
+                        help=f"run these kinds only ({', '.join(COUNTS)}; default all): each kind draws the same "
+                             "cases whichever others run, so one kind can be rerun alone")
     args = parser.parse_args()
     args.out.mkdir(parents=True, exist_ok=True)
     signal.signal(signal.SIGTERM, signal.default_int_handler)  # SIGTERM stops it like Ctrl-C: the router ends too
-    sys.exit(Campaign(args.out.resolve(), args.scale, args.seed, args.jobs).main())
+    sys.exit(Campaign(args.out.resolve(), args.scale, args.seed, args.jobs, args.only).main())
