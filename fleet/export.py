@@ -7,9 +7,11 @@ jitter s; deadline miss 0/1). The layouts are listed in docs/dashboard-export-re
 
 * **mcap** -- one channel per vehicle and array (``/heli1/z``, ``/heli1/x``, ..., ``/reference``,
   ``/heli1/timing``), JSON messages ``{"t", "tick", <label>: value, ...}`` (non-finite values
-  as ``null``) with a JSON Schema per channel naming the unit of every field; log time = the
-  bus run's start (``bus/run.json``, 0 for simulations) + ``t``. A metadata record ``helilab``
-  holds the log's meta and the report.
+  as ``null``, numbers padded with spaces to their field's width in a block) with a JSON Schema per
+  channel naming the unit of every field; log time = the bus run's start (``bus/run.json``, 0 for
+  simulations) + ``t``. A metadata record ``helilab`` holds the log's meta and the report. Written
+  a block of ticks at a time by :class:`fleet.mcap_bulk.BulkMcapWriter` (numpy, not a Python call
+  per message).
 * **mat** -- the arrays under their ``log.npz`` names and shapes (``t`` as a T x 1 column),
   ``units`` (struct of cell arrays shaped like each array's vehicle x column axes), ``labels``
   (vehicles, outputs, states, inputs), ``meta`` (JSON text) and for bus runs ``latency``,
@@ -163,37 +165,22 @@ def json_schema(topic: str, names: list[str], units: list[str]) -> dict:
 
 
 def write_mcap(run: RunFolder, path: Path, progress: bool = False) -> None:
-    from mcap.writer import Writer
-
+    from .mcap_bulk import BulkMcapWriter
     from .output import package_version
 
     t0_ns = int(round((run.start_wall or 0.0) * 1e9))
     t = run.arrays["t"]
     with open(path, "wb") as f:
-        writer = Writer(f)
-        writer.start(profile="", library=f"helilab {package_version()}")
-        channels = []
-        for topic, names, units, values in mcap_channels(run):
-            schema = writer.register_schema(name=f"helilab{topic.replace('/', '.')}", encoding="jsonschema",
-                                            data=json.dumps(json_schema(topic, names, units)).encode())
-            cid = writer.register_channel(topic=topic, message_encoding="json", schema_id=schema,
-                                          metadata={"units": json.dumps(dict(zip(names, units)))})
-            channels.append((cid, names, values))
+        writer = BulkMcapWriter(f, library=f"helilab {package_version()}")
+        channels = mcap_channels(run)
+        for topic, names, units, _ in channels:
+            writer.channel(topic, f"helilab{topic.replace('/', '.')}", json.dumps(json_schema(topic, names, units)).encode(),
+                           names, metadata={"units": json.dumps(dict(zip(names, units)))})
         with bar(total=t.size, desc="mcap", unit="tick", disable=not progress, delay=1.0, leave=False) as shown:
-            starts = _blocks(t.size, sum(values.shape[1] for _, _, values in channels))
-            for first in starts:  # Python lists of one block at a time
-                times = t[first:first + starts.step].tolist()
-                blocks = [(cid, names, values[first:first + starts.step].tolist()) for cid, names, values in channels]
-                for j, time in enumerate(times):
-                    k, stamp = first + j, t0_ns + int(round(time * 1e9))
-                    for cid, names, rows in blocks:
-                        msg = {"t": time, "tick": k, **{n: _finite(v) for n, v in zip(names, rows[j])}}
-                        writer.add_message(cid, log_time=stamp, publish_time=stamp, sequence=k,
-                                           data=json.dumps(msg, allow_nan=False).encode())
-                shown.update(len(times))
+            starts = _blocks(t.size, sum(2 + values.shape[1] for *_, values in channels))
+            for first in starts:
+                end = first + starts.step
+                writer.add_block(t[first:end], first, t0_ns, [values[first:end] for *_, values in channels])
+                shown.update(t[first:end].size)
         writer.add_metadata("helilab", {"meta": json.dumps(run.meta), "report": json.dumps(run.report)})
         writer.finish()
-
-
-def _finite(v: float) -> float | None:
-    return v if np.isfinite(v) else None
