@@ -43,6 +43,21 @@ class ReplayError(RuntimeError):
     """The replay cannot start; the message says why (e.g. live rigs on the fleet)."""
 
 
+#: longest step between two logged ticks, in control periods (a recorded run steps by one period)
+MAX_STEP_PERIODS = 10
+
+
+def log_seconds(run: RunFolder, rate: float) -> float:
+    """Seconds of log time a pass covers; :class:`ReplayError` for a time axis no run records (a step
+    between ticks longer than :data:`MAX_STEP_PERIODS` control periods), which would stall the replay."""
+    steps = np.diff(run.arrays["t"])
+    if steps.size and steps.max() > MAX_STEP_PERIODS / rate:
+        k = int(steps.argmax())
+        raise ReplayError(f"{run.path / 'log.npz'}: t jumps by {steps[k]:g} s from tick {k} to {k + 1}, more than "
+                          f"{MAX_STEP_PERIODS} control periods of {1 / rate:g} s: not the time axis of a recorded run")
+    return float(run.arrays["t"][-1] - run.arrays["t"][0]) if steps.size else 0.0
+
+
 class Replay:
     """The publishers of one replay (use :func:`replay`)."""
 
@@ -95,7 +110,8 @@ class Replay:
                 due = start + (t[k] - t[0]) / speed
                 left = due - time.time()
                 if left > 0:
-                    time.sleep(left)
+                    stop.wait(min(left, 1.0))  # a stop (SIGINT, SIGTERM) is seen within 1 s, whatever the speed
+                    continue
                 t_sim = float(t[k])
                 for i in range(N):
                     n, m = widths[i]
@@ -146,6 +162,7 @@ def replay(directory: str | Path, connect: Sequence[str], speed: float = 1.0, fl
     with ``loop``, again and again. Returns the number of ticks sent in the last pass."""
     run = read_run(directory)
     fleet = check_name(fleet or run.meta.get("experiment", ""), "fleet name")
+    seconds = log_seconds(run, run.control_rate) / speed
     stop = threading.Event()
     previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
     session = open_client(list(connect), timeout=30.0, security=security, lowlatency=lowlatency)
@@ -160,7 +177,7 @@ def replay(directory: str | Path, connect: Sequence[str], speed: float = 1.0, fl
         player = Replay(session, run, fleet)
         try:
             print(f"fleet replay: {run.path} on fleet {fleet} ({run.ticks} ticks at {player.rate:g} Hz, "
-                  f"speed {speed:g})", flush=True)
+                  f"speed {speed:g}: {seconds:,.1f} s a pass)", flush=True)
             while True:
                 sent = player.play(speed, stop, progress)
                 if not loop or stop.is_set():
