@@ -3,12 +3,15 @@ rig configurations (``fleet rig``), lab security files (``fleet router``), sweep
 (``fleet sweep``) and crafted run folders (``fleet export``, ``report``, ``identify``, ``replay``,
 ``dashboard DIR``), each command in its own subprocess under RLIMIT_AS, killed after 30 s.
 
-Passes when no command shows a traceback, runs longer than 30 s (a service that printed its
-ready line counts as started, and is stopped) or peaks above 2 GiB resident (ru_maxrss of the
-child). Prints the totals per kind and writes them with every failure to ``--out``/campaign.json.
+Passes when no command shows a traceback, runs longer than 30 s or peaks above 2 GiB resident
+(ru_maxrss of the child). A service that printed its ready line, and a replay whose progress bar
+shows published ticks (a replay lasts as long as its log asks), count as started: they are stopped
+with SIGTERM and must end within 10 s. Prints the totals per kind and writes them with every
+failure to ``--out``/campaign.json.
 
     python scripts/input_campaign.py --out /tmp/campaign            # 1000/300/300/300/100
     python scripts/input_campaign.py --out /tmp/campaign --scale 0.05   # a quick look
+    python scripts/input_campaign.py --out /tmp/campaign --only folder  # one kind (the same cases)
 
 The mutations are those of the fuzz targets (tests/test_config_fuzz.py, tests/test_fuzz_inputs.py,
 tests/crafted_runs.py), drawn with ``random.Random(seed)``.
@@ -20,6 +23,7 @@ import argparse
 import json
 import os
 import random
+import re
 import signal
 import socket
 import sys
@@ -37,6 +41,9 @@ from test_fuzz_inputs import RIGS, SECURITY, SWEEPS  # noqa: E402
 
 LIMIT_S, LIMIT_RSS = 30.0, 2 * 1024**3
 COUNTS = {"experiment": 1000, "rig": 300, "security": 300, "sweep": 300, "folder": 100}
+#: a replay lasts as long as its log asks (at --speed 100, a valid 1 GiB log still takes minutes): it passes
+#: once its progress bar shows published ticks (and is then stopped), or when it ends by itself in time
+REPLAYING = re.compile(r"\| *[1-9][0-9]*/[0-9]+ \[")
 FLEET = [sys.executable, "-m", "fleet.cli"]
 
 
@@ -130,8 +137,8 @@ class Campaign:
             for command, ready in ((["export", str(folder), "--format", "mcap", "--quiet"], None),
                                    (["report", str(folder), "--quiet"], None),
                                    (["identify", str(folder), "--vehicle", "heli2", "--params", "m_h", "--quiet"], None),
-                                   (["replay", str(folder), "--speed", "100", "--quiet", "--fleet", f"replay{free_port()}",
-                                     "--connect", f"tcp/127.0.0.1:{self.router}"], None),
+                                   (["replay", str(folder), "--speed", "100", "--fleet", f"replay{free_port()}",
+                                     "--connect", f"tcp/127.0.0.1:{self.router}"], REPLAYING),
                                    (["dashboard", str(folder), "--listen", f"127.0.0.1:{free_port()}"],
                                     "fleet dashboard: http")):
                 out.append(("folder", f"{label}: {command[0]}", FLEET + command, ready))

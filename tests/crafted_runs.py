@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import io
 import json
+import re
 import shutil
 import zipfile
 from pathlib import Path
@@ -194,10 +195,11 @@ class Outcome:
 
 
 def limited_run(argv: list[str], cwd: Path, env: dict, timeout: float = 30.0, address_space: int = 6 * 1024**3,
-                ready: str | None = None) -> Outcome:
+                ready: str | re.Pattern | None = None) -> Outcome:
     """Run ``argv`` with RLIMIT_AS ``address_space`` bytes, killed (by its pid) after ``timeout`` s or,
-    when ``ready`` is given, once that text shows on stdout or stderr (a server that started: success).
-    Peak RSS from the child's own rusage (os.wait4)."""
+    when ``ready`` is given, once that text (or a match of that pattern) shows on stdout or stderr (a
+    server that started, a long command that shows progress: success). Peak RSS from the child's own
+    rusage (os.wait4)."""
     import os
     import resource
     import signal
@@ -217,11 +219,19 @@ def limited_run(argv: list[str], cwd: Path, env: dict, timeout: float = 30.0, ad
             pid, status, usage = os.wait4(proc.pid, os.WNOHANG)
             if pid:
                 break
-            seen = ready is not None and any(ready in (f.seek(0) or f.read()) for f in (out, err))
+            seen = ready is not None and any(ready.search(text) if isinstance(ready, re.Pattern) else ready in text
+                                             for text in (f.seek(0) or f.read() for f in (out, err)))
             if seen or time.perf_counter() - t0 > timeout:
                 killed = not seen
                 os.killpg(proc.pid, signal.SIGKILL if killed else signal.SIGTERM)
-                pid, status, usage = os.wait4(proc.pid, 0)
+                stopping = time.perf_counter() + 10.0  # a started command must end within 10 s of SIGTERM
+                while not (pid := os.wait4(proc.pid, os.WNOHANG))[0] and time.perf_counter() < stopping:
+                    time.sleep(0.05)
+                if not pid[0]:
+                    killed = True
+                    os.killpg(proc.pid, signal.SIGKILL)
+                    pid = os.wait4(proc.pid, 0)
+                pid, status, usage = pid
                 break
             time.sleep(0.05)
         proc.returncode = os.waitstatus_to_exitcode(status)
