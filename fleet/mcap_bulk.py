@@ -3,16 +3,18 @@
 The mcap library's :class:`mcap.writer.Writer` spends several microseconds of Python on every
 message; a large log has tens of millions of them (16 channels per tick for three vehicles). Here
 a block of ticks becomes its message records with numpy: the numbers are formatted by orjson
-(shortest text that reads back as the same float64, non-finite values as ``null``), then the JSON
-keys and the records' headers are scattered around them. The file's other records (header,
+(shortest text that reads back as the same float64, non-finite values as ``null``), each followed
+by spaces up to the widest text of its field in the block (JSON whitespace: every message of a
+channel has one length per block), and placed with the JSON keys and the records' headers into one
+row of bytes per tick. The file's other records (header,
 schemas, channels, chunks, message indexes, statistics, metadata and the summary section) are the
 mcap library's own (:mod:`mcap.records`), laid out as its writer lays them out: chunks of about
 1 MiB compressed with zstd (CRC of the uncompressed records), each followed by the message index
 of every channel in it, the summary repeating schemas and channels, with statistics, chunk and
 metadata indexes and summary offsets.
 
-Every message of a block is ``{"t": <t>, "tick": <k>, "<name>": <value>, ...}`` (``json.dumps``'s
-separators), log and publish time ``t0_ns + round(t * 1e9)`` ns, sequence = tick.
+Every message is ``{"t": <t>, "tick": <k>, "<name>": <value>, ...}`` (``json.dumps``'s separators,
+``tick`` an integer), log and publish time ``t0_ns + round(t * 1e9)`` ns, sequence = tick.
 """
 
 from __future__ import annotations
@@ -59,6 +61,17 @@ def _numbers(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return padded.reshape(*values.shape, width), lengths.reshape(values.shape).max(axis=0)
 
 
+def _columns(floats: tuple[np.ndarray, np.ndarray], ticks: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """The number texts (n, k + 2, w) and widths of the columns t, tick (an integer), then the fields,
+    from :func:`_numbers` of (t, fields) and of the ticks."""
+    (ftext, fwidths), (ttext, twidths) = floats, ticks
+    out = np.full((ftext.shape[0], ftext.shape[1] + 1, max(ftext.shape[2], ttext.shape[2])), ord(" "), np.uint8)
+    out[:, :1, :ftext.shape[2]] = ftext[:, :1]
+    out[:, 1:2, :ttext.shape[2]] = ttext
+    out[:, 2:, :ftext.shape[2]] = ftext[:, 1:]
+    return out, np.concatenate([fwidths[:1], twidths, fwidths[1:]])
+
+
 class BulkMcapWriter:
     """MCAP writer of JSON number messages (see the module docstring): :meth:`channel` for each
     channel, :meth:`add_block` for each block of ticks (in time order), :meth:`finish`."""
@@ -101,7 +114,7 @@ class BulkMcapWriter:
             return
         ticks = np.arange(first_tick, first_tick + n, dtype=np.int64)
         stamps = t0_ns + np.rint(t * 1e9).astype(np.int64)
-        numbers, widths = _numbers(np.column_stack([t, ticks, *values]))  # columns: t, tick, then the fields
+        numbers, widths = _columns(_numbers(np.column_stack([t, *values])), _numbers(ticks[:, None]))
         # one row of bytes per tick: the records of every channel, numbers at fixed places (the message text
         # has fixed width in the block: JSON allows spaces between a number and the next comma)
         template, dst, src, heads = bytearray(), [], [], []

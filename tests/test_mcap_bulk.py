@@ -52,7 +52,7 @@ def bulk_file(t: np.ndarray, t0_ns: int, values: list[np.ndarray], block: int) -
 
 def messages(data: bytes, log_time_order: bool = False) -> list[tuple]:
     reader = make_reader(io.BytesIO(data), validate_crcs=True)
-    return [(channel.topic, m.log_time, m.publish_time, m.sequence, json.loads(m.data))
+    return [(channel.topic, m.log_time, m.publish_time, m.sequence, json.dumps(json.loads(m.data)))  # types too
             for _, channel, m in reader.iter_messages(log_time_order=log_time_order)]
 
 
@@ -86,7 +86,7 @@ def test_many_chunks_each_indexed():
         assert index.uncompressed_size < CHUNK_BYTES + 1024 and set(index.message_index_offsets) == {1, 2, 3}
     got = messages(data, log_time_order=True)
     assert [m[3] for m in got[::3]] == list(range(n))
-    np.testing.assert_array_equal([m[4]["x"] for m in got if m[0] == "/c1"], values[1][:, 2])
+    np.testing.assert_array_equal([json.loads(m[4])["x"] for m in got if m[0] == "/c1"], values[1][:, 2])
     topics = make_reader(io.BytesIO(data)).iter_messages(topics=["/c2"], starting_at=int(40e9), ending_before=int(41e9))
     assert [m.sequence for _, _, m in topics] == list(range(20_000, 20_500))
 
