@@ -9,16 +9,23 @@ in display units (degrees for angles, metres for lengths) and are deviations fro
   the last), then smoothed with a Gaussian of standard deviation ``smoothing`` seconds so the
   commanded path has continuous derivatives (flyable).
 * ``prbs``, ``multisine``: excitation signals for identification flights (:mod:`fleet.excitation`).
+
+:func:`sampled` is an experiment's reference on its control ticks: what the simulator, the agents, the
+recorder and the checks of ``fleet run`` all fly and log.
 """
 
 from __future__ import annotations
 
 import math
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .excitation import excitation_values, is_excitation
 from .units import display_factor
+
+if TYPE_CHECKING:
+    from .experiment import Experiment
 
 
 def segment_values(segment: dict, t: np.ndarray, Ts: float) -> np.ndarray:
@@ -55,3 +62,18 @@ def reference_signal(reference: dict[str, list[dict]], channels: tuple[str, ...]
         for segment in reference.get(name, []):
             r[:, k] += segment_values(segment, t, Ts) / factor
     return r
+
+
+def sampled(exp: "Experiment", stride: int = 1) -> np.ndarray:
+    """The experiment's reference at the control ticks k = 0, stride, 2 stride, ... < ``run.ticks``
+    (t = k / ``run.control_rate``), shape (rows, p), SI deviations from trim in the units of the leader's
+    outputs (radians for angles).
+
+    Always the whole run's grid: smoothed waypoints are filtered over the samples taken, so a shorter
+    log takes the first rows of this (``sampled(exp)[:kept]``), never a shorter grid. ``stride`` > 1
+    thins the grid (the smoothing's width stays in seconds).
+    """
+    Ts = exp.control_period
+    t = np.arange(0, exp.run.ticks, stride) * Ts
+    return reference_signal(exp.reference, exp.channels, [s.unit for s in exp.vehicles[0].vtype.outputs], t,
+                            Ts * stride)

@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from .experiment import Experiment, ExperimentError
-from .reference import reference_signal
+from .reference import sampled
 from .units import display_factor
 
 #: most reference samples the envelope check evaluates (the run's ticks, thinned)
@@ -73,8 +73,7 @@ def envelope_warnings(exp: Experiment) -> list[tuple[str, str]]:
     ticks = exp.run.ticks
     stride = max(1, -(-ticks // MAX_SAMPLES))
     t = np.arange(0, ticks, stride) * exp.control_period
-    leader = exp.vehicles[0].vtype
-    r = reference_signal(exp.reference, exp.channels, [s.unit for s in leader.outputs], t, exp.control_period * stride)
+    r = sampled(exp, stride)
     N, p = exp.N, len(exp.channels)
     Gr, Gz = Topology.from_edges(N, exp.edges, unit_sum=False).command_matrices(p)
     try:

@@ -375,7 +375,7 @@ def test_violin_lines_take_their_strategy_colour(tmp_path):
 def test_a_run_interrupted_before_its_first_tick_still_gets_its_figure(step):
     """A bus run stopped before tick 0 has a log of 0 rows: its figure is drawn (limits included), not a
     numpy error on an empty array."""
-    from fleet.sim.runner import empty_log
+    from fleet.sim.harness import empty_log
 
     exp, _ = step
     fig = build_run_figure(exp, "serial", empty_log(exp, "interrupted before tick 0", "nothing was flown"))

@@ -30,7 +30,7 @@ import zenoh
 from ..controllers import own_controllers
 from ..experiment import OWN, ExperimentError, resolve_experiment
 from ..pipeline import prepare
-from ..reference import reference_signal
+from ..reference import sampled
 from ..sim.build import Layout, build_controller, build_plant
 from ..sim.dispatch import plant_kernels
 from ..sim.kernels import control_workspace
@@ -187,9 +187,7 @@ class ControllerHost(BusNode):
         self.host_tuning = config.get("host_tuning", True)  # fleet.bus.hosttuning.HostSettings, as JSON
         self.Ts = exp.control_period
         self.ticks = exp.run.ticks
-        t = np.arange(self.ticks) * self.Ts
-        self.R = reference_signal(exp.reference, exp.channels, [s.unit for s in exp.vehicles[0].vtype.outputs],
-                                  t, self.Ts)
+        self.R = sampled(exp)
         n_total, m_total = int(layout.xoff[-1]), int(layout.uoff[-1])
         self.Y = np.zeros(n_total)
         self.xi = np.zeros(exp.N * self.p)

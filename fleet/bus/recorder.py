@@ -31,7 +31,7 @@ import numpy as np
 import zenoh
 
 from ..experiment import Experiment
-from ..reference import reference_signal
+from ..reference import sampled
 from ..runlog import RunLog
 from .events import EventError, read_event
 from .keys import vehicle_key
@@ -215,8 +215,7 @@ class TruthTable:
         kept = self.progress()
         Ts = exp.control_period
         t = np.arange(kept) * Ts
-        r = reference_signal(exp.reference, exp.channels, [s.unit for s in exp.vehicles[0].vtype.outputs],
-                             np.arange(self.ticks) * Ts, Ts)[:kept]
+        r = sampled(exp)[:kept]
         p = self.c.shape[2]
         z = np.empty((kept, exp.N, p))
         for i, v in enumerate(exp.vehicles):

@@ -80,7 +80,7 @@ def write_unflown(exp, strategy: str, out: Path, guard: Interrupts, when: str) -
     """Write report.json and log.npz of a run interrupted before its first tick (nothing flown), say so on
     stderr; the report."""
     from ..report import tracking_report
-    from ..sim.runner import empty_log
+    from ..sim.harness import empty_log
 
     guard.writing()
     log = empty_log(exp, "interrupted before tick 0", f"SIGINT or SIGTERM {when}: nothing was flown")

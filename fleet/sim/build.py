@@ -18,6 +18,7 @@ from ..limits import input_limits
 from ..units import display_factor
 from .dispatch import kernel_codes
 from .kernels import Controller, Plant
+from .stacking import Extent
 from .tick import Sensing
 
 
@@ -27,6 +28,13 @@ def _csr_fields(prefix: str, M: np.ndarray) -> dict[str, np.ndarray]:
     A.eliminate_zeros()
     return {f"{prefix}_ptr": A.indptr.astype(np.int64), f"{prefix}_idx": A.indices.astype(np.int64),
             f"{prefix}_val": A.data.astype(float)}
+
+
+def extent(exp: Experiment) -> Extent:
+    """The sizes of the experiment's index spaces (:class:`fleet.sim.stacking.Extent`: states, augmented
+    states, vehicles, outputs, reference channels), by which a stacked record shifts the next fleet's."""
+    layout = exp.layout
+    return Extent(x=int(layout.xoff[-1]), aug=int(layout.aoff[-1]), vehicle=exp.N, z=exp.N * layout.p, r=layout.p)
 
 
 def sub_fleet(exp: Experiment, indices: list[int]) -> Experiment:

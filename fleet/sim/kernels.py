@@ -8,7 +8,9 @@ Data layout (flat arrays over the whole fleet):
 
 * plant state ``S = [x_1, ..., x_N, ua_1, ..., ua_N]``: vehicle states followed by the
   actuator-lag states (the input actually applied, one per input; unused when tau = 0);
-* ``Plant`` and ``Controller`` are namedtuples of arrays (see :mod:`fleet.sim.build`).
+* ``Plant``, ``Sensor`` and ``Controller`` are namedtuples of arrays (built by :mod:`fleet.sim.build`); each
+  field is declared with its stacking rule (:mod:`fleet.sim.stacking`: how a batch of fleets becomes one
+  fleet), so a new field is one line here, rule included.
 
 Vehicle dynamics are dispatched on an integer code: code 0 is the linear design model
 (:data:`LINEAR`, written out in ``fleet_deriv``), the others call the registered vehicle types' own ``rhs`` kernels; the
@@ -22,56 +24,62 @@ here.
 from __future__ import annotations
 
 import math
-from collections import namedtuple
 
 import numba
 import numpy as np
 
-Plant = namedtuple("Plant", [
-    "code",        # (N,) int64 dynamics code
-    "xoff",        # (N+1,) int64 offsets of each vehicle's states in x
-    "uoff",        # (N+1,) int64 offsets of each vehicle's inputs in u
-    "P",           # (N, max params) parameter rows
-    "Alin", "Blin",  # (N, nmax, nmax), (N, nmax, mmax) linear model (code 0)
-    "x0", "u0",    # (n_total,), (m_total,) trim
-    "tau",         # (m_total,) actuator lag time constants, s (0 = none)
-    "fric",        # (N, 5): pos index, vel index (global, -1 = none), static, coulomb (rad/s^2), viscous (1/s)
-    "lo", "hi",    # (m_total,) the actuators' own limits (+-inf with plant.saturation off)
+from .stacking import CONCAT, OFFSETS, PADDED, SAME, Concat, Index, record
+
+Plant = record("Plant", [
+    ("code", CONCAT),         # (N,) int64 dynamics code
+    ("xoff", OFFSETS),        # (N+1,) int64 offsets of each vehicle's states in x
+    ("uoff", OFFSETS),        # (N+1,) int64 offsets of each vehicle's inputs in u
+    ("P", PADDED),            # (N, max params) parameter rows
+    ("Alin", PADDED),         # (N, nmax, nmax) linear model (code 0): A ...
+    ("Blin", PADDED),         # (N, nmax, mmax) ... and B
+    ("x0", CONCAT),           # (n_total,) trim states
+    ("u0", CONCAT),           # (m_total,) trim inputs
+    ("tau", CONCAT),          # (m_total,) actuator lag time constants, s (0 = none)
+    # (N, 5): pos index, vel index (global, -1 = none), static, coulomb (rad/s^2), viscous (1/s)
+    ("fric", Index("x", columns=slice(0, 2))),
+    ("lo", CONCAT),           # (m_total,) the actuators' own limits (+-inf with plant.saturation off) ...
+    ("hi", CONCAT),           # ... upper
 ])
 
-Sensor = namedtuple("Sensor", [
-    "qstep",       # (n,) encoder step of each state, rad (0 = not quantised)
-    "diff_rate",   # (k,) int64 states measured as backward differences (plant.rates: difference) ...
-    "diff_of",     # (k,) int64 ... of these states (the rest: truth + noise)
-    "Ts",          # float, control period, s (the differences' time step)
-    "ybuf",        # (depth, n) ring of measurements: the transport delay is depth - 1 ticks
-    "head",        # (1,) int64 ring row of this tick's measurement (mutable)
-    "last",        # (n,) the previous tick's undelayed measurement of the diff_of states (mutable)
+Sensor = record("Sensor", [
+    ("qstep", CONCAT),        # (n,) encoder step of each state, rad (0 = not quantised)
+    ("diff_rate", Index("x")),  # (k,) int64 states measured as backward differences (plant.rates: difference) ...
+    ("diff_of", Index("x")),  # (k,) int64 ... of these states (the rest: truth + noise)
+    ("Ts", SAME),             # float, control period, s (the differences' time step)
+    ("ybuf", Concat(axis=1)),  # (depth, n) ring of measurements: the transport delay is depth - 1 ticks
+    ("head", SAME),           # (1,) int64 ring row of this tick's measurement (mutable)
+    ("last", CONCAT),         # (n,) the previous tick's undelayed measurement of the diff_of states (mutable)
 ])
 
-Controller = namedtuple("Controller", [
-    "k_ptr", "k_idx", "k_val",      # CSR of K (m_total x n_aug), u = u0 - K xa
-    "ce_ptr", "ce_idx", "ce_val",   # CSR of Ce (N p x n_aug): errors e = Ce xa + De r
-    "de_ptr", "de_idx", "de_val",   # CSR of De (N p x p)
-    "zidx",        # (N p,) global state index of every performance output
-    "aug_of_x",    # (n_total,) index in xa of each plant state
-    "aug_of_xi",   # (N p,) index in xa of each integral state
-    "owner_u",     # (m_total,) vehicle of each input
-    "owner_z",     # (N p,) vehicle of each output / integral state
-    "x0", "u0", "lo", "hi",
-    "f_ptr", "f_idx", "f_val",      # CSR of F (m_total x N p): command feedforward, u += F c
-    "law",         # (N,) int64 control-law kernel: LAW_MATRIX (none), else fleet.laws.law_codes()
-    "law_par",     # (N, fleet.laws.law_params_width()) parameters of the law (its own columns)
-    "law_state",   # (N,) mutable state of the law (Dzul: the estimate theta of the hover collective)
-    "u_step",      # (m_total,) command resolution, e.g. 1 us for servo pulse widths (0 = continuous)
+Controller = record("Controller", [
+    ("k_ptr", OFFSETS), ("k_idx", Index("aug")), ("k_val", CONCAT),    # CSR of K (m_total x n_aug), u = u0 - K xa
+    ("ce_ptr", OFFSETS), ("ce_idx", Index("aug")), ("ce_val", CONCAT),  # CSR of Ce (N p x n_aug): e = Ce xa + De r
+    ("de_ptr", OFFSETS), ("de_idx", Index("r")), ("de_val", CONCAT),    # CSR of De (N p x p)
+    ("zidx", Index("x")),      # (N p,) global state index of every performance output
+    ("aug_of_x", Index("aug")),  # (n_total,) index in xa of each plant state
+    ("aug_of_xi", Index("aug")),  # (N p,) index in xa of each integral state
+    ("owner_u", Index("vehicle")),  # (m_total,) vehicle of each input
+    ("owner_z", Index("vehicle")),  # (N p,) vehicle of each output / integral state
+    ("x0", CONCAT), ("u0", CONCAT),  # (n_total,), (m_total,) the design model's trim
+    ("lo", CONCAT), ("hi", CONCAT),  # (m_total,) the controller's input limits (fleet.limits.input_limits)
+    ("f_ptr", OFFSETS), ("f_idx", Index("z")), ("f_val", CONCAT),  # CSR of F (m_total x N p): feedforward, u += F c
+    ("law", CONCAT),           # (N,) int64 control-law kernel: LAW_MATRIX (none), else fleet.laws.law_codes()
+    ("law_par", CONCAT),       # (N, fleet.laws.law_params_width()) parameters of the law (its own columns)
+    ("law_state", CONCAT),     # (N,) mutable state of the law (Dzul: the estimate theta of the hover collective)
+    ("u_step", CONCAT),        # (m_total,) command resolution, e.g. 1 us for servo pulse widths (0 = continuous)
     # steady-state Kalman filters (fleet.estimator, designs.estimation), per vehicle, deviations from trim:
-    "est_on",      # (N,) bool: the vehicle's controller feeds back its estimate instead of Y
-    "est_xoff", "est_uoff",  # (N+1,) int64 offsets of each vehicle's states / inputs
-    "est_Ad", "est_Bd",      # (N, nmax, nmax), (N, nmax, mmax) ZOH design model at the control period
-    "est_M",       # (N, nmax, ymax) measurement-update gain
-    "est_meas",    # (N, ymax) int64 measured states (vehicle-local indices)
-    "est_ny",      # (N,) int64 number of measured states
-    "est_x",       # (n_total,) mutable a priori estimate xh[k|k-1]
+    ("est_on", CONCAT),        # (N,) bool: the vehicle's controller feeds back its estimate instead of Y
+    ("est_xoff", OFFSETS), ("est_uoff", OFFSETS),  # (N+1,) int64 offsets of each vehicle's states / inputs
+    ("est_Ad", PADDED), ("est_Bd", PADDED),  # (N, nmax, nmax), (N, nmax, mmax) ZOH design model at the period
+    ("est_M", PADDED),         # (N, nmax, ymax) measurement-update gain
+    ("est_meas", PADDED),      # (N, ymax) int64 measured states (vehicle-local indices)
+    ("est_ny", CONCAT),        # (N,) int64 number of measured states
+    ("est_x", CONCAT),         # (n_total,) mutable a priori estimate xh[k|k-1]
 ])
 
 #: Plant.code of a vehicle flown as its linear design model, x' = A (x - x0) + B (u - u0) (written out in

@@ -58,8 +58,8 @@ class Sensing:
         """A fresh sensor for the plant state S (the ring filled with its noise-free measurement)."""
         n = self.qstep.shape[0]
         rates = np.flatnonzero(self.rate_of >= 0).astype(np.int64)
-        sensor = Sensor(self.qstep, rates, self.rate_of[rates].astype(np.int64), float(Ts),
-                        np.empty((self.delay + 1, n)), np.zeros(1, dtype=np.int64), np.empty(n))
+        sensor = Sensor(qstep=self.qstep, diff_rate=rates, diff_of=self.rate_of[rates].astype(np.int64), Ts=float(Ts),
+                        ybuf=np.empty((self.delay + 1, n)), head=np.zeros(1, dtype=np.int64), last=np.empty(n))
         sensor_reset(sensor, S)
         return sensor
 
