@@ -116,11 +116,10 @@ def test_simulated_rigs_composed_tick_by_tick_equal_the_simulation(tmp_path):
     drivers = [SimDriver(exp, i, prep.models[i]) for i in range(exp.N)]
     for d in drivers:
         d.open()
-    from fleet.reference import reference_signal
+    from fleet.reference import sampled
 
     Ts = exp.control_period
-    R = reference_signal(exp.reference, exp.channels, [s.unit for s in exp.vehicles[0].vtype.outputs],
-                         np.arange(exp.run.ticks) * Ts, Ts)
+    R = sampled(exp)
     nz = exp.N * layout.p
     xi, xi_before = np.zeros(nz), np.empty(nz)
     u, z, c = np.empty(int(layout.uoff[-1])), np.empty(nz), np.empty(nz)

@@ -133,3 +133,31 @@ def test_scenarios_that_change_only_the_truth_share_one_design_per_process(tmp_p
         fresh = ev.evaluate(base, str(ELEVATION), [unit])[0]
         assert fresh.keys() == shared.keys()
         assert all(fresh[k] == shared[k] or (fresh[k] != fresh[k] and shared[k] != shared[k]) for k in fresh)
+
+
+def test_runs_from_rest_stack_with_the_others_and_fly_again_after_a_divergence():
+    # two runs take off from rest; the 10 deg step runs away (0.1 rad limit), so the other two are
+    # prepared (their take-off flown) and stacked again: every log is its single run's, take-off included
+    cases = [(10.0, "rest", None), (2.0, "rest", None), (2.0, None, 1.6)]
+    singles = [single_and_run(at_200_hz(*case), "serial") for case in cases]
+    logs = simulate_many([s[2] for s in singles])
+    assert [log.status for log in logs] == ["aborted: runaway state", "completed", "completed"]
+    for (log, _, _), batched in zip(singles, logs):
+        assert_same(batched, log)
+        assert (batched.ascent is None) == (log.ascent is None)
+        if log.ascent is not None:
+            assert np.array_equal(batched.ascent.x, log.ascent.x, equal_nan=True)
+            assert batched.meta["ascent"] == log.meta["ascent"]
+    assert logs[0].ascent is not None and logs[1].ascent.seconds.max() > 0
+
+
+def at_200_hz(step: float, initial: str | None, m_h: float | None):
+    """A 2 s elevation step at 200 Hz (the take-off from rest runs tick by tick in Python), 0.1 rad limit."""
+    doc = yaml.safe_load(ELEVATION.read_text())
+    doc["run"].update(duration=2.0, control_rate=200, divergence_limit=0.1)
+    doc["reference"]["elevation"][0]["step"]["magnitude"] = step
+    if initial:
+        doc["initial"] = initial
+    if m_h:
+        doc["fleet"][1]["params"] = {"set": "tandem3dof-liu2006", "m_h": m_h}
+    return resolve_experiment(doc, ELEVATION)

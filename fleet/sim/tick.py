@@ -1,14 +1,13 @@
-"""The pieces of one control tick, shared by the in-process simulator, a simulated rig and batches.
+"""The sensors (:class:`Sensing`) and the measurement noise (:class:`NoiseStream`) of the control tick.
 
-A tick is: **sense** (noise, quantisation, differenced rates, transport delay:
+The tick itself is compiled: **sense** (noise, quantisation, differenced rates, transport delay:
 :func:`fleet.sim.kernels.sense` on a :class:`fleet.sim.kernels.Sensor`), **control**
 (:func:`fleet.sim.kernels.hold_integrals`, the integral state logged before its update, then
-``control_step``; ``control_tick`` composes the two) and
-**actuate + integrate** (``plant_advance``), then
-:func:`fleet.sim.kernels.sensor_shift` (the compiled ones that dispatch over vehicle types and laws
-are in the module of :func:`fleet.sim.dispatch.plant_kernels`). The time loop (``simulate_ticks``) and
-:class:`fleet.bus.drivers.SimDriver` compose these same functions, so they execute the same
-floating-point operations.
+``control_step``; ``control_tick`` composes the two), **actuate + integrate** (``plant_advance``),
+then :func:`fleet.sim.kernels.sensor_shift`. The pieces that dispatch over vehicle types and laws, and
+the time loop ``simulate_ticks``, are in :mod:`fleet.sim.plant_template` (compiled as the module of
+:func:`fleet.sim.dispatch.plant_kernels`); the time loop and :class:`fleet.bus.drivers.SimDriver`
+compose the same functions, so they execute the same floating-point operations.
 
 Measurement noise: vehicle i draws from its own stream ``numpy.random.default_rng([seed, i])``,
 one row of ``n_i`` standard normals per tick (times the sigmas), in tick order. numpy's
