@@ -104,7 +104,7 @@ def test_a_single_record_stacks_to_itself(fleets):
         from fleet.sim.stacking import Index
 
         Index("states")
-    assert Extent._fields == ("x", "aug", "vehicle", "z", "r")
+    assert Extent(x=1, r=2).plus(Extent(x=3, u=1)) == Extent(x=4, u=1, r=2)
 
 
 def test_the_reference_is_sampled_on_the_whole_run_grid():

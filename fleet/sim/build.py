@@ -34,7 +34,8 @@ def extent(exp: Experiment) -> Extent:
     """The sizes of the experiment's index spaces (:class:`fleet.sim.stacking.Extent`: states, augmented
     states, vehicles, outputs, reference channels), by which a stacked record shifts the next fleet's."""
     layout = exp.layout
-    return Extent(x=int(layout.xoff[-1]), aug=int(layout.aoff[-1]), vehicle=exp.N, z=exp.N * layout.p, r=layout.p)
+    return Extent(x=int(layout.xoff[-1]), u=int(layout.uoff[-1]), aug=int(layout.aoff[-1]), vehicle=exp.N,
+                  z=exp.N * layout.p, r=layout.p)
 
 
 def sub_fleet(exp: Experiment, indices: list[int]) -> Experiment:

@@ -124,10 +124,8 @@ def fly(parts: list[Prepared], progress: bool = False, label: str | None = None,
     plant = stack([p.plant for p in parts], extents)
     ctrl = stack([p.ctrl for p in parts], extents)
     sensor = stack([p.sensor for p in parts], extents)
-    R = parts[0].R if len(parts) == 1 else np.concatenate([p.R for p in parts], axis=1)
-    nx = [e.x for e in extents]
-    S = parts[0].S if len(parts) == 1 else np.concatenate(
-        [p.S[: nx[j]] for j, p in enumerate(parts)] + [p.S[nx[j]:] for j, p in enumerate(parts)])
+    R = np.concatenate([p.R for p in parts], axis=1)
+    S = np.concatenate([p.S[: p.extent.x] for p in parts] + [p.S[p.extent.x :] for p in parts])  # [x..., ua...]
     run = exp0.run
     Ts, ticks, every = exp0.control_period, run.ticks, int(exp0.outputs.log_every)
     rows = (ticks - 1) // every + 1
@@ -135,7 +133,7 @@ def fly(parts: list[Prepared], progress: bool = False, label: str | None = None,
     xi = np.zeros(nz)
     # every row a run keeps is written by the kernel (rows up to its last tick), so no NaN fill
     logs = {name: np.empty((rows, width)) for name, width in
-            (("t", 1), ("r", R.shape[1]), ("x", sum(nx)), ("u", plant.u0.shape[0]), ("z", nz), ("c", nz),
+            (("t", 1), ("r", R.shape[1]), ("x", plant.x0.shape[0]), ("u", plant.u0.shape[0]), ("z", nz), ("c", nz),
              ("xi", nz))}
     status, bad_tick, done, interrupted = 0, ticks, 0, False
     simulate_ticks = plant_kernels().simulate_ticks
@@ -146,8 +144,7 @@ def fly(parts: list[Prepared], progress: bool = False, label: str | None = None,
                  ) as shown:
             for k0 in range(0, ticks, CHUNK_TICKS):
                 k1 = min(ticks, k0 + CHUNK_TICKS)
-                noise = (parts[0].noise.take(k1 - k0) if len(parts) == 1
-                         else np.concatenate([p.noise.take(k1 - k0) for p in parts], axis=1))
+                noise = np.concatenate([p.noise.take(k1 - k0) for p in parts], axis=1)
                 status, bad_tick = simulate_ticks(
                     plant, ctrl, sensor, S, xi, k0, k1, R[k0:k1], noise, Ts, run.integration_step, run.substeps,
                     run.divergence_limit, every, logs["t"][:, 0], logs["r"], logs["x"], logs["u"], logs["z"],
@@ -161,12 +158,10 @@ def fly(parts: list[Prepared], progress: bool = False, label: str | None = None,
             raise
         interrupted = True
     out: list[RunLog | None] = []
-    at = Extent(0, 0, 0, 0, 0)
-    uoff = 0
+    at = Extent()
     for p in parts:
         own = status if not status or len(parts) == 1 else _own_status(S, ctrl.x0, at.x, p.extent.x,
                                                                          run.divergence_limit)
-        m = int(p.run.exp.layout.uoff[-1])
         if status and not own:
             out.append(None)
         else:
@@ -176,15 +171,14 @@ def fly(parts: list[Prepared], progress: bool = False, label: str | None = None,
                 kept = (done - 1) // every + 1 if done else 0
             else:
                 kept = rows
-            out.append(_run_log(p, logs, kept, at, uoff, STATUS[own]))
+            out.append(_run_log(p, logs, kept, at, STATUS[own]))
             if own:
                 out[-1].message = divergence_message(own, bad_tick, Ts, run.divergence_limit)
             elif interrupted:
                 out[-1].status = f"interrupted at t = {done * Ts:.3f} s"
                 out[-1].message = (f"SIGINT (Ctrl-C) at tick {done} of {ticks}: the run was stopped and the log up "
                                    "to that tick is kept")
-        at = Extent(*(a + b for a, b in zip(at, p.extent)))
-        uoff += m
+        at = at.plus(p.extent)
     return out
 
 
@@ -196,7 +190,7 @@ def _own_status(S: np.ndarray, x0: np.ndarray, a: int, n: int, limit: float) -> 
     return 0 if bad.size == 0 else (1 if not np.isfinite(x[bad[0]]) else 2)
 
 
-def _run_log(p: Prepared, logs: dict[str, np.ndarray], kept: int, at: Extent, uoff: int, status: str) -> RunLog:
+def _run_log(p: Prepared, logs: dict[str, np.ndarray], kept: int, at: Extent, status: str) -> RunLog:
     """Run p's log: its first ``kept`` rows and its columns of the stacked log (z, c, u, t, r contiguous:
     the reports read them several times; x and xi stay views when no padding is needed)."""
     exp, e = p.run.exp, p.extent
@@ -209,7 +203,7 @@ def _run_log(p: Prepared, logs: dict[str, np.ndarray], kept: int, at: Extent, uo
     log = RunLog(t=np.ascontiguousarray(logs["t"][:kept, 0]), r=np.ascontiguousarray(block("r", at.r, e.r)),
                  z=np.ascontiguousarray(z), c=np.ascontiguousarray(c), xi=xi,
                  x=vehicle_blocks(block("x", at.x, e.x), lay.xoff, copy=False),
-                 u=vehicle_blocks(block("u", uoff, int(lay.uoff[-1])), lay.uoff, copy=True), status=status,
+                 u=vehicle_blocks(block("u", at.u, e.u), lay.uoff, copy=True), status=status,
                  ascent=p.ascent)
     if p.ascent is not None:  # in the meta too (as a bus run's), so that a report rebuilt from log.npz keeps it
         log.meta["ascent"] = {v.id: {"ascent_s": float(s), "airborne": True}

@@ -17,13 +17,18 @@ import numpy as np
 
 
 class Extent(NamedTuple):
-    """Sizes of one fleet's index spaces: where the next stacked fleet's indices start."""
+    """Sizes of one fleet's index spaces, or (as an offset) of the fleets stacked before one."""
 
-    x: int        # plant states (n_total)
-    aug: int      # augmented states [x_i, xi_i] (n_aug)
-    vehicle: int  # vehicles (N)
-    z: int        # performance outputs, commands and integral states (N p)
-    r: int        # reference channels (p)
+    x: int = 0        # plant states (n_total)
+    u: int = 0        # inputs (m_total)
+    aug: int = 0      # augmented states [x_i, xi_i] (n_aug)
+    vehicle: int = 0  # vehicles (N)
+    z: int = 0        # performance outputs, commands and integral states (N p)
+    r: int = 0        # reference channels (p)
+
+    def plus(self, other: "Extent") -> "Extent":
+        """Field by field sum: the offset of the fleet stacked after ``other``."""
+        return Extent(*(a + b for a, b in zip(self, other)))
 
 
 class Rule:
@@ -121,8 +126,8 @@ def stack(records: Sequence, extents: Sequence[Extent]):
     if len(records) == 1:
         return records[0]
     cls = type(records[0])
-    offsets, at = [], Extent(0, 0, 0, 0, 0)
+    offsets, at = [], Extent()
     for e in extents:
         offsets.append(at)
-        at = Extent(*(a + b for a, b in zip(at, e)))
+        at = at.plus(e)
     return cls(**{f: rule([getattr(r, f) for r in records], offsets) for f, rule in cls.stacking.items()})
