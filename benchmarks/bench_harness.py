@@ -5,11 +5,15 @@ that differ in the truth mass of the second helicopter and the measurement noise
 strategies cycling serial, decentralized, centralized. Measured in this run, on the same runs:
 
 1. ``fleet run``'s path: :func:`fleet.sim.runner.simulate` once per scenario;
-2. the batched path: one :func:`fleet.sweep.batch.simulate_many` call over all scenarios.
+2. the batched path: one :func:`fleet.sweep.batch.simulate_many` call over all scenarios;
+3. the set-up alone: :func:`fleet.sim.harness.prepare` of every scenario and the stacking of their
+   records (:func:`fleet.sim.stacking.stack`), no tick flown.
 
-For each: wall time, the time inside the compiled ``simulate_ticks`` (timed around every call), and
-the rest (building the arrays, sampling the reference, stacking, noise, splitting the logs): the
-harness's overhead, per scenario and as a ratio of the simulation. CPU seconds from getrusage.
+For each: wall and CPU time, the CPU time inside the compiled ``simulate_ticks`` (this thread's, around
+every call), and the rest (building the arrays, sampling the reference, the take-off, stacking, noise,
+splitting the logs): the harness's overhead in CPU time (the figure to trust on a loaded machine), per
+scenario and as a ratio of the simulation's CPU time. CPU from ``time.thread_time`` (the harness runs in
+this thread).
 Usage: ``python3 benchmarks/bench_harness.py [--scenarios 12] [--duration 20] [--repeat 3]``.
 """
 
@@ -17,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import copy
-import resource
 import sys
 import time
 from pathlib import Path
@@ -30,16 +33,13 @@ sys.path.insert(0, str(ROOT))
 from fleet.experiment import resolve_experiment  # noqa: E402
 from fleet.pipeline import gains, prepare  # noqa: E402
 from fleet.sim import dispatch  # noqa: E402
+from fleet.sim import harness  # noqa: E402
+from fleet.sim.stacking import stack  # noqa: E402
 from fleet.sim.runner import simulate  # noqa: E402
 from fleet.sweep.batch import Run, simulate_many  # noqa: E402
 
 EXPERIMENT = ROOT / "experiments" / "liu2006_elevation_step.yaml"
 STRATEGIES = ("serial", "decentralized", "centralized")
-
-
-def cpu() -> float:
-    r = resource.getrusage(resource.RUSAGE_SELF)
-    return r.ru_utime + r.ru_stime
 
 
 def runs(n: int, duration: float) -> list[Run]:
@@ -60,7 +60,7 @@ def runs(n: int, duration: float) -> list[Run]:
 
 
 class KernelClock:
-    """Wall seconds spent inside the compiled ``simulate_ticks`` (wrapped on the generated module)."""
+    """CPU seconds of this thread inside the compiled ``simulate_ticks`` (wrapped on the generated module)."""
 
     def __init__(self):
         self.module = dispatch.plant_kernels()
@@ -69,24 +69,25 @@ class KernelClock:
         self.module.simulate_ticks = self
 
     def __call__(self, *args):
-        t0 = time.perf_counter()
+        t0 = time.thread_time()
         try:
             return self.inner(*args)
         finally:
-            self.seconds += time.perf_counter() - t0
+            self.seconds += time.thread_time() - t0
 
 
 def measure(label: str, fly, clock: KernelClock, n: int, repeat: int) -> None:
     best = None
     for _ in range(repeat):
         clock.seconds = 0.0
-        c0, t0 = cpu(), time.perf_counter()
+        c0, t0 = time.thread_time(), time.perf_counter()
         fly()
-        wall, used = time.perf_counter() - t0, cpu() - c0
-        sample = (wall - clock.seconds, clock.seconds, wall, used)
+        wall, used = time.perf_counter() - t0, time.thread_time() - c0
+        sample = (used - clock.seconds, clock.seconds, wall, used)
         best = sample if best is None or sample[0] < best[0] else best
     over, kernel, wall, used = best
-    print(f"| {label} | {wall:.3f} | {used:.3f} | {kernel:.3f} | {1e3 * over / n:.2f} | {over / kernel:.3f} |")
+    ratio = f"{over / kernel:.3f}" if kernel else "-"
+    print(f"| {label} | {wall:.3f} | {used:.3f} | {kernel:.3f} | {1e3 * over / n:.2f} | {ratio} |")
 
 
 def main() -> None:
@@ -99,12 +100,20 @@ def main() -> None:
     simulate_many(todo[:1])  # compile / load the kernels
     clock = KernelClock()
     print(f"{args.scenarios} scenarios x {args.duration:g} s (N = 3, 1 kHz), best of {args.repeat}")
-    print("| path | wall s | CPU s | in simulate_ticks s | harness ms per scenario | harness / simulation |")
+    print("| path | wall s | CPU s | CPU in simulate_ticks s | harness CPU ms per scenario | harness / simulation |")
     print("|---|---|---|---|---|---|")
     measure("simulate, one call per scenario",
             lambda: [simulate(r.exp, r.K, r.Ce, r.De, r.models, progress=False, laws=r.laws) for r in todo],
             clock, args.scenarios, args.repeat)
     measure("simulate_many, one call", lambda: simulate_many(todo), clock, args.scenarios, args.repeat)
+    measure("prepare + stack only (no tick)", lambda: set_up(todo), clock, args.scenarios, args.repeat)
+
+
+def set_up(todo: list[Run]) -> None:
+    parts = [harness.prepare(r) for r in todo]
+    extents = [p.extent for p in parts]
+    for name in ("plant", "ctrl", "sensor"):
+        stack([getattr(p, name) for p in parts], extents)
 
 
 if __name__ == "__main__":
