@@ -183,7 +183,7 @@ def write_log(path: Path, exp: Experiment, strategy: str, log) -> Path:
     >>> from fleet.experiment import load_experiment
     >>> from fleet.output import write_log
     >>> from fleet.runlog import read_log_arrays
-    >>> from fleet.sim.runner import empty_log
+    >>> from fleet.sim.harness import empty_log
     >>> exp = load_experiment("experiments/liu2006_elevation_step.yaml")
     >>> path = write_log(Path(tempfile.mkdtemp()) / "log.npz", exp, "serial", empty_log(exp, "completed", ""))
     >>> arrays, meta = read_log_arrays(path)
