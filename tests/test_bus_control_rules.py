@@ -76,11 +76,14 @@ def armed_rig(tmp_path):
 
 
 def wedge(ctl, abort, watch: Watch, run: int) -> None:
-    """What a monitor could send: a START an hour ahead on control, a START on the abort key."""
+    """What a monitor could send: a START an hour ahead on control, a START on the abort key. The rig
+    takes control messages in the order they come; a second START an hour ahead sent after the others
+    is the marker: once it is told ignored, the abort key's START was not obeyed (it would have
+    made the rig RUNNING, and its status, before the marker was read)."""
     send(ctl, Control.START, run, time.time() + 3600.0)
     send(abort, Control.START, run, time.time())
-    assert watch.wait(lambda w: any("ignored START" in line for line in w.logs), 5.0), watch.logs
-    time.sleep(0.3)  # a bounded wait for a RUNNING that must not come
+    send(ctl, Control.START, run, time.time() + 3600.0)
+    assert watch.wait(lambda w: sum("ignored START" in line for line in w.logs) >= 2, 30.0), watch.logs
     with watch.lock:
         assert Status.RUNNING not in watch.status["heli1"], watch.status
 

@@ -24,6 +24,7 @@ import yaml
 
 from procs import fleet_process, kill_pid, stop
 from test_bus_faults import finish, start_run, wait_running, wait_safe, write_experiment
+from test_dashboard_guard import post_stop
 
 from fleet.bus import wire
 from fleet.bus.protocol import Control, Outbox
@@ -320,8 +321,11 @@ def test_a_page_of_another_origin_reads_nothing_and_stops_nothing(idle_dashboard
     assert results["info"].startswith("error"), results  # CORS: no answer readable
     assert results["nocors"] == "opaque:", results
     assert results["stop"].startswith("error"), results
-    time.sleep(0.5)
-    assert Control.ABORT not in d["aborts"], "a page of another origin stopped the fleet"
+    # the marker: a stop with the token from here, answered once its ABORT is sent; the dashboard's
+    # ABORTs travel its one session in order, so one from the page would be in before this one
+    assert post_stop(d["stop_port"], d["token"])[0] == 200
+    wait_for(lambda: Control.ABORT in d["aborts"], 30, "the ABORT of the stop sent from the test")
+    assert d["aborts"].count(Control.ABORT) == 1, "a page of another origin stopped the fleet"
 
 
 def test_a_rebinding_dns_name_reads_nothing(idle_dashboard, playwright):

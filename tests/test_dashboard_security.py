@@ -20,7 +20,7 @@ from fleet.bus.rigrun import truth_width
 from fleet.bus.security import load_security
 from fleet.bus.session import free_tcp_port, open_session, tcp_endpoint
 from fleet.dashboard.bus_tap import BusTap
-from waits import wait_subscribed
+from waits import send_until_marked, wait_subscribed
 
 pytestmark = pytest.mark.bus
 
@@ -49,7 +49,8 @@ class Inbox:
         with self.lock:
             self.payloads.append(sample.payload.to_bytes())
 
-    def wait(self, count: int, timeout: float = 3.0) -> list[bytes]:
+    def wait(self, count: int, timeout: float = 10.0) -> list[bytes]:
+        """The payloads once there are ``count`` (or after ``timeout`` s: a deadline, not a pause)."""
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline and len(self.payloads) < count:
             time.sleep(0.01)
@@ -84,7 +85,8 @@ def test_the_dashboard_identity_may_stop_but_not_command(tmp_path):
             Inbox(rig, "helilab/lab/ref")
         state, other = Inbox(rig, "helilab/lab/heli1/state"), Inbox(rig, "helilab/other/abort")
         start = Inbox(rig, "helilab/lab/control")
-        wait_subscribed(sessions["dashboard"], "helilab/lab/abort")  # the rigs' abort subscriber is known
+        # the rigs' subscribers are known (declared in order: the last one, on control, means all)
+        wait_subscribed(sessions["dashboard"], "helilab/lab/abort", "helilab/lab/control")
         tap = BusTap(sessions["dashboard"], "lab")
         try:
             assert tap.stop() == {"sent": [{"fleet": "lab", "run": 0}], "failed": [], "skipped": []}
@@ -103,9 +105,12 @@ def test_the_dashboard_identity_may_stop_but_not_command(tmp_path):
         sessions["dashboard"].put("helilab/other/abort", b"forged")  # only the fleets of acl.fleets
         rig.put("helilab/lab/heli1/cmd", b"real")
         assert cmd.wait(1) == [b"real"]
-        time.sleep(0.3)
+        # the dashboard's marker on the one key it may publish, behind its forged samples on its link
+        send_until_marked(lambda: sessions["dashboard"].put("helilab/lab/abort", b"marker"),
+                          lambda: b"marker" in control.payloads)
+        time.sleep(0.3)  # the student may publish nowhere, so no marker can follow its samples: a bounded wait
         assert cmd.payloads == [b"real"] and ref.payloads == [] and state.payloads == []
-        assert len(control.payloads) == 1 and other.payloads == [] and start.payloads == []
+        assert [p for p in control.payloads if p != b"marker"] == got and other.payloads == [] and start.payloads == []
         np.testing.assert_array_equal(msg.payload, [Control.ABORT, 0])
     finally:
         for s in sessions.values():

@@ -186,7 +186,8 @@ def test_no_fleet_name_or_message_keeps_the_stop_from_the_real_fleet(bus):
     tap.start()
     outboxes = [Outbox(attacker, f"helilab/{name}/control", wire.Kind.CONTROL) for name in ("x.y", "lab")]
     try:
-        time.sleep(0.3)
+        wait_subscribed(attacker, "helilab/lab/control")  # the tap's last subscriber: all of them are known
+        wait_subscribed(dash, "helilab/lab/abort")  # and the stop's receiver
         outboxes[0].send([Control.START, 7, 0.0])  # the fleet name "x.y" is one key chunk, not a fleet name
         attacker.put("helilab/lab/control", b"not a wire message")
         outboxes[1].send([Control.START, 4242, 0.0])
@@ -219,7 +220,8 @@ def test_a_fleet_that_cannot_be_stopped_is_reported_and_the_others_are_stopped(b
     tap.start()
     outboxes = [Outbox(supervisor, f"helilab/{name}/control", wire.Kind.CONTROL) for name in ("lab2", "lab")]
     try:
-        time.sleep(0.3)
+        wait_subscribed(supervisor, "helilab/lab/control")  # the tap's last subscriber: all of them are known
+        wait_subscribed(dash, "helilab/lab/abort")  # and the stop's receiver
         for number, out in enumerate(outboxes, start=1):
             out.send([Control.START, number, 0.0])
         wait_until(lambda: {"lab", "lab2"} <= set(tap.fleets))
@@ -244,7 +246,7 @@ def test_non_finite_status_and_control_and_non_utf8_log_are_dropped_and_counted(
     tap = BusTap(dash, "lab", rate=30.0)
     tap.start()
     try:
-        time.sleep(0.3)
+        wait_subscribed(rig, "helilab/lab/control")  # the tap's last subscriber: all of them are known
         status.send([2, float("inf"), 1, 0.0])  # tick inf
         status.send([float("nan"), 3, 1, 0.0])  # code NaN
         status.send([2, 3, float("-inf"), 0.0])  # role -inf
