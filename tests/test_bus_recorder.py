@@ -12,13 +12,12 @@ from fleet.bus.recorder import SYNC_PERIOD, ChunkWriter, read_chunks
 def test_the_sync_period_sets_how_long_appended_records_stay_unsynced(tmp_path):
     assert SYNC_PERIOD == 0.1
     fast = ChunkWriter(tmp_path / "fast.chunks", sync_period=0.02)
-    slow = ChunkWriter(tmp_path / "slow.chunks", sync_period=5.0)
+    slow = ChunkWriter(tmp_path / "slow.chunks", sync_period=3600.0)  # no wake-up within the test, however slow
     try:
-        time.sleep(0.05)  # both writers past their first wake-up
         for k in range(10):
             fast.append(bytes([k]) * 8)
             slow.append(bytes([k]) * 8)
-        deadline = time.monotonic() + 2.0
+        deadline = time.monotonic() + 10.0  # a deadline for the fast writer's next wake-up (0.02 s)
         while len(read_chunks(tmp_path / "fast.chunks")[0]) < 10 and time.monotonic() < deadline:
             time.sleep(0.01)
         assert len(read_chunks(tmp_path / "fast.chunks")[0]) == 10

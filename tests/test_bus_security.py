@@ -139,7 +139,7 @@ class Inbox:
         with self._lock:
             return [p for _, p in self.samples]
 
-    def wait_for(self, payload: bytes, timeout: float = 3.0) -> bool:
+    def wait_for(self, payload: bytes, timeout: float = 10.0) -> bool:
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             if payload in self.payloads():
@@ -158,6 +158,14 @@ def assert_rig_listed(rig: zenoh.Session, observers: list[zenoh.Session]) -> Non
             while not (found and found[0].meta) and time.monotonic() < deadline:
                 found = list_rigs(who, "lab", timeout=0.5)
             assert [(r.vehicle, r.meta["type"]) for r in found] == [("heli1", "tandem3dof")]
+
+
+def marker_key(who: str) -> str:
+    """A key deeper than the scheme, on which every identity may publish and which every one receives
+    (fleet.bus.security.acl: DEEPER): ``who``'s marker, put on its session after samples the router
+    must refuse; a session's samples travel its link in order, so once the marker is in, a sample put
+    before it that the router let through is in too."""
+    return f"helilab/lab/mark/{who}/end"
 
 
 def settle(publisher: zenoh.Session, *keys: str) -> None:
@@ -516,11 +524,13 @@ def test_acl_rigs_only_a_vehicles_rig_identity_speaks_for_it(lab):
         try:
             inbox = {t: Inbox(ctl, f"helilab/lab/heli1/{t}") for t in topics}
             heli2 = Inbox(ctl, "helilab/lab/heli2/state")
+            marks = Inbox(ctl, marker_key("intruder"))
             Inbox(ctl, "helilab/lab/heli3/state")  # declared last: once the intruder sees it, all of them
             settle(intruder, "helilab/lab/heli3/state")
             for t in topics:
                 intruder.put(f"helilab/lab/heli1/{t}", b"forged")
             intruder.put("helilab/**", b"forged")
+            intruder.put(marker_key("intruder"), b"intruder-marker")
             rig.put("helilab/lab/heli2/state", b"not-its-vehicle")
             for t in topics:
                 rig.put(f"helilab/lab/heli1/{t}", f"real-{t}".encode())
@@ -528,9 +538,9 @@ def test_acl_rigs_only_a_vehicles_rig_identity_speaks_for_it(lab):
             for t in topics:
                 assert inbox[t].wait_for(f"real-{t}".encode()), t
             assert inbox["status"].wait_for(b"agent-status")
-            # the rig's forged heli2 state went before its real ones, which arrived; the intruder may publish
-            # nothing here, so no marker can follow its samples: a bounded wait
-            time.sleep(0.3)
+            # the markers: the rig's forged heli2 state went before its real ones, which arrived; the
+            # intruder's forged samples before its marker
+            assert marks.wait_for(b"intruder-marker")
             assert all(b"forged" not in inbox[t].payloads() for t in topics)
             assert heli2.payloads() == []
 
@@ -663,8 +673,11 @@ def test_acl_readers_each_identity_receives_only_what_it_may_read(lab):
             before = {u: len(seen[u].samples) for u in ("rig", "dashboard")}
             ctl.put(status, status.encode())  # after every controller sample: once in, they all are
             wait_until(lambda: all(len(seen[u].samples) > before[u] for u in before), 10.0, "the controller's marker")
-            time.sleep(0.5)  # the intruder reaches nobody, so no marker can follow its samples: a bounded wait
-            got = {user: {p.decode() for p in inbox.payloads()} for user, inbox in seen.items()}
+            mark = marker_key("intruder")
+            intruder.put(mark, mark.encode())  # after every intruder sample, and every identity receives it
+            wait_until(lambda: all(mark.encode() in inbox.payloads() for inbox in seen.values()), 10.0,
+                       "the intruder's marker")
+            got = {user: {p.decode() for p in inbox.payloads()} - {mark} for user, inbox in seen.items()}
             assert got["intruder"] == {"helilab/lab/heli3/state", "forged-abort", "forged-abort-key"}, got["intruder"]  # its own, locally
             assert got["rig"] == {"helilab/lab/heli1/cmd", CONTROL, "helilab/lab/heli1/state", "helilab/lab/heli2/state",
                                   "helilab/lab/heli1/status", "dashboard-abort"}, got["rig"]
@@ -724,7 +737,8 @@ def test_acl_host_keys_are_their_rig_identity_s_and_the_controllers_alone(lab):
         states = Inbox(ctl, "helilab/lab/@rig/state")
         commands = Inbox(host, "helilab/lab/@rig/cmd")
         spied = Inbox(other, "helilab/lab/@rig/cmd")
-        marks = Inbox(ctl, "helilab/lab/heli3/state"), Inbox(other, "helilab/lab/heli3/cmd")
+        marks = Inbox(ctl, "helilab/lab/heli3/state"), Inbox(other, "helilab/lab/heli3/cmd"), \
+            Inbox(host, marker_key("intruder"))
         settle(host, "helilab/lab/@rig/state")
         settle(ctl, "helilab/lab/@rig/cmd")
         host.put("helilab/lab/@rig/state", b"bundle-from-rig")
@@ -740,7 +754,9 @@ def test_acl_host_keys_are_their_rig_identity_s_and_the_controllers_alone(lab):
         send_until_marked(lambda: (ctl.put("helilab/lab/@rig/cmd", b"commands-from-controller"),
                                    ctl.put("helilab/lab/heli3/cmd", b"ctl-marker")),
                           lambda: b"ctl-marker" in marks[1].payloads())
-        time.sleep(0.3)  # nothing of other's may reach the host, so no marker can follow its forged commands
+        send_until_marked(lambda: (other.put("helilab/lab/@rig/cmd", b"commands-forged"),
+                                   other.put(marker_key("intruder"), b"other-marker")),  # to the host
+                          lambda: b"other-marker" in marks[2].payloads())
         assert b"bundle-forged" not in states.payloads()
         assert b"commands-forged" not in commands.payloads()
         assert b"commands-from-controller" not in spied.payloads()  # (its own put it sees locally)
@@ -773,8 +789,11 @@ def test_acl_replay_key_space_reaches_monitors_and_controllers_never_rigs(lab):
                     found = list_rigs(dash, "lab", timeout=0.5, space=REPLAY)
                 assert [(r.vehicle, r.meta["replay"]) for r in found] == [("heli1", True)]
                 assert list_rigs(dash, "lab", timeout=0.5) == []  # never among the rigs
-            time.sleep(0.5)  # a bounded wait for anything that should not come
-            assert all(not inbox.payloads() for inbox in inboxes["rig"]), [i.payloads() for i in inboxes["rig"]]
+            mark = marker_key("intruder")  # which the rig receives, after everything the replay sent
+            send_until_marked(lambda: (replay.put(key, b"replayed-cmd"), replay.put(mark, b"replay-marker")),
+                              lambda: b"replay-marker" in inboxes["rig"][0].payloads())
+            got = [[p for p in inbox.payloads() if p != b"replay-marker"] for inbox in inboxes["rig"]]
+            assert got == [[], []], got
         finally:
             for s in sessions.values():
                 s.close()

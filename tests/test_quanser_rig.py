@@ -21,6 +21,7 @@ import pytest
 import yaml
 from procs import fleet_process, kill_pid, stop
 from standin_board import RIG, ROOT, StandinBoard
+from waits import wait_log
 
 from fleet.bus.recorder import TruthTable, read_chunks
 from fleet.experiment import load_experiment
@@ -269,8 +270,8 @@ def test_a_board_that_cannot_open_refuses_its_vehicle_and_the_rig_host_stays_up(
         _, err = run.communicate(timeout=240)
         assert run.returncode != 0
         assert "heli2" in err and "cannot open the board: HIL error -109: The board is in use" in err, err
-        time.sleep(1.0)
-        assert host.poll() is None, (lab.tmp / "host.log").read_text()  # the rig host is still serving
+        wait_log(lab.tmp / "host.log", "fleet rig: heli1+heli2: waiting to be armed")  # serving the next run
+        assert host.poll() is None, (lab.tmp / "host.log").read_text()
     finally:
         other.close()
         lab.close()
