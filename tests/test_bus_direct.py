@@ -76,7 +76,9 @@ MEMBER = textwrap.dedent("""
         deadline = time.monotonic() + 5.0
         while len(session.info.peers_zid()) < others and time.monotonic() < deadline:
             time.sleep(0.01)
-        time.sleep(0.5)  # a link broken by a second one goes within milliseconds
+        # a link broken by a second one (both ends dialling) goes within milliseconds and leaves no message
+        # to wait for: a bounded look once every link is up is the only check there is
+        time.sleep(0.5)
         print(len(session.info.peers_zid()), flush=True)
         sys.stdin.read()  # stay in the mesh until the test closes our stdin
 """)

@@ -105,10 +105,14 @@ def test_the_dashboard_identity_may_stop_but_not_command(tmp_path):
         sessions["dashboard"].put("helilab/other/abort", b"forged")  # only the fleets of acl.fleets
         rig.put("helilab/lab/heli1/cmd", b"real")
         assert cmd.wait(1) == [b"real"]
-        # the dashboard's marker on the one key it may publish, behind its forged samples on its link
+        # markers behind the forged samples on each link: a session's samples travel it in order; the
+        # dashboard's on the one key it may publish, the student's on a key deeper than the scheme
+        # (everybody's: fleet.bus.security.acl)
         send_until_marked(lambda: sessions["dashboard"].put("helilab/lab/abort", b"marker"),
                           lambda: b"marker" in control.payloads)
-        time.sleep(0.3)  # the student may publish nowhere, so no marker can follow its samples: a bounded wait
+        marks = Inbox(rig, "helilab/lab/mark/student/end")
+        send_until_marked(lambda: sessions["student"].put("helilab/lab/mark/student/end", b"marker"),
+                          lambda: marks.payloads)
         assert cmd.payloads == [b"real"] and ref.payloads == [] and state.payloads == []
         assert [p for p in control.payloads if p != b"marker"] == got and other.payloads == [] and start.payloads == []
         np.testing.assert_array_equal(msg.payload, [Control.ABORT, 0])
