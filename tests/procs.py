@@ -29,6 +29,23 @@ def stop(proc: subprocess.Popen, grace: float = 10.0) -> None:
             proc.wait(timeout=5)
 
 
+def as_hardware(pid: int, priority: int = 30) -> str:
+    """Every thread of process ``pid`` on SCHED_FIFO ``priority`` (above the 20 and 21 of helilab's
+    realtime processes, below threaded IRQs), where permitted: a stand-in of hardware, which no CPU load
+    delays, then keeps its clock on a loaded host. Threads it starts later inherit it. Says what it got
+    (where not permitted, the stand-in runs as a normal process)."""
+    param = os.sched_param(priority)
+    try:
+        for tid in os.listdir(f"/proc/{pid}/task"):
+            try:
+                os.sched_setscheduler(int(tid), os.SCHED_FIFO, param)
+            except ProcessLookupError:
+                pass  # the thread ended meanwhile
+    except (AttributeError, OSError) as exc:  # not Linux, or not permitted (no CAP_SYS_NICE, RLIMIT_RTPRIO)
+        return f"normal (SCHED_FIFO {priority}: {exc})"
+    return f"SCHED_FIFO {priority}"
+
+
 def kill_pid(pid: int) -> None:
     """SIGKILL a process by PID if it still exists."""
     try:

@@ -13,6 +13,8 @@ import time
 from multiprocessing.connection import Client
 from pathlib import Path
 
+from procs import as_hardware
+
 ROOT = Path(__file__).resolve().parents[1]
 STANDIN = ROOT / "tests" / "quanser_standin"
 if str(STANDIN) not in sys.path:  # the stand-in's quanser.hardware, for drivers opened in the test process
@@ -45,6 +47,7 @@ class StandinBoard:
         if "board ready" not in line:
             self.stop()
             raise RuntimeError(f"stand-in board did not start: {line}{self.proc.stdout.read()}")
+        self.scheduling = as_hardware(self.proc.pid)  # its clock keeps pace, as a card's does
         self._hand = None
 
     def hand(self, what: str, *args):

@@ -149,7 +149,7 @@ def test_a_rig_zeroed_at_rest_flies_fresh_after_a_stall_and_its_board_drops_the_
     after = np.nonzero(b > 0)[0]
     print(f"MEASURED freshness after a 40 ms SIGSTOP at {RATE:g} Hz: samples left unread at the reads after it "
           f"{stale[:6]}; largest age of a tick's measurement over the run {int(age[after].max())} periods "
-          f"(report: {staleness})")
+          f"(report: {staleness}; board {lab.board.scheduling})")
     assert int(age[after].max()) <= 2 and staleness["heli1"] <= 2
 
     # SIGKILL in flight: the board's watchdog puts the outputs at 0 V
@@ -160,12 +160,13 @@ def test_a_rig_zeroed_at_rest_flies_fresh_after_a_stall_and_its_board_drops_the_
     run2 = lab.run(path2, "out2")
     try:
         wait_running(lab, run2, since=writes_before)
-        time.sleep(0.5)
-        assert any(v != 0.0 for v in lab.board.hand("probe")["volts"][:2])
+        lab.board.wait_for(lambda: any(v != 0.0 for v in lab.board.hand("probe")["volts"][:2]), 10.0,
+                           "the board's outputs non-zero in flight")
+        expiries = len(lab.board.events("expired"))  # (one of an earlier run is not this one)
         t_kill = time.time()
         os.kill(rig2.pid, signal.SIGKILL)
         rig2.wait(timeout=10)
-        lab.board.wait_for(lambda: lab.board.events("expired"), 5.0, "the watchdog expiring")
+        lab.board.wait_for(lambda: len(lab.board.events("expired")) > expiries, 5.0, "the watchdog expiring")
         expired = lab.board.events("expired")[-1]
         volts = lab.board.hand("probe")["volts"]
         run2.wait(timeout=240)
