@@ -21,6 +21,7 @@ import pytest
 import yaml
 from procs import fleet_process, kill_pid, stop
 from standin_board import RIG, ROOT, StandinBoard
+from waits import wait_log
 
 from fleet.truth import TruthTable, read_truth
 from fleet.experiment import load_experiment
@@ -147,7 +148,7 @@ def test_a_rig_zeroed_at_rest_flies_fresh_after_a_stall_and_its_board_drops_the_
     after = np.nonzero(b > 0)[0]
     print(f"MEASURED freshness after a 40 ms SIGSTOP at {RATE:g} Hz: samples left unread at the reads after it "
           f"{stale[:6]}; largest age of a tick's measurement over the run {int(age[after].max())} periods "
-          f"(report: {staleness})")
+          f"(report: {staleness}; board {lab.board.scheduling})")
     assert int(age[after].max()) <= 2 and staleness["heli1"] <= 2
 
     # SIGKILL in flight: the board's watchdog puts the outputs at 0 V
@@ -158,12 +159,13 @@ def test_a_rig_zeroed_at_rest_flies_fresh_after_a_stall_and_its_board_drops_the_
     run2 = lab.run(path2, "out2")
     try:
         wait_running(lab, run2, since=writes_before)
-        time.sleep(0.5)
-        assert any(v != 0.0 for v in lab.board.hand("probe")["volts"][:2])
+        lab.board.wait_for(lambda: any(v != 0.0 for v in lab.board.hand("probe")["volts"][:2]), 10.0,
+                           "the board's outputs non-zero in flight")
+        expiries = len(lab.board.events("expired"))  # (one of an earlier run is not this one)
         t_kill = time.time()
         os.kill(rig2.pid, signal.SIGKILL)
         rig2.wait(timeout=10)
-        lab.board.wait_for(lambda: lab.board.events("expired"), 5.0, "the watchdog expiring")
+        lab.board.wait_for(lambda: len(lab.board.events("expired")) > expiries, 5.0, "the watchdog expiring")
         expired = lab.board.events("expired")[-1]
         volts = lab.board.hand("probe")["volts"]
         run2.wait(timeout=240)
@@ -268,8 +270,8 @@ def test_a_board_that_cannot_open_refuses_its_vehicle_and_the_rig_host_stays_up(
         _, err = run.communicate(timeout=240)
         assert run.returncode != 0
         assert "heli2" in err and "cannot open the board: HIL error -109: The board is in use" in err, err
-        time.sleep(1.0)
-        assert host.poll() is None, (lab.tmp / "host.log").read_text()  # the rig host is still serving
+        wait_log(lab.tmp / "host.log", "fleet rig: heli1+heli2: waiting to be armed")  # serving the next run
+        assert host.poll() is None, (lab.tmp / "host.log").read_text()
     finally:
         other.close()
         lab.close()
