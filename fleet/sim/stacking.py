@@ -10,6 +10,7 @@ before it).
 
 from __future__ import annotations
 
+import sys
 from collections import namedtuple
 from typing import NamedTuple, Sequence
 
@@ -112,8 +113,13 @@ CONCAT, SAME, OFFSETS, PADDED = Concat(), Same(), Offsets(), Padded()
 
 def record(name: str, fields: Sequence[tuple[str, Rule]]) -> type:
     """A namedtuple type (what the compiled kernels take) whose fields are ``fields`` in order, each
-    with its stacking rule (``.stacking``: field -> rule)."""
-    cls = namedtuple(name, [f for f, _ in fields])
+    with its stacking rule (``.stacking``: field -> rule).
+
+    The type belongs to the calling module (as ``namedtuple`` itself would place it), so that it pickles
+    by name: numba's on-disk kernel cache keys its entries on the argument types and cannot save or find
+    kernels whose record type does not pickle.
+    """
+    cls = namedtuple(name, [f for f, _ in fields], module=sys._getframe(1).f_globals["__name__"])
     cls.stacking = dict(fields)
     return cls
 
