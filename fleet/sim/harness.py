@@ -135,6 +135,8 @@ def fly(parts: list[Prepared], progress: bool = False, label: str | None = None,
     logs = {name: np.empty((rows, width)) for name, width in
             (("t", 1), ("r", R.shape[1]), ("x", plant.x0.shape[0]), ("u", plant.u0.shape[0]), ("z", nz), ("c", nz),
              ("xi", nz))}
+    noise_buf = np.empty((min(ticks, CHUNK_TICKS), plant.x0.shape[0]))  # each chunk's noise, every run's columns
+    noise_at = np.cumsum([0] + [p.extent.x for p in parts[:-1]])
     status, bad_tick, done, interrupted = 0, ticks, 0, False
     simulate_ticks = plant_kernels().simulate_ticks
     compile_note(progress and kernels_cold())
@@ -144,7 +146,9 @@ def fly(parts: list[Prepared], progress: bool = False, label: str | None = None,
                  ) as shown:
             for k0 in range(0, ticks, CHUNK_TICKS):
                 k1 = min(ticks, k0 + CHUNK_TICKS)
-                noise = np.concatenate([p.noise.take(k1 - k0) for p in parts], axis=1)
+                noise = noise_buf[: k1 - k0]
+                for p, a in zip(parts, noise_at):
+                    p.noise.take_into(noise[:, a : a + p.extent.x])
                 status, bad_tick = simulate_ticks(
                     plant, ctrl, sensor, S, xi, k0, k1, R[k0:k1], noise, Ts, run.integration_step, run.substeps,
                     run.divergence_limit, every, logs["t"][:, 0], logs["r"], logs["x"], logs["u"], logs["z"],
@@ -191,8 +195,9 @@ def _own_status(S: np.ndarray, x0: np.ndarray, a: int, n: int, limit: float) -> 
 
 
 def _run_log(p: Prepared, logs: dict[str, np.ndarray], kept: int, at: Extent, status: str) -> RunLog:
-    """Run p's log: its first ``kept`` rows and its columns of the stacked log (z, c, u, t, r contiguous:
-    the reports read them several times; x and xi stay views when no padding is needed)."""
+    """Run p's log: its first ``kept`` rows and its columns of the stacked log, as views (no copy; of a
+    single run they are contiguous; the metrics make their own one contiguous copy of what they read);
+    x and u are only copied when their vehicles' widths differ (NaN padding)."""
     exp, e = p.run.exp, p.extent
     N, pp, lay = exp.N, exp.layout.p, exp.layout
 
@@ -200,10 +205,9 @@ def _run_log(p: Prepared, logs: dict[str, np.ndarray], kept: int, at: Extent, st
         return logs[name][:kept, lo : lo + width]
 
     z, c, xi = (block(name, at.z, e.z).reshape(kept, N, pp) for name in ("z", "c", "xi"))
-    log = RunLog(t=np.ascontiguousarray(logs["t"][:kept, 0]), r=np.ascontiguousarray(block("r", at.r, e.r)),
-                 z=np.ascontiguousarray(z), c=np.ascontiguousarray(c), xi=xi,
-                 x=vehicle_blocks(block("x", at.x, e.x), lay.xoff, copy=False),
-                 u=vehicle_blocks(block("u", at.u, e.u), lay.uoff, copy=True), status=status,
+    log = RunLog(t=logs["t"][:kept, 0], r=block("r", at.r, e.r), z=z, c=c, xi=xi,
+                 x=vehicle_blocks(block("x", at.x, e.x), lay.xoff), u=vehicle_blocks(block("u", at.u, e.u), lay.uoff),
+                 status=status,
                  ascent=p.ascent)
     if p.ascent is not None:  # in the meta too (as a bus run's), so that a report rebuilt from log.npz keeps it
         log.meta["ascent"] = {v.id: {"ascent_s": float(s), "airborne": True}
@@ -211,13 +215,12 @@ def _run_log(p: Prepared, logs: dict[str, np.ndarray], kept: int, at: Extent, st
     return log
 
 
-def vehicle_blocks(flat: np.ndarray, offsets: np.ndarray, copy: bool) -> np.ndarray:
-    """(T, total) -> (T, N, width) per-vehicle blocks: a reshape (a view unless ``copy``) when every vehicle
-    has the same width, else NaN-padded to the widest."""
+def vehicle_blocks(flat: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """(T, total) -> (T, N, width) per-vehicle blocks: a reshape (a view) when every vehicle has the same
+    width, else NaN-padded to the widest."""
     sizes = np.diff(offsets)
     if np.all(sizes == sizes[0]):
-        blocks = flat.reshape(flat.shape[0], sizes.shape[0], int(sizes[0]))
-        return np.ascontiguousarray(blocks) if copy else blocks
+        return flat.reshape(flat.shape[0], sizes.shape[0], int(sizes[0]))
     out = np.full((flat.shape[0], sizes.shape[0], int(sizes.max())), np.nan)
     for i, (a, b) in enumerate(zip(offsets[:-1], offsets[1:])):
         out[:, i, : b - a] = flat[:, a:b]

@@ -76,6 +76,7 @@ class NoiseStream:
         self.rng = np.random.default_rng([seed, index]) if self.sigma.any() else None
         self._block = np.zeros((0, self.n))
         self._pos = 0
+        self._scratch = np.empty((0, self.n))
 
     def _draw(self, rows: int) -> np.ndarray:
         if self.rng is None:
@@ -84,11 +85,29 @@ class NoiseStream:
 
     def take(self, rows: int) -> np.ndarray:
         """Noise of the next ``rows`` ticks, shape (rows, n)."""
+        out = np.empty((rows, self.n))
+        self.take_into(out)
+        return out
+
+    def take_into(self, out: np.ndarray) -> None:
+        """Write the noise of the next ``out.shape[0]`` ticks into ``out`` (rows, n), which may be a strided
+        view (a fleet's columns): the same numbers as :meth:`take`, drawn in place into a scratch block
+        (``Generator.standard_normal(out=)``, the same stream) and scaled straight into ``out``."""
+        rows = out.shape[0]
         kept = self._block[self._pos : self._pos + rows]
         self._pos += kept.shape[0]
-        if kept.shape[0] == rows:
-            return kept.copy()
-        return np.concatenate([kept, self._draw(rows - kept.shape[0])])
+        out[: kept.shape[0]] = kept
+        rest = out[kept.shape[0] :]
+        if not rest.shape[0]:
+            return
+        if self.rng is None:
+            rest.fill(0.0)
+            return
+        if self._scratch.shape[0] < rest.shape[0]:
+            self._scratch = np.empty((rest.shape[0], self.n))
+        scratch = self._scratch[: rest.shape[0]]
+        self.rng.standard_normal(out=scratch)
+        np.multiply(scratch, self.sigma, out=rest)
 
     def unread(self) -> None:
         """Give back the row the last :meth:`next_row` returned: the next read returns it again."""
@@ -110,4 +129,11 @@ class FleetNoise:
         self.streams = [NoiseStream(seed, i, sigma[self.xoff[i] : self.xoff[i + 1]]) for i in range(len(xoff) - 1)]
 
     def take(self, rows: int) -> np.ndarray:
-        return np.concatenate([s.take(rows) for s in self.streams], axis=1)
+        out = np.empty((rows, int(self.xoff[-1])))
+        self.take_into(out)
+        return out
+
+    def take_into(self, out: np.ndarray) -> None:
+        """Write the next ``out.shape[0]`` ticks of every stream into its columns of ``out`` (rows, n_total)."""
+        for s, a, b in zip(self.streams, self.xoff[:-1], self.xoff[1:]):
+            s.take_into(out[:, a:b])
