@@ -135,7 +135,8 @@ def fly(parts: list[Prepared], progress: bool = False, label: str | None = None,
     logs = {name: np.empty((rows, width)) for name, width in
             (("t", 1), ("r", R.shape[1]), ("x", plant.x0.shape[0]), ("u", plant.u0.shape[0]), ("z", nz), ("c", nz),
              ("xi", nz))}
-    noise_buf = np.empty((min(ticks, CHUNK_TICKS), plant.x0.shape[0]))  # each chunk's noise, every run's columns
+    # each chunk's noise, every run's columns; zeros that the silent streams (every sigma 0) never overwrite
+    noise_buf = np.zeros((min(ticks, CHUNK_TICKS), plant.x0.shape[0]))
     noise_at = np.cumsum([0] + [p.extent.x for p in parts[:-1]])
     status, bad_tick, done, interrupted = 0, ticks, 0, False
     simulate_ticks = plant_kernels().simulate_ticks
@@ -148,7 +149,7 @@ def fly(parts: list[Prepared], progress: bool = False, label: str | None = None,
                 k1 = min(ticks, k0 + CHUNK_TICKS)
                 noise = noise_buf[: k1 - k0]
                 for p, a in zip(parts, noise_at):
-                    p.noise.take_into(noise[:, a : a + p.extent.x])
+                    p.noise.take_into(noise[:, a : a + p.extent.x], zeroed=True)
                 status, bad_tick = simulate_ticks(
                     plant, ctrl, sensor, S, xi, k0, k1, R[k0:k1], noise, Ts, run.integration_step, run.substeps,
                     run.divergence_limit, every, logs["t"][:, 0], logs["r"], logs["x"], logs["u"], logs["z"],

@@ -89,19 +89,21 @@ class NoiseStream:
         self.take_into(out)
         return out
 
-    def take_into(self, out: np.ndarray) -> None:
+    def take_into(self, out: np.ndarray, zeroed: bool = False) -> None:
         """Write the noise of the next ``out.shape[0]`` ticks into ``out`` (rows, n), which may be a strided
         view (a fleet's columns): the same numbers as :meth:`take`, drawn in place into a scratch block
-        (``Generator.standard_normal(out=)``, the same stream) and scaled straight into ``out``."""
+        (``Generator.standard_normal(out=)``, the same stream) and scaled straight into ``out``.
+        ``zeroed``: ``out`` holds zeros already, so a silent stream (every sigma 0) writes nothing."""
         rows = out.shape[0]
         kept = self._block[self._pos : self._pos + rows]
         self._pos += kept.shape[0]
+        if self.rng is None:  # silent: its rows (kept ones too) are zeros
+            if not zeroed:
+                out.fill(0.0)
+            return
         out[: kept.shape[0]] = kept
         rest = out[kept.shape[0] :]
         if not rest.shape[0]:
-            return
-        if self.rng is None:
-            rest.fill(0.0)
             return
         if self._scratch.shape[0] < rest.shape[0]:
             self._scratch = np.empty((rest.shape[0], self.n))
@@ -133,7 +135,8 @@ class FleetNoise:
         self.take_into(out)
         return out
 
-    def take_into(self, out: np.ndarray) -> None:
-        """Write the next ``out.shape[0]`` ticks of every stream into its columns of ``out`` (rows, n_total)."""
+    def take_into(self, out: np.ndarray, zeroed: bool = False) -> None:
+        """Write the next ``out.shape[0]`` ticks of every stream into its columns of ``out`` (rows, n_total);
+        ``zeroed``: as :meth:`NoiseStream.take_into`."""
         for s, a, b in zip(self.streams, self.xoff[:-1], self.xoff[1:]):
-            s.take_into(out[:, a:b])
+            s.take_into(out[:, a:b], zeroed)
