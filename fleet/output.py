@@ -214,9 +214,24 @@ def write_log(path: Path, exp: Experiment, strategy: str, log) -> Path:
     with atomic(path) as tmp, open(tmp, "wb") as file:  # a file object: numpy adds no second .npz
         if codec == "zstd":
             _savez_zstd(file, arrays)
+        elif codec == "zlib":
+            np.savez_compressed(file, **arrays)
         else:
-            (np.savez_compressed if codec == "zlib" else np.savez)(file, **arrays)
+            _savez_stored(file, arrays)
     return path
+
+
+def _savez_stored(file, arrays: dict[str, np.ndarray]) -> None:
+    """What :func:`numpy.savez` writes (a stored zip of ``<name>.npy`` members, zip64), the arrays' memory
+    written as it is: numpy copies each array into bytes first (``tobytes``) when the target is a zip member."""
+    from numpy.lib import format as npy
+
+    with zipfile.ZipFile(file, "w", compression=zipfile.ZIP_STORED, allowZip64=True) as archive:
+        for name, array in arrays.items():
+            array = np.asarray(array, order="C")  # (a log's arrays are contiguous: no copy)
+            with archive.open(f"{name}.npy", "w", force_zip64=True) as member:
+                npy.write_array_header_1_0(member, npy.header_data_from_array_1_0(array))
+                member.write(memoryview(array.reshape(-1)).cast("B") if array.size else b"")
 
 
 def _savez_zstd(file, arrays: dict[str, np.ndarray]) -> None:
