@@ -295,6 +295,11 @@ def test_a_link_uses_the_lowlatency_transport_only_when_both_ends_ask():
             a.put("helilab/x", b"2" * 100_000)
             # a small marker after both on the same link (resent: the lowlatency link drops the batch with the
             # oversized sample): once one is here, anything sent before it that travels has arrived
-            wait_until(lambda: a.put("helilab/x", b"3" * 101) or 101 in got, 5.0, "a marker sent after both", 0.05)
+            # (a deadline, not a pause: the marker comes within 0.1 s on an idle host; a loaded one, or a link
+            # the oversized batch made zenoh rebuild, can take seconds)
+            try:
+                wait_until(lambda: a.put("helilab/x", b"3" * 101) or 101 in got, 30.0, "a marker sent after both", 0.05)
+            except AssertionError as exc:
+                raise AssertionError(f"{exc} (router lowlatency {router_ll}; sizes received {got[:10]})") from None
             assert [n for n in got if n != 101] == expected
             sub.undeclare()
