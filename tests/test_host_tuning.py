@@ -20,6 +20,7 @@ from fleet.config.experiment import BackendSpec
 
 ALL = {"wake_latency": True, "fifo": 20, "mlockall": True, "affinity": "auto"}
 may_fifo = os.geteuid() == 0 or resource.getrlimit(resource.RLIMIT_RTPRIO)[0] >= 20
+LIFE = 600.0  # s: the most the test's helper threads wait for it to end them
 may_lock = os.geteuid() == 0 or resource.getrlimit(resource.RLIMIT_MEMLOCK)[0] == resource.RLIM_INFINITY
 
 
@@ -38,8 +39,19 @@ def test_settings_apply_to_every_thread_and_are_restored():
     cpus_before, policy_before = os.sched_getaffinity(0), policy()
     locked_before = vm_locked_kb()  # earlier tests in this process (zenoh sessions) may hold locked pages
     stop = threading.Event()
-    early = threading.Thread(target=stop.wait, args=(10,), daemon=True)  # exists before, as zenoh's threads do
+    # the threads live until the test ends them (stop), bounded by LIFE s: on a loaded host, locking this
+    # process's memory alone can take longer than a short timer would leave them
+    early = threading.Thread(target=stop.wait, args=(LIFE,), daemon=True)  # exists before, as zenoh's threads do
     early.start()
+    try:
+        check_inside_and_after(early, stop, cpus_before, policy_before, locked_before)
+    finally:
+        stop.set()
+        early.join(5)
+
+
+def check_inside_and_after(early: threading.Thread, stop: threading.Event, cpus_before: set, policy_before: int,
+                           locked_before: int) -> None:
     with RealtimeHost(ALL, slot=1) as host:
         assert policy() == os.SCHED_FIFO and os.sched_getparam(0).sched_priority == 20
         assert policy(early.native_id) == os.SCHED_FIFO
@@ -48,7 +60,7 @@ def test_settings_apply_to_every_thread_and_are_restored():
         assert pinned == {sorted(cpus_before)[1]}  # slot 1 of the allowed CPUs
         locked_inside = vm_locked_kb()
         assert locked_inside > locked_before + 1024
-        late = threading.Thread(target=stop.wait, args=(10,), daemon=True)  # inherits, is restored too
+        late = threading.Thread(target=stop.wait, args=(LIFE,), daemon=True)  # inherits, is restored too
         late.start()
         assert policy(late.native_id) == os.SCHED_FIFO
         assert host.states["fifo"].startswith("SCHED_FIFO 20 on") and host.states["mlockall"].startswith("locked")
@@ -60,7 +72,6 @@ def test_settings_apply_to_every_thread_and_are_restored():
         assert abs(vm_locked_kb() - locked_before) <= 256  # kB: what others lock meanwhile moves a little
     finally:
         stop.set()
-        early.join(5)
         late.join(5)
 
 
