@@ -19,7 +19,7 @@ from fleet.sim.kernels import (LAW_MATRIX, LINEAR, _csr_matvec, _estimate, _karn
 # {law_kernel}: fleet.sim.dispatch puts the generated dispatcher here
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def fleet_deriv(plant, S, ucmd, dS, dt, uapp):
     """dS/dt for the whole fleet with the actuator command ``ucmd`` held (already within the
     actuators' limits, see :func:`plant_advance`); uapp is scratch.
