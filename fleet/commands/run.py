@@ -135,11 +135,13 @@ def announce_writing(guard: Interrupts, out: Path, exp, strategy: str, log) -> N
 def write_outputs(out: Path, exp, strategy: str, log, report: dict, figure: bool = True) -> list[str]:
     """report.json (small: it holds the reason of an abort), log.npz and the figure (unless ``figure``
     is False), each written to a temporary name and renamed; returns what could not be written, with
-    the reason."""
+    the reason. The log is written on a thread of its own while report.json and the figure are (its
+    checksum, compression and disk writes release the GIL); this returns once all are done."""
+    from concurrent.futures import ThreadPoolExecutor
+
     from ..output import atomic, write_json, write_log
 
-    writers = [("report.json", lambda: write_json(out / "report.json", report)),
-               ("log.npz", lambda: write_log(out / "log.npz", exp, strategy, log))]
+    writers = [("report.json", lambda: write_json(out / "report.json", report))]
     if exp.outputs.figures and figure:
         name = f"{exp.name}-{strategy}.png"
         def figure() -> None:
@@ -148,10 +150,17 @@ def write_outputs(out: Path, exp, strategy: str, log, report: dict, figure: bool
             with atomic(out / name) as tmp:
                 run_figure(exp, strategy, log, tmp)
         writers.append((name, figure))
-    unwritten = []
-    for name, write in writers:
+    failed: dict[str, OSError] = {}
+    with ThreadPoolExecutor(1, thread_name_prefix="log.npz") as pool:  # (the block waits for the log)
+        log_written = pool.submit(write_log, out / "log.npz", exp, strategy, log)
+        for name, write in writers:
+            try:
+                write()
+            except OSError as exc:
+                failed[name] = exc
         try:
-            write()
+            log_written.result()
         except OSError as exc:
-            unwritten.append(f"{name} ({exc.strerror or exc})")
-    return unwritten
+            failed["log.npz"] = exc
+    order = ["report.json", "log.npz"] + [name for name, _ in writers[1:]]
+    return [f"{name} ({failed[name].strerror or failed[name]})" for name in order if name in failed]
