@@ -18,7 +18,9 @@ control laws with a kernel of their own (:mod:`fleet.laws`) are dispatched likew
 that run a dispatch (``fleet_deriv``, ``plant_advance``, ``control_step``, ``control_tick``,
 ``simulate_ticks``) are compiled in a module generated from the registries
 (:func:`fleet.sim.dispatch.plant_kernels`, source :mod:`fleet.sim.plant_template`); the rest is
-here.
+here. ``sense`` and ``measure`` are inlined into their callers (the tick): as calls of their own they
+cost a third of the whole tick (``benchmarks/bench_sim_kernel.py``); a function that takes the Controller
+record stays a call (inlined, numba would count references to each of its arrays per tick).
 """
 
 from __future__ import annotations
@@ -114,7 +116,7 @@ def plant_workspace(S: np.ndarray, ucmd: np.ndarray) -> np.ndarray:
     return np.empty((5, S.shape[0] + ucmd.shape[0]))
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def measure(S, noise, qstep, Y):
     """Measured states: truth + noise, then encoder quantisation (qstep > 0), into Y."""
     for j in range(Y.shape[0]):
@@ -124,7 +126,7 @@ def measure(S, noise, qstep, Y):
         Y[j] = y
 
 
-@numba.njit(cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy", inline="always")
 def sense(sensor, S, noise):
     """The sense step of a tick: this tick's measurement into the delay ring, and the delayed one out.
 

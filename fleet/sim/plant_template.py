@@ -27,7 +27,9 @@ def fleet_deriv(plant, S, ucmd, dS, dt, uapp):
     The linear design model (code :data:`fleet.sim.kernels.LINEAR`) is written out here over global
     offsets rather than dispatched: as a branch of ``vehicle_deriv`` taking the Alin/Blin/x0/u0 arrays
     and their slices it made numba touch the reference counts of the Plant's arrays on every call
-    (4x per RK4 step), which cost three quarters of ``plant_advance``."""
+    (4x per RK4 step), which cost three quarters of ``plant_advance``. Inlined into ``plant_advance``: as a
+    call of its own, each of the four per RK4 step passed the whole Plant record as arguments, half of
+    ``plant_advance``'s time (``benchmarks/bench_sim_kernel.py``)."""
     N = plant.code.shape[0]
     n_total = plant.xoff[N]
     ua = S[n_total:]
