@@ -4,7 +4,8 @@ A reference-count pair that numba cannot prune is an atomic add per array per ca
 ``ctrl.est_on.any()`` or a linear-model branch taking slices of the Plant's arrays made ``control_step``
 and ``plant_advance`` three to four times slower. The kernels are compiled afresh in a child process
 (empty ``NUMBA_CACHE_DIR``: numba cannot show the LLVM IR of cached code) and the ``NRT_incref`` calls
-of each kernel's own function are counted, for a nonlinear and a linear plant with motor lag.
+of each kernel's own function are counted (``plant_advance``, holding the inlined ``fleet_deriv``, and
+``control_step``), for a nonlinear and a linear plant with motor lag.
 """
 
 from __future__ import annotations
@@ -39,7 +40,7 @@ for model, lag in (("nonlinear", 0.0), ("linear", 0.03)):
     simulate(exp, K, prep.aug.Ce, prep.aug.De, prep.models, progress=False)
 kernels = plant_kernels()
 counts = {}
-for name in ("fleet_deriv", "control_step"):
+for name in ("plant_advance", "control_step"):
     for ir in getattr(kernels, name).inspect_llvm().values():
         own = [f for f in re.split(r"\ndefine ", ir) if re.match(r"[^@]*@_ZN\d+plant_\w+?\d+" + name, f)]
         counts.setdefault(name, []).append(sum(f.count("@NRT_incref") for f in own))
@@ -54,6 +55,7 @@ def test_tick_kernels_keep_no_reference_counts(tmp_path):
                          timeout=600, cwd=tmp_path)
     assert out.returncode == 0, out.stderr[-3000:]
     counts = json.loads(out.stdout.strip().splitlines()[-1])
-    assert set(counts) == {"fleet_deriv", "control_step"} and all(counts.values()), counts
-    assert all(c == 0 for c in counts["fleet_deriv"]), f"NRT_incref in fleet_deriv: {counts}"
+    assert set(counts) == {"plant_advance", "control_step"} and all(counts.values()), counts
+    # fleet_deriv is inlined into plant_advance: called with the Plant record, it cost 20 increfs per step
+    assert all(c == 0 for c in counts["plant_advance"]), f"NRT_incref in plant_advance: {counts}"
     assert all(c == 0 for c in counts["control_step"]), f"NRT_incref in control_step: {counts}"
