@@ -9,11 +9,12 @@ import math
 import os
 import subprocess
 import sys
-import time
 from multiprocessing.connection import Client
 from pathlib import Path
+from typing import Any, Callable
 
 from procs import as_hardware
+from waits import wait_until
 
 ROOT = Path(__file__).resolve().parents[1]
 STANDIN = ROOT / "tests" / "quanser_standin"
@@ -66,14 +67,9 @@ class StandinBoard:
         rows = [json.loads(line) for line in text.split("\n")[:-1]]  # (the last: empty, or a line being written)
         return [r for r in rows if kind is None or r["event"] == kind]
 
-    def wait_for(self, predicate, timeout: float, what: str):
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            value = predicate()
-            if value:
-                return value
-            time.sleep(0.01)
-        raise AssertionError(f"stand-in board: {what} within {timeout} s")
+    def wait_for(self, predicate: Callable[[], Any], timeout: float, what: str) -> Any:
+        """``predicate()``'s first truthy value (polled every 10 ms), or AssertionError after ``timeout`` s."""
+        return wait_until(predicate, timeout, f"stand-in board: {what}", 0.01)
 
     def stop(self) -> None:
         if self._hand is not None:

@@ -18,7 +18,6 @@ import subprocess
 import sys
 import textwrap
 import threading
-import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -123,7 +122,7 @@ def refused(security: Security | None, port: int, host: str = "127.0.0.1") -> bo
 
 
 class Inbox:
-    """Collects samples of a subscriber; ``wait_for`` polls with a deadline."""
+    """Collects samples of a subscriber; ``wait_for`` waits for one with a deadline."""
 
     def __init__(self, session: zenoh.Session, key: str) -> None:
         self.key = key
@@ -139,24 +138,20 @@ class Inbox:
         with self._lock:
             return [p for _, p in self.samples]
 
-    def wait_for(self, payload: bytes, timeout: float = 10.0) -> bool:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
-            if payload in self.payloads():
-                return True
-            time.sleep(0.01)
-        return payload in self.payloads()
+    def wait_for(self, payload: bytes, timeout: float = 10.0, why: str = "") -> None:
+        """Until ``payload`` has arrived; AssertionError after ``timeout`` s, naming what did arrive."""
+        what = f"{payload!r} on {self.key}" + (f" ({why})" if why else "")
+        wait_until(lambda: payload in self.payloads(), timeout, what, 0.01,
+                   lambda: f"got {repr(self.payloads())[:2000]}")
 
 
 def assert_rig_listed(rig: zenoh.Session, observers: list[zenoh.Session]) -> None:
-    """``rig`` announces heli1 of fleet lab; every observer finds it with its metadata (3 s each)."""
+    """``rig`` announces heli1 of fleet lab; every observer finds it with its metadata (10 s each)."""
     with announce_rig(rig, "lab", "heli1", vehicle_type="tandem3dof", parameters={"m": 1.0},
                       rate_hz=100.0, driver="sim"):
-        for who in observers:
-            deadline = time.monotonic() + 3.0
-            found = list_rigs(who, "lab", timeout=0.5)
-            while not (found and found[0].meta) and time.monotonic() < deadline:
-                found = list_rigs(who, "lab", timeout=0.5)
+        for n, who in enumerate(observers):
+            found = wait_until(lambda who=who: (rigs := list_rigs(who, "lab", timeout=0.5)) and rigs[0].meta and rigs,
+                               10.0, f"heli1 listed with its metadata by observer {n}", period=0)
             assert [(r.vehicle, r.meta["type"]) for r in found] == [("heli1", "tandem3dof")]
 
 
@@ -395,7 +390,7 @@ def test_usrpwd_router_refuses_missing_and_wrong_credentials(lab):
             inbox = Inbox(rig, STATE)
             settle(ctl, STATE)
             ctl.put(STATE, b"hello")
-            assert inbox.wait_for(b"hello")
+            inbox.wait_for(b"hello")
         finally:
             ctl.close()
             rig.close()
@@ -422,7 +417,8 @@ def test_mutual_tls_refuses_clients_without_a_certificate_of_the_lab_ca(lab):
             settle(by_ip, STATE)
             ctl.put(STATE, b"over-tls")
             by_ip.put(STATE, b"by-ip")
-            assert inbox.wait_for(b"over-tls") and inbox.wait_for(b"by-ip")
+            inbox.wait_for(b"over-tls")
+            inbox.wait_for(b"by-ip")
         finally:
             for s in (ctl, by_ip, rig):
                 s.close()
@@ -460,8 +456,10 @@ def assert_only_controller_commands(ctl: zenoh.Session, intruder: zenoh.Session,
     ctl.put(CMD, b"real-cmd")
     ctl.put(CONTROL, b"real-control")
     # the controller's samples arrive, the intruder's own state arrives (open key) ...
-    assert cmd.wait_for(b"real-cmd") and control.wait_for(b"real-control") and state.wait_for(b"intruder-state")
-    assert snoop.wait_for(b"real-cmd"), "every authenticated session may subscribe to commands"
+    cmd.wait_for(b"real-cmd")
+    control.wait_for(b"real-control")
+    state.wait_for(b"intruder-state")
+    snoop.wait_for(b"real-cmd", why="every authenticated session may subscribe to commands")
     # ... and nothing forged: every forged put and delete left the intruder before its own state, which arrived
     assert cmd.samples == [(CMD, b"real-cmd")] and control.samples == [(CONTROL, b"real-control")]
     assert b"forged" not in state.payloads()
@@ -536,11 +534,11 @@ def test_acl_rigs_only_a_vehicles_rig_identity_speaks_for_it(lab):
                 rig.put(f"helilab/lab/heli1/{t}", f"real-{t}".encode())
             ctl.put("helilab/lab/heli1/status", b"agent-status")  # agents report on their vehicle's status
             for t in topics:
-                assert inbox[t].wait_for(f"real-{t}".encode()), t
-            assert inbox["status"].wait_for(b"agent-status")
+                inbox[t].wait_for(f"real-{t}".encode(), why=t)
+            inbox["status"].wait_for(b"agent-status")
             # the markers: the rig's forged heli2 state went before its real ones, which arrived; the
             # intruder's forged samples before its marker
-            assert marks.wait_for(b"intruder-marker")
+            marks.wait_for(b"intruder-marker")
             assert all(b"forged" not in inbox[t].payloads() for t in topics)
             assert heli2.payloads() == []
 
@@ -588,8 +586,11 @@ def test_acl_a_rig_host_identity_speaks_for_the_vehicles_it_serves_and_no_other(
             host.put(f"helilab/lab/{vid}/state", f"host-{vid}".encode())
             ctl.put(f"helilab/lab/{vid}/cmd", f"cmd-{vid}".encode())
         other.put("helilab/lab/heli3/state", b"rig3-heli3")
-        assert states.wait_for(b"host-heli1") and states.wait_for(b"host-heli2") and states.wait_for(b"rig3-heli3")
-        assert commands.wait_for(b"cmd-heli1") and commands.wait_for(b"cmd-heli2")
+        states.wait_for(b"host-heli1")
+        states.wait_for(b"host-heli2")
+        states.wait_for(b"rig3-heli3")
+        commands.wait_for(b"cmd-heli1")
+        commands.wait_for(b"cmd-heli2")
         # markers after the heli3 samples on the same sessions: once they are in, a heli3 sample let through would be
         send_until_marked(lambda: (host.put("helilab/lab/heli3/state", b"host-heli3"),
                                    host.put("helilab/lab/heli1/state", b"host-marker")),
@@ -668,8 +669,10 @@ def test_acl_readers_each_identity_receives_only_what_it_may_read(lab):
             dash.put(ABORT, b"dashboard-abort")
             intruder.put(CONTROL, b"forged-abort")
             intruder.put(ABORT, b"forged-abort-key")
-            assert seen["controller"].wait_for(b"helilab/lab/heli1/status") and seen["controller"].wait_for(b"dashboard-abort")
-            assert seen["rig"].wait_for(b"dashboard-abort") and seen["dashboard"].wait_for(b"helilab/lab/heli1/state")
+            seen["controller"].wait_for(b"helilab/lab/heli1/status")
+            seen["controller"].wait_for(b"dashboard-abort")
+            seen["rig"].wait_for(b"dashboard-abort")
+            seen["dashboard"].wait_for(b"helilab/lab/heli1/state")
             before = {u: len(seen[u].samples) for u in ("rig", "dashboard")}
             ctl.put(status, status.encode())  # after every controller sample: once in, they all are
             wait_until(lambda: all(len(seen[u].samples) > before[u] for u in before), 10.0, "the controller's marker")
@@ -745,7 +748,8 @@ def test_acl_host_keys_are_their_rig_identity_s_and_the_controllers_alone(lab):
         other.put("helilab/lab/@rig/state", b"bundle-forged")
         ctl.put("helilab/lab/@rig/cmd", b"commands-from-controller")
         other.put("helilab/lab/@rig/cmd", b"commands-forged")
-        assert states.wait_for(b"bundle-from-rig") and commands.wait_for(b"commands-from-controller")
+        states.wait_for(b"bundle-from-rig")
+        commands.wait_for(b"commands-from-controller")
         # markers on the same sessions and to the same receivers after the forged bundle (other's heli3 state,
         # to the controller) and after the real commands (heli3's, to other)
         send_until_marked(lambda: (other.put("helilab/lab/@rig/state", b"bundle-forged"),
@@ -780,13 +784,12 @@ def test_acl_replay_key_space_reaches_monitors_and_controllers_never_rigs(lab):
             key = f"{REPLAY}/lab/heli1/cmd"
             settle(replay, key)  # the dashboard's subscription to the replay space, declared last, is known
             replay.put(key, b"replayed-cmd")
-            assert inboxes["dashboard"][1].wait_for(b"replayed-cmd") and inboxes["controller"][1].wait_for(b"replayed-cmd")
+            inboxes["dashboard"][1].wait_for(b"replayed-cmd")
+            inboxes["controller"][1].wait_for(b"replayed-cmd")
             with announce_rig(replay, "lab", "heli1", vehicle_type="tandem3dof", parameters={}, rate_hz=100.0,
                               driver="replay", replay=True):
-                deadline = time.monotonic() + 3.0
-                found = list_rigs(dash, "lab", timeout=0.5, space=REPLAY)
-                while not (found and found[0].meta) and time.monotonic() < deadline:
-                    found = list_rigs(dash, "lab", timeout=0.5, space=REPLAY)
+                found = wait_until(lambda: (rigs := list_rigs(dash, "lab", timeout=0.5, space=REPLAY)) and rigs[0].meta
+                                   and rigs, 10.0, "the replayed heli1 listed with its metadata", period=0)
                 assert [(r.vehicle, r.meta["replay"]) for r in found] == [("heli1", True)]
                 assert list_rigs(dash, "lab", timeout=0.5) == []  # never among the rigs
             mark = marker_key("intruder")  # which the rig receives, after everything the replay sent

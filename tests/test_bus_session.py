@@ -14,11 +14,13 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 
 import numpy as np
 import pytest
 import zenoh
+
+from waits import wait_until
 
 from fleet import wire
 from fleet.bus.keys import vehicle_key
@@ -27,15 +29,6 @@ from fleet.bus.session import (BusConfigError, free_tcp_port, make_config, open_
 
 
 pytestmark = [pytest.mark.bus, pytest.mark.zenoh]
-
-def wait_until(predicate: Callable[[], bool], timeout: float = 5.0) -> bool:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if predicate():
-            return True
-        time.sleep(0.005)
-    return predicate()
-
 
 def read_line(proc: subprocess.Popen, timeout: float) -> str:
     """One line of the child's stdout, waiting at most ``timeout`` seconds."""
@@ -154,7 +147,7 @@ def test_wire_messages_over_pubsub(listener):
     with sub_session.declare_subscriber(vehicle_key("lab", "*", "state"), on_sample), \
             open_session(connect=[endpoint]) as pub_session:
         pub = pub_session.declare_publisher(vehicle_key("lab", "heli1", "state"), express=True)
-        assert wait_until(lambda: pub.matching_status), "subscriber never matched"
+        wait_until(lambda: pub.matching_status.matching, 10, "the subscriber matched by the publisher")
         pub.put(b"not a helilab message".ljust(64, b"."))
         for seq in range(5):
             pub.put(wire.encode(wire.Message(wire.Kind.STATE, np.full(6, seq, dtype=float), vehicle=0,
@@ -174,7 +167,7 @@ def test_ipv6_loopback():
     endpoint = tcp_endpoint(port, "::1")
     assert endpoint == f"tcp/[::1]:{port}"
     with open_session(listen=[endpoint]) as a, open_session(connect=[endpoint]) as b:
-        assert wait_until(lambda: bool(a.info.peers_zid()) and bool(b.info.peers_zid()))
+        wait_until(lambda: a.info.peers_zid() and b.info.peers_zid(), 10, "each peer seeing the other over ::1")
 
 
 ROUTER = """
@@ -194,14 +187,12 @@ def test_router_process_forwards_between_clients_and_stops_on_sigterm():
         with open_session(connect=[endpoint], mode="client") as a, open_session(connect=[endpoint], mode="client") as b:
             with a.declare_subscriber("helilab/test/ping", lambda s: got.set()):
                 pub = b.declare_publisher("helilab/test/ping")
-                assert wait_until(lambda: pub.matching_status)
-                deadline = time.monotonic() + 20  # re-sent: a loaded machine may drop the first one
-                while not got.is_set() and time.monotonic() < deadline:
-                    pub.put(b"x")
-                    got.wait(0.5)
-                assert got.is_set()
+                wait_until(lambda: pub.matching_status.matching, 10, "the subscriber matched through the router")
+                # re-sent every 0.5 s: a loaded machine may drop the first one
+                wait_until(lambda: pub.put(b"x") or got.wait(0.5), 20, "the ping forwarded by the router", period=0)
             token = b.liveliness().declare_token("helilab/test/rigs/heli1")
-            assert wait_until(lambda: len(list(a.liveliness().get("helilab/test/rigs/*", timeout=1))) == 1)
+            wait_until(lambda: len(list(a.liveliness().get("helilab/test/rigs/*", timeout=1))) == 1, 10,
+                       "the liveliness token seen through the router")
             token.undeclare()
         os.kill(proc.pid, signal.SIGTERM)
         assert proc.wait(timeout=5) == 0

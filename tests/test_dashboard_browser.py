@@ -25,6 +25,7 @@ import yaml
 from procs import fleet_process, kill_pid, stop
 from test_bus_faults import finish, start_run, wait_running, wait_safe, write_experiment
 from test_dashboard_guard import post_stop
+from waits import wait_until
 
 from fleet import wire
 from fleet.bus.protocol import Control, Outbox
@@ -42,16 +43,6 @@ def artefacts(tmp: Path) -> Path:
     return path
 
 
-def wait_for(predicate, timeout: float, what: str, period: float = 0.2, detail=lambda: ""):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(period)
-    raise AssertionError(f"{what} within {timeout:g} s {detail()}")
-
-
 @pytest.fixture(scope="module")
 def live_run(tmp_path_factory):
     """A long lockstep run of three rigs on a router, and a dashboard watching it."""
@@ -67,10 +58,11 @@ def live_run(tmp_path_factory):
     dashboard = None
     try:
         pids.update(wait_running(out, ticks=20, timeout=240))
+        log = tmp / "dashboard.log"
         dashboard = fleet_process("dashboard", "--connect", endpoint, "--fleet", fleet, "--listen", f"127.0.0.1:{port}",
-                                  "--stop-port", str(free_tcp_port()), log=tmp / "dashboard.log")
-        token = wait_for(lambda: re.findall(r"stop token (\S+)", (tmp / "dashboard.log").read_text()), 60,
-                         "the dashboard printing its token")[0]
+                                  "--stop-port", str(free_tcp_port()), log=log)
+        token = wait_until(lambda: re.findall(r"stop token (\S+)", log.read_text()), 60,
+                           "the dashboard printing its token", 0.2, lambda: log.read_text()[-2000:])[0]
         yield {"url": f"http://127.0.0.1:{port}/", "token": token, "out": out, "proc": proc, "tmp": tmp,
                "fleet": fleet}
     finally:
@@ -128,8 +120,8 @@ def test_stop_without_the_password_is_refused_and_the_run_goes_on(live_run, brow
         page.close()
         page, errors = open_page(browser, live_run["url"] + "#token=" + live_run["token"])
         page.wait_for_function("() => window.helilab.ws === 'open'", timeout=30_000)
-        wait_for(lambda: vehicles_receiving(page, live_run["fleet"]), 60, "data for all three vehicles",
-                 detail=lambda: page.evaluate("() => JSON.stringify(window.helilab.vehicles)"))
+        wait_until(lambda: vehicles_receiving(page, live_run["fleet"]), 60, "data for all three vehicles", 0.2,
+                   detail=lambda: page.evaluate("() => JSON.stringify(window.helilab.vehicles)"))
         page.fill("#password", "")
         page.evaluate("() => document.activeElement.blur()")  # Space in the field types a space
         page.keyboard.press("Space")  # the shortcut, with no password
@@ -157,8 +149,8 @@ def test_stop_button_lands_every_rig_and_the_run_ends_aborted(live_run, browser)
     page, errors = open_page(browser, live_run["url"] + "#token=" + live_run["token"])
     try:
         page.wait_for_function("() => window.helilab.ws === 'open'", timeout=30_000)
-        wait_for(lambda: vehicles_receiving(page, live_run["fleet"], points=30), 60, "data for all three vehicles",
-                 detail=lambda: page.evaluate("() => JSON.stringify(window.helilab.vehicles)"))
+        wait_until(lambda: vehicles_receiving(page, live_run["fleet"], points=30), 60, "data for all three vehicles",
+                   0.2, detail=lambda: page.evaluate("() => JSON.stringify(window.helilab.vehicles)"))
         shot = artefacts(tmp) / "dashboard-live.png"
         page.screenshot(path=str(shot), full_page=True)
         print(f"ARTEFACT screenshot {shot}")
@@ -191,11 +183,12 @@ def test_stop_button_lands_every_rig_and_the_run_ends_aborted(live_run, browser)
 def test_log_browsing_shows_the_finished_run(live_run, browser, tmp_path):
     """`fleet dashboard DIR` on the aborted run: the same views, the stop disabled."""
     out = live_run["out"]
-    wait_for(lambda: (out / "log.npz").is_file(), 60, "the aborted run's log")
+    wait_until(lambda: (out / "log.npz").is_file(), 60, "the aborted run's log", 0.2)
     port = free_tcp_port()
     proc = fleet_process("dashboard", str(out), "--listen", f"127.0.0.1:{port}", log=tmp_path / "browse.log")
     try:
-        wait_for(lambda: "stop token" in (tmp_path / "browse.log").read_text(), 60, "the log dashboard starting")
+        wait_until(lambda: "stop token" in (tmp_path / "browse.log").read_text(), 60, "the log dashboard starting", 0.2,
+                   lambda: (tmp_path / "browse.log").read_text()[-2000:])
         token = re.findall(r"stop token (\S+)", (tmp_path / "browse.log").read_text())[0]
         page, errors = open_page(browser, f"http://127.0.0.1:{port}/#token={token}")
         try:
@@ -251,7 +244,8 @@ def idle_dashboard(tmp_path_factory):
                          "--stop-port", str(free_tcp_port()), log=log)
     session = None
     try:
-        token = wait_for(lambda: re.findall(r"stop token (\S+)", log.read_text()), 60, "the dashboard's token")[0]
+        token = wait_until(lambda: re.findall(r"stop token (\S+)", log.read_text()), 60, "the dashboard's token", 0.2,
+                           lambda: log.read_text()[-2000:])[0]
         stop_port = int(re.findall(r"stop endpoint http://[^:]+:(\d+)/", log.read_text())[0])
         session = open_client([endpoint], timeout=30.0)
         aborts = []
@@ -304,8 +298,8 @@ def test_a_page_of_another_origin_reads_nothing_and_stops_nothing(idle_dashboard
     own, errors = open_page(browser, f"http://127.0.0.1:{d['port']}/#token={d['token']}")
     try:  # the control: the same token from the dashboard's own origin reads the fleet
         page_state = lambda: own.evaluate("() => JSON.stringify(window.helilab.lastState || {})")  # noqa: E731
-        wait_for(lambda: d["control"].send([Control.START, 5, 0.0]) and "origin-lab" in page_state(), 30,
-                 "the dashboard's own page reading the fleet")
+        wait_until(lambda: d["control"].send([Control.START, 5, 0.0]) and "origin-lab" in page_state(), 30,
+                   "the dashboard's own page reading the fleet", 0.2)
         assert not errors
     finally:
         own.close()
@@ -324,7 +318,7 @@ def test_a_page_of_another_origin_reads_nothing_and_stops_nothing(idle_dashboard
     # the marker: a stop with the token from here, answered once its ABORT is sent; the dashboard's
     # ABORTs travel its one session in order, so one from the page would be in before this one
     assert post_stop(d["stop_port"], d["token"])[0] == 200
-    wait_for(lambda: Control.ABORT in d["aborts"], 30, "the ABORT of the stop sent from the test")
+    wait_until(lambda: Control.ABORT in d["aborts"], 30, "the ABORT of the stop sent from the test", 0.2)
     assert d["aborts"].count(Control.ABORT) == 1, "a page of another origin stopped the fleet"
 
 

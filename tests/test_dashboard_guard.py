@@ -20,6 +20,7 @@ import websockets.sync.client as ws_client
 from websockets.exceptions import InvalidStatus
 
 from procs import fleet_process, kill_pid, stop
+from waits import wait_until
 from ws_flood import Aborts
 
 from fleet import wire
@@ -30,16 +31,6 @@ from fleet.dashboard.guard import encode_token
 pytestmark = pytest.mark.bus
 FLEET = "guarded"
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def wait_for(predicate, timeout: float, what: str):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = predicate()
-        if value:
-            return value
-        time.sleep(0.1)
-    raise AssertionError(f"{what} within {timeout:g} s")
 
 
 @pytest.fixture(scope="module")
@@ -55,13 +46,14 @@ def dashboard(tmp_path_factory):
                          log=log)
     session = None
     try:
-        token = wait_for(lambda: re.findall(r"stop token (\S+)", log.read_text()), 60, "the dashboard's token")[0]
+        token = wait_until(lambda: re.findall(r"stop token (\S+)", log.read_text()), 60, "the dashboard's token", 0.1,
+                           lambda: log.read_text()[-2000:])[0]
         stop_port = int(re.findall(r"stop endpoint http://[^:]+:(\d+)/", log.read_text())[0])
         session = open_client([endpoint], timeout=30.0)
         aborts = Aborts(session, FLEET)
         control = Outbox(session, f"helilab/{FLEET}/control", wire.Kind.CONTROL)
-        wait_for(lambda: control.send([Control.START, 77, 0.0]) and FLEET in ws_state(port, token), 30,
-                 "the dashboard learning the fleet")
+        wait_until(lambda: control.send([Control.START, 77, 0.0]) and FLEET in ws_state(port, token), 30,
+                   "the dashboard learning the fleet", 0.1)
         yield {"port": port, "stop_port": stop_port, "token": token, "aborts": aborts, "session": session,
                "log": log, "pid": dash.pid}
         control.close()
@@ -144,14 +136,14 @@ def test_ws_needs_the_token_and_takes_a_bounded_number_of_pages(dashboard):
             ws_state(port, wrong)
         assert refused.value.response.status_code == 403
     assert FLEET in ws_state(port, token)
-    pages = wait_for(lambda: open_pages(port, token, 4), 10, "4 pages let in (--max-clients 4)")
+    pages = wait_until(lambda: open_pages(port, token, 4), 10, "4 pages let in (--max-clients 4)", 0.1)
     try:
         with pytest.raises(InvalidStatus):
             ws_state(port, token)
     finally:
         for page in pages:
             page.close()
-    wait_for(lambda: FLEET in ws_state(port, token), 10, "a slot free again once the pages left")
+    wait_until(lambda: FLEET in ws_state(port, token), 10, "a slot free again once the pages left", 0.1)
 
 
 def open_pages(port: int, token: str, count: int) -> list | None:
@@ -194,7 +186,8 @@ def test_the_stop_stays_fast_with_1000_hostile_websocket_clients(dashboard, tmp_
                                   str(dashboard["port"]), "1000"], stdout=out, stderr=subprocess.STDOUT,
                                  stdin=subprocess.DEVNULL)
     try:
-        wait_for(lambda: "READY" in log.read_text() or flood.poll() is not None, 120, "the flood connected")
+        wait_until(lambda: "READY" in log.read_text() or flood.poll() is not None, 120, "the flood connected", 0.1,
+                   lambda: log.read_text()[-2000:])
         assert flood.poll() is None, log.read_text()
         latencies = press(dashboard, 10)
         info = get(dashboard["port"], "/api/info", token=dashboard["token"])

@@ -22,7 +22,7 @@ from fleet.dashboard import bus_tap
 from fleet.dashboard.bus_tap import LOG_CHARS, BusTap
 from fleet.dashboard.guard import Guard, encode_token
 from fleet.dashboard.server import QUEUE, QUEUE_BYTES, Broadcast, Outgoing, build_app, build_stop_app, encode
-from waits import wait_subscribed
+from waits import wait_subscribed, wait_until
 
 N, M, P = 6, 2, 2  # tandem3dof: states, inputs, outputs
 pytestmark = pytest.mark.bus
@@ -60,21 +60,13 @@ class Controls:
         with self.lock:
             self.got.append((str(sample.key_expr).split("/")[1], wire.decode(sample.payload.to_bytes())))
 
-    def aborts(self, count: int, timeout: float = 3.0) -> list[tuple[str, list[float]]]:
-        deadline = time.monotonic() + timeout
-        while True:
+    def aborts(self, count: int, timeout: float = 10.0) -> list[tuple[str, list[float]]]:
+        """(fleet, payload) of each ABORT received, once there are at least ``count``."""
+        def found() -> list[tuple[str, list[float]]]:
             with self.lock:
-                found = [(f, list(m.payload)) for f, m in self.got if int(m.payload[0]) == Control.ABORT]
-            if len(found) >= count or time.monotonic() > deadline:
-                return found
-            time.sleep(0.02)
-
-
-def wait_until(predicate, timeout: float = 5.0) -> None:
-    deadline = time.monotonic() + timeout
-    while not predicate():
-        assert time.monotonic() < deadline, "condition not met in time"
-        time.sleep(0.02)
+                return [(f, list(m.payload)) for f, m in self.got if int(m.payload[0]) == Control.ABORT]
+        return wait_until(lambda: len(seen := found()) >= count and seen, timeout, f"{count} ABORT(s) on the bus",
+                          0.02, lambda: f"got {found()}")
 
 
 def rows(ticks: range, elevation: float = 0.1) -> np.ndarray:
@@ -102,9 +94,7 @@ def test_stop_needs_the_token_and_publishes_abort(bus):
     run_control = Outbox(rig, "helilab/lab/control", wire.Kind.CONTROL)
     try:
         run_control.send([Control.START, 4242, 0.0])  # the supervisor's start: the tap learns the run number
-        deadline = time.monotonic() + 3
-        while tap.fleets["lab"].run != 4242 and time.monotonic() < deadline:
-            time.sleep(0.02)
+        wait_until(lambda: tap.fleets["lab"].run == 4242, 10, "the tap learning run 4242", 0.02)
         stopper = TestClient(build_stop_app(guard=guard("s3cret"), tap=tap))
         assert stopper.post("/stop").status_code == 403
         assert stopper.post("/stop", headers={"X-Helilab-Token": "wrong"}).status_code == 403
@@ -115,9 +105,7 @@ def test_stop_needs_the_token_and_publishes_abort(bus):
             assert [int(m.payload[0]) for m in received] == [Control.START]  # nothing sent on a refusal
         answer = stopper.post("/stop", content="s3cret")  # what the page sends: the token as a text body
         assert answer.status_code == 200 and answer.json()["sent"] == [{"fleet": "lab", "run": 4242}]
-        deadline = time.monotonic() + 3
-        while len(received) < 2 and time.monotonic() < deadline:
-            time.sleep(0.02)
+        wait_until(lambda: len(received) >= 2, 10, "the ABORT after the START on the rig", 0.02)
         with lock:
             abort = received[-1]
         assert abort.kind == wire.Kind.CONTROL and list(abort.payload) == [Control.ABORT, 4242]
@@ -140,10 +128,8 @@ def test_frames_keep_spikes_and_link_health_counts_misses(bus):
         tap = BusTap(dash, "lab", rate=30.0)
         tap.start()
         try:
-            deadline = time.monotonic() + 10
-            while time.monotonic() < deadline and tap.vehicles.get(("lab", "heli1"), None) is None or \
-                    tap.vehicles[("lab", "heli1")].info is None:
-                time.sleep(0.05)
+            wait_until(lambda: getattr(tap.vehicles.get(("lab", "heli1")), "info", None) is not None, 10,
+                       "heli1's announcement in the tap", 0.05)
             assert tap.vehicles[("lab", "heli1")].info.inputs == ["V_f", "V_b"]
             client = TestClient(build_app(guard=guard("t"), tap=tap))
             with client.websocket_connect("/ws", subprotocols=["helilab", encode_token("t")]) as ws:
@@ -191,8 +177,10 @@ def test_no_fleet_name_or_message_keeps_the_stop_from_the_real_fleet(bus):
         outboxes[0].send([Control.START, 7, 0.0])  # the fleet name "x.y" is one key chunk, not a fleet name
         attacker.put("helilab/lab/control", b"not a wire message")
         outboxes[1].send([Control.START, 4242, 0.0])
-        wait_until(lambda: "lab" in tap.fleets and tap.fleets["lab"].run == 4242)
-        wait_until(lambda: tap.drops.counts.get("fleet name", 0) >= 1)
+        wait_until(lambda: "lab" in tap.fleets and tap.fleets["lab"].run == 4242, 10, "the tap learning run 4242",
+                   0.02)
+        wait_until(lambda: tap.drops.counts.get("fleet name", 0) >= 1, 10, "the fleet name x.y dropped and counted",
+                   0.02)
         assert "x.y" not in tap.fleets
         answer = TestClient(build_stop_app(guard=guard("s3cret"), tap=tap)).post("/stop", content="s3cret")
         assert answer.status_code == 200, answer.text
@@ -224,13 +212,14 @@ def test_a_fleet_that_cannot_be_stopped_is_reported_and_the_others_are_stopped(b
         wait_subscribed(dash, "helilab/lab/abort")  # and the stop's receiver
         for number, out in enumerate(outboxes, start=1):
             out.send([Control.START, number, 0.0])
-        wait_until(lambda: {"lab", "lab2"} <= set(tap.fleets))
+        wait_until(lambda: {"lab", "lab2"} <= set(tap.fleets), 10, "the tap learning fleets lab and lab2", 0.02)
         answer = TestClient(build_stop_app(guard=guard("s3cret"), tap=tap)).post("/stop", content="s3cret")
         assert answer.status_code == 500 and answer.json()["ok"] is False
         assert answer.json()["sent"] == [{"fleet": "lab", "run": 2}]
         assert answer.json()["failed"] == [{"fleet": "lab2", "run": 1, "error": "ConnectionError: session closed"}]
         assert controls.aborts(1) == [("lab", [Control.ABORT, 2])]
-        wait_until(lambda: (tap.state.get("stop") or {}).get("failed"))  # the page shows it
+        wait_until(lambda: (tap.state.get("stop") or {}).get("failed"), 10, "the failed stop in the page's state",
+                   0.02)  # the page shows it
         assert any("EMERGENCY STOP FAILED" in line["text"] for line in tap.state["fleets"]["lab2"]["log"])
     finally:
         for out in outboxes:
@@ -254,11 +243,14 @@ def test_non_finite_status_and_control_and_non_utf8_log_are_dropped_and_counted(
         rig.put("helilab/lab/heli1/log", "x" * 60_000)  # a 60 KB line is kept, cut
         control.send([Control.ABORT, 1e300])  # a run number no integer holds exactly
         status.send([2, 5, 1, 0.0])  # and a good one afterwards is filed
-        wait_until(lambda: "rig" in getattr(tap.vehicles.get(("lab", "heli1")), "status", {}))
-        wait_until(lambda: tap.drops.counts.get("nonfinite", 0) >= 4 and tap.drops.counts.get("utf8", 0) >= 1)
+        wait_until(lambda: "rig" in getattr(tap.vehicles.get(("lab", "heli1")), "status", {}), 10,
+                   "heli1's good status filed", 0.02)
+        wait_until(lambda: tap.drops.counts.get("nonfinite", 0) >= 4 and tap.drops.counts.get("utf8", 0) >= 1, 10,
+                   "4 non-finite and 1 non-UTF-8 messages dropped", 0.02, lambda: f"counts {dict(tap.drops.counts)}")
         assert tap.vehicles[("lab", "heli1")].status["rig"][:2] == ("RUNNING", 5)
         assert tap.fleets["lab"].control == "" and tap.fleets["lab"].run == 0
-        wait_until(lambda: tap.state.get("fleets", {}).get("lab", {}).get("log"))
+        wait_until(lambda: tap.state.get("fleets", {}).get("lab", {}).get("log"), 10, "the cut log line in the state",
+                   0.02)
         lines = [line["text"] for line in tap.state["fleets"]["lab"]["log"]]
         assert len(lines) == 1 and len(lines[0]) < LOG_CHARS + 40 and "60000 characters" in lines[0]
         assert len(encode([], tap.state)) < 20_000
@@ -338,9 +330,11 @@ def test_truth_of_vehicles_without_metadata_is_held_bounded_then_filed_when_it_c
         truth = Outbox(rig, "helilab/lab/late/truth", wire.Kind.STATE, 0, "late")
         for k in range(0, 50, 10):
             truth.send(rows(range(k, k + 10)).ravel(), tick=k, t_sim=k * 1e-3)
-        wait_until(lambda: ("lab", "late") in tap.vehicles and len(tap.vehicles[("lab", "late")].pending) == 5)
+        wait_until(lambda: ("lab", "late") in tap.vehicles and len(tap.vehicles[("lab", "late")].pending) == 5, 10,
+                   "5 rows of the unannounced vehicle held", 0.02)
         with announce_rig(rig, "lab", "late", vehicle_type="tandem3dof", parameters={}, rate_hz=1000.0, driver="sim"):
-            wait_until(lambda: tap.vehicles[("lab", "late")].samples == 50, timeout=10)
+            wait_until(lambda: tap.vehicles[("lab", "late")].samples == 50, 10, "the held rows filed once announced",
+                       0.02)
             late = tap.vehicles[("lab", "late")]
             assert late.history.t[0] == 0.0 and late.history.n == 50 and not late.pending and tap._pending == 0
         truth.close()
@@ -350,7 +344,7 @@ def test_truth_of_vehicles_without_metadata_is_held_bounded_then_filed_when_it_c
                 out.send(rows(range(k, k + 1)).ravel(), tick=k, t_sim=k * 1e-3)
             out.close()
         wait_until(lambda: tap.drops.counts.get("pending", 0) >= 6 * (bus_tap.PENDING + 50) - bus_tap.PENDING_TOTAL,
-                   timeout=20)
+                   20, "the ghosts' rows beyond the limits dropped", 0.02, lambda: f"counts {dict(tap.drops.counts)}")
         with tap.lock:
             held = [len(v.pending) for v in tap.vehicles.values()]
             assert max(held) <= bus_tap.PENDING and sum(held) == tap._pending == bus_tap.PENDING_TOTAL

@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import json
 import os
-import queue
 import signal
 import subprocess
 import sys
@@ -19,6 +18,8 @@ from typing import Callable
 import numpy as np
 import pytest
 import yaml
+
+from waits import wait_until
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -42,25 +43,24 @@ class Fleet:
                "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
         self.proc = subprocess.Popen([sys.executable, "-m", "fleet.cli", *args], stdin=subprocess.DEVNULL,
                                      stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True, env=env)
+        self.args = args
         self.lines: list[tuple[float, str]] = []
-        self._new: queue.Queue = queue.Queue()
         self._reader = threading.Thread(target=self._read, daemon=True)
         self._reader.start()
 
     def _read(self) -> None:
         for line in self.proc.stderr:
             self.lines.append((time.monotonic(), line.rstrip("\n")))
-            self._new.put(None)
 
     def wait_for(self, condition: Callable[[], bool], timeout: float = 120.0) -> None:
-        deadline = time.monotonic() + timeout
-        while not condition():
+        """Until ``condition()`` holds; fails at once if the process exits first, either way with its stderr."""
+        def met() -> bool:
+            if condition():
+                return True
             assert self.proc.poll() is None, "exited before the condition: " + self.text()[-2000:]
-            assert time.monotonic() < deadline, "condition not seen: " + self.text()[-2000:]
-            try:
-                self._new.get(timeout=0.005)
-            except queue.Empty:
-                pass
+            return False
+        wait_until(met, timeout, f"the condition during `fleet {' '.join(self.args)}`",
+                   detail=lambda: self.text()[-2000:])
 
     def saw(self, text: str) -> bool:
         return any(text in line for _, line in self.lines)

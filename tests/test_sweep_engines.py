@@ -9,7 +9,8 @@ import sys
 
 import pyarrow.parquet as pq
 import pytest
-from sweep_helpers import PYTHON, free_port, short_experiment, start, stop, wait_for, write_yaml
+from sweep_helpers import PYTHON, free_port, short_experiment, start, stop, write_yaml
+from waits import wait_until
 
 from fleet.sweep.run import run_sweep
 
@@ -100,8 +101,8 @@ def test_a_killed_sweep_keeps_its_rows_and_resumes(tmp_path):
     proc = start([PYTHON, "-m", "fleet.cli", "sweep", str(exp), "--over", str(sweep), "--out", str(out),
                   "--engine", "serial", "--batch", "1", "--quiet"], tmp_path / "sweep.log")
     try:
-        wait_for(lambda: len(list((out / "parts").glob("part-*.parquet"))) >= 2 or proc.poll() is not None, 240,
-                 "two finished parts")
+        wait_until(lambda: len(list((out / "parts").glob("part-*.parquet"))) >= 2 or proc.poll() is not None, 240,
+                   "two finished parts", 0.2, lambda: (tmp_path / "sweep.log").read_text()[-2000:])
     finally:
         stop(proc)
     kept = len(list((out / "parts").glob("part-*.parquet")))

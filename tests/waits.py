@@ -13,15 +13,17 @@ import zenoh
 
 
 def wait_until(condition: Callable[[], Any], timeout: float = 10.0, what: str = "the condition",
-               period: float = 0.005) -> Any:
-    """``condition()``'s first truthy value, polled every ``period`` s; AssertionError after ``timeout`` s."""
+               period: float = 0.005, detail: Callable[[], str] | None = None) -> Any:
+    """``condition()``'s first truthy value, polled every ``period`` s; AssertionError after ``timeout`` s,
+    naming ``what`` and, when given, ``detail()`` (what was seen instead: a log's tail, a page's state)."""
     deadline = time.monotonic() + timeout
     while True:
         value = condition()
         if value:
             return value
         if time.monotonic() >= deadline:
-            raise AssertionError(f"{what}: not within {timeout:g} s")
+            seen = f": {detail()}" if detail is not None else ""
+            raise AssertionError(f"{what}: not within {timeout:g} s{seen}")
         time.sleep(period)
 
 
@@ -54,9 +56,10 @@ def wait_router(endpoint: str, timeout: float = 30.0) -> None:
 
 
 def wait_log(log: Path, text: str, timeout: float = 30.0) -> str:
-    """The contents of ``log`` once it holds ``text``."""
+    """The contents of ``log`` once it holds ``text``; the failure shows the log's tail."""
     return wait_until(lambda: log.is_file() and text in (content := log.read_text()) and content, timeout,
-                      f"{text!r} in {log}", period=0.05)
+                      f"{text!r} in {log}", period=0.05,
+                      detail=lambda: log.read_text()[-3000:] if log.is_file() else "(no log file)")
 
 
 def send_until_marked(send: Callable[[], Any], marked: Callable[[], bool], timeout: float = 10.0,
