@@ -63,9 +63,10 @@ def armed_rig(tmp_path):
             queryable = session.declare_queryable(f"helilab/{fleet}/*/config", on_config)
             token = session.liveliness().declare_token(f"helilab/{fleet}/control")
             ctl, abort = control(session, fleet), session.declare_publisher(f"helilab/{fleet}/abort")
-            assert watch.wait(lambda w: w.status["heli1"], 60), (tmp_path / "rig.log").read_text()
+            watch.wait(lambda w: w.status["heli1"], 60, "heli1's status", lambda: (tmp_path / "rig.log").read_text())
             send(ctl, Control.ARM, run)
-            assert watch.wait(lambda w: Status.ARMED in w.status["heli1"], 30), (tmp_path / "rig.log").read_text()
+            watch.wait(lambda w: Status.ARMED in w.status["heli1"], 30, "heli1 armed",
+                       lambda: (tmp_path / "rig.log").read_text())
             yield ctl, abort, watch, rig, run
             watch.close()
             token.undeclare()
@@ -83,13 +84,14 @@ def wedge(ctl, abort, watch: Watch, run: int) -> None:
     send(ctl, Control.START, run, time.time() + 3600.0)
     send(abort, Control.START, run, time.time())
     send(ctl, Control.START, run, time.time() + 3600.0)
-    assert watch.wait(lambda w: sum("ignored START" in line for line in w.logs) >= 2, 30.0), watch.logs
+    watch.wait(lambda w: sum("ignored START" in line for line in w.logs) >= 2, 30.0, "2 STARTs told ignored",
+               lambda: f"logs {watch.logs}")
     with watch.lock:
         assert Status.RUNNING not in watch.status["heli1"], watch.status
 
 
 def aborted_after(watch: Watch, t0: float) -> float:
-    assert watch.wait(lambda w: Status.ABORTED in w.status["heli1"], 10.0), watch.status
+    watch.wait(lambda w: Status.ABORTED in w.status["heli1"], 10.0, "heli1 aborted", lambda: f"status {watch.status}")
     return time.monotonic() - t0
 
 
@@ -125,7 +127,7 @@ def test_a_rig_obeys_abort_during_the_lead_before_tick_0(armed_rig):
     """A valid realtime START 1.4 s ahead (within the window): ABORT in the lead ends the wait at once."""
     ctl, abort, watch, rig, run = armed_rig
     send(ctl, Control.START, run, time.time() + 1.4)
-    assert watch.wait(lambda w: Status.RUNNING in w.status["heli1"], 5.0), watch.status
+    watch.wait(lambda w: Status.RUNNING in w.status["heli1"], 5.0, "heli1 running", lambda: f"status {watch.status}")
     t0 = time.monotonic()
     send(abort, Control.ABORT, run)
     took = aborted_after(watch, t0)

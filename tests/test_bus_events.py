@@ -14,8 +14,9 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from test_bus_forgery import lab, wait  # noqa: F401  (the secured router fixture)
+from test_bus_forgery import lab  # noqa: F401  (the secured router fixture)
 from test_export import run_folder
+from waits import wait_declared, wait_until
 
 from fleet import wire
 from fleet.bus.events import (MAX_AIRBORNE, MAX_EVENT, MAX_ROWS, AirborneEvent, EventError, SafetyEvent, decode_event,
@@ -50,19 +51,22 @@ def test_a_rig_cannot_forge_another_vehicle_s_safety_event(lab, tmp_path):  # no
     recorder = Recorder(ctl, exp.name, exp, [m.x0 for m in prep.models], tmp_path / "rec", {"fleet": exp.name})
     tap = BusTap(ctl, exp.name)
     try:
-        wait(lambda: False, 0.3)  # the subscriptions reach the router
+        wait_declared(ctl, rig, f"helilab/{exp.name}/heli1/state")  # the recorder's and tap's subscriptions are known
         rig.put(f"helilab/{exp.name}/heli1/log", FORGED_TEXT)
         key = f"helilab/{exp.name}/heli1/event"
         rig.put(key, sample(event("heli2"), "heli2", 1))  # header for heli2 on heli1's key
         rig.put(key, sample(event("heli2"), "heli1", 0))  # header for heli1, document for heli2
         rig.put(f"helilab/{exp.name}/heli2/event", sample(event("heli2"), "heli2", 1))  # not its key: the router
         rig.put(key, sample(event("heli1", landed=False, output=3.0), "heli1", 0))  # genuine
-        assert wait(lambda: "heli1" in recorder.events), recorder.events
-        assert wait(lambda: recorder.drops.total >= 2), recorder.drops.counts
+        wait_until(lambda: "heli1" in recorder.events, 10, "heli1's genuine event recorded", 0.02,
+                   lambda: f"events {recorder.events}")
+        wait_until(lambda: recorder.drops.total >= 2, 10, "2 forged events dropped", 0.02,
+                   lambda: f"counts {recorder.drops.counts}")
         assert set(recorder.events) == {"heli1"}
         assert recorder.events["heli1"]["safe_state"]["output"] == 3.0
         assert recorder.drops.counts == {"header-index": 1, "header-vehicle": 1}, recorder.drops.counts
-        assert wait(lambda: (exp.name, "heli1") in tap.vehicles and tap.vehicles[(exp.name, "heli1")].safe is not None)
+        wait_until(lambda: (exp.name, "heli1") in tap.vehicles and tap.vehicles[(exp.name, "heli1")].safe is not None,
+                   10, "heli1's safe state in the dashboard's tap", 0.02)
         with tap.lock:
             safe = {key: v.safe for key, v in tap.vehicles.items()}
         assert safe[(exp.name, "heli1")]["vehicle"] == "heli1" and safe[(exp.name, "heli1")]["landed"] is False
@@ -190,7 +194,7 @@ def test_a_rig_cannot_forge_another_vehicle_s_take_off(lab, tmp_path):  # noqa: 
     key = f"helilab/{exp.name}/heli1/event"
     try:
         first = raw_event(airborne("heli1", rows=3), "heli1", 0)
-        assert wait(lambda: rig.put(key, first) or "heli1" in recorder.take_offs), "the recorder never heard heli1"
+        wait_until(lambda: rig.put(key, first) or "heli1" in recorder.take_offs, 10, "the recorder hearing heli1", 0.02)
         forged = airborne("heli2", rows=8, trajectory=[[0.1 * k, 40.0, 4.5, 4.5] for k in range(8)])
         old_text = f"info: rig heli2: airborne: {json.dumps(forged)}"
         rig.put(f"helilab/{exp.name}/heli1/log", old_text)  # the text the supervisor used to parse
@@ -202,8 +206,10 @@ def test_a_rig_cannot_forge_another_vehicle_s_take_off(lab, tmp_path):  # noqa: 
         rig.put(key, raw_event(airborne("heli1", rows=MAX_ROWS + 1), "heli1", 0))  # malformed
         rig.put(key, raw_event(json.dumps(airborne("heli1")) + " " * MAX_AIRBORNE, "heli1", 0))  # oversized
         rig.put(key, raw_event(airborne("heli1", rows=6), "heli1", 0))  # genuine, the last
-        assert wait(lambda: len(recorder.take_offs.get("heli1", {}).get("trajectory", ())) == 6), recorder.take_offs
-        assert wait(lambda: any("airborne: {" in line for line in supervisor.reasons)), supervisor.reasons
+        wait_until(lambda: len(recorder.take_offs.get("heli1", {}).get("trajectory", ())) == 6, 10,
+                   "heli1's 6 take-off rows recorded", 0.02, lambda: f"take-offs {recorder.take_offs}")
+        wait_until(lambda: any("airborne: {" in line for line in supervisor.reasons), 10,
+                   "the supervisor's airborne line", 0.02, lambda: f"reasons {supervisor.reasons}")
         assert set(recorder.take_offs) == {"heli1"} and recorder.events == {}
         assert recorder.drops.counts == {"header-index": 1, "header-crc": 1, "header-vehicle": 1, "schema": 1,
                                          "oversized": 1}, recorder.drops.counts
@@ -216,7 +222,8 @@ def test_a_rig_cannot_forge_another_vehicle_s_take_off(lab, tmp_path):  # noqa: 
         assert told[:, 0].sum() == 6 and not told[:, 1:].any()  # heli2's forged climb is nowhere
         np.testing.assert_allclose(elevation[told[:, 0], 0], [-27.5 + k for k in range(6)])
         # the dashboard takes a genuine take-off without counting it as bad (only the malformed one)
-        assert wait(lambda: tap.drops.counts.get("schema", 0) == 1), tap.drops.counts
+        wait_until(lambda: tap.drops.counts.get("schema", 0) == 1, 10, "1 event dropped by its schema", 0.02,
+                   lambda: f"counts {tap.drops.counts}")
         with tap.lock:
             assert tap.drops.counts["schema"] == 1 and all(v.safe is None for v in tap.vehicles.values())
     finally:

@@ -5,7 +5,6 @@ run their own code in this process, on sessions of that router (loopback, scouti
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import numpy as np
@@ -20,7 +19,7 @@ from fleet.bus.session import free_tcp_port, open_client, open_session, tcp_endp
 from fleet.experiment import load_experiment
 from fleet.output import resolved_document
 from fleet.pipeline import gains, prepare
-from waits import wait_subscribed
+from waits import wait_subscribed, wait_until
 
 pytestmark = pytest.mark.bus
 
@@ -73,13 +72,6 @@ def state(exp, prep, vehicle: str, sender: str, tick: int, y: np.ndarray | None 
                                     vehicle_hash=wire.vehicle_hash(vehicle), seq=tick + 1, tick=tick))
 
 
-def wait(condition, timeout: float = 5.0) -> bool:
-    deadline = time.monotonic() + timeout
-    while not condition() and time.monotonic() < deadline:
-        time.sleep(0.02)
-    return condition()
-
-
 @pytest.fixture
 def agent(lab):
     """heli2's agent (the controller's identity), set up for run 1 and subscribed to its states."""
@@ -112,12 +104,14 @@ def test_a_state_forged_through_the_header_never_reaches_a_controller(lab, agent
     rig.put(key, state(exp, prep, "heli2", "rig", 0))  # index and CRC of heli2
     rig.put(key, state(exp, prep, "heli1", "rig", 0, index=1))  # heli2's index, heli1's CRC
     rig.put(key, state(exp, prep, "heli2", "rig", 0, index=0))  # heli1's index, heli2's CRC
-    assert wait(lambda: node.drops.total >= 3), node.drops.counts
+    wait_until(lambda: node.drops.total >= 3, 10, "3 forged states dropped", 0.02,
+               lambda: f"counts {node.drops.counts}")
     assert node.drops.counts == {"header-index": 2, "header-crc": 1}
     assert node.pending == {} and node.k == 0
     rig.put(key, state(exp, prep, "heli1", "rig", 0))
     ctl.put(f"helilab/{exp.name}/heli2/state", state(exp, prep, "heli2", "controller", 0))
-    assert wait(lambda: node.k == 1), (node.k, node.drops.counts)
+    wait_until(lambda: node.k == 1, 10, "the agent stepping to tick 1 on genuine states", 0.02,
+               lambda: f"k {node.k}, counts {node.drops.counts}")
 
 
 def test_an_implausible_measurement_is_dropped_and_counted(lab, agent):
@@ -132,10 +126,12 @@ def test_an_implausible_measurement_is_dropped_and_counted(lab, agent):
     huge[0] = 1e300
     rig.put(key, state(exp, prep, "heli1", "rig", 0, y=huge))
     rig.put(key, state(exp, prep, "heli1", "rig", 0, y=np.zeros(3)))
-    assert wait(lambda: node.drops.total >= 2), node.drops.counts
+    wait_until(lambda: node.drops.total >= 2, 10, "2 implausible states dropped", 0.02,
+               lambda: f"counts {node.drops.counts}")
     assert node.drops.counts == {"implausible": 1, "length": 1} and node.k == 0
     rig.put(key, state(exp, prep, "heli1", "rig", 0))
-    assert wait(lambda: node.k == 1), (node.k, node.drops.counts)
+    wait_until(lambda: node.k == 1, 10, "the agent stepping to tick 1 on genuine states", 0.02,
+               lambda: f"k {node.k}, counts {node.drops.counts}")
     assert np.all(np.abs(node.Y) < 1e3)
 
 
@@ -158,11 +154,12 @@ def test_truth_forged_through_the_header_never_reaches_the_recorder(lab, tmp_pat
         rig.put(key, truth("heli3"))
         rig.put(key, truth("heli1", index=2))
         rig.put(key, truth("heli3", index=0))
-        assert wait(lambda: recorder.drops.total >= 3), recorder.drops.counts
+        wait_until(lambda: recorder.drops.total >= 3, 10, "3 forged truths dropped", 0.02,
+                   lambda: f"counts {recorder.drops.counts}")
         assert recorder.drops.counts == {"header-index": 2, "header-crc": 1}
         assert not recorder.have_truth[:, 2].any() and np.isnan(recorder.x[:, 2]).all()
         rig.put(key, truth("heli1"))
-        assert wait(lambda: recorder.have_truth[:5, 0].all())
+        wait_until(lambda: recorder.have_truth[:5, 0].all(), 10, "heli1's genuine truth of ticks 0-4 recorded", 0.02)
         assert not recorder.have_truth[:, 1:].any()
     finally:
         recorder.close()

@@ -5,11 +5,12 @@ session (no endpoints, scouting off) delivers its own puts to the handlers."""
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
+
+from waits import wait_until
 
 from fleet import wire
 from fleet.bus import logbook
@@ -45,22 +46,16 @@ def status(code: float, tick: float, role: float = Role.RIG) -> bytes:
     return wire.encode(wire.Message(wire.Kind.STATUS, np.array([code, tick, role]), vehicle=wire.FLEET_WIDE))
 
 
-def wait(condition, timeout: float = 5.0) -> bool:
-    deadline = time.monotonic() + timeout
-    while not condition() and time.monotonic() < deadline:
-        time.sleep(0.02)
-    return condition()
-
-
 def test_bad_status_samples_are_dropped_and_counted(wired):
     sup, session, key = wired
     for bad in (status(Status.RUNNING, np.inf), status(Status.RUNNING, np.nan), status(np.nan, 3),
                 status(Status.RUNNING, -1), status(99, 3), status(Status.RUNNING, 3, role=7)):
         session.put(f"{key}/status", bad)
     session.put(f"{key}/status", status(Status.RUNNING, 42))
-    assert wait(lambda: ("heli2", Role.RIG) in sup.status)
+    wait_until(lambda: ("heli2", Role.RIG) in sup.status, 10, "heli2's good status filed", 0.02)
     assert sup.status[("heli2", Role.RIG)] == (Status.RUNNING, 42)
-    assert wait(lambda: sup.drops.total == 6), sup.drops.counts
+    wait_until(lambda: sup.drops.total == 6, 10, "6 bad status samples dropped", 0.02,
+               lambda: f"counts {sup.drops.counts}")
     assert sup.drops.counts == {"range": 6}
 
 
@@ -71,7 +66,8 @@ def test_log_text_that_is_not_utf8_is_dropped_and_floods_are_bounded(wired):
     big = "x" * 10_000
     for i in range(2000):  # 2000 lines of 10 kB: 20 MB that report.json would hold
         session.put(f"{key}/log", f"{i} {big}".encode())
-    assert wait(lambda: sup.drops.counts.get("log-excess", 0) + len(sup.reasons) >= 2001, timeout=30), sup.drops.counts
+    wait_until(lambda: sup.drops.counts.get("log-excess", 0) + len(sup.reasons) >= 2001, 30,
+               "2001 log lines kept or counted", 0.02, lambda: f"counts {sup.drops.counts}, {len(sup.reasons)} kept")
     assert sup.reasons[0] == "rig heli2: a reason"
     assert sup.drops.counts["encoding"] == 1
     assert len(sup.reasons) <= logbook.VEHICLE_LINES

@@ -11,10 +11,12 @@ lockstep and realtime).
 
 from __future__ import annotations
 
+import contextlib
 import random
 import threading
 import time
 from pathlib import Path
+from typing import Any, Callable
 
 import numpy as np
 import pytest
@@ -22,6 +24,7 @@ import yaml
 import zenoh
 from procs import fleet_process, stop
 from test_export import run_folder
+from waits import wait_until
 
 from fleet import wire
 from fleet.bus.protocol import Control, Status, config_parts
@@ -46,12 +49,11 @@ def replaying(tmp_path):
         with open_client([endpoint], timeout=30) as session:
             procs.append(fleet_process("replay", str(out), "--connect", endpoint, "--fleet", fleet, "--loop", "--quiet",
                                        log=tmp_path / "replay.log"))
-            deadline = time.monotonic() + 60
-            while time.monotonic() < deadline and not any(
-                    r.ok is not None for key in (f"helilab/{fleet}/rigs/*", f"helilab/@replay/{fleet}/rigs/*")
-                    for r in session.liveliness().get(key, timeout=0.5)):
+            def announced() -> bool:
                 assert procs[-1].poll() is None, (tmp_path / "replay.log").read_text()
-                time.sleep(0.1)
+                return any(r.ok is not None for key in (f"helilab/{fleet}/rigs/*", f"helilab/@replay/{fleet}/rigs/*")
+                           for r in session.liveliness().get(key, timeout=0.5))
+            wait_until(announced, 60, "the replay's vehicle tokens", 0.1, lambda: (tmp_path / "replay.log").read_text())
         yield endpoint, out, fleet
     finally:
         for proc in reversed(procs):
@@ -103,15 +105,13 @@ class Watch:
         with self.lock:
             self.applied[self._vid(sample)] += int(np.sum(rows[:, -1] == 0.0))  # miss 0: a command was applied
 
-    def wait(self, condition, timeout: float) -> bool:
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
+    def wait(self, condition: Callable[[Watch], Any], timeout: float, what: str,
+             detail: Callable[[], str] | None = None) -> None:
+        """Until ``condition(self)`` holds (read under the lock, every 50 ms); AssertionError after ``timeout`` s."""
+        def met() -> Any:
             with self.lock:
-                if condition(self):
-                    return True
-            time.sleep(0.05)
-        with self.lock:
-            return condition(self)
+                return condition(self)
+        wait_until(met, timeout, what, 0.05, detail)
 
     def close(self) -> None:
         for sub in self.subs:
@@ -135,15 +135,19 @@ def test_rigs_never_arm_on_a_replay_s_configuration(tmp_path, replaying, layout)
         with open_client([endpoint], timeout=30) as session:
             watch = Watch(session, fleet, ids)
             pub = control(session, fleet)
-            assert watch.wait(lambda w: all(w.status[v] for v in ids), 60), (tmp_path / "rig.log").read_text()
+            watch.wait(lambda w: all(w.status[v] for v in ids), 60, "a status of every rig",
+                       lambda: (tmp_path / "rig.log").read_text())
             run = random.randrange(1, 2**31)
             send(pub, Control.ARM, run)  # a supervisor's ARM: but no supervisor serves configurations
-            done = watch.wait(lambda w: all({Status.ARMED, Status.REFUSED} & set(w.status[v]) for v in ids), 30)
-            send(pub, Control.ABORT, run)
+            try:
+                watch.wait(lambda w: all({Status.ARMED, Status.REFUSED} & set(w.status[v]) for v in ids), 30,
+                           "every rig armed or refused",
+                           lambda: f"{watch.status}; {(tmp_path / 'rig.log').read_text()}")
+            finally:
+                send(pub, Control.ABORT, run)
             with watch.lock:
                 seen = dict(watch.status)
             watch.close()
-        assert done, (seen, (tmp_path / "rig.log").read_text())
         assert all(Status.ARMED not in seen[v] for v in ids), f"a rig armed on the replay's configuration: {seen}"
         assert all(Status.REFUSED in seen[v] for v in ids)
         assert "no configuration from the supervisor" in (tmp_path / "rig.log").read_text()
@@ -174,22 +178,28 @@ def test_no_replay_command_reaches_a_flying_rig(tmp_path, replaying, layout, mod
             queryable = session.declare_queryable(f"helilab/{fleet}/*/config", on_config)
             token = session.liveliness().declare_token(f"helilab/{fleet}/control")
             pub = control(session, fleet)
-            assert watch.wait(lambda w: all(w.status[v] for v in ids), 60), (tmp_path / "rig.log").read_text()
+            watch.wait(lambda w: all(w.status[v] for v in ids), 60, "a status of every rig",
+                       lambda: (tmp_path / "rig.log").read_text())
             send(pub, Control.ARM, run)
-            assert watch.wait(lambda w: all(Status.ARMED in w.status[v] for v in ids), 30), \
-                (watch.status, (tmp_path / "rig.log").read_text())
+            watch.wait(lambda w: all(Status.ARMED in w.status[v] for v in ids), 30, "every rig armed",
+                       lambda: f"{watch.status}; {(tmp_path / 'rig.log').read_text()}")
             send(pub, Control.START, run, time.time() + (1.0 if mode == "realtime" else 0.0))
             # no agent: each rig lands on its watchdog (realtime 0.25 s, lockstep 1 s) and says what it dropped
-            ended = watch.wait(lambda w: all({Status.ABORTED, Status.DONE, Status.ERROR} & set(w.status[v])
-                                             for v in ids), 60)
-            watch.wait(lambda w: any("dropped samples" in line for line in w.logs), 3.0)  # told after the landing began
-            send(pub, Control.ABORT, run)
+            try:
+                watch.wait(lambda w: all({Status.ABORTED, Status.DONE, Status.ERROR} & set(w.status[v]) for v in ids),
+                           60, "every rig landed on its watchdog", lambda: (tmp_path / "rig.log").read_text())
+                # a "dropped samples" line is told after the landing began, with no marker after it: up to
+                # 3 s for one (the check below: none came)
+                with contextlib.suppress(AssertionError):
+                    watch.wait(lambda w: any("dropped samples" in line for line in w.logs), 3.0,
+                               "a dropped-samples line")
+            finally:
+                send(pub, Control.ABORT, run)
             with watch.lock:
                 applied, logs = dict(watch.applied), list(watch.logs)
             watch.close()
             token.undeclare()
             queryable.undeclare()
-        assert ended, (tmp_path / "rig.log").read_text()
         assert applied == dict.fromkeys(ids, 0), f"replay commands flew the rigs: {applied}"
         dropped = [line for line in logs if "dropped samples" in line]
         assert not dropped, f"replay commands reached the rigs: {dropped}"
