@@ -7,8 +7,9 @@ import os
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
+
+from waits import wait_until
 
 
 def fleet_process(*args: str, log: Path) -> subprocess.Popen:
@@ -66,8 +67,9 @@ def safe_events(out: Path, logs: list[Path] | None = None) -> dict[str, dict]:
 
 
 def wait_safe(out: Path, vehicles: set[str], timeout: float, logs: list[Path] | None = None) -> dict[str, dict]:
-    """Poll :func:`safe_events` until every one of ``vehicles`` is safe or ``timeout`` s passed."""
-    deadline = time.monotonic() + timeout
-    while not vehicles <= set(safe_events(out, logs)) and time.monotonic() < deadline:
-        time.sleep(0.2)
+    """:func:`safe_events` once every one of ``vehicles`` is safe (polled every 0.2 s); AssertionError
+    naming those still missing after ``timeout`` s."""
+    wait_until(lambda: vehicles <= set(safe_events(out, logs)), timeout,
+               f"a safe_state event of each of {sorted(vehicles)}", 0.2,
+               lambda: f"missing {sorted(vehicles - set(safe_events(out, logs)))}")
     return safe_events(out, logs)

@@ -5,7 +5,6 @@ all that stands between a host and another host's vehicles)."""
 
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import numpy as np
@@ -27,7 +26,7 @@ from fleet.bus.session import free_tcp_port, open_client, open_session, tcp_endp
 from fleet.experiment import load_experiment
 from fleet.output import resolved_document
 from fleet.pipeline import gains, prepare
-from waits import wait_subscribed
+from waits import wait_subscribed, wait_until
 
 ROOT = Path(__file__).resolve().parents[1]
 IDS = ["heli1", "heli2", "heli3"]
@@ -150,14 +149,12 @@ def test_a_host_cannot_speak_for_a_vehicle_outside_its_bundle(tmp_path, router):
         state = lambda i, vid: wire.encode(wire.Message(wire.Kind.STATE, x0[i], vehicle=i,  # noqa: E731
                                                         vehicle_hash=wire.vehicle_hash(vid), seq=1, tick=0))
         publisher.put(host_key(exp.name, "heli1", "state"), state(0, "heli1") + state(1, "heli2"))
-        deadline = time.monotonic() + 5
-        while node.drops.total < 1 and time.monotonic() < deadline:
-            time.sleep(0.02)
+        wait_until(lambda: node.drops.total >= 1, 5, "heli2's state in heli1's bundle dropped", 0.02)
         assert node.drops.counts == {HEADER_INDEX: 1} and node.k == 0  # heli1's state taken, heli2's not
         assert set(node.pending[0]) == {0}
         publisher.put(f"helilab/{exp.name}/heli2/state", state(1, "heli2"))
-        while node.k < 1 and time.monotonic() < deadline:
-            time.sleep(0.02)
+        wait_until(lambda: node.k >= 1, 5, "the agent stepping on heli2's own state", 0.02,
+                   lambda: f"counts {node.drops.counts}")
         assert node.k == 1, node.drops.counts
     finally:
         for sub in subs:

@@ -24,6 +24,7 @@ import pytest
 import yaml
 
 from procs import fleet_process, kill_pid, safe_events, wait_safe
+from waits import wait_until
 
 from fleet.bus.backend import BusBackend
 from fleet.bus.safety import SafetyConfig
@@ -57,17 +58,12 @@ def start_run(path: Path, out: Path) -> subprocess.Popen:
 
 def wait_running(out: Path, ticks: int, timeout: float = 90.0) -> dict:
     """PIDs of the run's processes once the recorder has stored ``ticks`` ticks (bounded wait)."""
-    deadline = time.monotonic() + timeout
     chunks = out / "bus" / "truth.chunks"
     from fleet.chunks import read_chunks
 
-    while time.monotonic() < deadline:
-        if chunks.is_file():
-            records, _ = read_chunks(chunks)
-            if len(records) >= ticks:
-                return json.loads((out / "bus" / "pids.json").read_text())
-        time.sleep(0.1)
-    raise AssertionError(f"the run did not get going within {timeout} s")
+    wait_until(lambda: chunks.is_file() and len(read_chunks(chunks)[0]) >= ticks, timeout,
+               f"the run going ({ticks} ticks recorded)", 0.1)
+    return json.loads((out / "bus" / "pids.json").read_text())
 
 
 WATCHDOG = 1.0  # s, the rigs' command watchdog in these tests

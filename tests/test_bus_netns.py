@@ -17,7 +17,6 @@ import json
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import netns
@@ -26,6 +25,7 @@ import pytest
 import yaml
 from certs import make_pki
 from procs import safe_events, stop
+from waits import wait_until
 from test_bus_hosts import params_file
 from test_bus_run import relative_difference, short_experiment
 
@@ -69,30 +69,31 @@ def start(lab: netns.Lab, host: str, args: list[str], log: Path) -> subprocess.P
 
 def wait_exec(proc: subprocess.Popen, timeout: float = 10.0) -> None:
     """Until ``ip netns exec`` has exec'd Python in process ``proc.pid`` (bounded)."""
-    deadline = time.monotonic() + timeout
     python = os.path.realpath(sys.executable)
-    while os.path.realpath(f"/proc/{proc.pid}/exe") != python:
-        assert proc.poll() is None and time.monotonic() < deadline, f"{proc.args} did not start Python"
-        time.sleep(0.02)
+
+    def started() -> bool:
+        assert proc.poll() is None, f"{proc.args} exited with {proc.returncode} before it started Python"
+        return os.path.realpath(f"/proc/{proc.pid}/exe") == python
+    wait_until(started, timeout, f"{proc.args} starting Python", 0.02)
 
 
 def wait_line(log: Path, text: str, proc: subprocess.Popen, timeout: float) -> None:
-    deadline = time.monotonic() + timeout
-    while text not in log.read_text():
+    """Until ``log`` holds ``text``; fails at once if ``proc`` exits first, either way with the log."""
+    def written() -> bool:
         assert proc.poll() is None, f"{proc.args} exited with {proc.returncode}: {log.read_text()}"
-        assert time.monotonic() < deadline, f"no {text!r} in {log} within {timeout} s: {log.read_text()}"
-        time.sleep(0.1)
+        return text in log.read_text()
+    wait_until(written, timeout, f"{text!r} in {log}", 0.1, log.read_text)
 
 
 def wait_safe_in(logs: dict[str, Path], timeout: float) -> dict[str, dict[str, dict]]:
     """The ``safe_state`` events of each rig process's log, polled until every vehicle of
-    :data:`IDS` landed in one of them or ``timeout`` s passed."""
-    deadline = time.monotonic() + timeout
-    while True:
-        events = {name: safe_events(Path(), [log]) for name, log in logs.items()}
-        if set(IDS) <= {vid for found in events.values() for vid in found} or time.monotonic() > deadline:
-            return events
-        time.sleep(0.2)
+    :data:`IDS` landed in one of them; AssertionError naming what each log held after ``timeout`` s."""
+    def events() -> dict[str, dict[str, dict]]:
+        return {name: safe_events(Path(), [log]) for name, log in logs.items()}
+    wait_until(lambda: set(IDS) <= {vid for found in events().values() for vid in found}, timeout,
+               f"a safe_state event of each of {IDS}", 0.2,
+               lambda: f"safe: { {name: sorted(found) for name, found in events().items()} }")
+    return events()
 
 
 def fleet_rigs(lab: netns.Lab, host: str, endpoint: str, fleet: str, security: list[str]) -> subprocess.CompletedProcess:

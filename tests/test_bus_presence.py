@@ -14,6 +14,8 @@ from collections.abc import Iterator
 import pytest
 import zenoh
 
+from waits import wait_until
+
 from fleet import wire
 from fleet.bus.keys import KeyNameError, rig_key
 from fleet.bus.presence import RigsMissingError, announce_rig, list_rigs, wait_for_rigs
@@ -52,10 +54,7 @@ def test_announce_list_and_withdraw(bus):
             assert meta["software"]["wire"] == wire.VERSION and meta["software"]["zenoh"]
             everywhere = [(r.fleet, r.vehicle) for r in list_rigs(agent, timeout=2)]
             assert everywhere == [("lab", "heli1"), ("lab", "heli2"), ("other", "heli1")]
-        deadline = time.monotonic() + 5
-        while list_rigs(agent, "lab", timeout=0.5) and time.monotonic() < deadline:
-            time.sleep(0.01)
-        assert list_rigs(agent, "lab", timeout=0.5) == []
+        wait_until(lambda: list_rigs(agent, "lab", timeout=0.5) == [], 5, "fleet lab's rigs gone", 0.01)
 
 
 def test_wait_names_missing_rigs(bus):
@@ -73,9 +72,8 @@ def test_wait_refuses_a_vehicle_announced_twice(bus):
     agent, endpoint = bus
     with open_session(connect=[endpoint]) as s1, open_session(connect=[endpoint]) as s2, \
             announce(s1, "heli1"), announce(s2, "heli1"):
-        deadline = time.monotonic() + 5  # a duplicate is caught only once both are visible
-        while len(list_rigs(agent, "lab", timeout=0.5)) < 2 and time.monotonic() < deadline:
-            time.sleep(0.01)
+        # a duplicate is caught only once both are visible
+        wait_until(lambda: len(list_rigs(agent, "lab", timeout=0.5)) >= 2, 5, "both announcements of heli1", 0.01)
         with pytest.raises(RigsMissingError, match="more than one process: heli1") as info:
             wait_for_rigs(agent, "lab", ["heli1"], timeout=0.5)
         assert info.value.duplicated == ("heli1",)

@@ -6,7 +6,6 @@ from __future__ import annotations
 import ctypes
 import struct
 import threading
-import time
 
 import numpy as np
 import pytest
@@ -238,9 +237,7 @@ def test_an_only_if_matched_publisher_sends_while_someone_subscribes(lowlatency_
         arrived = threading.Event()
         sub = monitor.declare_subscriber("helilab/lab/heli1/z",
                                          lambda s: (got.append(s.payload.to_bytes()), arrived.set()))
-        deadline = time.monotonic() + 5
-        while out.send([0.1, 0.2], tick=2) == 0 and time.monotonic() < deadline:
-            time.sleep(0.02)
+        wait_until(lambda: out.send([0.1, 0.2], tick=2) != 0, 5, "a send that reaches the subscriber", 0.02)
         assert arrived.wait(5)
         msg = decode(got[0])
         assert msg.kind == Kind.Z and msg.tick == 2 and list(msg.payload) == [0.1, 0.2]

@@ -18,7 +18,7 @@ import pytest
 import yaml
 
 from procs import fleet_process, stop
-from waits import wait_router
+from waits import wait_router, wait_until
 
 from fleet.bus.backend import BusBackend
 from fleet.bus.session import free_tcp_port, tcp_endpoint
@@ -112,14 +112,11 @@ def test_rig_started_by_hand_joins_a_run_through_a_router(tmp_path):
         wait_router(endpoint)
         rig = fleet_process("rig", "--vehicle", "tandem3dof", "--id", "heli2", "--params", str(params),
                             "--fleet", exp.name, "--connect", endpoint, log=tmp_path / "rig.log")
-        listed = subprocess.run([sys.executable, "-m", "fleet.cli", "rigs", "--connect", endpoint, "--json",
-                                 "--timeout", "1"], capture_output=True, text=True, timeout=60)
-        deadline = time.monotonic() + 20
-        while exp.name not in listed.stdout and time.monotonic() < deadline:
-            time.sleep(0.5)
-            listed = subprocess.run([sys.executable, "-m", "fleet.cli", "rigs", "--connect", endpoint, "--json",
-                                     "--timeout", "1"], capture_output=True, text=True, timeout=60)
-        rigs = json.loads(listed.stdout)
+        def listed() -> str:
+            return subprocess.run([sys.executable, "-m", "fleet.cli", "rigs", "--connect", endpoint, "--json",
+                                   "--timeout", "1"], capture_output=True, text=True, timeout=60).stdout
+        rigs = json.loads(wait_until(lambda: exp.name in (out := listed()) and out, 20, "heli2 listed by fleet rigs",
+                                     0.5, lambda: (tmp_path / "rig.log").read_text()))
         assert any(r["id"] == "heli2" and r["meta"]["type"] == "tandem3dof" for r in rigs)
         prep = prepare(exp)
         plan = BusPlan(mode="lockstep", connect=[endpoint], remote_rigs=["heli2"])

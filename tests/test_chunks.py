@@ -2,9 +2,9 @@
 
 from __future__ import annotations
 
-import time
 
 import pytest
+from waits import wait_until
 
 from fleet.chunks import SYNC_PERIOD, ChunkWriter, read_chunks
 
@@ -17,9 +17,8 @@ def test_the_sync_period_sets_how_long_appended_records_stay_unsynced(tmp_path):
         for k in range(10):
             fast.append(bytes([k]) * 8)
             slow.append(bytes([k]) * 8)
-        deadline = time.monotonic() + 10.0  # a deadline for the fast writer's next wake-up (0.02 s)
-        while len(read_chunks(tmp_path / "fast.chunks")[0]) < 10 and time.monotonic() < deadline:
-            time.sleep(0.01)
+        wait_until(lambda: len(read_chunks(tmp_path / "fast.chunks")[0]) >= 10, 10.0,
+                   "the fast writer's next wake-up (0.02 s) syncing its 10 records", 0.01)
         assert len(read_chunks(tmp_path / "fast.chunks")[0]) == 10
         assert read_chunks(tmp_path / "slow.chunks") == ([], 0)  # still in the unsynced window
     finally:

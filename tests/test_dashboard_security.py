@@ -5,7 +5,6 @@ run configuration either, and still shows the run's progress (ticks and seconds 
 from __future__ import annotations
 
 import threading
-import time
 from pathlib import Path
 
 import numpy as np
@@ -20,7 +19,7 @@ from fleet.truth import truth_width
 from fleet.bus.security import load_security
 from fleet.bus.session import free_tcp_port, open_session, tcp_endpoint
 from fleet.dashboard.bus_tap import BusTap
-from waits import send_until_marked, wait_subscribed
+from waits import send_until_marked, wait_subscribed, wait_until
 
 pytestmark = pytest.mark.bus
 
@@ -50,12 +49,13 @@ class Inbox:
             self.payloads.append(sample.payload.to_bytes())
 
     def wait(self, count: int, timeout: float = 10.0) -> list[bytes]:
-        """The payloads once there are ``count`` (or after ``timeout`` s: a deadline, not a pause)."""
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline and len(self.payloads) < count:
-            time.sleep(0.01)
-        with self.lock:
-            return list(self.payloads)
+        """The payloads once there are ``count``; AssertionError after ``timeout`` s."""
+        def received() -> list[bytes]:
+            with self.lock:
+                return list(self.payloads)
+        wait_until(lambda: len(received()) >= count, timeout, f"{count} payload(s) on {self.sub.key_expr}", 0.01,
+                   lambda: f"got {received()}")
+        return received()
 
 
 def lab(tmp_path: Path):
@@ -138,18 +138,14 @@ def test_a_monitor_dashboard_shows_the_progress_it_may_read(tmp_path):
             taps = {who: BusTap(sessions[who], "lab") for who in ("dashboard", "controller")}
             for tap in taps.values():
                 tap.start()
-            deadline = time.monotonic() + 20
-            while time.monotonic() < deadline and not all(t.vehicles.get(("lab", "heli1")) and
-                                                          t.vehicles[("lab", "heli1")].info for t in taps.values()):
-                time.sleep(0.05)
+            wait_until(lambda: all(t.vehicles.get(("lab", "heli1")) and t.vehicles[("lab", "heli1")].info
+                                   for t in taps.values()), 20, "heli1's announcement in both taps", 0.05)
             width = truth_width(6, 2, 2)
             for tick in range(0, 20, 5):
                 truth.send(np.zeros(5 * width), tick=tick, t_sim=tick / 10.0)
-            deadline = time.monotonic() + 15
-            while time.monotonic() < deadline and not (
-                    all((t.state.get("fleets", {}).get("lab", {}).get("flown") or {}).get("ticks") == 20
-                        for t in taps.values()) and taps["controller"].state["fleets"]["lab"]["ticks"]):
-                time.sleep(0.1)
+            wait_until(lambda: all((t.state.get("fleets", {}).get("lab", {}).get("flown") or {}).get("ticks") == 20
+                                   for t in taps.values()) and taps["controller"].state["fleets"]["lab"]["ticks"],
+                       15, "20 flown ticks in both taps and the length in the controller's", 0.1)
             monitor, controller = (taps[w].state["fleets"]["lab"] for w in ("dashboard", "controller"))
         assert controller["ticks"] == 21 and controller["duration"] == 2.0  # a controller reads the length
         assert monitor["ticks"] == 0  # a monitor may not: the router keeps the configuration from it

@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 import yaml
 from procs import safe_events
+from waits import wait_until
 
 from fleet.bus.drivers import SimDriver
 from fleet.bus.safety import SafetyConfig, SafetySupervisor
@@ -289,9 +290,8 @@ class FakeNode:
 
     def told(self, count: int, timeout: float = 10.0) -> list:
         """The events received once there are ``count`` (express samples arrive a moment after the put)."""
-        deadline = time.monotonic() + timeout
-        while len(self.events) < count and time.monotonic() < deadline:
-            time.sleep(0.01)
+        wait_until(lambda: len(self.events) >= count, timeout, f"{count} events", 0.01,
+                   lambda: f"got {list(self.events)}")
         return list(self.events)
 
     def together(self):
