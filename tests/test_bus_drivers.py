@@ -8,6 +8,7 @@ import sys
 import numpy as np
 import pytest
 import yaml
+from waits import wait_until
 
 from fleet.bus.drivers import DriverError, QuanserConfig, QuanserDriver
 
@@ -119,9 +120,10 @@ def test_fresh_readings_after_a_stall_and_a_watchdog_that_outlives_the_session(r
     after = driver.next_sample()
     assert after - before >= 8 and board.events("read")[-1]["unread"] <= 1
     driver.write_actuators(np.array([3.0, 3.0]))
-    time.sleep(0.3)  # no reload for longer than the watchdog (0.1 s)
-    probe = board.hand("probe")
-    assert probe["expired"] and probe["volts"] == [0.0] * 8
+    # no reload for longer than the watchdog (0.1 s): the board's own clock expires it
+    probe = wait_until(lambda: (hand := board.hand("probe"))["expired"] and hand, 10, "the board's watchdog expiring",
+                       0.02)
+    assert probe["volts"] == [0.0] * 8
     driver.close()
     again = QuanserDriver(QuanserConfig.load(rig_file, 0.005))
     again.open()
