@@ -30,22 +30,23 @@ def wait_until(condition: Callable[[], Any], timeout: float = 10.0, what: str = 
 def wait_subscribed(session: zenoh.Session, *keys: str, timeout: float = 10.0) -> None:
     """Until ``session`` knows a subscriber for each of ``keys`` (a publisher's matching status):
     a put from ``session`` on such a key now reaches it."""
-    for key in keys:
-        publisher = session.declare_publisher(key)
-        try:
-            wait_until(lambda: publisher.matching_status.matching, timeout, f"a subscriber of {key} seen from the session")
-        finally:
-            publisher.undeclare()
+    wait_matching(session.declare_publisher, keys, timeout, "a subscriber")
 
 
 def wait_queryable(session: zenoh.Session, *keys: str, timeout: float = 10.0) -> None:
     """Until ``session`` knows a queryable for each of ``keys`` (a querier's matching status)."""
+    wait_matching(session.declare_querier, keys, timeout, "a queryable")
+
+
+def wait_matching(declare: Callable[[str], Any], keys: tuple[str, ...], timeout: float, what: str) -> None:
+    """Until the matching status of a publisher or querier ``declare(key)`` says ``what`` (its
+    counterpart) is known, for each of ``keys``; the probe is undeclared after each."""
     for key in keys:
-        querier = session.declare_querier(key)
+        probe = declare(key)
         try:
-            wait_until(lambda: querier.matching_status.matching, timeout, f"a queryable of {key} seen from the session")
+            wait_until(lambda: probe.matching_status.matching, timeout, f"{what} of {key} seen from the session")
         finally:
-            querier.undeclare()
+            probe.undeclare()
 
 
 def wait_router(endpoint: str, timeout: float = 30.0) -> None:
