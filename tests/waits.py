@@ -13,37 +13,40 @@ import zenoh
 
 
 def wait_until(condition: Callable[[], Any], timeout: float = 10.0, what: str = "the condition",
-               period: float = 0.005) -> Any:
-    """``condition()``'s first truthy value, polled every ``period`` s; AssertionError after ``timeout`` s."""
+               period: float = 0.005, detail: Callable[[], str] | None = None) -> Any:
+    """``condition()``'s first truthy value, polled every ``period`` s; AssertionError after ``timeout`` s,
+    naming ``what`` and, when given, ``detail()`` (what was seen instead: a log's tail, a page's state)."""
     deadline = time.monotonic() + timeout
     while True:
         value = condition()
         if value:
             return value
         if time.monotonic() >= deadline:
-            raise AssertionError(f"{what}: not within {timeout:g} s")
+            seen = f": {detail()}" if detail is not None else ""
+            raise AssertionError(f"{what}: not within {timeout:g} s{seen}")
         time.sleep(period)
 
 
 def wait_subscribed(session: zenoh.Session, *keys: str, timeout: float = 10.0) -> None:
     """Until ``session`` knows a subscriber for each of ``keys`` (a publisher's matching status):
     a put from ``session`` on such a key now reaches it."""
-    for key in keys:
-        publisher = session.declare_publisher(key)
-        try:
-            wait_until(lambda: publisher.matching_status.matching, timeout, f"a subscriber of {key} seen from the session")
-        finally:
-            publisher.undeclare()
+    wait_matching(session.declare_publisher, keys, timeout, "a subscriber")
 
 
 def wait_queryable(session: zenoh.Session, *keys: str, timeout: float = 10.0) -> None:
     """Until ``session`` knows a queryable for each of ``keys`` (a querier's matching status)."""
+    wait_matching(session.declare_querier, keys, timeout, "a queryable")
+
+
+def wait_matching(declare: Callable[[str], Any], keys: tuple[str, ...], timeout: float, what: str) -> None:
+    """Until the matching status of a publisher or querier ``declare(key)`` says ``what`` (its
+    counterpart) is known, for each of ``keys``; the probe is undeclared after each."""
     for key in keys:
-        querier = session.declare_querier(key)
+        probe = declare(key)
         try:
-            wait_until(lambda: querier.matching_status.matching, timeout, f"a queryable of {key} seen from the session")
+            wait_until(lambda: probe.matching_status.matching, timeout, f"{what} of {key} seen from the session")
         finally:
-            querier.undeclare()
+            probe.undeclare()
 
 
 def wait_router(endpoint: str, timeout: float = 30.0) -> None:
@@ -54,9 +57,10 @@ def wait_router(endpoint: str, timeout: float = 30.0) -> None:
 
 
 def wait_log(log: Path, text: str, timeout: float = 30.0) -> str:
-    """The contents of ``log`` once it holds ``text``."""
+    """The contents of ``log`` once it holds ``text``; the failure shows the log's tail."""
     return wait_until(lambda: log.is_file() and text in (content := log.read_text()) and content, timeout,
-                      f"{text!r} in {log}", period=0.05)
+                      f"{text!r} in {log}", period=0.05,
+                      detail=lambda: log.read_text()[-3000:] if log.is_file() else "(no log file)")
 
 
 def send_until_marked(send: Callable[[], Any], marked: Callable[[], bool], timeout: float = 10.0,
