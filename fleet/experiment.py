@@ -131,14 +131,16 @@ def load_experiment(path: str | Path) -> Experiment:
     return resolve_experiment(doc, path)
 
 
-def resolve_experiment(doc: Any, path: Path) -> Experiment:
-    """Validate a parsed experiment document and resolve it."""
+def resolve_experiment(doc: Any, path: Path, owned: bool = False) -> Experiment:
+    """Validate a parsed experiment document and resolve it. The experiment keeps a deep copy of ``doc``
+    as its ``document``, or ``doc`` itself when ``owned`` (the caller made it for this experiment alone
+    and changes it no more, as a sweep's scenario document)."""
     try:
         spec = validate(ExperimentFile, doc, str(path))
     except ConfigError as exc:
         raise ExperimentError(str(exc)) from None
     try:
-        return _Resolver(spec, doc, path).experiment()
+        return _Resolver(spec, doc if owned else copy.deepcopy(doc), path).experiment()
     except ModelError as exc:
         raise ExperimentError(f"{path}: {exc}") from None
 
@@ -187,7 +189,7 @@ class _Resolver:
         self.budget(fleet, run, spec.outputs)
         exp = Experiment(self.path, spec.name, spec.description, fleet, edges, topo_name, strategies,
                          spec.design.sample_period if spec.design else None, reference, channels, spec.plant.seed,
-                         run, spec.backend, spec.outputs, spec.design, copy.deepcopy(self.doc))
+                         run, spec.backend, spec.outputs, spec.design, self.doc)
         try:  # vehicle, controller and envelope limits against each other (fleet.limits)
             check_experiment(exp, [item.design_params is not None for item in spec.fleet])
         except ConfigError as exc:

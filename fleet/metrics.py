@@ -32,9 +32,23 @@ STILL = 1e-9
 RISE_FROM, RISE_TO, BAND = 0.1, 0.9, 0.02
 
 
+#: rows per block of :func:`time_last`'s transposing copy (a block's source and target stay in cache)
+TRANSPOSE_ROWS = 2048
+
+
 def time_last(a: np.ndarray) -> np.ndarray:
-    """A log array ``(T, ...)`` as a contiguous ``(..., T)`` copy (the layout of every metric here)."""
-    return np.ascontiguousarray(np.moveaxis(a, 0, -1))
+    """A log array ``(T, ...)`` as a contiguous ``(..., T)`` copy (the layout of every metric here).
+
+    A long strided log (a run's columns of a stacked batch's log) is copied block by block of
+    :data:`TRANSPOSE_ROWS` ticks, which keeps both sides in cache (the values are the same)."""
+    moved = np.moveaxis(a, 0, -1)
+    if a.ndim < 2 or a.shape[0] <= TRANSPOSE_ROWS or moved.flags.c_contiguous:
+        return np.ascontiguousarray(moved)
+    rows = a.reshape(a.shape[0], -1)  # (T, signals): a view of a log's column block
+    out = np.empty((rows.shape[1], rows.shape[0]), dtype=a.dtype)
+    for k in range(0, rows.shape[0], TRANSPOSE_ROWS):
+        out[:, k : k + TRANSPOSE_ROWS] = rows[k : k + TRANSPOSE_ROWS].T
+    return out.reshape(moved.shape)
 
 
 def l2_norms(e: np.ndarray, t: np.ndarray, overwrite: bool = False) -> np.ndarray:

@@ -17,6 +17,7 @@ recorder and the checks of ``fleet run`` all fly and log.
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -74,6 +75,22 @@ def sampled(exp: "Experiment", stride: int = 1) -> np.ndarray:
     thins the grid (the smoothing's width stays in seconds).
     """
     Ts = exp.control_period
+    units = tuple(s.unit for s in exp.vehicles[0].vtype.outputs)
+    key = (repr(exp.reference), exp.channels, units, exp.run.ticks, Ts, stride)
+    if key in _sampled:
+        _sampled.move_to_end(key)
+        return _sampled[key].copy()
     t = np.arange(0, exp.run.ticks, stride) * Ts
-    return reference_signal(exp.reference, exp.channels, [s.unit for s in exp.vehicles[0].vtype.outputs], t,
-                            Ts * stride)
+    r = reference_signal(exp.reference, exp.channels, list(units), t, Ts * stride)
+    if r.nbytes <= SAMPLED_BYTES:
+        _sampled[key] = r.copy()
+        while len(_sampled) > SAMPLED_CACHE:
+            _sampled.popitem(last=False)
+    return r
+
+
+#: sampled references kept per process (each at most SAMPLED_BYTES), keyed by everything they are computed
+#: from (segments, channels, units, grid), least recently used dropped: the runs of a sweep that leave the
+#: reference alone share one
+SAMPLED_CACHE, SAMPLED_BYTES = 8, 8 << 20
+_sampled: OrderedDict[tuple, np.ndarray] = OrderedDict()

@@ -3,10 +3,10 @@
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 from dataclasses import dataclass, replace
 
 import numpy as np
-import scipy.sparse as sp
 
 from designs.augment import Layout  # noqa: F401 - the one layout (designs.augment), re-exported
 
@@ -23,11 +23,14 @@ from .tick import Sensing
 
 
 def _csr_fields(prefix: str, M: np.ndarray) -> dict[str, np.ndarray]:
-    """``{prefix}_ptr``, ``{prefix}_idx``, ``{prefix}_val``: the CSR arrays of M (explicit zeros dropped)."""
-    A = sp.csr_matrix(np.asarray(M, dtype=float))
-    A.eliminate_zeros()
-    return {f"{prefix}_ptr": A.indptr.astype(np.int64), f"{prefix}_idx": A.indices.astype(np.int64),
-            f"{prefix}_val": A.data.astype(float)}
+    """``{prefix}_ptr``, ``{prefix}_idx``, ``{prefix}_val``: the CSR arrays of the 2-D M (zeros, -0.0 too,
+    dropped; columns ascending in each row), what ``scipy.sparse.csr_matrix(M)`` holds, without its
+    per-matrix overhead (a controller's matrices are small and built once per run)."""
+    A = np.asarray(M, dtype=float)
+    rows, cols = np.nonzero(A)  # row-major order: CSR's
+    ptr = np.zeros(A.shape[0] + 1, dtype=np.int64)
+    np.cumsum(np.bincount(rows, minlength=A.shape[0]), out=ptr[1:])
+    return {f"{prefix}_ptr": ptr, f"{prefix}_idx": cols.astype(np.int64), f"{prefix}_val": A[rows, cols]}
 
 
 def extent(exp: Experiment) -> Extent:
@@ -157,12 +160,35 @@ def build_controller(exp: Experiment, K: np.ndarray, Ce: np.ndarray, De: np.ndar
     u0 = np.concatenate([lm.u0 for lm in linear_models])
     laws = laws or ControlLaws.matrix_only(exp, int(layout.uoff[-1]))
     u_step = np.concatenate([np.full(v.vtype.m, float(v.plant.input_resolution)) for v in exp.vehicles])
-    lo, hi = input_limits(exp)
+    lo, hi = controller_input_limits(exp)
     estimators = estimator_arrays(exp, linear_models, layout.xoff, layout.uoff)
     return Controller(**_csr_fields("k", K), **_csr_fields("ce", Ce), **_csr_fields("de", De), zidx=zidx,
                       aug_of_x=aug_of_x, aug_of_xi=aug_of_xi, owner_u=owner_u, owner_z=owner_z, x0=x0, u0=u0,
                       lo=lo, hi=hi, **_csr_fields("f", laws.F), law=laws.law, law_par=laws.params,
                       law_state=laws.state.copy(), u_step=u_step, **estimators.fields())
+
+
+#: the controller's input limits per limits chain (:func:`controller_input_limits`), least recently used dropped
+LIMITS_CACHE = 64
+_limits: OrderedDict[tuple, tuple[np.ndarray, np.ndarray]] = OrderedDict()
+
+
+def controller_input_limits(exp: Experiment) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`fleet.limits.input_limits` of ``exp`` (copies), computed once per limits chain: the runs of
+    one scenario (its strategies), and the scenarios that leave the chain alone, share it. The key is
+    everything the chain is made of (per vehicle its type, truth and design parameters and saturation;
+    ``backend.safety``), so a scenario that draws other parameters gets its own limits."""
+    key = (repr(exp.backend.safety),) + tuple(
+        (v.vtype.name, bool(v.plant.saturation), tuple(sorted(v.params.items())),
+         tuple(sorted(v.design_params.items()))) for v in exp.vehicles)
+    if key in _limits:
+        _limits.move_to_end(key)
+    else:
+        _limits[key] = input_limits(exp)
+        while len(_limits) > LIMITS_CACHE:
+            _limits.popitem(last=False)
+    lo, hi = _limits[key]
+    return lo.copy(), hi.copy()
 
 
 @dataclass

@@ -99,7 +99,7 @@ def evaluate(base: dict, path: str, units: list[Unit], dominant_floor: float = 0
         try:
             if key not in scenarios:
                 doc = apply(base, unit.assignments)
-                exp = resolve_experiment(doc, Path(path))
+                exp = resolve_experiment(doc, Path(path), owned=True)  # apply's doc is this scenario's own
                 scenarios[key] = (exp, prepared(exp, doc), TruthInputs.of(exp))
             exp, prep, truth = scenarios[key]
             K, laws = gains(exp, prep, unit.strategy)
