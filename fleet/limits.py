@@ -34,6 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .config.errors import ConfigError
+from .vehicle_truth import vehicle_truth
 
 
 class LimitsError(ConfigError):
@@ -58,7 +59,8 @@ class Link:
 
 def vehicle_link(vtype, params: dict[str, float], where: str, sep: str = ".") -> Link:
     """The actuator limits of parameter set ``params`` (set at ``where``, its limit parameters after ``sep``)."""
-    lo, hi = (a[0].astype(float) for a in vtype.input_limits(vtype.make_params([params])))
+    truth = vehicle_truth(vtype, params, f"{vtype.name}[0]")
+    lo, hi = truth.lo.copy(), truth.hi.copy()
     names = _limit_names(vtype, params)
     return Link("the vehicle's actuator limits", [f"{where}{sep}{n}" for n in names], lo, hi)
 
@@ -146,7 +148,7 @@ def experiment_links(exp_path, i: int, vehicle, has_design: bool, safety_cfg, sa
 
 def hover_inputs(vtype, params: dict[str, float]) -> np.ndarray:
     """The trim (hover) input of ``vtype`` with ``params``."""
-    return vtype.trim(vtype.make_params([params]))[1][0]
+    return vehicle_truth(vtype, params, f"{vtype.name}[0]").u0.copy()
 
 
 def safety_of(exp, vtype):

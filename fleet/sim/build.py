@@ -16,6 +16,7 @@ from ..experiment import Experiment
 from ..laws import law_params_width
 from ..limits import input_limits
 from ..units import display_factor
+from ..vehicle_truth import vehicle_truth
 from .dispatch import kernel_codes
 from .kernels import Controller, Plant
 from .stacking import Extent
@@ -103,10 +104,9 @@ def build_plant_arrays(exp: Experiment, linear_models: list) -> Plant:
     for i, v in enumerate(exp.vehicles):
         vt, opts = v.vtype, v.plant
         a, c = int(layout.xoff[i]), int(layout.uoff[i])
-        params = vt.make_params([v.params], [f"fleet[{i}].params"])
-        P[i, : len(vt.parameters)] = params.values[0]
-        xs, us = vt.trim(params)
-        x0[a : a + vt.n], u0[c : c + vt.m] = xs[0], us[0]
+        truth = vehicle_truth(vt, v.params, f"fleet[{i}].params")
+        P[i, : len(vt.parameters)] = truth.values
+        x0[a : a + vt.n], u0[c : c + vt.m] = truth.x0, truth.u0
         lm = linear_models[i]
         Alin[i, : vt.n, : vt.n] = lm.A
         Blin[i, : vt.n, : vt.m] = lm.B
@@ -117,11 +117,10 @@ def build_plant_arrays(exp: Experiment, linear_models: list) -> Plant:
             code[i] = codes[vt.name]
         tau[c : c + vt.m] = opts.motor_lag
         if opts.saturation:
-            l, h = vt.input_limits(params)
-            lo[c : c + vt.m], hi[c : c + vt.m] = l[0], h[0]
+            lo[c : c + vt.m], hi[c : c + vt.m] = truth.lo, truth.hi
         if opts.friction:
             pos, vel = vt.friction_axis
-            J = float(vt.friction_inertia(params)[0])
+            J = truth.inertia
             f = opts.friction
             fric[i] = [a + pos, a + vel, f.static / J, f.coulomb / J, f.viscous / J]
     return Plant(code=code, xoff=layout.xoff, uoff=layout.uoff, P=P, Alin=Alin, Blin=Blin, x0=x0, u0=u0, tau=tau,

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..metrics import Inputs, largest_deviation, mean_square
+from ..vehicle_truth import vehicle_truth
 
 NOISE_WINDOW = 0.1  # s, width of the moving average that noise_rms subtracts
 NAN = float("nan")
@@ -58,11 +59,10 @@ class TruthInputs:
         width = max(v.vtype.m for v in exp.vehicles)
         out = cls(*(np.full((exp.N, width), np.nan) for _ in range(3)))
         for i, v in enumerate(exp.vehicles):
-            params = v.vtype.make_params([v.params], [f"fleet[{i}].params"])
-            out.trim[i, : v.vtype.m] = v.vtype.trim(params)[1][0]
+            truth = vehicle_truth(v.vtype, v.params, f"fleet[{i}].params")
+            out.trim[i, : v.vtype.m] = truth.u0
             if v.plant.saturation:
-                lo, hi = v.vtype.input_limits(params)
-                out.lo[i, : v.vtype.m], out.hi[i, : v.vtype.m] = lo[0], hi[0]
+                out.lo[i, : v.vtype.m], out.hi[i, : v.vtype.m] = truth.lo, truth.hi
         return out
 
 
