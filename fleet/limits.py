@@ -172,10 +172,10 @@ def input_limits(exp) -> tuple[np.ndarray, np.ndarray]:
 
 def check_experiment(exp, has_design: list[bool]) -> None:
     """The chain of every vehicle of ``exp`` (see the module text); :class:`LimitsError` names both sides."""
-    given = exp.backend.safety is not None
+    given, bus = exp.backend.safety is not None, exp.backend.type == "bus"
     for i, v in enumerate(exp.vehicles):
         vt = v.vtype
-        cfg = safety_of(exp, vt)
+        cfg = safety_of(exp, vt) if given or bus else None  # the type's defaults are only read for a bus run
         links = experiment_links(exp.path, i, v, has_design[i], cfg, given)
         truth = f"{exp.path}: fleet[{i}].params"
         hovers = [(hover_inputs(vt, v.params), truth)]
@@ -183,7 +183,7 @@ def check_experiment(exp, has_design: list[bool]) -> None:
             hovers.append((hover_inputs(vt, v.design_params), f"{exp.path}: fleet[{i}].design_params"))
         try:
             check_hover(vt, links, hovers)
-            if exp.backend.type == "bus":  # the rigs fleet run starts switch their motors off at these inputs
+            if bus:  # the rigs fleet run starts switch their motors off at these inputs
                 off = f"{exp.path}: backend.safety.off_inputs" if given and exp.backend.safety.off_inputs is not None \
                     else f"the {vt.name} safety defaults: off_inputs"
                 check_off_inputs(vt, cfg.off_inputs, off, [vehicle_link(vt, v.params, truth)])

@@ -147,16 +147,18 @@ def step_responses(t: np.ndarray, y: np.ndarray, c: np.ndarray, t_ref, scale=1.0
     if not at[0].size:
         return out
     delta, span, final = final[at] - first[at], span[at], final[at]
-    ys = f[at][:, None] * y[at]  # (K, T): only the outputs with a response
+    ys = y[at]  # (K, T): only the outputs with a response (a copy), scaled in place
+    ys *= f[at][:, None]
     step = np.abs(delta) >= 0.5 * span
     unit = np.where(step, delta, 1.0)[:, None]  # step entries divide by their net change
     with np.errstate(invalid="ignore"):
-        progress = (ys - ys[:, :1]) / unit
+        progress = ys - ys[:, :1]
+        progress /= unit
         rise = _first(t, progress >= RISE_TO) - _first(t, progress >= RISE_FROM)
-        dev = ys - final[:, None]
+        dev = np.subtract(ys, final[:, None], out=progress)  # progress is not needed any more
         # max of dev / delta, without dividing every tick: division by delta keeps (delta > 0) or reverses
         # (delta < 0) the order of the ticks, so it is the largest (or the least) deviation divided
-        peak = np.where(unit[:, 0] > 0, dev.max(axis=-1), dev.min(axis=-1)) / unit[:, 0] * 100.0
+        peak = _signed_extreme(dev, unit[:, 0] > 0) / unit[:, 0] * 100.0
         band = np.where(step, BAND * np.abs(delta), BAND * span)
         outside = np.abs(dev, out=dev) > band[:, None]
     back = np.argmax(outside[:, ::-1], axis=-1)  # ticks from the end to the last tick outside the band
@@ -168,6 +170,15 @@ def step_responses(t: np.ndarray, y: np.ndarray, c: np.ndarray, t_ref, scale=1.0
     out.step[at] = delta
     out.basis[at] = np.where(step, STEP, RANGE)
     return out
+
+
+def _signed_extreme(a: np.ndarray, largest: np.ndarray) -> np.ndarray:
+    """Per row of ``a`` (K, T) its max where ``largest`` (K,), else its min (each reduction only where needed)."""
+    if largest.all():
+        return a.max(axis=-1)
+    if not largest.any():
+        return a.min(axis=-1)
+    return np.where(largest, a.max(axis=-1), a.min(axis=-1))
 
 
 def _first(t: np.ndarray, hit: np.ndarray) -> np.ndarray:
