@@ -17,11 +17,11 @@ recorder and the checks of ``fleet run`` all fly and log.
 from __future__ import annotations
 
 import math
-from collections import OrderedDict
 from typing import TYPE_CHECKING
 
 import numpy as np
 
+from .memo import Memo
 from .excitation import excitation_values, is_excitation
 from .units import display_factor
 
@@ -72,25 +72,22 @@ def sampled(exp: "Experiment", stride: int = 1) -> np.ndarray:
 
     Always the whole run's grid: smoothed waypoints are filtered over the samples taken, so a shorter
     log takes the first rows of this (``sampled(exp)[:kept]``), never a shorter grid. ``stride`` > 1
-    thins the grid (the smoothing's width stays in seconds).
+    thins the grid (the smoothing's width stays in seconds). Each call returns its own array; a process
+    computes the reference of one set of segments and grid once (up to :data:`SAMPLED_BYTES`).
     """
     Ts = exp.control_period
     units = tuple(s.unit for s in exp.vehicles[0].vtype.outputs)
-    key = (repr(exp.reference), exp.channels, units, exp.run.ticks, Ts, stride)
-    if key in _sampled:
-        _sampled.move_to_end(key)
-        return _sampled[key].copy()
-    t = np.arange(0, exp.run.ticks, stride) * Ts
-    r = reference_signal(exp.reference, exp.channels, list(units), t, Ts * stride)
-    if r.nbytes <= SAMPLED_BYTES:
-        _sampled[key] = r.copy()
-        while len(_sampled) > SAMPLED_CACHE:
-            _sampled.popitem(last=False)
-    return r
+
+    def make() -> np.ndarray:
+        t = np.arange(0, exp.run.ticks, stride) * Ts
+        return reference_signal(exp.reference, exp.channels, list(units), t, Ts * stride)
+
+    if -(-exp.run.ticks // stride) * len(exp.channels) * 8 > SAMPLED_BYTES:  # a long run's reference is not kept
+        return make()
+    return _sampled.get((repr(exp.reference), exp.channels, units, exp.run.ticks, Ts, stride), make).copy()
 
 
 #: sampled references kept per process (each at most SAMPLED_BYTES), keyed by everything they are computed
-#: from (segments, channels, units, grid), least recently used dropped: the runs of a sweep that leave the
-#: reference alone share one
-SAMPLED_CACHE, SAMPLED_BYTES = 8, 8 << 20
-_sampled: OrderedDict[tuple, np.ndarray] = OrderedDict()
+#: from (segments, channels, units, grid): the runs of a sweep that leave the reference alone share one
+SAMPLED_BYTES = 8 << 20
+_sampled: Memo[np.ndarray] = Memo(8)

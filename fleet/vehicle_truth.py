@@ -4,10 +4,11 @@ and a sweep's effort metrics (:mod:`fleet.sweep.effort`)."""
 
 from __future__ import annotations
 
-from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
+
+from .memo import Memo
 
 
 @dataclass(frozen=True)
@@ -23,19 +24,18 @@ class VehicleTruth:
     inertia: float | None  # kg m^2 about the friction axis
 
 
-#: vehicle truths kept per process (least recently used dropped first)
-TRUTH_CACHE = 256
-_truths: OrderedDict[tuple, VehicleTruth] = OrderedDict()
+#: vehicle truths kept per process, by type and parameter values
+_truths: Memo[VehicleTruth] = Memo(256)
 
 
 def vehicle_truth(vtype, params: dict[str, float], where: str) -> VehicleTruth:
     """The :class:`VehicleTruth` of ``vtype`` with ``params`` (validated by ``vtype.make_params``; ``where``
     names them in its error), computed once per type and parameter values: the runs of one scenario (its
     strategies) and the effort metrics of its rows share them."""
-    key = (vtype, tuple(sorted(params.items())))
-    if key in _truths:
-        _truths.move_to_end(key)
-        return _truths[key]
+    return _truths.get((vtype, tuple(sorted(params.items()))), lambda: _resolve(vtype, params, where))
+
+
+def _resolve(vtype, params: dict[str, float], where: str) -> VehicleTruth:
     array = vtype.make_params([params], [where])
     xs, us = vtype.trim(array)
     lo, hi = vtype.input_limits(array)
@@ -43,7 +43,4 @@ def vehicle_truth(vtype, params: dict[str, float], where: str) -> VehicleTruth:
     arrays = [np.array(a[0], dtype=float) for a in (array.values, xs, us, lo, hi)]
     for a in arrays:
         a.setflags(write=False)
-    _truths[key] = VehicleTruth(*arrays, inertia)
-    while len(_truths) > TRUTH_CACHE:
-        _truths.popitem(last=False)
-    return _truths[key]
+    return VehicleTruth(*arrays, inertia)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-from collections import OrderedDict
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -15,6 +14,7 @@ from ..estimator import estimator_arrays
 from ..experiment import Experiment
 from ..laws import law_params_width
 from ..limits import input_limits
+from ..memo import Memo
 from ..units import display_factor
 from ..vehicle_truth import vehicle_truth
 from .dispatch import kernel_codes
@@ -167,9 +167,8 @@ def build_controller(exp: Experiment, K: np.ndarray, Ce: np.ndarray, De: np.ndar
                       law_state=laws.state.copy(), u_step=u_step, **estimators.fields())
 
 
-#: the controller's input limits per limits chain (:func:`controller_input_limits`), least recently used dropped
-LIMITS_CACHE = 64
-_limits: OrderedDict[tuple, tuple[np.ndarray, np.ndarray]] = OrderedDict()
+#: the controller's input limits per limits chain (:func:`controller_input_limits`)
+_limits: Memo[tuple[np.ndarray, np.ndarray]] = Memo(64)
 
 
 def controller_input_limits(exp: Experiment) -> tuple[np.ndarray, np.ndarray]:
@@ -180,13 +179,7 @@ def controller_input_limits(exp: Experiment) -> tuple[np.ndarray, np.ndarray]:
     key = (repr(exp.backend.safety),) + tuple(
         (v.vtype.name, bool(v.plant.saturation), tuple(sorted(v.params.items())),
          tuple(sorted(v.design_params.items()))) for v in exp.vehicles)
-    if key in _limits:
-        _limits.move_to_end(key)
-    else:
-        _limits[key] = input_limits(exp)
-        while len(_limits) > LIMITS_CACHE:
-            _limits.popitem(last=False)
-    lo, hi = _limits[key]
+    lo, hi = _limits.get(key, lambda: input_limits(exp))
     return lo.copy(), hi.copy()
 
 

@@ -31,7 +31,6 @@ cost                        the design's LQ cost trace(P X0)
 from __future__ import annotations
 
 import json
-from collections import OrderedDict
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -43,6 +42,7 @@ from designs.modes import dominant_modes
 
 from ..closed_loop import design_system
 from ..experiment import OWN, Experiment, ExperimentError, resolve_experiment
+from ..memo import Memo, clear_all
 from ..pipeline import Prepared, gains, prepare
 from ..report import RunMetrics, run_metrics
 from .batch import Run, simulate_many
@@ -64,8 +64,7 @@ class Unit:
 
 #: design models and gains kept per process (least recently used dropped first): a sweep's tasks
 #: that only change the truth plant (a Monte Carlo robustness sweep) design once per worker
-DESIGN_CACHE = 32
-_designs: OrderedDict[str, Prepared] = OrderedDict()
+_designs: Memo[Prepared] = Memo(32)
 
 
 def prepared(exp: Experiment, doc: dict) -> Prepared:
@@ -74,18 +73,13 @@ def prepared(exp: Experiment, doc: dict) -> Prepared:
     file, vehicle types and design parameters, topology, the design section and the control rate."""
     key = json.dumps([str(exp.path)] + [[v.vtype.name, v.design_params] for v in exp.vehicles]
                      + [doc.get("topology"), doc.get("design"), exp.run.control_rate], sort_keys=True)
-    if key in _designs:
-        _designs.move_to_end(key)
-    else:
-        _designs[key] = prepare(exp)
-        while len(_designs) > DESIGN_CACHE:
-            _designs.popitem(last=False)
-    return _designs[key]
+    return _designs.get(key, lambda: prepare(exp))
 
 
 def clear_design_cache() -> None:
-    """Forget the shared designs (benchmarks time a design from scratch)."""
-    _designs.clear()
+    """Forget the shared designs and every other per-process memo (:func:`fleet.memo.clear_all`: vehicle
+    truths, limits chains, sampled references): what a fresh worker starts with (benchmarks time that)."""
+    clear_all()
 
 
 def evaluate(base: dict, path: str, units: list[Unit], dominant_floor: float = 0.0) -> list[dict]:

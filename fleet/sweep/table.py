@@ -41,7 +41,8 @@ class ResultTable:
         files = sorted(self.parts.glob("part-*.parquet"))
         if not files:
             return None
-        return pa.concat_tables([pq.read_table(f) for f in files], promote_options="permissive")
+        # ParquetFile.read: the file as written, without read_table's dataset machinery (a third of its cost)
+        return pa.concat_tables([pq.ParquetFile(f).read() for f in files], promote_options="permissive")
 
     def done(self) -> set[tuple[str, str]]:
         """(scenario, strategy) of every finished row."""
