@@ -119,7 +119,7 @@ def workload(samples: int, batch: int):
 
 def sweep_once(base: dict, tasks: list, out: Path, clock: Clock) -> int:
     """The sweep's tasks one after the other, rows into a result table; returns the number of runs."""
-    clear_design_cache()  # every pass designs its gains again, as a fresh worker does
+    clear_design_cache()  # every pass starts as a fresh worker: no designs, no memos (fleet.memo)
     table = ResultTable(out)
     runs = 0
     with instrumented(clock):
