@@ -16,13 +16,14 @@ recorder and the checks of ``fleet run`` all fly and log.
 
 from __future__ import annotations
 
+import json
 import math
 from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .memo import Memo
 from .excitation import excitation_values, is_excitation
+from .memo import Memo
 from .units import display_factor
 
 if TYPE_CHECKING:
@@ -84,7 +85,18 @@ def sampled(exp: "Experiment", stride: int = 1) -> np.ndarray:
 
     if -(-exp.run.ticks // stride) * len(exp.channels) * 8 > SAMPLED_BYTES:  # a long run's reference is not kept
         return make()
-    return _sampled.get((repr(exp.reference), exp.channels, units, exp.run.ticks, Ts, stride), make).copy()
+    try:  # the segments in full (floats exactly: json writes their repr; a segment's keys in any order)
+        segments = json.dumps(exp.reference, sort_keys=True, default=_listed)
+    except (TypeError, ValueError):  # something json cannot write in full: not kept
+        return make()
+    return _sampled.get((segments, exp.channels, units, exp.run.ticks, Ts, stride), make).copy()
+
+
+def _listed(value):
+    """numpy values for the reference's key, in full (never numpy's abbreviated repr)."""
+    if isinstance(value, (np.ndarray, np.generic)):
+        return value.tolist()
+    raise TypeError(type(value).__name__)
 
 
 #: sampled references kept per process (each at most SAMPLED_BYTES), keyed by everything they are computed

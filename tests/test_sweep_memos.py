@@ -104,3 +104,14 @@ def test_scenarios_drawn_in_one_task_give_the_rows_of_a_fresh_worker():
         assert same_rows(ev.evaluate(base, str(ELEVATION), [unit])[0], row), unit
     heli2 = [k for k in warm[0] if k.startswith("peak.heli2.")]  # the drawn rig's inputs
     assert heli2 and all(warm[0][k] != warm[2][k] for k in heli2) and warm[0]["input_use"] != warm[2]["input_use"]
+
+
+def test_references_that_differ_deep_inside_a_long_array_are_kept_apart():
+    clear_all()
+    exp = experiment()
+    points = np.column_stack([np.linspace(0.0, 1.5, 2000), np.zeros(2000)])  # numpy abbreviates this repr
+    moved = points.copy()
+    moved[1000, 1] = 5.0
+    first, second = (sampled(replace(exp, reference={"elevation": [{"waypoints": {"points": p}}]}))
+                     for p in (points, moved))
+    assert not np.array_equal(first, second)

@@ -177,7 +177,7 @@ def controller_input_limits(exp: Experiment) -> tuple[np.ndarray, np.ndarray]:
     everything the chain is made of (per vehicle its type, truth and design parameters and saturation;
     ``backend.safety``), so a scenario that draws other parameters gets its own limits."""
     key = (repr(exp.backend.safety),) + tuple(
-        (v.vtype.name, bool(v.plant.saturation), tuple(sorted(v.params.items())),
+        (v.vtype, bool(v.plant.saturation), tuple(sorted(v.params.items())),
          tuple(sorted(v.design_params.items()))) for v in exp.vehicles)
     lo, hi = _limits.get(key, lambda: input_limits(exp))
     return lo.copy(), hi.copy()
