@@ -34,6 +34,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .config.errors import ConfigError
+from .vehicle_truth import vehicle_truth
 
 
 class LimitsError(ConfigError):
@@ -58,7 +59,8 @@ class Link:
 
 def vehicle_link(vtype, params: dict[str, float], where: str, sep: str = ".") -> Link:
     """The actuator limits of parameter set ``params`` (set at ``where``, its limit parameters after ``sep``)."""
-    lo, hi = (a[0].astype(float) for a in vtype.input_limits(vtype.make_params([params])))
+    truth = vehicle_truth(vtype, params, f"{vtype.name}[0]")
+    lo, hi = truth.lo.copy(), truth.hi.copy()
     names = _limit_names(vtype, params)
     return Link("the vehicle's actuator limits", [f"{where}{sep}{n}" for n in names], lo, hi)
 
@@ -146,7 +148,7 @@ def experiment_links(exp_path, i: int, vehicle, has_design: bool, safety_cfg, sa
 
 def hover_inputs(vtype, params: dict[str, float]) -> np.ndarray:
     """The trim (hover) input of ``vtype`` with ``params``."""
-    return vtype.trim(vtype.make_params([params]))[1][0]
+    return vehicle_truth(vtype, params, f"{vtype.name}[0]").u0.copy()
 
 
 def safety_of(exp, vtype):
@@ -170,10 +172,10 @@ def input_limits(exp) -> tuple[np.ndarray, np.ndarray]:
 
 def check_experiment(exp, has_design: list[bool]) -> None:
     """The chain of every vehicle of ``exp`` (see the module text); :class:`LimitsError` names both sides."""
-    given = exp.backend.safety is not None
+    given, bus = exp.backend.safety is not None, exp.backend.type == "bus"
     for i, v in enumerate(exp.vehicles):
         vt = v.vtype
-        cfg = safety_of(exp, vt)
+        cfg = safety_of(exp, vt) if given or bus else None  # the type's defaults are only read for a bus run
         links = experiment_links(exp.path, i, v, has_design[i], cfg, given)
         truth = f"{exp.path}: fleet[{i}].params"
         hovers = [(hover_inputs(vt, v.params), truth)]
@@ -181,7 +183,7 @@ def check_experiment(exp, has_design: list[bool]) -> None:
             hovers.append((hover_inputs(vt, v.design_params), f"{exp.path}: fleet[{i}].design_params"))
         try:
             check_hover(vt, links, hovers)
-            if exp.backend.type == "bus":  # the rigs fleet run starts switch their motors off at these inputs
+            if bus:  # the rigs fleet run starts switch their motors off at these inputs
                 off = f"{exp.path}: backend.safety.off_inputs" if given and exp.backend.safety.off_inputs is not None \
                     else f"the {vt.name} safety defaults: off_inputs"
                 check_off_inputs(vt, cfg.off_inputs, off, [vehicle_link(vt, v.params, truth)])

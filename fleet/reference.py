@@ -16,12 +16,14 @@ recorder and the checks of ``fleet run`` all fly and log.
 
 from __future__ import annotations
 
+import json
 import math
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .excitation import excitation_values, is_excitation
+from .memo import Memo
 from .units import display_factor
 
 if TYPE_CHECKING:
@@ -71,9 +73,33 @@ def sampled(exp: "Experiment", stride: int = 1) -> np.ndarray:
 
     Always the whole run's grid: smoothed waypoints are filtered over the samples taken, so a shorter
     log takes the first rows of this (``sampled(exp)[:kept]``), never a shorter grid. ``stride`` > 1
-    thins the grid (the smoothing's width stays in seconds).
+    thins the grid (the smoothing's width stays in seconds). Each call returns its own array; a process
+    computes the reference of one set of segments and grid once (up to :data:`SAMPLED_BYTES`).
     """
     Ts = exp.control_period
-    t = np.arange(0, exp.run.ticks, stride) * Ts
-    return reference_signal(exp.reference, exp.channels, [s.unit for s in exp.vehicles[0].vtype.outputs], t,
-                            Ts * stride)
+    units = tuple(s.unit for s in exp.vehicles[0].vtype.outputs)
+
+    def make() -> np.ndarray:
+        t = np.arange(0, exp.run.ticks, stride) * Ts
+        return reference_signal(exp.reference, exp.channels, list(units), t, Ts * stride)
+
+    if -(-exp.run.ticks // stride) * len(exp.channels) * 8 > SAMPLED_BYTES:  # a long run's reference is not kept
+        return make()
+    try:  # the segments in full (floats exactly: json writes their repr; a segment's keys in any order)
+        segments = json.dumps(exp.reference, sort_keys=True, default=_listed)
+    except (TypeError, ValueError):  # something json cannot write in full: not kept
+        return make()
+    return _sampled.get((segments, exp.channels, units, exp.run.ticks, Ts, stride), make).copy()
+
+
+def _listed(value):
+    """numpy values for the reference's key, in full (never numpy's abbreviated repr)."""
+    if isinstance(value, (np.ndarray, np.generic)):
+        return value.tolist()
+    raise TypeError(type(value).__name__)
+
+
+#: sampled references kept per process (each at most SAMPLED_BYTES), keyed by everything they are computed
+#: from (segments, channels, units, grid): the runs of a sweep that leave the reference alone share one
+SAMPLED_BYTES = 8 << 20
+_sampled: Memo[np.ndarray] = Memo(8)

@@ -6,7 +6,6 @@ import math
 from dataclasses import dataclass, replace
 
 import numpy as np
-import scipy.sparse as sp
 
 from designs.augment import Layout  # noqa: F401 - the one layout (designs.augment), re-exported
 
@@ -15,7 +14,9 @@ from ..estimator import estimator_arrays
 from ..experiment import Experiment
 from ..laws import law_params_width
 from ..limits import input_limits
+from ..memo import Memo
 from ..units import display_factor
+from ..vehicle_truth import vehicle_truth
 from .dispatch import kernel_codes
 from .kernels import Controller, Plant
 from .stacking import Extent
@@ -23,11 +24,14 @@ from .tick import Sensing
 
 
 def _csr_fields(prefix: str, M: np.ndarray) -> dict[str, np.ndarray]:
-    """``{prefix}_ptr``, ``{prefix}_idx``, ``{prefix}_val``: the CSR arrays of M (explicit zeros dropped)."""
-    A = sp.csr_matrix(np.asarray(M, dtype=float))
-    A.eliminate_zeros()
-    return {f"{prefix}_ptr": A.indptr.astype(np.int64), f"{prefix}_idx": A.indices.astype(np.int64),
-            f"{prefix}_val": A.data.astype(float)}
+    """``{prefix}_ptr``, ``{prefix}_idx``, ``{prefix}_val``: the CSR arrays of the 2-D M (zeros, -0.0 too,
+    dropped; columns ascending in each row), what ``scipy.sparse.csr_matrix(M)`` holds, without its
+    per-matrix overhead (a controller's matrices are small and built once per run)."""
+    A = np.asarray(M, dtype=float)
+    rows, cols = np.nonzero(A)  # row-major order: CSR's
+    ptr = np.zeros(A.shape[0] + 1, dtype=np.int64)
+    np.cumsum(np.bincount(rows, minlength=A.shape[0]), out=ptr[1:])
+    return {f"{prefix}_ptr": ptr, f"{prefix}_idx": cols.astype(np.int64), f"{prefix}_val": A[rows, cols]}
 
 
 def extent(exp: Experiment) -> Extent:
@@ -100,10 +104,9 @@ def build_plant_arrays(exp: Experiment, linear_models: list) -> Plant:
     for i, v in enumerate(exp.vehicles):
         vt, opts = v.vtype, v.plant
         a, c = int(layout.xoff[i]), int(layout.uoff[i])
-        params = vt.make_params([v.params], [f"fleet[{i}].params"])
-        P[i, : len(vt.parameters)] = params.values[0]
-        xs, us = vt.trim(params)
-        x0[a : a + vt.n], u0[c : c + vt.m] = xs[0], us[0]
+        truth = vehicle_truth(vt, v.params, f"fleet[{i}].params")
+        P[i, : len(vt.parameters)] = truth.values
+        x0[a : a + vt.n], u0[c : c + vt.m] = truth.x0, truth.u0
         lm = linear_models[i]
         Alin[i, : vt.n, : vt.n] = lm.A
         Blin[i, : vt.n, : vt.m] = lm.B
@@ -114,11 +117,10 @@ def build_plant_arrays(exp: Experiment, linear_models: list) -> Plant:
             code[i] = codes[vt.name]
         tau[c : c + vt.m] = opts.motor_lag
         if opts.saturation:
-            l, h = vt.input_limits(params)
-            lo[c : c + vt.m], hi[c : c + vt.m] = l[0], h[0]
+            lo[c : c + vt.m], hi[c : c + vt.m] = truth.lo, truth.hi
         if opts.friction:
             pos, vel = vt.friction_axis
-            J = float(vt.friction_inertia(params)[0])
+            J = truth.inertia
             f = opts.friction
             fric[i] = [a + pos, a + vel, f.static / J, f.coulomb / J, f.viscous / J]
     return Plant(code=code, xoff=layout.xoff, uoff=layout.uoff, P=P, Alin=Alin, Blin=Blin, x0=x0, u0=u0, tau=tau,
@@ -157,12 +159,28 @@ def build_controller(exp: Experiment, K: np.ndarray, Ce: np.ndarray, De: np.ndar
     u0 = np.concatenate([lm.u0 for lm in linear_models])
     laws = laws or ControlLaws.matrix_only(exp, int(layout.uoff[-1]))
     u_step = np.concatenate([np.full(v.vtype.m, float(v.plant.input_resolution)) for v in exp.vehicles])
-    lo, hi = input_limits(exp)
+    lo, hi = controller_input_limits(exp)
     estimators = estimator_arrays(exp, linear_models, layout.xoff, layout.uoff)
     return Controller(**_csr_fields("k", K), **_csr_fields("ce", Ce), **_csr_fields("de", De), zidx=zidx,
                       aug_of_x=aug_of_x, aug_of_xi=aug_of_xi, owner_u=owner_u, owner_z=owner_z, x0=x0, u0=u0,
                       lo=lo, hi=hi, **_csr_fields("f", laws.F), law=laws.law, law_par=laws.params,
                       law_state=laws.state.copy(), u_step=u_step, **estimators.fields())
+
+
+#: the controller's input limits per limits chain (:func:`controller_input_limits`)
+_limits: Memo[tuple[np.ndarray, np.ndarray]] = Memo(64)
+
+
+def controller_input_limits(exp: Experiment) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`fleet.limits.input_limits` of ``exp`` (copies), computed once per limits chain: the runs of
+    one scenario (its strategies), and the scenarios that leave the chain alone, share it. The key is
+    everything the chain is made of (per vehicle its type, truth and design parameters and saturation;
+    ``backend.safety``), so a scenario that draws other parameters gets its own limits."""
+    key = (repr(exp.backend.safety),) + tuple(
+        (v.vtype, bool(v.plant.saturation), tuple(sorted(v.params.items())),
+         tuple(sorted(v.design_params.items()))) for v in exp.vehicles)
+    lo, hi = _limits.get(key, lambda: input_limits(exp))
+    return lo.copy(), hi.copy()
 
 
 @dataclass
