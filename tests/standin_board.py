@@ -67,9 +67,11 @@ class StandinBoard:
         rows = [json.loads(line) for line in text.split("\n")[:-1]]  # (the last: empty, or a line being written)
         return [r for r in rows if kind is None or r["event"] == kind]
 
-    def wait_for(self, predicate: Callable[[], Any], timeout: float, what: str) -> Any:
-        """``predicate()``'s first truthy value (polled every 10 ms), or AssertionError after ``timeout`` s."""
-        return wait_until(predicate, timeout, f"stand-in board: {what}", 0.01)
+    def wait_for(self, predicate: Callable[[], Any], timeout: float, what: str,
+                 detail: Callable[[], str] | None = None) -> Any:
+        """``predicate()``'s first truthy value (polled every 10 ms), or AssertionError after ``timeout`` s
+        (with ``detail()`` when given)."""
+        return wait_until(predicate, timeout, f"stand-in board: {what}", 0.01, detail=detail)
 
     def stop(self) -> None:
         if self._hand is not None:

@@ -13,6 +13,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -177,7 +178,11 @@ def test_a_rig_zeroed_at_rest_flies_fresh_after_a_stall_and_its_board_drops_the_
     assert volts == [0.0] * 8 and expired["volts"] == [0.0] * 8
     assert expired["t"] - t_kill <= WATCHDOG + 0.05
 
-    # the next run on the same board, its watchdog expired: cleared, and it flies
+    # the next run on the same board, its watchdog expired: cleared, and it flies, once the helicopter has
+    # fallen back onto the table (a rig refuses to zero its counters on a vehicle that still moves)
+    lab.board.wait_for(lambda: (x := lab.board.hand("probe")["x"])[0] == RIG["encoder_offset"][0]
+                       and not any(x[3:]), 30.0, "the helicopter back on the table, still",
+                       detail=lambda: f"; the board's state: {lab.board.hand('probe')}")
     path3 = experiment(lab.tmp, lab.endpoint, duration=2.0)
     rig3 = lab.rig(yaml.safe_load(path3.read_text())["name"], "rig3.log")
     run3 = lab.run(path3, "out3")
@@ -188,6 +193,37 @@ def test_a_rig_zeroed_at_rest_flies_fresh_after_a_stall_and_its_board_drops_the_
     rig3.wait(timeout=30)
     assert math.isfinite(json.loads((lab.tmp / "out3" / "report.json").read_text())["l2"]["heli1"]["elevation"]) \
         if "l2" in json.loads((lab.tmp / "out3" / "report.json").read_text()) else True
+
+
+def test_a_rig_refuses_to_zero_its_counters_on_a_helicopter_that_still_moves(lab):
+    """A rig flying from the hover (not ``initial: rest``) sets its counters at arming where the helicopter
+    rests on the table; one that a hand still swings is refused, not zeroed wherever it happens to be
+    (every angle of the run would be off by that much), and its motors are never driven."""
+    path = experiment(lab.tmp, lab.endpoint, duration=2.0)
+    fleet = yaml.safe_load(path.read_text())["name"]
+    done = threading.Event()
+
+    def swing() -> None:  # the hand moves the helicopter +-5 deg about -20 deg until the run is over
+        for k in range(200_000):
+            if done.is_set():
+                return
+            lab.board.hand("place", [math.radians(-20.0 + 5.0 * math.sin(0.05 * k)), 0.0, 0.0])
+            done.wait(0.002)
+
+    hand = threading.Thread(target=swing, daemon=True)
+    hand.start()
+    try:
+        rig = lab.rig(fleet, "rig.log")
+        run = lab.run(path, "out")
+        out, err = run.communicate(timeout=240)
+    finally:
+        done.set()
+        hand.join(timeout=10)
+    log = (lab.tmp / "rig.log").read_text()
+    assert run.returncode != 0, out + err
+    assert "not at rest" in err + log and "the vehicle moves" in err + log, err + log
+    assert not any(any(v != 0.0 for v in e["volts"]) for e in lab.board.events("write")), "the motors were driven"
+    rig.wait(timeout=30)
 
 
 def test_a_quanser_rig_takes_off_from_the_table_completes_and_switches_off_only_once_landed(tmp_path):

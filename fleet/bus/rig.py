@@ -195,10 +195,11 @@ class RigProcess(BusNode):
             try:
                 if exp.vehicles[index].at_rest:  # it must rest; its counters are set there (fleet.bus.takeoff)
                     problem = check_rest(flight)
-                else:  # a real rig rests on the table with its motors off: its counters are set there
+                else:  # a real rig rests on the table with its motors off: its counters are set there, once it is
+                    # still (zeroed while it falls or swings, every angle of the run would be off by where it was)
                     problem = None
                     if driver.capabilities.hardware and not driver.absolute_angles and safety.cfg.rest is not None:
-                        driver.zero_at_rest(rest_state(flight))
+                        problem = check_rest(flight)
             except DriverError as exc:
                 problem = f"{vid}: {exc}"
             if problem:  # a vehicle that moves (or does not rest where it should) does not take off
