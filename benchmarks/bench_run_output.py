@@ -23,6 +23,8 @@ Run: ``python3 benchmarks/bench_run_output.py [--repeats 5] [--codec none]``.
 
 from __future__ import annotations
 
+import vehicles.blas  # noqa: F401  (first, as fleet run has it: one BLAS thread)
+
 import argparse
 import contextlib
 import io

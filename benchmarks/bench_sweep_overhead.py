@@ -28,6 +28,8 @@ metrics by own time).
 
 from __future__ import annotations
 
+import vehicles.blas  # noqa: F401  (first, as fleet sweep and its workers have it: one BLAS thread)
+
 import argparse
 import cProfile
 import io

@@ -10,6 +10,7 @@ Convention ``u = u0 - K x_a`` on deviation variables; see :data:`CONVENTIONS`.
 
 from __future__ import annotations
 
+import vehicles.blas  # noqa: F401  (before numpy loads: one BLAS thread per process)
 from .augment import AugmentedSystem, build_augmented
 from .checks import check_cost_ordering, uncontrollable_modes
 from .errors import CostOrderingError, DesignError

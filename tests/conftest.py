@@ -5,6 +5,8 @@ Tests marked ``bus`` get it automatically; in-process tests compile what they us
 
 from __future__ import annotations
 
+import vehicles.blas  # noqa: F401  (first, as in every helilab process: one BLAS thread, see its docstring)
+
 from pathlib import Path
 
 import pytest

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 from importlib import import_module
 
+from . import blas  # noqa: F401  (before numpy loads: one BLAS thread per process)
 from .errors import ModelError
 from .registry import get_type, register, registered_types, type_names
 
