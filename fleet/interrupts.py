@@ -92,13 +92,17 @@ def _say(text: str) -> None:
 
 class Flown:
     """A backend (:class:`fleet.backend.Backend`) whose :meth:`fly` enters ``guard``'s writing phase
-    as soon as the wrapped backend returns (or raises)."""
+    as soon as the wrapped backend returns (or raises), and then hands the log to ``then`` (if given:
+    ``fleet run`` starts writing log.npz there, while the report is computed)."""
 
-    def __init__(self, backend, guard: Interrupts) -> None:
-        self.backend, self.guard, self.name = backend, guard, backend.name
+    def __init__(self, backend, guard: Interrupts, then=None) -> None:
+        self.backend, self.guard, self.name, self.then = backend, guard, backend.name, then
 
     def fly(self, *args, **kwargs):
         try:
-            return self.backend.fly(*args, **kwargs)
+            log = self.backend.fly(*args, **kwargs)
         finally:
             self.guard.writing()
+        if self.then is not None:
+            self.then(log)
+        return log

@@ -96,7 +96,14 @@ def fly_and_write(args: argparse.Namespace, exp, prep, strategy: str, kind, back
                   guard: Interrupts) -> int:
     """Fly the strategy on ``backend`` (of :class:`fleet.backend.BackendKind` ``kind``; signals counted by
     ``guard`` from its end on), write the outputs; the exit code."""
-    flown = fly(exp, prep, strategy, kind, Flown(backend, guard), progress=not args.quiet)
+    with LogWriter(out, exp, strategy) as log_write:
+        flown = fly(exp, prep, strategy, kind, Flown(backend, guard, then=log_write.start), progress=not args.quiet)
+        return _write(args, exp, strategy, kind, out, guard, flown, log_write)
+
+
+def _write(args: argparse.Namespace, exp, strategy: str, kind, out: Path, guard: Interrupts, flown,
+           log_write: "LogWriter") -> int:
+    """The outputs of ``flown`` (``(log, report)`` or an exit code) and the exit code."""
     if flown == INTERRUPTED:  # the backend was interrupted before its first tick (its message is printed)
         write_unflown(exp, strategy, out, guard, f"before the {kind.name} run started")
         return INTERRUPTED
@@ -104,7 +111,7 @@ def fly_and_write(args: argparse.Namespace, exp, prep, strategy: str, kind, back
         return flown
     log, report = flown
     announce_writing(guard, out, exp, strategy, log)
-    unwritten = write_outputs(out, exp, strategy, log, report)
+    unwritten = write_outputs(out, exp, strategy, log, report, log_write=log_write)
     say(args, error_table(exp, {strategy: report}))
     if "closed_loop" in report:
         from ..closed_loop import closed_loop_text
@@ -132,14 +139,48 @@ def announce_writing(guard: Interrupts, out: Path, exp, strategy: str, log) -> N
     guard.announce(f"writing {', '.join(names)} in {out} ({flown})", log.status.startswith("interrupted"))
 
 
-def write_outputs(out: Path, exp, strategy: str, log, report: dict, figure: bool = True) -> list[str]:
+class LogWriter:
+    """log.npz written on a thread of its own (its checksum, compression and disk writes release the GIL),
+    from :meth:`start` on: ``fleet run`` starts it as the flight ends, so that it is written while the
+    report is computed and report.json and the figure are written. Leaving the block waits for it."""
+
+    def __init__(self, out: Path, exp, strategy: str) -> None:
+        from concurrent.futures import ThreadPoolExecutor
+
+        self.out, self.exp, self.strategy = out, exp, strategy
+        self.pool = ThreadPoolExecutor(1, thread_name_prefix="log.npz")
+        self.future = None
+
+    def start(self, log) -> None:
+        from ..output import write_log
+
+        if self.future is None:
+            log.meta.setdefault("strategy", self.strategy)  # (before the thread reads the meta)
+            self.future = self.pool.submit(write_log, self.out / "log.npz", self.exp, self.strategy, log)
+
+    def error(self, log) -> OSError | None:
+        """Wait for the log (started now if it was not yet); the OSError that kept it from the disk, or None."""
+        self.start(log)
+        try:
+            self.future.result()
+        except OSError as exc:
+            return exc
+        return None
+
+    def __enter__(self) -> "LogWriter":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.pool.shutdown(wait=True)
+
+
+def write_outputs(out: Path, exp, strategy: str, log, report: dict, figure: bool = True,
+                  log_write: LogWriter | None = None) -> list[str]:
     """report.json (small: it holds the reason of an abort), log.npz and the figure (unless ``figure``
     is False), each written to a temporary name and renamed; returns what could not be written, with
-    the reason. The log is written on a thread of its own while report.json and the figure are (its
-    checksum, compression and disk writes release the GIL); this returns once all are done."""
-    from concurrent.futures import ThreadPoolExecutor
-
-    from ..output import atomic, write_json, write_log
+    the reason. The log is written by ``log_write`` (already started, or started here), on a thread of
+    its own while report.json and the figure are; this returns once all are done."""
+    from ..output import atomic, write_json
 
     writers = [("report.json", lambda: write_json(out / "report.json", report))]
     if exp.outputs.figures and figure:
@@ -151,16 +192,14 @@ def write_outputs(out: Path, exp, strategy: str, log, report: dict, figure: bool
                 run_figure(exp, strategy, log, tmp)
         writers.append((name, figure))
     failed: dict[str, OSError] = {}
-    with ThreadPoolExecutor(1, thread_name_prefix="log.npz") as pool:  # (the block waits for the log)
-        log_written = pool.submit(write_log, out / "log.npz", exp, strategy, log)
+    with log_write or LogWriter(out, exp, strategy) as writer:
+        writer.start(log)
         for name, write in writers:
             try:
                 write()
             except OSError as exc:
                 failed[name] = exc
-        try:
-            log_written.result()
-        except OSError as exc:
+        if (exc := writer.error(log)) is not None:
             failed["log.npz"] = exc
     order = ["report.json", "log.npz"] + [name for name, _ in writers[1:]]
     return [f"{name} ({failed[name].strerror or failed[name]})" for name in order if name in failed]
