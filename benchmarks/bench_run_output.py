@@ -9,7 +9,9 @@ kernel loading), ``outputs.log_compression`` as given (default: the experiment's
 * ``fleet run`` as a real subprocess, ``--repeats`` times each duration alternately; wall (median)
   and CPU (user + system of the child, ``getrusage(RUSAGE_CHILDREN)``, median);
   marginal x real time = 29 s / (median(30 s) - median(1 s)). Targets: >= 500x real time, >= 5x
-  python-control.
+  python-control. A process's start-up alone varies by about +-50 ms, as much as the marginal itself, so
+  the line after the table gives the 90 % bootstrap interval of the marginal (the runs resampled) and
+  the in-process figure below is the steadier one.
 * in process, the steps of ``fleet run`` timed one by one for both durations (CPU from
   ``getrusage(RUSAGE_SELF)``), their difference the marginal cost of each: simulation (the compiled
   runner), report (``fleet.report``), log write (``log.npz``), report.json, experiment.yaml, the rest.
@@ -18,7 +20,7 @@ kernel loading), ``outputs.log_compression`` as given (default: the experiment's
   and fsynced.
 * the log write with each codec (``none``, ``zlib``, ``zstd``): size and write time.
 
-Run: ``python3 benchmarks/bench_run_output.py [--repeats 5] [--codec none]``.
+Run: ``python3 benchmarks/bench_run_output.py [--repeats 11] [--codec none]``.
 """
 
 from __future__ import annotations
@@ -122,6 +124,14 @@ def median_steps(samples: list[Steps]) -> Steps:
     return out
 
 
+def bootstrap_marginal(long: list[float], short: list[float], draws: int = 2000) -> tuple[float, float]:
+    """5th and 95th percentile of median(long) - median(short) over ``draws`` resamplings of the runs (s)."""
+    rng = np.random.default_rng(0)
+    a, b = np.asarray(long), np.asarray(short)
+    d = (np.median(rng.choice(a, (draws, a.size)), axis=1) - np.median(rng.choice(b, (draws, b.size)), axis=1))
+    return float(np.percentile(d, 5)), float(np.percentile(d, 95))
+
+
 def disk_floor(path: Path, nbytes: int) -> float:
     """s to write ``nbytes`` raw and fsync them (the disk's floor for the log)."""
     data = os.urandom(nbytes)
@@ -137,7 +147,7 @@ def disk_floor(path: Path, nbytes: int) -> float:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--repeats", type=int, default=5, help="fleet run subprocesses per duration (median)")
+    ap.add_argument("--repeats", type=int, default=11, help="fleet run subprocesses per duration (median)")
     ap.add_argument("--codec", choices=LOG_CODECS, help="outputs.log_compression (default: the experiment's)")
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="bench-run-output-"))
@@ -183,6 +193,10 @@ def main() -> None:
     print(f"| simulation alone, {LONG:g} s (in process) | {sim_long:.3f} | {steps[LONG].cpu['simulation']:.3f} "
           f"| {LONG / sim_long:.0f} | |")
     print(f"| disk floor: {raw / 1e6:.1f} MB raw + fsync | {floor:.3f} | | | |")
+    low, high = bootstrap_marginal([w for w, _ in runs[LONG]], [w for w, _ in runs[SHORT]])
+    print(f"\nmarginal wall, 90 % bootstrap interval of median(30 s) - median(1 s): {low:.3f}-{high:.3f} s "
+          f"({flight / high:.0f}x-{flight / low:.0f}x real time)" if low > 0 else
+          f"\nmarginal wall, 90 % bootstrap interval: {low:.3f}-{high:.3f} s (the start-up noise exceeds it)")
 
     print(f"\nIn process, per step: {LONG:g} s run, {SHORT:g} s run, and the marginal ({LONG:g} s - {SHORT:g} s) "
           "against the marginal simulation\n")
