@@ -18,6 +18,8 @@ from __future__ import annotations
 import signal
 import sys
 import threading
+from collections.abc import Callable
+from typing import Any
 
 SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
@@ -95,7 +97,7 @@ class Flown:
     as soon as the wrapped backend returns (or raises), and then hands the log to ``then`` (if given:
     ``fleet run`` starts writing log.npz there, while the report is computed)."""
 
-    def __init__(self, backend, guard: Interrupts, then=None) -> None:
+    def __init__(self, backend, guard: Interrupts, then: Callable[[Any], None] | None = None) -> None:
         self.backend, self.guard, self.name, self.then = backend, guard, backend.name, then
 
     def fly(self, *args, **kwargs):

@@ -192,14 +192,13 @@ class RigProcess(BusNode):
                 self.say(note, vid)
                 self.info(note, vid)
             flight = Flight(self, vid, index, exp, driver, safety, self.mode == "realtime")
+            # it must rest, and its counters are set there (fleet.bus.takeoff): a vehicle that takes off, and a real
+            # rig with relative encoders, which rests on the table with its motors off (zeroed while it falls or
+            # swings, every angle of the run would be off by where it was)
+            zeroed_on_the_table = (driver.capabilities.hardware and not driver.absolute_angles
+                                   and safety.cfg.rest is not None)
             try:
-                if exp.vehicles[index].at_rest:  # it must rest; its counters are set there (fleet.bus.takeoff)
-                    problem = check_rest(flight)
-                else:  # a real rig rests on the table with its motors off: its counters are set there, once it is
-                    # still (zeroed while it falls or swings, every angle of the run would be off by where it was)
-                    problem = None
-                    if driver.capabilities.hardware and not driver.absolute_angles and safety.cfg.rest is not None:
-                        problem = check_rest(flight)
+                problem = check_rest(flight) if exp.vehicles[index].at_rest or zeroed_on_the_table else None
             except DriverError as exc:
                 problem = f"{vid}: {exc}"
             if problem:  # a vehicle that moves (or does not rest where it should) does not take off
