@@ -238,10 +238,8 @@ def largest_deviation(lo: np.ndarray, hi: np.ndarray, centre) -> np.ndarray:
     return np.fmax(np.abs(lo - centre), np.abs(hi - centre))
 
 
-def mean_square(a: np.ndarray, scratch: bool = False) -> float:
-    """Mean of ``a**2`` over every entry, NaN entries ignored (NaN when every entry is NaN);
-    ``scratch``: ``a`` is a temporary the caller drops, squared in place."""
-    sq = np.multiply(a, a, out=a if scratch else None)
+def mean_of_squares(sq: np.ndarray) -> float:
+    """Mean of the squares ``sq`` over every entry, NaN entries ignored (NaN when every entry is NaN)."""
     total = float(sq.sum())
     if not np.isnan(total):
         return total / sq.size if sq.size else np.nan

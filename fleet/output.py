@@ -18,7 +18,8 @@ meta       ()               JSON text: labels, units, vehicle ids, status, messa
 The file is a zip of one ``.npy`` member per array, as :func:`numpy.savez` writes it; the experiment
 file's ``outputs.log_compression`` says how its members are stored (:data:`LOG_CODECS`):
 
-* ``none`` (default): stored as they are, written at the speed of the disk; ``numpy.load`` reads it;
+* ``none`` (default): stored as they are, written at the speed of the disk (the members' CRC-32s
+  computed on a second thread while the bytes are written: :mod:`fleet.stored_zip`); ``numpy.load`` reads it;
 * ``zlib``: deflated (:func:`numpy.savez_compressed`); ``numpy.load`` reads it;
 * ``zstd``: each member a Zstandard frame (``<name>.npy.zst``, content size in the frame header) in a
   stored zip; read by :func:`fleet.runlog.read_log_arrays` (so by every fleet command: report, export,
@@ -63,6 +64,7 @@ import numpy as np
 import yaml
 
 from .experiment import Experiment
+from .stored_zip import write_npz
 
 #: how log.npz's members are stored (outputs.log_compression; module docstring)
 LOG_CODECS = ("none", "zlib", "zstd")
@@ -217,21 +219,8 @@ def write_log(path: Path, exp: Experiment, strategy: str, log) -> Path:
         elif codec == "zlib":
             np.savez_compressed(file, **arrays)
         else:
-            _savez_stored(file, arrays)
+            write_npz(file, arrays)
     return path
-
-
-def _savez_stored(file, arrays: dict[str, np.ndarray]) -> None:
-    """What :func:`numpy.savez` writes (a stored zip of ``<name>.npy`` members, zip64), the arrays' memory
-    written as it is: numpy copies each array into bytes first (``tobytes``) when the target is a zip member."""
-    from numpy.lib import format as npy
-
-    with zipfile.ZipFile(file, "w", compression=zipfile.ZIP_STORED, allowZip64=True) as archive:
-        for name, array in arrays.items():
-            array = np.asarray(array, order="C")  # (a log's arrays are contiguous: no copy)
-            with archive.open(f"{name}.npy", "w", force_zip64=True) as member:
-                npy.write_array_header_1_0(member, npy.header_data_from_array_1_0(array))
-                member.write(memoryview(array.reshape(-1)).cast("B") if array.size else b"")
 
 
 def _savez_zstd(file, arrays: dict[str, np.ndarray]) -> None:

@@ -19,11 +19,12 @@ Each takes the run's inputs in the metrics' layout with their extremes (:class:`
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
-from ..metrics import Inputs, largest_deviation, mean_square
+from ..metrics import Inputs, largest_deviation, mean_of_squares
 from ..vehicle_truth import vehicle_truth
 
 NOISE_WINDOW = 0.1  # s, width of the moving average that noise_rms subtracts
@@ -33,11 +34,21 @@ NAN = float("nan")
 def input_noise_rms(u: np.ndarray, ticks: int, axis: int = 0) -> float:
     """rms of u (NaN-padded; time along ``axis``: 0 for a log's (T, N, m), -1 for the metrics'
     (N, m, T)) minus its centred moving average over ``ticks`` ticks."""
-    from scipy.ndimage import uniform_filter1d
+    signals = np.moveaxis(u, axis, -1)
+    signals = np.ascontiguousarray(signals).reshape(-1, signals.shape[-1])
+    return residual_rms(signals, np.zeros(signals.shape[0]), ticks)[1]
 
-    fast = uniform_filter1d(u, max(1, ticks), axis=axis, mode="nearest")
-    np.subtract(u, fast, out=fast)
-    return float(np.sqrt(mean_square(fast, scratch=True)))
+
+def residual_rms(u: np.ndarray, centre: np.ndarray, ticks: int) -> tuple[float, float]:
+    """(rms of u - centre, rms of u minus its centred moving average over ``ticks`` ticks) over every
+    input and tick of ``u`` (inputs, T), ``centre`` (inputs,): one compiled pass
+    (:func:`fleet.metric_kernels.residual_squares`: the average as :func:`scipy.ndimage.uniform_filter1d`
+    with ``mode="nearest"``), the sums of squares numpy's."""
+    from ..metric_kernels import residual_squares
+
+    squares = np.empty((2,) + u.shape)
+    residual_squares(u, centre, max(1, ticks), squares[0], squares[1])
+    return math.sqrt(mean_of_squares(squares[0])), math.sqrt(mean_of_squares(squares[1]))
 
 
 def has_noise(exp) -> bool:
@@ -77,11 +88,10 @@ def effort_columns(exp, log, inputs: Inputs | None = None, truth: TruthInputs | 
     u = inputs.u
     valid = ~np.isnan(trim)  # a mixed fleet's padding holds no input
     used = u.reshape(-1, u.shape[-1]) if valid.all() else u[valid]  # (inputs, T)
-    centre = trim[valid][:, None]
-    peak = largest_deviation(inputs.lo[valid], inputs.hi[valid], centre[:, 0])
-    return {"effort_peak": float(np.fmax.reduce(peak)),
-            "effort_rms": float(np.sqrt(mean_square(used - centre, scratch=True))),
-            "noise_rms": input_noise_rms(used, int(round(NOISE_WINDOW * exp.run.control_rate)), axis=-1)}
+    centre = trim[valid]
+    peak = largest_deviation(inputs.lo[valid], inputs.hi[valid], centre)
+    rms, noise = residual_rms(used, centre, int(round(NOISE_WINDOW * exp.run.control_rate)))
+    return {"effort_peak": float(np.fmax.reduce(peak)), "effort_rms": rms, "noise_rms": noise}
 
 
 def input_use(exp, log, inputs: Inputs | None = None, truth: TruthInputs | None = None) -> tuple[float, float]:
