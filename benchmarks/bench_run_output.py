@@ -6,6 +6,11 @@ Scenario: ``experiments/liu2006_elevation_step.yaml`` (N = 3 tandem3dof, nonline
 first strategy, figures off, ``run.duration`` 30 s and 1 s (the difference cancels start-up, design and
 kernel loading), ``outputs.log_compression`` as given (default: the experiment's, ``none``).
 
+* ``fleet run``'s flight and outputs timed inside a fresh process that ran ``fleet run`` once before
+  (the 1 s experiment: imports, kernel loading), ``fleet.commands.run.fly_and_write`` of the second run:
+  simulation, report, report.json, log.npz on its own thread as the command writes it; start-up, imports
+  and kernel loading, which vary by tens of ms between processes, left out: the steadier figure of the
+  real command; median of ``--repeats``.
 * ``fleet run`` as a real subprocess, ``--repeats`` times each duration alternately; wall (median)
   and CPU (user + system of the child, ``getrusage(RUSAGE_CHILDREN)``, median);
   marginal x real time = 29 s / (median(30 s) - median(1 s)). Targets: >= 500x real time, >= 5x
@@ -78,6 +83,35 @@ def fleet_run(path: Path, out: Path) -> tuple[float, float]:
     subprocess.run([sys.executable, "-m", "fleet.cli", "run", str(path), "--out", str(out), "--quiet"], check=True,
                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     return time.perf_counter() - t0, cpu_children() - cpu0
+
+
+#: ``fleet run`` twice in a fresh process (``fleet.cli.main``): a warm-up run (``argv[1]``: imports, kernel
+#: loading, caches), then the measured one, whose flight and outputs are timed from inside:
+#: ``fleet.commands.run.fly_and_write`` (the simulation, the report, report.json and log.npz, written on its
+#: own thread and joined), so that the interpreter's start-up, imports and kernel loading, which vary by tens
+#: of ms from one process to the next, are left out
+TIMED = ("import sys, time\n"
+         "import fleet.commands.run as command\n"
+         "from fleet.cli import main\n"
+         "main(['run', sys.argv[1], '--out', sys.argv[2], '--quiet'])\n"
+         "inner = command.fly_and_write\n"
+         "def timed(*args, **kwargs):\n"
+         "    t0, c0 = time.perf_counter(), time.process_time()\n"
+         "    try:\n"
+         "        return inner(*args, **kwargs)\n"
+         "    finally:\n"
+         "        sys.stderr.write(f'\\nTIMED {time.perf_counter() - t0!r} {time.process_time() - c0!r}\\n')\n"
+         "command.fly_and_write = timed\n"
+         "sys.exit(main(sys.argv[3:]))\n")
+
+
+def fleet_run_timed(warm: Path, path: Path, out: Path) -> tuple[float, float]:
+    """(wall s, CPU s of every thread) of a fresh ``fleet run`` process's flight and outputs (:data:`TIMED`)."""
+    done = subprocess.run([sys.executable, "-c", TIMED, str(warm), str(out / "warm"), "run", str(path), "--out", str(out),
+                           "--quiet"], check=True,
+                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    wall, used = done.stderr.strip().splitlines()[-1].split()[1:]
+    return float(wall), float(used)
 
 
 class Steps:
@@ -155,9 +189,11 @@ def main() -> None:
     fleet_run(paths[SHORT], tmp / "warm")  # kernel caches warm, files in the page cache
 
     runs = {LONG: [], SHORT: []}
+    timed = {LONG: [], SHORT: []}
     for k in range(args.repeats):
         for d in (SHORT, LONG):
             runs[d].append(fleet_run(paths[d], tmp / f"sub-{d:g}-{k}"))
+            timed[d].append(fleet_run_timed(paths[SHORT], paths[d], tmp / f"timed-{d:g}-{k}"))
     wall = {d: statistics.median(w for w, _ in r) for d, r in runs.items()}
     cpu = {d: statistics.median(c for _, c in r) for d, r in runs.items()}
     flight = LONG - SHORT
@@ -197,6 +233,16 @@ def main() -> None:
     print(f"\nmarginal wall, 90 % bootstrap interval of median(30 s) - median(1 s): {low:.3f}-{high:.3f} s "
           f"({flight / high:.0f}x-{flight / low:.0f}x real time)" if low > 0 else
           f"\nmarginal wall, 90 % bootstrap interval: {low:.3f}-{high:.3f} s (the start-up noise exceeds it)")
+    cmd = {d: (statistics.median(w for w, _ in r), statistics.median(c for _, c in r)) for d, r in timed.items()}
+    cmd_wall, cmd_cpu = cmd[LONG][0] - cmd[SHORT][0], cmd[LONG][1] - cmd[SHORT][1]
+    low, high = bootstrap_marginal([w for w, _ in timed[LONG]], [w for w, _ in timed[SHORT]])
+    print(f"\nfleet run's flight and outputs timed inside each of {args.repeats} fresh processes per duration, after a "
+          f"warm-up run in the same process (fleet.commands.run.fly_and_write: start-up, imports, kernel loading and "
+          f"design left out; CPU of every thread): {LONG:g} s {cmd[LONG][0]:.3f} s wall, "
+          f"{SHORT:g} s {cmd[SHORT][0]:.3f} s; marginal {cmd_wall:.3f} s wall = {flight / cmd_wall:.0f}x real time "
+          f"({cmd_wall / (flight / 500):.2f}x the 500x target's budget), {cmd_cpu:.3f} s CPU = {flight / cmd_cpu:.0f}x; "
+          f"{flight / cmd_wall / theirs:.1f}x python-control; 90 % bootstrap interval "
+          f"{low:.3f}-{high:.3f} s" + (f" ({flight / high:.0f}x-{flight / low:.0f}x)" if low > 0 else ""))
 
     print(f"\nIn process, per step: {LONG:g} s run, {SHORT:g} s run, and the marginal ({LONG:g} s - {SHORT:g} s) "
           "against the marginal simulation\n")
