@@ -124,7 +124,7 @@ def fly(parts: list[Prepared], progress: bool = False, label: str | None = None,
     plant = stack([p.plant for p in parts], extents)
     ctrl = stack([p.ctrl for p in parts], extents)
     sensor = stack([p.sensor for p in parts], extents)
-    R = np.concatenate([p.R for p in parts], axis=1)
+    R = stacked_reference([p.R for p in parts])
     S = np.concatenate([p.S[: p.extent.x] for p in parts] + [p.S[p.extent.x :] for p in parts])  # [x..., ua...]
     run = exp0.run
     Ts, ticks, every = exp0.control_period, run.ticks, int(exp0.outputs.log_every)
@@ -185,6 +185,16 @@ def fly(parts: list[Prepared], progress: bool = False, label: str | None = None,
                                    "to that tick is kept")
         at = at.plus(p.extent)
     return out
+
+
+def stacked_reference(references: list[np.ndarray]) -> np.ndarray:
+    """The runs' references side by side (ticks, sum p). When they are all equal (a sweep's scenarios and
+    strategies share one reference), the first tiled: about a third of the cost of concatenating
+    the narrow (ticks, p) blocks, the same array."""
+    first = references[0]
+    if len(references) > 1 and all(r.shape == first.shape and np.array_equal(r, first) for r in references[1:]):
+        return np.tile(first, (1, len(references)))
+    return np.concatenate(references, axis=1)
 
 
 def _own_status(S: np.ndarray, x0: np.ndarray, a: int, n: int, limit: float) -> int:
