@@ -83,13 +83,26 @@ class Interrupts:
         self._previous = {}
 
 
+_saying = False  # a line is being written to stderr (by the main thread: the handlers run there)
+
+
 def _say(text: str) -> None:
+    """``text`` on stderr, after the command's name. A signal whose handler comes while a line is being
+    written (signals faster than a slow stderr takes a line) is counted and says nothing: a handler
+    that printed in its turn could be interrupted again, one frame deeper each time, until
+    RecursionError."""
+    global _saying
     from .commands import common  # its PREFIX names the command once the command line is parsed
 
+    if _saying:
+        return
+    _saying = True
     try:
         print(f"{common.PREFIX}: {text}", file=sys.stderr, flush=True)
     except (OSError, ValueError):  # stderr closed: the signal is still only counted
         pass
+    finally:
+        _saying = False
 
 
 class Flown:

@@ -111,3 +111,41 @@ def test_fleet_report_names_what_is_damaged_in_a_run_folder(tmp_path):
     report = fleet("report", str(out))
     assert report.returncode == 1 and "Traceback" not in report.stderr, report.stderr
     assert f"{out / 'log.npz'}: damaged" in report.stderr
+
+
+def test_report_json_is_written_after_a_log_that_took_its_room_has_failed(tmp_path, small_disk):
+    """The log is written on its own thread while report.json is: on a full disk it can take the room
+    report.json needed, then fail and free it. report.json (which holds the reason of an abort) is then
+    written again, once the log is done."""
+    import errno
+
+    from fleet.commands.run import LogWriter, write_outputs
+    from fleet.experiment import load_experiment
+    from fleet.sim.harness import empty_log
+
+    exp = load_experiment(experiment(tmp_path, duration=1.0, rate=100.0))
+    out = small_disk / "out"
+    out.mkdir()
+    hog = out / ".log.tmp-hog.npz"  # the log's temporary file, grown until the disk is full
+
+    class LogThatFillsTheDisk(LogWriter):
+        def start(self, log) -> None:
+            with open(hog, "wb") as f:
+                try:
+                    while True:
+                        f.write(bytes(64 * 1024))
+                        f.flush()
+                except OSError:
+                    pass
+
+        def error(self, log) -> OSError:
+            hog.unlink()  # as fleet.output.atomic removes a failed write's temporary file
+            return OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    log = empty_log(exp, "aborted: recorder: cannot write", "the disk is full")
+    report = {"experiment": exp.name, "status": log.status, "message": log.message}
+    with LogThatFillsTheDisk(out, exp, "serial") as writer:
+        unwritten = write_outputs(out, exp, "serial", log, report, figure=False, log_write=writer)
+    assert unwritten == ["log.npz (No space left on device)"]
+    assert json.loads((out / "report.json").read_text())["status"] == "aborted: recorder: cannot write"
+    assert not list(out.glob(".*.tmp-*"))

@@ -103,3 +103,30 @@ def test_ctrl_c_again_and_again_in_a_bus_run(tmp_path, mode):
     with np.load(out / "log.npz") as log:
         assert json.loads(str(log["meta"]))["status"] == report["status"] and np.isfinite(log["t"]).all()
     assert not [p.name for p in out.iterdir() if ".tmp" in p.name or p.name.startswith(".")]
+
+
+def test_signals_faster_than_stderr_takes_a_line_are_counted_not_nested(monkeypatch):
+    """A SIGINT whose handler comes while the previous one's line is still being written (a slow or
+    blocked stderr) only counts: printing in its turn, each handler one frame deeper, ended in
+    RecursionError when Ctrl-C was held down."""
+    import builtins
+
+    from fleet.interrupts import Interrupts
+
+    guard = Interrupts()
+    guard.doing = "writing report.json, log.npz"
+    lines = []
+    real_print = builtins.print
+
+    def slow_stderr(*args, **kwargs):  # the next signal arrives in the middle of every line
+        if kwargs.get("file") is not sys.stderr:
+            return real_print(*args, **kwargs)
+        lines.append(args)
+        if guard.count < 5000:
+            guard._count(signal.SIGINT, None)
+
+    monkeypatch.setattr(builtins, "print", slow_stderr)
+    guard._count(signal.SIGINT, None)
+    assert guard.count == 2 and len(lines) == 1
+    guard._count(signal.SIGINT, None)  # a later signal, after the line: said again
+    assert guard.count == 4 and len(lines) == 2

@@ -179,7 +179,9 @@ def write_outputs(out: Path, exp, strategy: str, log, report: dict, figure: bool
     """report.json (small: it holds the reason of an abort), log.npz and the figure (unless ``figure``
     is False), each written to a temporary name and renamed; returns what could not be written, with
     the reason. The log is written by ``log_write`` (already started, or started here), on a thread of
-    its own while report.json and the figure are; this returns once all are done."""
+    its own while report.json and the figure are; this returns once all are done. report.json comes
+    first: if the disk had no room for it while the log was being written, it is written again once
+    the log is done (a log that failed has freed its room by then)."""
     from ..output import atomic, write_json
 
     writers = [("report.json", lambda: write_json(out / "report.json", report))]
@@ -201,5 +203,11 @@ def write_outputs(out: Path, exp, strategy: str, log, report: dict, figure: bool
                 failed[name] = exc
         if (exc := writer.error(log)) is not None:
             failed["log.npz"] = exc
+    if "report.json" in failed:  # on a full disk the log, written meanwhile, may have taken its room: once the
+        try:                     # log is done (its temporary file gone if it failed too), report.json again
+            writers[0][1]()
+            del failed["report.json"]
+        except OSError as exc:
+            failed["report.json"] = exc
     order = ["report.json", "log.npz"] + [name for name, _ in writers[1:]]
     return [f"{name} ({failed[name].strerror or failed[name]})" for name in order if name in failed]
