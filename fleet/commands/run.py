@@ -184,7 +184,10 @@ def write_outputs(out: Path, exp, strategy: str, log, report: dict, figure: bool
     the log is done (a log that failed has freed its room by then)."""
     from ..output import atomic, write_json
 
-    writers = [("report.json", lambda: write_json(out / "report.json", report))]
+    def write_report() -> None:
+        write_json(out / "report.json", report)
+
+    writers = [("report.json", write_report)]
     if exp.outputs.figures and figure:
         name = f"{exp.name}-{strategy}.png"
         def figure() -> None:
@@ -205,7 +208,7 @@ def write_outputs(out: Path, exp, strategy: str, log, report: dict, figure: bool
             failed["log.npz"] = exc
     if "report.json" in failed:  # on a full disk the log, written meanwhile, may have taken its room: once the
         try:                     # log is done (its temporary file gone if it failed too), report.json again
-            writers[0][1]()
+            write_report()
             del failed["report.json"]
         except OSError as exc:
             failed["report.json"] = exc
